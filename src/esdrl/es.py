@@ -22,6 +22,10 @@ whose period-averaged dynamics are, for frequencies ``omega_i`` large against ``
 
     d xbar_i / dt = -(k * alpha_i / 2) * dither_gain(h) * dJ/dx_i.
 
+The sign follows eq. uESopt (``+k*J``, ``k > 0`` minimises). The paper's eq. es_update
+writes ``cos(omega_i*t - k*J_t)``, which with ``k > 0`` would ascend ``J``; here a
+maximiser passes ``-J`` as the cost instead.
+
 What it is for: adapting a handful of bounded parameters (the ES-DRL action channels) online
 from one scalar cost measurement per step. What it is not for: fast optimisation of a
 known or differentiable cost (use a gradient method), noise-free global search, or
@@ -102,7 +106,12 @@ def dither_gain(name: str) -> float:
     square dither descends twice as fast as the cosine); triangle and sawtooth are
     linear in the phase, ``<h^2> = (1/2) * int_{-1}^{1} s^2 ds = 1/3``, so ``c = 2/3``.
     The conditions used, as in Scheinker & Scheinker 2016: ``h`` bounded, periodic,
-    zero mean, ``<h^2> > 0``, and frequencies without low-order resonances.
+    zero mean, ``<h^2> > 0``, and frequencies without low-order resonances. cos, square
+    and triangle are also half-wave symmetric (``<h' H^2> = 0``); the sawtooth is not, so
+    on a quadratic cost its averaged equilibrium is shifted by ``O(sqrt(alpha/omega))``
+    (``(2*pi/15) * sqrt(alpha/omega_i)`` on ``J = |x - x*|^2 / 2``). In discrete time the
+    jumps of square and sawtooth need many samples per period (hundreds in the tests) for
+    the averaged rate to be reached; at 10 samples per period use ``cos``.
 
     Args:
         name: One of ``"cos"``, ``"square"``, ``"triangle"``, ``"sawtooth"``.
@@ -239,6 +248,7 @@ class BoundedES:
         self.low = lo
         self.high = hi
         self._amplitude = dt_ * np.sqrt(a * om)
+        self._omega_max = float(om.max())
         self._x: FloatArray | None = None
         self._t0 = 0.0
         self._n = 0
@@ -319,8 +329,8 @@ class BoundedES:
     def step(self, cost: SupportsFloat) -> FloatArray:
         """Feed the cost measured at the current `x`; advance `t` by ``dt``; return new x.
 
-        A NaN or infinite cost (or one whose phase ``k*cost`` overflows) raises
-        ``ValueError`` and leaves `x` and `t` untouched.
+        A NaN or infinite cost (or one whose phase ``omega*t + k*cost`` overflows)
+        raises ``ValueError`` and leaves `x` and `t` untouched.
 
         Example:
             >>> es = BoundedES(alpha=0.5, k=1.0, omegas=[1.0, 1.5], dt=0.1)
@@ -337,11 +347,16 @@ class BoundedES:
         if self._x is None:
             raise RuntimeError("call reset(x0) before step(cost)")
         c = _finite_float("cost", cost)
-        if not math.isfinite(self.k * c):
-            raise ValueError(f"cost must keep the phase k*cost finite, got cost={cost!r}")
+        t = self.t
+        # |omega*t + k*cost| <= max(omega)*|t| + k*|cost|: finite bound -> finite phase.
+        if not math.isfinite(self._omega_max * abs(t) + self.k * abs(c)):
+            raise ValueError(
+                f"cost must keep the phase omega*t + k*cost finite, got cost={cost!r}, "
+                f"k={self.k!r}, t={t!r}"
+            )
         self._x = _bounded_es_step(
             self._x,
-            self.t,
+            t,
             c,
             amplitude=self._amplitude,
             omegas=self.omegas,

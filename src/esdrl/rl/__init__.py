@@ -1,0 +1,29 @@
+"""DDPG training of Fetch policies, and loading of trained ones.
+
+* :func:`train` / :class:`Trainer` -- the one trainer; presets in :mod:`esdrl.rl.config`.
+* :func:`ddpg_update` -- the gradient step, next to the paper's equations.
+* :func:`load_policy` -- a shipped or trained policy as a callable obs dict -> action.
+"""
+
+from __future__ import annotations
+
+from esdrl.rl.checkpoint import CheckpointError
+from esdrl.rl.config import PRESETS, TrainConfig, preset
+from esdrl.rl.ddpg import Batch, DDPGAgent, ddpg_update
+from esdrl.rl.policy import Policy, load_policy
+from esdrl.rl.train import Trainer, TrainResult, train
+
+__all__ = [
+    "PRESETS",
+    "Batch",
+    "CheckpointError",
+    "DDPGAgent",
+    "Policy",
+    "TrainConfig",
+    "TrainResult",
+    "Trainer",
+    "ddpg_update",
+    "load_policy",
+    "preset",
+    "train",
+]

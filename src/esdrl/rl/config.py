@@ -1,0 +1,167 @@
+"""Training configuration and presets.
+
+:class:`TrainConfig` holds every knob of the trainer, validated once at construction.
+Presets are configurations of the one trainer, never copies of it:
+
+* ``paper`` -- DDPG exactly as the paper states it (Table ``ddpg_params``): dense reward,
+  no relabelling, no normalisation, gamma 0.99, learning rates 1e-4, |D| = 1e6, batch 256,
+  tau 0.005, exploration N(0, 0.1), one gradient step per environment step.
+* ``fast`` -- the same networks and the same dense reward, plus the departures below,
+  each there because the paper's recipe alone learns slowly (HER paper, section 4.4: DDPG
+  with a shaped reward and no relabelling solved neither Fetch task):
+
+  - hindsight relabelling ("future", k = 4, so 80% of a batch) through the task's own
+    ``compute_reward`` -- the paper's reward is goal-conditioned, so relabelling is exact;
+  - observation and goal normalisation by running statistics, clipped to +-5;
+  - gamma 0.98, learning rates 1e-3, an action L2 penalty of 1.0 and 30% uniformly random
+    exploratory actions on top of N(0, 0.2) noise (the HER baselines' Fetch settings);
+  - TD targets clipped to the returns' range [r_min, r_max] / (1 - gamma);
+  - an update-to-data ratio of 0.4 (40 updates per cycle of 2 episodes) and one Polyak
+    step of tau = 0.05 per cycle: the learner costs ~6 ms per update here and the
+    simulator ~0.7 ms per step, so one update per step would spend 90% of the wall-clock
+    in the learner.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+from esdrl.envs import TASKS
+
+__all__ = ["PRESETS", "TrainConfig", "preset"]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Every setting of a training run (written beside its results)."""
+
+    task: str = "push"
+    """``push`` or ``pick-and-place``."""
+    preset: str = "custom"
+    """Name of the preset this config came from (informational)."""
+    seed: int = 0
+    """Seeds network init, exploration, replay sampling and every episode's reset."""
+    n_epochs: int = 200
+    """Epochs to train; an epoch is ``episodes_per_epoch`` episodes."""
+    episodes_per_epoch: int = 100
+    """The paper's epoch: 100 episodes, success rate logged per epoch."""
+    n_envs: int = 1
+    """Environments stepped in lockstep (one batched policy forward per step)."""
+    updates_per_cycle: int = 50
+    """Gradient steps after each cycle (one episode in each of the ``n_envs`` envs)."""
+    batch_size: int = 256
+    """Minibatch size N."""
+    gamma: float = 0.99
+    """Discount factor."""
+    actor_lr: float = 1e-4
+    critic_lr: float = 1e-4
+    tau: float = 0.005
+    """Polyak coefficient of the target networks."""
+    target_every: Literal["update", "cycle"] = "update"
+    """Apply the Polyak step after every gradient step, or once per cycle."""
+    noise_std: float = 0.1
+    """Std of the Gaussian exploration noise epsilon_t."""
+    random_eps: float = 0.0
+    """Probability of a uniformly random action instead of mu(s) + epsilon."""
+    buffer_episodes: int = 20_000
+    """Replay capacity in episodes (20,000 x 50 steps = the paper's 1e6 transitions)."""
+    her_ratio: float = 0.0
+    """Fraction of each minibatch relabelled with a future achieved goal (0: no HER)."""
+    normalize: bool = False
+    """Normalise observation and goal by running mean/std, clipped to +-``clip_obs``."""
+    clip_obs: float = 5.0
+    action_l2: float = 0.0
+    """Weight of the mean squared action in the actor loss."""
+    target_clip: bool = False
+    """Clip TD targets to [r_min, r_max] / (1 - gamma) of the paper's reward."""
+    learning_starts: int = 1
+    """Cycles collected before the first gradient step."""
+    eval_episodes: int = 10
+    """Deterministic test episodes after each epoch (seeds disjoint from training)."""
+    hidden: tuple[int, ...] = (256, 256)
+    torch_threads: int = 1
+    """Threads for torch; 1 is as fast as 2 at batch 256 here and leaves a core free."""
+
+    def __post_init__(self) -> None:
+        def bad(name: str, why: str) -> ValueError:
+            return ValueError(f"TrainConfig.{name}={getattr(self, name)!r}: {why}")
+
+        if self.task not in TASKS:
+            raise bad("task", f"unknown task; known: {sorted(TASKS)}")
+        for name in ("n_epochs", "episodes_per_epoch", "n_envs", "batch_size",
+                     "buffer_episodes", "learning_starts", "torch_threads"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 1:
+                raise bad(name, "must be an integer >= 1")
+        for name in ("updates_per_cycle", "eval_episodes", "seed"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 0:
+                raise bad(name, "must be an integer >= 0")
+        if self.episodes_per_epoch % self.n_envs:
+            raise bad("episodes_per_epoch", f"must be a multiple of n_envs={self.n_envs}")
+        if not (0.0 <= self.gamma < 1.0):
+            raise bad("gamma", "must lie in [0, 1)")
+        for name in ("actor_lr", "critic_lr", "clip_obs"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise bad(name, "must be finite and > 0")
+        if not (0.0 < self.tau <= 1.0):
+            raise bad("tau", "must lie in (0, 1]")
+        for name in ("random_eps", "her_ratio"):
+            if not (0.0 <= getattr(self, name) <= 1.0):
+                raise bad(name, "must lie in [0, 1]")
+        for name in ("noise_std", "action_l2"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise bad(name, "must be finite and >= 0")
+        if self.target_every not in ("update", "cycle"):
+            raise bad("target_every", "must be 'update' or 'cycle'")
+        if not self.hidden or any((not isinstance(h, int)) or h < 1 for h in self.hidden):
+            raise bad("hidden", "must be a non-empty tuple of positive integers")
+
+    @property
+    def env_id(self) -> str:
+        return TASKS[self.task]
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"TrainConfig: unknown keys {sorted(unknown)}")
+        d = dict(d)
+        if "hidden" in d:
+            d["hidden"] = tuple(d["hidden"])
+        return cls(**d)
+
+    def replace(self, **changes: Any) -> TrainConfig:
+        return dataclasses.replace(self, **changes)
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": dict(
+        n_envs=1, updates_per_cycle=50, batch_size=256, gamma=0.99, actor_lr=1e-4,
+        critic_lr=1e-4, tau=0.005, target_every="update", noise_std=0.1, random_eps=0.0,
+        her_ratio=0.0, normalize=False, action_l2=0.0, target_clip=False,
+    ),
+    "fast": dict(
+        n_envs=2, updates_per_cycle=40, batch_size=256, gamma=0.98, actor_lr=1e-3,
+        critic_lr=1e-3, tau=0.05, target_every="cycle", noise_std=0.2, random_eps=0.3,
+        her_ratio=0.8, normalize=True, action_l2=1.0, target_clip=True,
+    ),
+}
+
+
+def preset(name: str, task: str = "push", **overrides: Any) -> TrainConfig:
+    """The named preset for ``task``, with keyword overrides."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; known: {sorted(PRESETS)}")
+    return TrainConfig(task=task, preset=name, **{**PRESETS[name], **overrides})

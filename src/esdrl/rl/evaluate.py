@@ -1,0 +1,79 @@
+"""Evaluate a frozen policy in distribution: success rate and final d2 over seeded episodes.
+
+Seeds come from the evaluation stream of :func:`esdrl.rl.train.episode_seed`, disjoint
+from every training episode's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from esdrl.rl.policy import Policy
+from esdrl.rl.train import STREAM_EVAL, episode_seed
+
+__all__ = ["EvalResult", "evaluate_policy"]
+
+
+@dataclass
+class EvalResult:
+    env_id: str
+    episodes: int
+    seed: int
+    success_rate: float
+    success_ci95: tuple[float, float]
+    mean_final_d2: float
+    median_final_d2: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95% Wilson score interval of a binomial proportion (good at 0 and 1 too)."""
+    if n == 0:
+        return (float("nan"), float("nan"))
+    p = successes / n
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def evaluate_policy(
+    policy: Policy, *, episodes: int = 100, seed: int = 0, env_id: str | None = None,
+    progress: bool = False,
+) -> EvalResult:
+    """Run ``episodes`` deterministic episodes; success = d2 <= 0.05 m at the last step."""
+    if episodes < 1:
+        raise ValueError(f"episodes={episodes!r}: must be >= 1")
+    env_id = env_id or policy.env_id
+    env = gym.make(env_id)
+    final_d2 = np.zeros(episodes)
+    success = np.zeros(episodes, dtype=bool)
+    it: Any = range(episodes)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, unit="ep", desc=f"eval {env_id}")
+    for k in it:
+        obs, info = env.reset(seed=episode_seed(seed, STREAM_EVAL, k))
+        done = False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(policy(obs))
+            done = terminated or truncated
+        final_d2[k], success[k] = info["d2"], bool(info["is_success"])
+    env.close()
+    n_ok = int(success.sum())
+    return EvalResult(
+        env_id=env_id,
+        episodes=episodes,
+        seed=seed,
+        success_rate=n_ok / episodes,
+        success_ci95=wilson_interval(n_ok, episodes),
+        mean_final_d2=float(final_d2.mean()),
+        median_final_d2=float(np.median(final_d2)),
+    )

@@ -1,0 +1,152 @@
+"""A trained, frozen policy: obs dict -> action, loaded strictly and without pickle.
+
+>>> from esdrl.rl import load_policy                     # doctest: +SKIP
+>>> pi = load_policy("policies/fetch-push")              # doctest: +SKIP
+>>> action = pi(obs)   # obs: the Fetch observation dict  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from esdrl.rl.checkpoint import (
+    CheckpointError,
+    atomic_write_text,
+    load_tensors,
+    package_versions,
+    read_json,
+    save_tensors,
+)
+from esdrl.rl.networks import Actor
+from esdrl.rl.normalizer import IdentityNormalizer, RunningNormalizer
+
+__all__ = ["POLICY_FORMAT", "Policy", "load_policy", "save_policy"]
+
+POLICY_FORMAT = "esdrl-policy/1"
+WEIGHTS, META = "policy.safetensors", "policy.json"
+
+
+class Policy:
+    """The frozen actor mu_theta with its input normalisation; no exploration noise."""
+
+    def __init__(
+        self,
+        actor: Actor,
+        o_norm: RunningNormalizer,
+        g_norm: RunningNormalizer,
+        meta: dict[str, Any],
+    ) -> None:
+        self.actor = actor.eval()
+        for p in self.actor.parameters():
+            p.requires_grad_(False)
+        self.o_norm, self.g_norm = o_norm, g_norm
+        self.meta = meta
+        self.env_id: str = meta["env_id"]
+        self.obs_dim: int = int(meta["obs_dim"])
+        self.goal_dim: int = int(meta["goal_dim"])
+        self.act_dim: int = int(meta["act_dim"])
+
+    def state(self, obs: dict[str, NDArray[Any]]) -> NDArray[np.float32]:
+        """s = [o; g] (normalised as in training), batched over leading axes."""
+        o, g = np.asarray(obs["observation"]), np.asarray(obs["desired_goal"])
+        if o.shape[-1] != self.obs_dim or g.shape[-1] != self.goal_dim:
+            raise ValueError(
+                f"policy for {self.env_id} expects observation size {self.obs_dim} and goal "
+                f"size {self.goal_dim}, got {o.shape[-1]} and {g.shape[-1]}"
+            )
+        return np.concatenate([self.o_norm(o), self.g_norm(g)], axis=-1)
+
+    def __call__(self, obs: dict[str, NDArray[Any]]) -> NDArray[np.float32]:
+        """a_t^RL = mu_theta(s_t), in [-1, 1]^act_dim (batched if obs is)."""
+        with torch.inference_mode():
+            a = self.actor(torch.from_numpy(self.state(obs)))
+        out: NDArray[np.float32] = a.numpy()
+        return out
+
+
+def save_policy(
+    run_dir: Path,
+    actor: Actor,
+    o_norm: RunningNormalizer,
+    g_norm: RunningNormalizer,
+    meta: dict[str, Any],
+) -> None:
+    """Write ``policy.safetensors`` and ``policy.json`` atomically."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    save_tensors(run_dir / WEIGHTS, dict(actor.state_dict()))
+    full = {
+        "format": POLICY_FORMAT,
+        **meta,
+        "normalize": not isinstance(o_norm, IdentityNormalizer),
+        "o_norm": {k: v.tolist() for k, v in o_norm.state().items()},
+        "g_norm": {k: v.tolist() for k, v in g_norm.state().items()},
+        "clip_obs": o_norm.clip,
+        "versions": package_versions(),
+    }
+    import json
+
+    atomic_write_text(run_dir / META, json.dumps(full, indent=1))
+
+
+def _require(meta: dict[str, Any], key: str, path: Path) -> Any:
+    if key not in meta:
+        raise CheckpointError(f"{path}: missing key {key!r}")
+    return meta[key]
+
+
+def load_policy(path: str | Path, *, env_id: str | None = None) -> Policy:
+    """Load a policy directory written by ``esdrl train``.
+
+    ``env_id``, if given, must be the task the policy was trained on; otherwise a
+    :class:`CheckpointError` names both. Truncated or corrupt files, and weights whose
+    shapes do not match the recorded sizes, raise :class:`CheckpointError` too.
+    """
+    path = Path(path)
+    if path.is_file():
+        path = path.parent
+    meta_path = path / META
+    meta = read_json(meta_path)
+    if meta.get("format") != POLICY_FORMAT:
+        raise CheckpointError(
+            f"{meta_path}: format {meta.get('format')!r}, expected {POLICY_FORMAT!r}"
+        )
+    trained_on = _require(meta, "env_id", meta_path)
+    if env_id is not None and env_id != trained_on:
+        raise CheckpointError(
+            f"{path}: policy was trained on {trained_on!r}, not on {env_id!r}"
+        )
+    try:
+        obs_dim, goal_dim, act_dim = (
+            int(_require(meta, k, meta_path)) for k in ("obs_dim", "goal_dim", "act_dim")
+        )
+        hidden = tuple(int(h) for h in _require(meta, "hidden", meta_path))
+        clip = float(meta.get("clip_obs", 5.0))
+    except (TypeError, ValueError) as err:
+        raise CheckpointError(f"{meta_path}: malformed sizes ({err})") from None
+    tensors = load_tensors(path / WEIGHTS)
+    actor = Actor(obs_dim + goal_dim, act_dim, hidden)
+    expected = {k: tuple(v.shape) for k, v in actor.state_dict().items()}
+    got = {k: tuple(v.shape) for k, v in tensors.items()}
+    if expected != got:
+        diff = sorted(set(expected.items()) ^ set(got.items()))[:4]
+        raise CheckpointError(
+            f"{path / WEIGHTS}: weights do not match an actor for obs {obs_dim} + goal "
+            f"{goal_dim} -> action {act_dim}, hidden {hidden}; differing entries: {diff}"
+        )
+    actor.load_state_dict(tensors, strict=True)
+    if meta.get("normalize", False):
+        o_norm = RunningNormalizer(obs_dim, clip=clip)
+        g_norm = RunningNormalizer(goal_dim, clip=clip)
+        try:
+            o_norm.load_state({k: np.asarray(v) for k, v in meta["o_norm"].items()})
+            g_norm.load_state({k: np.asarray(v) for k, v in meta["g_norm"].items()})
+        except (KeyError, ValueError, TypeError) as err:
+            raise CheckpointError(f"{meta_path}: bad normaliser statistics ({err})") from None
+    else:
+        o_norm, g_norm = IdentityNormalizer(obs_dim), IdentityNormalizer(goal_dim)
+    return Policy(actor, o_norm, g_norm, meta)

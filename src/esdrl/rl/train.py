@@ -1,0 +1,432 @@
+"""The DDPG trainer: rollouts, replay, updates, epochs, checkpoints, resume, budget.
+
+One loop serves every preset (:mod:`esdrl.rl.config`). A *cycle* runs one episode in each
+of ``n_envs`` lockstep environments, stores them, then makes ``updates_per_cycle``
+gradient steps (:func:`esdrl.rl.ddpg.ddpg_update`). An *epoch* is ``episodes_per_epoch``
+episodes; after each one the trainer evaluates the deterministic policy, appends a row to
+``metrics.csv``, exports the policy and writes a checkpoint.
+
+Determinism: every episode's reset seed, the exploration noise and the replay sampling
+come from generators seeded by ``cfg.seed``; network init from ``torch.manual_seed``. The
+same seed on the same machine gives identical weights, and a resumed run continues the
+same random streams, so killing and resuming changes nothing but the wall-clock.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from esdrl.envs import EPISODE_STEPS
+from esdrl.rl.buffer import EpisodeReplay
+from esdrl.rl.checkpoint import (
+    CheckpointError,
+    atomic_write_text,
+    latest_checkpoint_dir,
+    load_arrays,
+    load_tensors,
+    package_versions,
+    read_json,
+    save_arrays,
+    save_tensors,
+    swap_in_dir,
+)
+from esdrl.rl.config import TrainConfig
+from esdrl.rl.ddpg import Batch, DDPGAgent, UpdateStats, ddpg_update, polyak
+from esdrl.rl.normalizer import IdentityNormalizer, RunningNormalizer
+from esdrl.rl.policy import Policy, save_policy
+
+__all__ = ["TrainResult", "Trainer", "episode_seed", "train"]
+
+METRICS = "metrics.csv"
+CSV_FIELDS = [
+    "epoch", "episodes", "env_steps", "updates", "wall_s", "success_rate",
+    "eval_success_rate", "eval_final_d2", "critic_loss", "actor_loss", "q_mean",
+]
+# Reward range of eq. (reward) on the Fetch table: r in [-(d1 + d2), 2], d1 + d2 < 2 m.
+R_MIN, R_MAX = -2.0, 2.0
+
+STREAM_TRAIN, STREAM_EVAL_IN_TRAINING, STREAM_EVAL = 0, 1, 2
+
+
+def episode_seed(seed: int, stream: int, *index: int) -> int:
+    """Reset seed of one episode: training, in-training evaluation and ``esdrl eval``
+    draw from disjoint streams of one ``SeedSequence``, so evaluation never replays a
+    training episode (up to a 2**-32 collision chance)."""
+    return int(np.random.SeedSequence([seed, stream, *index]).generate_state(1)[0])
+
+
+@dataclass
+class TrainResult:
+    run_dir: Path
+    epochs: int
+    env_steps: int
+    updates: int
+    wall_s: float
+    finished: bool
+    metrics: list[dict[str, float]] = field(default_factory=list)
+
+
+class Trainer:
+    """Holds one run's state; :meth:`run` trains until done or out of time."""
+
+    def __init__(self, cfg: TrainConfig, run_dir: str | Path) -> None:
+        self.cfg = cfg
+        self.run_dir = Path(run_dir)
+        torch.set_num_threads(cfg.torch_threads)
+        torch.manual_seed(cfg.seed)
+        self.envs = [gym.make(cfg.env_id) for _ in range(cfg.n_envs)]
+        space = self.envs[0].observation_space
+        self.obs_dim = space["observation"].shape[0]  # type: ignore[index]
+        self.goal_dim = space["desired_goal"].shape[0]  # type: ignore[index]
+        self.act_dim = self.envs[0].action_space.shape[0]  # type: ignore[index]
+        self.reward_fn = self.envs[0].unwrapped.compute_reward  # type: ignore[attr-defined]
+        n_s = self.obs_dim + self.goal_dim
+        self.agent = DDPGAgent.create(
+            n_s, self.act_dim, hidden=cfg.hidden, actor_lr=cfg.actor_lr, critic_lr=cfg.critic_lr
+        )
+        norm = RunningNormalizer if cfg.normalize else IdentityNormalizer
+        self.o_norm = norm(self.obs_dim, clip=cfg.clip_obs)
+        self.g_norm = norm(self.goal_dim, clip=cfg.clip_obs)
+        self.replay = EpisodeReplay(
+            capacity_episodes=cfg.buffer_episodes, horizon=EPISODE_STEPS,
+            obs_dim=self.obs_dim, goal_dim=self.goal_dim, act_dim=self.act_dim,
+        )
+        self.rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 99]))
+        self.target_clip = (
+            (R_MIN / (1.0 - cfg.gamma), R_MAX / (1.0 - cfg.gamma)) if cfg.target_clip else None
+        )
+        # counters (all restored on resume)
+        self.epoch = 0
+        self.episodes = 0
+        self.env_steps = 0
+        self.updates = 0
+        self.cycles = 0
+        self.wall_s = 0.0
+        self.epoch_successes: list[float] = []
+        self.epoch_stats: list[UpdateStats] = []
+        self.metrics: list[dict[str, float]] = []
+
+    # -- acting ---------------------------------------------------------------------------
+    def _states(self, o: NDArray[Any], g: NDArray[Any]) -> torch.Tensor:
+        return torch.from_numpy(np.concatenate([self.o_norm(o), self.g_norm(g)], axis=-1))
+
+    def _act(self, o: NDArray[Any], g: NDArray[Any], explore: bool) -> NDArray[np.float32]:
+        with torch.inference_mode():
+            a = self.agent.actor(self._states(o, g)).numpy()
+        if explore:
+            cfg = self.cfg
+            # a_t = mu(s_t) + epsilon_t, epsilon_t ~ N(0, sigma^2); optionally a random action
+            a = a + cfg.noise_std * self.rng.standard_normal(a.shape).astype(np.float32)
+            a = np.clip(a, -1.0, 1.0)
+            if cfg.random_eps > 0:
+                rand = self.rng.random(a.shape[0]) < cfg.random_eps
+                a[rand] = self.rng.uniform(-1.0, 1.0, (int(rand.sum()), a.shape[1]))
+        out: NDArray[np.float32] = a.astype(np.float32)
+        return out
+
+    def _rollout(
+        self, seeds: list[int], explore: bool
+    ) -> tuple[dict[str, NDArray[Any]], NDArray[Any]]:
+        """One episode in each env (lockstep); returns the episode arrays and final d2."""
+        n, t_max = len(seeds), EPISODE_STEPS
+        ep = {
+            "o": np.zeros((n, t_max + 1, self.obs_dim), np.float32),
+            "ag": np.zeros((n, t_max + 1, self.goal_dim), np.float32),
+            "g": np.zeros((n, t_max, self.goal_dim), np.float32),
+            "a": np.zeros((n, t_max, self.act_dim), np.float32),
+            "d1": np.zeros((n, t_max), np.float32),
+        }
+        success = np.zeros(n)
+        final_d2 = np.zeros(n)
+        obs = [env.reset(seed=s)[0] for env, s in zip(self.envs, seeds, strict=False)]
+        for t in range(t_max):
+            o = np.stack([x["observation"] for x in obs])
+            g = np.stack([x["desired_goal"] for x in obs])
+            ep["o"][:, t], ep["ag"][:, t], ep["g"][:, t] = o, [x["achieved_goal"] for x in obs], g
+            a = self._act(o, g, explore)
+            ep["a"][:, t] = a
+            for i, env in enumerate(self.envs[:n]):
+                obs[i], _, _, _, info = env.step(a[i])
+                ep["d1"][i, t] = info["d1"]
+                success[i], final_d2[i] = info["is_success"], info["d2"]
+        ep["o"][:, t_max] = [x["observation"] for x in obs]
+        ep["ag"][:, t_max] = [x["achieved_goal"] for x in obs]
+        return ep, np.stack([success, final_d2], axis=1)
+
+    # -- learning -------------------------------------------------------------------------
+    def _batch(self) -> Batch:
+        b = self.replay.sample(self.cfg.batch_size, self.rng, self.reward_fn, self.cfg.her_ratio)
+        return Batch(
+            s=self._states(b["o"], b["g"]),
+            a=torch.from_numpy(b["a"]),
+            r=torch.from_numpy(b["r"]),
+            s2=self._states(b["o2"], b["g"]),
+            d=torch.zeros(self.cfg.batch_size),  # Fetch episodes never terminate
+        )
+
+    def _learn(self) -> None:
+        cfg = self.cfg
+        per_update = cfg.target_every == "update"
+        for _ in range(cfg.updates_per_cycle):
+            stats = ddpg_update(
+                self.agent, self._batch(), gamma=cfg.gamma, tau=cfg.tau,
+                action_l2=cfg.action_l2, target_clip=self.target_clip, update_targets=per_update,
+            )
+            self.epoch_stats.append(stats)
+            self.updates += 1
+        if not per_update and cfg.updates_per_cycle:
+            polyak(self.agent.actor_target, self.agent.actor, cfg.tau)
+            polyak(self.agent.critic_target, self.agent.critic, cfg.tau)
+
+    def cycle(self) -> None:
+        cfg = self.cfg
+        seeds = [
+            episode_seed(cfg.seed, STREAM_TRAIN, self.episodes + i) for i in range(cfg.n_envs)
+        ]
+        ep, outcome = self._rollout(seeds, explore=True)
+        self.replay.add(ep)
+        self.o_norm.update(ep["o"])
+        self.g_norm.update(np.concatenate([ep["g"].reshape(-1, self.goal_dim),
+                                           ep["ag"].reshape(-1, self.goal_dim)]))
+        self.episodes += cfg.n_envs
+        self.env_steps += cfg.n_envs * EPISODE_STEPS
+        self.epoch_successes.extend(outcome[:, 0].tolist())
+        self.cycles += 1
+        if self.cycles >= cfg.learning_starts:
+            self._learn()
+
+    def evaluate(self, episodes: int, stream: int, *key: int) -> tuple[float, float]:
+        """Success rate and mean final d2 of the deterministic policy."""
+        if episodes == 0:
+            return math.nan, math.nan
+        results = []
+        n = self.cfg.n_envs
+        for start in range(0, episodes, n):
+            k = min(n, episodes - start)
+            seeds = [episode_seed(self.cfg.seed, stream, *key, start + i) for i in range(k)]
+            _, outcome = self._rollout(seeds, explore=False)
+            results.append(outcome)
+        res = np.concatenate(results)
+        return float(res[:, 0].mean()), float(res[:, 1].mean())
+
+    def end_epoch(self) -> dict[str, float]:
+        cfg = self.cfg
+        eval_sr, eval_d2 = self.evaluate(cfg.eval_episodes, STREAM_EVAL_IN_TRAINING, self.epoch)
+        stats = self.epoch_stats
+        row = {
+            "epoch": self.epoch + 1,
+            "episodes": self.episodes,
+            "env_steps": self.env_steps,
+            "updates": self.updates,
+            "wall_s": round(self.wall_s, 2),
+            "success_rate": float(np.mean(self.epoch_successes)),
+            "eval_success_rate": eval_sr,
+            "eval_final_d2": eval_d2,
+            "critic_loss": float(np.mean([s.critic_loss for s in stats])) if stats else math.nan,
+            "actor_loss": float(np.mean([s.actor_loss for s in stats])) if stats else math.nan,
+            "q_mean": float(np.mean([s.q_mean for s in stats])) if stats else math.nan,
+        }
+        self.metrics.append(row)
+        self.epoch += 1
+        self.epoch_successes, self.epoch_stats = [], []
+        return row
+
+    # -- persistence ----------------------------------------------------------------------
+    def policy_meta(self) -> dict[str, Any]:
+        return {
+            "env_id": self.cfg.env_id,
+            "task": self.cfg.task,
+            "obs_dim": self.obs_dim,
+            "goal_dim": self.goal_dim,
+            "act_dim": self.act_dim,
+            "hidden": list(self.cfg.hidden),
+            "config": self.cfg.to_dict(),
+            "epochs": self.epoch,
+            "env_steps": self.env_steps,
+            "updates": self.updates,
+            "wall_s": round(self.wall_s, 2),
+        }
+
+    def policy(self) -> Policy:
+        return Policy(self.agent.actor, self.o_norm, self.g_norm, self.policy_meta())
+
+    def save(self) -> None:
+        """Policy export, metrics CSV and a full checkpoint, each written atomically."""
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        save_policy(self.run_dir, self.agent.actor, self.o_norm, self.g_norm, self.policy_meta())
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=CSV_FIELDS)
+        writer.writeheader()
+        writer.writerows(self.metrics)
+        atomic_write_text(self.run_dir / METRICS, buf.getvalue())
+
+        tmp = self.run_dir / "checkpoint.tmp"
+        tmp.mkdir(exist_ok=True)
+        tensors: dict[str, torch.Tensor] = {}
+        for name, module in self.agent.modules().items():
+            for k, v in module.state_dict().items():
+                tensors[f"{name}.{k}"] = v
+        opt_groups = {}
+        for name, opt in self.agent.optimizers().items():
+            sd = opt.state_dict()
+            for idx, st in sd["state"].items():
+                for k, v in st.items():
+                    tensors[f"{name}.{idx}.{k}"] = torch.as_tensor(v)
+            opt_groups[name] = sd["param_groups"]
+        tensors["torch_rng"] = torch.get_rng_state()
+        save_tensors(tmp / "model.safetensors", tensors)
+        save_arrays(tmp / "replay.safetensors", self.replay.state_arrays())
+        state = {
+            "format": "esdrl-checkpoint/1",
+            "config": self.cfg.to_dict(),
+            "env_id": self.cfg.env_id,
+            "counters": {
+                "epoch": self.epoch, "episodes": self.episodes, "env_steps": self.env_steps,
+                "updates": self.updates, "cycles": self.cycles, "wall_s": self.wall_s,
+            },
+            "epoch_successes": self.epoch_successes,
+            "epoch_stats": [list(s) for s in self.epoch_stats],
+            "metrics": self.metrics,
+            "rng": self.rng.bit_generator.state,
+            "replay": self.replay.state_meta(),
+            "o_norm": {k: v.tolist() for k, v in self.o_norm.state().items()},
+            "g_norm": {k: v.tolist() for k, v in self.g_norm.state().items()},
+            "opt_groups": opt_groups,
+            "versions": package_versions(),
+        }
+        atomic_write_text(tmp / "state.json", json.dumps(state))
+        swap_in_dir(tmp, self.run_dir / "checkpoint")
+
+    def load(self) -> None:
+        """Restore the last complete checkpoint of ``run_dir`` (``--resume``)."""
+        ckpt = latest_checkpoint_dir(self.run_dir)
+        if ckpt is None:
+            raise CheckpointError(f"{self.run_dir}: no checkpoint to resume from")
+        state = read_json(ckpt / "state.json")
+        saved = state.get("config", {})
+        mine = self.cfg.to_dict()
+        # n_epochs may grow between sittings (train longer); everything else must match.
+        diff = {
+            k: (saved.get(k), v)
+            for k, v in mine.items()
+            if saved.get(k) != v and k != "n_epochs"
+        }
+        if diff:
+            raise CheckpointError(
+                f"{ckpt}: checkpoint config differs from this run's (saved, given): {diff}"
+            )
+        tensors = load_tensors(ckpt / "model.safetensors")
+        try:
+            for name, module in self.agent.modules().items():
+                prefix = f"{name}."
+                module.load_state_dict(
+                    {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
+                )
+            for name, opt in self.agent.optimizers().items():
+                st: dict[int, dict[str, torch.Tensor]] = {}
+                prefix = f"{name}."
+                for k, v in tensors.items():
+                    if k.startswith(prefix):
+                        idx, key = k[len(prefix):].split(".", 1)
+                        st.setdefault(int(idx), {})[key] = v
+                opt.load_state_dict({"state": st, "param_groups": state["opt_groups"][name]})
+            torch.set_rng_state(tensors["torch_rng"])
+            self.replay.load_state(load_arrays(ckpt / "replay.safetensors"), state["replay"])
+            self.o_norm.load_state({k: np.asarray(v) for k, v in state["o_norm"].items()})
+            self.g_norm.load_state({k: np.asarray(v) for k, v in state["g_norm"].items()})
+            c = state["counters"]
+            self.epoch, self.episodes, self.env_steps = c["epoch"], c["episodes"], c["env_steps"]
+            self.updates, self.cycles, self.wall_s = c["updates"], c["cycles"], c["wall_s"]
+            self.epoch_successes = list(state["epoch_successes"])
+            self.epoch_stats = [UpdateStats(*s) for s in state["epoch_stats"]]
+            self.metrics = list(state["metrics"])
+            self.rng.bit_generator.state = state["rng"]
+        except (KeyError, ValueError, RuntimeError, TypeError) as err:
+            raise CheckpointError(f"{ckpt}: checkpoint is incomplete or corrupt ({err})") from None
+
+    # -- driver ---------------------------------------------------------------------------
+    def run(
+        self,
+        *,
+        max_minutes: float | None = None,
+        progress: bool = True,
+        stop_after_cycles: int | None = None,
+    ) -> TrainResult:
+        """Train until ``n_epochs`` or the budget; ``stop_after_cycles`` simulates a kill
+        after that many cycles (it checkpoints first, as a budget stop does)."""
+        cfg = self.cfg
+        total = cfg.n_epochs * cfg.episodes_per_epoch
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=total, initial=self.episodes, unit="ep", dynamic_ncols=True,
+                       desc=f"{cfg.task}/{cfg.preset}")
+        start = time.perf_counter()
+        wall0 = self.wall_s
+        deadline = None if max_minutes is None else start + 60.0 * max_minutes
+        stopped_early = False
+        while self.epoch < cfg.n_epochs:
+            out_of_time = deadline is not None and time.perf_counter() >= deadline
+            if out_of_time or (stop_after_cycles is not None and stop_after_cycles <= 0):
+                stopped_early = True
+                break
+            if stop_after_cycles is not None:
+                stop_after_cycles -= 1
+            self.cycle()
+            self.wall_s = wall0 + time.perf_counter() - start
+            if bar is not None:
+                bar.update(cfg.n_envs)
+            if len(self.epoch_successes) >= cfg.episodes_per_epoch:
+                row = self.end_epoch()
+                self.wall_s = wall0 + time.perf_counter() - start
+                self.save()
+                if bar is not None:
+                    bar.set_postfix(epoch=row["epoch"], sr=f"{row['success_rate']:.2f}",
+                                    eval=f"{row['eval_success_rate']:.2f}")
+        self.wall_s = wall0 + time.perf_counter() - start
+        self.save()
+        if bar is not None:
+            bar.close()
+        finished = self.epoch >= cfg.n_epochs and not stopped_early
+        try:
+            from esdrl.rl.plots import plot_training_curve
+
+            plot_training_curve(self.metrics, self.run_dir / "curve.png", title=f"{cfg.env_id}")
+        except ImportError:  # pragma: no cover - matplotlib is a dependency
+            pass
+        return TrainResult(self.run_dir, self.epoch, self.env_steps, self.updates,
+                           self.wall_s, finished, self.metrics)
+
+
+def train(
+    cfg: TrainConfig,
+    run_dir: str | Path,
+    *,
+    resume: bool = False,
+    max_minutes: float | None = None,
+    progress: bool = True,
+) -> TrainResult:
+    """Train (or resume) a run in ``run_dir``; see :class:`Trainer`."""
+    run_dir = Path(run_dir)
+    if not resume and latest_checkpoint_dir(run_dir) is not None:
+        raise CheckpointError(
+            f"{run_dir} already holds a run; pass resume=True (--resume) or a new directory"
+        )
+    trainer = Trainer(cfg, run_dir)
+    if resume:
+        trainer.load()
+    return trainer.run(max_minutes=max_minutes, progress=progress)
+

@@ -1,0 +1,303 @@
+"""DDPG trainer: the update against the paper's equations, HER relabelling, determinism,
+resume, and strict, pickle-free loading."""
+
+from __future__ import annotations
+
+import csv
+import json
+import pathlib
+import re
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import esdrl  # noqa: F401
+from esdrl.rl import CheckpointError, TrainConfig, Trainer, load_policy, preset, train
+from esdrl.rl.buffer import EpisodeReplay
+from esdrl.rl.ddpg import Batch, DDPGAgent, ddpg_update, polyak
+from esdrl.rl.networks import Actor, Critic
+
+SRC = pathlib.Path(__file__).resolve().parents[1] / "src" / "esdrl"
+
+
+def tiny(task: str = "push", **kw: object) -> TrainConfig:
+    """A config that trains in about a second: 2-episode epochs, few small updates."""
+    base = dict(n_epochs=2, episodes_per_epoch=2, updates_per_cycle=3, batch_size=32,
+                buffer_episodes=50, eval_episodes=1, hidden=(32, 32))
+    base.update(kw)
+    return preset("fast", task, **base)  # type: ignore[arg-type]
+
+
+def weights(module: torch.nn.Module) -> dict[str, torch.Tensor]:
+    return {k: v.clone() for k, v in module.state_dict().items()}
+
+
+# -- networks and the update ------------------------------------------------------------
+def test_networks_have_the_papers_architecture() -> None:
+    actor, critic = Actor(28, 4), Critic(28, 4)
+    kinds = [type(m).__name__ for m in actor.net]
+    assert kinds == ["Linear", "LayerNorm", "ReLU", "Linear", "LayerNorm", "ReLU", "Linear"]
+    assert [m.out_features for m in actor.net if isinstance(m, torch.nn.Linear)] == [256, 256, 4]
+    assert critic.net[0].in_features == 32  # [s; a]
+    out = actor(torch.randn(100, 28) * 100)
+    assert out.abs().max() <= 1.0  # tanh output
+    assert critic(torch.randn(5, 28), torch.randn(5, 4)).shape == (5,)
+
+
+def test_critic_step_follows_the_td_target_of_the_paper() -> None:
+    torch.manual_seed(0)
+    agent = DDPGAgent.create(6, 2, hidden=(16, 16), critic_lr=1e-3)
+    b = Batch(torch.randn(64, 6), torch.rand(64, 2) * 2 - 1, torch.randn(64), torch.randn(64, 6),
+              (torch.rand(64) < 0.3).float())
+    gamma = 0.9
+    with torch.no_grad():  # y_i = r_i + gamma (1 - d_i) Q'(s'_i, mu'(s'_i))
+        y = b.r + gamma * (1 - b.d) * agent.critic_target(b.s2, agent.actor_target(b.s2))
+        expected_loss = ((agent.critic(b.s, b.a) - y) ** 2).mean().item()
+    stats = ddpg_update(agent, b, gamma=gamma, tau=0.01)
+    assert stats.critic_loss == pytest.approx(expected_loss, rel=1e-6)
+    # repeated steps on one batch drive the critic's loss down
+    losses = [ddpg_update(agent, b, gamma=gamma, tau=0.01).critic_loss for _ in range(200)]
+    assert losses[-1] < 0.2 * losses[0]
+
+
+def test_actor_step_ascends_q_and_leaves_the_critic_alone() -> None:
+    torch.manual_seed(1)
+    agent = DDPGAgent.create(6, 2, hidden=(16, 16), actor_lr=1e-2, critic_lr=1e-12)
+    s = torch.randn(128, 6)
+    b = Batch(s, torch.zeros(128, 2), torch.zeros(128), s, torch.ones(128))
+    q0 = agent.critic(s, agent.actor(s)).mean().item()
+    for _ in range(50):
+        ddpg_update(agent, b, gamma=0.0, tau=0.0 + 1e-9)
+    assert agent.critic(s, agent.actor(s)).mean().item() > q0
+    assert all(p.requires_grad for p in agent.critic.parameters())
+
+
+def test_polyak_is_the_convex_combination() -> None:
+    a, b = torch.nn.Linear(3, 3), torch.nn.Linear(3, 3)
+    wa, wb = a.weight.detach().clone(), b.weight.detach().clone()
+    polyak(a, b, 0.25)
+    torch.testing.assert_close(a.weight.detach(), 0.25 * wb + 0.75 * wa)
+
+
+# -- replay and hindsight relabelling ---------------------------------------------------
+def _fill_replay(env_id: str, n_episodes: int = 4) -> tuple[EpisodeReplay, gym.Env]:  # type: ignore[type-arg]
+    env = gym.make(env_id)
+    rb = EpisodeReplay(capacity_episodes=10, horizon=50, obs_dim=25, goal_dim=3, act_dim=4)
+    rng = np.random.default_rng(0)
+    for k in range(n_episodes):
+        obs, _ = env.reset(seed=k)
+        ep = {"o": np.zeros((1, 51, 25)), "ag": np.zeros((1, 51, 3)), "g": np.zeros((1, 50, 3)),
+              "a": np.zeros((1, 50, 4)), "d1": np.zeros((1, 50))}
+        for t in range(50):
+            ep["o"][0, t], ep["ag"][0, t], ep["g"][0, t] = (
+                obs["observation"], obs["achieved_goal"], obs["desired_goal"])
+            a = rng.uniform(-1, 1, 4)
+            ep["a"][0, t] = a
+            obs, _, _, _, info = env.step(a)
+            ep["d1"][0, t] = info["d1"]
+        ep["o"][0, 50], ep["ag"][0, 50] = obs["observation"], obs["achieved_goal"]
+        rb.add(ep)
+    return rb, env
+
+
+def test_her_goals_are_future_achieved_goals_and_rewards_are_recomputed() -> None:
+    rb, env = _fill_replay("esdrl/FetchPush-v0")
+    rng = np.random.default_rng(1)
+    b = rb.sample(2000, rng, env.unwrapped.compute_reward, her_ratio=0.8)  # type: ignore[attr-defined]
+    ag_all = rb.ag[: rb.size]
+    relabelled = 0
+    for o, g, r, o2 in zip(b["o"], b["g"], b["r"], b["o2"], strict=True):
+        ep = int(np.flatnonzero((rb.o[: rb.size] == o).all(axis=2).any(axis=1))[0])
+        t = int(np.flatnonzero((rb.o[ep] == o).all(axis=1))[0])
+        if not np.array_equal(g, rb.g[ep, t]):
+            relabelled += 1
+            # the new goal is achieved later in the same episode
+            assert any(np.array_equal(g, ag_all[ep, tf]) for tf in range(t + 1, 51))
+        np.testing.assert_array_equal(o2, rb.o[ep, t + 1])
+        d2 = np.linalg.norm(rb.ag[ep, t + 1].astype(np.float64) - g)
+        assert r == pytest.approx(-rb.d1[ep, t] - d2 + 2 * (d2 <= 0.05), abs=1e-5)
+    assert 0.7 < relabelled / len(b["g"]) < 0.85
+
+
+def test_without_her_the_stored_goal_is_kept() -> None:
+    rb, env = _fill_replay("esdrl/FetchPush-v0", 2)
+    b = rb.sample(500, np.random.default_rng(0), env.unwrapped.compute_reward, 0.0)  # type: ignore[attr-defined]
+    stored = {tuple(g) for g in rb.g[: rb.size].reshape(-1, 3)}
+    assert all(tuple(g) in stored for g in b["g"])
+
+
+# -- determinism, checkpoints, resume ---------------------------------------------------
+def test_same_seed_gives_identical_weights(tmp_path: pathlib.Path) -> None:
+    a = Trainer(tiny(), tmp_path / "a")
+    a.run(progress=False)
+    b = Trainer(tiny(), tmp_path / "b")
+    b.run(progress=False)
+    for k, v in weights(a.agent.actor).items():
+        torch.testing.assert_close(v, b.agent.actor.state_dict()[k], rtol=0, atol=0)
+    c = Trainer(tiny(seed=1), tmp_path / "c")
+    c.run(progress=False)
+    assert any(not torch.equal(v, c.agent.actor.state_dict()[k])
+               for k, v in weights(a.agent.actor).items())
+
+
+@pytest.mark.parametrize("kill_after_cycles", [1, 2, 3])
+def test_resume_after_a_kill_loses_and_repeats_nothing(
+    tmp_path: pathlib.Path, kill_after_cycles: int
+) -> None:
+    cfg = tiny(n_epochs=3, n_envs=1)
+    straight = Trainer(cfg, tmp_path / "straight")
+    straight.run(progress=False)
+
+    first = Trainer(cfg, tmp_path / "killed")
+    first.run(progress=False, stop_after_cycles=kill_after_cycles)
+    assert first.epoch < 3
+    result = train(cfg, tmp_path / "killed", resume=True, progress=False)
+    assert result.finished
+    assert [m["epoch"] for m in result.metrics] == [1, 2, 3]
+    final = load_policy(tmp_path / "killed")
+    ref = load_policy(tmp_path / "straight")
+    for k, v in ref.actor.state_dict().items():
+        torch.testing.assert_close(final.actor.state_dict()[k], v, rtol=0, atol=0)
+
+    def rows(run: str) -> list[dict[str, str]]:
+        with open(tmp_path / run / "metrics.csv") as f:
+            return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(f)]
+
+    assert rows("killed") == rows("straight")  # every epoch once, same numbers
+
+
+def test_training_into_an_existing_run_needs_resume(tmp_path: pathlib.Path) -> None:
+    train(tiny(n_epochs=1), tmp_path, progress=False)
+    with pytest.raises(CheckpointError, match="resume"):
+        train(tiny(n_epochs=1), tmp_path, progress=False)
+
+
+def test_resume_with_a_different_config_names_the_difference(tmp_path: pathlib.Path) -> None:
+    train(tiny(n_epochs=1), tmp_path, progress=False)
+    with pytest.raises(CheckpointError, match="batch_size"):
+        train(tiny(n_epochs=2, batch_size=16), tmp_path, resume=True, progress=False)
+
+
+def test_checkpoint_swap_leaves_a_complete_checkpoint(tmp_path: pathlib.Path) -> None:
+    train(tiny(n_epochs=1), tmp_path, progress=False)
+    names = {p.name for p in tmp_path.iterdir()}
+    assert {"checkpoint", "policy.safetensors", "policy.json", "metrics.csv", "curve.png"} <= names
+    assert not any(n.endswith((".tmp", ".old")) or ".tmp" in n for n in names)
+    state = json.loads((tmp_path / "checkpoint" / "state.json").read_text())
+    assert state["config"]["seed"] == 0 and "versions" in state
+
+
+# -- loading is strict and pickle-free ------------------------------------------------------
+@pytest.fixture(scope="module")
+def policy_dir(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
+    d = tmp_path_factory.mktemp("policy")
+    train(tiny(n_epochs=1), d, progress=False)
+    return d
+
+
+def test_loaded_policy_acts_like_the_trained_actor(policy_dir: pathlib.Path) -> None:
+    pi = load_policy(policy_dir)
+    env = gym.make("esdrl/FetchPush-v0")
+    obs, _ = env.reset(seed=0)
+    a = pi(obs)
+    assert a.shape == (4,) and np.all(np.abs(a) <= 1)
+    batch = {k: np.stack([v, v]) for k, v in obs.items()}
+    np.testing.assert_allclose(pi(batch)[0], a, atol=1e-6)
+    assert pi.meta["epochs"] == 1 and pi.meta["config"]["preset"] == "fast"
+
+
+def _copy(src: pathlib.Path, dst: pathlib.Path) -> pathlib.Path:
+    dst.mkdir()
+    for name in ("policy.json", "policy.safetensors"):
+        (dst / name).write_bytes((src / name).read_bytes())
+    return dst
+
+
+def test_truncated_weights_fail_with_a_clear_error(policy_dir: pathlib.Path,
+                                                    tmp_path: pathlib.Path) -> None:
+    d = _copy(policy_dir, tmp_path / "p")
+    data = (d / "policy.safetensors").read_bytes()
+    (d / "policy.safetensors").write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match=r"policy\.safetensors"):
+        load_policy(d)
+
+
+def test_corrupt_json_fails_with_a_clear_error(policy_dir: pathlib.Path,
+                                               tmp_path: pathlib.Path) -> None:
+    d = _copy(policy_dir, tmp_path / "p")
+    (d / "policy.json").write_text('{"format": "esdrl-policy/1", "env_')
+    with pytest.raises(CheckpointError, match="not valid JSON"):
+        load_policy(d)
+
+
+def test_size_mismatch_names_the_sizes(policy_dir: pathlib.Path, tmp_path: pathlib.Path) -> None:
+    d = _copy(policy_dir, tmp_path / "p")
+    meta = json.loads((d / "policy.json").read_text())
+    meta["obs_dim"] = 24
+    (d / "policy.json").write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match="obs 24"):
+        load_policy(d)
+
+
+def test_task_mismatch_names_both_tasks(policy_dir: pathlib.Path) -> None:
+    with pytest.raises(CheckpointError, match=r"FetchPush-v0.*FetchPickAndPlace-v0"):
+        load_policy(policy_dir, env_id="esdrl/FetchPickAndPlace-v0")
+
+
+def test_observation_of_the_wrong_size_is_rejected(policy_dir: pathlib.Path) -> None:
+    pi = load_policy(policy_dir)
+    with pytest.raises(ValueError, match="observation size 25"):
+        pi({"observation": np.zeros(10), "desired_goal": np.zeros(3)})
+
+
+def test_no_pickle_in_any_load_path() -> None:
+    offenders = []
+    for path in SRC.rglob("*.py"):
+        text = path.read_text()
+        if re.search(r"import pickle|pickle\.loads?\(|torch\.load\(|np\.load\(|allow_pickle=True",
+                     text):
+            offenders.append(path.name)
+    assert not offenders
+
+
+def test_config_validation_names_parameter_and_value() -> None:
+    with pytest.raises(ValueError, match=r"gamma=1\.5"):
+        TrainConfig(gamma=1.5)
+    with pytest.raises(ValueError, match=r"task='stack'.*known"):
+        TrainConfig(task="stack")
+    with pytest.raises(ValueError, match="unknown preset 'turbo'"):
+        preset("turbo")
+    with pytest.raises(ValueError, match="episodes_per_epoch"):
+        TrainConfig(episodes_per_epoch=3, n_envs=2)
+
+
+# -- CLI ----------------------------------------------------------------------------------
+def _esdrl(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "esdrl.cli", *args], capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_cli_train_then_eval_json(tmp_path: pathlib.Path) -> None:
+    out = tmp_path / "run"
+    sets = ["--set", "episodes_per_epoch=2", "--set", "updates_per_cycle=2", "--set",
+            "batch_size=16", "--set", "buffer_episodes=20", "--set", "eval_episodes=1"]
+    r = _esdrl("train", "push", "--preset", "fast", "--out", str(out), "--epochs", "1",
+               "--no-progress", *sets)
+    assert r.returncode == 0, r.stderr
+    r = _esdrl("eval", str(out), "--episodes", "3", "--json")
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    assert res["episodes"] == 3 and 0.0 <= res["success_rate"] <= 1.0
+    assert "mean_final_d2" in res
+
+
+def test_cli_errors_are_one_line_not_tracebacks(tmp_path: pathlib.Path) -> None:
+    r = _esdrl("eval", str(tmp_path / "missing"))
+    assert r.returncode == 2 and "policy.json: file not found" in r.stderr
+    assert "Traceback" not in r.stderr
+    r = _esdrl("train", "push", "--out", str(tmp_path / "x"), "--set", "gamma=2")
+    assert r.returncode == 2 and "gamma=2.0" in r.stderr and "Traceback" not in r.stderr
