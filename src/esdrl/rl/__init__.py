@@ -11,6 +11,7 @@ from esdrl.rl.checkpoint import CheckpointError
 from esdrl.rl.config import PRESETS, TrainConfig, preset
 from esdrl.rl.ddpg import Batch, DDPGAgent, ddpg_update
 from esdrl.rl.policy import Policy, load_policy
+from esdrl.rl.pretrained import pretrained_policy
 from esdrl.rl.train import Trainer, TrainResult, train
 
 __all__ = [
@@ -25,5 +26,6 @@ __all__ = [
     "ddpg_update",
     "load_policy",
     "preset",
+    "pretrained_policy",
     "train",
 ]

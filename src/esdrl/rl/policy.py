@@ -41,9 +41,7 @@ class Policy:
         g_norm: RunningNormalizer,
         meta: dict[str, Any],
     ) -> None:
-        self.actor = actor.eval()
-        for p in self.actor.parameters():
-            p.requires_grad_(False)
+        self.actor = actor  # used under inference_mode only; not modified here
         self.o_norm, self.g_norm = o_norm, g_norm
         self.meta = meta
         self.env_id: str = meta["env_id"]
@@ -139,6 +137,7 @@ def load_policy(path: str | Path, *, env_id: str | None = None) -> Policy:
             f"{goal_dim} -> action {act_dim}, hidden {hidden}; differing entries: {diff}"
         )
     actor.load_state_dict(tensors, strict=True)
+    actor.requires_grad_(False)
     if meta.get("normalize", False):
         o_norm = RunningNormalizer(obs_dim, clip=clip)
         g_norm = RunningNormalizer(goal_dim, clip=clip)
