@@ -3,6 +3,7 @@
     esdrl train {push,pick-and-place} --preset NAME --out DIR [--seed S] [--resume]
                 [--max-minutes M] [--epochs N]
     esdrl eval POLICY_DIR [--episodes N] [--seed S] [--json]
+    esdrl scenarios [--out DIR]
 """
 
 from __future__ import annotations
@@ -92,6 +93,17 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_scenarios(args: argparse.Namespace) -> int:
+    from esdrl.envs.maps import plot_scenario_map
+    from esdrl.envs.scenarios import SCENARIOS, describe_scenario
+
+    for name in SCENARIOS:
+        path = plot_scenario_map(name, f"{args.out}/{name}.png")
+        print(describe_scenario(name))
+        print(f"map: {path}\n")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from esdrl.envs import TASKS
     from esdrl.rl.config import PRESETS
@@ -119,6 +131,11 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.set_defaults(func=_cmd_eval)
+
+    s = sub.add_parser("scenarios", help="write a top-down map (PNG) of each distribution-shift "
+                       "scenario and print its key numbers")
+    s.add_argument("--out", default="scenario_maps", help="directory for the PNGs")
+    s.set_defaults(func=_cmd_scenarios)
 
     return p
 

@@ -6,6 +6,10 @@ id                                 what it is
 ``esdrl/FetchPush-v0``             ``FetchPush-v4`` + eq. (reward), contact sensing
 ``esdrl/FetchPickAndPlace-v0``     ``FetchPickAndPlace-v4`` + eq. (reward), grasp sensing
 =================================  ==================================================
+
+The paper's distribution-shift scenarios (friction patches, moving goals) are registered
+too, see :mod:`esdrl.envs.scenarios` and :func:`make_scenario`; task-independent shifts are
+wrappers in :mod:`esdrl.envs.wrappers`.
 """
 
 from __future__ import annotations
@@ -19,13 +23,27 @@ from esdrl.envs.fetch import (
     FetchPushEnv,
     paper_reward,
 )
+from esdrl.envs.scenarios import (
+    SCENARIOS,
+    FetchPickAndPlaceTrack3DEnv,
+    FetchPushFrictionPatchesEnv,
+    make_scenario,
+    register_scenarios,
+)
+from esdrl.envs.wrappers import ActuationGain, MassScale
 
 __all__ = [
+    "SCENARIOS",
     "SUCCESS_DISTANCE",
     "TASKS",
+    "ActuationGain",
     "FastFetchMixin",
     "FetchPickAndPlaceEnv",
+    "FetchPickAndPlaceTrack3DEnv",
     "FetchPushEnv",
+    "FetchPushFrictionPatchesEnv",
+    "MassScale",
+    "make_scenario",
     "paper_reward",
     "register_envs",
 ]
@@ -49,6 +67,7 @@ def register_envs() -> None:
     for env_id, entry_point in specs.items():
         if env_id not in gym.registry:
             gym.register(id=env_id, entry_point=entry_point, max_episode_steps=EPISODE_STEPS)
+    register_scenarios()
 
 
 register_envs()

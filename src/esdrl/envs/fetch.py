@@ -77,7 +77,7 @@ _FINGER_JOINTS = ("robot0:l_gripper_finger_joint", "robot0:r_gripper_finger_join
 def paper_reward(d1: Any, d2: Any) -> Any:
     """Eq. (reward): ``r = -d1 - d2 + 2 * 1{d2 <= delta}``; scalars or arrays.
 
-    >>> float(paper_reward(0.1, 0.04))
+    >>> round(float(paper_reward(0.1, 0.04)), 6)
     1.86
     >>> paper_reward(np.array([0.0, 0.2]), np.array([0.06, 0.05])).round(3).tolist()
     [-0.06, 1.75]

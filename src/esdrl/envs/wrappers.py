@@ -1,0 +1,160 @@
+"""Distribution shifts that none of the paper's experiments covers, as Gymnasium wrappers.
+
+Each wrapper does one job and works on any esdrl Fetch task or scenario (and on the stock
+Gymnasium-Robotics Fetch tasks):
+
+* :class:`MassScale`: the block is heavier or lighter (mass and inertia times ``scale``).
+* :class:`ActuationGain`: the gripper's Cartesian commands are scaled per axis, possibly
+  reversed in sign, possibly from some step of the episode on or as a function of time.
+
+This module is not for the paper's scenarios themselves (friction patches, moving goals):
+those are environments in :mod:`esdrl.envs.scenarios`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["ActuationGain", "MassScale"]
+
+Gains = Sequence[float] | NDArray[np.floating[Any]]
+
+
+class MassScale(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorArgs):
+    """Multiplies the block's mass by ``scale`` (kg/kg), from construction until ``close``.
+
+    The body's rotational inertia is scaled by the same factor (the block stays a box of
+    uniform density) and MuJoCo's mass-dependent constants are recomputed
+    (``mj_setConst``, on scratch data, so the episode's state is untouched). The stock
+    block weighs 2 kg. ``close`` restores the original mass, inertia and constants.
+
+    >>> import esdrl, gymnasium as gym
+    >>> env = MassScale(gym.make("esdrl/FetchPush-v0"), 2.5)
+    >>> round(float(env.unwrapped.model.body("object0").mass[0]), 6)
+    5.0
+    >>> env.close()
+    """
+
+    def __init__(self, env: gym.Env[Any, Any], scale: float, *, body: str = "object0") -> None:
+        if isinstance(scale, bool) or not isinstance(scale, int | float | np.floating):
+            raise ValueError(f"scale must be a number, got {scale!r}")
+        if not (math.isfinite(scale) and scale > 0):
+            raise ValueError(f"scale must be finite and > 0, got {scale!r}")
+        gym.utils.RecordConstructorArgs.__init__(self, scale=scale, body=body)
+        super().__init__(env)
+        model: mujoco.MjModel = env.unwrapped.model  # type: ignore[attr-defined]
+        self._model = model
+        self._body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)
+        if self._body < 0:
+            raise ValueError(f"body={body!r}: no such body in the model")
+        self.scale = float(scale)
+        self._mass0 = float(model.body_mass[self._body])
+        self._inertia0 = model.body_inertia[self._body].copy()
+        self._set(self._mass0 * self.scale, self._inertia0 * self.scale)
+        self._restored = False
+
+    def _set(self, mass: float, inertia: NDArray[np.float64]) -> None:
+        self._model.body_mass[self._body] = mass
+        self._model.body_inertia[self._body] = inertia
+        # Subtree masses and the constraint solver's inverse weights depend on body_mass.
+        mujoco.mj_setConst(self._model, mujoco.MjData(self._model))
+
+    def close(self) -> None:
+        if not self._restored:
+            self._set(self._mass0, self._inertia0)
+            self._restored = True
+        super().close()
+
+
+class ActuationGain(
+    gym.ActionWrapper[Any, NDArray[np.float64], NDArray[Any]], gym.utils.RecordConstructorArgs
+):
+    """Per-axis gains on the gripper's Cartesian commands (action channels 0-2).
+
+    ``a'[i] = g[i](t) * a[i]`` for i = 0, 1, 2 (dx, dy, dz; one unit commands 0.05 m of
+    gripper motion per step); the finger command a[3] is left alone. The result is clipped
+    to the action space, as the env would. A negative gain reverses that axis; a gain in
+    (0, 1) weakens it (gains > 1 saturate at full-scale commands).
+
+    Args:
+        env: any Fetch task with the 4-channel action.
+        gains: three dimensionless gains, or a callable ``t -> three gains``, where t is
+            the number of steps already taken in the episode (0 for the first action).
+        switch_step: if given, the gains apply from step ``switch_step`` of each episode
+            (actions with t >= switch_step) and the identity before: a mid-episode change
+            of the actuation.
+
+    >>> import esdrl, gymnasium as gym
+    >>> env = ActuationGain(gym.make("esdrl/FetchPush-v0"), (-1.0, 1.0, 0.5), switch_step=10)
+    >>> _ = env.reset(seed=0)
+    >>> env.action(np.array([0.4, 0.4, 0.4, 0.0])).tolist()  # t = 0: identity
+    [0.4, 0.4, 0.4, 0.0]
+    >>> env.gains_at(10).tolist()
+    [-1.0, 1.0, 0.5]
+    """
+
+    def __init__(
+        self,
+        env: gym.Env[Any, Any],
+        gains: Gains | Callable[[int], Gains],
+        *,
+        switch_step: int | None = None,
+    ) -> None:
+        if callable(gains):
+            self._gain_fn: Callable[[int], Gains] | None = gains
+            self._gains = np.ones(3)
+        else:
+            self._gain_fn = None
+            self._gains = _check_gains("gains", gains)
+        if switch_step is not None and (
+            isinstance(switch_step, bool) or not isinstance(switch_step, int | np.integer)
+            or switch_step < 0
+        ):
+            raise ValueError(f"switch_step must be an integer >= 0 or None, got {switch_step!r}")
+        space = env.action_space
+        if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1 or space.shape[0] < 3:
+            raise ValueError(f"env's action space must be a Box vector of >= 3, got {space}")
+        gym.utils.RecordConstructorArgs.__init__(self, gains=gains, switch_step=switch_step)
+        super().__init__(env)
+        self.switch_step = None if switch_step is None else int(switch_step)
+        self._low = np.asarray(space.low, dtype=np.float64)
+        self._high = np.asarray(space.high, dtype=np.float64)
+        self._t = 0
+
+    def gains_at(self, t: int) -> NDArray[np.float64]:
+        """The gains on channels 0-2 for the action at step t of an episode."""
+        if self.switch_step is not None and t < self.switch_step:
+            return np.ones(3)
+        if self._gain_fn is not None:
+            return _check_gains(f"gains({t})", self._gain_fn(t))
+        return self._gains
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        self._t = 0
+        return super().reset(seed=seed, options=options)
+
+    def action(self, action: NDArray[Any]) -> NDArray[np.float64]:
+        a = np.array(action, dtype=np.float64)  # a copy: the caller's action is unchanged
+        a[:3] *= self.gains_at(self._t)
+        self._t += 1  # action() runs once per step
+        return np.clip(a, self._low, self._high)
+
+
+def _check_gains(name: str, gains: Any) -> NDArray[np.float64]:
+    try:
+        g = np.array([float(v) for v in gains], dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name} must be three numbers, got {gains!r}") from err
+    if g.shape != (3,) or not np.all(np.isfinite(g)):
+        raise ValueError(f"{name} must be three finite numbers, got {gains!r}")
+    return g
+
