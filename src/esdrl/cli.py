@@ -4,6 +4,8 @@
                 [--max-minutes M] [--epochs N]
     esdrl eval POLICY_DIR [--episodes N] [--seed S] [--json]
     esdrl scenarios [--out DIR]
+    esdrl reproduce [--quick] [--out DIR] [--jobs N] [--policy-push DIR] [--policy-pnp DIR]
+    esdrl sweep [--out DIR] [--results PATH] [--seeds N] [--jobs N] [--scenarios KEY,...]
 """
 
 from __future__ import annotations
@@ -137,11 +139,20 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default="scenario_maps", help="directory for the PNGs")
     s.set_defaults(func=_cmd_scenarios)
 
+    from esdrl.experiments.commands import add_subcommands
+
+    add_subcommands(sub)  # reproduce, sweep
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    import torch
+
+    # Every command here runs batch-1 (or small-batch) networks, where torch's intra-op
+    # threads only contend (measured: 0.26 ms vs 15 ms a policy call with 2 threads under
+    # load). Training sets its own count from TrainConfig.torch_threads.
+    torch.set_num_threads(1)
     func: Command = args.func
     return func(args)
 
