@@ -73,11 +73,11 @@ def main() -> None:
     print(f"{'task':<22}{'stock steps/s':>15}{'esdrl steps/s':>15}{'ratio':>8}"
           f"{'bound steps/s':>15}")
     for stock_id, ours_id in PAIRS:
-        stock, ours = 0.0, 0.0
-        for _ in range(args.repeats):  # interleave so load drifts hit both alike
+        stock, ours, bound = 0.0, 0.0, 0.0
+        for _ in range(args.repeats):  # interleave so load drifts hit all three alike
             stock = max(stock, steps_per_second(stock_id, actions))
             ours = max(ours, steps_per_second(ours_id, actions))
-        bound = 1.0 / min(physics_seconds_per_step(ours_id, actions) for _ in range(2))
+            bound = max(bound, 1.0 / physics_seconds_per_step(ours_id, actions))
         print(f"{stock_id:<22}{stock:>15.0f}{ours:>15.0f}{ours / stock:>7.2f}x{bound:>15.0f}")
     print("bound = 1 / (time of mj_step(nstep=20) alone): physics, no observation or Python.")
 
