@@ -14,7 +14,15 @@ wrappers in :mod:`esdrl.envs.wrappers`.
 
 from __future__ import annotations
 
+import contextlib
+import io
+
 import gymnasium as gym
+
+# gymnasium_robotics prints a notice about its Adroit hand tasks to stderr on import; esdrl
+# uses none of them, so keep it off every esdrl command's output.
+with contextlib.redirect_stderr(io.StringIO()):
+    import gymnasium_robotics  # noqa: F401
 
 from esdrl.envs.fetch import (
     SUCCESS_DISTANCE,

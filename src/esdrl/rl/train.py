@@ -378,6 +378,7 @@ class Trainer:
         wall0 = self.wall_s
         deadline = None if max_minutes is None else start + 60.0 * max_minutes
         stopped_early = False
+        last_eval = self.metrics[-1]["eval_success_rate"] if self.metrics else math.nan
         while self.epoch < cfg.n_epochs:
             out_of_time = deadline is not None and time.perf_counter() >= deadline
             if out_of_time or (stop_after_cycles is not None and stop_after_cycles <= 0):
@@ -387,15 +388,15 @@ class Trainer:
                 stop_after_cycles -= 1
             self.cycle()
             self.wall_s = wall0 + time.perf_counter() - start
-            if bar is not None:
+            if bar is not None:  # live: success so far in this epoch, last epoch's eval
                 bar.update(cfg.n_envs)
+                bar.set_postfix(epoch=self.epoch + 1, sr=f"{np.mean(self.epoch_successes):.2f}",
+                                eval=f"{last_eval:.2f}", refresh=False)
             if len(self.epoch_successes) >= cfg.episodes_per_epoch:
                 row = self.end_epoch()
+                last_eval = row["eval_success_rate"]
                 self.wall_s = wall0 + time.perf_counter() - start
                 self.save()
-                if bar is not None:
-                    bar.set_postfix(epoch=row["epoch"], sr=f"{row['success_rate']:.2f}",
-                                    eval=f"{row['eval_success_rate']:.2f}")
         self.wall_s = wall0 + time.perf_counter() - start
         self.save()
         if bar is not None:
