@@ -1,0 +1,104 @@
+"""Per-step cost of each controller's act() against one env step, from one run.
+
+Prints, side by side, the env step time and each controller's act() time, split into its
+parts (policy forward, bounded-ES step, supervisor), with the ratio to an env step; the
+target is act() <= 10% of an env step for the parts this project adds (ES, supervisor).
+
+    python benchmarks/controller_overhead.py [--steps 3000] [--policy DIR]
+
+All controllers act on the same push episodes (seeded resets every 50 steps); the env step
+is timed in the same loop. The policy defaults to the shipped push policy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+import esdrl  # noqa: F401  (registers the envs)
+from esdrl.control import CONTROLLERS, make_controller
+from esdrl.experiments.settings import es_params
+from esdrl.rl import load_policy, pretrained_policy
+
+
+class Timed:
+    """Wraps a callable and accumulates its wall-clock."""
+
+    def __init__(self, fn: Callable[..., Any]) -> None:
+        self.fn, self.total, self.calls = fn, 0.0, 0
+
+    def __call__(self, *a: Any, **kw: Any) -> Any:
+        t0 = time.perf_counter()
+        out = self.fn(*a, **kw)
+        self.total += time.perf_counter() - t0
+        self.calls += 1
+        return out
+
+
+def measure(name: str, policy: Any, steps: int) -> dict[str, float]:
+    env = gym.make("esdrl/FetchPush-v0", max_episode_steps=10**9)
+    pol = Timed(policy)
+    ctrl = make_controller(name, task="push", policy=pol, params=es_params("push", name))
+    es = getattr(ctrl, "_es", None)
+    sup = getattr(ctrl, "supervisor", None)
+    es_step = Timed(es.step) if es is not None else None
+    if es is not None and es_step is not None:
+        es.step = es_step  # type: ignore[method-assign]
+    sup_update = Timed(sup.update) if sup is not None else None
+    if sup is not None and sup_update is not None:
+        sup.update = sup_update  # type: ignore[method-assign]
+    act_t = env_t = 0.0
+    obs, info = env.reset(seed=0)
+    ctrl.reset(obs, info)
+    env.step(env.action_space.sample())  # the passive env checker's first step: not timed
+    obs, info = env.reset(seed=0)
+    ctrl.reset(obs, info)
+    for i in range(steps):
+        if i and i % 50 == 0:
+            obs, info = env.reset(seed=i)
+            ctrl.reset(obs, info)
+        t0 = time.perf_counter()
+        a = ctrl.act(obs, info)
+        t1 = time.perf_counter()
+        obs, _, _, _, info = env.step(a)
+        t2 = time.perf_counter()
+        act_t += t1 - t0
+        env_t += t2 - t1
+    env.close()
+    us = 1e6 / steps
+    return {
+        "env": env_t * us, "act": act_t * us, "policy": pol.total * us,
+        "es": (es_step.total * us) if es_step else 0.0,
+        "supervisor": (sup_update.total * us) if sup_update else 0.0,
+        "policy_calls": pol.calls / steps,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--policy", default=None, help="push policy folder (default: shipped)")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    policy = load_policy(args.policy) if args.policy else pretrained_policy("push")
+    rows = {name: measure(name, policy, args.steps) for name in CONTROLLERS}
+    env_us = float(np.mean([r["env"] for r in rows.values()]))
+    print(f"env step (esdrl/FetchPush-v0, mean over all runs): {env_us:8.1f} us")
+    print(f"{'controller':18s} {'act()':>9s} {'policy':>9s} {'ES step':>9s} {'superv.':>9s} "
+          f"{'own':>9s} {'act/env':>8s} {'own/env':>8s} {'policy calls/step':>18s}")
+    for name, r in rows.items():
+        own = r["act"] - r["policy"]  # everything but the network: ES, supervisor, glue
+        print(f"{name:18s} {r['act']:7.1f}us {r['policy']:7.1f}us {r['es']:7.1f}us "
+              f"{r['supervisor']:7.1f}us {own:7.1f}us {r['act'] / env_us:7.1%} "
+              f"{own / env_us:7.1%} {r['policy_calls']:18.2f}")
+    print("own = act() minus the policy forward (ES, supervisor and glue); target own/env <= 10%")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,36 @@
+"""The paper's experiments (E0-E4) and beyond, run for every controller, in one command.
+
+=================  =============================================================
+module             what it holds
+=================  =============================================================
+``specs``          the experiments' envs, horizons and seeds (E0-E4)
+``episode``        building an env from a spec, running one episode
+``metrics``        per-episode metrics, t- and Wilson intervals
+``runner``         episode jobs, worker processes, the resumable JSONL store
+``settings``       the committed, versioned ES settings (chosen by the sweep)
+``sweep``          the ES-parameter sweep on seeds disjoint from evaluation
+``figures``        Fig. push, Fig. PickAndPlace, d2(t) bands
+``report``         report.md / report.html with the claims checked from the data
+``reproduce``      ``esdrl reproduce``: all of the above
+=================  =============================================================
+"""
+
+from __future__ import annotations
+
+from esdrl.experiments.metrics import Trajectory, episode_metrics, mean_ci, wilson_interval
+from esdrl.experiments.reproduce import ReproduceConfig, ReproduceResult, reproduce
+from esdrl.experiments.specs import EXPERIMENTS, eval_seeds, experiment_variants, sweep_seeds
+
+__all__ = [
+    "EXPERIMENTS",
+    "ReproduceConfig",
+    "ReproduceResult",
+    "Trajectory",
+    "episode_metrics",
+    "eval_seeds",
+    "experiment_variants",
+    "mean_ci",
+    "reproduce",
+    "sweep_seeds",
+    "wilson_interval",
+]

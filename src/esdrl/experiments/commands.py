@@ -1,0 +1,95 @@
+"""The ``reproduce`` and ``sweep`` subcommands of ``esdrl`` (added by :mod:`esdrl.cli`).
+
+    esdrl reproduce [--quick] [--out DIR] [--jobs N] [--seeds N] [--policy-push DIR]
+                    [--policy-pnp DIR] [--experiments E0,E1,...] [--no-figures]
+    esdrl sweep [--out DIR] [--results sweeps/es_sweep] [--seeds N] [--jobs N]
+                [--scenarios KEY,...] [--policy-push DIR] [--policy-pnp DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+__all__ = ["add_subcommands"]
+
+
+def _csv(s: str) -> tuple[str, ...]:
+    return tuple(x.strip() for x in s.split(",") if x.strip())
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from esdrl.experiments.reproduce import ReproduceConfig, reproduce
+    from esdrl.rl import CheckpointError
+
+    try:
+        base = ReproduceConfig()
+        cfg = ReproduceConfig(
+            quick=args.quick, seeds=args.seeds, jobs=args.jobs, policy_push=args.policy_push,
+            policy_pnp=args.policy_pnp, figures=not args.no_figures,
+            progress=not args.no_progress,
+            experiments=_csv(args.experiments) if args.experiments else base.experiments,
+        )
+        res = reproduce(args.out, cfg)
+    except (ValueError, FileNotFoundError, CheckpointError) as err:
+        print(f"esdrl reproduce: error: {err}", file=sys.stderr)
+        return 2
+    print(f"{len(res.records)} experiment episodes (+ the reading comparison; {res.new_episodes} "
+          f"computed now) in {res.wall_s / 60:.1f} min; "
+          f"report: {res.out / 'report.md'} and {res.out / 'report.html'}")
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from esdrl.experiments.sweep import OBJECTIVE, SweepConfig, run_sweep
+    from esdrl.rl import CheckpointError
+
+    try:
+        keys = _csv(args.scenarios) if args.scenarios else tuple(OBJECTIVE)
+        bad = [k for k in keys if k not in OBJECTIVE]
+        if bad:
+            raise ValueError(f"unknown scenario(s) {bad}; known: {sorted(OBJECTIVE)}")
+        cfg = SweepConfig(keys=keys, seeds=args.seeds, jobs=args.jobs,
+                          policy_push=args.policy_push, policy_pnp=args.policy_pnp,
+                          progress=not args.no_progress)
+        summary = run_sweep(args.out, cfg, args.results)
+    except (ValueError, FileNotFoundError, CheckpointError) as err:
+        print(f"esdrl sweep: error: {err}", file=sys.stderr)
+        return 2
+    print(f"default reading: {summary['default_reading']}")
+    for key, kinds in summary["settings"].items():
+        for kind, p in kinds.items():
+            print(f"{key} [{kind}]: reading={p['reading']} alpha={p['alpha']} k={p['k']} "
+                  f"dt={p['dt']:.4f}")
+    print(f"results: {args.results}.json / .csv")
+    return 0
+
+
+def add_subcommands(sub: Any) -> None:
+    """Register ``reproduce`` and ``sweep`` on an argparse subparsers object."""
+    r = sub.add_parser("reproduce", help="run E0-E4 for every controller; write the report")
+    r.add_argument("--quick", action="store_true", help="fewer seeds, shorter horizons (~3 min)")
+    r.add_argument("--out", default="results", help="output folder (resumable)")
+    r.add_argument("--jobs", type=int, default=1, help="worker processes")
+    r.add_argument("--seeds", type=int, default=None, help="seeds per cell (30 full, 8 quick)")
+    r.add_argument("--experiments", default=None, help="comma-separated subset, e.g. E0,E1")
+    r.add_argument("--policy-push", default=None, metavar="DIR",
+                   help="push policy folder (default: the shipped one)")
+    r.add_argument("--policy-pnp", default=None, metavar="DIR",
+                   help="pick-and-place policy folder (default: the shipped one)")
+    r.add_argument("--no-figures", action="store_true")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.set_defaults(func=_cmd_reproduce)
+
+    s = sub.add_parser("sweep", help="sweep ES parameters on sweep seeds; write the results")
+    s.add_argument("--out", default="runs/sweep", help="work folder (resumable)")
+    s.add_argument("--results", default="sweeps/es_sweep",
+                   help="results path without suffix (.json and .csv are written)")
+    s.add_argument("--seeds", type=int, default=5)
+    s.add_argument("--jobs", type=int, default=1)
+    s.add_argument("--scenarios", default=None, help="comma-separated settings keys")
+    s.add_argument("--policy-push", default=None, metavar="DIR")
+    s.add_argument("--policy-pnp", default=None, metavar="DIR")
+    s.add_argument("--no-progress", action="store_true")
+    s.set_defaults(func=_cmd_sweep)

@@ -1,0 +1,140 @@
+"""One episode: build the env an experiment names, run a controller in it, keep the trace.
+
+The env is described by an :class:`EnvSpec` (plain data, so it can be hashed and written
+beside the results). A spec names either a registered gym id or a scenario known to
+:func:`esdrl.envs.make_scenario`, plus the wrappers of :mod:`esdrl.envs.wrappers` to apply
+(one distribution shift each) and the horizon.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+
+from esdrl.control.base import Controller
+from esdrl.experiments.metrics import Trajectory
+
+__all__ = ["TABLE_TOP_Z", "EnvSpec", "EpisodeTrace", "make_env", "run_episode"]
+
+#: Table top height (m); a block centre below TABLE_TOP_Z - 0.05 has fallen off the table.
+TABLE_TOP_Z = 0.40
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    """An env to build: gym id or scenario name, its kwargs, wrappers and horizon.
+
+    ``wrappers`` is a tuple of ``(class name in esdrl.envs.wrappers, kwargs)``.
+    """
+
+    name: str
+    kwargs: Mapping[str, Any] = field(default_factory=dict)
+    wrappers: tuple[tuple[str, Mapping[str, Any]], ...] = ()
+    horizon: int = 50
+
+    def __post_init__(self) -> None:
+        if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or self.horizon < 1:
+            raise ValueError(f"EnvSpec.horizon must be an integer >= 1, got {self.horizon!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "kwargs": dict(self.kwargs),
+            "wrappers": [[w, dict(kw)] for w, kw in self.wrappers],
+            "horizon": self.horizon,
+        }
+
+
+def make_env(spec: EnvSpec) -> gym.Env[Any, Any]:
+    """Build the env of ``spec``; the time limit is the spec's horizon."""
+    import esdrl.envs as envs
+
+    if spec.name in gym.registry:
+        env: gym.Env[Any, Any] = gym.make(
+            spec.name, max_episode_steps=spec.horizon, **dict(spec.kwargs)
+        )
+    else:
+        make_scenario = getattr(envs, "make_scenario", None)
+        if make_scenario is None:
+            try:
+                make_scenario = importlib.import_module("esdrl.envs.scenarios").make_scenario
+            except (ImportError, AttributeError) as err:
+                raise ValueError(
+                    f"{spec.name!r} is not a registered gym id and no make_scenario exists"
+                ) from err
+        env = make_scenario(spec.name, max_episode_steps=spec.horizon, **dict(spec.kwargs))
+    if spec.wrappers:
+        wrappers = importlib.import_module("esdrl.envs.wrappers")
+        for wname, kw in spec.wrappers:
+            cls = getattr(wrappers, wname, None)
+            if cls is None:
+                raise ValueError(f"esdrl.envs.wrappers has no wrapper {wname!r}")
+            env = cls(env, **dict(kw))
+    return env
+
+
+@dataclass
+class EpisodeTrace:
+    """The trajectory plus, when asked for, the paths for figures (every ``stride`` steps)."""
+
+    trajectory: Trajectory
+    block: NDArray[np.float64] | None = None
+    goal: NDArray[np.float64] | None = None
+    gripper: NDArray[np.float64] | None = None
+    beta: NDArray[np.int8] | None = None
+
+
+def _off_table(obs: Mapping[str, Any], info: Mapping[str, Any]) -> bool:
+    if "off_table" in info:
+        return bool(info["off_table"])
+    return bool(float(np.asarray(obs["achieved_goal"])[2]) < TABLE_TOP_Z - 0.05)
+
+
+def run_episode(
+    env: gym.Env[Any, Any],
+    controller: Controller,
+    *,
+    seed: int,
+    horizon: int,
+    signal_key: str,
+    has_switch: bool,
+    keep_paths: bool = False,
+) -> EpisodeTrace:
+    """Run one episode of at most ``horizon`` steps from ``env.reset(seed=seed)``."""
+    obs, info = env.reset(seed=seed)
+    controller.reset(obs, info)
+    d2 = [float(info["d2"])]
+    sig = [bool(info[signal_key])]
+    beta: list[int] = []
+    off = _off_table(obs, info)
+    paths: list[NDArray[np.float64]] = []
+    if keep_paths:
+        paths.append(np.concatenate([obs["achieved_goal"], obs["desired_goal"],
+                                     obs["observation"][:3]]))
+    for _ in range(horizon):
+        action = controller.act(obs, info)
+        beta.append(controller.beta)
+        obs, _, terminated, truncated, info = env.step(action)
+        d2.append(float(info["d2"]))
+        sig.append(bool(info[signal_key]))
+        off = off or _off_table(obs, info)
+        if keep_paths:
+            paths.append(np.concatenate([obs["achieved_goal"], obs["desired_goal"],
+                                         obs["observation"][:3]]))
+        if terminated or truncated:
+            break
+    traj = Trajectory(
+        d2=np.asarray(d2), signal=np.asarray(sig), beta=np.asarray(beta, dtype=np.int8),
+        off_table=off, horizon=horizon, has_switch=has_switch,
+    )
+    if not keep_paths:
+        return EpisodeTrace(traj)
+    p = np.asarray(paths)
+    return EpisodeTrace(traj, block=p[:, 0:3], goal=p[:, 3:6], gripper=p[:, 6:9],
+                        beta=traj.beta)

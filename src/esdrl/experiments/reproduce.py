@@ -1,0 +1,242 @@
+"""``esdrl reproduce``: E0-E4 for every controller, results files, report and figures.
+
+>>> from esdrl.experiments import ReproduceConfig, reproduce        # doctest: +SKIP
+>>> res = reproduce("results", ReproduceConfig(quick=True, jobs=2)) # doctest: +SKIP
+
+Writes into ``out``: ``episodes.jsonl`` (every finished episode as it completes; a rerun
+skips what it holds), ``results.json`` and ``results.csv`` (one record per episode with its
+full config), ``readings.json`` (ES-DRL under the other reading of eq. es_update, E0-E3,
+from ``readings/episodes.jsonl``), ``report.md``, ``report.html``, ``figures/*.png``,
+``policies/`` (snapshots of the policies used) and ``run.json`` (the run's config,
+policies, settings and wall-clock).
+
+Workers are spawned processes: a script calling :func:`reproduce` with ``jobs > 1`` needs
+the usual ``if __name__ == "__main__":`` guard.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from esdrl.control import CONTROLLERS, DEFAULT_REACQUIRE_AFTER
+from esdrl.control.es_action import ESParams
+from esdrl.experiments.runner import EpisodeJob, PolicyRef, execute, snapshot_policy
+from esdrl.experiments.settings import (
+    ALT_READING_SETTINGS,
+    ES_SETTINGS,
+    ES_SETTINGS_VERSION,
+    es_params,
+)
+from esdrl.experiments.specs import EXPERIMENTS, Variant, eval_seeds, experiment_variants
+
+__all__ = [
+    "CSV_FIELDS",
+    "ReproduceConfig",
+    "ReproduceResult",
+    "build_jobs",
+    "reproduce",
+    "resolve_policies",
+]
+
+#: Columns of results.csv (``config`` holds the episode's full config as JSON).
+CSV_FIELDS = (
+    "experiment", "variant", "task", "controller", "seed", "final_d2", "min_d2",
+    "time_to_goal", "tracking_error", "fraction_within_goal", "off_table", "contact_losses",
+    "mean_d2", "success", "t_c", "n_handoffs", "first_contact", "last_contact", "d2_at_t_c",
+    "steps", "config_hash",
+    "wall_s", "config",
+)
+
+FULL_SEEDS, QUICK_SEEDS = 30, 8
+
+
+@dataclass(frozen=True)
+class ReproduceConfig:
+    """Settings of one ``reproduce`` run (written to ``run.json``)."""
+
+    quick: bool = False
+    """Fewer seeds and shorter horizons (specs' quick column)."""
+    seeds: int | None = None
+    """Seeds per cell; default 30 (full) or 8 (quick)."""
+    experiments: tuple[str, ...] = EXPERIMENTS
+    controllers: tuple[str, ...] = CONTROLLERS
+    policy_push: str | None = None
+    """Policy folder for push; default the shipped one."""
+    policy_pnp: str | None = None
+    """Policy folder for pick-and-place; default the shipped one."""
+    jobs: int = 1
+    """Worker processes."""
+    max_horizon: int | None = None
+    """Cut every horizon to this (tests)."""
+    reacquire_after: int = DEFAULT_REACQUIRE_AFTER
+    figures: bool = True
+    progress: bool = True
+    es_settings: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None
+    """Override of :data:`esdrl.experiments.settings.ES_SETTINGS` (e.g. by the sweep)."""
+    settings_version: str = ES_SETTINGS_VERSION
+    compare_readings: bool = True
+    """Also run ES-DRL with the other reading's best setting on E0-E3 (``readings.json``)."""
+    sweep_file: str | None = None
+    """Sweep results to summarise in the report (default ``sweeps/es_sweep.json`` if found)."""
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        bad = [c for c in self.controllers if c not in CONTROLLERS]
+        if bad:
+            raise ValueError(f"controllers {bad} unknown; known: {list(CONTROLLERS)}")
+        bad = [e for e in self.experiments if e not in EXPERIMENTS]
+        if bad:
+            raise ValueError(f"experiments {bad} unknown; known: {list(EXPERIMENTS)}")
+        if self.jobs < 1:
+            raise ValueError(f"jobs must be >= 1, got {self.jobs!r}")
+        if self.seeds is not None and self.seeds < 1:
+            raise ValueError(f"seeds must be >= 1, got {self.seeds!r}")
+        if self.max_horizon is not None and self.max_horizon < 1:
+            raise ValueError(f"max_horizon must be >= 1, got {self.max_horizon!r}")
+
+    @property
+    def n_seeds(self) -> int:
+        if self.seeds is not None:
+            return self.seeds
+        return QUICK_SEEDS if self.quick else FULL_SEEDS
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["es_settings"] = _plain(self.es_settings if self.es_settings else ES_SETTINGS)
+        return d
+
+
+def _plain(m: Any) -> Any:
+    if isinstance(m, Mapping):
+        return {k: _plain(v) for k, v in m.items()}
+    return m
+
+
+@dataclass
+class ReproduceResult:
+    out: Path
+    records: list[dict[str, Any]]
+    new_episodes: int
+    wall_s: float
+    policies: dict[str, PolicyRef]
+    variants: list[Variant]
+
+
+def resolve_policies(
+    tasks: Sequence[str], cfg: ReproduceConfig, out: Path
+) -> dict[str, PolicyRef]:
+    """Snapshot the policy of each task into ``out/policies`` (shipped ones by default)."""
+    from esdrl.rl.pretrained import pretrained_dir
+
+    refs: dict[str, PolicyRef] = {}
+    for task in sorted(set(tasks)):
+        override = cfg.policy_push if task == "push" else cfg.policy_pnp
+        src = Path(override) if override else pretrained_dir(task)
+        if not (src / "policy.json").is_file():
+            flag = "--policy-push" if task == "push" else "--policy-pnp"
+            raise FileNotFoundError(
+                f"no policy for {task!r} at {src}"
+                + ("" if override else f" (shipped policy missing: pass {flag} DIR)")
+            )
+        refs[task] = snapshot_policy(task, src, out / "policies")
+    return refs
+
+
+def build_jobs(
+    variants: Sequence[Variant], cfg: ReproduceConfig, policies: Mapping[str, PolicyRef],
+    seeds: Sequence[int],
+) -> list[EpisodeJob]:
+    """One job per (variant, controller, seed); the first seed keeps paths for figures."""
+    jobs = []
+    for v in variants:
+        for c in cfg.controllers:
+            params = None if c == "rl" else es_params(v.settings_key, c, cfg.es_settings)
+            for i, s in enumerate(seeds):
+                jobs.append(EpisodeJob(
+                    experiment=v.experiment, variant=v.variant, task=v.task, env=v.env,
+                    controller=c, seed=s, params=params,
+                    reacquire_after=cfg.reacquire_after if c == "es-drl-reacquire" else None,
+                    policy=None if c == "es" else policies[v.task],
+                    settings_version=cfg.settings_version, keep_paths=i == 0,
+                    extra=cfg.extra,
+                ))
+    return jobs
+
+
+def build_reading_jobs(
+    variants: Sequence[Variant], cfg: ReproduceConfig, policies: Mapping[str, PolicyRef],
+    seeds: Sequence[int],
+) -> list[EpisodeJob]:
+    """ES-DRL with the other reading's setting on E0-E3 (the reading comparison)."""
+    return [
+        EpisodeJob(
+            experiment=v.experiment, variant=v.variant, task=v.task, env=v.env,
+            controller="es-drl", seed=s,
+            params=ESParams.from_dict(ALT_READING_SETTINGS[v.settings_key]),
+            reacquire_after=None, policy=policies[v.task],
+            settings_version=cfg.settings_version, extra=cfg.extra,
+        )
+        for v in variants if v.experiment != "E4" and v.settings_key in ALT_READING_SETTINGS
+        for s in seeds
+    ]
+
+
+def _write_results(out: Path, records: Sequence[dict[str, Any]]) -> None:
+    slim = [{k: v for k, v in r.items() if k not in ("d2_series", "paths")} for r in records]
+    (out / "results.json").write_text(json.dumps(slim, indent=1))
+    with (out / "results.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(CSV_FIELDS), extrasaction="ignore")
+        w.writeheader()
+        for r in slim:
+            row = dict(r)
+            row["config"] = json.dumps(r["config"], sort_keys=True)
+            w.writerow({k: "" if row.get(k) is None else row.get(k) for k in CSV_FIELDS})
+
+
+def reproduce(out: str | Path, cfg: ReproduceConfig | None = None) -> ReproduceResult:
+    """Run (or resume) E0-E4 and write results, report and figures into ``out``."""
+    cfg = cfg or ReproduceConfig()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    variants = experiment_variants(cfg.experiments, quick=cfg.quick, max_horizon=cfg.max_horizon)
+    needs_policy = [v.task for v in variants] if set(cfg.controllers) - {"es"} else []
+    policies = resolve_policies(needs_policy, cfg, out)
+    seeds = eval_seeds(cfg.n_seeds)
+    jobs = build_jobs(variants, cfg, policies, seeds)
+    records, n_new = execute(jobs, out, n_jobs=cfg.jobs, progress=cfg.progress,
+                             desc="reproduce " + ("quick" if cfg.quick else "full"))
+    _write_results(out, records)
+    readings: list[dict[str, Any]] = []
+    if cfg.compare_readings and "es-drl" in cfg.controllers:
+        alt = build_reading_jobs(variants, cfg, policies, seeds)
+        readings, n_alt = execute(alt, out / "readings", n_jobs=cfg.jobs,
+                                  progress=cfg.progress, desc="other reading")
+        n_new += n_alt
+        slim = [{k: v for k, v in r.items() if k not in ("d2_series", "paths")}
+                for r in readings]
+        (out / "readings.json").write_text(json.dumps(slim, indent=1))
+    run_s = time.perf_counter() - t0
+    from esdrl.experiments.report import write_report
+
+    write_report(out, records, variants=variants, cfg=cfg, policies=policies,
+                 episodes_wall_s=run_s, new_episodes=n_new, readings=readings)
+    wall = time.perf_counter() - t0
+    run_info = {
+        "config": cfg.to_dict(),
+        "policies": {k: {**v.to_dict(), "source": v.source} for k, v in policies.items()},
+        "seeds": seeds,
+        "episodes": len(records),
+        "new_episodes": n_new,
+        "episodes_wall_s": round(run_s, 2),
+        "wall_s": round(wall, 2),
+    }
+    (out / "run.json").write_text(json.dumps(run_info, indent=1))
+    return ReproduceResult(out=out, records=records, new_episodes=n_new, wall_s=wall,
+                           policies=policies, variants=variants)

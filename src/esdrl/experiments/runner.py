@@ -1,0 +1,308 @@
+"""Run experiment episodes, in worker processes if asked, resumably.
+
+Every finished episode is appended at once, as one JSON line, to ``DIR/episodes.jsonl``.
+A rerun with the same arguments reads that file first and skips every episode whose key
+(experiment, variant, controller, seed, config hash) is already there, so an interrupted
+run loses at most the episodes in flight. The config hash covers everything that can change
+an episode's outcome or its metrics: env spec and horizon, controller, ES parameters and
+settings version, re-acquisition debounce, the metrics' version and the policy's weights
+(sha256 of a snapshot copied into ``DIR/policies/``, so a policy re-exported by a training
+run mid-way cannot mix in).
+
+Workers (``multiprocessing`` with ``spawn``) load each policy and build each env once, and
+run with ``torch.set_num_threads(1)``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import multiprocessing as mp
+import time
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from esdrl.control import CONTROLLERS, ESParams, make_controller, switch_signal
+from esdrl.control.base import PolicyFn
+from esdrl.experiments.episode import EnvSpec, make_env, run_episode
+from esdrl.experiments.metrics import METRICS_VERSION, episode_metrics
+
+__all__ = [
+    "EPISODES_FILE",
+    "EpisodeJob",
+    "PolicyRef",
+    "execute",
+    "read_jsonl",
+    "run_job",
+    "snapshot_policy",
+]
+
+EPISODES_FILE = "episodes.jsonl"
+_MAX_SERIES = 500  # d2(t) and paths are kept at most this many points per episode
+
+
+@dataclass(frozen=True)
+class PolicyRef:
+    """A policy snapshot: where it is, its weights' sha256 and its training epochs."""
+
+    task: str
+    path: str
+    sha256: str
+    epochs: int | None = None
+    source: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        """What identifies the policy in an episode's config: its content, not its path."""
+        return {"task": self.task, "sha256": self.sha256, "epochs": self.epochs}
+
+
+def snapshot_policy(task: str, src: str | Path, into: Path) -> PolicyRef:
+    """Copy the policy in ``src`` to ``into/<task>-<sha12>/`` and describe it."""
+    src = Path(src)
+    weights, meta = src / "policy.safetensors", src / "policy.json"
+    if not (weights.is_file() and meta.is_file()):
+        raise FileNotFoundError(f"no policy (policy.json + policy.safetensors) in {src}")
+    # Read both files once: a training run may re-export them while we copy.
+    wbytes, mbytes = weights.read_bytes(), meta.read_bytes()
+    sha = hashlib.sha256(wbytes + mbytes).hexdigest()
+    dst = into / f"{task}-{sha[:12]}"
+    if not (dst / "policy.json").is_file():
+        dst.mkdir(parents=True, exist_ok=True)
+        (dst / "policy.safetensors").write_bytes(wbytes)
+        (dst / "policy.json").write_bytes(mbytes)
+    try:
+        epochs = json.loads(mbytes).get("epochs")
+    except json.JSONDecodeError:
+        epochs = None
+    return PolicyRef(task=task, path=str(dst), sha256=sha,
+                     epochs=int(epochs) if epochs is not None else None, source=str(src))
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    """Everything one episode needs; picklable for worker processes."""
+
+    experiment: str
+    variant: str
+    task: str
+    env: EnvSpec
+    controller: str
+    seed: int
+    params: ESParams | None
+    reacquire_after: int | None
+    policy: PolicyRef | None
+    settings_version: str
+    keep_paths: bool = False
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        if self.controller != "es" and self.policy is None:
+            raise ValueError(f"controller {self.controller!r} needs a policy")
+        if self.controller != "rl" and self.params is None:
+            raise ValueError(f"controller {self.controller!r} needs ES params")
+
+    def config(self) -> dict[str, Any]:
+        """The full config of the episode (what the hash covers), JSON-serialisable."""
+        uses_es = self.controller != "rl"
+        return {
+            "experiment": self.experiment,
+            "variant": self.variant,
+            "task": self.task,
+            "env": self.env.to_dict(),
+            "controller": self.controller,
+            "es": self.params.to_dict() if uses_es and self.params is not None else None,
+            "es_settings_version": self.settings_version if uses_es else None,
+            "reacquire_after": self.reacquire_after
+            if self.controller == "es-drl-reacquire" else None,
+            "switch_signal": switch_signal(self.task),
+            "metrics_version": METRICS_VERSION,
+            "policy": self.policy.to_dict() if self.controller != "es" and self.policy
+            else None,
+            **dict(self.extra),
+        }
+
+    def config_hash(self) -> str:
+        blob = json.dumps(self.config(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+    def key(self) -> str:
+        return f"{self.experiment}|{self.variant}|{self.controller}|{self.seed}|" + (
+            self.config_hash()
+        )
+
+
+# -- worker side ----------------------------------------------------------------------------
+_POLICIES: dict[str, PolicyFn] = {}
+_ENVS: dict[str, Any] = {}
+_INITIALISED = False
+
+
+def _init_worker() -> None:
+    global _INITIALISED
+    if _INITIALISED:
+        return
+    import torch
+
+    torch.set_num_threads(1)
+    _INITIALISED = True
+
+
+def _policy(ref: PolicyRef) -> PolicyFn:
+    if ref.path not in _POLICIES:
+        from esdrl.envs import TASKS
+        from esdrl.rl import load_policy
+
+        _POLICIES[ref.path] = load_policy(ref.path, env_id=TASKS[ref.task])
+    return _POLICIES[ref.path]
+
+
+def _env(spec: EnvSpec) -> Any:
+    key = json.dumps(spec.to_dict(), sort_keys=True)
+    if key not in _ENVS:
+        _ENVS[key] = make_env(spec)
+    return _ENVS[key]
+
+
+def _clean(v: Any) -> Any:
+    """JSON-safe: non-finite floats become None, numpy scalars Python ones."""
+    if isinstance(v, bool | np.bool_):
+        return bool(v)
+    if isinstance(v, int | np.integer):
+        return int(v)
+    if isinstance(v, float | np.floating):
+        f = float(v)
+        return f if math.isfinite(f) else None
+    return v
+
+
+def _series(x: np.ndarray[Any, Any], stride: int, digits: int = 4) -> list[Any]:
+    out: list[Any] = np.round(x[::stride], digits).tolist()
+    return out
+
+
+def run_job(job: EpisodeJob) -> dict[str, Any]:
+    """Run one episode and return its record (metrics, config, d2 series, paths)."""
+    _init_worker()
+    t0 = time.perf_counter()
+    policy = _policy(job.policy) if job.controller != "es" and job.policy else None
+    ctrl = make_controller(
+        job.controller, task=job.task, policy=policy,
+        params=job.params if job.params is not None else ESParams(),
+        reacquire_after=job.reacquire_after if job.reacquire_after is not None else 0,
+    )
+    trace = run_episode(
+        _env(job.env), ctrl, seed=job.seed, horizon=job.env.horizon,
+        signal_key=switch_signal(job.task), has_switch=job.controller.startswith("es-drl"),
+        keep_paths=job.keep_paths,
+    )
+    metrics = {k: _clean(v) for k, v in episode_metrics(trace.trajectory).items()}
+    # From the horizon, not the length: episodes cut short share the stride of full ones.
+    stride = max(1, math.ceil((job.env.horizon + 1) / _MAX_SERIES))
+    rec: dict[str, Any] = {
+        "key": job.key(),
+        "experiment": job.experiment,
+        "variant": job.variant,
+        "task": job.task,
+        "controller": job.controller,
+        "seed": job.seed,
+        "config_hash": job.config_hash(),
+        **metrics,
+        "wall_s": round(time.perf_counter() - t0, 4),
+        "config": job.config(),
+        "series_stride": stride,
+        "d2_series": _series(trace.trajectory.d2, stride),
+    }
+    if job.keep_paths and trace.block is not None and trace.goal is not None:
+        rec["paths"] = {
+            "block": _series(trace.block, stride),
+            "goal": _series(trace.goal, stride),
+            "gripper": _series(trace.gripper, stride) if trace.gripper is not None else None,
+            "beta": trace.trajectory.beta[::stride].tolist(),
+        }
+    return rec
+
+
+# -- driver side ----------------------------------------------------------------------------
+def read_jsonl(path: Path) -> Iterator[dict[str, Any]]:
+    """The records of a JSONL file; a torn last line (interrupted write) is skipped."""
+    if not path.is_file():
+        return
+    with path.open() as f:
+        for line in f:
+            line = line.strip()
+            if not line:
+                continue
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if isinstance(rec, dict) and "key" in rec:
+                yield rec
+
+
+def _progress(total: int, enabled: bool, desc: str) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="ep", desc=desc, disable=not enabled, smoothing=0.05)
+
+
+def execute(
+    jobs: Sequence[EpisodeJob],
+    out_dir: Path,
+    *,
+    n_jobs: int = 1,
+    progress: bool = True,
+    desc: str = "episodes",
+    on_record: Callable[[dict[str, Any]], None] | None = None,
+) -> tuple[list[dict[str, Any]], int]:
+    """Run the jobs not yet in ``out_dir/episodes.jsonl``; return (records of all jobs, new).
+
+    Records come back in the order of ``jobs``. ``n_jobs > 1`` uses that many spawned
+    worker processes; the longest episodes are started first.
+    """
+    if n_jobs < 1:
+        raise ValueError(f"n_jobs must be >= 1, got {n_jobs!r}")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / EPISODES_FILE
+    done = {r["key"]: r for r in read_jsonl(path)}
+    keys = [j.key() for j in jobs]
+    if len(set(keys)) != len(keys):
+        raise ValueError("duplicate episode jobs (same experiment/variant/controller/seed)")
+    todo = sorted((j for j, k in zip(jobs, keys, strict=True) if k not in done),
+                  key=lambda j: -j.env.horizon)
+    bar = _progress(len(todo), progress, desc)
+    with path.open("a") as f:
+
+        def keep(rec: dict[str, Any]) -> None:
+            f.write(json.dumps(rec, separators=(",", ":")) + "\n")
+            f.flush()
+            done[rec["key"]] = rec
+            bar.update(1)
+            if on_record is not None:
+                on_record(rec)
+
+        try:
+            if n_jobs == 1 or len(todo) <= 1:
+                for job in todo:
+                    keep(run_job(job))
+            else:
+                ctx = mp.get_context("spawn")
+                with ctx.Pool(min(n_jobs, len(todo)), initializer=_init_worker) as pool:
+                    for rec in _unordered(pool, todo):
+                        keep(rec)
+        finally:
+            bar.close()
+    return [done[k] for k in keys], len(todo)
+
+
+def _unordered(pool: Any, jobs: Iterable[EpisodeJob]) -> Iterator[dict[str, Any]]:
+    it: Iterator[dict[str, Any]] = pool.imap_unordered(run_job, list(jobs), chunksize=1)
+    yield from it
+

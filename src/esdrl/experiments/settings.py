@@ -1,0 +1,86 @@
+"""The ES settings ``esdrl reproduce`` uses: one per scenario and controller kind, versioned.
+
+Chosen by ``esdrl sweep`` (:mod:`esdrl.experiments.sweep`) on sweep seeds disjoint from the
+evaluation seeds; the evidence is committed in ``sweeps/es_sweep.json`` (and ``.csv``), and
+``tests/test_experiments.py`` checks that the table below is that file's choice. One
+setting serves every seed of a scenario (never tuned per seed). ``"es-drl"`` is used by
+both ES-DRL controllers, ``"es"`` by ES-only. E4 uses the nominal task's setting (chosen
+without the shift). Bump :data:`ES_SETTINGS_VERSION` with any change: it is part of every
+episode's config hash, so ``reproduce`` recomputes the affected episodes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from types import MappingProxyType
+from typing import Any
+
+from esdrl.control.es_action import ESParams
+
+__all__ = [
+    "ALT_READING_SETTINGS",
+    "ES_SETTINGS",
+    "ES_SETTINGS_VERSION",
+    "SETTINGS_KEYS",
+    "es_params",
+]
+
+_REF_DT = 2.0 * math.pi / (10.0 * 1.75)  # 10 samples per period of the fastest dither
+
+
+def _p(alpha: float, k: float, dt: float, reading: str) -> Mapping[str, Any]:
+    return MappingProxyType({"alpha": alpha, "k": k, "dt": dt, "reading": reading})
+
+
+SETTINGS_KEYS = (
+    "push", "pick-and-place", "push-friction-patches", "push-friction-patches-circle",
+    "pick-and-place-track3d",
+)
+
+ES_SETTINGS_VERSION = "3"
+
+ES_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
+    "push": {
+        "es-drl": _p(0.1, 3.0, _REF_DT, "direct"),
+        "es": _p(3.0, 100.0, _REF_DT, "direct"),
+    },
+    "pick-and-place": {
+        "es-drl": _p(1.0, 30.0, _REF_DT, "direct"),
+        "es": _p(3.0, 100.0, _REF_DT, "direct"),
+    },
+    "push-friction-patches": {
+        "es-drl": _p(0.3, 30.0, _REF_DT / 2, "direct"),
+        "es": _p(3.0, 100.0, _REF_DT, "direct"),
+    },
+    "push-friction-patches-circle": {
+        "es-drl": _p(1.0, 30.0, _REF_DT / 2, "direct"),
+        "es": _p(3.0, 30.0, _REF_DT, "direct"),
+    },
+    "pick-and-place-track3d": {
+        "es-drl": _p(0.3, 300.0, _REF_DT, "direct"),
+        "es": _p(0.1, 300.0, _REF_DT, "direct"),
+    },
+})
+
+#: The best ES-DRL setting of the *other* reading of eq. es_update per scenario (same sweep),
+#: run beside the default on the evaluation seeds so the report compares both readings.
+ALT_READING_SETTINGS: Mapping[str, Mapping[str, Any]] = MappingProxyType({
+    "push": _p(0.1, 100.0, _REF_DT, "increment"),
+    "pick-and-place": _p(0.1, 300.0, _REF_DT, "increment"),
+    "push-friction-patches": _p(0.1, 30.0, _REF_DT, "increment"),
+    "push-friction-patches-circle": _p(0.1, 10.0, _REF_DT, "increment"),
+    "pick-and-place-track3d": _p(0.1, 30.0, _REF_DT / 2, "increment"),
+})
+
+
+def es_params(
+    settings_key: str, controller: str,
+    settings: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None,
+) -> ESParams:
+    """The ES parameters of ``controller`` (``es``, ``es-drl``, ``es-drl-reacquire``)."""
+    table = ES_SETTINGS if settings is None else settings
+    if settings_key not in table:
+        raise ValueError(f"no ES setting for {settings_key!r}; known: {sorted(table)}")
+    kind = "es" if controller == "es" else "es-drl"
+    return ESParams.from_dict(table[settings_key][kind])

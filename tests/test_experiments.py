@@ -1,0 +1,220 @@
+"""Tests of `esdrl.experiments`: metrics on known trajectories, intervals, seeds, and a tiny
+end-to-end reproduce run that writes every file and skips finished episodes on a rerun."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import pathlib
+
+import numpy as np
+import pytest
+import torch
+
+from esdrl.control import ESParams
+from esdrl.experiments import ReproduceConfig, Trajectory, episode_metrics, reproduce
+from esdrl.experiments.metrics import mean_ci, student_t_975, summarize, wilson_interval
+from esdrl.experiments.runner import EPISODES_FILE, EpisodeJob, PolicyRef, read_jsonl
+from esdrl.experiments.settings import ALT_READING_SETTINGS, ES_SETTINGS, ES_SETTINGS_VERSION
+from esdrl.experiments.specs import (
+    EXPERIMENTS,
+    check_disjoint,
+    eval_seeds,
+    experiment_variants,
+    sweep_seeds,
+)
+
+REQUIRED = ("experiment", "controller", "seed", "final_d2", "min_d2", "time_to_goal",
+            "tracking_error", "fraction_within_goal", "off_table", "contact_losses")
+
+
+def _traj(d2: list[float], signal: list[bool], beta: list[int], *, switch: bool,
+          off: bool = False, horizon: int | None = None) -> Trajectory:
+    return Trajectory(d2=np.array(d2), signal=np.array(signal),
+                      beta=np.array(beta, dtype=np.int8), off_table=off,
+                      horizon=horizon or len(beta), has_switch=switch)
+
+
+# -- metrics --------------------------------------------------------------------------------
+def test_metrics_of_a_synthetic_switching_episode_have_the_known_values() -> None:
+    d2 = [0.30, 0.25, 0.20, 0.10, 0.04, 0.06, 0.03, 0.02]
+    sig = [False, False, True, True, False, True, False, True]
+    beta = [1, 1, 0, 0, 0, 0, 0]
+    m = episode_metrics(_traj(d2, sig, beta, switch=True))
+    assert m["t_c"] == 2 and m["n_handoffs"] == 1 and m["first_contact"] == 2
+    assert m["final_d2"] == 0.02 and m["min_d2"] == 0.02
+    assert m["time_to_goal"] == 4
+    assert m["tracking_error"] == pytest.approx(np.mean([0.10, 0.04, 0.06, 0.03, 0.02]))
+    assert m["fraction_within_goal"] == pytest.approx(3 / 7)
+    assert m["contact_losses"] == 2  # True->False at 3->4 and 5->6
+    assert m["last_contact"] == 7 and m["d2_at_t_c"] == 0.20
+    assert m["mean_d2"] == pytest.approx(np.mean(d2[1:]))
+    assert m["success"] and not m["off_table"] and m["steps"] == 7
+
+
+def test_metrics_without_a_switch_count_from_the_first_step_and_first_contact() -> None:
+    d2 = [0.3, 0.2, 0.2, 0.2]
+    m = episode_metrics(_traj(d2, [False, True, False, False], [1, 1, 1], switch=False))
+    assert m["t_c"] is None and m["first_contact"] == 1
+    assert math.isnan(m["time_to_goal"])
+    assert m["tracking_error"] == pytest.approx(0.2) and m["contact_losses"] == 1
+    assert not m["success"]
+
+
+def test_an_episode_cut_short_counts_the_missing_steps_at_its_final_distance() -> None:
+    m = episode_metrics(_traj([0.1, 0.04, 0.5], [False] * 3, [1, 1], switch=False,
+                              off=True, horizon=10))
+    assert m["fraction_within_goal"] == pytest.approx(0.1)
+    assert m["mean_d2"] == pytest.approx((0.04 + 9 * 0.5) / 10)
+    assert m["tracking_error"] == m["mean_d2"]
+    assert m["off_table"] and not m["success"]
+
+
+def test_student_t_quantiles_match_the_tables() -> None:
+    # Standard tables: t_{0.975} for df = 1, 19, 40, 60, 120.
+    for df, t in ((1, 12.706), (19, 2.093), (40, 2.021), (60, 2.000), (120, 1.980)):
+        assert student_t_975(df) == pytest.approx(t, abs=1.5e-3)
+
+
+def test_mean_ci_and_wilson_give_the_textbook_intervals() -> None:
+    m, h, n = mean_ci([2.0, 4.0, 6.0, 8.0])
+    assert (m, n) == (5.0, 4)
+    assert h == pytest.approx(3.1824 * np.std([2, 4, 6, 8], ddof=1) / 2)
+    lo, hi = wilson_interval(10, 20)  # p = 0.5, n = 20 -> [0.299, 0.701]
+    assert (lo, hi) == pytest.approx((0.2993, 0.7007), abs=1e-4)
+    assert wilson_interval(20, 20)[1] == 1.0
+
+
+def test_summary_averages_time_to_goal_over_episodes_that_reached_it() -> None:
+    recs = [{"final_d2": 0.1, "min_d2": 0.0, "time_to_goal": t, "tracking_error": 0.1,
+             "fraction_within_goal": 0.0, "contact_losses": 0, "mean_d2": 0.1,
+             "success": t is not None, "off_table": False} for t in (10, None, 20)]
+    s = summarize(recs)
+    assert s.means["time_to_goal"][0] == 15.0 and s.rates["reached_goal"][3] == 2
+
+
+# -- experiment definitions ------------------------------------------------------------------
+def test_sweep_seeds_are_disjoint_from_evaluation_seeds() -> None:
+    check_disjoint(eval_seeds(1000), sweep_seeds(100))
+    with pytest.raises(ValueError, match="overlap"):
+        check_disjoint([1, 2, 3], [3, 4])
+
+
+def test_every_experiment_has_variants_with_a_committed_es_setting() -> None:
+    variants = experiment_variants(EXPERIMENTS)
+    assert {v.experiment for v in variants} == set(EXPERIMENTS)
+    for v in variants:
+        assert v.settings_key in ES_SETTINGS
+        for kind in ("es-drl", "es"):
+            ESParams.from_dict(ES_SETTINGS[v.settings_key][kind])
+
+
+def test_committed_settings_are_the_sweeps_choice() -> None:
+    sweep = pathlib.Path(__file__).resolve().parents[1] / "sweeps" / "es_sweep.json"
+    if not sweep.is_file():
+        pytest.skip("no committed sweep results")
+    data = json.loads(sweep.read_text())
+    for key, kinds in data["settings"].items():
+        for kind, params in kinds.items():
+            assert ESParams.from_dict(ES_SETTINGS[key][kind]) == ESParams.from_dict(params)
+    other = {"direct": "increment", "increment": "direct"}[data["default_reading"]["es-drl"]]
+    for key, best in data["best"].items():
+        assert ESParams.from_dict(ALT_READING_SETTINGS[key]) == ESParams.from_dict(
+            best[other]["params"])
+
+
+def test_config_hash_changes_with_what_changes_an_episode() -> None:
+    v = experiment_variants(("E0",))[0]
+    pol = PolicyRef("push", "/nowhere", "a" * 64)
+
+    def job(**kw: object) -> EpisodeJob:
+        args: dict[str, object] = dict(
+            experiment="E0", variant=v.variant, task="push", env=v.env, controller="es-drl",
+            seed=0, params=ESParams(), reacquire_after=None, policy=pol,
+            settings_version=ES_SETTINGS_VERSION)
+        args.update(kw)
+        return EpisodeJob(**args)  # type: ignore[arg-type]
+
+    base = job().config_hash()
+    assert job(seed=5).config_hash() == base  # the seed is its own part of the key
+    assert job(params=ESParams(alpha=0.02)).config_hash() != base
+    assert job(policy=PolicyRef("push", "/nowhere", "b" * 64)).config_hash() != base
+    rl = job(controller="rl").config_hash()
+    assert job(controller="rl", params=ESParams(alpha=0.02)).config_hash() == rl
+
+
+# -- end to end -----------------------------------------------------------------------------
+def _random_policy(d: pathlib.Path, env_id: str, task: str) -> pathlib.Path:
+    from esdrl.rl.networks import Actor
+    from esdrl.rl.normalizer import IdentityNormalizer
+    from esdrl.rl.policy import save_policy
+
+    torch.manual_seed(0)
+    save_policy(d, Actor(28, 4), IdentityNormalizer(25), IdentityNormalizer(3), {
+        "env_id": env_id, "task": task, "obs_dim": 25, "goal_dim": 3, "act_dim": 4,
+        "hidden": [256, 256], "epochs": 0})
+    return d
+
+
+@pytest.fixture(scope="module")
+def policies(tmp_path_factory: pytest.TempPathFactory) -> tuple[str, str]:
+    d = tmp_path_factory.mktemp("policies")
+    return (str(_random_policy(d / "push", "esdrl/FetchPush-v0", "push")),
+            str(_random_policy(d / "pnp", "esdrl/FetchPickAndPlace-v0", "pick-and-place")))
+
+
+def test_tiny_reproduce_writes_every_file_and_a_rerun_computes_nothing(
+    tmp_path: pathlib.Path, policies: tuple[str, str]
+) -> None:
+    cfg = ReproduceConfig(quick=True, seeds=2, max_horizon=12, experiments=("E0", "E1", "E3"),
+                          policy_push=policies[0], policy_pnp=policies[1], progress=False)
+    res = reproduce(tmp_path, cfg)
+    n = (2 + 1 + 1) * 4 * 2  # variants x controllers x seeds
+    n_alt = (2 + 1 + 1) * 2  # ES-DRL with the other reading, per variant and seed
+    assert res.new_episodes == n + n_alt and len(res.records) == n
+    assert len(json.loads((tmp_path / "readings.json").read_text())) == n_alt
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert len(data) == n and all(set(REQUIRED) <= set(r) and "config" in r for r in data)
+    assert {r["controller"] for r in data} == {"rl", "es", "es-drl", "es-drl-reacquire"}
+    with (tmp_path / "results.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == n and set(REQUIRED) <= set(rows[0])
+    report = (tmp_path / "report.md").read_text()
+    assert "E1" in report and "the claim that" in report
+    assert (tmp_path / "report.html").is_file()
+    assert (tmp_path / "figures" / "fig_push.png").is_file()
+    assert (tmp_path / "figures" / "fig_pick_and_place.png").is_file()
+
+    # An interrupted write leaves a torn last line: it is ignored, and nothing is recomputed.
+    with (tmp_path / EPISODES_FILE).open("a") as f:
+        f.write('{"key": "E0|push|rl|0|trunc')
+    lines = (tmp_path / EPISODES_FILE).read_text().count("\n")
+    again = reproduce(tmp_path, ReproduceConfig(**{**cfg.__dict__, "figures": False}))
+    assert again.new_episodes == 0 and len(again.records) == n
+    assert (tmp_path / EPISODES_FILE).read_text().count("\n") == lines
+    assert len(list(read_jsonl(tmp_path / EPISODES_FILE))) == n
+
+
+def test_worker_processes_give_the_same_episodes_as_one_process(
+    tmp_path: pathlib.Path, policies: tuple[str, str]
+) -> None:
+    cfg = ReproduceConfig(seeds=2, max_horizon=8, experiments=("E0",),
+                          controllers=("rl", "es-drl"), policy_push=policies[0],
+                          policy_pnp=policies[1], progress=False, figures=False)
+    one = reproduce(tmp_path / "one", cfg)
+    two = reproduce(tmp_path / "two", ReproduceConfig(**{**cfg.__dict__, "jobs": 2}))
+    strip = ("wall_s",)
+    a = [{k: v for k, v in r.items() if k not in strip} for r in one.records]
+    b = [{k: v for k, v in r.items() if k not in strip} for r in two.records]
+    assert a == b
+
+
+def test_a_missing_shipped_policy_names_the_override_flag(
+    tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import esdrl.rl.pretrained as pretrained
+
+    monkeypatch.setattr(pretrained, "pretrained_dir", lambda task: tmp_path / "none" / task)
+    with pytest.raises(FileNotFoundError, match=r"shipped policy missing: pass --policy-p"):
+        reproduce(tmp_path, ReproduceConfig(experiments=("E0",), progress=False))
