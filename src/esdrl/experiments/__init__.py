@@ -12,6 +12,7 @@ module             what it holds
 ``figures``        Fig. push, Fig. PickAndPlace, d2(t) bands
 ``report``         report.md / report.html with the claims checked from the data
 ``reproduce``      ``esdrl reproduce``: all of the above
+``commands``       the ``reproduce`` and ``sweep`` subcommands of ``esdrl``
 =================  =============================================================
 """
 

@@ -173,6 +173,10 @@ def _claim(
     )
 
 
+#: A median contact this short after t_c (steps) means ES lost the block right away.
+_SHORT_CONTACT = 10
+
+
 def _mechanism(records: Sequence[dict[str, Any]], exp: str) -> str | None:
     """How far one-way ES-DRL gets after its handoff: d2 at t_c vs at the end, and how long
     it keeps touching the block."""
@@ -183,12 +187,17 @@ def _mechanism(records: Sequence[dict[str, Any]], exp: str) -> str | None:
     final = mean_ci(_value(r, "final_d2") for r in rs)
     touch = [float(r["last_contact"]) - float(r["t_c"]) for r in rs
              if r.get("last_contact") is not None]
+    med = float(np.median(touch)) if touch else math.nan
+    why = (
+        " So the first contact is mostly a touch, not a push: once the block is lost, J = d2 "
+        "is flat in the gripper position and ES has no gradient to follow back to it (the "
+        "re-acquiring supervisor returns control to RL instead)."
+        if med <= _SHORT_CONTACT else ""
+    )
     return (
         f"{exp} (mechanism): after its handoff, one-way ES-DRL takes d2 from {_pm(*at_tc[:2])} m "
         f"at t_c to {_pm(*final[:2])} m at the end ({len(rs)} episodes with a handoff); its "
-        f"last contact with the block comes a median {np.median(touch):.0f} steps after t_c. "
-        "Once the block is lost, J = d2 is flat in the gripper position and ES has no "
-        "gradient to follow back to it; the re-acquiring supervisor returns control to RL."
+        f"last contact with the block comes a median {med:.0f} steps after t_c.{why}"
     )
 
 
