@@ -301,3 +301,15 @@ def test_cli_errors_are_one_line_not_tracebacks(tmp_path: pathlib.Path) -> None:
     assert "Traceback" not in r.stderr
     r = _esdrl("train", "push", "--out", str(tmp_path / "x"), "--set", "gamma=2")
     assert r.returncode == 2 and "gamma=2.0" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_numpy_fast_path_matches_the_torch_actor(policy_dir: pathlib.Path) -> None:
+    pi = load_policy(policy_dir)
+    env = gym.make("esdrl/FetchPush-v0")
+    rng = np.random.default_rng(0)
+    obs, _ = env.reset(seed=5)
+    for _ in range(30):
+        with torch.inference_mode():
+            ref = pi.actor(torch.from_numpy(pi.state(obs))).numpy()
+        np.testing.assert_allclose(pi(obs), ref, atol=1e-5)
+        obs, *_ = env.step(rng.uniform(-1, 1, 4))

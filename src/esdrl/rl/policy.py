@@ -31,8 +31,33 @@ POLICY_FORMAT = "esdrl-policy/1"
 WEIGHTS, META = "policy.safetensors", "policy.json"
 
 
+def _numpy_layers(actor: Actor) -> list[tuple[str, NDArray[np.float32], NDArray[np.float32]]]:
+    """The actor's layers as numpy arrays: ("linear"|"layernorm"|"relu", weight, bias)."""
+    layers: list[tuple[str, NDArray[np.float32], NDArray[np.float32]]] = []
+    empty = np.zeros(0, np.float32)
+    for m in actor.net:
+        if isinstance(m, torch.nn.Linear):
+            layers.append(("linear", m.weight.detach().numpy().T.copy(),
+                           m.bias.detach().numpy().copy()))
+        elif isinstance(m, torch.nn.LayerNorm):
+            layers.append(("layernorm", m.weight.detach().numpy().copy(),
+                           m.bias.detach().numpy().copy()))
+        elif isinstance(m, torch.nn.ReLU):
+            layers.append(("relu", empty, empty))
+        else:  # pragma: no cover - Actor only builds the three kinds
+            raise TypeError(f"unsupported layer {m!r}")
+    return layers
+
+
 class Policy:
-    """The frozen actor mu_theta with its input normalisation; no exploration noise."""
+    """The frozen actor mu_theta with its input normalisation; no exploration noise.
+
+    Calls on a single observation run the actor in numpy from weights copied at
+    construction: at batch 1 torch's per-op dispatch dominates (measured here about
+    150 us a call, a quarter of an env step, against ~30 us in numpy; see
+    ``benchmarks/controller_overhead.py``). Batched calls use torch. Both give the same
+    action to float32 rounding (``tests/test_rl.py``).
+    """
 
     def __init__(
         self,
@@ -42,6 +67,13 @@ class Policy:
         meta: dict[str, Any],
     ) -> None:
         self.actor = actor  # used under inference_mode only; not modified here
+        self._layers = _numpy_layers(actor)
+        identity = isinstance(o_norm, IdentityNormalizer)
+        self._mean = np.concatenate([o_norm.mean, g_norm.mean]) * (not identity)
+        self._std = np.where(identity, 1.0, np.concatenate([o_norm.std, g_norm.std]))
+        self._clip = np.inf if identity else o_norm.clip
+        self._ln_eps = float(next(
+            (m.eps for m in actor.net if isinstance(m, torch.nn.LayerNorm)), 1e-5))
         self.o_norm, self.g_norm = o_norm, g_norm
         self.meta = meta
         self.env_id: str = meta["env_id"]
@@ -57,12 +89,32 @@ class Policy:
                 f"policy for {self.env_id} expects observation size {self.obs_dim} and goal "
                 f"size {self.goal_dim}, got {o.shape[-1]} and {g.shape[-1]}"
             )
-        return np.concatenate([self.o_norm(o), self.g_norm(g)], axis=-1)
+        # One pass over [o; g] with the two normalisers' statistics side by side.
+        z = (np.concatenate([o, g], axis=-1) - self._mean) / self._std
+        out: NDArray[np.float32] = np.clip(z, -self._clip, self._clip).astype(np.float32)
+        return out
+
+    def _forward_numpy(self, s: NDArray[np.float32]) -> NDArray[np.float32]:
+        h = s
+        for kind, w, b in self._layers:
+            if kind == "linear":
+                h = h @ w + b
+            elif kind == "layernorm":
+                mu = h.mean(axis=-1, keepdims=True)
+                var = ((h - mu) ** 2).mean(axis=-1, keepdims=True)
+                h = (h - mu) / np.sqrt(var + self._ln_eps) * w + b
+            else:
+                h = np.maximum(h, 0.0)
+        out: NDArray[np.float32] = np.tanh(h).astype(np.float32)
+        return out
 
     def __call__(self, obs: dict[str, NDArray[Any]]) -> NDArray[np.float32]:
         """a_t^RL = mu_theta(s_t), in [-1, 1]^act_dim (batched if obs is)."""
+        s = self.state(obs)
+        if s.ndim == 1:
+            return self._forward_numpy(s)
         with torch.inference_mode():
-            a = self.actor(torch.from_numpy(self.state(obs)))
+            a = self.actor(torch.from_numpy(s))
         out: NDArray[np.float32] = a.numpy()
         return out
 
