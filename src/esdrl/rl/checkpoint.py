@@ -85,22 +85,23 @@ def save_arrays(path: Path, arrays: dict[str, NDArray[Any]]) -> None:
     os.replace(tmp, path)
 
 
-def load_tensors(path: Path) -> dict[str, torch.Tensor]:
+def _read_safetensors(path: Path, loader: Any) -> Any:
     if not path.is_file():
         raise CheckpointError(f"{path}: file not found")
     try:
-        return load_file(str(path))
+        return loader(str(path))
     except (SafetensorError, OSError, ValueError, RuntimeError) as err:
         raise CheckpointError(f"{path}: not a readable safetensors file ({err})") from None
+
+
+def load_tensors(path: Path) -> dict[str, torch.Tensor]:
+    tensors: dict[str, torch.Tensor] = _read_safetensors(path, load_file)
+    return tensors
 
 
 def load_arrays(path: Path) -> dict[str, NDArray[Any]]:
-    if not path.is_file():
-        raise CheckpointError(f"{path}: file not found")
-    try:
-        return np_load_file(str(path))
-    except (SafetensorError, OSError, ValueError, RuntimeError) as err:
-        raise CheckpointError(f"{path}: not a readable safetensors file ({err})") from None
+    arrays: dict[str, NDArray[Any]] = _read_safetensors(path, np_load_file)
+    return arrays
 
 
 def read_json(path: Path) -> dict[str, Any]:

@@ -32,6 +32,9 @@ class RunningNormalizer:
         self.sum += x.sum(axis=0)
         self.sumsq += (x * x).sum(axis=0)
         self.count += x.shape[0]
+        self._refresh()
+
+    def _refresh(self) -> None:
         self.mean = self.sum / self.count
         var = np.maximum(self.sumsq / self.count - self.mean**2, 0.0)
         self.std = np.maximum(np.sqrt(var), self.eps)
@@ -53,9 +56,7 @@ class RunningNormalizer:
         self.sumsq = np.asarray(state["sumsq"], dtype=np.float64).copy()
         self.count = float(np.asarray(state["count"]).reshape(-1)[0])
         if self.count > 0:
-            self.mean = self.sum / self.count
-            var = np.maximum(self.sumsq / self.count - self.mean**2, 0.0)
-            self.std = np.maximum(np.sqrt(var), self.eps)
+            self._refresh()
 
 
 class IdentityNormalizer(RunningNormalizer):
