@@ -144,6 +144,23 @@ def test_same_seed_gives_identical_weights(tmp_path: pathlib.Path) -> None:
                for k, v in weights(a.agent.actor).items())
 
 
+def test_snapshots_are_loadable_policies_and_leave_training_unchanged(
+    tmp_path: pathlib.Path,
+) -> None:
+    plain = Trainer(tiny(n_epochs=3), tmp_path / "plain")
+    plain.run(progress=False)
+    snap = Trainer(tiny(n_epochs=3), tmp_path / "snap", snapshot_every=2)
+    snap.run(progress=False)
+    for k, v in weights(plain.agent.actor).items():
+        torch.testing.assert_close(v, snap.agent.actor.state_dict()[k], rtol=0, atol=0)
+    kept = sorted(p.name for p in (tmp_path / "snap" / "snapshots").iterdir())
+    assert kept == ["epoch-0002"]
+    pol = load_policy(tmp_path / "snap" / "snapshots" / "epoch-0002")
+    assert pol.meta["epochs"] == 2
+    with pytest.raises(ValueError, match=r"snapshot_every.*0"):
+        Trainer(tiny(), tmp_path / "bad", snapshot_every=0)
+
+
 @pytest.mark.parametrize("kill_after_cycles", [1, 2, 3])
 def test_resume_after_a_kill_loses_and_repeats_nothing(
     tmp_path: pathlib.Path, kill_after_cycles: int

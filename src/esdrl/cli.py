@@ -59,7 +59,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             overrides["n_epochs"] = args.epochs
         cfg = preset(args.preset, args.task, **overrides)
         result = train(cfg, args.out, resume=args.resume, max_minutes=args.max_minutes,
-                       progress=not args.no_progress)
+                       progress=not args.no_progress, snapshot_every=args.snapshot_every)
     except (ValueError, CheckpointError) as err:
         print(f"esdrl train: error: {err}", file=sys.stderr)
         return 2
@@ -123,6 +123,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--max-minutes", type=float, default=None,
                    help="stop cleanly at a checkpoint after this much wall-clock")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.add_argument("--snapshot-every", type=int, default=None, metavar="N",
+                   help="also keep the policy of every N-th epoch in OUT/snapshots/epoch-NNNN/")
     t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override one TrainConfig field, e.g. --set batch_size=512")
     t.set_defaults(func=_cmd_train)

@@ -50,6 +50,7 @@ from esdrl.rl.policy import Policy, save_policy
 __all__ = ["TrainResult", "Trainer", "episode_seed", "train"]
 
 METRICS = "metrics.csv"
+SNAPSHOTS = "snapshots"
 CSV_FIELDS = [
     "epoch", "episodes", "env_steps", "updates", "wall_s", "success_rate",
     "eval_success_rate", "eval_final_d2", "critic_loss", "actor_loss", "q_mean",
@@ -81,9 +82,19 @@ class TrainResult:
 class Trainer:
     """Holds one run's state; :meth:`run` trains until done or out of time."""
 
-    def __init__(self, cfg: TrainConfig, run_dir: str | Path) -> None:
+    def __init__(
+        self, cfg: TrainConfig, run_dir: str | Path, *, snapshot_every: int | None = None
+    ) -> None:
+        if snapshot_every is not None and (
+            isinstance(snapshot_every, bool) or not isinstance(snapshot_every, int)
+            or snapshot_every < 1
+        ):
+            raise ValueError(f"snapshot_every must be a positive integer, got {snapshot_every!r}")
         self.cfg = cfg
         self.run_dir = Path(run_dir)
+        # Export the policy to snapshots/epoch-NNNN/ every N epochs (the policy ladder).
+        # Not part of the config: snapshots read the state, they never change training.
+        self.snapshot_every = snapshot_every
         torch.set_num_threads(cfg.torch_threads)
         torch.manual_seed(cfg.seed)
         self.envs = [gym.make(cfg.env_id) for _ in range(cfg.n_envs)]
@@ -309,6 +320,16 @@ class Trainer:
         atomic_write_text(tmp / "state.json", json.dumps(state))
         swap_in_dir(tmp, self.run_dir / "checkpoint")
 
+    def snapshot_dir(self, epoch: int) -> Path:
+        return self.run_dir / SNAPSHOTS / f"epoch-{epoch:04d}"
+
+    def save_snapshot(self) -> Path:
+        """The current policy as ``snapshots/epoch-NNNN/`` (a loadable policy folder)."""
+        out = self.snapshot_dir(self.epoch)
+        out.mkdir(parents=True, exist_ok=True)
+        save_policy(out, self.agent.actor, self.o_norm, self.g_norm, self.policy_meta())
+        return out
+
     def load(self) -> None:
         """Restore the last complete checkpoint of ``run_dir`` (``--resume``)."""
         ckpt = latest_checkpoint_dir(self.run_dir)
@@ -397,6 +418,8 @@ class Trainer:
                 last_eval = row["eval_success_rate"]
                 self.wall_s = wall0 + time.perf_counter() - start
                 self.save()
+                if self.snapshot_every and self.epoch % self.snapshot_every == 0:
+                    self.save_snapshot()
         self.wall_s = wall0 + time.perf_counter() - start
         self.save()
         if bar is not None:
@@ -419,14 +442,16 @@ def train(
     resume: bool = False,
     max_minutes: float | None = None,
     progress: bool = True,
+    snapshot_every: int | None = None,
 ) -> TrainResult:
-    """Train (or resume) a run in ``run_dir``; see :class:`Trainer`."""
+    """Train (or resume) a run in ``run_dir``; see :class:`Trainer`. ``snapshot_every=N``
+    also keeps the policy of every N-th epoch under ``run_dir/snapshots/epoch-NNNN/``."""
     run_dir = Path(run_dir)
     if not resume and latest_checkpoint_dir(run_dir) is not None:
         raise CheckpointError(
             f"{run_dir} already holds a run; pass resume=True (--resume) or a new directory"
         )
-    trainer = Trainer(cfg, run_dir)
+    trainer = Trainer(cfg, run_dir, snapshot_every=snapshot_every)
     if resume:
         trainer.load()
     return trainer.run(max_minutes=max_minutes, progress=progress)
