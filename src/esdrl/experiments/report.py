@@ -444,12 +444,10 @@ def build_blocks(
 
 
 def _default_sweep_file() -> Path | None:
-    here = Path(__file__).resolve()
-    for parent in here.parents:
-        f = parent / "sweeps" / "es_sweep.json"
-        if f.is_file():
-            return f
-    return None
+    """The committed sweep evidence, shipped as package data (``esdrl/sweeps/``; the
+    repository's ``sweeps/`` links there), so installed use finds it from any folder."""
+    f = Path(__file__).resolve().parents[1] / "sweeps" / "es_sweep.json"
+    return f if f.is_file() else None
 
 
 def _paper_figures(
