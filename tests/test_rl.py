@@ -330,3 +330,26 @@ def test_numpy_fast_path_matches_the_torch_actor(policy_dir: pathlib.Path) -> No
             ref = pi.actor(torch.from_numpy(pi.state(obs))).numpy()
         np.testing.assert_allclose(pi(obs), ref, atol=1e-5)
         obs, *_ = env.step(rng.uniform(-1, 1, 4))
+
+
+def test_ladder_measures_each_rung_on_episodes_its_selection_did_not_see(
+    tmp_path: pathlib.Path,
+) -> None:
+    from esdrl.rl.evaluate import evaluate_policy
+    from esdrl.rl.ladder import make_ladder
+
+    Trainer(tiny(), tmp_path / "run", snapshot_every=1).run(progress=False)
+    rungs = make_ladder(tmp_path / "run", tmp_path / "ladder", targets=(0.3, 0.9),
+                        select_episodes=2, select_seed=1, episodes=3, eval_seed=0,
+                        train_command="esdrl train push ...", log=lambda _: None)
+    assert [r.name for r in rungs] == ["push-30", "push-90"]
+    for r in rungs:
+        d = tmp_path / "ladder" / r.name
+        rec = json.loads((d / "rung.json").read_text())
+        assert rec["selection"]["seed"] == 1 and rec["eval_seed"] == 0
+        # the stated success is the held-out measurement, reproducible with `esdrl eval`
+        again = evaluate_policy(load_policy(d), episodes=3, seed=0)
+        assert rec["success"] == again.success_rate
+        assert "esdrl train push ..." in (d / "README.md").read_text()
+    with pytest.raises(ValueError, match="select_seed and eval_seed must differ"):
+        make_ladder(tmp_path / "run", tmp_path / "x", select_seed=0, eval_seed=0)

@@ -106,6 +106,21 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_ladder(args: argparse.Namespace) -> int:
+    from esdrl.rl import CheckpointError
+    from esdrl.rl.ladder import make_ladder
+
+    try:
+        targets = [float(v) for v in args.targets.split(",")]
+        make_ladder(args.run_dir, args.out, targets=targets, select_episodes=args.select_episodes,
+                    select_seed=args.select_seed, episodes=args.episodes,
+                    eval_seed=args.seed, train_command=args.train_command)
+    except (ValueError, CheckpointError) as err:
+        print(f"esdrl ladder: error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from esdrl.envs import TASKS
     from esdrl.rl.config import PRESETS
@@ -140,6 +155,17 @@ def build_parser() -> argparse.ArgumentParser:
                        "scenario and print its key numbers")
     s.add_argument("--out", default="scenario_maps", help="directory for the PNGs")
     s.set_defaults(func=_cmd_scenarios)
+
+    ld = sub.add_parser("ladder", help="policy ladder: snapshots of a run at target successes")
+    ld.add_argument("run_dir", help="a run trained with --snapshot-every")
+    ld.add_argument("--out", required=True, help="folder for the rungs (<task>-<NN>/)")
+    ld.add_argument("--targets", default="0.3,0.5,0.7,0.9", help="comma-separated successes")
+    ld.add_argument("--select-episodes", type=int, default=100)
+    ld.add_argument("--select-seed", type=int, default=1, help="eval seed used to choose")
+    ld.add_argument("--episodes", type=int, default=200, help="held-out episodes per rung")
+    ld.add_argument("--seed", type=int, default=0, help="eval seed of the held-out episodes")
+    ld.add_argument("--train-command", default="", help="recorded in each rung's README")
+    ld.set_defaults(func=_cmd_ladder)
 
     from esdrl.experiments.commands import add_subcommands
 
