@@ -19,7 +19,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
 from esdrl.envs import SUCCESS_DISTANCE
-from esdrl.experiments.metrics import student_t_975
+from esdrl.stats import student_t_975
 
 __all__ = ["COLORS", "plot_d2_bands", "plot_pnp_paths", "plot_push_paths"]
 

@@ -1,5 +1,7 @@
 """Per-episode metrics and across-seed summaries (t-intervals, Wilson intervals).
 
+The intervals come from :mod:`esdrl.stats`; this module applies them to episode records.
+
 Index convention: ``d2[0]`` is the block-to-goal distance at reset and ``d2[j]`` the one
 after the j-th env step; the action of step ``t`` (t = 0, 1, ...) is chosen from ``d2[t]``
 and the info of index ``t``, so the handoff at t_c sees the contact at index t_c and its
@@ -19,7 +21,7 @@ Not for plotting or file formats; see :mod:`esdrl.experiments.report`.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from esdrl.envs import SUCCESS_DISTANCE
+from esdrl.stats import PairedTest, mean_ci, paired_test, student_t_975, wilson_interval
 
 __all__ = [
     "METRICS",
@@ -35,6 +38,8 @@ __all__ = [
     "Trajectory",
     "episode_metrics",
     "mean_ci",
+    "paired_difference",
+    "paired_records",
     "student_t_975",
     "summarize",
     "wilson_interval",
@@ -155,63 +160,37 @@ def episode_metrics(traj: Trajectory, *, delta: float = SUCCESS_DISTANCE) -> dic
 
 
 # -- across seeds ---------------------------------------------------------------------------
-
-# Two-sided 95% Student-t quantiles t_{0.975, df} for df = 1..30 (standard tables).
-_T975 = (
-    12.7062, 4.3027, 3.1824, 2.7764, 2.5706, 2.4469, 2.3646, 2.3060, 2.2622, 2.2281,
-    2.2010, 2.1788, 2.1604, 2.1448, 2.1314, 2.1199, 2.1098, 2.1009, 2.0930, 2.0860,
-    2.0796, 2.0739, 2.0687, 2.0639, 2.0595, 2.0555, 2.0518, 2.0484, 2.0452, 2.0423,
-)
+# The intervals themselves live in esdrl.stats (one implementation, on SciPy); mean_ci,
+# student_t_975 and wilson_interval are re-exported here for the callers that import them
+# from this module.
 
 
-def student_t_975(df: int) -> float:
-    """t_{0.975, df}: from the table up to df = 30, then the Cornish-Fisher expansion
-    (error < 1e-4 for df > 30).
+def _value(r: Mapping[str, Any], metric: str) -> float:
+    v = r.get(metric)
+    return math.nan if v is None else float(v)
 
-    >>> student_t_975(19), round(student_t_975(120), 3)
-    (2.093, 1.98)
+
+def paired_difference(
+    records: Sequence[Mapping[str, Any]], a: str, b: str, metric: str
+) -> tuple[float, float, int]:
+    """Mean and 95% t half-width of ``metric(a) - metric(b)`` over the seeds both have.
+
+    The seed-by-seed pairing of :func:`paired_records`; :func:`esdrl.stats.paired_test`
+    gives the p-value too.
     """
-    if df < 1:
-        raise ValueError(f"df must be >= 1, got {df!r}")
-    if df <= len(_T975):
-        return _T975[df - 1]
-    z = 1.959964
-    return float(
-        z + (z**3 + z) / (4 * df) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * df**2)
-        + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * df**3)
-    )
+    t = paired_records(records, a, b, metric)
+    return t.mean, t.half, t.n
 
 
-def mean_ci(values: Iterable[float]) -> tuple[float, float, int]:
-    """Mean, 95% t-interval half-width and count of the finite values (NaN-safe).
-
-    >>> m, h, n = mean_ci([1.0, 2.0, 3.0, float("nan")])
-    >>> m, round(h, 4), n
-    (2.0, 2.4842, 3)
-    """
-    x = np.asarray([float(v) for v in values], dtype=np.float64)
-    x = x[np.isfinite(x)]
-    if x.size == 0:
-        return math.nan, math.nan, 0
-    if x.size == 1:
-        return float(x[0]), math.nan, 1
-    half = student_t_975(x.size - 1) * float(x.std(ddof=1)) / math.sqrt(x.size)
-    return float(x.mean()), half, int(x.size)
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95% Wilson score interval of a binomial proportion (sensible at 0 and 1).
-
-    >>> [round(v, 3) for v in wilson_interval(0, 20)]
-    [0.0, 0.161]
-    """
-    if n == 0:
-        return (math.nan, math.nan)
-    p = successes / n
-    den = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, centre - half), min(1.0, centre + half))
+def paired_records(
+    records: Sequence[Mapping[str, Any]], a: str, b: str, metric: str
+) -> PairedTest:
+    """:func:`esdrl.stats.paired_test` of controller ``a`` against ``b`` on ``metric``,
+    pairing episode records by seed (seeds only one of them has are left out)."""
+    va = {r["seed"]: _value(r, metric) for r in records if r["controller"] == a}
+    vb = {r["seed"]: _value(r, metric) for r in records if r["controller"] == b}
+    common = sorted(set(va) & set(vb))
+    return paired_test([va[s] for s in common], [vb[s] for s in common])
 
 
 @dataclass(frozen=True)

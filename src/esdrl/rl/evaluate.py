@@ -14,6 +14,7 @@ import numpy as np
 
 from esdrl.rl.policy import Policy
 from esdrl.rl.train import STREAM_EVAL, episode_seed
+from esdrl.stats import wilson_interval
 
 __all__ = ["EvalResult", "evaluate_policy"]
 
@@ -30,17 +31,6 @@ class EvalResult:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95% Wilson score interval of a binomial proportion (good at 0 and 1 too)."""
-    if n == 0:
-        return (float("nan"), float("nan"))
-    p = successes / n
-    den = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 def evaluate_policy(

@@ -1,0 +1,191 @@
+"""The statistics esdrl reports, on SciPy: t-intervals, paired tests, Wilson, Holm.
+
+One implementation of each, used by ``rl/`` (evaluation) and ``experiments/`` (report,
+sweep, figures). It sits at the bottom of the package (NumPy and SciPy only), so any layer
+can import it without a cycle.
+
+- :func:`mean_ci`: mean and Student-t interval half-width ``t_{(1+level)/2, n-1} s / sqrt(n)``.
+- :func:`paired_test`: the same interval for the paired differences ``a_i - b_i`` (the same
+  seed gives every controller the same initial state) and the paired t-test's two-sided
+  p-value (``scipy.stats.ttest_rel``).
+- :func:`wilson_interval`: Wilson's score interval of a binomial proportion
+  (``scipy.stats.binomtest(...).proportion_ci(method="wilson")``), sensible at 0 and n.
+- :func:`holm`: Holm's step-down adjustment of a family of p-values (family-wise error
+  rate; SciPy has only Benjamini-Hochberg, which controls the false discovery rate).
+- :func:`clip_interval`: an interval cut to the range its metric can take (a fraction to
+  [0, 1], a distance to >= 0, a time to [0, horizon]).
+
+Not for per-episode metrics (:mod:`esdrl.experiments.metrics`) or formatting.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats as _st
+
+__all__ = [
+    "PairedTest",
+    "clip_interval",
+    "holm",
+    "mean_ci",
+    "paired_test",
+    "student_t_975",
+    "t_quantile",
+    "wilson_interval",
+]
+
+
+def t_quantile(p: float, df: float) -> float:
+    """The p-quantile of Student's t with ``df`` degrees of freedom.
+
+    >>> round(t_quantile(0.975, 29), 4)
+    2.0452
+    """
+    if not 0.0 < p < 1.0:
+        raise ValueError(f"p must be in (0, 1), got {p!r}")
+    if not df > 0:
+        raise ValueError(f"df must be > 0, got {df!r}")
+    return float(_st.t.ppf(p, df))
+
+
+def student_t_975(df: int) -> float:
+    """t_{0.975, df}, the two-sided 95% quantile (kept for callers of the old table).
+
+    >>> round(student_t_975(19), 3), round(student_t_975(120), 3)
+    (2.093, 1.98)
+    """
+    if df < 1:
+        raise ValueError(f"df must be >= 1, got {df!r}")
+    return t_quantile(0.975, df)
+
+
+def _finite(values: Iterable[float]) -> np.ndarray:  # type: ignore[type-arg]
+    x = np.asarray([float(v) for v in values], dtype=np.float64)
+    return x[np.isfinite(x)]
+
+
+def mean_ci(values: Iterable[float], level: float = 0.95) -> tuple[float, float, int]:
+    """Mean, Student-t interval half-width and count of the finite values (NaN-safe).
+
+    The half-width is NaN for a single value and 0 for identical values.
+
+    >>> m, h, n = mean_ci([1.0, 2.0, 3.0, float("nan")])
+    >>> m, round(h, 4), n
+    (2.0, 2.4841, 3)
+    """
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level must be in (0, 1), got {level!r}")
+    x = _finite(values)
+    if x.size == 0:
+        return math.nan, math.nan, 0
+    if x.size == 1:
+        return float(x[0]), math.nan, 1
+    half = t_quantile((1 + level) / 2, x.size - 1) * float(x.std(ddof=1)) / math.sqrt(x.size)
+    return float(x.mean()), half, int(x.size)
+
+
+@dataclass(frozen=True)
+class PairedTest:
+    """``a - b`` over the pairs both have: mean, t-interval half-width, count, p-value.
+
+    ``p`` is the two-sided paired t-test's (H0: mean difference 0); NaN with fewer than two
+    pairs; 1 when every difference is 0 and 0 when they are all the same non-zero value.
+    """
+
+    mean: float
+    half: float
+    n: int
+    p: float
+
+    @property
+    def low(self) -> float:
+        return self.mean - self.half
+
+    @property
+    def high(self) -> float:
+        return self.mean + self.half
+
+
+def paired_test(a: Sequence[float], b: Sequence[float], level: float = 0.95) -> PairedTest:
+    """Paired difference ``a_i - b_i``: mean, t-interval and the paired t-test's p-value.
+
+    Pairs where either value is not finite are dropped (both sides, so pairing holds).
+
+    >>> t = paired_test([1.0, 2.0, 3.0], [0.5, 1.0, 2.0])
+    >>> round(t.mean, 3), round(t.half, 3), t.n, round(t.p, 3)
+    (0.833, 0.717, 3, 0.038)
+    """
+    if len(a) != len(b):
+        raise ValueError(f"a and b must pair up, got lengths {len(a)} and {len(b)}")
+    xa = np.asarray(a, dtype=np.float64)
+    xb = np.asarray(b, dtype=np.float64)
+    keep = np.isfinite(xa) & np.isfinite(xb)
+    xa, xb = xa[keep], xb[keep]
+    mean, half, n = mean_ci(xa - xb, level)
+    if n < 2:
+        p = math.nan
+    elif np.all(xa - xb == (xa - xb)[0]):
+        # Zero variance: ttest_rel returns NaN; the answer is certain either way.
+        p = 1.0 if (xa - xb)[0] == 0 else 0.0
+    else:
+        p = float(_st.ttest_rel(xa, xb).pvalue)
+    return PairedTest(mean=mean, half=half, n=n, p=p)
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of ``successes`` out of ``n`` (z = 1.96: 95%); NaN for n = 0.
+
+    >>> [round(v, 3) for v in wilson_interval(0, 20)]
+    [0.0, 0.161]
+    """
+    if n < 0 or not 0 <= successes <= max(n, 0):
+        raise ValueError(f"need 0 <= successes <= n, got successes={successes!r}, n={n!r}")
+    if n == 0:
+        return (math.nan, math.nan)
+    if not z > 0:
+        raise ValueError(f"z must be > 0, got {z!r}")
+    level = 2.0 * float(_st.norm.cdf(z)) - 1.0
+    ci = _st.binomtest(int(successes), int(n)).proportion_ci(
+        confidence_level=level, method="wilson")
+    return (max(0.0, float(ci.low)), min(1.0, float(ci.high)))
+
+
+def holm(pvalues: Sequence[float]) -> list[float]:
+    """Holm-adjusted p-values, in the input order; NaN entries stay NaN and are not counted.
+
+    With the m finite p-values sorted, p_(1) <= ... <= p_(m), the adjusted value of the
+    i-th is ``max_{j <= i} min(1, (m - j + 1) p_(j))`` (Holm 1979). Rejecting where the
+    adjusted value is below alpha keeps the family-wise error rate at alpha.
+
+    >>> [round(q, 3) for q in holm([0.01, 0.04, 0.03, 0.005])]
+    [0.03, 0.06, 0.06, 0.02]
+    """
+    p = np.asarray(pvalues, dtype=np.float64)
+    if np.any(p[np.isfinite(p)] < 0) or np.any(p[np.isfinite(p)] > 1):
+        raise ValueError(f"p-values must lie in [0, 1], got {list(pvalues)!r}")
+    out = np.full(p.shape, math.nan)
+    idx = np.flatnonzero(np.isfinite(p))
+    m = idx.size
+    order = idx[np.argsort(p[idx], kind="stable")]
+    running = 0.0
+    for j, i in enumerate(order):
+        running = max(running, min(1.0, (m - j) * float(p[i])))
+        out[i] = running
+    return [float(v) for v in out]
+
+
+def clip_interval(
+    low: float, high: float, lo: float = -math.inf, hi: float = math.inf
+) -> tuple[float, float]:
+    """``[low, high]`` cut to ``[lo, hi]``, the range the metric can take.
+
+    >>> clip_interval(-0.2, 0.5, 0.0, 1.0)
+    (0.0, 0.5)
+    """
+    if lo > hi:
+        raise ValueError(f"clip range must have lo <= hi, got [{lo!r}, {hi!r}]")
+    return (min(max(low, lo), hi), max(min(high, hi), lo))

@@ -1,0 +1,128 @@
+"""esdrl.stats against SciPy's own functions and analytic cases."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats as st
+
+from esdrl.stats import (
+    clip_interval,
+    holm,
+    mean_ci,
+    paired_test,
+    student_t_975,
+    t_quantile,
+    wilson_interval,
+)
+
+
+@pytest.mark.parametrize(("df", "table"), [(1, 12.7062), (4, 2.7764), (29, 2.0452),
+                                           (60, 2.0003), (120, 1.9799)])
+def test_t_quantile_matches_the_printed_table(df: int, table: float) -> None:
+    assert student_t_975(df) == pytest.approx(table, abs=1e-4)
+    assert t_quantile(0.025, df) == pytest.approx(-table, abs=1e-4)
+
+
+def test_t_quantile_tends_to_the_normal_quantile() -> None:
+    assert t_quantile(0.975, 1e7) == pytest.approx(float(st.norm.ppf(0.975)), abs=1e-6)
+
+
+def test_mean_ci_equals_scipys_t_interval_and_ignores_nan() -> None:
+    rng = np.random.default_rng(3)
+    x = rng.normal(1.0, 2.0, size=17)
+    m, h, n = mean_ci([*x, math.nan])
+    lo, hi = st.t.interval(0.95, df=16, loc=x.mean(), scale=st.sem(x))
+    assert (m, n) == (pytest.approx(x.mean()), 17)
+    assert (m - h, m + h) == (pytest.approx(lo), pytest.approx(hi))
+    m90, h90, _ = mean_ci(x, level=0.9)
+    assert h90 < h
+
+
+def test_mean_ci_degenerate_inputs() -> None:
+    assert mean_ci([]) == (pytest.approx(math.nan, nan_ok=True), pytest.approx(math.nan,
+                           nan_ok=True), 0)
+    m, h, n = mean_ci([4.0])
+    assert (m, n) == (4.0, 1) and math.isnan(h)
+    assert mean_ci([2.0, 2.0, 2.0]) == (2.0, 0.0, 3)
+
+
+def test_paired_test_matches_ttest_rel_p_value_and_interval() -> None:
+    rng = np.random.default_rng(7)
+    a = rng.normal(0.1, 0.05, size=30)
+    b = a + rng.normal(0.02, 0.03, size=30)
+    t = paired_test(list(a), list(b))
+    ref = st.ttest_rel(a, b)
+    ci = ref.confidence_interval(0.95)
+    assert t.p == pytest.approx(ref.pvalue, rel=1e-10)
+    assert (t.low, t.high) == (pytest.approx(ci.low), pytest.approx(ci.high))
+    assert t.n == 30 and t.mean == pytest.approx(float(np.mean(a - b)))
+
+
+def test_paired_test_drops_a_pair_with_a_missing_side() -> None:
+    t = paired_test([1.0, math.nan, 3.0, 5.0], [0.0, 1.0, math.nan, 4.0])
+    assert t.n == 2 and t.mean == pytest.approx(1.0)
+
+
+def test_paired_test_zero_variance_is_certain() -> None:
+    assert paired_test([1.0, 2.0], [1.0, 2.0]).p == 1.0
+    assert paired_test([1.0, 2.0, 3.0], [0.5, 1.5, 2.5]).p == 0.0
+    assert math.isnan(paired_test([1.0], [0.0]).p)
+    with pytest.raises(ValueError, match="lengths 2 and 1"):
+        paired_test([1.0, 2.0], [1.0])
+
+
+@pytest.mark.parametrize(("k", "n"), [(0, 30), (1, 30), (17, 30), (29, 30), (30, 30),
+                                      (3, 7)])
+def test_wilson_matches_binomtest_and_the_closed_form(k: int, n: int) -> None:
+    lo, hi = wilson_interval(k, n)
+    ci = st.binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    assert (lo, hi) == (pytest.approx(ci.low, abs=1e-5), pytest.approx(ci.high, abs=1e-5))
+    # Wilson (1927): (p + z^2/2n +- z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n).
+    z, p = 1.96, k / n
+    c = (p + z * z / (2 * n)) / (1 + z * z / n)
+    w = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    assert (lo, hi) == (pytest.approx(max(0, c - w), abs=1e-5),
+                        pytest.approx(min(1, c + w), abs=1e-5))
+
+
+def test_wilson_at_zero_successes_has_the_analytic_upper_bound() -> None:
+    n, z = 20, 1.96
+    lo, hi = wilson_interval(0, n)
+    assert lo == 0.0 and hi == pytest.approx(z * z / (n + z * z), abs=1e-5)
+    assert all(math.isnan(v) for v in wilson_interval(0, 0))
+    with pytest.raises(ValueError, match="successes=5, n=3"):
+        wilson_interval(5, 3)
+
+
+def test_holm_matches_a_hand_computed_example() -> None:
+    # Sorted: 0.005 x4 = 0.02; 0.01 x3 = 0.03; 0.03 x2 = 0.06; 0.04 x1 = 0.04 -> max 0.06.
+    adj = holm([0.01, 0.04, 0.03, 0.005])
+    assert adj == [pytest.approx(v) for v in (0.03, 0.06, 0.06, 0.02)]
+
+
+def test_holm_keeps_nan_out_of_the_family_and_caps_at_one() -> None:
+    adj = holm([0.2, math.nan, 0.6])
+    assert adj[0] == pytest.approx(0.4) and math.isnan(adj[1]) and adj[2] == pytest.approx(0.6)
+    assert holm([0.5, 0.9]) == [1.0, 1.0]
+    assert holm([]) == []
+
+
+def test_holm_is_never_below_the_raw_p_and_never_above_bonferroni() -> None:
+    rng = np.random.default_rng(0)
+    p = rng.uniform(0, 0.2, size=12)
+    adj = np.asarray(holm(list(p)))
+    assert np.all(adj >= p - 1e-15) and np.all(adj <= np.minimum(1, 12 * p) + 1e-15)
+    # Monotone in the raw p-values, as a step-down procedure must be.
+    order = np.argsort(p)
+    assert np.all(np.diff(adj[order]) >= -1e-15)
+
+
+def test_clip_interval_cuts_to_the_metric_range() -> None:
+    assert clip_interval(-0.5, 0.3, 0.0) == (0.0, 0.3)
+    assert clip_interval(-427.3, 500.3, 0.0, 100.0) == (0.0, 100.0)
+    assert clip_interval(0.1, 0.2, 0.0, 1.0) == (0.1, 0.2)
+    with pytest.raises(ValueError, match="lo <= hi"):
+        clip_interval(0, 1, 2.0, 1.0)
