@@ -37,7 +37,7 @@ def test_mean_ci_equals_scipys_t_interval_and_ignores_nan() -> None:
     lo, hi = st.t.interval(0.95, df=16, loc=x.mean(), scale=st.sem(x))
     assert (m, n) == (pytest.approx(x.mean()), 17)
     assert (m - h, m + h) == (pytest.approx(lo), pytest.approx(hi))
-    m90, h90, _ = mean_ci(x, level=0.9)
+    _m90, h90, _ = mean_ci(x, level=0.9)
     assert h90 < h
 
 

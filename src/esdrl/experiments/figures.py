@@ -10,22 +10,23 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Rectangle
 
 from esdrl.envs import SUCCESS_DISTANCE
+from esdrl.experiments.labels import COLORS, color, label
 from esdrl.stats import student_t_975
 
-__all__ = ["COLORS", "plot_d2_bands", "plot_pnp_paths", "plot_push_paths"]
+__all__ = ["COLORS", "ForestRow", "plot_d2_bands", "plot_forest", "plot_pnp_paths",
+           "plot_push_paths"]
 
-COLORS = {"rl": "#1f77b4", "es": "#7f7f7f", "es-drl": "#d62728", "es-drl-reacquire": "#2ca02c"}
-LABELS = {"rl": "RL-only", "es": "ES-only", "es-drl": "ES-DRL",
-          "es-drl-reacquire": "ES-DRL + re-acquire"}
 
 
 def _save(fig: Figure, path: Path) -> Path:
@@ -35,8 +36,12 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
-def _padded(series: Sequence[Sequence[float]]) -> np.ndarray[Any, np.dtype[np.float64]]:
-    n = max(len(s) for s in series)
+def _padded(
+    series: Sequence[Sequence[float]], n: int
+) -> np.ndarray[Any, np.dtype[np.float64]]:
+    """Every series continued at its last value up to ``n`` points (the horizon), as the
+    metrics count an episode that ended early."""
+    n = max([n, *(len(s) for s in series)])
     out = np.empty((len(series), n))
     for i, s in enumerate(series):
         out[i, : len(s)] = s
@@ -47,22 +52,28 @@ def _padded(series: Sequence[Sequence[float]]) -> np.ndarray[Any, np.dtype[np.fl
 def plot_d2_bands(
     records: Sequence[dict[str, Any]], controllers: Sequence[str], title: str, path: Path
 ) -> Path:
-    """Mean d2(t) across seeds with its 95% t-band, one line per controller."""
+    """Mean d2(t) across seeds with its 95% t-band, one line per controller.
+
+    Every episode spans the horizon: one that ended early (block off the table) keeps its
+    last d2 to the end, as in the metrics ``mean_d2`` and ``tracking_error``.
+    """
     fig = Figure(figsize=(7.0, 3.6))
     ax = fig.add_subplot()
     for c in controllers:
         rs = [r for r in records if r["controller"] == c]
         if not rs:
             continue
-        d2 = _padded([r["d2_series"] for r in rs])
-        t = np.arange(d2.shape[1]) * rs[0]["series_stride"]
+        stride = int(rs[0]["series_stride"])
+        horizon = max(int(r["config"]["env"]["horizon"]) for r in rs)
+        d2 = _padded([r["d2_series"] for r in rs], horizon // stride + 1)
+        t = np.arange(d2.shape[1]) * stride
         mean = d2.mean(axis=0)
-        ax.plot(t, mean, color=COLORS[c], label=f"{LABELS[c]} (n={len(rs)})", lw=1.5)
+        ax.plot(t, mean, color=color(c), label=f"{label(c)} (n={len(rs)})", lw=1.5)
         if len(rs) > 1:
             half = student_t_975(len(rs) - 1) * d2.std(axis=0, ddof=1) / math.sqrt(len(rs))
-            ax.fill_between(t, mean - half, mean + half, color=COLORS[c], alpha=0.2, lw=0)
+            ax.fill_between(t, mean - half, mean + half, color=color(c), alpha=0.2, lw=0)
     ax.axhline(SUCCESS_DISTANCE, color="k", ls=":", lw=1, label="goal tolerance 0.05 m")
-    ax.set_xlabel("env step t (0.04 s)")
+    ax.set_xlabel("env step t (0.04 s); early-ended episodes held at their last d2")
     ax.set_ylabel("d2 = |block - goal| (m)")
     ax.set_title(title, fontsize=10)
     ax.set_ylim(bottom=0)
@@ -108,7 +119,7 @@ def plot_push_paths(
             ax = fig.add_subplot(len(rows), len(controllers), i * len(controllers) + j + 1)
             _patch_map(ax, scenario)
             r = next((r for r in recs if r["controller"] == c and "paths" in r), None)
-            ax.set_title(f"{title}: {LABELS[c]}", fontsize=8)
+            ax.set_title(f"{title}: {label(c)}", fontsize=8)
             ax.tick_params(labelsize=6)
             if r is None:
                 continue
@@ -122,8 +133,8 @@ def plot_push_paths(
                 ax.plot(*goal[0, :2], "k*", ms=8, label="goal")
             else:
                 ax.plot(goal[:, 0], goal[:, 1], "k--", lw=1, label="goal")
-            ax.plot(block[:, 0], block[:, 1], color=COLORS[c], lw=1.5, label="block")
-            ax.plot(*block[0, :2], "o", color=COLORS[c], ms=4)
+            ax.plot(block[:, 0], block[:, 1], color=color(c), lw=1.5, label="block")
+            ax.plot(*block[0, :2], "o", color=color(c), ms=4)
             k = _switch_index(p.get("beta", []))
             if k is not None and k < len(block):
                 ax.plot(*block[k, :2], "x", color="k", ms=6, label="RL -> ES")
@@ -144,19 +155,19 @@ def plot_pnp_paths(
     for i, c in enumerate(controllers):
         r = next((r for r in recs if r["controller"] == c and "paths" in r), None)
         ax3 = fig.add_subplot(n, 4, 4 * i + 1, projection="3d")
-        ax3.set_title(LABELS[c], fontsize=8)
+        ax3.set_title(label(c), fontsize=8)
         if r is None:
             continue
         p = r["paths"]
         block, goal = np.asarray(p["block"]), np.asarray(p["goal"])
         ax3.plot(goal[:, 0], goal[:, 1], goal[:, 2], "k--", lw=1)
-        ax3.plot(block[:, 0], block[:, 1], block[:, 2], color=COLORS[c], lw=1.2)
+        ax3.plot(block[:, 0], block[:, 1], block[:, 2], color=color(c), lw=1.2)
         ax3.tick_params(labelsize=5)
         t = np.arange(len(block)) * r["series_stride"]
         for a, name in enumerate("xyz"):
             ax = fig.add_subplot(n, 4, 4 * i + 2 + a)
             ax.plot(t, goal[:, a], "k--", lw=1, label="goal")
-            ax.plot(t, block[:, a], color=COLORS[c], lw=1.2, label="block")
+            ax.plot(t, block[:, a], color=color(c), lw=1.2, label="block")
             k = _switch_index(p.get("beta", []))
             if k is not None:
                 ax.axvline(k * r["series_stride"], color="k", lw=0.5, ls=":")
@@ -166,5 +177,60 @@ def plot_pnp_paths(
                 ax.set_xlabel("env step t", fontsize=7)
             if i == 0 and a == 0:
                 ax.legend(fontsize=6)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+@dataclass(frozen=True)
+class ForestRow:
+    """One paired comparison in the forest plot: a controller minus RL-only in one cell."""
+
+    cell: str
+    controller: str
+    mean: float
+    low: float
+    high: float
+    significant: bool
+    metric: str
+
+
+def plot_forest(rows: Sequence[ForestRow], path: Path, *, linthresh: float = 0.05) -> Path:
+    """Forest plot: per cell, each controller's paired difference to RL-only with its 95%
+    interval; filled markers are significant after Holm's correction, hollow ones not.
+
+    The x axis is linear within ``+-linthresh`` metres and logarithmic beyond, so a
+    difference of 0.9 m and one of 0.01 m are both readable.
+    """
+    cells = list(dict.fromkeys(r.cell for r in rows))
+    ctrls = list(dict.fromkeys(r.controller for r in rows))
+    fig = Figure(figsize=(7.5, 0.75 + 0.32 * len(cells) * max(1, len(ctrls)) ** 0.5 * 1.4))
+    ax = fig.add_subplot()
+    step = 0.8 / max(1, len(ctrls))
+    for r in rows:
+        i = cells.index(r.cell)
+        y = len(cells) - 1 - i + 0.4 - step * (ctrls.index(r.controller) + 0.5)
+        c = color(r.controller)
+        if math.isfinite(r.low) and math.isfinite(r.high):
+            ax.plot([r.low, r.high], [y, y], color=c, lw=1.4)
+        ax.plot([r.mean], [y], "o", ms=5, color=c, mfc=c if r.significant else "white")
+    for i in range(1, len(cells)):
+        ax.axhline(i - 0.5, color="0.85", lw=0.6)
+    ax.axvline(0.0, color="k", lw=0.8)
+    ax.set_xscale("symlog", linthresh=linthresh)
+    ax.set_yticks(range(len(cells)))
+    ax.set_yticklabels([f"{c} ({next(r.metric for r in rows if r.cell == c)})"
+                        for c in reversed(cells)], fontsize=7)
+    ax.set_ylim(-0.5, len(cells) - 0.5)
+    ax.tick_params(axis="x", labelsize=7)
+    ax.set_xlabel("controller minus RL-only, paired over seeds (m); < 0: closer to the goal "
+                  "than RL", fontsize=8)
+    handles = [Line2D([], [], color=color(c), marker="o", label=label(c)) for c in ctrls]
+    handles += [Line2D([], [], color="k", marker="o", ls="", mfc="k",
+                       label="significant (Holm)"),
+                Line2D([], [], color="k", marker="o", ls="", mfc="white",
+                       label="not significant")]
+    ax.legend(handles=handles, fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.set_title("Each controller against RL-only, per cell: 95% paired intervals",
+                 fontsize=9)
     fig.tight_layout()
     return _save(fig, path)

@@ -18,9 +18,10 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +41,7 @@ __all__ = [
     "ReproduceConfig",
     "ReproduceResult",
     "build_jobs",
+    "portable_path",
     "reproduce",
     "resolve_policies",
 ]
@@ -123,9 +125,30 @@ class ReproduceResult:
     out: Path
     records: list[dict[str, Any]]
     new_episodes: int
+    """Episodes computed in this run (not resumed), the other-reading ones included."""
     wall_s: float
     policies: dict[str, PolicyRef]
     variants: list[Variant]
+
+
+def portable_path(path: str | Path, out: Path) -> str:
+    """How outputs name a file: ``esdrl:<path in the package>`` for package data (the
+    shipped policies, the sweep evidence), else the path relative to the output folder
+    ``out``; never a machine's absolute path.
+
+    >>> from esdrl.rl.pretrained import pretrained_dir
+    >>> portable_path(pretrained_dir("push"), Path("/tmp/results"))
+    'esdrl:policies/fetch-push'
+    >>> portable_path("/tmp/results/policies/x", Path("/tmp/results"))
+    'policies/x'
+    """
+    import esdrl
+
+    p = Path(path).resolve()
+    pkg = Path(esdrl.__file__).resolve().parent
+    if p.is_relative_to(pkg):
+        return "esdrl:" + p.relative_to(pkg).as_posix()
+    return Path(os.path.relpath(p, Path(out).resolve())).as_posix()
 
 
 def resolve_policies(
@@ -144,7 +167,8 @@ def resolve_policies(
                 f"no policy for {task!r} at {src}"
                 + ("" if override else f" (shipped policy missing: pass {flag} DIR)")
             )
-        refs[task] = snapshot_policy(task, src, out / "policies")
+        ref = snapshot_policy(task, src, out / "policies")
+        refs[task] = replace(ref, source=portable_path(src, out))
     return refs
 
 
@@ -214,11 +238,11 @@ def reproduce(out: str | Path, cfg: ReproduceConfig | None = None) -> ReproduceR
                              desc="reproduce " + ("quick" if cfg.quick else "full"))
     _write_results(out, records)
     readings: list[dict[str, Any]] = []
+    n_alt = 0
     if cfg.compare_readings and "es-drl" in cfg.controllers:
         alt = build_reading_jobs(variants, cfg, policies, seeds)
         readings, n_alt = execute(alt, out / "readings", n_jobs=cfg.jobs,
                                   progress=cfg.progress, desc="other reading")
-        n_new += n_alt
         slim = [{k: v for k, v in r.items() if k not in ("d2_series", "paths")}
                 for r in readings]
         (out / "readings.json").write_text(json.dumps(slim, indent=1))
@@ -226,17 +250,24 @@ def reproduce(out: str | Path, cfg: ReproduceConfig | None = None) -> ReproduceR
     from esdrl.experiments.report import write_report
 
     write_report(out, records, variants=variants, cfg=cfg, policies=policies,
-                 episodes_wall_s=run_s, new_episodes=n_new, readings=readings)
+                 episodes_wall_s=run_s, new_episodes=n_new, readings=readings,
+                 new_readings=n_alt)
     wall = time.perf_counter() - t0
+    config = cfg.to_dict()
+    for k in ("policy_push", "policy_pnp", "sweep_file"):
+        if config.get(k):
+            config[k] = portable_path(config[k], out)
     run_info = {
-        "config": cfg.to_dict(),
+        "config": config,
         "policies": {k: {**v.to_dict(), "source": v.source} for k, v in policies.items()},
         "seeds": seeds,
         "episodes": len(records),
         "new_episodes": n_new,
+        "reading_episodes": len(readings),
+        "new_reading_episodes": n_alt,
         "episodes_wall_s": round(run_s, 2),
         "wall_s": round(wall, 2),
     }
     (out / "run.json").write_text(json.dumps(run_info, indent=1))
-    return ReproduceResult(out=out, records=records, new_episodes=n_new, wall_s=wall,
+    return ReproduceResult(out=out, records=records, new_episodes=n_new + n_alt, wall_s=wall,
                            policies=policies, variants=variants)
