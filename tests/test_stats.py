@@ -126,3 +126,14 @@ def test_clip_interval_cuts_to_the_metric_range() -> None:
     assert clip_interval(0.1, 0.2, 0.0, 1.0) == (0.1, 0.2)
     with pytest.raises(ValueError, match="lo <= hi"):
         clip_interval(0, 1, 2.0, 1.0)
+
+
+def test_mean_band_is_mean_ci_column_by_column() -> None:
+    from esdrl.stats import mean_band
+
+    x = np.random.default_rng(5).normal(size=(9, 4))
+    m, h = mean_band(x)
+    for j in range(4):
+        mj, hj, _ = mean_ci(x[:, j])
+        assert (m[j], h[j]) == (pytest.approx(mj), pytest.approx(hj))
+    assert np.isnan(mean_band(x[:1])[1]).all()

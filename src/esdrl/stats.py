@@ -4,7 +4,8 @@ One implementation of each, used by ``rl/`` (evaluation) and ``experiments/`` (r
 sweep, figures). It sits at the bottom of the package (NumPy and SciPy only), so any layer
 can import it without a cycle.
 
-- :func:`mean_ci`: mean and Student-t interval half-width ``t_{(1+level)/2, n-1} s / sqrt(n)``.
+- :func:`mean_ci`: mean and Student-t interval half-width ``t_{(1+level)/2, n-1} s / sqrt(n)``
+  (:func:`mean_band` column by column, for a curve over seeds).
 - :func:`paired_test`: the same interval for the paired differences ``a_i - b_i`` (the same
   seed gives every controller the same initial state) and the paired t-test's two-sided
   p-value (``scipy.stats.ttest_rel``).
@@ -31,6 +32,7 @@ __all__ = [
     "PairedTest",
     "clip_interval",
     "holm",
+    "mean_band",
     "mean_ci",
     "paired_test",
     "student_t_975",
@@ -84,8 +86,33 @@ def mean_ci(values: Iterable[float], level: float = 0.95) -> tuple[float, float,
         return math.nan, math.nan, 0
     if x.size == 1:
         return float(x[0]), math.nan, 1
-    half = t_quantile((1 + level) / 2, x.size - 1) * float(x.std(ddof=1)) / math.sqrt(x.size)
-    return float(x.mean()), half, int(x.size)
+    return float(x.mean()), float(_half_width(x, level)), int(x.size)
+
+
+def _half_width(x: np.ndarray, level: float) -> np.ndarray:  # type: ignore[type-arg]
+    """t_{(1+level)/2, n-1} s / sqrt(n) along the first axis (n = x.shape[0] >= 2)."""
+    n = x.shape[0]
+    half: np.ndarray = (  # type: ignore[type-arg]
+        t_quantile((1 + level) / 2, n - 1) * x.std(axis=0, ddof=1) / math.sqrt(n))
+    return half
+
+
+def mean_band(
+    x: np.ndarray, level: float = 0.95  # type: ignore[type-arg]
+) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[type-arg]
+    """Column-wise :func:`mean_ci` of a (samples, points) array, e.g. d2(t) over seeds:
+    (mean, half-width); the half-width is NaN with one sample.
+
+    >>> m, h = mean_band(np.array([[1.0, 0.0], [2.0, 0.0], [3.0, 0.0]]))
+    >>> m.tolist(), np.round(h, 4).tolist()
+    ([2.0, 0.0], [2.4841, 0.0])
+    """
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim != 2 or x.shape[0] < 1:
+        raise ValueError(f"x must be a (samples, points) array, got shape {x.shape}")
+    if x.shape[0] == 1:
+        return x[0].copy(), np.full(x.shape[1], math.nan)
+    return x.mean(axis=0), _half_width(x, level)
 
 
 @dataclass(frozen=True)

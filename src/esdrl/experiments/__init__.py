@@ -5,12 +5,15 @@ module             what it holds
 =================  =============================================================
 ``specs``          the experiments' envs, horizons and seeds (E0-E4)
 ``episode``        building an env from a spec, running one episode
-``metrics``        per-episode metrics, t- and Wilson intervals
+``metrics``        per-episode metrics and their across-seed summaries
+                   (the intervals and tests themselves: :mod:`esdrl.stats`)
 ``runner``         episode jobs, worker processes, the resumable JSONL store
 ``settings``       the committed, versioned ES settings (chosen by the sweep)
 ``sweep``          the ES-parameter sweep on seeds disjoint from evaluation
-``figures``        Fig. push, Fig. PickAndPlace, d2(t) bands
-``report``         report.md / report.html with the claims checked from the data
+``labels``         controllers' display names and colours
+``figures``        Fig. push, Fig. PickAndPlace, d2(t) bands, the forest plot
+``report``         report.md / report.html: the answer first, then the claims
+                   checked from the data
 ``reproduce``      ``esdrl reproduce``: all of the above
 ``commands``       the ``reproduce`` and ``sweep`` subcommands of ``esdrl``
 =================  =============================================================

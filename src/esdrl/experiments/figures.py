@@ -22,7 +22,7 @@ from matplotlib.patches import Circle, Rectangle
 
 from esdrl.envs import SUCCESS_DISTANCE
 from esdrl.experiments.labels import COLORS, color, label
-from esdrl.stats import student_t_975
+from esdrl.stats import mean_band
 
 __all__ = ["COLORS", "ForestRow", "plot_d2_bands", "plot_forest", "plot_pnp_paths",
            "plot_push_paths"]
@@ -67,10 +67,9 @@ def plot_d2_bands(
         horizon = max(int(r["config"]["env"]["horizon"]) for r in rs)
         d2 = _padded([r["d2_series"] for r in rs], horizon // stride + 1)
         t = np.arange(d2.shape[1]) * stride
-        mean = d2.mean(axis=0)
+        mean, half = mean_band(d2)
         ax.plot(t, mean, color=color(c), label=f"{label(c)} (n={len(rs)})", lw=1.5)
         if len(rs) > 1:
-            half = student_t_975(len(rs) - 1) * d2.std(axis=0, ddof=1) / math.sqrt(len(rs))
             ax.fill_between(t, mean - half, mean + half, color=color(c), alpha=0.2, lw=0)
     ax.axhline(SUCCESS_DISTANCE, color="k", ls=":", lw=1, label="goal tolerance 0.05 m")
     ax.set_xlabel("env step t (0.04 s); early-ended episodes held at their last d2")
