@@ -193,7 +193,7 @@ class ForestRow:
     metric: str
 
 
-def plot_forest(rows: Sequence[ForestRow], path: Path, *, linthresh: float = 0.05) -> Path:
+def plot_forest(rows: Sequence[ForestRow], path: Path, *, linthresh: float = 0.1) -> Path:
     """Forest plot: per cell, each controller's paired difference to RL-only with its 95%
     interval; filled markers are significant after Holm's correction, hollow ones not.
 
@@ -202,7 +202,7 @@ def plot_forest(rows: Sequence[ForestRow], path: Path, *, linthresh: float = 0.0
     """
     cells = list(dict.fromkeys(r.cell for r in rows))
     ctrls = list(dict.fromkeys(r.controller for r in rows))
-    fig = Figure(figsize=(7.5, 0.75 + 0.32 * len(cells) * max(1, len(ctrls)) ** 0.5 * 1.4))
+    fig = Figure(figsize=(8.0, 1.3 + 0.14 * len(cells) * max(1, len(ctrls))))
     ax = fig.add_subplot()
     step = 0.8 / max(1, len(ctrls))
     for r in rows:
@@ -215,14 +215,22 @@ def plot_forest(rows: Sequence[ForestRow], path: Path, *, linthresh: float = 0.0
     for i in range(1, len(cells)):
         ax.axhline(i - 0.5, color="0.85", lw=0.6)
     ax.axvline(0.0, color="k", lw=0.8)
-    ax.set_xscale("symlog", linthresh=linthresh)
+    ax.set_xscale("symlog", linthresh=linthresh, linscale=2.0)
+    lim = max([linthresh, *(abs(v) for r in rows for v in (r.low, r.high, r.mean)
+                            if math.isfinite(v))])
+    ticks = [t for t in (0.03, 0.1, 0.3, 1.0, 3.0) if t <= lim * 1.05 or t <= linthresh]
+    ticks = sorted({0.0, *ticks, *(-t for t in ticks)})
+    ax.set_xticks(ticks)
+    ax.set_xticklabels([f"{t:g}" for t in ticks])
+    ax.set_xlim(-lim * 1.1, lim * 1.1)
     ax.set_yticks(range(len(cells)))
     ax.set_yticklabels([f"{c} ({next(r.metric for r in rows if r.cell == c)})"
                         for c in reversed(cells)], fontsize=7)
     ax.set_ylim(-0.5, len(cells) - 0.5)
     ax.tick_params(axis="x", labelsize=7)
-    ax.set_xlabel("controller minus RL-only, paired over seeds (m); < 0: closer to the goal "
-                  "than RL", fontsize=8)
+    ax.set_xlabel(f"controller minus RL-only, paired over seeds (m; linear within "
+                  f"±{linthresh:g}, logarithmic beyond); < 0: closer to the goal than RL",
+                  fontsize=8)
     handles = [Line2D([], [], color=color(c), marker="o", label=label(c)) for c in ctrls]
     handles += [Line2D([], [], color="k", marker="o", ls="", mfc="k",
                        label="significant (Holm)"),

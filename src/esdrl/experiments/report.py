@@ -124,10 +124,11 @@ def _rate(p: tuple[float, float, float, int], n: int) -> str:
     return f"{k}/{n} = {rate:.2f} [{lo:.2f}, {hi:.2f}]"
 
 
-def _p(p: float) -> str:
+def _p(p: float, name: str = "p") -> str:
+    """``p = 0.012``, or ``p < 0.001``."""
     if not math.isfinite(p):
-        return "n/a"
-    return "< 0.001" if p < 0.001 else f"{p:.3f}"
+        return f"{name} n/a"
+    return f"{name} < 0.001" if p < 0.001 else f"{name} = {p:.3f}"
 
 
 def _value(r: Mapping[str, Any], metric: str) -> float:
@@ -150,7 +151,7 @@ def verdict(mean: float, half: float, n: int, p_adjusted: float | None = None,
         why_not = "the 95% interval includes 0"
     else:
         sig = p_adjusted < ALPHA
-        why = f"Holm-adjusted p = {_p(p_adjusted)} over {family} tests"
+        why = f"{_p(p_adjusted, 'Holm-adjusted p')} over {family} tests"
         why_not = why
     if mean < 0 and sig:
         return f"holds ({why})"
@@ -438,7 +439,7 @@ def _claim(
     return _Pending(
         f"{exp}: {label(a)}'s {_METRIC_NAME.get(metric, metric)} is {_ci(metric, ma)} vs "
         f"{label(b)}'s {_ci(metric, mb)} m (paired difference {_pm(t.mean, t.half)} m over "
-        f"{t.n} seeds, p = {_p(t.p)}{handed})", what, t)
+        f"{t.n} seeds, {_p(t.p)}{handed})", what, t)
 
 
 #: A median contact this short after t_c (steps) means ES lost the block right away.
@@ -622,7 +623,7 @@ def _reading_blocks(
                 f"{exp_var[0]} {exp_var[1]}: mean d2 of the default reading "
                 f"({default[0]['config']['es']['reading']}) minus the other "
                 f"({alt[0]['config']['es']['reading']}) = {_pm(t.mean, t.half)} m over {t.n} "
-                f"seeds (p = {_p(t.p)})", "the default reading tracks better", t))
+                f"seeds ({_p(t.p)})", "the default reading tracks better", t))
     return [
         Block("h3", "Both readings on the evaluation seeds (each with its own swept setting)"),
         Block("table", (["experiment", "controller", "reading", "final d2 (m)",
