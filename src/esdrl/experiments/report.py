@@ -570,12 +570,13 @@ def _sweep_blocks(sweep_file: Path | None) -> list[Block]:
     pols = "; ".join(f"{t}: epochs {p.get('epochs')}, sha256 {str(p.get('sha256'))[:12]}"
                      for t, p in data.get("policies", {}).items())
     seeds = data.get("seeds") or []
+    reading = ", ".join(f"{k}: {v}" for k, v in (data.get("default_reading") or {}).items())
     rl = "; ".join(f"{k}: {_pm(v['mean'], v['half'], lo=0.0)} m ({v['objective']})"
                    for k, v in data.get("rl_baseline", {}).items())
     blocks = [Block("p", (
         f"From `{sweep_file.name}`: {len(seeds)} sweep seeds from {seeds[0] if seeds else '-'} "
         f"(disjoint from the evaluation seeds), objective per scenario as listed, policies "
-        f"{pols}; default reading chosen: {data.get('default_reading')}. RL-only on the "
+        f"{pols}; default reading chosen: {reading}. RL-only on the "
         f"sweep seeds, for reference: {rl or 'n/a'}. Best setting of each reading:"
     ))]
     rows = []
