@@ -82,7 +82,8 @@ def test_student_t_quantiles_match_the_tables() -> None:
 def test_mean_ci_and_wilson_give_the_textbook_intervals() -> None:
     m, h, n = mean_ci([2.0, 4.0, 6.0, 8.0])
     assert (m, n) == (5.0, 4)
-    assert h == pytest.approx(3.1824 * np.std([2, 4, 6, 8], ddof=1) / 2)
+    # t_{0.975, 3} = 3.1824 in 4-digit tables (3.18245 exactly).
+    assert h == pytest.approx(3.1824 * np.std([2, 4, 6, 8], ddof=1) / 2, rel=2e-5)
     lo, hi = wilson_interval(10, 20)  # p = 0.5, n = 20 -> [0.299, 0.701]
     assert (lo, hi) == pytest.approx((0.2993, 0.7007), abs=1e-4)
     assert wilson_interval(20, 20)[1] == 1.0
@@ -184,7 +185,8 @@ def test_tiny_reproduce_writes_every_file_and_a_rerun_computes_nothing(
     assert len(rows) == n and set(REQUIRED) <= set(rows[0])
     report = (tmp_path / "report.md").read_text()
     assert "E1" in report and "the claim that" in report
-    assert (tmp_path / "report.html").is_file()
+    page = (tmp_path / "report.html").read_text()
+    assert "<b>Answer.</b>" in page and "src='figures/forest_vs_rl.png'" in page
     assert (tmp_path / "figures" / "fig_push.png").is_file()
     assert (tmp_path / "figures" / "fig_pick_and_place.png").is_file()
     assert (tmp_path / "figures" / "forest_vs_rl.png").is_file()
