@@ -172,7 +172,7 @@ def _cells(records: Sequence[dict[str, Any]]) -> dict[str, dict[str, list[dict[s
 _TABLE_HEAD = [
     "controller", "n", "success [95% Wilson]", "final d2 (m)", "min d2 (m)",
     "time to goal (steps)", "reached goal", "tracking error (m)", "mean d2 (m)",
-    "within 0.05 m", "off table", "contact losses",
+    "fraction of steps within 0.05 m", "off table", "contact losses",
 ]
 
 
@@ -683,6 +683,7 @@ def build_blocks(
     blocks += [Block("h2", "Does each controller beat RL-only, and one-way ES-DRL?")]
     blocks += _comparison_blocks(comps, cfg.controllers)
     n_read = len(readings)
+    cpu_min = sum(float(r.get("wall_s") or 0.0) for r in [*records, *readings]) / 60
     blocks += [
         Block("h2", "The run"),
         Block("p", (
@@ -693,7 +694,9 @@ def build_blocks(
                f"{n_read - new_readings} resumed)" if n_read else "")
             + f"; seeds {seeds[0] if seeds else '-'}..{seeds[-1] if seeds else '-'} "
             f"({cfg.n_seeds} per cell); {cfg.jobs} worker(s); wall-clock of this run's "
-            f"episodes {episodes_wall_s / 60:.1f} min. Policies: {pol or 'none'}. ES settings "
+            f"episodes {episodes_wall_s / 60:.1f} min (each episode's own time, summed over "
+            f"all {len(records) + n_read}, computed now or before: {cpu_min:.1f} min). "
+            f"Policies: {pol or 'none'}. ES settings "
             f"version {cfg.settings_version} (package: {ES_SETTINGS_VERSION}); "
             f"re-acquisition after {cfg.reacquire_after} contact-free steps."
         )),
