@@ -4,12 +4,15 @@
                     [--policy-pnp DIR] [--experiments E0,E1,...] [--no-figures]
     esdrl sweep [--out DIR] [--results sweeps/es_sweep] [--seeds N] [--jobs N]
                 [--scenarios KEY,...] [--policy-push DIR] [--policy-pnp DIR]
+    esdrl atlas [--quick] [--out DIR] [--jobs N] [--seeds N] [--families F,...]
+                [--controllers C,...] [--ladder DIR] [--plan] [--no-figures]
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 from typing import Any
 
 __all__ = ["add_subcommands"]
@@ -66,8 +69,32 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_atlas(args: argparse.Namespace) -> int:
+    from esdrl.experiments.atlas.run import AtlasConfig, describe_plan, plan_atlas, run_atlas
+    from esdrl.rl import CheckpointError
+
+    try:
+        base = AtlasConfig()
+        cfg = AtlasConfig(
+            quick=args.quick, seeds=args.seeds, jobs=args.jobs, ladder=args.ladder,
+            families=_csv(args.families) if args.families else None,
+            controllers=_csv(args.controllers) if args.controllers else base.controllers,
+            figures=not args.no_figures, progress=not args.no_progress,
+        )
+        if args.plan:
+            print(describe_plan(plan_atlas(cfg, Path(args.out)), cfg))
+            return 0
+        res = run_atlas(args.out, cfg)
+    except (ValueError, FileNotFoundError, CheckpointError) as err:
+        print(f"esdrl atlas: error: {err}", file=sys.stderr)
+        return 2
+    print(f"{len(res.records)} atlas records ({res.new_episodes} episodes computed now) in "
+          f"{res.wall_s / 60:.1f} min; answer: {res.out / 'atlas.md'}")
+    return 0
+
+
 def add_subcommands(sub: Any) -> None:
-    """Register ``reproduce`` and ``sweep`` on an argparse subparsers object."""
+    """Register ``reproduce``, ``sweep`` and ``atlas`` on an argparse subparsers object."""
     r = sub.add_parser("reproduce", help="run E0-E4 for every controller; write the report")
     r.add_argument("--quick", action="store_true", help="fewer seeds, shorter horizons (~3 min)")
     r.add_argument("--out", default="results", help="output folder (resumable)")
@@ -93,3 +120,21 @@ def add_subcommands(sub: Any) -> None:
     s.add_argument("--policy-pnp", default=None, metavar="DIR")
     s.add_argument("--no-progress", action="store_true")
     s.set_defaults(func=_cmd_sweep)
+
+    a = sub.add_parser("atlas", help="every controller x policy rung x shift x severity; "
+                       "where ES-DRL beats RL")
+    a.add_argument("--quick", action="store_true",
+                   help="3 seeds, 3 rungs per task, shorter horizons (< 5 min on 2 cores)")
+    a.add_argument("--out", default="atlas", help="output folder (resumable)")
+    a.add_argument("--jobs", type=int, default=1, help="worker processes")
+    a.add_argument("--seeds", type=int, default=None, help="seeds per cell (20 full, 3 quick)")
+    a.add_argument("--families", default=None, help="comma-separated subset of the families")
+    a.add_argument("--controllers", default=None,
+                   help="comma-separated subset of the registered controllers (needs rl)")
+    a.add_argument("--ladder", default=None, metavar="DIR",
+                   help="folder searched for rung.json (default: the shipped policies)")
+    a.add_argument("--plan", action="store_true",
+                   help="print the plan's size and estimated cost, run nothing")
+    a.add_argument("--no-figures", action="store_true")
+    a.add_argument("--no-progress", action="store_true", help="no progress bar")
+    a.set_defaults(func=_cmd_atlas)

@@ -81,13 +81,18 @@ def make_env(spec: EnvSpec) -> gym.Env[Any, Any]:
 
 @dataclass
 class EpisodeTrace:
-    """The trajectory plus, when asked for, the paths for figures (every ``stride`` steps)."""
+    """The trajectory plus, when asked for, the paths for figures (every ``stride`` steps).
+
+    ``unstable`` is true when any step's info said the simulation went unstable
+    (``info["unstable"]``; envs that do not report it count as stable).
+    """
 
     trajectory: Trajectory
     block: NDArray[np.float64] | None = None
     goal: NDArray[np.float64] | None = None
     gripper: NDArray[np.float64] | None = None
     beta: NDArray[np.int8] | None = None
+    unstable: bool = False
 
 
 def _off_table(obs: Mapping[str, Any], info: Mapping[str, Any]) -> bool:
@@ -113,6 +118,7 @@ def run_episode(
     sig = [bool(info[signal_key])]
     beta: list[int] = []
     off = _off_table(obs, info)
+    unstable = bool(info.get("unstable", False))
     paths: list[NDArray[np.float64]] = []
     if keep_paths:
         paths.append(np.concatenate([obs["achieved_goal"], obs["desired_goal"],
@@ -124,6 +130,7 @@ def run_episode(
         d2.append(float(info["d2"]))
         sig.append(bool(info[signal_key]))
         off = off or _off_table(obs, info)
+        unstable = unstable or bool(info.get("unstable", False))
         if keep_paths:
             paths.append(np.concatenate([obs["achieved_goal"], obs["desired_goal"],
                                          obs["observation"][:3]]))
@@ -134,7 +141,7 @@ def run_episode(
         off_table=off, horizon=horizon, has_switch=has_switch,
     )
     if not keep_paths:
-        return EpisodeTrace(traj)
+        return EpisodeTrace(traj, unstable=unstable)
     p = np.asarray(paths)
     return EpisodeTrace(traj, block=p[:, 0:3], goal=p[:, 3:6], gripper=p[:, 6:9],
-                        beta=traj.beta)
+                        beta=traj.beta, unstable=unstable)

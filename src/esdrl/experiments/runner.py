@@ -214,6 +214,7 @@ def run_job(job: EpisodeJob) -> dict[str, Any]:
         "seed": job.seed,
         "config_hash": job.config_hash(),
         **metrics,
+        "unstable": trace.unstable,
         "wall_s": round(time.perf_counter() - t0, 4),
         "config": job.config(),
         "series_stride": stride,

@@ -1,0 +1,223 @@
+"""The atlas's shift families: one distribution shift each, at four or more severities.
+
+Every family names its task, the ES setting it uses (the *nominal* scenario's, chosen by
+the sweep without the shift, as E4 does), the metric its comparisons use (final d2 for a
+fixed goal, mean d2 for a moving one) and its severities, mildest first; the first is the
+nominal one (no shift, or the paper's setting where the family extends a paper scenario).
+
+==========================  ====================================================  =========
+family                      shift (severities, nominal first)                     horizon
+==========================  ====================================================  =========
+``push-far-friction``       E1's layout, far band's mu 1.5 (E1), 3, 5, 10         250 / 120
+``push-offgoal-friction``   goal outside the training goal box, >= 2/3 of the     250 / 120
+                            path on the far band; its mu 1 (stock), 3, 5, 10
+``push-mass``               block mass x1, x3, x10, x30 (2 kg stock)              100 / 60
+``push-gain``               Cartesian gain on x, y, z: 1, 0.5, 0.25, 0.1          100 / 60
+``push-reverse-x|y|xy``     sign of x / y / both reversed from step k: never,     100 / 60
+                            30, 10, 0
+``push-circle-speed``       E2's circle (r 0.05 m), period 200 (E2), 100, 50, 25  300 / 150
+``push-circle-radius``      E2's patches, circle about (1.30, 0.75), period 200,  300 / 150
+                            radius 0.05, 0.10, 0.15, 0.20 m
+``pnp-mass``                as push                                               100 / 60
+``pnp-gain``                as push                                               100 / 60
+``pnp-reverse-x|y|xy``      as push                                               100 / 60
+``pnp-track-speed``         eq. goalPP with T_xy 500 (E3), 250, 125, 62.5 steps   500 / 200
+==========================  ====================================================  =========
+
+Horizons (full / quick) are sized to the task: a trained push takes about 50 steps on the
+nominal task, so the nominal-task families get twice that; the friction families carry a
+27-30 cm push that slowed or adapting controllers need longer for (E1 uses 400); the moving
+goals get 1.5 circles of the nominal period and one xy period of the track.
+
+Physics: friction above about mu 3 is soft in MuJoCo's default contacts (the block sinks
+at rest) until the per-band contact settings of issue 8 section 2 land in
+:mod:`esdrl.envs`; the families ask for the severities regardless.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from esdrl.control.base import Task
+from esdrl.envs.scenarios import scenario_config
+from esdrl.experiments.episode import EnvSpec
+
+__all__ = [
+    "FAMILIES",
+    "OFFGOAL_EDGES",
+    "OFFGOAL_GOAL",
+    "OFFGOAL_START",
+    "RADIUS_CENTER",
+    "Family",
+    "Severity",
+    "atlas_families",
+    "select_families",
+]
+
+
+@dataclass(frozen=True)
+class Severity:
+    """One severity of a family: its label, value (for axes; None if not numeric), env."""
+
+    label: str
+    value: float | None
+    env: EnvSpec
+
+
+@dataclass(frozen=True)
+class Family:
+    """A shift at increasing severities (``severities[0]`` is the nominal one)."""
+
+    name: str
+    task: Task
+    description: str
+    axis: str
+    """What the severity is, with its unit (figure axis label)."""
+    settings_key: str
+    """The ES setting (:mod:`esdrl.experiments.settings`) used at every severity."""
+    metric: str
+    """``final_d2`` (fixed goal) or ``mean_d2`` (moving goal): what comparisons use."""
+    severities: tuple[Severity, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.severities) < 4:
+            raise ValueError(f"family {self.name!r} needs >= 4 severities, got "
+                             f"{len(self.severities)}")
+        labels = [s.label for s in self.severities]
+        if len(set(labels)) != len(labels):
+            raise ValueError(f"family {self.name!r} repeats a severity label: {labels}")
+
+
+#: Geometry of ``push-offgoal-friction``: a near band x 1.05-1.24 at the stock mu 1 and a
+#: far band x 1.24-1.55; the block starts at x 1.16 (+-2 cm) and is pushed +x to x 1.46,
+#: so 0.22 of the 0.28-0.32 m path (69-79%) is on the far band; y 0.98 is outside the
+#: training goals' y 0.599-0.899 (and x 1.46 inside their x 1.213-1.513).
+OFFGOAL_EDGES = (1.05, 1.24, 1.55)
+OFFGOAL_GOAL = (1.46, 0.98)
+OFFGOAL_START = (1.16, 0.98)
+#: Centre of the radius family's circle: radius 0.20 m still keeps every goal 5 cm inside
+#: the table edges and within the reach box (x 1.10-1.50, y 0.55-0.95).
+RADIUS_CENTER = (1.30, 0.75)
+
+_NOMINAL_ENV = {"push": "esdrl/FetchPush-v0", "pick-and-place": "esdrl/FetchPickAndPlace-v0"}
+_TAG = {"push": "push", "pick-and-place": "pnp"}
+
+
+def _g(x: float) -> str:
+    return f"{x:g}"
+
+
+def _scenario(name: str, kwargs: Mapping[str, Any], horizon: int) -> EnvSpec:
+    scenario_config(name, **kwargs)  # validate now, not in a worker
+    return EnvSpec(name, kwargs=dict(kwargs), horizon=horizon)
+
+
+def _nominal_task_families(task: Task, h: int) -> list[Family]:
+    env_id, tag = _NOMINAL_ENV[task], _TAG[task]
+    nominal = EnvSpec(env_id, horizon=h)
+
+    def wrapped(wrapper: str, kw: Mapping[str, Any]) -> EnvSpec:
+        return EnvSpec(env_id, wrappers=((wrapper, dict(kw)),), horizon=h)
+
+    out = [
+        Family(
+            f"{tag}-mass", task, f"{task}, block mass scaled (stock 2 kg)", "block mass scale",
+            task, "final_d2",
+            (Severity("x1", 1.0, nominal),
+             *(Severity(f"x{_g(s)}", s, wrapped("MassScale", {"scale": s}))
+               for s in (3.0, 10.0, 30.0))),
+        ),
+        Family(
+            f"{tag}-gain", task, f"{task}, Cartesian actuation gain on x, y and z",
+            "actuation gain on x, y, z", task, "final_d2",
+            (Severity("1", 1.0, nominal),
+             *(Severity(_g(g), g, wrapped("ActuationGain", {"gains": [g, g, g]}))
+               for g in (0.5, 0.25, 0.1))),
+        ),
+    ]
+    for axes, gains in (("x", [-1.0, 1.0, 1.0]), ("y", [1.0, -1.0, 1.0]),
+                        ("xy", [-1.0, -1.0, 1.0])):
+        out.append(Family(
+            f"{tag}-reverse-{axes}", task,
+            f"{task}, sign of the {axes} command(s) reversed from step k on",
+            "reversal step k (steps)", task, "final_d2",
+            (Severity("never", None, nominal),
+             *(Severity(f"k={k}", float(k),
+                        wrapped("ActuationGain", {"gains": gains, "switch_step": k}))
+               for k in (30, 10, 0))),
+        ))
+    return out
+
+
+def atlas_families(*, quick: bool = False, max_horizon: int | None = None) -> list[Family]:
+    """Every family, with the full or quick horizons (cut to ``max_horizon`` if given)."""
+
+    def h(full: int, q: int) -> int:
+        v = q if quick else full
+        return v if max_horizon is None else min(v, max_horizon)
+
+    hf, hn, hc, ht = h(250, 120), h(100, 60), h(300, 150), h(500, 200)
+    fp, fpc = "push-friction-patches", "push-friction-patches-circle"
+    push: list[Family] = [
+        Family(
+            "push-far-friction", "push",
+            "push over E1's bands (mu 0.8 / 1.2 / far), fixed goal (1.47, 0.75) on the far band",
+            "far band's mu", fp, "final_d2",
+            tuple(Severity(_g(m), m, _scenario(fp, {"mu": (0.8, 1.2, m)}, hf))
+                  for m in (1.5, 3.0, 5.0, 10.0)),
+        ),
+        Family(
+            "push-offgoal-friction", "push",
+            f"push from {OFFGOAL_START} to {OFFGOAL_GOAL} (outside the training goal box), "
+            ">= 2/3 of the path on the far band",
+            "far band's mu", fp, "final_d2",
+            tuple(Severity(_g(m), m, _scenario(fp, {
+                "mu": (1.0, m), "edges": OFFGOAL_EDGES, "goal_xy": OFFGOAL_GOAL,
+                "block_start": OFFGOAL_START}, hf)) for m in (1.0, 3.0, 5.0, 10.0)),
+        ),
+        *_nominal_task_families("push", hn),
+        Family(
+            "push-circle-speed", "push",
+            "push over E2's bands, goal circling (1.45, 1.00) at r 0.05 m",
+            "circle period (steps)", fpc, "mean_d2",
+            tuple(Severity(_g(p), p, _scenario(fpc, {"circle_period": p}, hc))
+                  for p in (200.0, 100.0, 50.0, 25.0)),
+        ),
+        Family(
+            "push-circle-radius", "push",
+            f"push over E2's bands, goal circling {RADIUS_CENTER} with period 200 steps",
+            "circle radius (m)", fpc, "mean_d2",
+            tuple(Severity(_g(r), r, _scenario(fpc, {
+                "circle_center": RADIUS_CENTER, "circle_radius": r}, hc))
+                for r in (0.05, 0.10, 0.15, 0.20)),
+        ),
+    ]
+    pnp: list[Family] = [
+        *_nominal_task_families("pick-and-place", hn),
+        Family(
+            "pnp-track-speed", "pick-and-place",
+            "pick-and-place, goal on eq. goalPP (r 0.15 m, A_z 0.2 m, T_z 4000) at faster T_xy",
+            "track period T_xy (steps)", "pick-and-place-track3d", "mean_d2",
+            tuple(Severity(_g(t), t, _scenario("pick-and-place-track3d", {"t_xy": t}, ht))
+                  for t in (500.0, 250.0, 125.0, 62.5)),
+        ),
+    ]
+    return push + pnp
+
+
+#: Family names, in the order the atlas lists them.
+FAMILIES: tuple[str, ...] = tuple(f.name for f in atlas_families())
+
+
+def select_families(names: Sequence[str] | None, families: Sequence[Family]) -> list[Family]:
+    """The named families (all if None); an unknown name lists the known ones."""
+    if names is None:
+        return list(families)
+    known = {f.name: f for f in families}
+    bad = [n for n in names if n not in known]
+    if bad:
+        raise ValueError(f"unknown atlas famil{'y' if len(bad) == 1 else 'ies'} {bad}; "
+                         f"known: {list(known)}")
+    return [known[n] for n in names]

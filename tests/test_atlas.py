@@ -1,0 +1,296 @@
+"""Tests of the robustness atlas (`esdrl.experiments.atlas`): Holm against the sequential
+procedure, the paired p against SciPy's paired t-test, rung discovery on folders made here,
+the families' geometry against the training goal box, the plan's sharing of episodes, the
+`unstable` flag, the generated sentences, and a tiny end-to-end run that resumes."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import shutil
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from scipy import stats
+
+from esdrl.control import CONTROLLERS
+from esdrl.envs.scenarios import scenario_config
+from esdrl.experiments.atlas import (
+    FAMILIES,
+    AtlasConfig,
+    atlas_families,
+    compare_cells,
+    holm,
+    plan_atlas,
+    policy_rungs,
+    read_rung,
+    run_atlas,
+)
+from esdrl.experiments.atlas.compare import Comparison, paired_p_value
+from esdrl.experiments.atlas.families import OFFGOAL_GOAL
+from esdrl.experiments.atlas.run import es_drl_variants
+from esdrl.experiments.atlas.writeup import outcome_sentence
+from esdrl.experiments.episode import EnvSpec, make_env, run_episode
+from esdrl.experiments.report import paired_difference
+from esdrl.rl.pretrained import pretrained_dir
+
+#: FetchPush's training goals (measured, /work/shared/FACTS.md): x and y ranges.
+TRAIN_GOAL_X, TRAIN_GOAL_Y = (1.213, 1.513), (0.599, 0.899)
+
+
+# -- statistics -----------------------------------------------------------------------------
+def _holm_rejections(p: list[float], alpha: float) -> set[int]:
+    """Holm (1979) as first stated: test sorted p_(i) against alpha / (m - i + 1), stop at
+    the first that fails."""
+    order = sorted(range(len(p)), key=lambda i: p[i])
+    out: set[int] = set()
+    for rank, i in enumerate(order):
+        if p[i] > alpha / (len(p) - rank):
+            break
+        out.add(i)
+    return out
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_holm_adjusted_p_rejects_exactly_what_the_sequential_procedure_rejects(
+    seed: int,
+) -> None:
+    rng = np.random.default_rng(seed)
+    p = list(np.concatenate([rng.uniform(0, 0.02, 4), rng.uniform(0, 1, 8)]))
+    adj = holm(p)
+    for alpha in (0.01, 0.05, 0.1):
+        assert {i for i, a in enumerate(adj) if a <= alpha} == _holm_rejections(p, alpha)
+    assert all(a >= q for a, q in zip(adj, p, strict=True))
+
+
+def test_holm_matches_rs_p_adjust_example_and_skips_nan() -> None:
+    # R: p.adjust(c(0.01, 0.02, 0.03, 0.04, 0.05), "holm") = 0.05 0.08 0.09 0.09 0.09
+    assert holm([0.01, 0.02, 0.03, 0.04, 0.05]) == pytest.approx([0.05, 0.08, 0.09, 0.09, 0.09])
+    out = holm([0.01, math.nan, 0.04])
+    assert out[0] == pytest.approx(0.02) and math.isnan(out[1]) and out[2] == pytest.approx(0.04)
+
+
+def test_paired_p_from_the_reports_interval_equals_scipys_paired_t_test() -> None:
+    rng = np.random.default_rng(1)
+    for n, shift in ((5, 0.0), (20, 0.02), (30, -0.05)):
+        a = rng.normal(0.1, 0.03, n)
+        b = a + shift + rng.normal(0, 0.02, n)
+        recs = ([{"controller": "x", "seed": i, "m": float(v)} for i, v in enumerate(b)]
+                + [{"controller": "rl", "seed": i, "m": float(v)} for i, v in enumerate(a)])
+        d, h, k = paired_difference(recs, "x", "rl", "m")
+        assert paired_p_value(d, h, k) == pytest.approx(stats.ttest_rel(b, a).pvalue, rel=1e-3)
+    assert paired_p_value(0.0, 0.0, 10) == 1.0 and paired_p_value(0.1, 0.0, 10) == 0.0
+    assert math.isnan(paired_p_value(0.1, math.nan, 1))
+
+
+def _rows(family: str, severity: str, controller: str, values: list[float]) -> list[dict[str, Any]]:
+    return [{"family": family, "severity": severity, "policy": "p", "controller": controller,
+             "seed": i, "final_d2": v, "success": v <= 0.05} for i, v in enumerate(values)]
+
+
+def test_compare_cells_marks_a_clear_win_a_clear_loss_and_a_tie() -> None:
+    rng = np.random.default_rng(0)
+    base = list(rng.uniform(0.15, 0.25, 20))
+    rows = (_rows("f", "win", "rl", base) + _rows("f", "win", "v", [0.02] * 20)
+            + _rows("f", "loss", "rl", [0.02] * 20) + _rows("f", "loss", "v", base)
+            + _rows("f", "tie", "rl", base) + _rows("f", "tie", "v", base)
+            + _rows("f", "win", "es", [0.3] * 20))
+    out = {c.severity: c for c in compare_cells(rows, ["v"], {"f": "final_d2"})}
+    assert out["win"].outcome == "win" and out["win"].successes == 20
+    assert out["win"].rl_successes == 0
+    assert out["loss"].outcome == "loss" and out["tie"].outcome == "none"
+    assert out["tie"].p == 1.0 and len(out) == 3  # ES-only is never paired
+
+
+def test_sentence_names_the_cells_won_and_lost() -> None:
+    fams = [f for f in atlas_families() if f.name in ("pnp-mass", "pnp-reverse-xy")]
+
+    def c(fam: str, sev: str, pol: str, mean: float, p: float) -> Comparison:
+        return Comparison(fam, sev, pol, "es-drl", "final_d2", mean, 0.01, 20, p, p, 0, 0)
+
+    comps = [c("pnp-reverse-xy", "k=0", "a", -0.9, 1e-6), c("pnp-reverse-xy", "k=0", "b", -0.8,
+             1e-6), c("pnp-mass", "x30", "a", 0.1, 1e-4), c("pnp-mass", "x3", "a", 0.01, 0.5)]
+    s = outcome_sentence("es-drl", comps, {"pick-and-place": ["a", "b"]}, fams)
+    assert "beats RL-only significantly in 2 of 4 cells: pnp-reverse-xy at k=0 (every rung), " \
+        "final_d2 -0.900 to -0.800 m." in s
+    assert "loses significantly in 1 cell: pnp-mass at x30 (a), final_d2 +0.100 m." in s
+    assert "In the other 1 cell the difference" in s
+
+
+# -- rungs ----------------------------------------------------------------------------------
+def _rung(folder: Path, task: str, name: str, success: float, *, src: Path | None = None,
+          tag: str = "") -> Path:
+    folder.mkdir(parents=True)
+    src = src or pretrained_dir(task)
+    shutil.copy(src / "policy.safetensors", folder)
+    # A different policy.json byte gives a different snapshot (sha), same behaviour.
+    (folder / "policy.json").write_text((src / "policy.json").read_text() + tag)
+    lo, hi = max(0.0, success - 0.05), min(1.0, success + 0.05)
+    (folder / "rung.json").write_text(json.dumps({
+        "task": task, "name": name, "success": success, "success_ci95": [lo, hi],
+        "episodes": 200, "eval_seed": 0, "env_steps": 1000, "command": "made by a test"}))
+    return folder
+
+
+def test_policy_rungs_finds_every_rung_json_at_any_depth_sorted_by_success(
+    tmp_path: Path,
+) -> None:
+    _rung(tmp_path / "ladder" / "push-70", "push", "push-70", 0.7)
+    _rung(tmp_path / "ladder" / "push-30", "push", "push-30", 0.3)
+    _rung(tmp_path / "dr" / "deep" / "push-dr", "push", "push-dr", 0.5)
+    _rung(tmp_path / "ladder" / "pnp-50", "pick-and-place", "pnp-50", 0.5)
+    (tmp_path / "not-a-rung").mkdir()
+    assert [r.name for r in policy_rungs("push", tmp_path)] == ["push-30", "push-dr", "push-70"]
+    (pnp,) = policy_rungs("pick-and-place", tmp_path)
+    assert pnp.success == 0.5 and pnp.episodes == 200 and pnp.path == tmp_path / "ladder/pnp-50"
+
+
+def test_a_bad_rung_json_is_an_error_naming_the_file_and_field(tmp_path: Path) -> None:
+    f = _rung(tmp_path / "r", "push", "push-30", 0.3) / "rung.json"
+    good = json.loads(f.read_text())
+    for change, word in (({"success": 1.5}, "success"), ({"task": "reach"}, "task"),
+                         ({"success_ci95": [0.5, 0.6]}, "success_ci95"),
+                         ({"episodes": -1}, "episodes"), ({"name": ""}, "name")):
+        f.write_text(json.dumps({**good, **change}))
+        with pytest.raises(ValueError, match=word) as err:
+            read_rung(f)
+        assert str(f) in str(err.value)
+    f.write_text(json.dumps(good))
+    (tmp_path / "r" / "policy.safetensors").unlink()
+    with pytest.raises(ValueError, match="no policy"):
+        read_rung(f)
+
+
+def test_two_rungs_of_one_name_are_an_error(tmp_path: Path) -> None:
+    _rung(tmp_path / "a", "push", "push-30", 0.3)
+    _rung(tmp_path / "b", "push", "push-30", 0.4)
+    with pytest.raises(ValueError, match="two push rungs are named 'push-30'"):
+        policy_rungs("push", tmp_path)
+
+
+# -- families -------------------------------------------------------------------------------
+def test_every_family_has_four_severities_nominal_first_and_a_known_setting() -> None:
+    from esdrl.experiments.settings import ES_SETTINGS
+
+    fams = atlas_families()
+    assert len(fams) == len(FAMILIES) >= 10
+    for f in fams:
+        assert len(f.severities) >= 4 and f.settings_key in ES_SETTINGS
+        assert f.metric in ("final_d2", "mean_d2")
+    nominal = {f.name: f.severities[0] for f in fams}
+    for name in ("push-mass", "push-gain", "push-reverse-x", "pnp-reverse-xy"):
+        assert not nominal[name].env.wrappers  # the nominal task, unshifted
+    far = next(f for f in fams if f.name == "push-far-friction")
+    assert [s.env.kwargs["mu"][-1] for s in far.severities] == [1.5, 3.0, 5.0, 10.0]
+    assert max(s.value or 0 for s in far.severities) >= 10.0
+    speed = next(f for f in fams if f.name == "push-circle-speed")
+    assert [s.value for s in speed.severities] == [200.0, 100.0, 50.0, 25.0]
+
+
+def test_offgoal_family_puts_two_thirds_of_the_path_on_the_far_band_and_the_goal_outside(
+) -> None:
+    fam = next(f for f in atlas_families() if f.name == "push-offgoal-friction")
+    gx, gy = OFFGOAL_GOAL
+    inside_x = TRAIN_GOAL_X[0] <= gx <= TRAIN_GOAL_X[1]
+    assert not (inside_x and TRAIN_GOAL_Y[0] <= gy <= TRAIN_GOAL_Y[1])
+    for sev in fam.severities:
+        cfg: Any = scenario_config(sev.env.name, **sev.env.kwargs)
+        far_lo, far_mu = cfg.edges[-2], cfg.mu[-1]
+        assert far_mu == sev.value and cfg.goal_xy == OFFGOAL_GOAL
+        for dx in (-cfg.start_noise, 0.0, cfg.start_noise):  # worst and best start offsets
+            x0 = cfg.start_xy[0] + dx
+            assert (gx - far_lo) / (gx - x0) >= 2 / 3
+            assert cfg.patch_at(gx) == far_mu
+
+
+def test_unstable_is_read_from_info_and_kept_in_the_trace() -> None:
+    class FlagStep3(gym.Wrapper[Any, Any, Any, Any]):
+        """Says the simulation went unstable at the third step, and only then."""
+
+        def reset(self, **kw: Any) -> Any:
+            self.n = 0
+            return self.env.reset(**kw)
+
+        def step(self, action: Any) -> Any:
+            obs, r, term, trunc, info = self.env.step(action)
+            self.n += 1
+            info["unstable"] = self.n == 3
+            return obs, r, term, trunc, info
+
+    from esdrl.control import make_controller
+    from esdrl.control.es_action import ESParams
+
+    env = make_env(EnvSpec("push-friction-patches", horizon=5))
+    ctrl = make_controller("es", task="push", policy=None, params=ESParams())
+    kw = {"seed": 0, "horizon": 5, "signal_key": "contact", "has_switch": False}
+    assert not run_episode(env, ctrl, **kw).unstable
+    assert run_episode(FlagStep3(env), ctrl, **kw).unstable
+
+
+# -- the plan and a tiny run ----------------------------------------------------------------
+def _ladder(tmp_path: Path) -> Path:
+    root = tmp_path / "ladder"
+    _rung(root / "push-weak", "push", "push-weak", 0.3, tag=" ")
+    _rung(root / "push-top", "push", "push-top", 0.95)
+    return root
+
+
+def test_plan_runs_es_only_once_per_cell_and_the_shared_nominal_task_once(
+    tmp_path: Path,
+) -> None:
+    fams = ("push-mass", "push-gain", "push-reverse-x")
+    cfg = AtlasConfig(families=fams, seeds=2, ladder=str(_ladder(tmp_path)), max_horizon=5)
+    plan = plan_atlas(cfg, tmp_path / "out")
+    n_pol = len([c for c in CONTROLLERS if c != "es"])
+    n_sev = 4 * len(fams)
+    assert len(plan.rows) == n_sev * 2 * (n_pol * 2 + 1)  # seeds x (policy x rungs + ES)
+    distinct_specs = n_sev - len(fams) + 1  # the three nominal severities are one env
+    assert len(plan.jobs) == distinct_specs * 2 * (n_pol * 2 + 1)
+    es_jobs = [j for j in plan.jobs if j.controller == "es"]
+    assert len(es_jobs) == distinct_specs * 2 and all(j.policy is None for j in es_jobs)
+    assert es_drl_variants(CONTROLLERS) == [c for c in CONTROLLERS if c not in ("rl", "es")]
+
+
+def test_tiny_atlas_writes_records_answer_and_figures_and_a_rerun_computes_nothing(
+    tmp_path: Path,
+) -> None:
+    cfg = AtlasConfig(families=("push-mass",), seeds=2, ladder=str(_ladder(tmp_path)),
+                      max_horizon=3, progress=False)
+    out = tmp_path / "atlas"
+    res = run_atlas(out, cfg, announce=False)
+    n_pol = len([c for c in CONTROLLERS if c != "es"])
+    assert len(res.records) == 4 * 2 * (n_pol * 2 + 1) and res.new_episodes == len(res.plan.jobs)
+    recs = json.loads((out / "atlas.json").read_text())
+    need = {"family", "severity", "policy", "policy_success", "controller", "seed", "final_d2",
+            "mean_d2", "success", "off_table", "unstable"}
+    assert all(need <= set(r) for r in recs)
+    assert {r["policy"] for r in recs} == {"push-weak", "push-top", "none"}
+    assert {r["policy_success"] for r in recs if r["policy"] == "push-weak"} == {0.3}
+    with (out / "atlas.csv").open() as f:
+        assert len(list(csv.DictReader(f))) == len(recs)
+    md = (out / "atlas.md").read_text()
+    head = md.split("## Method")[0]
+    for c in es_drl_variants(CONTROLLERS):
+        assert "beats RL-only significantly in" in head and f"of {4 * 2} cells" in head, c
+    assert (out / "figures" / "push-mass.png").is_file()
+    assert (out / "figures" / "heatmap.png").is_file()
+    again = run_atlas(out, cfg, announce=False)
+    assert again.new_episodes == 0
+    assert [r["final_d2"] for r in again.records] == [r["final_d2"] for r in res.records]
+
+
+def test_cli_prints_the_plan_and_rejects_an_unknown_family(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str],
+) -> None:
+    from esdrl.cli import main
+
+    assert main(["atlas", "--quick", "--plan", "--out", str(tmp_path / "a"),
+                 "--ladder", str(_ladder(tmp_path))]) == 0
+    out = capsys.readouterr().out
+    assert "atlas plan:" in out and "env steps" in out and "push-weak, push-top" in out
+    assert main(["atlas", "--plan", "--families", "push-nope", "--out", str(tmp_path)]) == 2
+    assert "unknown atlas family ['push-nope']" in capsys.readouterr().err
