@@ -121,6 +121,22 @@ def test_sentence_names_the_cells_won_and_lost() -> None:
     assert "In the other 1 cell the difference" in s
 
 
+def test_rl_breaks_sentence_names_the_first_severity_below_half() -> None:
+    from esdrl.experiments.atlas.ladder import Rung
+    from esdrl.experiments.atlas.writeup import rl_breaks_sentence
+
+    fams = [f for f in atlas_families() if f.name in ("push-mass", "push-gain")]
+    top = Rung("push", "top", 0.99, (0.95, 1.0), 200, 0, None, "", Path("."))
+    wins = {"x1": 4, "x3": 2, "x10": 1, "x30": 3}  # 2/4 is half: x10 is the first below
+    recs = [{"family": "push-mass", "severity": sev, "controller": "rl", "policy": "top",
+             "success": i < k} for sev, k in wins.items() for i in range(4)]
+    recs += [{"family": "push-gain", "severity": s.label, "controller": "rl", "policy": "top",
+              "success": True} for s in fams[1].severities]
+    s = rl_breaks_sentence(recs, fams, top)
+    assert "fewer than half of the seeds at push-mass at x10 (1/4)." in s
+    assert "at least half at every severity of push-gain." in s
+
+
 # -- rungs ----------------------------------------------------------------------------------
 def _rung(folder: Path, task: str, name: str, success: float, *, src: Path | None = None,
           tag: str = "") -> Path:
@@ -277,7 +293,7 @@ def test_tiny_atlas_writes_records_answer_and_figures_and_a_rerun_computes_nothi
     for c in es_drl_variants(CONTROLLERS):
         assert "beats RL-only significantly in" in head and f"of {4 * 2} cells" in head, c
     assert (out / "figures" / "push-mass.png").is_file()
-    assert (out / "figures" / "heatmap.png").is_file()
+    assert (out / "figures" / "heatmap-push.png").is_file()
     again = run_atlas(out, cfg, announce=False)
     assert again.new_episodes == 0
     assert [r["final_d2"] for r in again.records] == [r["final_d2"] for r in res.records]

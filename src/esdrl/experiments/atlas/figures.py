@@ -94,43 +94,43 @@ def plot_family(
 
 
 def plot_heatmap(
-    comparisons: Sequence[Comparison], families: Sequence[Family],
-    rungs: Mapping[str, Sequence[Rung]], variants: Sequence[str], path: Path,
+    comparisons: Sequence[Comparison], families: Sequence[Family], rungs: Sequence[Rung],
+    variants: Sequence[str], path: Path, *, n_tests: int | None = None,
 ) -> Path:
-    """Paired difference (variant - RL) of each cell's metric: rows family x severity,
-    columns rungs (push and pick-and-place side by side), one panel per ES-DRL variant.
-    Blue: the variant's d2 is lower (better). ``*``: significant after Holm's correction
-    over every cell of every panel."""
+    """Paired difference (variant - RL) of each cell's metric for one task's families:
+    rows family x severity, columns the task's rungs (weakest left), one panel per ES-DRL
+    variant. Blue: the variant's d2 is lower (better). ``*``: significant after Holm's
+    correction over ``n_tests`` cells (every cell of every heatmap of the atlas)."""
     row_keys = [(f.name, s.label) for f in families for s in f.severities]
-    tasks = list(dict.fromkeys(f.task for f in families))
-    cols = [(t, r.name) for t in tasks for r in rungs[t]]
-    task_of = {f.name: f.task for f in families}
-    by = {(c.controller, c.family, c.severity, c.policy): c for c in comparisons}
-    finite = [abs(c.mean) for c in comparisons if math.isfinite(c.mean)]
+    cols = [r.name for r in rungs]
+    names = {f.name for f in families}
+    mine = [c for c in comparisons if c.family in names]
+    by = {(c.controller, c.family, c.severity, c.policy): c for c in mine}
+    finite = [abs(c.mean) for c in mine if math.isfinite(c.mean)]
     vmax = max(finite) if finite and max(finite) > 0 else 1.0
-    fig = Figure(figsize=(1.6 + 0.55 * len(cols) * len(variants) + 1.2 * len(variants),
-                          1.2 + 0.16 * len(row_keys)))
+    fig = Figure(figsize=(2.4 + (0.45 * len(cols) + 1.3) * len(variants),
+                          1.4 + 0.17 * len(row_keys)))
     for k, v in enumerate(variants):
         ax = fig.add_subplot(1, len(variants), k + 1)
         grid = np.full((len(row_keys), len(cols)), np.nan)
         for i, (fam, sev) in enumerate(row_keys):
-            for j, (task, rung) in enumerate(cols):
+            for j, rung in enumerate(cols):
                 c = by.get((v, fam, sev, rung))
-                if c is None or task_of[fam] != task:
+                if c is None:
                     continue
                 grid[i, j] = c.mean
                 if c.significant:
-                    ax.text(j, i, "*", ha="center", va="center", fontsize=8,
-                            color="k")
+                    ax.text(j, i, "*", ha="center", va="center", fontsize=8, color="k")
         im = ax.imshow(grid, cmap="RdBu_r", vmin=-vmax, vmax=vmax, aspect="auto",
                        interpolation="nearest")
-        ax.set_xticks(range(len(cols)), [r for _, r in cols], rotation=90, fontsize=6)
+        ax.set_xticks(range(len(cols)), cols, rotation=90, fontsize=6)
         ax.set_yticks(range(len(row_keys)),
                       [f"{f} {s}" for f, s in row_keys] if k == 0 else [], fontsize=6)
         ax.set_title(f"{label(v)} - RL-only", fontsize=8)
-        fig.colorbar(im, ax=ax, fraction=0.05, pad=0.02).set_label(
+        fig.colorbar(im, ax=ax, fraction=0.08, pad=0.02).set_label(
             "paired difference of d2 metric (m)", fontsize=6)
-    fig.suptitle("* significant (Holm-corrected over all cells shown, paired t, 5%)",
-                 fontsize=7)
+    n = f" {n_tests}" if n_tests is not None else ""
+    fig.suptitle(f"{families[0].task if families else ''}: * significant, paired t, "
+                 f"Holm-corrected over all{n} cells of the atlas (5%)", fontsize=7)
     fig.tight_layout()
     return _save(fig, path)

@@ -25,6 +25,7 @@ from __future__ import annotations
 import csv
 import hashlib
 import json
+import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -57,9 +58,10 @@ __all__ = [
 FULL_SEEDS, QUICK_SEEDS = 20, 3
 #: Rungs per task in ``--quick``: the weakest, the middle one and the strongest.
 QUICK_RUNGS = 3
-#: Cost of one env step with a controller on one core of the project machine, loaded by
-#: other work (seconds; measured, see README "Robustness atlas"), for the plan's estimate.
-STEP_COST_S = 1.4e-3
+#: CPU cost of one env step with a controller on one core of the project machine (seconds),
+#: for the plan's estimate: 0.69 (ES-only) to 0.86 ms (RL-only) measured by
+#: ``benchmarks/atlas_cost.py``; a machine shared with other work takes longer.
+STEP_COST_S = 0.9e-3
 
 #: Columns of atlas.csv.
 CSV_FIELDS = (
@@ -215,7 +217,7 @@ def describe_plan(plan: AtlasPlan, cfg: AtlasConfig, done: int = 0) -> str:
         f"  {n_rows} records from {n_jobs} distinct episodes ({done} already done), "
         f"at most {steps:,} env steps: about {core_min:.0f} core-min at "
         f"{STEP_COST_S * 1e3:.1f} ms/step, {core_min / cfg.jobs:.0f} min with "
-        f"{cfg.jobs} worker(s) (fewer if blocks leave the table early)"
+        f"{cfg.jobs} worker(s) on idle cores (less if blocks leave the table early)"
     )
 
 
@@ -287,9 +289,13 @@ def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
         for fam in plan.families:
             figures.append(plot_family(records, fam, plan.rungs[fam.task], cfg.controllers,
                                        out / "figures" / f"{fam.name}.png"))
-        if variants:
-            figures.append(plot_heatmap(comparisons, plan.families, plan.rungs, variants,
-                                        out / "figures" / "heatmap.png"))
+        n_tests = sum(1 for c in comparisons if math.isfinite(c.p))
+        for task, rungs in plan.rungs.items():
+            fams = [f for f in plan.families if f.task == task]
+            if variants and fams:
+                figures.append(plot_heatmap(comparisons, fams, rungs, variants,
+                                            out / "figures" / f"heatmap-{task}.png",
+                                            n_tests=n_tests))
     write_atlas_md(out / "atlas.md", records=records, comparisons=comparisons,
                    families=plan.families, rungs=plan.rungs, cfg=cfg,
                    figures=[p.relative_to(out) for p in figures],

@@ -22,7 +22,7 @@ from esdrl.experiments.metrics import mean_ci, wilson_interval
 if TYPE_CHECKING:
     from esdrl.experiments.atlas.run import AtlasConfig
 
-__all__ = ["LABELS", "label", "outcome_sentence", "write_atlas_md"]
+__all__ = ["LABELS", "label", "outcome_sentence", "rl_breaks_sentence", "write_atlas_md"]
 
 LABELS = {"rl": "RL-only", "es": "ES-only", "es-drl": "ES-DRL",
           "es-drl-reacquire": "ES-DRL + re-acquire"}
@@ -90,6 +90,34 @@ def outcome_sentence(
     rest = n - len(wins) - len(losses)
     s += f" In the other {cells(rest)} the difference is not significant."
     return s
+
+
+def rl_breaks_sentence(
+    records: Sequence[Mapping[str, Any]], families: Sequence[Family], rung: Rung,
+) -> str:
+    """Where RL-only with ``rung`` first succeeds in fewer than half of the seeds, per family
+    of the rung's task (the baseline the ES-DRL variants are measured against)."""
+    broken, held = [], []
+    for fam in (f for f in families if f.task == rung.task):
+        first = None
+        for sev in fam.severities:
+            rs = [r for r in records if r["family"] == fam.name and r["severity"] == sev.label
+                  and r["controller"] == "rl" and r["policy"] == rung.name]
+            if rs and sum(1 for r in rs if r["success"]) < len(rs) / 2:
+                first = (sev.label, sum(1 for r in rs if r["success"]), len(rs))
+                break
+        if first is None:
+            held.append(fam.name)
+        else:
+            broken.append(f"{fam.name} at {first[0]} ({first[1]}/{first[2]})")
+    out = f"RL-only with {rung.task}'s strongest rung ({rung.name}) "
+    if broken:
+        out += "first succeeds in fewer than half of the seeds at " + "; ".join(broken) + "."
+        if held:
+            out += " It keeps at least half at every severity of " + ", ".join(held) + "."
+    else:
+        out += "keeps at least half of its successes at every severity of every family."
+    return out
 
 
 def _rate(k: int, n: int) -> str:
@@ -169,6 +197,12 @@ def write_atlas_md(
         lines += [f"- {outcome_sentence(v, comparisons, names, families)}" for v in variants]
     else:
         lines.append("- No ES-DRL variant was run (controllers using both policy and ES).")
+    lines += [f"- {rl_breaks_sentence(records, families, rs[-1])}"
+              for rs in rungs.values() if rs]
+    if cfg.n_seeds < 5:
+        lines.append(f"- With {cfg.n_seeds} seeds per cell hardly any difference can survive "
+                     "Holm's correction: this run checks the machinery; the full run's "
+                     "20 seeds give the answer.")
     lines += [
         "", "## Method", "",
         "Every registered controller runs every family at every severity with every policy "
