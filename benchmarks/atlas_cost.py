@@ -3,10 +3,10 @@
 Runs a sample of the quick plan's episodes (seed 0 of every distinct env and controller,
 the policy controllers on one rung) in this process and times them with both clocks:
 CPU time (``process_time``: what the episode costs on an idle core) and wall-clock
-(what it took on this machine now, with
-whatever else is running). Prints, side by side, the per-step cost of each controller on
-each clock and their ratio (the machine's contention), then the plan sizes of
-``--quick`` and the full run and their estimated wall-clock on ``--jobs`` idle cores.
+(what it took on this machine now, with whatever else is running). Prints, side by side,
+the per-step cost of each controller on each clock and their ratio (the machine's
+contention), then the plan sizes of ``--quick`` and the full run and their estimated
+wall-clock on ``--jobs`` idle cores.
 
     python benchmarks/atlas_cost.py [--ladder DIR] [--jobs 2]
 
