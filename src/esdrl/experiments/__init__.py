@@ -12,7 +12,8 @@ module             what it holds
 ``figures``        Fig. push, Fig. PickAndPlace, d2(t) bands
 ``report``         report.md / report.html with the claims checked from the data
 ``reproduce``      ``esdrl reproduce``: all of the above
-``commands``       the ``reproduce`` and ``sweep`` subcommands of ``esdrl``
+``atlas``          ``esdrl atlas``: controllers x policy rungs x shifts x severities
+``commands``       the ``reproduce``, ``sweep`` and ``atlas`` subcommands of ``esdrl``
 =================  =============================================================
 """
 
