@@ -303,7 +303,8 @@ def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
     wall = time.perf_counter() - t0
     run_info = {
         "config": cfg.to_dict(),
-        "rungs": {t: [{**r.to_dict(), "sha256": plan.refs[(t, r.name)].sha256,
+        "rungs": {t: [{**r.to_dict(), "source": str(r.path),
+                       "sha256": plan.refs[(t, r.name)].sha256,
                        "path": str(Path(plan.refs[(t, r.name)].path).relative_to(out))}
                       for r in rs] for t, rs in plan.rungs.items()},
         "families": [{"name": f.name, "task": f.task, "description": f.description,
