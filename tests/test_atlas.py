@@ -292,6 +292,13 @@ def test_tiny_atlas_writes_records_answer_and_figures_and_a_rerun_computes_nothi
     head = md.split("## Method")[0]
     for c in es_drl_variants(CONTROLLERS):
         assert "beats RL-only significantly in" in head and f"of {4 * 2} cells" in head, c
+    run = json.loads((out / "run.json").read_text())
+    assert run["records"] == len(recs) and run["episodes"] == len(res.plan.jobs)
+    assert [r["name"] for r in run["rungs"]["push"]] == ["push-weak", "push-top"]
+    assert not Path(run["rungs"]["push"][0]["path"]).is_absolute()
+    comps = json.loads((out / "comparisons.json").read_text())
+    assert len(comps) == 4 * 2 * len(es_drl_variants(CONTROLLERS))
+    assert {c["outcome"] for c in comps} <= {"win", "loss", "none"}
     assert (out / "figures" / "push-mass.png").is_file()
     assert (out / "figures" / "heatmap-push.png").is_file()
     again = run_atlas(out, cfg, announce=False)
