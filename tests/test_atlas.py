@@ -317,3 +317,18 @@ def test_cli_prints_the_plan_and_rejects_an_unknown_family(
     assert "atlas plan:" in out and "env steps" in out and "push-weak, push-top" in out
     assert main(["atlas", "--plan", "--families", "push-nope", "--out", str(tmp_path)]) == 2
     assert "unknown atlas family ['push-nope']" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_every_distinct_env_of_the_atlas_builds_resets_and_steps_without_nan() -> None:
+    specs = {json.dumps(s.env.to_dict(), sort_keys=True): s.env
+             for f in atlas_families() for s in f.severities}
+    for spec in specs.values():
+        env = make_env(spec)
+        obs, info = env.reset(seed=0)
+        for _ in range(3):
+            obs, _, term, _, info = env.step(np.array([0.5, 0.0, 0.0, 0.0]))
+            if term:
+                break
+        assert np.all(np.isfinite(obs["observation"])) and math.isfinite(info["d2"]), spec
+        env.close()
