@@ -15,7 +15,8 @@ module             what it holds
 ``report``         report.md / report.html: the answer first, then the claims
                    checked from the data
 ``reproduce``      ``esdrl reproduce``: all of the above
-``commands``       the ``reproduce`` and ``sweep`` subcommands of ``esdrl``
+``atlas``          ``esdrl atlas``: controllers x policy rungs x shifts x severities
+``commands``       the ``reproduce``, ``sweep`` and ``atlas`` subcommands of ``esdrl``
 =================  =============================================================
 """
 
