@@ -1,8 +1,14 @@
 """Env step throughput: stock Gymnasium-Robotics Fetch vs esdrl's cached-address tasks.
 
-Prints, from one run, steps/s of the stock task and of ours side by side, their ratio, and
-the physics bound (the ``mj_step(nstep=20)`` call alone): no observation code can make a step
-cheaper than that.
+Prints, from one run, steps/s side by side of
+
+* the stock task;
+* esdrl reading contact once, at the end of the step (one ``mj_step(nstep=20)`` call: what
+  esdrl did before ``info["contact"]`` covered every substep);
+* esdrl as shipped: 20 ``mj_step`` calls with a contact-list scan after each;
+
+their ratios to stock, and the physics bound (the ``mj_step(nstep=20)`` call alone): no
+observation code can make a step cheaper than that.
 
     python benchmarks/env_step.py [--steps 5000] [--repeats 5]
 
@@ -14,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from typing import Any
 
 import gymnasium as gym
 import gymnasium_robotics
@@ -30,8 +37,17 @@ PAIRS = [
 ]
 
 
-def steps_per_second(env_id: str, actions: np.ndarray) -> float:
+def _end_of_step_only(u: Any) -> tuple[bool, bool, bool]:
+    """The step's physics as one ``mj_step(nstep=20)``, contact read only after it."""
+    mujoco.mj_step(u.model, u.data, nstep=u.n_substeps)
+    return False, False, False
+
+
+def steps_per_second(env_id: str, actions: np.ndarray, end_only: bool = False) -> float:
     env = gym.make(env_id)
+    if end_only:
+        u = env.unwrapped
+        u._simulate = lambda: _end_of_step_only(u)  # type: ignore[attr-defined]
     env.reset(seed=0)
     env.step(actions[0])  # first step runs the passive env checker: keep it out of timing
     env.reset(seed=0)
@@ -70,15 +86,19 @@ def main() -> None:
     args = p.parse_args()
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1, 1, size=(args.steps, 4))
-    print(f"{'task':<22}{'stock steps/s':>15}{'esdrl steps/s':>15}{'ratio':>8}"
-          f"{'bound steps/s':>15}")
+    print(f"{'task (steps/s)':<22}{'stock':>8}{'end-only':>10}{'ratio':>7}{'substeps':>10}"
+          f"{'ratio':>7}{'bound':>8}")
     for stock_id, ours_id in PAIRS:
-        stock, ours, bound = 0.0, 0.0, 0.0
-        for _ in range(args.repeats):  # interleave so load drifts hit all three alike
+        stock = end = every = bound = 0.0
+        for _ in range(args.repeats):  # interleave so load drifts hit all alike
             stock = max(stock, steps_per_second(stock_id, actions))
-            ours = max(ours, steps_per_second(ours_id, actions))
+            end = max(end, steps_per_second(ours_id, actions, end_only=True))
+            every = max(every, steps_per_second(ours_id, actions))
             bound = max(bound, 1.0 / physics_seconds_per_step(ours_id, actions))
-        print(f"{stock_id:<22}{stock:>15.0f}{ours:>15.0f}{ours / stock:>7.2f}x{bound:>15.0f}")
+        print(f"{stock_id:<22}{stock:>8.0f}{end:>10.0f}{end / stock:>6.2f}x{every:>10.0f}"
+              f"{every / stock:>6.2f}x{bound:>8.0f}")
+    print("end-only: esdrl with contact read once after mj_step(nstep=20) (the old signal);")
+    print("substeps: esdrl as shipped (contact scanned at each of the 20 substeps);")
     print("bound = 1 / (time of mj_step(nstep=20) alone): physics, no observation or Python.")
 
 

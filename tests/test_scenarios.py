@@ -164,6 +164,77 @@ def test_slide_distance_on_each_patch_matches_coulomb_v2_over_2_mu_g() -> None:
         assert slid == pytest.approx(v0**2 / (2 * mu * G), rel=0.05)
 
 
+def _one_patch(mu: float) -> Any:
+    env = make_scenario("push-friction-patches", mu=(mu,), edges=(1.05, 1.55),
+                        block_start=(1.2, 0.75)).unwrapped
+    env.reset(seed=0)
+    return env
+
+
+def _rest_height(env: Any) -> float:
+    _place_block(env, 1.2, 0.55, z=0.425)  # y = 0.55: clear of the gripper
+    for _ in range(60):
+        env.step(np.zeros(4))
+    return float(env.data.qpos[_block_qpos(env) + 2])
+
+
+def test_block_rests_within_a_millimetre_of_its_mu_1_height_over_the_validated_range() -> None:
+    """Without the stiffened patch contact it sank 2.1 mm at mu 3, 15.9 at 5, fell at 10."""
+    ref = _rest_height(_one_patch(1.0))
+    for mu in (0.1, 0.5, 3.0, 5.0, 10.0):
+        env = _one_patch(mu)
+        assert _rest_height(env) == pytest.approx(ref, abs=1e-3), mu
+        # and so does the reset's settled block (the goal height comes from it)
+        assert env.height_offset == pytest.approx(ref, abs=1e-3), mu
+
+
+@pytest.mark.parametrize(("mu", "v0"), [(0.1, 0.3), (0.2, 0.4), (0.5, 0.6), (0.8, 0.6)])
+def test_slides_match_coulomb_across_the_range_where_the_cube_slides(mu: float, v0: float) -> None:
+    """v0^2 / (2 mu g) within 5 %; above mu ~ 1 a cube tips instead of sliding (the friction
+    torque about its front edge beats gravity's when mu > half-width / half-height = 1)."""
+    env = _one_patch(mu)
+    _place_block(env, 1.12, 0.55, vx=v0)
+    for _ in range(40):
+        env.step(np.zeros(4))
+    slid = env.data.qpos[_block_qpos(env)] - 1.12
+    assert slid == pytest.approx(v0**2 / (2 * mu * G), rel=0.05)
+
+
+@pytest.mark.parametrize("mu", [3.0, 10.0])
+def test_scripted_push_still_moves_the_block_on_a_high_friction_patch(mu: float) -> None:
+    env = _one_patch(mu)
+    obs = env._get_obs()
+    block = obs["observation"][3:6].copy()
+    _move_gripper(env, block + [-0.08, 0.0, 0.08], 40)
+    _move_gripper(env, block + [-0.08, 0.0, 0.0], 40)
+    start = env.data.qpos[_block_qpos(env)]
+    _move_gripper(env, block + [0.10, 0.0, 0.0], 40)  # through the block's position
+    pushed = env.data.qpos[_block_qpos(env)] - start
+    assert pushed > 0.05
+    z = env.data.qpos[_block_qpos(env) + 2]
+    assert z > 0.40  # moved on the table, not into it
+
+
+@pytest.mark.parametrize("mu", [1e-6, 0.09, 10.5, 1e3])
+def test_friction_outside_the_validated_range_is_rejected_naming_value_and_range(
+    mu: float
+) -> None:
+    with pytest.raises(ValueError, match=rf"mu\[1\]={mu!r}.*validated friction range \[0.1, 10\]"):
+        make_scenario("push-friction-patches", mu=(0.8, mu, 1.5))
+
+
+def test_all_bands_at_mu_10_keep_the_block_on_the_table_from_reset() -> None:
+    """Issue 12: ``mu=(10, 10, 10)`` sank the block through the table at reset."""
+    env = make_scenario("push-friction-patches", mu=(10.0, 10.0, 10.0))
+    obs, info = env.reset(seed=0)
+    ref = _one_patch(1.0).height_offset
+    assert obs["achieved_goal"][2] == pytest.approx(ref, abs=1e-3) and not info["off_table"]
+    for _ in range(20):
+        obs, _, terminated, _, info = env.step(np.zeros(4))
+    assert obs["achieved_goal"][2] == pytest.approx(ref, abs=1e-3)
+    assert not terminated and not info["unstable"]
+
+
 def test_patches_are_visible_distinct_boxes_whose_top_is_the_stock_table_top() -> None:
     stock = gym.make("esdrl/FetchPush-v0").unwrapped
     env = make_scenario("push-friction-patches").unwrapped
@@ -296,7 +367,7 @@ def test_block_carried_beyond_the_edge_is_off_the_table_only_once_it_falls() -> 
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"mu": (0.8, 0.0, 1.5)}, r"mu\[1\] must be > 0, got 0.0"),
+        ({"mu": (0.8, 0.0, 1.5)}, r"mu\[1\]=0.0 .*outside the validated friction range"),
         ({"mu": (0.8, 1.2)}, r"edges must have 3 values, got 4"),
         ({"edges": (1.05, 1.40, 1.25, 1.55)}, r"edges must be strictly increasing.*1.4"),
         ({"edges": (1.0, 1.25, 1.40, 1.55)}, r"edges=\(1.0, .*outside the table"),
@@ -305,6 +376,8 @@ def test_block_carried_beyond_the_edge_is_off_the_table_only_once_it_falls() -> 
         ({"goal_xy": (1.47,)}, r"goal_xy must have 2 values"),
         ({"circle_radius": -0.05}, r"circle_radius must be >= 0, got -0.05"),
         ({"circle_period": 0}, r"circle_period must be > 0, got 0"),
+        ({"circle_period": 1e-300}, r"circle_period must be >= 4 steps.*got 1e-300"),
+        ({"circle_period": 3.9}, r"circle_period must be >= 4 steps.*got 3.9"),
         ({"circle_center": (1.5, 1.0)}, r"circle_center=\(1.5, 1.0\)"),
         ({"start_noise": float("nan")}, r"start_noise must be finite"),
         ({"block_start": (1.06, 0.75)}, r"block_start=\(1.06, 0.75\)"),
@@ -324,6 +397,8 @@ def test_friction_patch_parameters_are_validated_by_name(
         ({"r": 0.4}, r"r, a_z\)=\(1.55, 1.1, 0.45, 0.4, 0.2\).*out of reach"),
         ({"z0": 0.9}, r"z0.*0.9.*out of reach"),
         ({"t_xy": -500}, r"t_xy must be > 0, got -500"),
+        ({"t_xy": 1e-300}, r"t_xy must be >= 4 steps.*got 1e-300"),
+        ({"t_z": 2}, r"t_z must be >= 4 steps.*got 2"),
         ({"t_z": float("inf")}, r"t_z must be finite"),
         ({"x_max": 2.5}, r"x_max.*2.5.*out of reach"),
     ],
@@ -334,10 +409,37 @@ def test_track3d_parameters_are_validated_by_name(kwargs: dict[str, Any], match:
 
 
 def test_invalid_parameters_are_rejected_at_make_before_building_the_model() -> None:
-    with pytest.raises(ValueError, match=r"mu\[0\] must be > 0, got -1.0"):
+    with pytest.raises(ValueError, match=r"mu\[0\]=-1.0 .*outside the validated"):
         make_scenario("push-friction-patches", mu=(-1.0, 1.2, 1.5))
     with pytest.raises(ValueError, match=r"unknown parameter\(s\) \['radius'\]"):
         scenario_config("push-friction-patches-circle", radius=0.1)
+
+
+def test_a_launched_block_is_off_the_table_and_a_dropped_one_is_not() -> None:
+    """Floating (untouched, > 3 cm above rest, not falling) counts as off the table; a block
+    falling back after a release does not."""
+    env = make_scenario("push-friction-patches").unwrapped
+    env.reset(seed=0)
+    rest = env.height_offset
+    _place_block(env, 1.15, 0.55, z=rest + 0.10)  # dropped from 10 cm, at rest in the air
+    flags = []
+    for _ in range(15):
+        _, _, terminated, _, info = env.step(np.zeros(4))
+        flags.append(info["off_table"] or terminated)
+    assert not any(flags)
+    assert env.data.qpos[_block_qpos(env) + 2] == pytest.approx(rest, abs=1e-3)  # landed
+    _place_block(env, 1.15, 0.55, z=rest + 0.05)
+    env.data.qvel[_block_dof(env) + 2] = 1.0  # launched upward
+    _, _, terminated, _, info = env.step(np.zeros(4))
+    assert info["off_table"] and terminated and not info["contact"]
+
+
+@pytest.mark.filterwarnings("ignore:.*render_mode='bogus'")
+def test_bogus_render_mode_is_rejected_by_name() -> None:
+    with pytest.raises(ValueError, match=r"render_mode must be one of .*got 'bogus'"):
+        make_scenario("push-friction-patches", render_mode="bogus")
+    with pytest.raises(ValueError, match=r"render_mode .*'bogus'"):
+        gym.make("esdrl/FetchPickAndPlace-v0", render_mode="bogus")
 
 
 # -- wrappers -------------------------------------------------------------------------------

@@ -17,9 +17,27 @@ changes and nothing else:
   arithmetic): ``tests/test_envs.py`` checks equality with the stock task to 1e-12 and
   ``benchmarks/env_step.py`` measures the speed-up.
 
-``info`` also carries ``contact`` (any gripper geom touching the block, read from MuJoCo's
-contact list) and ``grasp`` (both fingers touching the block), the signals the ES-DRL
-supervisor switches on.
+``info`` also carries the signals the ES-DRL supervisor switches on, read from MuJoCo's
+contact list:
+
+* ``contact``: some gripper geom touched the block at **any** of the step's 20 physics
+  substeps; ``grasp``: both fingers touched it at the same substep. The step runs the
+  substeps itself (``mj_step`` once per substep, the same arithmetic as stock's
+  ``mj_step(nstep=20)``) and scans the contact list after each. A control step is 40 ms,
+  long enough for a fast gripper to strike the block and bounce off between two end-of-step
+  readings (measured on E1: 6-21 of the first 60 steps touch at some substep, 1-9 at the
+  end of the step).
+* ``contact_end``, ``grasp_end``: the same conditions read once, after the step (what
+  ``contact``/``grasp`` meant before).
+* ``unstable``: MuJoCo reported a bad simulation state during the step (its warning
+  counters for bad qpos/qvel/qacc moved, or it reset the state: ``data.time`` is not
+  ``time + 0.04``) or qpos/qvel are not finite. The step then returns ``terminated=True``:
+  the state is not a continuation of the episode (MuJoCo's auto-reset teleports the block),
+  so nothing after it, nor a bootstrapped value from it, means anything. ``False`` on every
+  normal step.
+
+A non-finite action is rejected with a ``ValueError`` (MuJoCo would otherwise reset the
+simulation silently).
 
 Observation (25 + 3 goal = the paper's 28-dim state, units m, rad, and m or rad per env
 step for velocities, exactly as stock):
@@ -63,6 +81,7 @@ __all__ = [
     "FastFetchMixin",
     "FetchPickAndPlaceEnv",
     "FetchPushEnv",
+    "distance",
     "paper_reward",
 ]
 
@@ -87,32 +106,62 @@ def paper_reward(d1: Any, d2: Any) -> Any:
     return -d1 - d2 + 2.0 * (d2 <= SUCCESS_DISTANCE)
 
 
+def distance(a: Any, b: Any) -> Any:
+    """Euclidean distance over the last axis, ``sqrt(dx^2 + dy^2 + dz^2)``, written out.
+
+    One formula for the step and for :meth:`FastFetchMixin.compute_reward`, element-wise in
+    a fixed order, so a single transition and a batch give the same bits (``math.dist`` and
+    ``np.linalg.norm`` differ from each other by an ULP now and then).
+    """
+    d = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
+    return np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2])
+
+
+_NEEDS_D1 = (
+    "compute_reward needs info['d1'] (gripper-to-block distance, set by step); with "
+    "Stable-Baselines3 pass HerReplayBuffer(..., copy_info_dict=True)"
+)
+
+
+def _d1_of(i: Any) -> Any:
+    if not isinstance(i, Mapping) or "d1" not in i:
+        keys = sorted(i) if isinstance(i, Mapping) else type(i).__name__
+        raise ValueError(f"{_NEEDS_D1}; got an info of {keys}")
+    return i["d1"]
+
+
 def _d1_from_info(info: Any, batch_shape: tuple[int, ...]) -> NDArray[np.float64]:
-    """Reads d1 from a step's ``info`` dict, or from a sequence of them (batched)."""
+    """Reads d1 from a step's ``info`` dict, a dict of arrays, or a sequence or object
+    array (any shape) of info dicts (batched, as HER replay buffers pass them)."""
     if isinstance(info, Mapping):
-        if "d1" not in info:
-            raise ValueError(
-                "compute_reward needs info['d1'] (gripper-to-block distance, set by step); "
-                f"got info keys {sorted(info)}"
-            )
-        d1 = np.asarray(info["d1"], dtype=np.float64)
+        raw = _d1_of(info)
+    elif isinstance(info, np.ndarray) and info.dtype == object:
+        raw = [_d1_of(i) for i in info.ravel()]
     elif isinstance(info, Sequence | np.ndarray):
-        try:
-            d1 = np.asarray([i["d1"] for i in info], dtype=np.float64)
-        except (KeyError, TypeError) as err:
-            raise ValueError(
-                "compute_reward needs info['d1'] in each info dict of a batch"
-            ) from err
+        raw = [_d1_of(i) for i in info]
     else:
         raise ValueError(
             f"compute_reward: info must be a dict or a sequence of dicts, got {type(info)}"
         )
+    try:
+        d1 = np.asarray(raw, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"compute_reward: info['d1'] must be numbers, got {raw!r}") from err
+    if not np.all(np.isfinite(d1)):
+        raise ValueError(f"compute_reward: info['d1'] must be finite, got {raw!r}")
     if d1.size == math.prod(batch_shape):
         return d1.reshape(batch_shape)
     raise ValueError(
         f"compute_reward: info['d1'] has shape {d1.shape}, goals have batch shape {batch_shape}"
     )
 
+
+#: MuJoCo's warnings for a diverged state (it resets the simulation on a bad qacc).
+_BAD_STATE_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC,
+)
 
 _EPS4 = np.finfo(np.float64).eps * 4.0
 
@@ -174,7 +223,26 @@ class FastFetchMixin:
             while a > 0 and a != root:
                 a = m.body_parentid[a]
             in_subtree[b] = a == root
-        self._gripper_geom_set = {int(g) for g in np.flatnonzero(in_subtree[m.geom_bodyid])}
+        gripper_geoms = np.flatnonzero(in_subtree[m.geom_bodyid])
+        self._gripper_geom_set = {int(g) for g in gripper_geoms}
+        # Contact gate: the block can touch a gripper geom only if the gripper body and the
+        # block body are closer than the farthest gripper geom's reach from the gripper body
+        # (centre offset + bounding radius, plus the fingers' full joint travel) + the
+        # block's bounding radius + both margins; 1 cm spare. Scans are skipped outside it.
+        mujoco.mj_forward(m, self.data)
+        d = self.data
+        reach = max(
+            float(np.linalg.norm(d.geom_xpos[g] - d.xpos[root])) + float(m.geom_rbound[g])
+            for g in gripper_geoms
+        )
+        finger_joints = [mujoco.mj_name2id(m, obj.mjOBJ_JOINT, n) for n in _FINGER_JOINTS]
+        travel = float(np.abs(m.jnt_range[finger_joints]).max())
+        self._obj_body = int(m.geom_bodyid[self._obj_geom])
+        self._grip_body = root
+        self._gate = (
+            reach + travel + float(m.geom_rbound[self._obj_geom])
+            + 2.0 * float(m.geom_margin.max()) + 0.01
+        ) ** 2
         self._finger_set = {int(g) for g in self._finger_geoms}
         # The mocap weld (stock: reset_mocap2body_xpos), and position actuators' joints.
         weld = int(np.flatnonzero(m.eq_type == mujoco.mjtEq.mjEQ_WELD)[0])
@@ -242,13 +310,16 @@ class FastFetchMixin:
 
     # -- contact sensing ------------------------------------------------------------------
     def contact_state(self) -> tuple[bool, bool]:
-        """(contact, grasp): any gripper geom touches the block; both fingers touch it.
+        """(contact, grasp) now: any gripper geom touches the block; both fingers touch it.
 
         Read from MuJoCo's active contact list (``data.contact[:ncon]``); a contact within
         the geoms' margin is active and counts.
         """
         if not hasattr(self, "_grip_site"):
             self._cache_addresses()
+        return self._scan_contacts()
+
+    def _scan_contacts(self) -> tuple[bool, bool]:
         obj_geom, gripper, fingers = self._obj_geom, self._gripper_geom_set, self._finger_set
         contact = False
         touching: set[int] = set()
@@ -265,33 +336,77 @@ class FastFetchMixin:
                 touching.add(other)
         return contact, fingers <= touching
 
-    def _step_info(self, obs: Mapping[str, NDArray[np.float64]]) -> dict[str, Any]:
+    def _simulate(self) -> tuple[bool, bool, bool]:
+        """The step's physics: ``n_substeps`` calls of ``mj_step`` (bit-identical to stock's
+        single ``mj_step(nstep=n_substeps)``), scanning the contact list after each.
+
+        After ``mj_step`` the contact list is the one of the substep's starting state, so
+        the scans cover substeps 0..n-1 (0 is the previous step's end); the end state is
+        read by :meth:`_step_info`. Returns (contact at some substep, grasp at some
+        substep, unstable); the scan stops once a grasp (which implies contact) is seen.
+        """
+        m, d = self.model, self.data
+        t_end = d.time + self.n_substeps * m.opt.timestep
+        warnings = [d.warning[w].number for w in _BAD_STATE_WARNINGS]
+        contact = grasp = False
+        xpos, a, b, gate = d.xpos, self._grip_body, self._obj_body, self._gate
+        for _ in range(self.n_substeps):
+            mujoco.mj_step(m, d)
+            if grasp:
+                continue
+            # xpos is the substep's starting state, the one its contact list belongs to.
+            dx, dy, dz = (xpos[a] - xpos[b]).tolist()
+            if dx * dx + dy * dy + dz * dz < gate:
+                c, grasp = self._scan_contacts()
+                contact = contact or c
+        unstable = (
+            abs(d.time - t_end) > 0.5 * m.opt.timestep  # MuJoCo reset the state mid-step
+            or warnings != [d.warning[w].number for w in _BAD_STATE_WARNINGS]
+            or not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
+        )
+        return contact, grasp, unstable
+
+    def _step_info(
+        self, obs: Mapping[str, NDArray[np.float64]], during: tuple[bool, bool] = (False, False)
+    ) -> dict[str, Any]:
+        """The step's info; ``during`` is (contact, grasp) seen at the step's substeps."""
         ee, obj, g = obs["observation"][:3], obs["achieved_goal"], obs["desired_goal"]
-        d1 = math.dist(ee, obj)
-        d2 = math.dist(obj, g)
-        contact, grasp = self.contact_state()
+        d1 = float(distance(ee, obj))
+        d2 = float(distance(obj, g))
+        contact_end, grasp_end = self._scan_contacts()
         return {
             "d1": d1,
             "d2": d2,
             "is_success": float(d2 <= SUCCESS_DISTANCE),
-            "contact": contact,
-            "grasp": grasp,
+            "contact": during[0] or contact_end,
+            "grasp": during[1] or grasp_end,
+            "contact_end": contact_end,
+            "grasp_end": grasp_end,
+            "unstable": False,
         }
 
     # -- Gym API --------------------------------------------------------------------------
     def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Any:
         """Eq. (reward) for one transition or a batch; d1 comes from ``info["d1"]``.
 
-        ``info`` is the step's info dict, a dict of arrays, or a sequence of info dicts
-        (what HER replay buffers pass). Relabelling ``desired_goal`` leaves d1 unchanged.
+        ``info`` is the step's info dict, a dict of arrays, or a sequence or object array of
+        info dicts (what HER replay buffers pass). Relabelling ``desired_goal`` leaves d1
+        unchanged. The same float operations as the step's reward, so the two agree bit for
+        bit.
         """
         ag = np.asarray(achieved_goal, dtype=np.float64)
         dg = np.asarray(desired_goal, dtype=np.float64)
-        if ag.shape != dg.shape:
+        if ag.shape != dg.shape or ag.shape[-1:] != (3,):
             raise ValueError(
-                f"compute_reward: achieved_goal shape {ag.shape} != desired_goal {dg.shape}"
+                f"compute_reward: achieved_goal shape {ag.shape} and desired_goal shape "
+                f"{dg.shape} must be equal, (..., 3)"
             )
-        d2 = np.linalg.norm(ag - dg, axis=-1)
+        if not (np.isfinite(ag).all() and np.isfinite(dg).all()):
+            raise ValueError(
+                f"compute_reward: goals must be finite, got achieved_goal={achieved_goal!r}, "
+                f"desired_goal={desired_goal!r}"
+            )
+        d2 = distance(ag, dg)
         d1 = _d1_from_info(info, d2.shape)
         r = paper_reward(d1, d2)
         return float(r) if r.ndim == 0 else r
@@ -301,27 +416,43 @@ class FastFetchMixin:
     ) -> tuple[dict[str, NDArray[np.float64]], float, bool, bool, dict[str, Any]]:
         action = np.asarray(action)
         if not np.issubdtype(action.dtype, np.floating):
-            action = action.astype(np.float64)
+            try:
+                action = action.astype(np.float64)
+            except (TypeError, ValueError) as err:
+                raise ValueError(f"action must be numbers, got {action!r}") from err
         if action.shape != self.action_space.shape:
             raise ValueError(
                 f"action has shape {action.shape}, expected {self.action_space.shape}"
             )
+        if not np.isfinite(action).all():
+            raise ValueError(f"action must be finite, got {action!r}")
         action = np.clip(action, self.action_space.low, self.action_space.high)
         self._set_action(action)
-        mujoco.mj_step(self.model, self.data, nstep=self.n_substeps)
+        contact, grasp, unstable = self._simulate()
         self._step_callback()
         if self.render_mode == "human":
             self.render()  # type: ignore[attr-defined]
         obs = self._get_obs()  # type: ignore[attr-defined]
-        info = self._step_info(obs)
+        info = self._step_info(obs, (contact, grasp))
+        info["unstable"] = unstable
         reward = float(paper_reward(info["d1"], info["d2"]))
-        return obs, reward, False, False, info
+        return obs, reward, unstable, False, info
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, NDArray[np.float64]], dict[str, Any]]:
         obs, _ = super().reset(seed=seed, options=options)  # type: ignore[misc]
         return obs, self._step_info(obs)
+
+
+#: Stock Fetch metadata's render modes (``None``: no rendering).
+RENDER_MODES = (None, "human", "rgb_array")
+
+
+def _check_render_mode(kwargs: Mapping[str, Any]) -> None:
+    mode = kwargs.get("render_mode")
+    if mode not in RENDER_MODES:
+        raise ValueError(f"render_mode must be one of {list(RENDER_MODES)}, got {mode!r}")
 
 
 class FetchPushEnv(FastFetchMixin, MujocoFetchPushEnv):  # type: ignore[misc]
@@ -333,6 +464,7 @@ class FetchPushEnv(FastFetchMixin, MujocoFetchPushEnv):  # type: ignore[misc]
 
     def __init__(self, **kwargs: Any) -> None:
         kwargs.pop("reward_type", None)
+        _check_render_mode(kwargs)
         super().__init__(reward_type="dense", **kwargs)
         self._cache_addresses()
 
@@ -343,5 +475,6 @@ class FetchPickAndPlaceEnv(FastFetchMixin, MujocoFetchPickAndPlaceEnv):  # type:
 
     def __init__(self, **kwargs: Any) -> None:
         kwargs.pop("reward_type", None)
+        _check_render_mode(kwargs)
         super().__init__(reward_type="dense", **kwargs)
         self._cache_addresses()

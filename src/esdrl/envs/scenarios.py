@@ -46,8 +46,13 @@ Conventions (all lengths in metres, world frame, x away from the robot, z up):
   tipping threshold mu = 1) from the same slide on one patch.
 * **Off the table.** ``info["off_table"]`` is true when the block centre is outside the
   table top in xy while not lifted (z < rest height + 1 cm), or is more than 3 cm below the
-  table top; the episode then terminates. A block carried in the air beyond the table's edge
-  (the track of pick-and-place passes 3.75 cm beyond x = 1.05) is not off the table.
+  table top, or floats: more than 3 cm (:data:`FLOAT_HEIGHT`) above its rest height while
+  not falling (vertical velocity >= 0) and untouched by the gripper at every substep of the
+  step (a block at rest tipped onto a corner is 1.8 cm up; higher, unheld and not falling
+  means it was launched: a solver fault, as MuJoCo's soft contacts gave at mu = 1e-6 before
+  :data:`MU_RANGE`). The episode then terminates. A block carried in the air beyond the
+  table's edge (the track of pick-and-place passes 3.75 cm beyond x = 1.05) is not off the
+  table, nor is one falling after a release.
 * **Start.** The robot starts as in the stock task (gripper at about (1.35, 0.75)); the
   block starts at a documented point plus a seeded uniform offset of +-``start_noise`` in x
   and y, drawn from ``self.np_random`` (the same seed gives the same episode).
@@ -74,6 +79,9 @@ from esdrl.envs.fetch import FetchPickAndPlaceEnv, FetchPushEnv
 
 __all__ = [
     "BLOCK_HALF_SIZE",
+    "FLOAT_HEIGHT",
+    "MIN_PERIOD_STEPS",
+    "MU_RANGE",
     "PATCH_RGBA",
     "REACH",
     "SCENARIOS",
@@ -88,6 +96,7 @@ __all__ = [
     "Scenario",
     "Track3DConfig",
     "add_friction_patches",
+    "patch_solimp",
     "circle_goal",
     "describe_scenario",
     "goal_pp",
@@ -104,12 +113,24 @@ TABLE_TOP_Z = 0.40
 BLOCK_HALF_SIZE = 0.025
 #: Friction of the stock table and block (the surface the policies were trained on).
 TRAINING_MU = 1.0
+#: The patch friction range over which the block's contact is validated (module docstring):
+#: at rest within 1 mm of its mu = 1 height, slides as Coulomb's v0^2 / (2 mu g) within 5 %.
+MU_RANGE = (0.1, 10.0)
+#: MuJoCo clamps a constraint's impedance to at most this (``mjMAXIMP``).
+_MAX_IMPEDANCE = 0.9999
+#: Shortest goal period (steps) a scenario accepts: the goal is sampled once a step, and at
+#: fewer than 4 samples a period it no longer goes round a circle (2 steps: it jumps back
+#: and forth; under 2 it aliases onto a slower circle, T and T / (1 - T) look the same).
+MIN_PERIOD_STEPS = 4.0
 #: The stock reset's gripper position in xy (measured; push and pick-and-place differ).
 GRIPPER_START_PUSH = (1.363, 0.749)
 GRIPPER_START_PICK_AND_PLACE = (1.342, 0.749)
 #: A push goal must lie this far inside every table edge (the block at the goal stays on it).
 GOAL_EDGE_MARGIN = 0.05
 _OFF_TABLE_DROP = 0.03
+#: A block this far above its rest height (m), untouched and not falling, is off the table:
+#: a cube tipped onto a corner rises 1.8 cm, so only a launch or a solver fault gets higher.
+FLOAT_HEIGHT = 0.03
 _LIFT_CLEARANCE = 0.01
 #: Patch colours in renders and maps, by patch index (blue, amber, red, then repeating).
 PATCH_RGBA = (
@@ -161,6 +182,16 @@ def _number(name: str, value: Any, *, positive: bool = False, nonneg: bool = Fal
         raise ValueError(f"{name} must be > 0, got {value!r}")
     if nonneg and v < 0:
         raise ValueError(f"{name} must be >= 0, got {value!r}")
+    return v
+
+
+def _period(name: str, value: Any) -> float:
+    v = _number(name, value, positive=True)
+    if v < MIN_PERIOD_STEPS:
+        raise ValueError(
+            f"{name} must be >= {MIN_PERIOD_STEPS:g} steps (the goal is sampled once a step; "
+            f"a shorter period no longer traces its circle), got {value!r}"
+        )
     return v
 
 
@@ -267,9 +298,14 @@ class FrictionPatchesConfig:
         mu = _floats("mu", self.mu)
         if not mu:
             raise ValueError(f"mu must have at least one value, got {self.mu!r}")
+        lo_mu, hi_mu = MU_RANGE
         for i, m in enumerate(mu):
-            if m <= 0:
-                raise ValueError(f"mu[{i}] must be > 0, got {m!r} (mu={self.mu!r})")
+            if not lo_mu <= m <= hi_mu:
+                raise ValueError(
+                    f"mu[{i}]={m!r} (mu={self.mu!r}) is outside the validated friction range "
+                    f"[{lo_mu:g}, {hi_mu:g}] (the block's resting and sliding contact is "
+                    "checked there, see esdrl.envs.scenarios)"
+                )
         put(self, "mu", mu)
         edges = _floats("edges", self.edges, len(mu) + 1)
         if any(b <= a for a, b in itertools.pairwise(edges)):
@@ -287,7 +323,7 @@ class FrictionPatchesConfig:
         put(self, "circle_center", (cx, cy))
         r = _number("circle_radius", self.circle_radius, nonneg=True)
         put(self, "circle_radius", r)
-        put(self, "circle_period", _number("circle_period", self.circle_period, positive=True))
+        put(self, "circle_period", _period("circle_period", self.circle_period))
         lo, hi = (cx - r, cy - r), (cx + r, cy + r)
         what = f"circle_center={self.circle_center!r}, circle_radius"
         _check_on_table(what, r, lo, hi)
@@ -403,8 +439,8 @@ class Track3DConfig:
             put(self, name, _number(name, getattr(self, name), positive=True))
         put(self, "r", _number("r", self.r, nonneg=True))
         put(self, "a_z", _number("a_z", self.a_z, nonneg=True))
-        put(self, "t_xy", _number("t_xy", self.t_xy, positive=True))
-        put(self, "t_z", _number("t_z", self.t_z, positive=True))
+        put(self, "t_xy", _period("t_xy", self.t_xy))
+        put(self, "t_z", _period("t_z", self.t_z))
         lo = (self.x_c - self.r, self.y_c - self.r, self.z0)
         hi = (self.x_c + self.r, self.y_c + self.r, self.z0 + self.a_z)
         params = (
@@ -473,6 +509,31 @@ def _split_kwargs(
 
 
 # -- the friction-patch builder (MjSpec edit, beside the task) ------------------------------
+def patch_solimp(mu: float, solimp: Sequence[float]) -> list[float]:
+    """The patch's ``solimp`` for friction ``mu``: stiffer than ``solimp`` above mu = 1.
+
+    MuJoCo's pyramidal friction cone (the Fetch models' default, global) regularises each
+    pyramid edge with R_py ~ 2 mu^2 R_n, so the contact's normal direction grows softer with
+    mu and a block on a mu = 5 patch sinks 15.9 mm, on mu = 10 it falls through the table.
+    Raising the impedance d (``solimp`` dmin and dmax) shrinks R_n ~ (1 - d) / d; scaling
+    (1 - d) / d by mu^-3 (measured: mu^-2 alone leaves the block 2.4 mm low at mu = 5),
+    capped at MuJoCo's ``mjMAXIMP`` = 0.9999, keeps the resting block within 0.42 mm of its
+    mu = 1 height over :data:`MU_RANGE`. At mu <= 1 ``solimp`` is returned unchanged, so the
+    stock surface (mu = 1) is exactly stock. The width, midpoint and power are kept.
+
+    >>> patch_solimp(1.0, [0.9, 0.95, 0.001, 0.5, 2.0])
+    [0.9, 0.95, 0.001, 0.5, 2.0]
+    >>> [round(v, 5) for v in patch_solimp(2.0, [0.9, 0.95, 0.001, 0.5, 2.0])[:2]]
+    [0.9863, 0.99346]
+    """
+    out = [float(v) for v in solimp]
+    if mu > 1.0:
+        for i in (0, 1):
+            ratio = (1.0 - out[i]) / out[i] / mu**3
+            out[i] = min(1.0 / (1.0 + ratio), _MAX_IMPEDANCE)
+    return out
+
+
 def add_friction_patches(
     spec: mujoco.MjSpec,
     mu: Sequence[float],
@@ -488,8 +549,9 @@ def add_friction_patches(
     z = 0.40 and the block rests as before. Each has ``friction=[mu, 0.005, 0.0001]`` and
     ``priority=1`` (the block's is 0): MuJoCo then takes the contact's friction from the
     patch instead of the element-wise max of the two geoms, so a 0.8 patch really gives
-    0.8. Table outside [edges[0], edges[-1]] gets stock-friction boxes (``{table}:stock0..``,
-    the table's material).
+    0.8. Above mu = 1 the patch's ``solimp`` is stiffened (:func:`patch_solimp`) so that the
+    block rests at the same height on every patch. Table outside [edges[0], edges[-1]] gets
+    stock-friction boxes (``{table}:stock0..``, the table's material).
 
     Only the block feels the patches: they sit on a collision bit of their own that only the
     block also gets. The stock box stays, as the table for everything else, in a static body
@@ -547,6 +609,7 @@ def add_friction_patches(
             n_stock += 1
         else:
             g.name, g.friction = f"{table}:patch{n_patch}", [m, *base_friction[1:]]
+            g.solimp = patch_solimp(m, list(g.solimp))
             g.rgba = list(PATCH_RGBA[n_patch % len(PATCH_RGBA)])
             n_patch += 1
         names.append(g.name)
@@ -582,6 +645,7 @@ class ScenarioMixin:
         m = self.model
         joint = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "object0:joint")
         self._block_qpos = int(m.jnt_qposadr[joint])
+        self._block_dof = int(m.jnt_dofadr[joint])
         self._rest_z = float(self.height_offset)
         self._moving = self.scenario.moving
         self._t = 0
@@ -605,12 +669,20 @@ class ScenarioMixin:
     def _sample_goal(self) -> NDArray[np.float64]:
         return np.array(self.scenario.goal_at(0, self._rest_z))
 
-    def off_table(self, block_pos: NDArray[np.float64]) -> bool:
-        """Whether a block centre at ``block_pos`` has left the table (module docstring)."""
+    def off_table(
+        self, block_pos: NDArray[np.float64], vz: float = 0.0, touched: bool = True
+    ) -> bool:
+        """Whether a block centre at ``block_pos`` has left the table (module docstring).
+
+        ``vz`` is the block's vertical velocity (m/s) and ``touched`` whether the gripper
+        touched it during the step: a block more than :data:`FLOAT_HEIGHT` above its rest
+        height that nothing touched and that is not falling has left the table too.
+        """
         x, y, z = block_pos.tolist()
         over = TABLE_X[0] <= x <= TABLE_X[1] and TABLE_Y[0] <= y <= TABLE_Y[1]
         lifted = z >= self._rest_z + _LIFT_CLEARANCE
-        return (not over and not lifted) or z < TABLE_TOP_Z - _OFF_TABLE_DROP
+        floating = not touched and vz >= 0.0 and z > self._rest_z + FLOAT_HEIGHT
+        return (not over and not lifted) or z < TABLE_TOP_Z - _OFF_TABLE_DROP or floating
 
     def step(
         self, action: Any
@@ -619,7 +691,8 @@ class ScenarioMixin:
         if self._moving:
             self.goal = np.array(self.scenario.goal_at(self._t, self._rest_z))
         obs, reward, terminated, truncated, info = super().step(action)  # type: ignore[misc]
-        off = self.off_table(obs["achieved_goal"])
+        vz = float(self.data.qvel[self._block_dof + 2])
+        off = self.off_table(obs["achieved_goal"], vz, bool(info["contact"]))
         info["off_table"] = off
         info["t"] = self._t
         return obs, reward, bool(terminated or off), truncated, info
