@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 import gymnasium_robotics
+import mujoco
 import numpy as np
 import pytest
 
@@ -194,3 +195,143 @@ def test_tasks_table_matches_registry() -> None:
     assert esdrl.envs.TASKS is TASKS
     for env_id in TASKS.values():
         assert env_id in gym.registry
+
+
+# -- contact over the whole control step ---------------------------------------------------
+def _oracle_substep_contacts(u: gym.Env, scratch: mujoco.MjData) -> list[bool]:  # type: ignore[type-arg]
+    """Independent oracle: re-step a copy of the pre-step state one substep at a time and
+    ask, after each, whether MuJoCo's contact list pairs the block with a gripper geom,
+    naming geoms by their bodies (not the env's cached sets)."""
+    m = u.model  # type: ignore[attr-defined]
+    gripper_bodies = {"robot0:gripper_link", "robot0:r_gripper_finger_link",
+                      "robot0:l_gripper_finger_link"}
+    block = m.geom("object0").id
+    seen = []
+    for _ in range(u.n_substeps):  # type: ignore[attr-defined]
+        mujoco.mj_step(m, scratch, nstep=1)
+        pairs = scratch.contact.geom[: scratch.ncon]
+        hit = False
+        for g1, g2 in pairs:
+            other = g2 if g1 == block else g1 if g2 == block else None
+            if other is not None and m.body(m.geom_bodyid[other]).name in gripper_bodies:
+                hit = True
+        seen.append(hit)
+    return seen
+
+
+def test_contact_flag_catches_a_touch_between_substeps_that_the_end_reading_misses() -> None:
+    env = gym.make("esdrl/FetchPush-v0", max_episode_steps=300)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=1)
+    block = obs["observation"][3:6].copy()
+    obs, _ = _goto(env, obs, block + [-0.1, 0, 0.1], 40)
+    obs, _ = _goto(env, obs, block + [-0.1, 0, 0.0], 40)
+    between_only = 0
+    for k in range(24):  # strike at full speed, back off, repeat
+        action = np.array([1.0, 0, 0, 0]) if k % 3 == 0 else np.array([-0.3, 0, 0, 0])
+        u._set_action(action)  # type: ignore[attr-defined]  # step recomputes the same targets
+        scratch = mujoco.MjData(u.model)  # type: ignore[attr-defined]
+        mujoco.mj_copyData(scratch, u.model, u.data)  # type: ignore[attr-defined]
+        obs, _, _, _, info = env.step(action)
+        oracle = _oracle_substep_contacts(u, scratch)
+        scratch.qpos[u._pinned_qpos] = 0.0  # type: ignore[attr-defined]  # push pins fingers
+        np.testing.assert_array_equal(scratch.qpos, u.data.qpos)  # type: ignore[attr-defined]
+        assert info["contact"] == (any(oracle) or info["contact_end"])
+        between_only += info["contact"] and not info["contact_end"]
+    assert between_only >= 1  # the case the end-of-step reading alone missed
+
+
+def test_es_drl_supervisor_switches_on_the_every_substep_contact_signal() -> None:
+    """The controller reads ``info["contact"]`` (switch_signal), so the new signal drives it:
+    its handoffs are those of a supervisor fed ``contact`` and not those of one fed the
+    end-of-step reading (a re-acquiring supervisor makes every flicker count)."""
+    from esdrl.control import ESDRLController, ESParams, Supervisor
+
+    env = gym.make("esdrl/FetchPush-v0", max_episode_steps=300)
+    obs, _ = env.reset(seed=1)
+    block = obs["observation"][3:6].copy()
+    obs, info = _goto(env, obs, block + [-0.1, 0, 0.1], 40)
+    obs, info = _goto(env, obs, block + [-0.1, 0, 0.0], 40)
+    ctrl = ESDRLController(lambda o: np.zeros(4), ESParams(), task="push", reacquire_after=0)
+    ctrl.reset(obs, info)
+    seen, betas = [], []
+    for k in range(24):  # the scripted strikes of the test above; the controller only watches
+        ctrl.act(obs, info)
+        seen.append(info)
+        betas.append(ctrl.beta)
+        obs, _, _, _, info = env.step(np.array([1.0, 0, 0, 0]) if k % 3 == 0
+                                      else np.array([-0.3, 0, 0, 0]))
+    new, end = Supervisor(reacquire_after=0), Supervisor(reacquire_after=0)
+    beta_new = [new.update(t, inf["contact"])[0] for t, inf in enumerate(seen)]
+    beta_end = [end.update(t, inf["contact_end"])[0] for t, inf in enumerate(seen)]
+    assert betas == beta_new
+    assert sum(beta_new) < sum(beta_end)  # ES holds on through the between-substep touches
+
+
+# -- bad inputs and unstable steps --------------------------------------------------------
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_action_is_rejected_naming_the_action(bad: float) -> None:
+    env = gym.make("esdrl/FetchPush-v0", disable_env_checker=True)
+    env.reset(seed=0)
+    match = r"action must be finite, got array\(\[ *0\., *-?(nan|inf)"
+    with pytest.raises(ValueError, match=match):
+        env.step(np.array([0.0, bad, 0.0, 0.0]))
+
+
+@pytest.mark.parametrize("env_id", list(STOCK))
+def test_a_diverged_simulation_step_terminates_with_info_unstable(env_id: str) -> None:
+    env = gym.make(env_id, disable_env_checker=True)
+    _, info = env.reset(seed=0)
+    assert info["unstable"] is False
+    _, _, terminated, _, info = env.step(np.zeros(4))
+    assert info["unstable"] is False and not terminated
+    u = env.unwrapped
+    u.data.qvel[0] = 1e12  # type: ignore[attr-defined]  # beyond MuJoCo's mjMAXVAL: it resets
+    _, _, terminated, _, info = env.step(np.zeros(4))
+    assert info["unstable"] is True and terminated
+
+
+# -- compute_reward -------------------------------------------------------------------------
+@pytest.mark.parametrize("env_id", [*STOCK, "esdrl/FetchPickAndPlaceTrack3D-v0"])
+def test_compute_reward_equals_the_step_reward_bit_for_bit(env_id: str) -> None:
+    env = gym.make(env_id)
+    env.reset(seed=5)
+    rng = np.random.default_rng(1)
+    u = env.unwrapped
+    ags, dgs, infos, rewards = [], [], [], []
+    for _ in range(60):
+        obs, r, *_, info = env.step(rng.uniform(-1, 1, 4))
+        assert u.compute_reward(obs["achieved_goal"], obs["desired_goal"], info) == r
+        ags.append(obs["achieved_goal"])
+        dgs.append(obs["desired_goal"])
+        infos.append(info)
+        rewards.append(r)
+    batch = u.compute_reward(np.array(ags), np.array(dgs), infos)
+    np.testing.assert_array_equal(batch, rewards)
+    # SB3's HerReplayBuffer hands over a (batch, n_envs) object array of info dicts
+    grid = np.empty((len(infos), 1), dtype=object)
+    grid[:, 0] = infos
+    out = u.compute_reward(np.array(ags)[:, None], np.array(dgs)[:, None], grid)
+    np.testing.assert_array_equal(out[:, 0], rewards)
+
+
+def test_compute_reward_rejects_non_finite_d1_and_names_her_copy_info_dict() -> None:
+    u = gym.make("esdrl/FetchPush-v0").unwrapped
+    with pytest.raises(ValueError, match=r"info\['d1'\] must be finite, got nan"):
+        u.compute_reward(np.zeros(3), np.ones(3), {"d1": float("nan")})
+    with pytest.raises(ValueError, match=r"HerReplayBuffer\(\.\.\., copy_info_dict=True\)"):
+        u.compute_reward(np.zeros((2, 3)), np.ones((2, 3)), [{}, {}])
+    with pytest.raises(ValueError, match="goals must be finite"):
+        u.compute_reward(np.full(3, np.nan), np.ones(3), {"d1": 0.1})
+
+
+ALL_IDS = [i for i in gym.registry if i.startswith("esdrl/")]
+
+
+@pytest.mark.parametrize("env_id", ALL_IDS)
+def test_sb3_check_env_passes_ten_times_on_every_registered_env(env_id: str) -> None:
+    env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    for _ in range(10):
+        env = gym.make(env_id)
+        env_checker.check_env(env.unwrapped, warn=False)
+        env.close()
