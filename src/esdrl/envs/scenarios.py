@@ -2,7 +2,8 @@
 
 Each scenario is a registered env, usable by any policy or controller: the observation and
 action spaces are exactly the stock ones, ``info`` keeps every key of the base task (d1, d2,
-is_success, contact, grasp) and adds ``off_table`` and ``t``.
+is_success, contact, grasp, contact_end, grasp_end, unstable) and adds ``off_table`` and
+``t``.
 
 ============================================  =====================  ==================
 id (:func:`make_scenario` name)               shift                  horizon (steps)
@@ -37,13 +38,42 @@ Conventions (all lengths in metres, world frame, x away from the robot, z up):
   and every block start, must lie in it.
 * **Friction patches** (:func:`add_friction_patches`): real box geoms in the table body,
   felt by the block only; a single patch at mu = 1 reproduces the stock task to 1e-9
-  (``tests/test_scenarios.py``). The block's rest height depends on mu by a fraction of a
-  millimetre (MuJoCo's pyramidal friction cone couples contact softness to mu: 0.42494 m on
-  0.8, 0.42489 on 1.0, 0.42466 on 1.5); the push goals use the rest height measured on the
-  widest band. Limitation: a block straddling a patch edge touches two boxes (8 contacts
-  instead of 4), so it rests 0.05 mm higher and up to 0.07 degrees tilted there, and a
-  slide across an edge differs by under 1 mm at mu = 0.8 (up to 3.5 mm at the cube's
-  tipping threshold mu = 1) from the same slide on one patch.
+  (``tests/test_scenarios.py``). Limitation: a block straddling a patch edge touches two
+  boxes (8 contacts instead of 4), so it rests 0.05 mm higher and up to 0.07 degrees tilted
+  there, and a slide across an edge differs by under 1 mm at mu = 0.8 (up to 3.5 mm at the
+  cube's tipping threshold mu = 1) from the same slide on one patch.
+* **Validated friction** (:data:`MU_RANGE`, 0.1 to 10; other values are a ``ValueError``
+  naming the value and the range). MuJoCo's pyramidal friction cone (the Fetch models'
+  global default) softens a contact's normal direction as mu grows: with stock contact
+  settings a block at rest sank 2.1 mm at mu = 3, 15.9 mm at 5, 0.10 m at 8 and fell
+  through the table at 10 (and mu = 1e-6 let the stock reset's deep settling launch it
+  5.6 m up). The cone type, ``noslip`` and ``impratio`` are global options that would change
+  the robot's own contacts (and the stock-equal observation), so the fix is per patch:
+  above mu = 1 a patch's ``solimp`` impedance is raised (:func:`patch_solimp`: (1 - d) / d
+  scaled by mu^-3, capped at MuJoCo's 0.9999); at mu <= 1 it is stock. Measured on a single
+  patch (block placed at z = 0.425, 60-100 zero-action steps; slides from x = 1.12 at v0
+  along +x, 40 steps; ``tests/test_scenarios.py`` checks rest heights at mu 0.1, 0.5, 3, 5,
+  10 and slides at 0.1, 0.2, 0.5, 0.8)::
+
+      mu     rest z (m)   vs mu = 1   slide (v0)          Coulomb v0^2/(2 mu g)   error
+      0.1    0.424999     +0.11 mm    45.57 mm (0.3 m/s)   45.87 mm               -0.7 %
+      0.2    0.424998     +0.11 mm    22.82 mm (0.3 m/s)   22.94 mm               -0.5 %
+      0.5    0.424983     +0.09 mm    36.14 mm (0.6 m/s)   36.70 mm               -1.5 %
+      0.8    0.424943     +0.05 mm    22.78 mm (0.6 m/s)   22.94 mm               -0.7 %
+      1.0    0.424892      0          (tips: a cube slides only below mu = 1)
+      1.5    0.424884     -0.01 mm
+      3      0.424824     -0.07 mm
+      5      0.424737     -0.16 mm
+      8      0.424623     -0.27 mm
+      10     0.424479     -0.41 mm
+      (15    0.422506     -2.4 mm: beyond the range, the impedance cap is reached at 10)
+
+  The reset's settled height (the goal's z) agrees with these to 1e-6, the heights do not
+  depend on the block's mass (checked at x0.2 and x10), and a scripted push still moves the
+  block (tumbling it, as a cube with mu > 1 must) at mu = 3 and 10. What the fix changes in
+  the default scenarios: on the 1.2 and 1.5 bands the block now rests 0.01 and 0.3 mm higher
+  than before (0.42466 m on 1.5 before); the goal height comes from the widest band (0.8,
+  unchanged), so E1-E3's numbers are as they were.
 * **Off the table.** ``info["off_table"]`` is true when the block centre is outside the
   table top in xy while not lifted (z < rest height + 1 cm), or is more than 3 cm below the
   table top, or floats: more than 3 cm (:data:`FLOAT_HEIGHT`) above its rest height while
@@ -266,7 +296,8 @@ class FrictionPatchesConfig:
 
     Attributes:
         mu: friction coefficient (sliding, dimensionless) of each band, nearest the robot
-            first; training used 1.0 everywhere. The paper's 0.8, 1.2, 1.5 by default.
+            first, each in :data:`MU_RANGE` (0.1-10); training used 1.0 everywhere. The
+            paper's 0.8, 1.2, 1.5 by default.
         edges: x of the band boundaries (m), ``len(mu) + 1`` increasing values inside the
             table's x range 1.05-1.55; table outside [edges[0], edges[-1]] keeps the stock
             surface (mu = 1). Default (1.05, 1.25, 1.40, 1.55): bands 0.20, 0.15, 0.15 m deep.
@@ -274,7 +305,8 @@ class FrictionPatchesConfig:
         goal_xy: the fixed goal (m), at the block's rest height. Default (1.47, 0.75): on the
             far (1.5) band, 8 cm from the far edge, in line with the start along +x.
         circle_center, circle_radius, circle_period: the circling goal, eq. ``circle_goal``,
-            at the block's rest height; centre (m), radius (m), period (steps). Default
+            at the block's rest height; centre (m), radius (m), period (steps, at least
+            :data:`MIN_PERIOD_STEPS` = 4). Default
             (1.45, 1.00), 0.05 m, 200 steps: near the far corner (1.55, 1.10) with every point
             0.05 m or more inside both edges, on the far band and in reach.
         block_start: nominal block centre (m). Default: 5 mm + start_noise + half the block
@@ -410,9 +442,10 @@ class Track3DConfig:
             y_c = 0.75 y_max = 0.825.
         z0: height the goal starts from (m); the paper's 0.45 (the block rests at 0.425).
         r: radius of the xy circle (m), 0.15. a_z: z amplitude (m), 0.20.
-        t_xy, t_z: periods (steps), 500 and 4000. Over the default horizon T_z / 2 = 2000
-            the goal rises from z0 to z0 + A_z (t = 1000) and comes back; after that the
-            formula would take it below z0, into the table.
+        t_xy, t_z: periods (steps, at least :data:`MIN_PERIOD_STEPS` = 4), 500 and 4000.
+            Over the default horizon T_z / 2 = 2000 the goal rises from z0 to z0 + A_z
+            (t = 1000) and comes back; after that the formula would take it below z0, into
+            the table.
         block_start: nominal block centre (m). Default (x_c, y_c), the centre of the track:
             every point of the track is then r = 0.15 m away in xy, whenever the grasp is
             made (and the block is in the stock task's start range in y, 2.75 cm short of it
