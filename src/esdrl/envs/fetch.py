@@ -157,11 +157,11 @@ def _d1_from_info(info: Any, batch_shape: tuple[int, ...]) -> NDArray[np.float64
 
 
 #: MuJoCo's warnings for a diverged state (it resets the simulation on a bad qacc).
-_BAD_STATE_WARNINGS = (
-    mujoco.mjtWarning.mjWARN_BADQPOS,
-    mujoco.mjtWarning.mjWARN_BADQVEL,
-    mujoco.mjtWarning.mjWARN_BADQACC,
-)
+_BAD_STATE_WARNINGS = [
+    int(mujoco.mjtWarning.mjWARN_BADQPOS),
+    int(mujoco.mjtWarning.mjWARN_BADQVEL),
+    int(mujoco.mjtWarning.mjWARN_BADQACC),
+]
 
 _EPS4 = np.finfo(np.float64).eps * 4.0
 
@@ -225,10 +225,11 @@ class FastFetchMixin:
             in_subtree[b] = a == root
         gripper_geoms = np.flatnonzero(in_subtree[m.geom_bodyid])
         self._gripper_geom_set = {int(g) for g in gripper_geoms}
-        # Contact gate: the block can touch a gripper geom only if the gripper body and the
-        # block body are closer than the farthest gripper geom's reach from the gripper body
-        # (centre offset + bounding radius, plus the fingers' full joint travel) + the
-        # block's bounding radius + both margins; 1 cm spare. Scans are skipped outside it.
+        # Contact gates (cheap tests that skip the contact-list scan at a substep where no
+        # gripper geom can touch the block). Coarse: the gripper body is farther from the
+        # block body than the farthest gripper geom reaches (centre offset + bounding
+        # radius + the fingers' full travel) + the block's bounding radius + margins + 1 cm.
+        # Fine: no gripper geom's bounding sphere overlaps the block's (+ both margins).
         mujoco.mj_forward(m, self.data)
         d = self.data
         reach = max(
@@ -237,12 +238,16 @@ class FastFetchMixin:
         )
         finger_joints = [mujoco.mj_name2id(m, obj.mjOBJ_JOINT, n) for n in _FINGER_JOINTS]
         travel = float(np.abs(m.jnt_range[finger_joints]).max())
+        r_obj = float(m.geom_rbound[self._obj_geom])
+        margin_obj = float(m.geom_margin[self._obj_geom])
         self._obj_body = int(m.geom_bodyid[self._obj_geom])
         self._grip_body = root
-        self._gate = (
-            reach + travel + float(m.geom_rbound[self._obj_geom])
-            + 2.0 * float(m.geom_margin.max()) + 0.01
-        ) ** 2
+        self._gate = (reach + travel + r_obj + 2.0 * float(m.geom_margin.max()) + 0.01) ** 2
+        self._sphere_gates = [
+            (3 * int(g), (float(m.geom_rbound[g]) + r_obj + float(m.geom_margin[g])
+                          + margin_obj + 1e-4) ** 2)
+            for g in gripper_geoms
+        ]
         self._finger_set = {int(g) for g in self._finger_geoms}
         # The mocap weld (stock: reset_mocap2body_xpos), and position actuators' joints.
         weld = int(np.flatnonzero(m.eq_type == mujoco.mjtEq.mjEQ_WELD)[0])
@@ -347,21 +352,30 @@ class FastFetchMixin:
         """
         m, d = self.model, self.data
         t_end = d.time + self.n_substeps * m.opt.timestep
-        warnings = [d.warning[w].number for w in _BAD_STATE_WARNINGS]
+        warnings = d.warning.number[_BAD_STATE_WARNINGS].tolist()
         contact = grasp = False
-        xpos, a, b, gate = d.xpos, self._grip_body, self._obj_body, self._gate
+        # Python floats from memoryviews: a third of the cost of numpy scalar arithmetic.
+        xpos, gxpos = memoryview(d.xpos.reshape(-1)), memoryview(d.geom_xpos.reshape(-1))
+        a, b, gate = 3 * self._grip_body, 3 * self._obj_body, self._gate
+        o, spheres = 3 * self._obj_geom, self._sphere_gates
         for _ in range(self.n_substeps):
             mujoco.mj_step(m, d)
             if grasp:
                 continue
-            # xpos is the substep's starting state, the one its contact list belongs to.
-            dx, dy, dz = (xpos[a] - xpos[b]).tolist()
-            if dx * dx + dy * dy + dz * dz < gate:
-                c, grasp = self._scan_contacts()
-                contact = contact or c
+            # Poses are the substep's starting state, the one its contact list belongs to.
+            dx, dy, dz = xpos[a] - xpos[b], xpos[a + 1] - xpos[b + 1], xpos[a + 2] - xpos[b + 2]
+            if dx * dx + dy * dy + dz * dz >= gate:
+                continue
+            ox, oy, oz = gxpos[o], gxpos[o + 1], gxpos[o + 2]
+            for g, r2 in spheres:
+                dx, dy, dz = gxpos[g] - ox, gxpos[g + 1] - oy, gxpos[g + 2] - oz
+                if dx * dx + dy * dy + dz * dz < r2:
+                    c, grasp = self._scan_contacts()
+                    contact = contact or c
+                    break
         unstable = (
             abs(d.time - t_end) > 0.5 * m.opt.timestep  # MuJoCo reset the state mid-step
-            or warnings != [d.warning[w].number for w in _BAD_STATE_WARNINGS]
+            or warnings != d.warning.number[_BAD_STATE_WARNINGS].tolist()
             or not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
         )
         return contact, grasp, unstable
