@@ -25,8 +25,11 @@ contact list:
   substeps itself (``mj_step`` once per substep, the same arithmetic as stock's
   ``mj_step(nstep=20)``) and scans the contact list after each. A control step is 40 ms,
   long enough for a fast gripper to strike the block and bounce off between two end-of-step
-  readings (measured on E1: 6-21 of the first 60 steps touch at some substep, 1-9 at the
-  end of the step).
+  readings. Measured on E1 (``push-friction-patches``) with the shipped push policy, seeds
+  0-9, first 60 steps: the first touch comes at step 7-8, the end-of-step reading first
+  fires at step 8-14; 104 steps touch the block at some substep, 57 at the end of the step.
+  The scan costs about 10 % of a step (``benchmarks/env_step.py``): it runs only where
+  bounding spheres of a gripper geom and the block overlap.
 * ``contact_end``, ``grasp_end``: the same conditions read once, after the step (what
   ``contact``/``grasp`` meant before).
 * ``unstable``: MuJoCo reported a bad simulation state during the step (its warning
