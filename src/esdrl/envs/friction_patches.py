@@ -11,7 +11,8 @@ felt by the block only; a single patch at mu = 1 reproduces the stock task to 1e
 boxes (8 contacts instead of 4), so it rests 0.05 mm higher and up to 0.07 degrees tilted
 there, and a slide across an edge differs by under 1 mm at mu = 0.8 (up to 3.5 mm at the
 cube's tipping threshold mu = 1) from the same slide on one patch.
-Validated friction (:data:`MU_RANGE`, 0.1 to 10; other values are a ``ValueError``
+
+**Validated friction** (:data:`MU_RANGE`, 0.1 to 10; other values are a ``ValueError``
 naming the value and the range). MuJoCo's pyramidal friction cone (the Fetch models'
 global default) softens a contact's normal direction as mu grows: with stock contact
 settings a block at rest sank 2.1 mm at mu = 3, 15.9 mm at 5, 0.10 m at 8 and fell
@@ -39,10 +40,12 @@ along +x, 40 steps; ``tests/test_scenarios.py`` checks rest heights at mu 0.1, 0
 
 The reset's settled height (the goal's z) agrees with these to 1e-6, the heights do not
 depend on the block's mass (checked at x0.2 and x10), and a scripted push still moves the
-block (tumbling it, as a cube with mu > 1 must) at mu = 3 and 10. What the fix changes in
-the default scenarios: on the 1.2 and 1.5 bands the block now rests 0.01 and 0.3 mm higher
-than before (0.42466 m on 1.5 before); the goal height comes from the widest band (0.8,
-unchanged), so E1-E3's numbers are as they were.
+block at mu = 3 and 10 (at 10 it tumbles, turning 180 degrees over 5.8 cm, as a cube
+with mu > 1 must). What the fix changes in the default scenarios: on the 1.2 and 1.5 bands
+the block now rests 0.075 and 0.23 mm higher than before (0.424816 -> 0.424890 m and
+0.424657 -> 0.424884 m) and their contacts are stiffer; every scenario parameter (the goal
+height comes from the widest band, 0.8, unchanged; starts, edges) is as it was, but episode
+results on E1-E3 must be re-measured (the contact signal changed too).
 """
 
 from __future__ import annotations
