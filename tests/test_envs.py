@@ -97,13 +97,14 @@ def test_wrong_action_shape_is_a_clear_error() -> None:
         env.step(np.zeros(3))
 
 
-def _finger_block_gap_x(u: gym.Env) -> float:  # type: ignore[type-arg]
+def _finger_block_gap_x(u: gym.Env, data: mujoco.MjData | None = None) -> float:  # type: ignore[type-arg]
     """Independent oracle: the gap along +x between the finger boxes' front faces and the
     block's back face, from the geoms' world poses and sizes (all near axis-aligned here).
 
     (``mj_geomDistance`` was tried first: it now and then returns 0 for boxes 3 cm apart.)
     """
-    m, d = u.model, u.data  # type: ignore[attr-defined]
+    m = u.model  # type: ignore[attr-defined]
+    d = u.data if data is None else data  # type: ignore[attr-defined]
 
     def x_extent(g: int) -> tuple[float, float]:
         half = np.abs(d.geom_xmat[g].reshape(3, 3)) @ m.geom_size[g]
@@ -198,25 +199,26 @@ def test_tasks_table_matches_registry() -> None:
 
 
 # -- contact over the whole control step ---------------------------------------------------
-def _oracle_substep_contacts(u: gym.Env, scratch: mujoco.MjData) -> list[bool]:  # type: ignore[type-arg]
+def _oracle_substeps(u: gym.Env, scratch: mujoco.MjData) -> tuple[list[bool], list[float]]:  # type: ignore[type-arg]
     """Independent oracle: re-step a copy of the pre-step state one substep at a time and
-    ask, after each, whether MuJoCo's contact list pairs the block with a gripper geom,
-    naming geoms by their bodies (not the env's cached sets)."""
+    record, after each, whether MuJoCo's contact list pairs the block with a gripper geom
+    (geoms named by their bodies, not the env's cached sets) and the finger-block gap from
+    the geoms' poses (both describe the substep's starting state)."""
     m = u.model  # type: ignore[attr-defined]
     gripper_bodies = {"robot0:gripper_link", "robot0:r_gripper_finger_link",
                       "robot0:l_gripper_finger_link"}
     block = m.geom("object0").id
-    seen = []
+    seen, gaps = [], []
     for _ in range(u.n_substeps):  # type: ignore[attr-defined]
         mujoco.mj_step(m, scratch, nstep=1)
-        pairs = scratch.contact.geom[: scratch.ncon]
         hit = False
-        for g1, g2 in pairs:
+        for g1, g2 in scratch.contact.geom[: scratch.ncon]:
             other = g2 if g1 == block else g1 if g2 == block else None
             if other is not None and m.body(m.geom_bodyid[other]).name in gripper_bodies:
                 hit = True
         seen.append(hit)
-    return seen
+        gaps.append(_finger_block_gap_x(u, scratch))
+    return seen, gaps
 
 
 def test_contact_flag_catches_a_touch_between_substeps_that_the_end_reading_misses() -> None:
@@ -233,11 +235,16 @@ def test_contact_flag_catches_a_touch_between_substeps_that_the_end_reading_miss
         scratch = mujoco.MjData(u.model)  # type: ignore[attr-defined]
         mujoco.mj_copyData(scratch, u.model, u.data)  # type: ignore[attr-defined]
         obs, _, _, _, info = env.step(action)
-        oracle = _oracle_substep_contacts(u, scratch)
+        oracle, gaps = _oracle_substeps(u, scratch)
         scratch.qpos[u._pinned_qpos] = 0.0  # type: ignore[attr-defined]  # push pins fingers
         np.testing.assert_array_equal(scratch.qpos, u.data.qpos)  # type: ignore[attr-defined]
         assert info["contact"] == (any(oracle) or info["contact_end"])
-        between_only += info["contact"] and not info["contact_end"]
+        # geometry agrees: a contact is kept within the gripper's margin (0.001 m)
+        for hit, gap in zip(oracle, gaps, strict=True):
+            assert gap < 0.001 + 2e-4 if hit else gap > 0.001 - 2e-4
+        if info["contact"] and not info["contact_end"]:
+            between_only += 1
+            assert _finger_block_gap_x(u) > 0.001  # apart again when the step ends
     assert between_only >= 1  # the case the end-of-step reading alone missed
 
 
