@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium as gym
 import gymnasium_robotics
 import mujoco
@@ -286,7 +288,10 @@ def test_non_finite_action_is_rejected_naming_the_action(bad: float) -> None:
 
 
 @pytest.mark.parametrize("env_id", list(STOCK))
-def test_a_diverged_simulation_step_terminates_with_info_unstable(env_id: str) -> None:
+def test_a_diverged_simulation_step_terminates_with_info_unstable(
+    env_id: str, tmp_path: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning to ./MUJOCO_LOG.TXT
     env = gym.make(env_id, disable_env_checker=True)
     _, info = env.reset(seed=0)
     assert info["unstable"] is False
