@@ -1,11 +1,17 @@
-"""The ``esdrl`` command line: train, eval (and, where built, reproduce and scenario maps).
+"""The ``esdrl`` command line: train, eval, rollout videos, scenario maps, reproduce, sweep.
 
+    esdrl --version
     esdrl train {push,pick-and-place} --preset NAME --out DIR [--seed S] [--resume]
-                [--max-minutes M] [--epochs N]
-    esdrl eval POLICY_DIR [--episodes N] [--seed S] [--json]
+                [--max-minutes M] [--epochs N] [--tensorboard DIR]
+    esdrl eval POLICY [--task T] [--episodes N] [--seed S] [--json]
+    esdrl rollout SCENARIO --controller rl,es-drl [--policy P] [--seed S] --video OUT.gif|.mp4
     esdrl scenarios [--out DIR]
-    esdrl reproduce [--quick] [--out DIR] [--jobs N] [--policy-push DIR] [--policy-pnp DIR]
+    esdrl reproduce [--quick] [--out DIR] [--jobs N] [--policy-push P] [--policy-pnp P]
+                    [--settings FILE]
     esdrl sweep [--out DIR] [--results PATH] [--seeds N] [--jobs N] [--scenarios KEY,...]
+
+A policy P is a folder written by ``esdrl train``, a shipped name (``push``,
+``pick-and-place``) or a Stable-Baselines3 ``.zip`` (see :mod:`esdrl.rl.sb3`).
 """
 
 from __future__ import annotations
@@ -59,7 +65,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
             overrides["n_epochs"] = args.epochs
         cfg = preset(args.preset, args.task, **overrides)
         result = train(cfg, args.out, resume=args.resume, max_minutes=args.max_minutes,
-                       progress=not args.no_progress, snapshot_every=args.snapshot_every)
+                       progress=not args.no_progress, snapshot_every=args.snapshot_every,
+                       tensorboard=args.tensorboard)
     except (ValueError, CheckpointError) as err:
         print(f"esdrl train: error: {err}", file=sys.stderr)
         return 2
@@ -75,12 +82,18 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from esdrl.rl import CheckpointError, load_policy
+    from esdrl.envs import TASKS
+    from esdrl.rl import CheckpointError
     from esdrl.rl.evaluate import evaluate_policy
+    from esdrl.rl.pretrained import load_policy_source
 
     try:
-        policy = load_policy(args.policy_dir)
-        res = evaluate_policy(policy, episodes=args.episodes, seed=args.seed,
+        policy = load_policy_source(args.policy, task=args.task)
+        env_id = policy.env_id or (TASKS[args.task] if args.task else None)
+        if env_id is None:
+            raise ValueError(f"{args.policy}: an SB3 model records no task; pass --task "
+                             f"{{{','.join(sorted(TASKS))}}}")
+        res = evaluate_policy(policy, episodes=args.episodes, seed=args.seed, env_id=env_id,
                               progress=not args.json)
     except (ValueError, CheckpointError) as err:
         print(f"esdrl eval: error: {err}", file=sys.stderr)
@@ -106,11 +119,48 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_rollout(args: argparse.Namespace) -> int:
+    from esdrl.experiments.rollout import rollout
+    from esdrl.rl import CheckpointError
+
+    try:
+        settings = None
+        if args.settings:
+            from esdrl.experiments.user_settings import load_settings_file
+
+            settings, _ = load_settings_file(args.settings)
+        ctrls = [c.strip() for c in args.controller.split(",") if c.strip()]
+        res = rollout(args.scenario, ctrls, args.video, seed=args.seed, policy=args.policy,
+                      settings=settings, quick=args.quick, steps=args.steps, every=args.every,
+                      fps=args.fps, width=args.width, height=args.height, force=args.force)
+    except (ValueError, CheckpointError) as err:
+        print(f"esdrl rollout: error: {err}", file=sys.stderr)
+        return 2
+    for c, s in res.summary.items():
+        handoff = "never" if s["first_es_step"] is None else f"step {s['first_es_step']}"
+        print(f"{c}: final d2 {s['final_d2']:.3f} m, off table {'yes' if s['off_table'] else 'no'}"
+              f", ES from {handoff}")
+    print(f"{res.frames} frames ({res.summary[ctrls[0]]['steps']} steps) -> {args.video}")
+    return 0
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("esdrl")
+    except PackageNotFoundError:  # run from a source tree that was never installed
+        from esdrl import __version__
+
+        return __version__
+
+
 def build_parser() -> argparse.ArgumentParser:
     from esdrl.envs import TASKS
     from esdrl.rl.config import PRESETS
 
     p = argparse.ArgumentParser(prog="esdrl", description="DRL + bounded extremum seeking.")
+    p.add_argument("--version", action="version", version=f"esdrl {_version()}")
     sub = p.add_subparsers(dest="command", required=True)
 
     t = sub.add_parser("train", help="train a DDPG policy on a Fetch task")
@@ -127,14 +177,46 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also keep the policy of every N-th epoch in OUT/snapshots/epoch-NNNN/")
     t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override one TrainConfig field, e.g. --set batch_size=512")
+    t.add_argument("--tensorboard", default=None, metavar="DIR",
+                   help="also log each epoch's metrics to TensorBoard event files in DIR "
+                   "(needs: pip install 'esdrl[tensorboard]')")
     t.set_defaults(func=_cmd_train)
 
     e = sub.add_parser("eval", help="success rate of a trained policy in distribution")
-    e.add_argument("policy_dir")
+    e.add_argument("policy", metavar="POLICY",
+                   help="policy folder, shipped name (push, pick-and-place) or SB3 .zip")
+    e.add_argument("--task", default=None, choices=sorted(TASKS),
+                   help="task of the policy (needed for an SB3 .zip)")
     e.add_argument("--episodes", type=int, default=100)
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.set_defaults(func=_cmd_eval)
+
+    from esdrl.control import CONTROLLERS
+    from esdrl.experiments.rollout import rollout_targets
+
+    targets = rollout_targets()
+    r = sub.add_parser(
+        "rollout", help="render one seeded episode of an experiment cell to a GIF or MP4",
+        description="Render one episode per controller, side by side, with the mode (RL/ES) "
+        "and d2 on each frame. SCENARIO is one of: " + ", ".join(targets) + ".")
+    r.add_argument("scenario", metavar="SCENARIO", help="experiment cell or scenario name")
+    r.add_argument("--controller", default="rl,es-drl",
+                   help=f"comma-separated, side by side; from {', '.join(CONTROLLERS)}")
+    r.add_argument("--video", required=True, metavar="OUT",
+                   help="output file, .gif (Pillow) or .mp4 (pip install 'esdrl[video]')")
+    r.add_argument("--policy", default=None, metavar="P",
+                   help="policy for the cell's task (default: the shipped one)")
+    r.add_argument("--seed", type=int, default=0, help="reset seed (evaluation seeds are 0..)")
+    r.add_argument("--settings", default=None, metavar="FILE", help="ES settings JSON")
+    r.add_argument("--quick", action="store_true", help="the quick horizons of reproduce")
+    r.add_argument("--steps", type=int, default=None, help="cut the horizon to this many steps")
+    r.add_argument("--every", type=int, default=1, metavar="N", help="keep every N-th frame")
+    r.add_argument("--fps", type=float, default=None, help="default: real time (25 / N)")
+    r.add_argument("--width", type=int, default=320, help="panel width (pixels)")
+    r.add_argument("--height", type=int, default=240, help="panel height (pixels)")
+    r.add_argument("--force", action="store_true", help="replace OUT if it exists")
+    r.set_defaults(func=_cmd_rollout)
 
     s = sub.add_parser("scenarios", help="write a top-down map (PNG) of each distribution-shift "
                        "scenario and print its key numbers")

@@ -1,7 +1,8 @@
 """The ``reproduce`` and ``sweep`` subcommands of ``esdrl`` (added by :mod:`esdrl.cli`).
 
-    esdrl reproduce [--quick] [--out DIR] [--jobs N] [--seeds N] [--policy-push DIR]
-                    [--policy-pnp DIR] [--experiments E0,E1,...] [--no-figures]
+    esdrl reproduce [--quick] [--out DIR] [--jobs N] [--seeds N] [--policy-push P]
+                    [--policy-pnp P] [--settings FILE] [--experiments E0,E1,...]
+                    [--no-figures]
     esdrl sweep [--out DIR] [--results sweeps/es_sweep] [--seeds N] [--jobs N]
                 [--scenarios KEY,...] [--policy-push DIR] [--policy-pnp DIR]
 """
@@ -25,11 +26,18 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
     try:
         base = ReproduceConfig()
+        settings: dict[str, Any] = {}
+        if args.settings:
+            from esdrl.experiments.user_settings import load_settings_file
+
+            table, version = load_settings_file(args.settings)
+            settings = {"es_settings": table, "settings_version": version}
         cfg = ReproduceConfig(
             quick=args.quick, seeds=args.seeds, jobs=args.jobs, policy_push=args.policy_push,
             policy_pnp=args.policy_pnp, figures=not args.no_figures,
             progress=not args.no_progress,
             experiments=_csv(args.experiments) if args.experiments else base.experiments,
+            **settings,
         )
         res = reproduce(args.out, cfg)
     except (ValueError, FileNotFoundError, CheckpointError) as err:
@@ -74,10 +82,13 @@ def add_subcommands(sub: Any) -> None:
     r.add_argument("--jobs", type=int, default=1, help="worker processes")
     r.add_argument("--seeds", type=int, default=None, help="seeds per cell (30 full, 8 quick)")
     r.add_argument("--experiments", default=None, help="comma-separated subset, e.g. E0,E1")
-    r.add_argument("--policy-push", default=None, metavar="DIR",
-                   help="push policy folder (default: the shipped one)")
-    r.add_argument("--policy-pnp", default=None, metavar="DIR",
-                   help="pick-and-place policy folder (default: the shipped one)")
+    r.add_argument("--policy-push", default=None, metavar="P",
+                   help="push policy: folder, shipped name or SB3 .zip (default: shipped)")
+    r.add_argument("--policy-pnp", default=None, metavar="P",
+                   help="pick-and-place policy: folder, shipped name or SB3 .zip")
+    r.add_argument("--settings", default=None, metavar="FILE",
+                   help="your ES settings (JSON shaped like esdrl.experiments.settings."
+                   "ES_SETTINGS; entries left out keep the shipped ones)")
     r.add_argument("--no-figures", action="store_true")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(func=_cmd_reproduce)

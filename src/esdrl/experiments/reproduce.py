@@ -132,12 +132,24 @@ def resolve_policies(
     tasks: Sequence[str], cfg: ReproduceConfig, out: Path
 ) -> dict[str, PolicyRef]:
     """Snapshot the policy of each task into ``out/policies`` (shipped ones by default)."""
-    from esdrl.rl.pretrained import pretrained_dir
+    from esdrl.rl.pretrained import pretrained_dir, resolve_policy_source
 
     refs: dict[str, PolicyRef] = {}
     for task in sorted(set(tasks)):
         override = cfg.policy_push if task == "push" else cfg.policy_pnp
-        src = Path(override) if override else pretrained_dir(task)
+        if override:  # a folder, an SB3 .zip or a shipped name
+            src, shipped = resolve_policy_source(override)
+            if shipped is not None and shipped != task:
+                raise ValueError(f"policy {override!r} is the shipped {shipped!r} policy, "
+                                 f"not one for {task!r}")
+            if src.is_file():
+                from esdrl.rl.sb3 import policy_from_sb3
+
+                policy_from_sb3(src, task=task)  # fail here, not in a worker
+                refs[task] = snapshot_policy(task, src, out / "policies")
+                continue
+        else:
+            src = pretrained_dir(task)
         if not (src / "policy.json").is_file():
             flag = "--policy-push" if task == "push" else "--policy-pnp"
             raise FileNotFoundError(

@@ -61,9 +61,21 @@ class PolicyRef:
         return {"task": self.task, "sha256": self.sha256, "epochs": self.epochs}
 
 
+SB3_ZIP = "sb3.zip"  # a Stable-Baselines3 model inside a snapshot (esdrl.rl.sb3)
+
+
 def snapshot_policy(task: str, src: str | Path, into: Path) -> PolicyRef:
-    """Copy the policy in ``src`` to ``into/<task>-<sha12>/`` and describe it."""
+    """Copy the policy in ``src`` (a policy folder or an SB3 ``.zip``) to
+    ``into/<task>-<sha12>/`` and describe it."""
     src = Path(src)
+    if src.is_file():  # an SB3 zip: its bytes are the identity
+        zbytes = src.read_bytes()
+        sha = hashlib.sha256(zbytes).hexdigest()
+        dst = into / f"{task}-{sha[:12]}"
+        if not (dst / SB3_ZIP).is_file():
+            dst.mkdir(parents=True, exist_ok=True)
+            (dst / SB3_ZIP).write_bytes(zbytes)
+        return PolicyRef(task=task, path=str(dst), sha256=sha, source=str(src))
     weights, meta = src / "policy.safetensors", src / "policy.json"
     if not (weights.is_file() and meta.is_file()):
         raise FileNotFoundError(f"no policy (policy.json + policy.safetensors) in {src}")
@@ -157,9 +169,11 @@ def _init_worker() -> None:
 def _policy(ref: PolicyRef) -> PolicyFn:
     if ref.path not in _POLICIES:
         from esdrl.envs import TASKS
-        from esdrl.rl import load_policy
+        from esdrl.rl import load_policy, policy_from_sb3
 
-        _POLICIES[ref.path] = load_policy(ref.path, env_id=TASKS[ref.task])
+        zip_path = Path(ref.path) / SB3_ZIP
+        _POLICIES[ref.path] = (policy_from_sb3(zip_path, task=ref.task) if zip_path.is_file()
+                               else load_policy(ref.path, env_id=TASKS[ref.task]))
     return _POLICIES[ref.path]
 
 

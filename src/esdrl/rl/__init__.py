@@ -3,6 +3,7 @@
 * :func:`train` / :class:`Trainer` -- the one trainer; presets in :mod:`esdrl.rl.config`.
 * :func:`ddpg_update` -- the gradient step, next to the paper's equations.
 * :func:`load_policy` -- a shipped or trained policy as a callable obs dict -> action.
+* :func:`policy_from_sb3` -- a Stable-Baselines3 DDPG/TD3/SAC model as such a callable.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from esdrl.rl.config import PRESETS, TrainConfig, preset
 from esdrl.rl.ddpg import Batch, DDPGAgent, ddpg_update
 from esdrl.rl.policy import Policy, load_policy
 from esdrl.rl.pretrained import pretrained_policy
+from esdrl.rl.sb3 import SB3Policy, policy_from_sb3
 from esdrl.rl.train import Trainer, TrainResult, train
 
 __all__ = [
@@ -20,11 +22,13 @@ __all__ = [
     "CheckpointError",
     "DDPGAgent",
     "Policy",
+    "SB3Policy",
     "TrainConfig",
     "TrainResult",
     "Trainer",
     "ddpg_update",
     "load_policy",
+    "policy_from_sb3",
     "preset",
     "pretrained_policy",
     "train",

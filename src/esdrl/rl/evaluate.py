@@ -13,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 
 from esdrl.rl.policy import Policy
+from esdrl.rl.sb3 import SB3Policy
 from esdrl.rl.train import STREAM_EVAL, episode_seed
 
 __all__ = ["EvalResult", "evaluate_policy"]
@@ -44,13 +45,15 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
 
 
 def evaluate_policy(
-    policy: Policy, *, episodes: int = 100, seed: int = 0, env_id: str | None = None,
+    policy: Policy | SB3Policy, *, episodes: int = 100, seed: int = 0, env_id: str | None = None,
     progress: bool = False,
 ) -> EvalResult:
     """Run ``episodes`` deterministic episodes; success = d2 <= 0.05 m at the last step."""
     if episodes < 1:
         raise ValueError(f"episodes={episodes!r}: must be >= 1")
     env_id = env_id or policy.env_id
+    if env_id is None:
+        raise ValueError("evaluate_policy: the policy records no env id; pass env_id")
     env = gym.make(env_id)
     final_d2 = np.zeros(episodes)
     success = np.zeros(episodes, dtype=bool)

@@ -128,6 +128,7 @@ class Trainer:
         self.epoch_successes: list[float] = []
         self.epoch_stats: list[UpdateStats] = []
         self.metrics: list[dict[str, float]] = []
+        self.tblog: Any = None  # an esdrl.rl.tblog.TensorBoardLogger when asked for
 
     # -- acting ---------------------------------------------------------------------------
     def _states(self, o: NDArray[Any], g: NDArray[Any]) -> torch.Tensor:
@@ -416,6 +417,8 @@ class Trainer:
             if len(self.epoch_successes) >= cfg.episodes_per_epoch:
                 row = self.end_epoch()
                 last_eval = row["eval_success_rate"]
+                if self.tblog is not None:
+                    self.tblog.log_epoch(row)
                 self.wall_s = wall0 + time.perf_counter() - start
                 self.save()
                 if self.snapshot_every and self.epoch % self.snapshot_every == 0:
@@ -443,9 +446,11 @@ def train(
     max_minutes: float | None = None,
     progress: bool = True,
     snapshot_every: int | None = None,
+    tensorboard: str | Path | None = None,
 ) -> TrainResult:
     """Train (or resume) a run in ``run_dir``; see :class:`Trainer`. ``snapshot_every=N``
-    also keeps the policy of every N-th epoch under ``run_dir/snapshots/epoch-NNNN/``."""
+    also keeps the policy of every N-th epoch under ``run_dir/snapshots/epoch-NNNN/``;
+    ``tensorboard=DIR`` also logs each epoch row to TensorBoard (:mod:`esdrl.rl.tblog`)."""
     run_dir = Path(run_dir)
     if not resume and latest_checkpoint_dir(run_dir) is not None:
         raise CheckpointError(
@@ -454,5 +459,13 @@ def train(
     trainer = Trainer(cfg, run_dir, snapshot_every=snapshot_every)
     if resume:
         trainer.load()
-    return trainer.run(max_minutes=max_minutes, progress=progress)
+    if tensorboard is not None:
+        from esdrl.rl.tblog import TensorBoardLogger
+
+        trainer.tblog = TensorBoardLogger(tensorboard, config=cfg.to_dict())
+    try:
+        return trainer.run(max_minutes=max_minutes, progress=progress)
+    finally:
+        if trainer.tblog is not None:
+            trainer.tblog.close()
 

@@ -1,0 +1,301 @@
+"""Watch a controller: one seeded episode of an experiment cell, rendered to a GIF or MP4.
+
+>>> from esdrl.experiments.rollout import rollout                       # doctest: +SKIP
+>>> rollout("E1", ["rl", "es-drl"], "e1.gif", seed=0, every=4)          # doctest: +SKIP
+
+Each controller runs the same episode as ``esdrl reproduce`` runs for that cell and seed
+(same env, horizon, ES setting and policy; rendering does not touch the physics), in
+lockstep with the others, and its frames are put side by side. Every panel shows the arm,
+the block and the goal marker (the red sphere, moved with the goal), and an overlay with
+the controller, the mode of the action just applied (RL when beta_t = 1, ES when 0; eq.
+hybrid_action), d2 = ||p_block - p_goal|| and an OFF TABLE flag once the block has fallen.
+
+Rendering is offscreen through MuJoCo; on Linux without a display ``MUJOCO_GL=egl`` is
+set if unset. GIFs are written with Pillow (a matplotlib dependency); MP4 needs
+``pip install 'esdrl[video]'`` (imageio + imageio-ffmpeg, which ships its own ffmpeg).
+This module writes exactly one file, the one named, and never replaces an existing file
+unless ``force`` is set.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from esdrl.experiments.specs import Variant, experiment_variants
+
+__all__ = [
+    "CAMERA",
+    "RolloutResult",
+    "resolve_target",
+    "rollout",
+    "rollout_frames",
+    "rollout_targets",
+]
+
+#: Side view along +y: block, gripper and goal in a row across the frame.
+CAMERA: Mapping[str, Any] = {"distance": 1.1, "azimuth": 90.0, "elevation": -40.0,
+                             "lookat": [1.30, 0.80, 0.45]}
+ENV_DT = 0.04  # s per env step (20 substeps of 2 ms): real time is 25 frames/s
+_MODE_RGB = {"RL": (40, 110, 220), "ES": (235, 140, 20)}
+
+
+def rollout_targets(*, quick: bool = False) -> dict[str, Variant]:
+    """Rollout names -> experiment cells.
+
+    A single-cell experiment is named by its id (``E1``, ``E2``, ``E3``); the others by
+    ``E0/push``, ``E4/pnp-mass-x3``, ... Each scenario's name (``push-friction-patches``,
+    ...) and the nominal task names (``push``, ``pick-and-place``) are aliases.
+    """
+    variants = experiment_variants(quick=quick)
+    per_exp: dict[str, int] = {}
+    for v in variants:
+        per_exp[v.experiment] = per_exp.get(v.experiment, 0) + 1
+    out: dict[str, Variant] = {}
+    for v in variants:
+        name = v.experiment if per_exp[v.experiment] == 1 else f"{v.experiment}/{v.variant}"
+        out[name] = v
+    for v in variants:  # aliases: scenario names and the nominal tasks (E0)
+        if per_exp[v.experiment] == 1:
+            out.setdefault(v.env.name, v)
+        elif v.experiment == "E0":
+            out.setdefault(v.task, v)
+    return out
+
+
+def resolve_target(name: str, *, quick: bool = False) -> Variant:
+    targets = rollout_targets(quick=quick)
+    if name not in targets:
+        raise ValueError(f"unknown rollout scenario {name!r}; known: {list(targets)}")
+    return targets[name]
+
+
+@dataclass
+class RolloutResult:
+    """What each controller did in the rendered episode."""
+
+    path: Path
+    frames: int
+    summary: dict[str, dict[str, Any]]
+
+
+def _font(size: int) -> Any:
+    from PIL import ImageFont
+
+    try:
+        return ImageFont.load_default(size=size)
+    except TypeError:  # Pillow without FreeType: fixed-size bitmap font
+        return ImageFont.load_default()
+
+
+def _overlay(frame: NDArray[np.uint8], lines: Sequence[str], mode: str,
+             off_table: bool) -> NDArray[np.uint8]:
+    """Text box at the top left and a bar in the mode's colour along the top edge."""
+    from PIL import Image, ImageDraw
+
+    img = Image.fromarray(frame)
+    draw = ImageDraw.Draw(img)
+    h = img.height
+    size = max(10, h // 18)
+    font = _font(size)
+    draw.rectangle((0, 0, img.width, max(3, h // 60)), fill=_MODE_RGB[mode])
+    y = max(4, h // 40)
+    for line in lines:
+        box = draw.textbbox((6, y), line, font=font)
+        draw.rectangle((box[0] - 3, box[1] - 2, box[2] + 3, box[3] + 2), fill=(0, 0, 0))
+        draw.text((6, y), line, fill=(255, 255, 255), font=font)
+        y = int(box[3]) + 5
+    if off_table:
+        box = draw.textbbox((6, y), "OFF TABLE", font=font)
+        draw.rectangle((box[0] - 3, box[1] - 2, box[2] + 3, box[3] + 2), fill=(200, 0, 0))
+        draw.text((6, y), "OFF TABLE", fill=(255, 255, 255), font=font)
+    return np.asarray(img)
+
+
+def _ensure_headless_gl() -> None:
+    if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+        os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def rollout_frames(
+    variant: Variant,
+    controllers: Sequence[str],
+    *,
+    seed: int = 0,
+    policy: str | None = None,
+    settings: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None,
+    steps: int | None = None,
+    every: int = 1,
+    width: int = 320,
+    height: int = 240,
+    summary: dict[str, dict[str, Any]] | None = None,
+) -> Iterator[NDArray[np.uint8]]:
+    """Frames (H, W * len(controllers), 3) of one episode per controller, in lockstep.
+
+    ``every`` keeps every n-th step's frame (the first and the last are always kept);
+    ``steps`` cuts the horizon. ``summary``, if given, is filled per controller with the
+    final d2, whether the block left the table, the first ES step and the step count.
+    """
+    from esdrl.control import CONTROLLERS, make_controller, switch_signal
+    from esdrl.experiments.episode import EnvSpec, make_env
+    from esdrl.experiments.settings import es_params
+    from esdrl.rl.pretrained import load_policy_source, pretrained_policy
+
+    if not controllers:
+        raise ValueError("controllers: give at least one")
+    bad = [c for c in controllers if c not in CONTROLLERS]
+    if bad:
+        raise ValueError(f"unknown controller(s) {bad}; known: {list(CONTROLLERS)}")
+    if every < 1:
+        raise ValueError(f"every must be >= 1, got {every!r}")
+    if steps is not None and steps < 1:
+        raise ValueError(f"steps must be >= 1, got {steps!r}")
+    if width < 16 or height < 16:
+        raise ValueError(f"frame size must be at least 16x16, got {width}x{height}")
+    _ensure_headless_gl()
+    horizon = variant.env.horizon if steps is None else min(steps, variant.env.horizon)
+    pi = None
+    if set(controllers) - {"es"}:
+        pi = (load_policy_source(policy, task=variant.task) if policy
+              else pretrained_policy(variant.task))
+    spec = EnvSpec(variant.env.name,
+                   kwargs={**variant.env.kwargs, "render_mode": "rgb_array",
+                           "width": width, "height": height},
+                   wrappers=variant.env.wrappers, horizon=horizon)
+    key = switch_signal(variant.task)
+    envs, ctrls, state = [], [], []
+    try:
+        for c in controllers:
+            env = make_env(spec)
+            env.unwrapped.mujoco_renderer.default_cam_config = dict(CAMERA)  # type: ignore[attr-defined]
+            ctrl = make_controller(
+                c, task=variant.task, policy=pi,
+                params=es_params(variant.settings_key, c if c != "rl" else "es-drl", settings))
+            obs, info = env.reset(seed=seed)
+            ctrl.reset(obs, info)
+            envs.append(env)
+            ctrls.append(ctrl)
+            state.append({"obs": obs, "info": info, "off": _off(obs, info), "t_es": None,
+                          "mode": "ES" if c == "es" else "RL"})
+
+        def frame(t: int) -> NDArray[np.uint8]:
+            panels = []
+            for c, env, s in zip(controllers, envs, state, strict=True):
+                img = np.asarray(env.render(), dtype=np.uint8)
+                d2 = float(s["info"]["d2"])
+                panels.append(_overlay(img, [c, f"{s['mode']}  d2 {d2:.3f} m",
+                                             f"t {t * ENV_DT:5.2f} s"], s["mode"], s["off"]))
+            return np.concatenate(panels, axis=1)
+
+        yield frame(0)
+        for t in range(1, horizon + 1):
+            for ctrl, env, s in zip(ctrls, envs, state, strict=True):
+                a = ctrl.act(s["obs"], s["info"])
+                s["mode"] = "RL" if ctrl.beta == 1 else "ES"
+                if ctrl.beta == 0 and s["t_es"] is None:
+                    s["t_es"] = t - 1
+                s["obs"], _, _, _, s["info"] = env.step(a)
+                s["off"] = s["off"] or _off(s["obs"], s["info"])
+            if t % every == 0 or t == horizon:
+                yield frame(t)
+        if summary is not None:
+            for c, s in zip(controllers, state, strict=True):
+                summary[c] = {"final_d2": float(s["info"]["d2"]), "off_table": bool(s["off"]),
+                              "first_es_step": s["t_es"], "steps": horizon,
+                              "signal_seen": bool(s["info"][key])}
+    finally:
+        for env in envs:
+            env.close()
+
+
+def _off(obs: Mapping[str, Any], info: Mapping[str, Any]) -> bool:
+    from esdrl.experiments.episode import TABLE_TOP_Z
+
+    if "off_table" in info:
+        return bool(info["off_table"])
+    return bool(float(np.asarray(obs["achieved_goal"])[2]) < TABLE_TOP_Z - 0.05)
+
+
+def _write_gif(frames: Iterator[NDArray[np.uint8]], path: Path, fps: float) -> int:
+    from PIL import Image
+
+    imgs = [Image.fromarray(f).convert("P", palette=Image.Palette.ADAPTIVE, colors=128)
+            for f in frames]
+    duration = max(20, round(1000.0 / fps / 10.0) * 10)  # GIF delays are centiseconds
+    imgs[0].save(path, format="GIF", save_all=True, append_images=imgs[1:], duration=duration,
+                 loop=0, optimize=True, comment=b"written by esdrl rollout")
+    return len(imgs)
+
+
+def _write_mp4(frames: Iterator[NDArray[np.uint8]], path: Path, fps: float) -> int:
+    try:
+        import imageio.v2 as imageio
+        import imageio_ffmpeg  # noqa: F401  (the ffmpeg binary imageio drives)
+    except ImportError:
+        raise ValueError("writing .mp4 needs the video extra: pip install 'esdrl[video]'"
+                         ) from None
+    n = 0
+    writer = imageio.get_writer(str(path), format="FFMPEG", mode="I", fps=fps,
+                                codec="libx264", macro_block_size=8,
+                                ffmpeg_log_level="error")
+    try:
+        for f in frames:
+            writer.append_data(f)
+            n += 1
+    finally:
+        writer.close()
+    return n
+
+
+def rollout(
+    name: str,
+    controllers: Sequence[str],
+    out: str | Path,
+    *,
+    seed: int = 0,
+    policy: str | None = None,
+    settings: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None,
+    quick: bool = False,
+    steps: int | None = None,
+    every: int = 1,
+    fps: float | None = None,
+    width: int = 320,
+    height: int = 240,
+    force: bool = False,
+) -> RolloutResult:
+    """Render one seeded episode of cell ``name`` for each controller into ``out``.
+
+    ``out`` ends in ``.gif`` or ``.mp4``; its folder must exist; an existing file is an
+    error unless ``force``. ``fps`` defaults to real time (25 / ``every``).
+    """
+    path = Path(out)
+    suffix = path.suffix.lower()
+    if suffix not in (".gif", ".mp4"):
+        raise ValueError(f"video {str(out)!r}: name must end in .gif or .mp4")
+    if not path.parent.is_dir():
+        raise ValueError(f"video {str(out)!r}: folder {str(path.parent)!r} does not exist")
+    if path.exists() and not force:
+        raise ValueError(f"video {str(out)!r} exists; pass --force to replace it")
+    variant = resolve_target(name, quick=quick)
+    rate = fps if fps is not None else 1.0 / (ENV_DT * every)
+    if rate <= 0:
+        raise ValueError(f"fps must be > 0, got {fps!r}")
+    summary: dict[str, dict[str, Any]] = {}
+    frames = rollout_frames(variant, controllers, seed=seed, policy=policy, settings=settings,
+                            steps=steps, every=every, width=width, height=height,
+                            summary=summary)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}{suffix}")
+    try:
+        n = (_write_gif if suffix == ".gif" else _write_mp4)(frames, tmp, rate)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return RolloutResult(path=path, frames=n, summary=summary)

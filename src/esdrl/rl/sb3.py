@@ -1,0 +1,193 @@
+"""Stable-Baselines3 policies as the RL half of esdrl's controllers.
+
+>>> from esdrl.rl import policy_from_sb3                       # doctest: +SKIP
+>>> pi = policy_from_sb3("ddpg_push.zip", task="push")         # doctest: +SKIP
+>>> ctrl = make_controller("es-drl", task="push", policy=pi, params=p)  # doctest: +SKIP
+
+:func:`policy_from_sb3` takes a saved SB3 model (``.zip``) or a live one and returns a
+callable observation dict -> action, a_t^RL = mu_theta(s_t), that every controller of
+:func:`esdrl.control.make_controller` accepts. Supported: the deterministic actors of
+DDPG and TD3 (``actor.mu``: Linear/ReLU layers and a final tanh) and of SAC (and TQC,
+which shares SAC's actor: ``latent_pi`` then ``mu``, action tanh(mu)) with
+``MultiInputPolicy`` on the Fetch observation dict and SB3's default ReLU activations.
+
+What reading a ``.zip`` does and does not execute. SB3's own loader
+(``stable_baselines3.common.save_util.load_from_zip_file``) unpickles (cloudpickle) parts
+of the archive's ``data`` entry -- spaces, schedules, the policy class -- so loading a
+model with SB3 runs code from the file. This module never calls it:
+
+* ``data`` is parsed with :func:`json.loads` only; its pickled entries are never decoded.
+  Only the plain ``policy_kwargs`` (``net_arch``) is read, and a pickled ``policy_kwargs``
+  (a custom ``activation_fn`` or extractor class) is refused.
+* ``policy.pth`` (the weights) is read with ``torch.load(..., weights_only=True)``, torch's
+  restricted unpickler, which rebuilds tensors and plain containers and refuses any other
+  global, so no code from the file runs.
+* No other entry (optimisers, ``pytorch_variables.pth``) is opened.
+
+Not carried over: observation normalisation done outside the model (``VecNormalize``
+statistics live in a separate file SB3 does not put in the zip); a model trained with it
+will act on raw observations here. The archive records no env id, so ``task`` is checked by
+observation and action sizes only (push and pick-and-place have the same sizes).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import re
+import zipfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["SB3Policy", "is_sb3_zip", "policy_from_sb3"]
+
+#: SB3's ``CombinedExtractor`` flattens each entry of the observation Dict in the Dict's
+#: key order; gymnasium sorts the Fetch Dict's keys, so this is the input layout.
+OBS_KEYS = ("achieved_goal", "desired_goal", "observation")
+#: Sizes of the Fetch observation entries (push and pick-and-place alike) and the action.
+FETCH_SIZES = {"achieved_goal": 3, "desired_goal": 3, "observation": 25}
+ACT_DIM = 4
+
+
+def is_sb3_zip(path: str | Path) -> bool:
+    """True for an existing file that is a zip archive holding ``data`` and ``policy.pth``."""
+    p = Path(path)
+    if not p.is_file() or not zipfile.is_zipfile(p):
+        return False
+    with zipfile.ZipFile(p) as z:
+        names = set(z.namelist())
+    return {"data", "policy.pth"} <= names
+
+
+def _layers(sd: Mapping[str, Any], prefix: str) -> list[tuple[NDArray[np.float32],
+                                                             NDArray[np.float32]]]:
+    """The Linear layers ``prefix.N.weight/bias`` in index order, as (W^T, b) numpy pairs."""
+    pat = re.compile(re.escape(prefix) + r"\.(\d+)\.weight$")
+    idx = sorted(int(m.group(1)) for k in sd if (m := pat.match(k)))
+    out = []
+    for i in idx:
+        w = np.asarray(sd[f"{prefix}.{i}.weight"], dtype=np.float32)
+        b = np.asarray(sd[f"{prefix}.{i}.bias"], dtype=np.float32)
+        out.append((w.T.copy(), b.copy()))
+    return out
+
+
+class SB3Policy:
+    """The deterministic actor of an SB3 DDPG/TD3/SAC model, in numpy.
+
+    Args:
+        state_dict: The SB3 policy's weights (``policy.pth`` of the zip, or
+            ``model.policy.state_dict()``), as tensors or arrays.
+        task: Optional ``"push"`` or ``"pick-and-place"``; sets :attr:`env_id` (used by
+            ``esdrl eval``) after checking the sizes.
+        source: Where the weights came from, for messages.
+    """
+
+    def __init__(
+        self, state_dict: Mapping[str, Any], *, task: str | None = None, source: str = "model"
+    ) -> None:
+        sd = {k: v.detach().cpu().numpy() if hasattr(v, "detach") else np.asarray(v)
+              for k, v in state_dict.items() if k.startswith("actor.")}
+        if "actor.latent_pi.0.weight" in sd:  # SAC / TQC: tanh(mu(latent_pi(x)))
+            self.kind = "sac"
+            self._hidden = _layers(sd, "actor.latent_pi")
+            mu = (np.asarray(sd["actor.mu.weight"], np.float32).T.copy(),
+                  np.asarray(sd["actor.mu.bias"], np.float32).copy())
+            self._out = mu
+        elif "actor.mu.0.weight" in sd:  # DDPG / TD3: tanh(mu(x)), mu = Linear/ReLU stack
+            self.kind = "td3"
+            layers = _layers(sd, "actor.mu")
+            self._hidden, self._out = layers[:-1], layers[-1]
+        else:
+            raise ValueError(
+                f"{source}: no DDPG/TD3 ('actor.mu.0.weight') or SAC ('actor.latent_pi.0."
+                f"weight') actor in the weights; actor keys: {sorted(sd)[:6]}"
+            )
+        self.in_dim = int(self._hidden[0][0].shape[0] if self._hidden else self._out[0].shape[0])
+        self.act_dim = int(self._out[0].shape[1])
+        expected_in = sum(FETCH_SIZES.values())
+        if self.in_dim != expected_in or self.act_dim != ACT_DIM:
+            raise ValueError(
+                f"{source}: actor maps {self.in_dim} inputs to {self.act_dim} actions; a Fetch "
+                f"MultiInputPolicy maps {expected_in} (achieved_goal 3 + desired_goal 3 + "
+                f"observation 25) to {ACT_DIM}"
+            )
+        self.task = task
+        self.env_id: str | None = None
+        if task is not None:
+            from esdrl.envs import TASKS
+
+            if task not in TASKS:
+                raise ValueError(f"task must be one of {sorted(TASKS)}, got {task!r}")
+            self.env_id = TASKS[task]
+        self.source = source
+
+    def state(self, obs: Mapping[str, NDArray[Any]]) -> NDArray[np.float32]:
+        """SB3's flattened input: [achieved_goal; desired_goal; observation]."""
+        parts = []
+        for k in OBS_KEYS:
+            v = np.asarray(obs[k], dtype=np.float32)
+            if v.shape[-1] != FETCH_SIZES[k]:
+                raise ValueError(
+                    f"SB3 policy ({self.source}) expects {k} of size {FETCH_SIZES[k]}, got "
+                    f"{v.shape[-1]}"
+                )
+            parts.append(v)
+        return np.concatenate(parts, axis=-1)
+
+    def __call__(self, obs: Mapping[str, NDArray[Any]]) -> NDArray[np.float32]:
+        """a_t^RL = tanh(mu(s_t)) in [-1, 1]^4 (the Fetch action box, so no rescaling)."""
+        h = self.state(obs)
+        for w, b in self._hidden:
+            h = np.maximum(h @ w + b, 0.0)
+        w, b = self._out
+        out: NDArray[np.float32] = np.tanh(h @ w + b).astype(np.float32)
+        return out
+
+
+def _read_zip(path: Path) -> dict[str, Any]:
+    """The weights of an SB3 zip, read without running code from it (module docstring)."""
+    import torch
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            data = json.loads(z.read("data").decode())
+            raw = z.read("policy.pth")
+    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValueError(f"{path}: not a Stable-Baselines3 model zip ({err})") from None
+    kwargs = data.get("policy_kwargs", {})
+    if isinstance(kwargs, dict) and ":serialized:" in kwargs:
+        raise ValueError(
+            f"{path}: policy_kwargs is pickled (a custom activation_fn or class); esdrl reads "
+            "only plain policy_kwargs such as net_arch and never unpickles"
+        )
+    try:
+        sd = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises UnpicklingError/RuntimeError for foreign data
+        raise ValueError(f"{path}: policy.pth is not plain tensors ({err})") from None
+    if not isinstance(sd, dict):
+        raise ValueError(f"{path}: policy.pth holds {type(sd).__name__}, expected a state dict")
+    return sd
+
+
+def policy_from_sb3(path_or_model: str | Path | Any, *, task: str | None = None) -> SB3Policy:
+    """An SB3 model (``.zip`` path, or a live ``DDPG``/``TD3``/``SAC``) as an esdrl policy.
+
+    ``task`` (``"push"`` / ``"pick-and-place"``), if given, is recorded and the sizes are
+    checked against it. Raises :class:`ValueError` naming the file for anything else.
+    """
+    if isinstance(path_or_model, str | Path):
+        p = Path(path_or_model)
+        if not p.is_file():
+            raise ValueError(f"SB3 model {str(p)!r}: file not found")
+        return SB3Policy(_read_zip(p), task=task, source=p.name)
+    policy = getattr(path_or_model, "policy", None)
+    if policy is None or not hasattr(policy, "state_dict"):
+        raise ValueError(
+            f"policy_from_sb3 takes a .zip path or an SB3 model, got {type(path_or_model)!r}"
+        )
+    return SB3Policy(policy.state_dict(), task=task, source=type(path_or_model).__name__)
