@@ -87,13 +87,18 @@ def paper_reward(d1: Any, d2: Any) -> Any:
     return -d1 - d2 + 2.0 * (d2 <= SUCCESS_DISTANCE)
 
 
+#: Stable-Baselines3's HerReplayBuffer passes empty info dicts unless told to keep them.
+_HER_HINT = (" (with Stable-Baselines3's HerReplayBuffer, pass "
+             "replay_buffer_kwargs=dict(copy_info_dict=True))")
+
+
 def _d1_from_info(info: Any, batch_shape: tuple[int, ...]) -> NDArray[np.float64]:
     """Reads d1 from a step's ``info`` dict, or from a sequence of them (batched)."""
     if isinstance(info, Mapping):
         if "d1" not in info:
             raise ValueError(
                 "compute_reward needs info['d1'] (gripper-to-block distance, set by step); "
-                f"got info keys {sorted(info)}"
+                f"got info keys {sorted(info)}{_HER_HINT}"
             )
         d1 = np.asarray(info["d1"], dtype=np.float64)
     elif isinstance(info, Sequence | np.ndarray):
@@ -101,7 +106,7 @@ def _d1_from_info(info: Any, batch_shape: tuple[int, ...]) -> NDArray[np.float64
             d1 = np.asarray([i["d1"] for i in info], dtype=np.float64)
         except (KeyError, TypeError) as err:
             raise ValueError(
-                "compute_reward needs info['d1'] in each info dict of a batch"
+                f"compute_reward needs info['d1'] in each info dict of a batch{_HER_HINT}"
             ) from err
     else:
         raise ValueError(

@@ -72,8 +72,8 @@ def resolve_policy_source(spec: str | Path) -> tuple[Path, str | None]:
     if p.is_file() and p.suffix == ".zip":
         raise ValueError(f"{str(spec)!r} is a zip without SB3's 'data' and 'policy.pth'")
     raise ValueError(
-        f"no policy at {str(spec)!r} (a folder with policy.json, an SB3 .zip) and it is not "
-        f"a shipped policy name; shipped: {sorted(names)}"
+        f"{p / 'policy.json'}: file not found, and {str(spec)!r} is neither an SB3 .zip nor "
+        f"a shipped policy name (shipped: {sorted(names)})"
     )
 
 
