@@ -1,6 +1,8 @@
 # Two entry points, each creating or reusing .venv by itself:
 #   make reproduce   the main job
 #   make test        the default test suite (< 15 min on 2 cores)
+#   make media       the README's rollout GIFs (docs/media/e{1,2,3}.gif, seed 0, full
+#                    horizons); CONTROLLERS=rl,es-drl,NAME puts NAME beside them
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -13,7 +15,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e '.[dev]'
 	touch $(STAMP)
 
-.PHONY: install reproduce test test-all lint bench
+.PHONY: install reproduce test test-all lint bench media
 install: $(STAMP)
 
 reproduce: $(STAMP)
@@ -30,3 +32,11 @@ test-all: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/pip install -q -e '.[dev,bench]'
 	$(BIN)/python benchmarks/env_step.py
+
+CONTROLLERS ?= rl,es-drl
+MEDIA_W ?= 256
+MEDIA_H ?= 192
+media: $(STAMP)
+	$(BIN)/esdrl rollout E1 --controller $(CONTROLLERS) --every 4 --fps 10 --width $(MEDIA_W) --height $(MEDIA_H) --force --video docs/media/e1.gif
+	$(BIN)/esdrl rollout E2 --controller $(CONTROLLERS) --every 6 --fps 10 --width $(MEDIA_W) --height $(MEDIA_H) --force --video docs/media/e2.gif
+	$(BIN)/esdrl rollout E3 --controller $(CONTROLLERS) --every 20 --fps 10 --width $(MEDIA_W) --height $(MEDIA_H) --force --video docs/media/e3.gif

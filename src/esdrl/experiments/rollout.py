@@ -40,9 +40,9 @@ __all__ = [
     "rollout_targets",
 ]
 
-#: Side view along +y: block, gripper and goal in a row across the frame.
-CAMERA: Mapping[str, Any] = {"distance": 1.1, "azimuth": 90.0, "elevation": -40.0,
-                             "lookat": [1.30, 0.80, 0.45]}
+#: Side view along +y, looking down at 45 degrees; ``lookat`` is set per episode (below).
+CAMERA: Mapping[str, Any] = {"distance": 1.2, "azimuth": 270.0, "elevation": -45.0}
+LOOKAT_Z = 0.45  # m: just above the table top (0.40), where block and goal are
 ENV_DT = 0.04  # s per env step (20 substeps of 2 ms): real time is 25 frames/s
 _MODE_RGB = {"RL": (40, 110, 220), "ES": (235, 140, 20)}
 
@@ -174,12 +174,17 @@ def rollout_frames(
     try:
         for c in controllers:
             env = make_env(spec)
-            env.unwrapped.mujoco_renderer.default_cam_config = dict(CAMERA)  # type: ignore[attr-defined]
             ctrl = make_controller(
                 c, task=variant.task, policy=pi,
                 params=es_params(variant.settings_key, c if c != "rl" else "es-drl", settings))
             obs, info = env.reset(seed=seed)
             ctrl.reset(obs, info)
+            # One fixed camera per episode, centred on the gripper, block and goal at reset
+            # (same seed, so the same for every panel).
+            xy = np.mean([obs["observation"][:2], obs["achieved_goal"][:2],
+                          obs["desired_goal"][:2]], axis=0)
+            cam = {**CAMERA, "lookat": [float(xy[0]), float(xy[1]), LOOKAT_Z]}
+            env.unwrapped.mujoco_renderer.default_cam_config = cam  # type: ignore[attr-defined]
             envs.append(env)
             ctrls.append(ctrl)
             state.append({"obs": obs, "info": info, "off": _off(obs, info), "t_es": None,
