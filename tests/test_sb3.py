@@ -22,6 +22,7 @@ from esdrl.experiments.episode import EnvSpec, make_env, run_episode
 from esdrl.experiments.settings import es_params
 from esdrl.rl import SB3Policy, policy_from_sb3
 from esdrl.rl.pretrained import load_policy_source, pretrained_dir, resolve_policy_source
+from esdrl.rl.pth_reader import read_state_dict
 
 sb3 = pytest.importorskip("stable_baselines3")
 
@@ -87,7 +88,7 @@ def test_sb3_policy_runs_every_controller_for_an_episode(
             assert np.all(tr.beta == 1)
 
 
-def test_loading_a_zip_unpickles_nothing_and_reads_weights_only(
+def test_loading_a_zip_unpickles_nothing_and_reads_what_torch_reads(
     ddpg_zip: tuple[pathlib.Path, Any], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     import cloudpickle
@@ -95,19 +96,18 @@ def test_loading_a_zip_unpickles_nothing_and_reads_weights_only(
     def refuse(*a: Any, **k: Any) -> Any:
         raise AssertionError("unpickled")
 
-    monkeypatch.setattr(pickle, "loads", refuse)
-    monkeypatch.setattr(pickle, "load", refuse)
-    monkeypatch.setattr(cloudpickle, "loads", refuse)
-    calls: list[Any] = []
-    real = torch.load
-
-    def spy(*a: Any, **k: Any) -> Any:
-        calls.append(k.get("weights_only"))
-        return real(*a, **k)
-
-    monkeypatch.setattr(torch, "load", spy)
-    policy_from_sb3(ddpg_zip[0])
-    assert calls == [True]
+    with zipfile.ZipFile(ddpg_zip[0]) as z:
+        raw = z.read("policy.pth")
+    oracle = torch.load(io.BytesIO(raw), weights_only=True)  # torch's own reader
+    for mod, attr in ((pickle, "loads"), (pickle, "load"), (pickle, "Unpickler"),
+                      (cloudpickle, "loads"), (torch, "load")):
+        monkeypatch.setattr(mod, attr, refuse)
+    ours = read_state_dict(raw)
+    assert sorted(ours) == sorted(oracle)
+    for k, v in oracle.items():
+        np.testing.assert_array_equal(ours[k], v.numpy())
+        assert ours[k].dtype == v.numpy().dtype
+    policy_from_sb3(ddpg_zip[0])  # the whole load path, with every unpickler refused
 
 
 class _Payload:
@@ -129,7 +129,7 @@ def test_a_zip_whose_weights_would_run_code_is_refused_and_the_code_never_runs(
     with zipfile.ZipFile(ddpg_zip[0]) as src, zipfile.ZipFile(evil, "w") as dst:
         dst.writestr("data", src.read("data"))
         dst.writestr("policy.pth", buf.getvalue())
-    with pytest.raises(ValueError, match="not plain tensors"):
+    with pytest.raises(ValueError, match=r"policy.pth: refers to '__builtin__.getattr'.*refusing"):
         policy_from_sb3(evil)
     assert not sentinel.exists()
     torch.load(io.BytesIO(buf.getvalue()), weights_only=False)  # the payload is real:

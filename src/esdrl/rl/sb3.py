@@ -19,9 +19,10 @@ model with SB3 runs code from the file. This module never calls it:
 * ``data`` is parsed with :func:`json.loads` only; its pickled entries are never decoded.
   Only the plain ``policy_kwargs`` (``net_arch``) is read, and a pickled ``policy_kwargs``
   (a custom ``activation_fn`` or extractor class) is refused.
-* ``policy.pth`` (the weights) is read with ``torch.load(..., weights_only=True)``, torch's
-  restricted unpickler, which rebuilds tensors and plain containers and refuses any other
-  global, so no code from the file runs.
+* ``policy.pth`` (the weights, torch's zip format) is read by
+  :func:`esdrl.rl.pth_reader.read_state_dict`, which parses its pickle program without
+  running it and accepts only what a plain state dict contains (tensors in an OrderedDict);
+  any other global is refused. Neither ``pickle`` nor ``torch.load`` is called.
 * No other entry (optimisers, ``pytorch_variables.pth``) is opened.
 
 Not carried over: observation normalisation done outside the model (``VecNormalize``
@@ -32,7 +33,6 @@ observation and action sizes only (push and pick-and-place have the same sizes).
 
 from __future__ import annotations
 
-import io
 import json
 import re
 import zipfile
@@ -42,6 +42,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from esdrl.rl.pth_reader import read_state_dict
 
 __all__ = ["SB3Policy", "is_sb3_zip", "policy_from_sb3"]
 
@@ -151,8 +153,6 @@ class SB3Policy:
 
 def _read_zip(path: Path) -> dict[str, Any]:
     """The weights of an SB3 zip, read without running code from it (module docstring)."""
-    import torch
-
     try:
         with zipfile.ZipFile(path) as z:
             data = json.loads(z.read("data").decode())
@@ -165,13 +165,7 @@ def _read_zip(path: Path) -> dict[str, Any]:
             f"{path}: policy_kwargs is pickled (a custom activation_fn or class); esdrl reads "
             "only plain policy_kwargs such as net_arch and never unpickles"
         )
-    try:
-        sd = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
-    except Exception as err:  # torch raises UnpicklingError/RuntimeError for foreign data
-        raise ValueError(f"{path}: policy.pth is not plain tensors ({err})") from None
-    if not isinstance(sd, dict):
-        raise ValueError(f"{path}: policy.pth holds {type(sd).__name__}, expected a state dict")
-    return sd
+    return read_state_dict(raw, source=f"{path.name}: policy.pth")
 
 
 def policy_from_sb3(path_or_model: str | Path | Any, *, task: str | None = None) -> SB3Policy:
