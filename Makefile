@@ -2,7 +2,8 @@
 #   make reproduce   the main job
 #   make test        the default test suite (< 15 min on 2 cores)
 #   make media       the README's rollout GIFs (docs/media/e{1,2,3}.gif, seed 0, full
-#                    horizons); CONTROLLERS=rl,es-drl,NAME puts NAME beside them
+#                    horizons); CONTROLLERS=rl,es-drl,NAME puts NAME beside them (with
+#                    three panels pass MEDIA_W=224 MEDIA_H=168: E2 then measured 1.6 MB)
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin

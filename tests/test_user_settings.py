@@ -1,5 +1,6 @@
 """``reproduce --settings FILE``: a user's ES settings replace the shipped ones entry by
-entry, reach every episode's config, and a bad entry is an error naming key and value."""
+entry, reach every episode's config, and a bad entry is an error naming key and value;
+``--sweep-file`` puts the user's sweep in the report."""
 
 from __future__ import annotations
 
@@ -45,13 +46,20 @@ def test_cli_reproduce_runs_the_users_settings(tmp_path: pathlib.Path,
     f = tmp_path / "mine.json"
     f.write_text(json.dumps({"push-friction-patches": {"es-drl": {"alpha": 0.7, "k": 11}}}))
     out = tmp_path / "out"
+    import esdrl
+
+    shipped = pathlib.Path(esdrl.__file__).parent / "sweeps" / "es_sweep.json"  # package data
+    sweep = tmp_path / "my_sweep.json"
+    sweep.write_bytes(shipped.read_bytes())
     rc = main(["reproduce", "--quick", "--experiments", "E1", "--seeds", "1", "--settings",
-               str(f), "--no-figures", "--no-progress", "--out", str(out)])
+               str(f), "--sweep-file", str(sweep), "--no-figures", "--no-progress",
+               "--out", str(out)])
     assert rc == 0, capsys.readouterr().err
     recs = json.loads((out / "results.json").read_text())
     esdrl = [r for r in recs if r["controller"] == "es-drl"]
     assert esdrl and all(r["config"]["es"]["alpha"] == 0.7 and r["config"]["es"]["k"] == 11
                          for r in esdrl)
+    assert "From `my_sweep.json`" in (out / "report.md").read_text()
     run = json.loads((out / "run.json").read_text())
     assert run["config"]["settings_version"] == load_settings_file(f)[1]
     f.write_text('{"push": {"es": {"dt": 0}}}')

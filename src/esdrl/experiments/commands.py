@@ -1,7 +1,8 @@
 """The ``reproduce`` and ``sweep`` subcommands of ``esdrl`` (added by :mod:`esdrl.cli`).
 
     esdrl reproduce [--quick] [--out DIR] [--jobs N] [--seeds N] [--policy-push P]
-                    [--policy-pnp P] [--settings FILE] [--experiments E0,E1,...]
+                    [--policy-pnp P] [--settings FILE] [--sweep-file FILE]
+                    [--experiments E0,E1,...]
                     [--no-figures]
     esdrl sweep [--out DIR] [--results sweeps/es_sweep] [--seeds N] [--jobs N]
                 [--scenarios KEY,...] [--policy-push DIR] [--policy-pnp DIR]
@@ -32,6 +33,12 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
             table, version = load_settings_file(args.settings)
             settings = {"es_settings": table, "settings_version": version}
+        if args.sweep_file:
+            from pathlib import Path
+
+            if not Path(args.sweep_file).is_file():
+                raise ValueError(f"--sweep-file {args.sweep_file!r}: file not found")
+            settings["sweep_file"] = args.sweep_file
         cfg = ReproduceConfig(
             quick=args.quick, seeds=args.seeds, jobs=args.jobs, policy_push=args.policy_push,
             policy_pnp=args.policy_pnp, figures=not args.no_figures,
@@ -89,6 +96,9 @@ def add_subcommands(sub: Any) -> None:
     r.add_argument("--settings", default=None, metavar="FILE",
                    help="your ES settings (JSON shaped like esdrl.experiments.settings."
                    "ES_SETTINGS; entries left out keep the shipped ones)")
+    r.add_argument("--sweep-file", default=None, metavar="FILE",
+                   help="sweep results (.json written by esdrl sweep) to summarise in the "
+                   "report (default: the shipped sweeps/es_sweep.json)")
     r.add_argument("--no-figures", action="store_true")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(func=_cmd_reproduce)
