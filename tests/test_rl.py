@@ -272,12 +272,16 @@ def test_observation_of_the_wrong_size_is_rejected(policy_dir: pathlib.Path) -> 
 
 
 def test_no_pickle_in_any_load_path() -> None:
+    """No unrestricted unpickling anywhere: the one torch.load (SB3 weights) is
+    ``weights_only=True``, PyTorch's allow-list loader."""
     offenders = []
     for path in SRC.rglob("*.py"):
         text = path.read_text()
-        if re.search(r"import pickle|pickle\.loads?\(|torch\.load\(|np\.load\(|allow_pickle=True",
-                     text):
+        if re.search(r"pickle\.loads?\(|pickle\.Unpickler|np\.load\(|allow_pickle=True", text):
             offenders.append(path.name)
+        for call in re.findall(r"torch\.load\(.*", text):
+            if "weights_only=True" not in call:
+                offenders.append(f"{path.name}: {call}")
     assert not offenders
 
 
