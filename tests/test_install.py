@@ -23,7 +23,8 @@ import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 
-pytestmark = pytest.mark.slow  # ~2-4 min on 2 loaded cores: wheel build + a quick reproduce
+# In the default suite (CI proves the installed package): ~70 s on 2 loaded cores,
+# a wheel build plus a one-seed quick reproduce.
 
 
 def _run(cmd: list[str], cwd: pathlib.Path, env: dict[str, str],
