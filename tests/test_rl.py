@@ -202,10 +202,13 @@ def test_resume_with_a_different_config_names_the_difference(tmp_path: pathlib.P
 def test_checkpoint_swap_leaves_a_complete_checkpoint(tmp_path: pathlib.Path) -> None:
     train(tiny(n_epochs=1), tmp_path, progress=False)
     names = {p.name for p in tmp_path.iterdir()}
-    assert {"checkpoint", "policy.safetensors", "policy.json", "metrics.csv", "curve.png"} <= names
-    assert not any(n.endswith((".tmp", ".old")) or ".tmp" in n for n in names)
-    state = json.loads((tmp_path / "checkpoint" / "state.json").read_text())
+    assert {"policy.safetensors", "policy.json", "metrics.csv", "curve.png"} <= names
+    assert not any(n.endswith((".tmp", ".old", ".del")) or ".tmp" in n for n in names)
+    generations = sorted(n for n in names if n.startswith("checkpoint"))
+    assert len(generations) == 1 and re.fullmatch(r"checkpoint-\d{6}", generations[0])
+    state = json.loads((tmp_path / generations[0] / "state.json").read_text())
     assert state["config"]["seed"] == 0 and "versions" in state
+    assert set(state["files"]) == {"model.safetensors", "replay.safetensors"}
 
 
 # -- loading is strict and pickle-free ------------------------------------------------------

@@ -3,49 +3,112 @@
 Two artefacts live in a run directory:
 
 * the **policy** (``policy.safetensors`` + ``policy.json``): the actor's weights, and the
-  config, normaliser statistics, env id, sizes, package versions and step/epoch counts that
-  are needed to run it. This is what ``esdrl eval`` and :func:`esdrl.rl.load_policy` read
-  and what ``policies/`` ships.
-* the **training checkpoint** (``checkpoint/``): all networks, optimiser moments, the
-  replay buffer, random-generator states and counters, so ``--resume`` continues exactly.
+  config, normaliser statistics, env id, sizes, package versions, step/epoch counts and the
+  weights' sha256 that are needed to run it. This is what ``esdrl eval`` and
+  :func:`esdrl.rl.load_policy` read and what ``policies/`` ships.
+* the **training checkpoint** (``checkpoint-NNNNNN/``, N the save's generation): all
+  networks, optimiser moments, the replay buffer, random-generator states and counters, so
+  ``--resume`` continues exactly. ``state.json`` lists the sha256 of every other file.
 
-Every file is written to a temporary name and renamed into place; the checkpoint folder is
-swapped in whole (``checkpoint.tmp`` -> ``checkpoint``), so a run killed mid-write leaves
-the previous checkpoint intact. Loading reads tensors with safetensors and metadata with
-``json``: neither can execute code from the file. Malformed files raise
-:class:`CheckpointError` with the path and what was wrong.
+Why it survives a kill at any point: a generation is written in full into
+``checkpoint-NNNNNN.tmp/`` (each file fsynced), then renamed into place in one step, and
+only then are the older generations removed (each first renamed to ``*.del``, so a
+half-removed folder never looks like a checkpoint). So a complete generation exists at
+every instant, and :func:`latest_checkpoint_dir` returns the newest one whose files match
+their checksums; leftovers (``*.tmp``, ``*.del``, ``.NAME.tmpPID``) are removed by the next
+save (:func:`remove_leftovers`). Single files are written to a temporary name, fsynced and
+renamed. A write that fails (full disk) removes its temporary file and raises
+:class:`CheckpointError` naming the path, leaving the previous files intact.
+
+Loading reads tensors with safetensors and metadata with ``json``: neither can execute
+code from the file. Malformed files raise :class:`CheckpointError` with the path and what
+was wrong.
+
+Fault injection (tests only): every filesystem operation of a save calls
+:func:`fault_point`. With ``ESDRL_FAULT_KILL_AT=N`` in the environment the process
+SIGKILLs itself at the N-th operation (counted from process start, or from
+:func:`reset_fault_counter`); ``ESDRL_FAULT_ENOSPC_AT=N`` raises ``OSError(ENOSPC)`` there
+instead; ``ESDRL_FAULT_LOG=PATH`` appends one line per operation. Unset, it costs one dict
+lookup per file written.
 """
 
 from __future__ import annotations
 
+import errno
+import hashlib
 import json
 import os
-import shutil
+import re
+import signal
+import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 from numpy.typing import NDArray
-from safetensors import SafetensorError
+from safetensors import SafetensorError, safe_open
 from safetensors.numpy import load_file as np_load_file
 from safetensors.numpy import save_file as np_save_file
 from safetensors.torch import load_file, save_file
 
 __all__ = [
+    "CHECKPOINT_FORMAT",
     "CheckpointError",
     "atomic_write_text",
+    "checkpoint_candidates",
+    "fault_point",
+    "latest_checkpoint_dir",
     "load_tensors",
     "package_versions",
     "read_json",
     "save_tensors",
+    "sha256_file",
+    "write_checkpoint",
 ]
+
+CHECKPOINT_FORMAT = "esdrl-checkpoint/2"
+_READABLE_FORMATS = ("esdrl-checkpoint/1", CHECKPOINT_FORMAT)
+STATE = "state.json"
+_GEN = re.compile(r"^checkpoint-(\d{6,})$")
+# Layout of esdrl <= 0.1 (checkpoint.tmp -> checkpoint, old kept as checkpoint.old), newest
+# first: a complete checkpoint.tmp was written after checkpoint, checkpoint.old before it.
+_LEGACY = ("checkpoint.tmp", "checkpoint", "checkpoint.old")
 
 
 class CheckpointError(ValueError):
     """A checkpoint or policy file is missing, truncated, corrupt or does not match."""
 
 
+# -- fault injection (test hook, see the module docstring) -------------------------------------
+_FAULT_OPS = 0
+
+
+def reset_fault_counter() -> None:
+    global _FAULT_OPS
+    _FAULT_OPS = 0
+
+
+def fault_point(op: str, path: Path) -> None:
+    """Mark one filesystem operation of a save (``op`` on ``path``) as a fault site."""
+    global _FAULT_OPS
+    env = os.environ
+    if not ("ESDRL_FAULT_KILL_AT" in env or "ESDRL_FAULT_ENOSPC_AT" in env
+            or "ESDRL_FAULT_LOG" in env):
+        return
+    _FAULT_OPS += 1
+    log = env.get("ESDRL_FAULT_LOG")
+    if log:
+        with open(log, "a") as f:
+            f.write(f"{_FAULT_OPS} {op} {path.name}\n")
+    if env.get("ESDRL_FAULT_KILL_AT") == str(_FAULT_OPS):
+        os.kill(os.getpid(), signal.SIGKILL)
+    if env.get("ESDRL_FAULT_ENOSPC_AT") == str(_FAULT_OPS):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+
+
+# -- files ---------------------------------------------------------------------------------
 def package_versions() -> dict[str, str]:
     import gymnasium
     import gymnasium_robotics
@@ -67,22 +130,72 @@ def _tmp(path: Path) -> Path:
     return path.with_name(f".{path.name}.tmp{os.getpid()}")
 
 
-def atomic_write_text(path: Path, text: str) -> None:
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _write_new(path: Path, write: Callable[[Path], object]) -> str:
+    """Write ``path`` (a fresh name) with ``write``, fsync it; return its sha256.
+
+    A failure (full disk, EFBIG, ...) removes the partial file and raises CheckpointError.
+    """
+    try:
+        fault_point("write", path)
+        write(path)
+        _fsync(path)
+        return sha256_file(path)
+    except (OSError, SafetensorError) as err:
+        path.unlink(missing_ok=True)
+        raise CheckpointError(f"{path}: could not write ({err})") from None
+
+
+def _replace(src: Path, dst: Path) -> None:
+    try:
+        fault_point("rename", dst)
+        os.replace(src, dst)
+    except OSError as err:
+        src.unlink(missing_ok=True)
+        raise CheckpointError(f"{dst}: could not rename into place ({err})") from None
+
+
+def _atomic(path: Path, write: Callable[[Path], object]) -> str:
     tmp = _tmp(path)
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    sha = _write_new(tmp, write)
+    _replace(tmp, path)
+    return sha
 
 
-def save_tensors(path: Path, tensors: dict[str, torch.Tensor]) -> None:
-    tmp = _tmp(path)
-    save_file({k: v.detach().contiguous().cpu() for k, v in tensors.items()}, str(tmp))
-    os.replace(tmp, path)
+def atomic_write_text(path: Path, text: str) -> str:
+    """Write ``text`` to ``path`` via a fsynced temporary file; return its sha256."""
+    return _atomic(path, lambda p: p.write_text(text))
 
 
-def save_arrays(path: Path, arrays: dict[str, NDArray[Any]]) -> None:
-    tmp = _tmp(path)
-    np_save_file({k: np.ascontiguousarray(v) for k, v in arrays.items()}, str(tmp))
-    os.replace(tmp, path)
+def _tensors_cpu(tensors: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    return {k: v.detach().contiguous().cpu() for k, v in tensors.items()}
+
+
+def save_tensors(path: Path, tensors: dict[str, torch.Tensor]) -> str:
+    """Write torch tensors to ``path`` atomically; return the file's sha256."""
+    cpu = _tensors_cpu(tensors)
+    return _atomic(path, lambda p: save_file(cpu, str(p)))
+
+
+def save_arrays(path: Path, arrays: dict[str, NDArray[Any]]) -> str:
+    """Write numpy arrays to ``path`` atomically; return the file's sha256."""
+    contiguous = {k: np.ascontiguousarray(v) for k, v in arrays.items()}
+    return _atomic(path, lambda p: np_save_file(contiguous, str(p)))
 
 
 def _read_safetensors(path: Path, loader: Any) -> Any:
@@ -94,14 +207,32 @@ def _read_safetensors(path: Path, loader: Any) -> Any:
         raise CheckpointError(f"{path}: not a readable safetensors file ({err})") from None
 
 
-def load_tensors(path: Path) -> dict[str, torch.Tensor]:
+def load_tensors(path: Path, sha256: str | None = None) -> dict[str, torch.Tensor]:
+    """Tensors of a safetensors file; with ``sha256``, the file must have that checksum."""
+    if sha256 is not None:
+        verify_sha256(path, sha256)
     tensors: dict[str, torch.Tensor] = _read_safetensors(path, load_file)
     return tensors
 
 
-def load_arrays(path: Path) -> dict[str, NDArray[Any]]:
+def load_arrays(path: Path, sha256: str | None = None) -> dict[str, NDArray[Any]]:
+    if sha256 is not None:
+        verify_sha256(path, sha256)
     arrays: dict[str, NDArray[Any]] = _read_safetensors(path, np_load_file)
     return arrays
+
+
+def verify_sha256(path: Path, expected: object) -> None:
+    if not path.is_file():
+        raise CheckpointError(f"{path}: file not found")
+    if not isinstance(expected, str) or not re.fullmatch(r"[0-9a-f]{64}", expected):
+        raise CheckpointError(f"{path}: recorded sha256 {expected!r} is not a sha256 digest")
+    got = sha256_file(path)
+    if got != expected:
+        raise CheckpointError(
+            f"{path}: sha256 {got[:12]}... does not match the recorded {expected[:12]}... "
+            "(file corrupt or changed)"
+        )
 
 
 def read_json(path: Path) -> dict[str, Any]:
@@ -116,22 +247,151 @@ def read_json(path: Path) -> dict[str, Any]:
     return data
 
 
-def swap_in_dir(tmp_dir: Path, final_dir: Path) -> None:
-    """Replace ``final_dir`` by the fully written ``tmp_dir`` (old one kept until done)."""
-    old = final_dir.with_name(final_dir.name + ".old")
-    if old.exists():
-        shutil.rmtree(old)
-    if final_dir.exists():
-        os.replace(final_dir, old)
-    os.replace(tmp_dir, final_dir)
-    if old.exists():
-        shutil.rmtree(old)
+# -- folders ---------------------------------------------------------------------------------
+def _remove_tree(d: Path) -> None:
+    """Remove a folder we wrote, one fault point per entry (a kill may land between)."""
+    for p in sorted(d.iterdir()):
+        if p.is_dir() and not p.is_symlink():
+            _remove_tree(p)
+        else:
+            fault_point("unlink", p)
+            p.unlink()
+    fault_point("rmdir", d)
+    d.rmdir()
+
+
+def remove_dir(d: Path) -> None:
+    """Retire ``d``: rename it to ``d.del`` (one atomic step), then delete that."""
+    gone = d.with_name(d.name + ".del")
+    if gone.exists():
+        _remove_tree(gone)
+    fault_point("rename", gone)
+    os.replace(d, gone)
+    _remove_tree(gone)
+
+
+def replace_dir(tmp: Path, final: Path) -> None:
+    """Put the complete folder ``tmp`` at ``final``, retiring what was there."""
+    if final.exists():
+        remove_dir(final)
+    fault_point("rename", final)
+    os.replace(tmp, final)
+
+
+def _is_leftover(p: Path) -> bool:
+    n = p.name
+    return (
+        n.endswith((".del", ".tmp")) and (n.startswith(("checkpoint", ".epoch-")) or p.is_dir())
+    ) or (n.startswith(".") and re.search(r"\.tmp\d+$", n) is not None)
+
+
+def remove_leftovers(d: Path) -> None:
+    """Delete what an interrupted save left in ``d``: ``*.tmp``/``*.del`` folders of
+    checkpoints and snapshots and ``.NAME.tmpPID`` files. Nothing else is touched."""
+    if not d.is_dir():
+        return
+    for p in d.iterdir():
+        if not _is_leftover(p):
+            continue
+        if p.name == "checkpoint.tmp":
+            continue  # legacy layout: may be the newest complete checkpoint
+        if p.is_dir() and not p.is_symlink():
+            _remove_tree(p)
+        else:
+            p.unlink(missing_ok=True)
+
+
+def _generation(name: str) -> int | None:
+    m = _GEN.match(name)
+    return int(m.group(1)) if m else None
+
+
+def checkpoint_candidates(run_dir: Path) -> list[Path]:
+    """Checkpoint folders of a run, newest first (generations, then the legacy layout)."""
+    if not run_dir.is_dir():
+        return []
+    gens = sorted(
+        ((g, p) for p in run_dir.iterdir() if (g := _generation(p.name)) is not None),
+        reverse=True,
+    )
+    legacy = [run_dir / n for n in _LEGACY if (run_dir / n).is_dir()]
+    return [p for _, p in gens] + legacy
+
+
+def checkpoint_problem(d: Path) -> str | None:
+    """Why ``d`` is not a complete checkpoint, or None if it is."""
+    try:
+        state = read_json(d / STATE)
+    except CheckpointError as err:
+        return str(err)
+    if state.get("format") not in _READABLE_FORMATS:
+        return f"{d / STATE}: format {state.get('format')!r}, expected {CHECKPOINT_FORMAT!r}"
+    files = state.get("files")
+    if files is None:  # format 1: no checksums; the files must at least be readable
+        for name in ("model.safetensors", "replay.safetensors"):
+            try:
+                with safe_open(str(d / name), framework="numpy"):
+                    pass
+            except (SafetensorError, OSError, ValueError) as err:
+                return f"{d / name}: not a readable safetensors file ({err})"
+        return None
+    if not isinstance(files, dict) or not files:
+        return f"{d / STATE}: 'files' must map file names to sha256, got {files!r}"
+    for name, sha in files.items():
+        try:
+            verify_sha256(d / str(name), sha)
+        except CheckpointError as err:
+            return str(err)
+    return None
 
 
 def latest_checkpoint_dir(run_dir: Path) -> Path | None:
-    """The complete checkpoint folder of a run, or None (a half-swapped one is recovered)."""
-    for name in ("checkpoint", "checkpoint.old"):
-        d = run_dir / name
-        if (d / "state.json").is_file():
+    """The newest complete checkpoint folder of a run, or None.
+
+    Incomplete or corrupt candidates are skipped with a warning naming them (after a
+    kill only ``*.tmp``/``*.del`` folders can be incomplete, and those are never
+    candidates).
+    """
+    for d in checkpoint_candidates(run_dir):
+        problem = checkpoint_problem(d)
+        if problem is None:
             return d
+        warnings.warn(f"skipping checkpoint {d}: {problem}", stacklevel=2)
     return None
+
+
+def write_checkpoint(
+    run_dir: Path,
+    writers: dict[str, Callable[[Path], object]],
+    state: dict[str, Any],
+) -> Path:
+    """Write a new checkpoint generation and retire the older ones; return its folder.
+
+    ``writers`` maps file names to functions writing that file; ``state`` is stored as
+    ``state.json`` with the files' sha256 under ``"files"``.
+    """
+    existing = checkpoint_candidates(run_dir)
+    gen = 1 + max((g for p in existing if (g := _generation(p.name)) is not None), default=0)
+    final = run_dir / f"checkpoint-{gen:06d}"
+    tmp = final.with_name(final.name + ".tmp")
+    if tmp.exists():
+        _remove_tree(tmp)
+    try:
+        fault_point("mkdir", tmp)
+        tmp.mkdir()
+    except OSError as err:
+        raise CheckpointError(f"{tmp}: could not create ({err})") from None
+    try:
+        files = {name: _write_new(tmp / name, w) for name, w in writers.items()}
+        text = json.dumps({**state, "format": CHECKPOINT_FORMAT, "generation": gen,
+                           "files": files})
+        _write_new(tmp / STATE, lambda p: p.write_text(text))
+    except CheckpointError:
+        _remove_tree(tmp)
+        raise
+    fault_point("rename", final)
+    os.replace(tmp, final)
+    _fsync(run_dir)
+    for old in existing:  # only now: a complete newer generation is in place
+        remove_dir(old)
+    return final

@@ -52,9 +52,15 @@ class RunningNormalizer:
                 raise ValueError(
                     f"normaliser {key} has shape {state[key].shape}, expected ({self.size},)"
                 )
+            bad = np.flatnonzero(~np.isfinite(np.asarray(state[key], dtype=np.float64)))
+            if bad.size:
+                raise ValueError(f"normaliser {key} is not finite at entries {bad.tolist()}")
+        count = np.asarray(state["count"], dtype=np.float64).reshape(-1)
+        if count.size != 1 or not (np.isfinite(count[0]) and count[0] >= 0):
+            raise ValueError(f"normaliser count must be one finite value >= 0, got {count!r}")
         self.sum = np.asarray(state["sum"], dtype=np.float64).copy()
         self.sumsq = np.asarray(state["sumsq"], dtype=np.float64).copy()
-        self.count = float(np.asarray(state["count"]).reshape(-1)[0])
+        self.count = float(count[0])
         if self.count > 0:
             self._refresh()
 

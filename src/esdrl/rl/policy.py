@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,7 @@ from esdrl.rl.checkpoint import (
     package_versions,
     read_json,
     save_tensors,
+    verify_sha256,
 )
 from esdrl.rl.networks import Actor
 from esdrl.rl.normalizer import IdentityNormalizer, RunningNormalizer
@@ -126,9 +128,10 @@ def save_policy(
     g_norm: RunningNormalizer,
     meta: dict[str, Any],
 ) -> None:
-    """Write ``policy.safetensors`` and ``policy.json`` atomically."""
+    """Write ``policy.safetensors`` and ``policy.json`` (with the weights' sha256), each
+    atomically."""
     run_dir.mkdir(parents=True, exist_ok=True)
-    save_tensors(run_dir / WEIGHTS, dict(actor.state_dict()))
+    sha = save_tensors(run_dir / WEIGHTS, dict(actor.state_dict()))
     full = {
         "format": POLICY_FORMAT,
         **meta,
@@ -137,9 +140,8 @@ def save_policy(
         "g_norm": {k: v.tolist() for k, v in g_norm.state().items()},
         "clip_obs": o_norm.clip,
         "versions": package_versions(),
+        "weights_sha256": sha,
     }
-    import json
-
     atomic_write_text(run_dir / META, json.dumps(full, indent=1))
 
 
@@ -153,8 +155,10 @@ def load_policy(path: str | Path, *, env_id: str | None = None) -> Policy:
     """Load a policy directory written by ``esdrl train``.
 
     ``env_id``, if given, must be the task the policy was trained on; otherwise a
-    :class:`CheckpointError` names both. Truncated or corrupt files, and weights whose
-    shapes do not match the recorded sizes, raise :class:`CheckpointError` too.
+    :class:`CheckpointError` names both. Truncated or corrupt files, weights whose sha256
+    differs from ``weights_sha256`` in ``policy.json``, weights whose shapes do not match
+    the recorded sizes and non-finite normaliser statistics raise :class:`CheckpointError`
+    too.
     """
     path = Path(path)
     if path.is_file():
@@ -178,6 +182,9 @@ def load_policy(path: str | Path, *, env_id: str | None = None) -> Policy:
         clip = float(meta.get("clip_obs", 5.0))
     except (TypeError, ValueError) as err:
         raise CheckpointError(f"{meta_path}: malformed sizes ({err})") from None
+    # Policies written before checksums existed have none; every policy esdrl writes has one.
+    if "weights_sha256" in meta:
+        verify_sha256(path / WEIGHTS, meta["weights_sha256"])
     tensors = load_tensors(path / WEIGHTS)
     actor = Actor(obs_dim + goal_dim, act_dim, hidden)
     expected = {k: tuple(v.shape) for k, v in actor.state_dict().items()}

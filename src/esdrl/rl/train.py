@@ -16,9 +16,12 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
+import signal
+import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,20 +30,26 @@ import gymnasium as gym
 import numpy as np
 import torch
 from numpy.typing import NDArray
+from safetensors.numpy import save_file as np_save_file
+from safetensors.torch import save_file as torch_save_file
 
 from esdrl.envs import EPISODE_STEPS
+from esdrl.outdir import claim_output_dir
 from esdrl.rl.buffer import EpisodeReplay
 from esdrl.rl.checkpoint import (
+    STATE,
     CheckpointError,
     atomic_write_text,
+    checkpoint_candidates,
+    checkpoint_problem,
     latest_checkpoint_dir,
     load_arrays,
     load_tensors,
     package_versions,
     read_json,
-    save_arrays,
-    save_tensors,
-    swap_in_dir,
+    remove_leftovers,
+    replace_dir,
+    write_checkpoint,
 )
 from esdrl.rl.config import TrainConfig
 from esdrl.rl.ddpg import Batch, DDPGAgent, UpdateStats, ddpg_update, polyak
@@ -77,6 +86,49 @@ class TrainResult:
     wall_s: float
     finished: bool
     metrics: list[dict[str, float]] = field(default_factory=list)
+    interrupted: bool = False
+    """Stopped by SIGINT (Ctrl-C) at a cycle boundary, after writing a checkpoint."""
+
+
+_COUNTERS = {"epoch": int, "episodes": int, "env_steps": int, "updates": int,
+             "cycles": int, "wall_s": float}
+
+
+def _counters(state: dict[str, Any], path: Path) -> dict[str, Any]:
+    """The checkpoint's counters, each checked: integers >= 0 (wall_s a finite float)."""
+    c = state.get("counters")
+    if not isinstance(c, dict):
+        raise CheckpointError(f"{path}: counters must be an object, got {c!r}")
+    out: dict[str, Any] = {}
+    for key, kind in _COUNTERS.items():
+        v = c.get(key)
+        ok = (not isinstance(v, bool) and isinstance(v, int | float) and math.isfinite(v)
+              and v >= 0 and (kind is float or isinstance(v, int)))
+        if not ok:
+            what = "an integer >= 0" if kind is int else "a finite number >= 0"
+            raise CheckpointError(f"{path}: counters.{key}={v!r}: expected {what}")
+        out[key] = kind(v)
+    return out
+
+
+@contextmanager
+def _sigint_requests_stop(trainer: Trainer) -> Iterator[None]:
+    """While training, the first Ctrl-C asks for a stop at the next cycle boundary (the
+    trainer then checkpoints and returns); a second one interrupts at once."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        if trainer.stop_requested:
+            raise KeyboardInterrupt
+        trainer.stop_requested = True
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 class Trainer:
@@ -91,7 +143,9 @@ class Trainer:
         ):
             raise ValueError(f"snapshot_every must be a positive integer, got {snapshot_every!r}")
         self.cfg = cfg
-        self.run_dir = Path(run_dir)
+        # Before any work: refuse a file, "" or a folder esdrl did not write.
+        self.run_dir = claim_output_dir(run_dir, "train")
+        self.stop_requested = False
         # Export the policy to snapshots/epoch-NNNN/ every N epochs (the policy ladder).
         # Not part of the config: snapshots read the state, they never change training.
         self.snapshot_every = snapshot_every
@@ -273,9 +327,8 @@ class Trainer:
     def policy(self) -> Policy:
         return Policy(self.agent.actor, self.o_norm, self.g_norm, self.policy_meta())
 
-    def save(self) -> None:
-        """Policy export, metrics CSV and a full checkpoint, each written atomically."""
-        self.run_dir.mkdir(parents=True, exist_ok=True)
+    def export(self) -> None:
+        """Policy export and metrics CSV, each written atomically."""
         save_policy(self.run_dir, self.agent.actor, self.o_norm, self.g_norm, self.policy_meta())
         buf = io.StringIO()
         writer = csv.DictWriter(buf, fieldnames=CSV_FIELDS)
@@ -283,8 +336,11 @@ class Trainer:
         writer.writerows(self.metrics)
         atomic_write_text(self.run_dir / METRICS, buf.getvalue())
 
-        tmp = self.run_dir / "checkpoint.tmp"
-        tmp.mkdir(exist_ok=True)
+    def save(self) -> None:
+        """Policy export, metrics CSV and a new checkpoint generation (see
+        :mod:`esdrl.rl.checkpoint` for why a kill at any point leaves a complete one)."""
+        remove_leftovers(self.run_dir)
+        self.export()
         tensors: dict[str, torch.Tensor] = {}
         for name, module in self.agent.modules().items():
             for k, v in module.state_dict().items():
@@ -297,10 +353,9 @@ class Trainer:
                     tensors[f"{name}.{idx}.{k}"] = torch.as_tensor(v)
             opt_groups[name] = sd["param_groups"]
         tensors["torch_rng"] = torch.get_rng_state()
-        save_tensors(tmp / "model.safetensors", tensors)
-        save_arrays(tmp / "replay.safetensors", self.replay.state_arrays())
+        tensors = {k: v.detach().contiguous().cpu() for k, v in tensors.items()}
+        arrays = {k: np.ascontiguousarray(v) for k, v in self.replay.state_arrays().items()}
         state = {
-            "format": "esdrl-checkpoint/1",
             "config": self.cfg.to_dict(),
             "env_id": self.cfg.env_id,
             "counters": {
@@ -317,8 +372,10 @@ class Trainer:
             "opt_groups": opt_groups,
             "versions": package_versions(),
         }
-        atomic_write_text(tmp / "state.json", json.dumps(state))
-        swap_in_dir(tmp, self.run_dir / "checkpoint")
+        write_checkpoint(self.run_dir, {
+            "model.safetensors": lambda p: torch_save_file(tensors, str(p)),
+            "replay.safetensors": lambda p: np_save_file(arrays, str(p)),
+        }, state)
 
     def snapshot_dir(self, epoch: int) -> Path:
         return self.run_dir / SNAPSHOTS / f"epoch-{epoch:04d}"
@@ -326,16 +383,23 @@ class Trainer:
     def save_snapshot(self) -> Path:
         """The current policy as ``snapshots/epoch-NNNN/`` (a loadable policy folder)."""
         out = self.snapshot_dir(self.epoch)
-        out.mkdir(parents=True, exist_ok=True)
-        save_policy(out, self.agent.actor, self.o_norm, self.g_norm, self.policy_meta())
+        tmp = out.with_name(f".{out.name}.tmp")  # complete before it takes the final name
+        remove_leftovers(out.parent)
+        save_policy(tmp, self.agent.actor, self.o_norm, self.g_norm, self.policy_meta())
+        replace_dir(tmp, out)
         return out
 
     def load(self) -> None:
         """Restore the last complete checkpoint of ``run_dir`` (``--resume``)."""
         ckpt = latest_checkpoint_dir(self.run_dir)
         if ckpt is None:
-            raise CheckpointError(f"{self.run_dir}: no checkpoint to resume from")
-        state = read_json(ckpt / "state.json")
+            found = "; ".join(f"{d.name}: {checkpoint_problem(d)}"
+                              for d in checkpoint_candidates(self.run_dir))
+            raise CheckpointError(f"{self.run_dir}: no complete checkpoint to resume from"
+                                  + (f" ({found})" if found else ""))
+        state_path = ckpt / STATE
+        state = read_json(state_path)
+        files = state.get("files") or {}
         saved = state.get("config", {})
         mine = self.cfg.to_dict()
         # n_epochs may grow between sittings (train longer); everything else must match.
@@ -348,7 +412,8 @@ class Trainer:
             raise CheckpointError(
                 f"{ckpt}: checkpoint config differs from this run's (saved, given): {diff}"
             )
-        tensors = load_tensors(ckpt / "model.safetensors")
+        tensors = load_tensors(ckpt / "model.safetensors", files.get("model.safetensors"))
+        counters = _counters(state, state_path)
         try:
             for name, module in self.agent.modules().items():
                 prefix = f"{name}."
@@ -364,10 +429,13 @@ class Trainer:
                         st.setdefault(int(idx), {})[key] = v
                 opt.load_state_dict({"state": st, "param_groups": state["opt_groups"][name]})
             torch.set_rng_state(tensors["torch_rng"])
-            self.replay.load_state(load_arrays(ckpt / "replay.safetensors"), state["replay"])
+            self.replay.load_state(
+                load_arrays(ckpt / "replay.safetensors", files.get("replay.safetensors")),
+                state["replay"],
+            )
             self.o_norm.load_state({k: np.asarray(v) for k, v in state["o_norm"].items()})
             self.g_norm.load_state({k: np.asarray(v) for k, v in state["g_norm"].items()})
-            c = state["counters"]
+            c = counters
             self.epoch, self.episodes, self.env_steps = c["epoch"], c["episodes"], c["env_steps"]
             self.updates, self.cycles, self.wall_s = c["updates"], c["cycles"], c["wall_s"]
             self.epoch_successes = list(state["epoch_successes"])
@@ -375,7 +443,9 @@ class Trainer:
             self.metrics = list(state["metrics"])
             self.rng.bit_generator.state = state["rng"]
         except (KeyError, ValueError, RuntimeError, TypeError) as err:
-            raise CheckpointError(f"{ckpt}: checkpoint is incomplete or corrupt ({err})") from None
+            raise CheckpointError(
+                f"{state_path}: checkpoint is incomplete or corrupt ({err})"
+            ) from None
 
     # -- driver ---------------------------------------------------------------------------
     def run(
@@ -398,13 +468,34 @@ class Trainer:
         start = time.perf_counter()
         wall0 = self.wall_s
         deadline = None if max_minutes is None else start + 60.0 * max_minutes
-        stopped_early = False
         last_eval = self.metrics[-1]["eval_success_rate"] if self.metrics else math.nan
+        with _sigint_requests_stop(self):
+            stopped_early = self._loop(bar, start, wall0, deadline, stop_after_cycles, last_eval)
+            self.wall_s = wall0 + time.perf_counter() - start
+            self.save()
+        if bar is not None:
+            bar.close()
+        finished = self.epoch >= cfg.n_epochs and not stopped_early
+        try:
+            from esdrl.rl.plots import plot_training_curve
+
+            plot_training_curve(self.metrics, self.run_dir / "curve.png", title=f"{cfg.env_id}")
+        except ImportError:  # pragma: no cover - matplotlib is a dependency
+            pass
+        return TrainResult(self.run_dir, self.epoch, self.env_steps, self.updates,
+                           self.wall_s, finished, self.metrics, self.stop_requested)
+
+    def _loop(
+        self, bar: Any, start: float, wall0: float, deadline: float | None,
+        stop_after_cycles: int | None, last_eval: float,
+    ) -> bool:
+        """Cycles until done; True if stopped early (budget, simulated kill, Ctrl-C)."""
+        cfg = self.cfg
         while self.epoch < cfg.n_epochs:
             out_of_time = deadline is not None and time.perf_counter() >= deadline
-            if out_of_time or (stop_after_cycles is not None and stop_after_cycles <= 0):
-                stopped_early = True
-                break
+            if (out_of_time or self.stop_requested
+                    or (stop_after_cycles is not None and stop_after_cycles <= 0)):
+                return True
             if stop_after_cycles is not None:
                 stop_after_cycles -= 1
             self.cycle()
@@ -417,22 +508,11 @@ class Trainer:
                 row = self.end_epoch()
                 last_eval = row["eval_success_rate"]
                 self.wall_s = wall0 + time.perf_counter() - start
-                self.save()
+                # The snapshot first: a kill before the checkpoint then redoes both.
                 if self.snapshot_every and self.epoch % self.snapshot_every == 0:
                     self.save_snapshot()
-        self.wall_s = wall0 + time.perf_counter() - start
-        self.save()
-        if bar is not None:
-            bar.close()
-        finished = self.epoch >= cfg.n_epochs and not stopped_early
-        try:
-            from esdrl.rl.plots import plot_training_curve
-
-            plot_training_curve(self.metrics, self.run_dir / "curve.png", title=f"{cfg.env_id}")
-        except ImportError:  # pragma: no cover - matplotlib is a dependency
-            pass
-        return TrainResult(self.run_dir, self.epoch, self.env_steps, self.updates,
-                           self.wall_s, finished, self.metrics)
+                self.save()
+        return False
 
 
 def train(
@@ -446,13 +526,19 @@ def train(
 ) -> TrainResult:
     """Train (or resume) a run in ``run_dir``; see :class:`Trainer`. ``snapshot_every=N``
     also keeps the policy of every N-th epoch under ``run_dir/snapshots/epoch-NNNN/``."""
-    run_dir = Path(run_dir)
-    if not resume and latest_checkpoint_dir(run_dir) is not None:
+    if max_minutes is not None and not (
+        not isinstance(max_minutes, bool) and isinstance(max_minutes, int | float)
+        and math.isfinite(max_minutes) and max_minutes > 0
+    ):
+        raise ValueError(f"max_minutes={max_minutes!r}: must be a finite number > 0")
+    run_dir = claim_output_dir(run_dir, "train")
+    if not resume and checkpoint_candidates(run_dir):
         raise CheckpointError(
             f"{run_dir} already holds a run; pass resume=True (--resume) or a new directory"
         )
     trainer = Trainer(cfg, run_dir, snapshot_every=snapshot_every)
     if resume:
         trainer.load()
+        trainer.export()  # heals a policy/metrics pair a kill left half-written
     return trainer.run(max_minutes=max_minutes, progress=progress)
 
