@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -19,6 +20,20 @@ from typing import Any
 __all__ = ["main"]
 
 Command = Callable[[argparse.Namespace], int]
+
+SEED_MAX = 2**32 - 1
+# TrainConfig fields that have their own option (or argument): --set would shadow it.
+_OWN_OPTION = {"seed": "--seed", "task": "the TASK argument", "preset": "--preset"}
+
+
+def _check_seed(seed: int) -> None:
+    if not 0 <= seed <= SEED_MAX:
+        raise ValueError(f"--seed {seed}: must be an integer in [0, {SEED_MAX}]")
+
+
+def _check_minutes(minutes: float | None) -> None:
+    if minutes is not None and not (math.isfinite(minutes) and minutes > 0):
+        raise ValueError(f"--max-minutes {minutes}: must be a finite number > 0")
 
 
 def _parse_overrides(items: Sequence[str]) -> dict[str, Any]:
@@ -32,6 +47,9 @@ def _parse_overrides(items: Sequence[str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for item in items:
         key, sep, raw = item.partition("=")
+        if key in _OWN_OPTION:
+            raise ValueError(f"--set {item!r}: {key} is not set with --set; use "
+                             f"{_OWN_OPTION[key]}")
         if not sep or key not in fields:
             raise ValueError(f"--set {item!r}: expected KEY=VALUE with KEY one of {sorted(fields)}")
         default = getattr(defaults, key)
@@ -53,6 +71,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from esdrl.rl import CheckpointError, preset, train
 
     try:
+        _check_seed(args.seed)
+        _check_minutes(args.max_minutes)
         overrides = _parse_overrides(args.set)
         overrides["seed"] = args.seed
         if args.epochs is not None:
@@ -63,6 +83,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
     except (ValueError, CheckpointError) as err:
         print(f"esdrl train: error: {err}", file=sys.stderr)
         return 2
+    if result.interrupted:
+        print(f"esdrl train: interrupted; checkpoint written at epoch {result.epochs} "
+              f"({result.env_steps} env steps) in {args.out}; continue with --resume",
+              file=sys.stderr)
+        return 130
     last = result.metrics[-1] if result.metrics else {}
     state = "finished" if result.finished else "stopped (resume with --resume)"
     print(
@@ -79,6 +104,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     from esdrl.rl.evaluate import evaluate_policy
 
     try:
+        _check_seed(args.seed)
         policy = load_policy(args.policy_dir)
         res = evaluate_policy(policy, episodes=args.episodes, seed=args.seed,
                               progress=not args.json)
@@ -98,9 +124,15 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 def _cmd_scenarios(args: argparse.Namespace) -> int:
     from esdrl.envs.maps import plot_scenario_map
     from esdrl.envs.scenarios import SCENARIOS, describe_scenario
+    from esdrl.outdir import claim_output_dir
 
+    try:
+        out = claim_output_dir(args.out, "scenarios")
+    except ValueError as err:
+        print(f"esdrl scenarios: error: {err}", file=sys.stderr)
+        return 2
     for name in SCENARIOS:
-        path = plot_scenario_map(name, f"{args.out}/{name}.png")
+        path = plot_scenario_map(name, out / f"{name}.png")
         print(describe_scenario(name))
         print(f"map: {path}\n")
     return 0
@@ -156,7 +188,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     # load). Training sets its own count from TrainConfig.torch_threads.
     torch.set_num_threads(1)
     func: Command = args.func
-    return func(args)
+    # Last resort, so that no fault ends in a traceback: each command handles its own
+    # bad values; what reaches here is an interrupt or the operating system refusing.
+    try:
+        return func(args)
+    except KeyboardInterrupt:
+        print(f"esdrl {args.command}: interrupted; finished work is kept (run the same "
+              "command again to continue)", file=sys.stderr)
+        return 130
+    except OSError as err:  # full disk, permissions, ...
+        print(f"esdrl {args.command}: error: {err}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

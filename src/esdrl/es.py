@@ -164,7 +164,16 @@ def _per_channel(name: str, value: ArrayLike, n: int) -> FloatArray:
 
 
 def _finite_float(name: str, value: SupportsFloat) -> float:
-    out = float(value)
+    # Strings, bools, complex numbers and arrays other than 0-d are not costs or gains,
+    # even where float() would accept them ("1", True, array([0.5])).
+    if isinstance(value, str | bytes | bool | complex) or (
+        isinstance(value, np.ndarray) and value.ndim != 0
+    ):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a real number, got {value!r}") from None
     if not math.isfinite(out):
         raise ValueError(f"{name} must be finite, got {value!r}")
     return out
@@ -288,6 +297,11 @@ class BoundedES:
         if sps <= 2.0:
             raise ValueError(f"samples_per_period must be > 2, got {samples_per_period!r}")
         omegas = np.linspace(1.0, 1.75, int(n))
+        if not math.isfinite(1.75 * size * size):  # size**2 would overflow
+            raise ValueError(
+                f"oscillation_size={oscillation_size!r}: alpha = omega*oscillation_size**2 "
+                "overflows; use a size below 1e150"
+            )
         return cls(
             alpha=omegas * size**2,
             k=k,

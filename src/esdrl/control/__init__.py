@@ -23,6 +23,7 @@ from esdrl.control.base import (
     SWITCH_SIGNAL,
     Controller,
     PolicyFn,
+    check_policy_task,
     switch_signal,
 )
 from esdrl.control.es_action import READINGS, ActionES, ESParams
@@ -78,6 +79,7 @@ def make_controller(
         return ESController(params)
     if policy is None:
         raise ValueError(f"controller {name!r} needs a policy")
+    check_policy_task(policy, task)  # policies carry their task in meta
     if name == "rl":
         return RLController(policy)
     ra = reacquire_after if name == "es-drl-reacquire" else None

@@ -32,6 +32,10 @@ __all__ = [
     "Obs",
     "PolicyFn",
     "Task",
+    "check_obs",
+    "check_policy_task",
+    "info_float",
+    "info_value",
     "switch_signal",
 ]
 
@@ -79,8 +83,60 @@ class Controller(Protocol):
 
 
 def as_action(a: NDArray[Any]) -> FloatArray:
-    """A policy or ES output as a clipped float64 (4,) action; raises on a wrong shape."""
+    """A policy or ES output as a clipped float64 (4,) action; raises on a wrong shape or
+    a non-finite entry (clipping would hide a NaN from a damaged policy)."""
     out = np.asarray(a, dtype=np.float64).reshape(-1)
     if out.shape != (ACTION_DIM,):
         raise ValueError(f"action must have {ACTION_DIM} entries, got shape {np.shape(a)}")
+    if not np.all(np.isfinite(out)):
+        raise ValueError(f"action must be finite, got {out.tolist()!r}")
     return np.clip(out, -1.0, 1.0)
+
+
+def check_obs(obs: Obs, required: tuple[str, ...] = ()) -> None:
+    """Raise ValueError naming what is wrong unless ``obs`` is a dict of finite arrays
+    holding the ``required`` keys. (Which keys a policy reads is the policy's business:
+    :class:`esdrl.rl.Policy` requires ``observation`` and ``desired_goal``.)"""
+    if not isinstance(obs, Mapping):
+        raise ValueError(f"obs must be a dict of arrays, got {type(obs).__name__}")
+    for key in required:
+        if key not in obs:
+            raise ValueError(f"obs has no {key!r} entry (it has {sorted(obs)})")
+    for key in obs:
+        try:
+            x = np.asarray(obs[key], dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"obs[{key!r}] is not numeric: {obs[key]!r}") from None
+        if not np.isfinite(x).all():
+            bad = np.flatnonzero(~np.isfinite(x)).tolist()
+            raise ValueError(f"obs[{key!r}] is not finite at entries {bad}")
+
+
+def info_value(info: Mapping[str, Any], key: str) -> Any:
+    """``info[key]``, or a ValueError naming the missing key."""
+    if not isinstance(info, Mapping) or key not in info:
+        have = sorted(info) if isinstance(info, Mapping) else type(info).__name__
+        raise ValueError(f"info has no {key!r} entry (it has {have})")
+    return info[key]
+
+
+def info_float(info: Mapping[str, Any], key: str) -> float:
+    """``info[key]`` as a finite float, or a ValueError naming the key and the value."""
+    v = info_value(info, key)
+    try:
+        out = float(v)
+    except (TypeError, ValueError):
+        raise ValueError(f"info[{key!r}] must be a number, got {v!r}") from None
+    if not np.isfinite(out):
+        raise ValueError(f"info[{key!r}] must be finite, got {v!r}")
+    return out
+
+
+def check_policy_task(policy: PolicyFn, task: str) -> None:
+    """Refuse a policy whose ``meta`` says it was trained on another task (a plain
+    callable without ``meta`` is accepted as it is)."""
+    meta = getattr(policy, "meta", None)
+    if isinstance(meta, Mapping) and "task" in meta and meta["task"] != task:
+        raise ValueError(
+            f"policy was trained on task {meta['task']!r}, not on task={task!r}"
+        )

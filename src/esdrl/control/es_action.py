@@ -160,7 +160,10 @@ class ActionES:
 
     def reset(self, a0: ArrayLike) -> FloatArray:
         """Warm start at the handoff: the returned action is ``clip(a0)`` (eq. es_init)."""
-        a = np.clip(np.asarray(a0, dtype=np.float64).reshape(3), -1.0, 1.0)
+        a0_ = np.asarray(a0, dtype=np.float64)
+        if a0_.size != 3 or not np.all(np.isfinite(a0_)):
+            raise ValueError(f"a0 must be 3 finite numbers, got {a0!r}")
+        a = np.clip(a0_.reshape(3), -1.0, 1.0)
         if self.params.reading == "increment":
             self._es.reset(a)  # x_{t_c} = a^RL_{t_c}
         else:

@@ -17,7 +17,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from esdrl.control.base import GRIPPER_CLOSED, FloatArray, Obs
+from esdrl.control.base import GRIPPER_CLOSED, FloatArray, Obs, info_float
 from esdrl.control.es_action import ActionES, ESParams
 
 __all__ = ["COSTS", "ESController", "es_cost"]
@@ -29,9 +29,9 @@ COSTS: tuple[Cost, ...] = ("d2", "d1+d2")
 def es_cost(info: Mapping[str, Any], cost: str) -> float:
     """J_t from the step's info: ``d2`` or ``d1 + d2`` (metres)."""
     if cost == "d2":
-        return float(info["d2"])
+        return info_float(info, "d2")
     if cost == "d1+d2":
-        return float(info["d1"]) + float(info["d2"])
+        return info_float(info, "d1") + info_float(info, "d2")
     raise ValueError(f"cost must be one of {COSTS}, got {cost!r}")
 
 
@@ -51,7 +51,8 @@ class ESController:
     ) -> None:
         if cost not in COSTS:
             raise ValueError(f"cost must be one of {COSTS}, got {cost!r}")
-        if not -1.0 <= gripper <= 1.0:
+        if (isinstance(gripper, bool) or not isinstance(gripper, int | float)
+                or not -1.0 <= gripper <= 1.0):
             raise ValueError(f"gripper must be in [-1, 1], got {gripper!r}")
         self.params, self.cost, self.gripper = params, cost, float(gripper)
         self._es = ActionES(params)

@@ -15,7 +15,17 @@ from typing import Any
 
 import numpy as np
 
-from esdrl.control.base import FloatArray, Obs, PolicyFn, as_action, switch_signal
+from esdrl.control.base import (
+    FloatArray,
+    Obs,
+    PolicyFn,
+    as_action,
+    check_obs,
+    check_policy_task,
+    info_float,
+    info_value,
+    switch_signal,
+)
 from esdrl.control.es_action import ActionES, ESParams
 from esdrl.control.supervisor import Supervisor
 
@@ -44,8 +54,9 @@ class ESDRLController:
         task: str,
         reacquire_after: int | None = None,
     ) -> None:
-        self.policy, self.params, self.task = policy, params, task
         self.signal_key = switch_signal(task)
+        check_policy_task(policy, task)
+        self.policy, self.params, self.task = policy, params, task
         self.supervisor = Supervisor(reacquire_after=reacquire_after)
         self.name = "es-drl" if reacquire_after is None else "es-drl-reacquire"
         self._es = ActionES(params)
@@ -70,7 +81,8 @@ class ESDRLController:
         self._t = 0
 
     def act(self, obs: Obs, info: Mapping[str, Any]) -> FloatArray:
-        beta, handoff = self.supervisor.update(self._t, bool(info[self.signal_key]))
+        check_obs(obs)
+        beta, handoff = self.supervisor.update(self._t, bool(info_value(info, self.signal_key)))
         self._t += 1
         if beta == 1:
             return as_action(self.policy(obs))
@@ -78,4 +90,4 @@ class ESDRLController:
             a_rl = as_action(self.policy(obs))
             self._gripper = float(a_rl[3])  # held while ES runs
             return np.append(self._es.reset(a_rl[:3]), self._gripper)  # eq. (es_init)
-        return np.append(self._es.step(float(info["d2"])), self._gripper)
+        return np.append(self._es.step(info_float(info, "d2")), self._gripper)

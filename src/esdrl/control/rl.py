@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from esdrl.control.base import FloatArray, Obs, PolicyFn, as_action
+from esdrl.control.base import FloatArray, Obs, PolicyFn, as_action, check_obs
 
 __all__ = ["RLController"]
 
@@ -26,4 +26,5 @@ class RLController:
         pass
 
     def act(self, obs: Obs, info: Mapping[str, Any]) -> FloatArray:
+        check_obs(obs)
         return as_action(self.policy(obs))

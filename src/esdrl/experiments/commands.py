@@ -25,11 +25,15 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
     try:
         base = ReproduceConfig()
+        if args.experiments is not None and not _csv(args.experiments):
+            raise ValueError(f"--experiments {args.experiments!r}: names no experiment; known: "
+                             f"{','.join(base.experiments)}")
         cfg = ReproduceConfig(
             quick=args.quick, seeds=args.seeds, jobs=args.jobs, policy_push=args.policy_push,
             policy_pnp=args.policy_pnp, figures=not args.no_figures,
             progress=not args.no_progress,
-            experiments=_csv(args.experiments) if args.experiments else base.experiments,
+            experiments=_csv(args.experiments) if args.experiments is not None
+            else base.experiments,
         )
         res = reproduce(args.out, cfg)
     except (ValueError, FileNotFoundError, CheckpointError) as err:

@@ -34,6 +34,7 @@ from esdrl.experiments.settings import (
     es_params,
 )
 from esdrl.experiments.specs import EXPERIMENTS, Variant, eval_seeds, experiment_variants
+from esdrl.outdir import claim_output_dir
 
 __all__ = [
     "CSV_FIELDS",
@@ -93,6 +94,11 @@ class ReproduceConfig:
         bad = [e for e in self.experiments if e not in EXPERIMENTS]
         if bad:
             raise ValueError(f"experiments {bad} unknown; known: {list(EXPERIMENTS)}")
+        if not self.experiments or not self.controllers:
+            raise ValueError(
+                f"experiments={tuple(self.experiments)!r}, controllers="
+                f"{tuple(self.controllers)!r}: name at least one of each"
+            )
         if self.jobs < 1:
             raise ValueError(f"jobs must be >= 1, got {self.jobs!r}")
         if self.seeds is not None and self.seeds < 1:
@@ -202,8 +208,7 @@ def _write_results(out: Path, records: Sequence[dict[str, Any]]) -> None:
 def reproduce(out: str | Path, cfg: ReproduceConfig | None = None) -> ReproduceResult:
     """Run (or resume) E0-E4 and write results, report and figures into ``out``."""
     cfg = cfg or ReproduceConfig()
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = claim_output_dir(out, "reproduce")  # before any work; refuses folders not ours
     t0 = time.perf_counter()
     variants = experiment_variants(cfg.experiments, quick=cfg.quick, max_horizon=cfg.max_horizon)
     needs_policy = [v.task for v in variants] if set(cfg.controllers) - {"es"} else []

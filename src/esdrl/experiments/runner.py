@@ -9,8 +9,15 @@ settings version, re-acquisition debounce, the metrics' version and the policy's
 (sha256 of a snapshot copied into ``DIR/policies/``, so a policy re-exported by a training
 run mid-way cannot mix in).
 
-Workers (``multiprocessing`` with ``spawn``) load each policy and build each env once, and
-run with ``torch.set_num_threads(1)``.
+Each record carries ``sha256``, the checksum of the rest of the record; reading the store
+checks it, so an edited or damaged record raises :class:`StoreError` naming the file and
+line instead of being used (records written before checksums existed have none and are
+read as they are). A torn last line (a write cut short by a kill or a full disk) is
+dropped before the next record is appended, so it cannot swallow that record.
+
+Workers (``multiprocessing`` with ``spawn``) load each policy and build each env once, run
+with ``torch.set_num_threads(1)`` and ignore SIGINT: Ctrl-C reaches the driver alone, which
+stops with every finished episode kept.
 """
 
 from __future__ import annotations
@@ -19,6 +26,8 @@ import hashlib
 import json
 import math
 import multiprocessing as mp
+import os
+import signal
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -36,6 +45,7 @@ __all__ = [
     "EPISODES_FILE",
     "EpisodeJob",
     "PolicyRef",
+    "StoreError",
     "execute",
     "read_jsonl",
     "run_job",
@@ -151,6 +161,8 @@ def _init_worker() -> None:
     import torch
 
     torch.set_num_threads(1)
+    if mp.parent_process() is not None:  # a pool worker: Ctrl-C is the driver's to handle
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     _INITIALISED = True
 
 
@@ -230,21 +242,77 @@ def run_job(job: EpisodeJob) -> dict[str, Any]:
 
 
 # -- driver side ----------------------------------------------------------------------------
+class StoreError(ValueError):
+    """A record of the results store is damaged or was edited."""
+
+
+def record_sha256(rec: dict[str, Any]) -> str:
+    """Checksum of a record: sha256 of its canonical JSON without the ``sha256`` field."""
+    body = {k: v for k, v in rec.items() if k != "sha256"}
+    blob = json.dumps(body, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
 def read_jsonl(path: Path) -> Iterator[dict[str, Any]]:
-    """The records of a JSONL file; a torn last line (interrupted write) is skipped."""
+    """The records of a store, each checked against its ``sha256`` (then dropped).
+
+    An unterminated last line (a write cut short) is skipped; any other line that is not a
+    record, or a record whose checksum does not match, raises :class:`StoreError` naming
+    ``path`` and the line.
+    """
     if not path.is_file():
         return
-    with path.open() as f:
-        for line in f:
-            line = line.strip()
-            if not line:
+    with path.open("rb") as f:
+        data = f.read()
+    lines = data.split(b"\n")
+    for i, raw in enumerate(lines, 1):
+        torn = i == len(lines)  # after the last newline: complete lines end in "\n"
+        if not raw.strip():
+            continue
+        try:
+            rec = json.loads(raw)
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            if torn:
                 continue
-            try:
-                rec = json.loads(line)
-            except json.JSONDecodeError:
+            raise StoreError(
+                f"{path}:{i}: not a JSON record; delete the line to recompute it"
+            ) from None
+        if not (isinstance(rec, dict) and isinstance(rec.get("key"), str)):
+            if torn:
                 continue
-            if isinstance(rec, dict) and "key" in rec:
-                yield rec
+            raise StoreError(f"{path}:{i}: not an episode record (no 'key')")
+        sha = rec.pop("sha256", None)
+        if sha is not None and sha != record_sha256(rec):
+            raise StoreError(
+                f"{path}:{i}: record {rec['key']!r} does not match its sha256 (edited or "
+                "corrupt); delete the line to recompute it"
+            )
+        yield rec
+
+
+def _drop_torn_tail(path: Path) -> None:
+    """Cut an unterminated last line, so the next append starts on a line of its own."""
+    if not path.is_file():
+        return
+    with path.open("rb+") as f:
+        size = f.seek(0, os.SEEK_END)
+        if size == 0:
+            return
+        f.seek(size - 1)
+        if f.read(1) == b"\n":
+            return
+        # Scan back to the last newline (records are at most a few hundred kB).
+        pos = size
+        while pos > 0:
+            step = min(1 << 16, pos)
+            f.seek(pos - step)
+            chunk = f.read(step)
+            nl = chunk.rfind(b"\n")
+            if nl >= 0:
+                f.truncate(pos - step + nl + 1)
+                return
+            pos -= step
+        f.truncate(0)
 
 
 def _progress(total: int, enabled: bool, desc: str) -> Any:
@@ -278,10 +346,13 @@ def execute(
     todo = sorted((j for j, k in zip(jobs, keys, strict=True) if k not in done),
                   key=lambda j: -j.env.horizon)
     bar = _progress(len(todo), progress, desc)
+    if todo:
+        _drop_torn_tail(path)
     with path.open("a") as f:
 
         def keep(rec: dict[str, Any]) -> None:
-            f.write(json.dumps(rec, separators=(",", ":")) + "\n")
+            line = json.dumps({**rec, "sha256": record_sha256(rec)}, separators=(",", ":"))
+            f.write(line + "\n")
             f.flush()
             done[rec["key"]] = rec
             bar.update(1)

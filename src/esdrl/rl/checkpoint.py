@@ -24,12 +24,14 @@ Loading reads tensors with safetensors and metadata with ``json``: neither can e
 code from the file. Malformed files raise :class:`CheckpointError` with the path and what
 was wrong.
 
-Fault injection (tests only): every filesystem operation of a save calls
-:func:`fault_point`. With ``ESDRL_FAULT_KILL_AT=N`` in the environment the process
-SIGKILLs itself at the N-th operation (counted from process start, or from
-:func:`reset_fault_counter`); ``ESDRL_FAULT_ENOSPC_AT=N`` raises ``OSError(ENOSPC)`` there
-instead; ``ESDRL_FAULT_LOG=PATH`` appends one line per operation. Unset, it costs one dict
-lookup per file written.
+Fault injection (tests only, ``tests/test_faults.py``): every filesystem operation of a
+save (write, rename, unlink, rmdir, mkdir) calls :func:`fault_point`. With
+``ESDRL_FAULT_KILL_AT=N`` in the environment the process SIGKILLs itself at the N-th
+operation (counted from process start, or from :func:`reset_fault_counter`), with
+``ESDRL_FAULT_KILL_AT=OP:PART[:K]`` at the K-th ``OP`` on a file whose name contains
+``PART`` (e.g. ``rename:checkpoint-``); ``ESDRL_FAULT_ENOSPC_AT`` (same syntax) raises
+``OSError(ENOSPC)`` there instead; ``ESDRL_FAULT_LOG=PATH`` appends one line per operation.
+Unset, it costs three dict lookups per file written.
 """
 
 from __future__ import annotations
@@ -83,11 +85,28 @@ class CheckpointError(ValueError):
 
 # -- fault injection (test hook, see the module docstring) -------------------------------------
 _FAULT_OPS = 0
+_FAULT_MATCHES: dict[str, int] = {}
 
 
 def reset_fault_counter() -> None:
     global _FAULT_OPS
     _FAULT_OPS = 0
+    _FAULT_MATCHES.clear()
+
+
+def _fault_hit(spec: str | None, op: str, name: str) -> bool:
+    """``N``: the N-th operation; ``OP:PART[:K]``: the K-th (default 1st) ``OP`` on a name
+    containing ``PART``."""
+    if not spec:
+        return False
+    if spec.isdigit():
+        return int(spec) == _FAULT_OPS
+    want_op, _, rest = spec.partition(":")
+    part, _, k = rest.partition(":")
+    if op != want_op or part not in name:
+        return False
+    _FAULT_MATCHES[spec] = _FAULT_MATCHES.get(spec, 0) + 1
+    return _FAULT_MATCHES[spec] == int(k or 1)
 
 
 def fault_point(op: str, path: Path) -> None:
@@ -102,9 +121,9 @@ def fault_point(op: str, path: Path) -> None:
     if log:
         with open(log, "a") as f:
             f.write(f"{_FAULT_OPS} {op} {path.name}\n")
-    if env.get("ESDRL_FAULT_KILL_AT") == str(_FAULT_OPS):
+    if _fault_hit(env.get("ESDRL_FAULT_KILL_AT"), op, path.name):
         os.kill(os.getpid(), signal.SIGKILL)
-    if env.get("ESDRL_FAULT_ENOSPC_AT") == str(_FAULT_OPS):
+    if _fault_hit(env.get("ESDRL_FAULT_ENOSPC_AT"), op, path.name):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
 
 

@@ -94,12 +94,14 @@ class TrainConfig:
         for name in ("n_epochs", "episodes_per_epoch", "n_envs", "batch_size",
                      "buffer_episodes", "learning_starts", "torch_threads"):
             v = getattr(self, name)
-            if not isinstance(v, int) or v < 1:
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise bad(name, "must be an integer >= 1")
         for name in ("updates_per_cycle", "eval_episodes", "seed"):
             v = getattr(self, name)
-            if not isinstance(v, int) or v < 0:
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise bad(name, "must be an integer >= 0")
+        if self.seed > 2**32 - 1:
+            raise bad("seed", f"must be an integer in [0, {2**32 - 1}]")
         if self.episodes_per_epoch % self.n_envs:
             raise bad("episodes_per_epoch", f"must be a multiple of n_envs={self.n_envs}")
         if not (0.0 <= self.gamma < 1.0):

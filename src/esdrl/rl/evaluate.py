@@ -48,8 +48,10 @@ def evaluate_policy(
     progress: bool = False,
 ) -> EvalResult:
     """Run ``episodes`` deterministic episodes; success = d2 <= 0.05 m at the last step."""
-    if episodes < 1:
-        raise ValueError(f"episodes={episodes!r}: must be >= 1")
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes={episodes!r}: must be an integer >= 1")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= 2**32 - 1:
+        raise ValueError(f"seed={seed!r}: must be an integer in [0, {2**32 - 1}]")
     env_id = env_id or policy.env_id
     env = gym.make(env_id)
     final_d2 = np.zeros(episodes)

@@ -84,8 +84,18 @@ class Policy:
         self.act_dim: int = int(meta["act_dim"])
 
     def state(self, obs: dict[str, NDArray[Any]]) -> NDArray[np.float32]:
-        """s = [o; g] (normalised as in training), batched over leading axes."""
+        """s = [o; g] (normalised as in training), batched over leading axes; a missing,
+        non-numeric or non-finite entry raises ValueError naming it."""
+        for key in ("observation", "desired_goal"):
+            if key not in obs:
+                raise ValueError(f"obs has no {key!r} entry (it has {sorted(obs)})")
         o, g = np.asarray(obs["observation"]), np.asarray(obs["desired_goal"])
+        for key, x in (("observation", o), ("desired_goal", g)):
+            if x.dtype.kind not in "fiu":
+                raise ValueError(f"obs[{key!r}] is not numeric (dtype {x.dtype})")
+            if not np.isfinite(x).all():
+                bad = np.flatnonzero(~np.isfinite(x)).tolist()
+                raise ValueError(f"obs[{key!r}] is not finite at entries {bad}")
         if o.shape[-1] != self.obs_dim or g.shape[-1] != self.goal_dim:
             raise ValueError(
                 f"policy for {self.env_id} expects observation size {self.obs_dim} and goal "
