@@ -11,7 +11,6 @@ names the parameter and the value.
 
 from __future__ import annotations
 
-import copy
 import csv
 import json
 import math
@@ -49,7 +48,8 @@ def tiny(task: str = "push", **kw: object):  # type: ignore[no-untyped-def]
 # -- running a save in a child process that dies at a chosen operation ------------------------
 def in_child(fn: Callable[[], None], **env: str) -> int:
     """Run ``fn`` in a forked child with the fault variables ``env``; return how it ended:
-    ``-signal`` if killed by a signal, else its exit code (0 ok, 3 CheckpointError, 1 other)."""
+    ``-signal`` if killed by a signal, else its exit code (0 ok, 3 CheckpointError,
+    4 OSError, 1 anything else)."""
     pid = os.fork()
     if pid == 0:  # pragma: no cover - runs in the child
         code = 1
@@ -61,6 +61,8 @@ def in_child(fn: Callable[[], None], **env: str) -> int:
             code = 0
         except CheckpointError:
             code = 3
+        except OSError:
+            code = 4
         finally:
             os._exit(code)
     _, status = os.waitpid(pid, 0)
@@ -189,3 +191,456 @@ def test_the_issues_double_kill_resumes_bit_exact(tmp_path: pathlib.Path) -> Non
             return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(f)]
 
     assert rows(run) == rows(tmp_path / "straight") and leftovers(run) == []
+
+
+# -- full disk: nothing lost, one line ---------------------------------------------------------
+def test_a_full_disk_at_any_operation_of_a_save_loses_nothing(
+    trained: tuple[Trainer, pathlib.Path], tmp_path: pathlib.Path
+) -> None:
+    t, base = trained
+    n_ops = len(ops_of_one_save(t, tmp_path, base))
+    for n in range(1, n_ops + 1):
+        d = tmp_path / f"enospc{n}"
+        shutil.copytree(base, d)
+        status = in_child(save_as(t, d, 2), ESDRL_FAULT_ENOSPC_AT=str(n))
+        assert status in (3, 4), n  # CheckpointError, or OSError from a removal
+        assert saved_epoch(d) in (1, 2)
+        assert load_policy(d).meta["epochs"] in (1, 2)
+
+
+def test_a_write_the_kernel_refuses_gives_one_line_naming_the_file(
+    trained: tuple[Trainer, pathlib.Path], tmp_path: pathlib.Path
+) -> None:
+    """RLIMIT_FSIZE makes the kernel refuse the write (EFBIG), as a full disk does: in the
+    policy export (small limit) and in the checkpoint's replay file (larger limit)."""
+    t, base = trained
+    replay = next(base.glob("checkpoint-*")) / "replay.safetensors"
+    for limit in (1000, replay.stat().st_size - 1):
+        d = tmp_path / f"fsize{limit}"
+        shutil.copytree(base, d)
+        msg = tmp_path / f"msg{limit}"
+
+        def save(limit: int = limit, d: pathlib.Path = d, msg: pathlib.Path = msg) -> None:
+            signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # EFBIG instead of a signal
+            soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+            resource.setrlimit(resource.RLIMIT_FSIZE, (limit, hard))
+            try:
+                save_as(t, d, 2)()
+            except CheckpointError as err:
+                resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+                msg.write_text(str(err))
+                raise
+
+        assert in_child(save) == 3
+        text = msg.read_text()
+        assert "\n" not in text and "could not write" in text and str(d) in text
+        assert saved_epoch(d) == 1 and load_policy(d).meta["epochs"] in (1, 2)
+        assert leftovers(d) == []
+
+
+# -- SIGINT ----------------------------------------------------------------------------------
+def test_ctrl_c_stops_training_at_a_checkpoint_and_resume_is_bit_exact(
+    tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    cfg = tiny(n_epochs=4)  # one cycle an epoch
+    straight = Trainer(cfg, tmp_path / "straight")
+    straight.run(progress=False)
+    cycle, calls = Trainer.cycle, []
+
+    def cycle_then_ctrl_c(self: Trainer) -> None:
+        cycle(self)
+        calls.append(1)
+        if len(calls) == 2:
+            signal.raise_signal(signal.SIGINT)  # delivered to the trainer's handler
+
+    monkeypatch.setattr(Trainer, "cycle", cycle_then_ctrl_c)
+    first = train(cfg, tmp_path / "run", progress=False)
+    assert first.interrupted and not first.finished and len(calls) == 2
+    assert first.epochs == 2 and saved_epoch(tmp_path / "run") == 2
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    monkeypatch.undo()
+    result = train(cfg, tmp_path / "run", resume=True, progress=False)
+    assert result.finished and not result.interrupted
+    for k, v in straight.agent.actor.state_dict().items():
+        torch.testing.assert_close(load_policy(tmp_path / "run").actor.state_dict()[k], v,
+                                   rtol=0, atol=0)
+
+
+def _wait_for(cond: Callable[[], bool], proc: subprocess.Popen[str], timeout: float) -> None:
+    import time
+
+    end = time.monotonic() + timeout
+    while not cond():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < end, "timed out"
+        time.sleep(0.2)
+
+
+def test_ctrl_c_in_the_cli_gives_one_line_and_keeps_the_work(tmp_path: pathlib.Path) -> None:
+    run = tmp_path / "run"
+    sets = ["--set", "episodes_per_epoch=2", "--set", "updates_per_cycle=2", "--set",
+            "batch_size=16", "--set", "buffer_episodes=20", "--set", "eval_episodes=1",
+            "--set", "hidden=32,32"]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "esdrl.cli", "train", "push", "--out", str(run), "--epochs",
+         "100000", "--no-progress", *sets],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    _wait_for(lambda: (run / "metrics.csv").is_file(), proc, 120)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert "interrupted" in err and "--resume" in err
+    assert saved_epoch(run) >= 1 and leftovers(run) == []
+
+
+def test_reproduce_workers_ignore_ctrl_c_so_the_driver_alone_stops() -> None:
+    """SIGINT reaches the whole process group; pool workers must not print tracebacks."""
+    import multiprocessing as mp
+
+    from esdrl.experiments.runner import _init_worker
+
+    with mp.get_context("spawn").Pool(1, initializer=_init_worker) as pool:
+        assert pool.apply(signal.getsignal, (signal.SIGINT,)) == signal.SIG_IGN
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # driver unchanged
+
+
+# -- output folders ----------------------------------------------------------------------------
+def cli(*args: str, capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
+    """Run the CLI in-process; return (exit code, stderr)."""
+    from esdrl.cli import main
+
+    code = main(list(args))
+    return code, capsys.readouterr().err
+
+
+def one_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    return lines[0]
+
+
+def test_train_refuses_a_folder_it_did_not_write_and_changes_nothing(
+    tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "metrics.csv").write_text("my,data\n")
+    (mine / "policy.json").write_text("{}")
+    copy_of_shipped = tmp_path / "fetch-push"
+    shutil.copytree(SHIPPED / "fetch-push", copy_of_shipped)
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    for d in (mine, copy_of_shipped):
+        for resume in ([], ["--resume"]):
+            code, err = cli("train", "push", "--out", str(d), "--epochs", "1", *resume,
+                            capsys=capsys)
+            assert code == 2 and str(d) in one_line(err) and "not empty" in err
+    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
+
+
+def test_an_out_that_is_a_file_or_empty_is_refused_before_any_work(
+    tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    train_mod = sys.modules["esdrl.rl.train"]
+
+    def no_work(*a: object, **k: object) -> None:
+        raise AssertionError("an env was built before --out was checked")
+
+    monkeypatch.setattr(train_mod.gym, "make", no_work)
+    f = tmp_path / "file.txt"
+    f.write_text("keep me")
+    monkeypatch.chdir(tmp_path)
+    for cmd in (["train", "push", "--epochs", "1"], ["reproduce", "--quick"], ["scenarios"]):
+        for out in (str(f), ""):
+            code, err = cli(*cmd, "--out", out, capsys=capsys)
+            line = one_line(err)
+            assert code == 2 and f"--out {out!r}" in line, line
+    assert f.read_text() == "keep me" and sorted(p.name for p in tmp_path.iterdir()) == [
+        "file.txt"]
+
+
+def test_reproduce_refuses_a_folder_with_the_users_report(
+    tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "report.md").write_text("my notes")
+    code, err = cli("reproduce", "--quick", "--out", str(tmp_path), capsys=capsys)
+    assert code == 2 and str(tmp_path) in one_line(err) and "report.md" in err
+    assert (tmp_path / "report.md").read_text() == "my notes"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report.md"]
+
+
+def test_marked_folders_are_resumed_by_their_own_kind_only(tmp_path: pathlib.Path) -> None:
+    d = claim_output_dir(tmp_path / "r", "reproduce")
+    (d / "report.md").write_text("written by esdrl")
+    assert claim_output_dir(d, "reproduce") == d and output_kind(d) == "reproduce"
+    with pytest.raises(OutputDirError, match="holds esdrl reproduce output, not train"):
+        claim_output_dir(d, "train")
+    with pytest.raises(OutputDirError, match="not empty"):
+        claim_output_dir(SHIPPED / "fetch-push", "train")
+    (tmp_path / "empty").mkdir()
+    assert output_kind(claim_output_dir(tmp_path / "empty", "atlas")) == "atlas"
+
+
+def test_the_committed_results_folder_is_marked_as_reproduce_output() -> None:
+    assert output_kind(ROOT / "docs" / "results") == "reproduce"
+    assert (ROOT / "docs" / "results" / MARKER).is_file()
+
+
+def test_a_run_from_before_the_marker_and_generations_still_resumes(
+    tmp_path: pathlib.Path,
+) -> None:
+    """The layout of esdrl <= 0.1 (checkpoint/ + checkpoint.old/, no marker, no
+    checksums), as the runs now in progress have: recognised, resumed bit-exact."""
+    cfg = tiny(n_epochs=2)
+    straight = Trainer(cfg, tmp_path / "straight")
+    straight.run(progress=False)
+    run = tmp_path / "old"
+    train(tiny(n_epochs=1), run, progress=False)
+    (run / MARKER).unlink()
+    (gen,) = run.glob("checkpoint-*")
+    state = json.loads((gen / "state.json").read_text())
+    state["format"] = "esdrl-checkpoint/1"
+    del state["files"], state["generation"]
+    (gen / "state.json").write_text(json.dumps(state))
+    gen.rename(run / "checkpoint")
+    shutil.copytree(run / "checkpoint", run / "checkpoint.old")
+    (run / "checkpoint.old" / "replay.safetensors").unlink()  # the issue's half-removed old
+    result = train(cfg, run, resume=True, progress=False)
+    assert result.finished and output_kind(run) == "train"
+    assert next(p.name for p in checkpoint_candidates(run)).startswith("checkpoint-")
+    assert not (run / "checkpoint").exists() and not (run / "checkpoint.old").exists()
+    for k, v in straight.agent.actor.state_dict().items():
+        torch.testing.assert_close(load_policy(run).actor.state_dict()[k], v, rtol=0, atol=0)
+
+
+# -- checksums and damaged stored files ------------------------------------------------------
+def flip_last_byte(path: pathlib.Path) -> None:
+    data = bytearray(path.read_bytes())
+    data[-1] ^= 0x01  # inside the last tensor: the file still parses
+    path.write_bytes(bytes(data))
+
+
+def test_shipped_policies_carry_the_checksum_of_their_weights() -> None:
+    for task in ("fetch-push", "fetch-pick-and-place"):
+        meta = json.loads((SHIPPED / task / "policy.json").read_text())
+        assert meta["weights_sha256"] == ckpt.sha256_file(SHIPPED / task / "policy.safetensors")
+        assert load_policy(SHIPPED / task).meta["task"] == meta["task"]
+
+
+def test_bit_flipped_weights_are_refused_naming_the_file(
+    trained: tuple[Trainer, pathlib.Path], tmp_path: pathlib.Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    _, base = trained
+    d = tmp_path / "p"
+    shutil.copytree(base, d)
+    flip_last_byte(d / "policy.safetensors")
+    with pytest.raises(CheckpointError, match=r"policy\.safetensors: sha256 .* does not match"):
+        load_policy(d)
+    code, err = cli("eval", str(d), "--episodes", "1", capsys=capsys)
+    assert code == 2 and "policy.safetensors" in one_line(err)
+    (model,) = d.glob("checkpoint-*/model.safetensors")
+    flip_last_byte(model)
+    with pytest.raises(CheckpointError, match=r"no complete checkpoint.*model\.safetensors"), \
+            pytest.warns(UserWarning, match="skipping checkpoint"):
+        train(tiny(n_epochs=2), d, resume=True, progress=False)
+
+
+@pytest.mark.parametrize("where", ["checkpoint", "policy"])
+def test_nan_normaliser_statistics_are_refused_on_load(
+    trained: tuple[Trainer, pathlib.Path], tmp_path: pathlib.Path, where: str
+) -> None:
+    _, base = trained
+    d = tmp_path / "p"
+    shutil.copytree(base, d)
+    path = next(d.glob("checkpoint-*/state.json")) if where == "checkpoint" else d / "policy.json"
+    state = json.loads(path.read_text())
+    state["o_norm"]["sum"][3] = math.nan
+    path.write_text(json.dumps(state))
+    with pytest.raises(CheckpointError, match=rf"{path.name}.*normaliser sum is not finite.*\[3\]"):
+        if where == "checkpoint":
+            train(tiny(n_epochs=2), d, resume=True, progress=False)
+        else:
+            load_policy(d)
+
+
+def test_a_checkpoint_counter_of_the_wrong_type_is_one_line_naming_it(
+    trained: tuple[Trainer, pathlib.Path], tmp_path: pathlib.Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    _, base = trained
+    d = tmp_path / "p"
+    shutil.copytree(base, d)
+    path = next(d.glob("checkpoint-*/state.json"))
+    state = json.loads(path.read_text())
+    state["counters"]["epoch"] = "two"
+    path.write_text(json.dumps(state))
+    cfg = tiny(n_epochs=1)
+    args = ["train", "push", "--out", str(d), "--resume", "--no-progress", "--epochs", "1"]
+    for k in ("episodes_per_epoch", "updates_per_cycle", "batch_size", "buffer_episodes",
+              "eval_episodes"):
+        args += ["--set", f"{k}={getattr(cfg, k)}"]
+    args += ["--set", "hidden=32,32"]
+    code, err = cli(*args, capsys=capsys)
+    assert code == 2 and "counters.epoch='two'" in one_line(err) and "state.json" in err
+
+
+def _store_jobs(n: int) -> list:  # type: ignore[type-arg]
+    from esdrl.control import ESParams
+    from esdrl.experiments.episode import EnvSpec
+    from esdrl.experiments.runner import EpisodeJob
+
+    return [EpisodeJob(experiment="F", variant="push", task="push",
+                       env=EnvSpec("esdrl/FetchPush-v0", horizon=3), controller="es", seed=s,
+                       params=ESParams(), reacquire_after=None, policy=None,
+                       settings_version="test") for s in range(n)]
+
+
+def test_a_torn_last_line_never_swallows_the_next_record(tmp_path: pathlib.Path) -> None:
+    from esdrl.experiments.runner import EPISODES_FILE, execute, read_jsonl
+
+    jobs = _store_jobs(3)
+    execute(jobs[:1], tmp_path, progress=False)
+    store = tmp_path / EPISODES_FILE
+    with store.open("a") as f:
+        f.write('{"key": "F|push|es|1|torn", "final_d2": 0.')  # a write cut short
+    records, new = execute(jobs[:2], tmp_path, progress=False)
+    assert new == 1 and [r["seed"] for r in records] == [0, 1]
+    assert [r["seed"] for r in read_jsonl(store)] == [0, 1]
+    assert execute(jobs[:2], tmp_path, progress=False)[1] == 0  # nothing lost, nothing redone
+
+
+def test_an_edited_or_damaged_record_is_refused_naming_file_and_line(
+    tmp_path: pathlib.Path,
+) -> None:
+    from esdrl.experiments.runner import EPISODES_FILE, StoreError, execute, read_jsonl
+
+    jobs = _store_jobs(2)
+    execute(jobs, tmp_path, progress=False)
+    store = tmp_path / EPISODES_FILE
+    good = store.read_text()
+    lines = good.splitlines(keepends=True)
+    rec = json.loads(lines[1])
+    rec["final_d2"] = 999.0
+    store.write_text(lines[0] + json.dumps(rec) + "\n")
+    with pytest.raises(StoreError, match=rf"{EPISODES_FILE}:2: .*does not match its sha256"):
+        list(read_jsonl(store))
+    store.write_text("not json\n" + good)
+    with pytest.raises(StoreError, match=rf"{EPISODES_FILE}:1: not a JSON record"):
+        execute(jobs, tmp_path, progress=False)
+    legacy = [{k: v for k, v in json.loads(x).items() if k != "sha256"} for x in lines]
+    store.write_text("".join(json.dumps(r) + "\n" for r in legacy))  # before checksums
+    assert execute(jobs, tmp_path, progress=False)[1] == 0
+
+
+# -- every CLI value: one line naming the parameter and the value ------------------------------
+@pytest.mark.parametrize(("args", "expected"), [
+    (["train", "push", "--set", "seed=5"], "--set 'seed=5': seed is not set with --set; use "
+     "--seed"),
+    (["train", "push", "--set", "task=pick-and-place"], "--set 'task=pick-and-place'"),
+    (["train", "push", "--set", "preset=paper"], "use --preset"),
+    (["train", "push", "--max-minutes", "nan"], "--max-minutes nan"),
+    (["train", "push", "--max-minutes", "-1"], "--max-minutes -1.0"),
+    (["train", "push", "--seed", str(2**70)], f"--seed {2**70}"),
+    (["train", "push", "--seed", "-3"], "--seed -3"),
+    (["train", "push", "--epochs", "0"], "n_epochs=0"),
+    (["train", "push", "--snapshot-every", "0"], "snapshot_every must be a positive integer"),
+    (["eval", "SHIPPED", "--seed", "-1"], "--seed -1"),
+    (["eval", "SHIPPED", "--episodes", "0"], "episodes=0"),
+    (["reproduce", "--experiments", ","], "--experiments ','"),
+    (["reproduce", "--experiments", "E9"], "['E9'] unknown"),
+    (["reproduce", "--jobs", "0"], "jobs must be >= 1"),
+])
+def test_bad_cli_values_are_one_line_naming_parameter_and_value(
+    tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str], args: list[str], expected: str,
+) -> None:
+    args = [str(SHIPPED / "fetch-push") if a == "SHIPPED" else a for a in args]
+    if args[0] in ("train", "reproduce"):
+        args += ["--out", str(tmp_path / "out")]
+    code, err = cli(*args, capsys=capsys)
+    assert code == 2 and expected in one_line(err)
+    assert not (tmp_path / "out").exists() or args[0] == "train"
+
+
+# -- controllers and BoundedES ------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def push_policy():  # type: ignore[no-untyped-def]
+    return load_policy(SHIPPED / "fetch-push")
+
+
+def _fetch_obs() -> dict[str, np.ndarray]:
+    import gymnasium as gym
+
+    obs, _ = gym.make("esdrl/FetchPush-v0").reset(seed=0)
+    return obs  # type: ignore[no-any-return]
+
+
+@pytest.mark.parametrize("name", ["rl", "es-drl", "es-drl-reacquire"])
+def test_controllers_name_a_nan_observation_a_missing_goal_or_contact(
+    push_policy, name: str  # type: ignore[no-untyped-def]
+) -> None:
+    from esdrl.control import ESParams, make_controller
+
+    obs = _fetch_obs()
+    info = {"contact": False, "grasp": False, "d1": 0.1, "d2": 0.1}
+    ctrl = make_controller(name, task="push", policy=push_policy, params=ESParams())
+    ctrl.reset(obs, info)
+    assert np.all(np.isfinite(ctrl.act(obs, info)))
+    bad = {**obs, "observation": obs["observation"].copy()}
+    bad["observation"][4] = np.nan
+    with pytest.raises(ValueError, match=r"obs\['observation'\] is not finite at entries \[4\]"):
+        ctrl.act(bad, info)
+    bad = {**obs, "desired_goal": obs["desired_goal"] * np.inf}
+    with pytest.raises(ValueError, match=r"obs\['desired_goal'\] is not finite"):
+        ctrl.act(bad, info)
+    with pytest.raises(ValueError, match="obs has no 'desired_goal'"):
+        ctrl.act({k: v for k, v in obs.items() if k != "desired_goal"}, info)
+    if name != "rl":
+        with pytest.raises(ValueError, match="info has no 'contact'"):
+            ctrl.act(obs, {"d1": 0.1, "d2": 0.1})
+
+
+def test_es_controllers_name_a_missing_or_nan_cost() -> None:
+    from esdrl.control import ESParams, make_controller
+
+    obs = _fetch_obs()
+    es = make_controller("es", task="push", policy=None, params=ESParams())
+    es.reset(obs, {})
+    with pytest.raises(ValueError, match="info has no 'd1'"):
+        es.act(obs, {"d2": 0.1})
+    with pytest.raises(ValueError, match=r"info\['d2'\] must be finite, got nan"):
+        es.act(obs, {"d1": 0.1, "d2": math.nan})
+
+
+def test_a_policy_of_the_other_task_is_refused(push_policy) -> None:  # type: ignore[no-untyped-def]
+    from esdrl.control import ESParams, make_controller
+
+    pnp = load_policy(SHIPPED / "fetch-pick-and-place")
+    for name in ("rl", "es-drl"):
+        with pytest.raises(ValueError, match="trained on task 'pick-and-place', not on task='pu"):
+            make_controller(name, task="push", policy=pnp, params=ESParams())
+    plain = lambda obs: push_policy(obs)  # noqa: E731 - a callable without meta
+    assert make_controller("rl", task="pick-and-place", policy=plain, params=ESParams())
+
+
+@pytest.mark.parametrize("cost", [None, np.array([0.1, 0.2]), 1j, "0.5", [0.1]])
+def test_bounded_es_step_names_cost(cost: object) -> None:
+    from esdrl.es import BoundedES
+
+    es = BoundedES(alpha=0.5, k=1.0, omegas=[1.0, 1.5], dt=0.1)
+    es.reset([0.0, 0.0])
+    with pytest.raises(ValueError, match=r"^cost must be a real number"):
+        es.step(cost)  # type: ignore[arg-type]
+    np.testing.assert_array_equal(es.x, [0.0, 0.0])  # untouched
+
+
+def test_bounded_es_construction_names_the_bad_value() -> None:
+    from esdrl.es import BoundedES
+
+    with pytest.raises(ValueError, match=r"oscillation_size=1e\+308"):
+        BoundedES.reference(3, k=1.0, oscillation_size=1e308)
+    for k in ("1", True, 1j):
+        with pytest.raises(ValueError, match=r"^k must be a real number"):
+            BoundedES(alpha=0.5, k=k, omegas=[1.0], dt=0.1)  # type: ignore[arg-type]
+    assert BoundedES(alpha=0.5, k=np.float32(2.0), omegas=[1.0], dt=0.1).k == 2.0

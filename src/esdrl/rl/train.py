@@ -483,7 +483,8 @@ class Trainer:
         except ImportError:  # pragma: no cover - matplotlib is a dependency
             pass
         return TrainResult(self.run_dir, self.epoch, self.env_steps, self.updates,
-                           self.wall_s, finished, self.metrics, self.stop_requested)
+                           self.wall_s, finished, self.metrics,
+                           interrupted=stopped_early and self.stop_requested)
 
     def _loop(
         self, bar: Any, start: float, wall0: float, deadline: float | None,
