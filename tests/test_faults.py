@@ -306,6 +306,28 @@ def test_reproduce_workers_ignore_ctrl_c_so_the_driver_alone_stops() -> None:
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # driver unchanged
 
 
+def test_ctrl_c_during_reproduce_keeps_the_finished_episodes(
+    tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import esdrl.experiments.runner as runner
+    from esdrl.experiments.runner import EPISODES_FILE, read_jsonl
+
+    run_job, done = runner.run_job, []
+
+    def two_then_ctrl_c(job: runner.EpisodeJob) -> dict[str, object]:
+        if len(done) == 2:
+            raise KeyboardInterrupt  # what SIGINT raises in the driver
+        done.append(job)
+        return run_job(job)
+
+    monkeypatch.setattr(runner, "run_job", two_then_ctrl_c)
+    out = tmp_path / "r"
+    code, err = cli("reproduce", "--quick", "--experiments", "E0", "--seeds", "1",
+                    "--no-figures", "--no-progress", "--out", str(out), capsys=capsys)
+    assert code == 130 and "interrupted" in one_line(err) and "kept" in err
+    assert len(list(read_jsonl(out / EPISODES_FILE))) == 2
+
+
 # -- output folders ----------------------------------------------------------------------------
 def cli(*args: str, capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
     """Run the CLI in-process; return (exit code, stderr)."""
