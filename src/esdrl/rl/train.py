@@ -340,6 +340,7 @@ class Trainer:
         """Policy export, metrics CSV and a new checkpoint generation (see
         :mod:`esdrl.rl.checkpoint` for why a kill at any point leaves a complete one)."""
         remove_leftovers(self.run_dir)
+        remove_leftovers(self.run_dir / SNAPSHOTS)
         self.export()
         tensors: dict[str, torch.Tensor] = {}
         for name, module in self.agent.modules().items():
