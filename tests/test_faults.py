@@ -238,6 +238,21 @@ def test_a_write_the_kernel_refuses_gives_one_line_naming_the_file(
         assert leftovers(d) == []
 
 
+def test_a_full_disk_in_any_command_is_one_line_not_a_traceback(
+    tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import errno
+
+    import esdrl.envs.maps as maps
+
+    def full(name: str, path: object, **kw: object) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(maps, "plot_scenario_map", full)
+    code, err = cli("scenarios", "--out", str(tmp_path / "maps"), capsys=capsys)
+    assert code == 1 and "No space left on device" in one_line(err) and "maps" in err
+
+
 # -- SIGINT ----------------------------------------------------------------------------------
 def test_ctrl_c_stops_training_at_a_checkpoint_and_resume_is_bit_exact(
     tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch
