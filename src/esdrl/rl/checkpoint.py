@@ -297,11 +297,15 @@ def replace_dir(tmp: Path, final: Path) -> None:
     os.replace(tmp, final)
 
 
+# Names only an interrupted save makes: checkpoint-N.tmp, X.del, .epoch-N.tmp, .NAME.tmpPID.
+_LEFTOVER = re.compile(
+    r"^(checkpoint-\d{6,}\.tmp|(checkpoint(-\d{6,}|\.old|\.tmp)?|epoch-\d{4,})\.del"
+    r"|\.epoch-\d{4,}\.tmp|\..+\.tmp\d+)$"
+)
+
+
 def _is_leftover(p: Path) -> bool:
-    n = p.name
-    return (
-        n.endswith((".del", ".tmp")) and (n.startswith(("checkpoint", ".epoch-")) or p.is_dir())
-    ) or (n.startswith(".") and re.search(r"\.tmp\d+$", n) is not None)
+    return _LEFTOVER.match(p.name) is not None
 
 
 def remove_leftovers(d: Path) -> None:
@@ -310,10 +314,8 @@ def remove_leftovers(d: Path) -> None:
     if not d.is_dir():
         return
     for p in d.iterdir():
-        if not _is_leftover(p):
+        if not _is_leftover(p):  # (a legacy checkpoint.tmp may be complete: kept)
             continue
-        if p.name == "checkpoint.tmp":
-            continue  # legacy layout: may be the newest complete checkpoint
         if p.is_dir() and not p.is_symlink():
             _remove_tree(p)
         else:
