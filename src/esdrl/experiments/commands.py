@@ -30,6 +30,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
     try:
         base = ReproduceConfig()
+        if args.experiments is not None and not _csv(args.experiments):
+            raise ValueError(f"--experiments {args.experiments!r}: names no experiment; known: "
+                             f"{','.join(base.experiments)}")
         settings: dict[str, Any] = {}
         if args.settings:
             from esdrl.experiments.user_settings import load_settings_file
@@ -46,7 +49,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             quick=args.quick, seeds=args.seeds, jobs=args.jobs, policy_push=args.policy_push,
             policy_pnp=args.policy_pnp, figures=not args.no_figures,
             progress=not args.no_progress,
-            experiments=_csv(args.experiments) if args.experiments else base.experiments,
+            experiments=_csv(args.experiments) if args.experiments is not None
+            else base.experiments,
             **settings,
         )
         res = reproduce(args.out, cfg)

@@ -26,6 +26,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from esdrl.outdir import claim_output_dir
 from esdrl.rl.checkpoint import atomic_write_text
 from esdrl.rl.evaluate import EvalResult, evaluate_policy
 from esdrl.rl.policy import load_policy
@@ -103,7 +104,7 @@ def make_ladder(
     log: Callable[[str], None] = print,
 ) -> list[Rung]:
     """Pick one snapshot per target success and write ``out_dir/<task>-<NN>/`` rungs."""
-    run_dir, out_dir = Path(run_dir), Path(out_dir)
+    run_dir = Path(run_dir)
     for t in targets:
         if not 0.0 < t < 1.0:
             raise ValueError(f"targets: each must lie in (0, 1), got {t!r}")
@@ -112,6 +113,7 @@ def make_ladder(
             f"select_seed and eval_seed must differ (both {eval_seed!r}): a rung's success "
             "is measured on episodes its selection did not see"
         )
+    out_dir = claim_output_dir(out_dir, "ladder", option="out_dir")  # before any work
     scores = score_snapshots(
         run_dir, episodes=select_episodes, seed=select_seed,
         progress=lambda name, r: log(f"  {name}: selection success {r.success_rate:.2f}"),

@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,7 @@ from esdrl.rl.checkpoint import (
     package_versions,
     read_json,
     save_tensors,
+    verify_sha256,
 )
 from esdrl.rl.networks import Actor
 from esdrl.rl.normalizer import IdentityNormalizer, RunningNormalizer
@@ -82,8 +84,18 @@ class Policy:
         self.act_dim: int = int(meta["act_dim"])
 
     def state(self, obs: dict[str, NDArray[Any]]) -> NDArray[np.float32]:
-        """s = [o; g] (normalised as in training), batched over leading axes."""
+        """s = [o; g] (normalised as in training), batched over leading axes; a missing,
+        non-numeric or non-finite entry raises ValueError naming it."""
+        for key in ("observation", "desired_goal"):
+            if key not in obs:
+                raise ValueError(f"obs has no {key!r} entry (it has {sorted(obs)})")
         o, g = np.asarray(obs["observation"]), np.asarray(obs["desired_goal"])
+        for key, x in (("observation", o), ("desired_goal", g)):
+            if x.dtype.kind not in "fiu":
+                raise ValueError(f"obs[{key!r}] is not numeric (dtype {x.dtype})")
+            if not np.isfinite(x).all():
+                bad = np.flatnonzero(~np.isfinite(x)).tolist()
+                raise ValueError(f"obs[{key!r}] is not finite at entries {bad}")
         if o.shape[-1] != self.obs_dim or g.shape[-1] != self.goal_dim:
             raise ValueError(
                 f"policy for {self.env_id} expects observation size {self.obs_dim} and goal "
@@ -126,9 +138,10 @@ def save_policy(
     g_norm: RunningNormalizer,
     meta: dict[str, Any],
 ) -> None:
-    """Write ``policy.safetensors`` and ``policy.json`` atomically."""
+    """Write ``policy.safetensors`` and ``policy.json`` (with the weights' sha256), each
+    atomically."""
     run_dir.mkdir(parents=True, exist_ok=True)
-    save_tensors(run_dir / WEIGHTS, dict(actor.state_dict()))
+    sha = save_tensors(run_dir / WEIGHTS, dict(actor.state_dict()))
     full = {
         "format": POLICY_FORMAT,
         **meta,
@@ -137,9 +150,8 @@ def save_policy(
         "g_norm": {k: v.tolist() for k, v in g_norm.state().items()},
         "clip_obs": o_norm.clip,
         "versions": package_versions(),
+        "weights_sha256": sha,
     }
-    import json
-
     atomic_write_text(run_dir / META, json.dumps(full, indent=1))
 
 
@@ -153,8 +165,10 @@ def load_policy(path: str | Path, *, env_id: str | None = None) -> Policy:
     """Load a policy directory written by ``esdrl train``.
 
     ``env_id``, if given, must be the task the policy was trained on; otherwise a
-    :class:`CheckpointError` names both. Truncated or corrupt files, and weights whose
-    shapes do not match the recorded sizes, raise :class:`CheckpointError` too.
+    :class:`CheckpointError` names both. Truncated or corrupt files, weights whose sha256
+    differs from ``weights_sha256`` in ``policy.json``, weights whose shapes do not match
+    the recorded sizes and non-finite normaliser statistics raise :class:`CheckpointError`
+    too.
     """
     path = Path(path)
     if path.is_file():
@@ -178,6 +192,9 @@ def load_policy(path: str | Path, *, env_id: str | None = None) -> Policy:
         clip = float(meta.get("clip_obs", 5.0))
     except (TypeError, ValueError) as err:
         raise CheckpointError(f"{meta_path}: malformed sizes ({err})") from None
+    # Policies written before checksums existed have none; every policy esdrl writes has one.
+    if "weights_sha256" in meta:
+        verify_sha256(path / WEIGHTS, meta["weights_sha256"])
     tensors = load_tensors(path / WEIGHTS)
     actor = Actor(obs_dim + goal_dim, act_dim, hidden)
     expected = {k: tuple(v.shape) for k, v in actor.state_dict().items()}

@@ -39,6 +39,7 @@ from esdrl.experiments.episode import EnvSpec
 from esdrl.experiments.runner import EpisodeJob, PolicyRef, execute, snapshot_policy
 from esdrl.experiments.settings import ES_SETTINGS_VERSION, es_params
 from esdrl.experiments.specs import eval_seeds
+from esdrl.outdir import claim_output_dir
 from esdrl.rl.pretrained import POLICIES_DIR
 
 __all__ = [
@@ -265,8 +266,7 @@ def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
     from esdrl.experiments.runner import read_jsonl
 
     cfg = cfg or AtlasConfig()
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = claim_output_dir(out, "atlas")  # before any work; refuses folders not ours
     t0 = time.perf_counter()
     plan = plan_atlas(cfg, out)
     if announce:
