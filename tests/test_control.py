@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 import esdrl  # noqa: F401  (registers the envs)
 from esdrl.control import (
     CONTROLLERS,
+    REGISTRY,
     ESController,
     ESDRLController,
     ESParams,
@@ -231,7 +232,9 @@ def test_es_params_errors_name_the_parameter_and_value() -> None:
 
 def test_every_controller_name_builds_and_unknown_names_list_the_known() -> None:
     for name in CONTROLLERS:
-        c = make_controller(name, task="push", policy=CountingPolicy(), params=INC)
+        uses_es_params = REGISTRY[name].params_type is ESParams
+        c = make_controller(name, task="push", policy=CountingPolicy(),
+                            params=INC if uses_es_params else None)
         assert c.name == name
     with pytest.raises(ValueError, match="es-drl-reacquire"):
         make_controller("hybrid", task="push", policy=None, params=INC)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from esdrl.control import ESParams
+from esdrl.control import CONTROLLERS, ESParams
 from esdrl.experiments import ReproduceConfig, Trajectory, episode_metrics, reproduce
 from esdrl.experiments.metrics import mean_ci, student_t_975, summarize, wilson_interval
 from esdrl.experiments.runner import EPISODES_FILE, EpisodeJob, PolicyRef, read_jsonl
@@ -170,13 +170,13 @@ def test_tiny_reproduce_writes_every_file_and_a_rerun_computes_nothing(
     cfg = ReproduceConfig(quick=True, seeds=2, max_horizon=12, experiments=("E0", "E1", "E3"),
                           policy_push=policies[0], policy_pnp=policies[1], progress=False)
     res = reproduce(tmp_path, cfg)
-    n = (2 + 1 + 1) * 4 * 2  # variants x controllers x seeds
+    n = (2 + 1 + 1) * len(CONTROLLERS) * 2  # variants x controllers x seeds
     n_alt = (2 + 1 + 1) * 2  # ES-DRL with the other reading, per variant and seed
     assert res.new_episodes == n + n_alt and len(res.records) == n
     assert len(json.loads((tmp_path / "readings.json").read_text())) == n_alt
     data = json.loads((tmp_path / "results.json").read_text())
     assert len(data) == n and all(set(REQUIRED) <= set(r) and "config" in r for r in data)
-    assert {r["controller"] for r in data} == {"rl", "es", "es-drl", "es-drl-reacquire"}
+    assert {r["controller"] for r in data} == set(CONTROLLERS)
     with (tmp_path / "results.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == n and set(REQUIRED) <= set(rows[0])

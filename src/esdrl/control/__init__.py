@@ -9,13 +9,23 @@ module                 what it holds
 ``rl``                 :class:`RLController`: the frozen actor
 ``es_only``            :class:`ESController`: bounded ES from the first step
 ``esdrl``              :class:`ESDRLController`: RL until contact, then ES
+``es_offset``          :class:`OffsetESParams`, bounded ES on a zero-started 3-D offset
+``es_goal``            :class:`ESGoalController`: the policy on the goal g + theta_t
+``es_residual``        :class:`ESResidualController`: the policy's action + delta_t
 =====================  ==============================================================
 
-Controllers are built by name with :func:`make_controller` (``"rl"``, ``"es"``,
-``"es-drl"``, ``"es-drl-reacquire"``).
+Controllers are built by name with :func:`make_controller`; :data:`REGISTRY` is the one
+table that lists them (name -> builder, parameter type, ES-settings kind), and
+:data:`CONTROLLERS` its names in report order. Adding a controller is one file here and
+one entry in :data:`REGISTRY`: reproduce, the sweep and the atlas iterate over it.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any
 
 from esdrl.control.base import (
     ACTION_DIM,
@@ -26,7 +36,10 @@ from esdrl.control.base import (
     switch_signal,
 )
 from esdrl.control.es_action import READINGS, ActionES, ESParams
+from esdrl.control.es_goal import ESGoalController
+from esdrl.control.es_offset import OffsetES, OffsetESParams
 from esdrl.control.es_only import ESController
+from esdrl.control.es_residual import ESResidualController
 from esdrl.control.esdrl import ESDRLController
 from esdrl.control.rl import RLController
 from esdrl.control.supervisor import Supervisor, beta_switch, reacquire_switch
@@ -37,23 +50,28 @@ __all__ = [
     "DEFAULT_REACQUIRE_AFTER",
     "GRIPPER_CLOSED",
     "READINGS",
+    "REGISTRY",
     "SWITCH_SIGNAL",
     "ActionES",
     "Controller",
+    "ControllerParams",
+    "ControllerSpec",
     "ESController",
     "ESDRLController",
+    "ESGoalController",
     "ESParams",
+    "ESResidualController",
+    "OffsetES",
+    "OffsetESParams",
     "PolicyFn",
     "RLController",
     "Supervisor",
     "beta_switch",
+    "controller_spec",
     "make_controller",
     "reacquire_switch",
     "switch_signal",
 ]
-
-#: Controller names, in the order reports list them.
-CONTROLLERS = ("rl", "es", "es-drl", "es-drl-reacquire")
 
 #: Contact-free ES steps tolerated before the re-acquiring supervisor returns to RL (0.4 s).
 #: Measured with the shipped push policy on 60 nominal episodes (seeds 2,000,000+, disjoint
@@ -61,24 +79,92 @@ CONTROLLERS = ("rl", "es", "es-drl", "es-drl-reacquire")
 #: steps and 87% of them last <= 10 steps (p95 14, max 30), so 10 rides out the flicker.
 DEFAULT_REACQUIRE_AFTER = 10
 
+ControllerParams = ESParams | OffsetESParams
+Builder = Callable[[PolicyFn | None, Any, str, int], Controller]
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """One registered controller: how to build it and what it needs.
+
+    ``settings_kind`` is the key of its ES setting within a scenario's entry of
+    :data:`esdrl.experiments.settings.ES_SETTINGS` (None: no ES parameters, RL-only);
+    ``params_type`` parses that setting; ``has_switch`` says whether it has a supervisor
+    whose beta_t marks t_c (metrics read t_c from beta).
+    """
+
+    name: str
+    build: Builder
+    """(policy, params, task, reacquire_after) -> controller."""
+    settings_kind: str | None
+    params_type: type[ESParams] | type[OffsetESParams] | None
+    needs_policy: bool = True
+    has_switch: bool = False
+
+    def params_from_dict(self, d: Mapping[str, Any]) -> ControllerParams:
+        if self.params_type is None:
+            raise ValueError(f"controller {self.name!r} takes no ES parameters")
+        return self.params_type.from_dict(d)
+
+
+def _need(policy: PolicyFn | None, name: str) -> PolicyFn:
+    if policy is None:
+        raise ValueError(f"controller {name!r} needs a policy")
+    return policy
+
+
+REGISTRY: Mapping[str, ControllerSpec] = MappingProxyType({
+    "rl": ControllerSpec(
+        "rl", lambda pol, p, task, ra: RLController(_need(pol, "rl")), None, None),
+    "es": ControllerSpec(
+        "es", lambda pol, p, task, ra: ESController(p), "es", ESParams, needs_policy=False),
+    "es-drl": ControllerSpec(
+        "es-drl", lambda pol, p, task, ra: ESDRLController(_need(pol, "es-drl"), p, task=task),
+        "es-drl", ESParams, has_switch=True),
+    "es-drl-reacquire": ControllerSpec(
+        "es-drl-reacquire",
+        lambda pol, p, task, ra: ESDRLController(
+            _need(pol, "es-drl-reacquire"), p, task=task, reacquire_after=ra),
+        "es-drl", ESParams, has_switch=True),
+    "es-goal": ControllerSpec(
+        "es-goal", lambda pol, p, task, ra: ESGoalController(_need(pol, "es-goal"), p, task=task),
+        "es-goal", OffsetESParams),
+    "es-residual": ControllerSpec(
+        "es-residual",
+        lambda pol, p, task, ra: ESResidualController(_need(pol, "es-residual"), p, task=task),
+        "es-residual", OffsetESParams),
+})
+
+#: Controller names, in the order reports list them.
+CONTROLLERS: tuple[str, ...] = tuple(REGISTRY)
+
+
+def controller_spec(name: str) -> ControllerSpec:
+    """The registry entry of ``name``; an unknown name lists the known ones."""
+    if name not in REGISTRY:
+        raise ValueError(f"controller must be one of {CONTROLLERS}, got {name!r}")
+    return REGISTRY[name]
+
 
 def make_controller(
     name: str,
     *,
     task: str,
     policy: PolicyFn | None,
-    params: ESParams,
+    params: ControllerParams | None = None,
     reacquire_after: int = DEFAULT_REACQUIRE_AFTER,
 ) -> Controller:
-    """Build a controller by name; ``policy`` may be None only for ``"es"``."""
-    if name not in CONTROLLERS:
-        raise ValueError(f"controller must be one of {CONTROLLERS}, got {name!r}")
+    """Build a controller by name; ``policy`` may be None only for ``"es"``.
+
+    ``params`` must be of the controller's ``params_type`` (default: that type's defaults;
+    ignored by ``"rl"``).
+    """
+    spec = controller_spec(name)
     switch_signal(task)  # validates task
-    if name == "es":
-        return ESController(params)
-    if policy is None:
-        raise ValueError(f"controller {name!r} needs a policy")
-    if name == "rl":
-        return RLController(policy)
-    ra = reacquire_after if name == "es-drl-reacquire" else None
-    return ESDRLController(policy, params, task=task, reacquire_after=ra)
+    if spec.params_type is not None:
+        if params is None:
+            params = spec.params_type()
+        elif not isinstance(params, spec.params_type):
+            raise TypeError(f"controller {name!r} needs {spec.params_type.__name__}, got "
+                            f"{type(params).__name__}")
+    return spec.build(policy, params, task, reacquire_after)

@@ -2,7 +2,7 @@
 
     esdrl reproduce [--quick] [--out DIR] [--jobs N] [--seeds N] [--policy-push DIR]
                     [--policy-pnp DIR] [--experiments E0,E1,...] [--no-figures]
-    esdrl sweep [--out DIR] [--results sweeps/es_sweep] [--seeds N] [--jobs N]
+    esdrl sweep [--out DIR] [--results PATH] [--seeds N] [--jobs N] [--variants]
                 [--scenarios KEY,...] [--policy-push DIR] [--policy-pnp DIR]
 """
 
@@ -42,21 +42,43 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
     from esdrl.experiments.sweep import OBJECTIVE, SweepConfig, run_sweep
     from esdrl.rl import CheckpointError
 
+    if args.results is None:  # under --out: the committed evidence is only written on request
+        args.results = str(Path(args.out) / ("variants_sweep" if args.variants else "es_sweep"))
     try:
         keys = _csv(args.scenarios) if args.scenarios else tuple(OBJECTIVE)
         bad = [k for k in keys if k not in OBJECTIVE]
         if bad:
             raise ValueError(f"unknown scenario(s) {bad}; known: {sorted(OBJECTIVE)}")
-        cfg = SweepConfig(keys=keys, seeds=args.seeds, jobs=args.jobs,
-                          policy_push=args.policy_push, policy_pnp=args.policy_pnp,
-                          progress=not args.no_progress)
-        summary = run_sweep(args.out, cfg, args.results)
+        if args.variants:
+            from esdrl.experiments.variant_sweep import VariantSweepConfig, run_variant_sweep
+
+            vcfg = VariantSweepConfig(keys=keys, jobs=args.jobs, policy_push=args.policy_push,
+                                      policy_pnp=args.policy_pnp,
+                                      progress=not args.no_progress)
+            vsum = run_variant_sweep(args.out, vcfg, args.results)
+        else:
+            cfg = SweepConfig(keys=keys, seeds=args.seeds, jobs=args.jobs,
+                              policy_push=args.policy_push, policy_pnp=args.policy_pnp,
+                              progress=not args.no_progress)
+            summary = run_sweep(args.out, cfg, args.results)
     except (ValueError, FileNotFoundError, CheckpointError) as err:
         print(f"esdrl sweep: error: {err}", file=sys.stderr)
         return 2
+    if args.variants:
+        for key, per in vsum["chosen"].items():
+            for name, c in per.items():
+                p = c["params"]
+                edge = f"  EDGE {','.join(c['edge'])}" if c["edge"] else ""
+                print(f"{key} [{name}]: alpha={p['alpha']:.4g} k={p['k']:.4g} "
+                      f"dt={p['dt']:.4f} bound={p['bound']:.4g} start={p['start']}: "
+                      f"{c['objective']} {c['mean']:.4f} ± {c['half']:.4f} (n={c['n']}){edge}")
+        print(f"results: {args.results}.json / .csv")
+        return 0
     print(f"default reading: {summary['default_reading']}")
     for key, kinds in summary["settings"].items():
         for kind, p in kinds.items():
@@ -84,8 +106,12 @@ def add_subcommands(sub: Any) -> None:
 
     s = sub.add_parser("sweep", help="sweep ES parameters on sweep seeds; write the results")
     s.add_argument("--out", default="runs/sweep", help="work folder (resumable)")
-    s.add_argument("--results", default="sweeps/es_sweep",
-                   help="results path without suffix (.json and .csv are written)")
+    s.add_argument("--results", default=None,
+                   help="results path without suffix (.json and .csv are written); default "
+                        "OUT/es_sweep or OUT/variants_sweep. Pass sweeps/... explicitly to "
+                        "replace the committed evidence")
+    s.add_argument("--variants", action="store_true",
+                   help="sweep es-goal and es-residual (successive halving; --seeds unused)")
     s.add_argument("--seeds", type=int, default=5)
     s.add_argument("--jobs", type=int, default=1)
     s.add_argument("--scenarios", default=None, help="comma-separated settings keys")

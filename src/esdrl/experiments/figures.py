@@ -23,9 +23,11 @@ from esdrl.experiments.metrics import student_t_975
 
 __all__ = ["COLORS", "plot_d2_bands", "plot_pnp_paths", "plot_push_paths"]
 
-COLORS = {"rl": "#1f77b4", "es": "#7f7f7f", "es-drl": "#d62728", "es-drl-reacquire": "#2ca02c"}
+COLORS = {"rl": "#1f77b4", "es": "#7f7f7f", "es-drl": "#d62728", "es-drl-reacquire": "#2ca02c",
+          "es-goal": "#9467bd", "es-residual": "#ff7f0e"}
 LABELS = {"rl": "RL-only", "es": "ES-only", "es-drl": "ES-DRL",
-          "es-drl-reacquire": "ES-DRL + re-acquire"}
+          "es-drl-reacquire": "ES-DRL + re-acquire", "es-goal": "ES-goal",
+          "es-residual": "ES-residual"}
 
 
 def _save(fig: Figure, path: Path) -> Path:

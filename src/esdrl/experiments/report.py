@@ -31,7 +31,8 @@ __all__ = ["Block", "paired_difference", "render_html", "render_markdown", "verd
            "write_report"]
 
 LABELS = {"rl": "RL-only", "es": "ES-only", "es-drl": "ES-DRL",
-          "es-drl-reacquire": "ES-DRL + re-acquire"}
+          "es-drl-reacquire": "ES-DRL + re-acquire", "es-goal": "ES-goal",
+          "es-residual": "ES-residual"}
 #: E0: ES-DRL is "close to RL" when its mean final d2 is within this of RL's (paired) ...
 CLOSE_D2 = 0.02
 #: ... and its success rate within this many points of RL's.
@@ -368,9 +369,13 @@ def _settings_table(cfg: ReproduceConfig) -> Block:
     rows = []
     for key, kinds in table.items():
         for kind, p in kinds.items():
-            rows.append([key, kind, str(p.get("reading")), _fmt(float(p["alpha"]), 4),
-                         _fmt(float(p["k"]), 2), _fmt(float(p["dt"]), 4)])
-    return Block("table", (["settings key", "controller", "reading", "alpha", "k", "dt"], rows))
+            bound = p.get("bound")
+            rows.append([key, kind, str(p.get("reading", "-")), f"{float(p['alpha']):.4g}",
+                         _fmt(float(p["k"]), 2), _fmt(float(p["dt"]), 4),
+                         "-" if bound is None else _fmt(float(bound), 3),
+                         str(p.get("start", "-"))])
+    return Block("table", (["settings key", "controller", "reading", "alpha", "k", "dt",
+                            "bound (rho / Delta)", "start"], rows))
 
 
 def build_blocks(

@@ -24,7 +24,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from esdrl.control import CONTROLLERS, DEFAULT_REACQUIRE_AFTER
+from esdrl.control import CONTROLLERS, DEFAULT_REACQUIRE_AFTER, controller_spec
 from esdrl.control.es_action import ESParams
 from esdrl.experiments.runner import EpisodeJob, PolicyRef, execute, snapshot_policy
 from esdrl.experiments.settings import (
@@ -156,13 +156,13 @@ def build_jobs(
     jobs = []
     for v in variants:
         for c in cfg.controllers:
-            params = None if c == "rl" else es_params(v.settings_key, c, cfg.es_settings)
+            params = es_params(v.settings_key, c, cfg.es_settings)
             for i, s in enumerate(seeds):
                 jobs.append(EpisodeJob(
                     experiment=v.experiment, variant=v.variant, task=v.task, env=v.env,
                     controller=c, seed=s, params=params,
                     reacquire_after=cfg.reacquire_after if c == "es-drl-reacquire" else None,
-                    policy=None if c == "es" else policies[v.task],
+                    policy=policies[v.task] if controller_spec(c).needs_policy else None,
                     settings_version=cfg.settings_version, keep_paths=i == 0,
                     extra=cfg.extra,
                 ))
@@ -206,7 +206,8 @@ def reproduce(out: str | Path, cfg: ReproduceConfig | None = None) -> ReproduceR
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     variants = experiment_variants(cfg.experiments, quick=cfg.quick, max_horizon=cfg.max_horizon)
-    needs_policy = [v.task for v in variants] if set(cfg.controllers) - {"es"} else []
+    needs_policy = ([v.task for v in variants]
+                    if any(controller_spec(c).needs_policy for c in cfg.controllers) else [])
     policies = resolve_policies(needs_policy, cfg, out)
     seeds = eval_seeds(cfg.n_seeds)
     jobs = build_jobs(variants, cfg, policies, seeds)

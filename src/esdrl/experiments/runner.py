@@ -27,7 +27,13 @@ from typing import Any
 
 import numpy as np
 
-from esdrl.control import CONTROLLERS, ESParams, make_controller, switch_signal
+from esdrl.control import (
+    CONTROLLERS,
+    ControllerParams,
+    controller_spec,
+    make_controller,
+    switch_signal,
+)
 from esdrl.control.base import PolicyFn
 from esdrl.experiments.episode import EnvSpec, make_env, run_episode
 from esdrl.experiments.metrics import METRICS_VERSION, episode_metrics
@@ -93,7 +99,7 @@ class EpisodeJob:
     env: EnvSpec
     controller: str
     seed: int
-    params: ESParams | None
+    params: ControllerParams | None
     reacquire_after: int | None
     policy: PolicyRef | None
     settings_version: str
@@ -103,14 +109,17 @@ class EpisodeJob:
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
             raise ValueError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
-        if self.controller != "es" and self.policy is None:
+        spec = controller_spec(self.controller)
+        if spec.needs_policy and self.policy is None:
             raise ValueError(f"controller {self.controller!r} needs a policy")
-        if self.controller != "rl" and self.params is None:
-            raise ValueError(f"controller {self.controller!r} needs ES params")
+        if spec.params_type is not None and not isinstance(self.params, spec.params_type):
+            raise ValueError(f"controller {self.controller!r} needs ES params of type "
+                             f"{spec.params_type.__name__}, got {self.params!r}")
 
     def config(self) -> dict[str, Any]:
         """The full config of the episode (what the hash covers), JSON-serialisable."""
-        uses_es = self.controller != "rl"
+        spec = controller_spec(self.controller)
+        uses_es = spec.params_type is not None
         return {
             "experiment": self.experiment,
             "variant": self.variant,
@@ -123,8 +132,7 @@ class EpisodeJob:
             if self.controller == "es-drl-reacquire" else None,
             "switch_signal": switch_signal(self.task),
             "metrics_version": METRICS_VERSION,
-            "policy": self.policy.to_dict() if self.controller != "es" and self.policy
-            else None,
+            "policy": self.policy.to_dict() if spec.needs_policy and self.policy else None,
             **dict(self.extra),
         }
 
@@ -191,15 +199,15 @@ def run_job(job: EpisodeJob) -> dict[str, Any]:
     """Run one episode and return its record (metrics, config, d2 series, paths)."""
     _init_worker()
     t0 = time.perf_counter()
-    policy = _policy(job.policy) if job.controller != "es" and job.policy else None
+    spec = controller_spec(job.controller)
+    policy = _policy(job.policy) if spec.needs_policy and job.policy else None
     ctrl = make_controller(
-        job.controller, task=job.task, policy=policy,
-        params=job.params if job.params is not None else ESParams(),
+        job.controller, task=job.task, policy=policy, params=job.params,
         reacquire_after=job.reacquire_after if job.reacquire_after is not None else 0,
     )
     trace = run_episode(
         _env(job.env), ctrl, seed=job.seed, horizon=job.env.horizon,
-        signal_key=switch_signal(job.task), has_switch=job.controller.startswith("es-drl"),
+        signal_key=switch_signal(job.task), has_switch=spec.has_switch,
         keep_paths=job.keep_paths,
     )
     metrics = {k: _clean(v) for k, v in episode_metrics(trace.trajectory).items()}

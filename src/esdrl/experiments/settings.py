@@ -4,8 +4,11 @@ Chosen by ``esdrl sweep`` (:mod:`esdrl.experiments.sweep`) on sweep seeds disjoi
 evaluation seeds; the evidence is committed in ``sweeps/es_sweep.json`` (and ``.csv``), and
 ``tests/test_experiments.py`` checks that the table below is that file's choice. One
 setting serves every seed of a scenario (never tuned per seed). ``"es-drl"`` is used by
-both ES-DRL controllers, ``"es"`` by ES-only. E4 uses the nominal task's setting (chosen
-without the shift). Bump :data:`ES_SETTINGS_VERSION` with any change: it is part of every
+both ES-DRL controllers, ``"es"`` by ES-only; which kind a controller reads is its
+``settings_kind`` in :data:`esdrl.control.REGISTRY`. ``"es-goal"`` and ``"es-residual"``
+(bound = rho or Delta, start = t0 or t_c) were chosen by ``esdrl sweep --variants``, evidence
+in ``sweeps/variants_sweep.json``. E4 uses the nominal task's setting (chosen without the
+shift). Bump :data:`ES_SETTINGS_VERSION` with any change: it is part of every
 episode's config hash, so ``reproduce`` recomputes the affected episodes.
 """
 
@@ -16,7 +19,7 @@ from collections.abc import Mapping
 from types import MappingProxyType
 from typing import Any
 
-from esdrl.control.es_action import ESParams
+from esdrl.control import ControllerParams, controller_spec
 
 __all__ = [
     "ALT_READING_SETTINGS",
@@ -33,33 +36,47 @@ def _p(alpha: float, k: float, dt: float, reading: str) -> Mapping[str, Any]:
     return MappingProxyType({"alpha": alpha, "k": k, "dt": dt, "reading": reading})
 
 
+def _o(alpha: float, k: float, dt: float, bound: float, start: str) -> Mapping[str, Any]:
+    return MappingProxyType({"alpha": alpha, "k": k, "dt": dt, "bound": bound, "start": start})
+
+
 SETTINGS_KEYS = (
     "push", "pick-and-place", "push-friction-patches", "push-friction-patches-circle",
     "pick-and-place-track3d",
 )
 
-ES_SETTINGS_VERSION = "3"
+ES_SETTINGS_VERSION = "4"
 
 ES_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
     "push": {
         "es-drl": _p(0.1, 3.0, _REF_DT, "direct"),
         "es": _p(3.0, 100.0, _REF_DT, "direct"),
+        "es-goal": _o(3e-4, 30.0, _REF_DT, 0.045, "t_c"),
+        "es-residual": _o(3e-3, 30.0, _REF_DT, 0.15, "t_c"),
     },
     "pick-and-place": {
         "es-drl": _p(1.0, 30.0, _REF_DT, "direct"),
         "es": _p(3.0, 100.0, _REF_DT, "direct"),
+        "es-goal": _o(3e-4, 30.0, _REF_DT, 0.045, "t_c"),
+        "es-residual": _o(3e-3, 30.0, _REF_DT, 0.15, "t_c"),
     },
     "push-friction-patches": {
         "es-drl": _p(0.3, 30.0, _REF_DT / 2, "direct"),
         "es": _p(3.0, 100.0, _REF_DT, "direct"),
+        "es-goal": _o(3e-4, 30.0, _REF_DT, 0.045, "t_c"),
+        "es-residual": _o(3e-3, 30.0, _REF_DT, 0.15, "t_c"),
     },
     "push-friction-patches-circle": {
         "es-drl": _p(1.0, 30.0, _REF_DT / 2, "direct"),
         "es": _p(3.0, 30.0, _REF_DT, "direct"),
+        "es-goal": _o(3e-4, 30.0, _REF_DT, 0.045, "t_c"),
+        "es-residual": _o(3e-3, 30.0, _REF_DT, 0.15, "t_c"),
     },
     "pick-and-place-track3d": {
         "es-drl": _p(0.3, 300.0, _REF_DT, "direct"),
         "es": _p(0.1, 300.0, _REF_DT, "direct"),
+        "es-goal": _o(3e-4, 30.0, _REF_DT, 0.045, "t_c"),
+        "es-residual": _o(3e-3, 30.0, _REF_DT, 0.15, "t_c"),
     },
 })
 
@@ -77,10 +94,15 @@ ALT_READING_SETTINGS: Mapping[str, Mapping[str, Any]] = MappingProxyType({
 def es_params(
     settings_key: str, controller: str,
     settings: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None,
-) -> ESParams:
-    """The ES parameters of ``controller`` (``es``, ``es-drl``, ``es-drl-reacquire``)."""
+) -> ControllerParams | None:
+    """The ES parameters of ``controller`` in scenario ``settings_key`` (None for RL-only)."""
+    spec = controller_spec(controller)
+    if spec.settings_kind is None:
+        return None
     table = ES_SETTINGS if settings is None else settings
     if settings_key not in table:
         raise ValueError(f"no ES setting for {settings_key!r}; known: {sorted(table)}")
-    kind = "es" if controller == "es" else "es-drl"
-    return ESParams.from_dict(table[settings_key][kind])
+    if spec.settings_kind not in table[settings_key]:
+        raise ValueError(f"no {spec.settings_kind!r} setting for {settings_key!r}; known: "
+                         f"{sorted(table[settings_key])}")
+    return spec.params_from_dict(table[settings_key][spec.settings_kind])
