@@ -3,6 +3,8 @@
 Prints, side by side, the env step time and each controller's act() time, split into its
 parts (policy forward, bounded-ES step, supervisor), with the ratio to an env step; the
 target is act() <= 10% of an env step for the parts this project adds (ES, supervisor).
+es-goal and es-residual run the policy at every step (policy calls/step = 1, like RL-only),
+so their act() is RL's plus the ES step; ES-DRL calls the policy only until t_c.
 
     python benchmarks/controller_overhead.py [--steps 3000] [--policy DIR]
 
@@ -47,9 +49,11 @@ def measure(name: str, policy: Any, steps: int) -> dict[str, float]:
     ctrl = make_controller(name, task="push", policy=pol, params=es_params("push", name))
     es = getattr(ctrl, "_es", None)
     sup = getattr(ctrl, "supervisor", None)
-    es_step = Timed(es.step) if es is not None else None
+    # ES-DRL / ES-only: ActionES.step; es-goal / es-residual: OffsetES.update (start + step).
+    es_method = "step" if hasattr(es, "step") else "update"
+    es_step = Timed(getattr(es, es_method)) if es is not None else None
     if es is not None and es_step is not None:
-        es.step = es_step  # type: ignore[method-assign]
+        setattr(es, es_method, es_step)
     sup_update = Timed(sup.update) if sup is not None else None
     if sup is not None and sup_update is not None:
         sup.update = sup_update  # type: ignore[method-assign]

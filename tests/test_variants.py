@@ -52,9 +52,10 @@ def _scripted_push(obs: Mapping[str, Any]) -> FloatArray:
     return np.append(np.clip(10.0 * (target - grip), -1.0, 1.0), -1.0)
 
 
-def _episode(name: str, params: Any, seed: int = 3, steps: int = 50) -> FloatArray:
+def _episode(name: str, params: Any, seed: int = 3, steps: int = 50,
+             policy: Any = _scripted_push) -> FloatArray:
     env = gym.make("esdrl/FetchPush-v0", max_episode_steps=steps)
-    ctrl = make_controller(name, task="push", policy=_scripted_push, params=params)
+    ctrl = make_controller(name, task="push", policy=policy, params=params)
     obs, info = env.reset(seed=seed)
     ctrl.reset(obs, info)
     out = []
@@ -68,14 +69,29 @@ def _episode(name: str, params: Any, seed: int = 3, steps: int = 50) -> FloatArr
     return np.asarray(out)
 
 
+@pytest.fixture(scope="module")
+def shipped_push() -> Any:
+    from esdrl.rl import pretrained_policy
+
+    try:
+        return pretrained_policy("push")
+    except FileNotFoundError:  # pragma: no cover - the shipped policy is package data
+        pytest.skip("no shipped push policy")
+
+
 @pytest.mark.parametrize("name", VARIANTS)
-def test_variant_with_zero_gain_or_bound_equals_rl_only_bit_exact(name: str) -> None:
-    rl = _episode("rl", None)
+@pytest.mark.parametrize("which", ["scripted", "shipped DDPG"])
+def test_variant_with_zero_gain_or_bound_equals_rl_only_bit_exact(
+    name: str, which: str, request: pytest.FixtureRequest
+) -> None:
+    pol = _scripted_push if which == "scripted" else request.getfixturevalue("shipped_push")
+    rl = _episode("rl", None, policy=pol)
     for p in (OffsetESParams(alpha=0.0, k=30.0, bound=0.1, start="t0"),
               OffsetESParams(alpha=1e-2, k=30.0, bound=0.0, start="t0")):
-        assert np.array_equal(_episode(name, p), rl)
+        assert np.array_equal(_episode(name, p, policy=pol), rl)
     # ... and a live ES does change the actions (the comparison can fail).
-    assert not np.array_equal(_episode(name, OffsetESParams(alpha=1e-2, k=30.0, bound=0.1)), rl)
+    live = OffsetESParams(alpha=1e-2, k=30.0, bound=0.1)
+    assert not np.array_equal(_episode(name, live, policy=pol), rl)
 
 
 @pytest.mark.parametrize("name", VARIANTS)
@@ -196,15 +212,17 @@ def test_es_goal_drives_a_biased_p_controller_below_the_averaging_bound(
     part of axis i is the sum of dt sqrt(alpha omega_i) cos(omega_i n dt + ...), a sinusoid
     of amplitude A_i = dt sqrt(alpha omega_i) / (2 sin(omega_i dt/2)) = sqrt(alpha/omega_i)
     (1 + O((omega dt)^2)) (the dither amplitude of bounded ES, discretised). After T_c,
-    |theta - theta*| <= |A| = sqrt(sum_i A_i^2), plus the O(1/k) remainder of the first-
-    order averaging: the phase k J moves by k |dJ| ~ k |A| per dither period, which the
-    averaged equation neglects; its effect on the slow part is bounded by the slow drift
-    over one period, (k alpha/2) (2 pi / omega_1), which does not grow with k beyond
-    k |A| ~ 1 because then the phase locks and the drift saturates at omega/k per unit
-    time. We check the time-average of |e| over the last half (after 3 T_c) against |A|
-    (not RMS: a conservative bound) and the worst step against 1.5 |A| + omega_3 dt / k
-    (the locked-phase drift of one step), and that without ES the error is |b/K|, well
-    above the bound, so the test can fail.
+    |theta - theta*| <= |A| = sqrt(sum_i A_i^2).
+
+    Remainder: first-order averaging neglects the change of the phase k J within a dither
+    period. Where k |A| > 1 that change is not small and the phase locks instead
+    (omega_i + k dJ/dt = 0 has a solution): theta then slides towards theta* at speed
+    omega_i / k and overshoots it by at most omega_3 dt / k in one step before the lock
+    breaks, an O(1/k) term. The test checks the time-average of |e| over the second half
+    of the run (which starts after at least 3 T_c) against |A| (conservative: the
+    dither's RMS is |A| / sqrt(2)), the worst step against 1.5 |A| + omega_3 dt / k (the
+    factor 1.5 is a margin for the one-step delay of J, which measures theta_{t-1}), and
+    that without ES the error settles at |b/K|, more than 1.5 |A|, so the test can fail.
     """
     b = np.array([0.01, -0.008, 0.005])
     dt, rho = 2 * math.pi / 17.5, 0.05

@@ -73,7 +73,7 @@ ROUNDS: tuple[tuple[int, int], ...] = ((1, 18), (3, 5), (8, 1))
 MAX_EXTENSIONS = 3
 #: Sweep horizons of the long scenarios (full horizons would make one scenario dominate).
 VARIANT_SWEEP_HORIZON = {"push-friction-patches": 300, "push-friction-patches-circle": 300,
-                         "pick-and-place-track3d": 400}
+                         "pick-and-place-track3d": 300}
 
 
 def seed_multiplier(horizon: int) -> int:
