@@ -51,32 +51,32 @@ ES_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
     "push": {
         "es-drl": _p(0.1, 3.0, _REF_DT, "direct"),
         "es": _p(3.0, 100.0, _REF_DT, "direct"),
-        "es-goal": _o(3e-4, 30.0, _REF_DT, 0.045, "t_c"),
-        "es-residual": _o(3e-3, 30.0, _REF_DT, 0.15, "t_c"),
+        "es-goal": _o(0.0003, 10.0, _REF_DT, 0.015, "t0"),
+        "es-residual": _o(0.01, 100.0, 2 * _REF_DT, 0.05, "t0"),
     },
     "pick-and-place": {
         "es-drl": _p(1.0, 30.0, _REF_DT, "direct"),
         "es": _p(3.0, 100.0, _REF_DT, "direct"),
-        "es-goal": _o(3e-4, 30.0, _REF_DT, 0.045, "t_c"),
-        "es-residual": _o(3e-3, 30.0, _REF_DT, 0.15, "t_c"),
+        "es-goal": _o(0.0001, 100.0, _REF_DT, 0.015, "t0"),
+        "es-residual": _o(0.03, 100.0, 2 * _REF_DT, 1.0, "t_c"),
     },
     "push-friction-patches": {
         "es-drl": _p(0.3, 30.0, _REF_DT / 2, "direct"),
         "es": _p(3.0, 100.0, _REF_DT, "direct"),
-        "es-goal": _o(3e-4, 30.0, _REF_DT, 0.045, "t_c"),
-        "es-residual": _o(3e-3, 30.0, _REF_DT, 0.15, "t_c"),
+        "es-goal": _o(0.0003, 100.0, 2 * _REF_DT, 0.015, "t0"),
+        "es-residual": _o(0.01, 30.0, 4 * _REF_DT, 0.05, "t0"),
     },
     "push-friction-patches-circle": {
         "es-drl": _p(1.0, 30.0, _REF_DT / 2, "direct"),
         "es": _p(3.0, 30.0, _REF_DT, "direct"),
-        "es-goal": _o(3e-4, 30.0, _REF_DT, 0.045, "t_c"),
-        "es-residual": _o(3e-3, 30.0, _REF_DT, 0.15, "t_c"),
+        "es-goal": _o(0.0003, 10.0, _REF_DT, 0.015, "t_c"),
+        "es-residual": _o(0.001, 10.0, _REF_DT, 0.05, "t0"),
     },
     "pick-and-place-track3d": {
         "es-drl": _p(0.3, 300.0, _REF_DT, "direct"),
         "es": _p(0.1, 300.0, _REF_DT, "direct"),
-        "es-goal": _o(3e-4, 30.0, _REF_DT, 0.045, "t_c"),
-        "es-residual": _o(3e-3, 30.0, _REF_DT, 0.15, "t_c"),
+        "es-goal": _o(0.0001, 10.0, 4 * _REF_DT, 0.045, "t_c"),
+        "es-residual": _o(0.01, 100.0, 2 * _REF_DT, 0.45, "t_c"),
     },
 })
 

@@ -10,7 +10,8 @@ d2 for fixed goals, mean d2 for moving ones). Cheap scenarios (short horizons) g
 proportionally more seeds per round (:func:`seed_multiplier`).
 
 Edges: if the choice sits at the lowest or highest value of a numeric axis, that axis is
-extended one step beyond (alpha, k, bound by x3, dt by x2, within their legal ranges) along
+extended one step beyond (alpha, k, bound by x3, dt by x2; a step past the legal range goes
+to its limit: Delta = 1, dt = 0.95 pi / max(omegas)) along
 the line through the choice, on the last round's seeds; if the new point is better the choice
 moves there and the axis is extended again, up to :data:`MAX_EXTENSIONS` times per axis. The
 choice is then interior (a worse neighbour on both sides) or flagged in the output
@@ -79,6 +80,15 @@ VARIANT_SWEEP_HORIZON = {"push-friction-patches": 300, "push-friction-patches-ci
 def seed_multiplier(horizon: int) -> int:
     """More seeds per round for short episodes (E0's 50 steps: x2), capped at 2."""
     return max(1, min(2, 400 // max(horizon, 1)))
+
+
+def _limit(variant: str, axis: str) -> float | None:
+    """The largest legal value of an axis with an upper limit (None: unbounded)."""
+    if axis == "dt":
+        return 0.95 * _DT_MAX
+    if axis == "bound" and variant == "es-residual":
+        return 1.0
+    return None
 
 
 def _legal(variant: str, axis: str, value: float) -> bool:
@@ -229,6 +239,9 @@ def _push_edges(
                 continue
             vals = sorted(grid[axis])
             new = vals[0] / _RATIO[axis] if side == "low" else vals[-1] * _RATIO[axis]
+            lim = _limit(name, axis)
+            if side == "high" and lim is not None and new > lim > vals[-1]:
+                new = lim  # one last step, to the legal limit
             if not _legal(name, axis, new):
                 continue
             grid[axis] = tuple(sorted((*vals, new)))
