@@ -218,3 +218,29 @@ def test_a_missing_shipped_policy_names_the_override_flag(
     monkeypatch.setattr(pretrained, "pretrained_dir", lambda task: tmp_path / "none" / task)
     with pytest.raises(FileNotFoundError, match=r"shipped policy missing: pass --policy-p"):
         reproduce(tmp_path, ReproduceConfig(experiments=("E0",), progress=False))
+
+
+def test_variant_sweep_halves_flags_edges_and_resumes(
+    tmp_path: pathlib.Path, policies: tuple[str, str]
+) -> None:
+    from esdrl.experiments.variant_sweep import VariantSweepConfig, run_variant_sweep
+
+    grid = {"es-goal": {"alpha": (1e-4, 1e-3), "k": (10.0, 30.0), "dt": (0.359,),
+                        "bound": (0.01, 0.05), "start": ("t0", "t_c")}}
+    cfg = VariantSweepConfig(keys=("push",), variants=("es-goal",), max_horizon=4,
+                             rounds=((1, 3), (2, 1)), max_extensions=1, grid=grid,
+                             policy_push=policies[0], policy_pnp=policies[1], progress=False)
+    s = run_variant_sweep(tmp_path, cfg, tmp_path / "vs")
+    c = s["chosen"]["push"]["es-goal"]
+    rows = [r for r in s["rows"] if r["controller"] == "es-goal"]
+    assert len([r for r in rows if r["round"] != "edge"]) == 16  # the whole product
+    assert sum(r["round"] == 2 for r in rows) == 3  # the best 3 went on
+    assert c["n"] == 2 * 2  # last round: 2 seeds x the short-episode multiplier
+    # Every axis whose value was at an edge grew by one value (max_extensions=1).
+    for axis in ("alpha", "k", "dt", "bound"):
+        assert len(c["grid"][axis]) == len(grid["es-goal"][axis]) + 1
+    assert s["settings"]["push"]["es-goal"] == c["params"]
+    assert (tmp_path / "vs.json").is_file() and (tmp_path / "vs.csv").is_file()
+    lines = (tmp_path / EPISODES_FILE).read_text().count("\n")
+    assert run_variant_sweep(tmp_path, cfg, tmp_path / "vs2")["settings"] == s["settings"]
+    assert (tmp_path / EPISODES_FILE).read_text().count("\n") == lines  # nothing recomputed

@@ -110,11 +110,14 @@ class VariantSweepConfig:
     max_horizon: int | None = None
     rounds: tuple[tuple[int, int], ...] = ROUNDS
     max_extensions: int = MAX_EXTENSIONS
+    grid: Mapping[str, Mapping[str, Any]] | None = None
+    """Override of :data:`VARIANT_GRID` (tests, smaller sweeps)."""
 
     def __post_init__(self) -> None:
-        bad = [v for v in self.variants if v not in VARIANT_GRID]
+        grid = VARIANT_GRID if self.grid is None else self.grid
+        bad = [v for v in self.variants if v not in grid]
         if bad:
-            raise ValueError(f"variants {bad} unknown; known: {sorted(VARIANT_GRID)}")
+            raise ValueError(f"variants {bad} unknown; known: {sorted(grid)}")
         bad = [k for k in self.keys if k not in OBJECTIVE]
         if bad:
             raise ValueError(f"scenarios {bad} unknown; known: {sorted(OBJECTIVE)}")
@@ -280,7 +283,8 @@ def run_variant_sweep(
         baseline[v.settings_key] = {"objective": metric, "mean": m, "half": h, "n": n,
                                     "success": sum(bool(x["success"]) for x in rl) / len(rl)}
         for name in cfg.variants:
-            grid = {a: tuple(vals) for a, vals in VARIANT_GRID[name].items()}
+            base = VARIANT_GRID if cfg.grid is None else cfg.grid
+            grid = {a: tuple(vals) for a, vals in base[name].items()}
             best, best_row, rows = _halve(v, name, grid, cfg, policies[v.task], out)
             best, best_row, log, ext_rows = _push_edges(
                 v, name, grid, best, best_row, cfg, policies[v.task], out)
