@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from esdrl.control import ESParams
+from esdrl.control import CONTROLLERS, ESParams
 from esdrl.experiments import ReproduceConfig, Trajectory, episode_metrics, reproduce
 from esdrl.experiments.metrics import mean_ci, student_t_975, summarize, wilson_interval
 from esdrl.experiments.reproduce import portable_path
@@ -173,13 +173,13 @@ def test_tiny_reproduce_writes_every_file_and_a_rerun_computes_nothing(
     cfg = ReproduceConfig(quick=True, seeds=2, max_horizon=12, experiments=("E0", "E1", "E3"),
                           policy_push=policies[0], policy_pnp=policies[1], progress=False)
     res = reproduce(tmp_path, cfg)
-    n = (2 + 1 + 1) * 4 * 2  # variants x controllers x seeds
+    n = (2 + 1 + 1) * len(CONTROLLERS) * 2  # variants x controllers x seeds
     n_alt = (2 + 1 + 1) * 2  # ES-DRL with the other reading, per variant and seed
     assert res.new_episodes == n + n_alt and len(res.records) == n
     assert len(json.loads((tmp_path / "readings.json").read_text())) == n_alt
     data = json.loads((tmp_path / "results.json").read_text())
     assert len(data) == n and all(set(REQUIRED) <= set(r) and "config" in r for r in data)
-    assert {r["controller"] for r in data} == {"rl", "es", "es-drl", "es-drl-reacquire"}
+    assert {r["controller"] for r in data} == set(CONTROLLERS)
     with (tmp_path / "results.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == n and set(REQUIRED) <= set(rows[0])
@@ -397,5 +397,31 @@ def test_d2_bands_hold_an_early_ended_episode_at_its_last_value_to_the_horizon()
 def test_an_unknown_controller_gets_a_label_and_its_own_colour() -> None:
     from esdrl.experiments.labels import COLORS, color, label
 
-    assert label("es-goal") == "es-goal" and label("rl") == "RL-only"
-    assert color("es-goal") not in COLORS.values()
+    assert label("es-new") == "es-new" and label("rl") == "RL-only"
+    assert color("es-new") not in COLORS.values()
+
+
+def test_variant_sweep_halves_flags_edges_and_resumes(
+    tmp_path: pathlib.Path, policies: tuple[str, str]
+) -> None:
+    from esdrl.experiments.variant_sweep import VariantSweepConfig, run_variant_sweep
+
+    grid = {"es-goal": {"alpha": (1e-4, 1e-3), "k": (10.0, 30.0), "dt": (0.359,),
+                        "bound": (0.01, 0.05), "start": ("t0", "t_c")}}
+    cfg = VariantSweepConfig(keys=("push",), variants=("es-goal",), max_horizon=4,
+                             rounds=((1, 3), (2, 1)), max_extensions=1, grid=grid,
+                             policy_push=policies[0], policy_pnp=policies[1], progress=False)
+    s = run_variant_sweep(tmp_path, cfg, tmp_path / "vs")
+    c = s["chosen"]["push"]["es-goal"]
+    rows = [r for r in s["rows"] if r["controller"] == "es-goal"]
+    assert len([r for r in rows if r["round"] != "edge"]) == 16  # the whole product
+    assert sum(r["round"] == 2 for r in rows) == 3  # the best 3 went on
+    assert c["n"] == 2 * 2  # last round: 2 seeds x the short-episode multiplier
+    # Every axis whose value was at an edge grew by one value (max_extensions=1).
+    for axis in ("alpha", "k", "dt", "bound"):
+        assert len(c["grid"][axis]) == len(grid["es-goal"][axis]) + 1
+    assert s["settings"]["push"]["es-goal"] == c["params"]
+    assert (tmp_path / "vs.json").is_file() and (tmp_path / "vs.csv").is_file()
+    lines = (tmp_path / EPISODES_FILE).read_text().count("\n")
+    assert run_variant_sweep(tmp_path, cfg, tmp_path / "vs2")["settings"] == s["settings"]
+    assert (tmp_path / EPISODES_FILE).read_text().count("\n") == lines  # nothing recomputed

@@ -66,6 +66,7 @@ _LEGACY: dict[str, Callable[[Path], bool]] = {
     "train": _has_checkpoint,
     "reproduce": _has_episode_store,
     "atlas": _has_episode_store,
+    "sweep": _has_episode_store,
     "ladder": _is_ladder,
 }
 

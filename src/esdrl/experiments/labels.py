@@ -11,10 +11,12 @@ from esdrl.control import CONTROLLERS
 __all__ = ["COLORS", "LABELS", "color", "label"]
 
 LABELS = {"rl": "RL-only", "es": "ES-only", "es-drl": "ES-DRL",
-          "es-drl-reacquire": "ES-DRL + re-acquire"}
-COLORS = {"rl": "#1f77b4", "es": "#7f7f7f", "es-drl": "#d62728", "es-drl-reacquire": "#2ca02c"}
-# For controllers without a colour above: matplotlib's tab10 minus the four used there.
-_SPARE = ("#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf")
+          "es-drl-reacquire": "ES-DRL + re-acquire", "es-goal": "ES-goal",
+          "es-residual": "ES-residual"}
+COLORS = {"rl": "#1f77b4", "es": "#7f7f7f", "es-drl": "#d62728", "es-drl-reacquire": "#2ca02c",
+          "es-goal": "#9467bd", "es-residual": "#ff7f0e"}
+# For controllers without a colour above: matplotlib's tab10 minus the six used there.
+_SPARE = ("#8c564b", "#e377c2", "#bcbd22", "#17becf")
 
 
 def label(controller: str) -> str:

@@ -640,9 +640,13 @@ def _settings_table(cfg: ReproduceConfig) -> Block:
     rows = []
     for key, kinds in table.items():
         for kind, p in kinds.items():
-            rows.append([key, kind, str(p.get("reading")), _num(float(p["alpha"])),
-                         _num(float(p["k"])), _num(float(p["dt"]))])
-    return Block("table", (["settings key", "controller", "reading", "alpha", "k", "dt"], rows))
+            bound = p.get("bound")
+            rows.append([key, kind, str(p.get("reading", "-")), _num(float(p["alpha"])),
+                         _num(float(p["k"])), _num(float(p["dt"])),
+                         "-" if bound is None else _num(float(bound)),
+                         str(p.get("start", "-"))])
+    return Block("table", (["settings key", "controller", "reading", "alpha", "k", "dt",
+                            "bound (rho / Delta)", "start"], rows))
 
 
 def build_blocks(

@@ -33,6 +33,7 @@ from esdrl.experiments.metrics import mean_ci
 from esdrl.experiments.reproduce import ReproduceConfig, resolve_policies
 from esdrl.experiments.runner import EpisodeJob, execute
 from esdrl.experiments.specs import Variant, experiment_variants, sweep_seeds
+from esdrl.outdir import claim_output_dir
 
 __all__ = ["GRID", "OBJECTIVE", "SweepConfig", "run_sweep", "sweep_variants"]
 
@@ -98,7 +99,7 @@ def _grid(kind: str, cfg: SweepConfig) -> list[ESParams]:
 
 def run_sweep(out: str | Path, cfg: SweepConfig, results: str | Path) -> dict[str, Any]:
     """Run (or resume) the sweep in ``out``; write the summary to ``results`` (.json/.csv)."""
-    out, results = Path(out), Path(results)
+    out, results = claim_output_dir(out, "sweep"), Path(results)  # before any work
     variants = sweep_variants(cfg.keys, cfg.max_horizon)
     rcfg = ReproduceConfig(policy_push=cfg.policy_push, policy_pnp=cfg.policy_pnp)
     policies = resolve_policies([v.task for v in variants], rcfg, out)
