@@ -1,7 +1,7 @@
 # Two entry points, each creating or reusing .venv by itself:
 #   make reproduce   the main job
 #   make test        the default test suite (< 15 min on 2 cores)
-#   make media       the README's rollout GIFs (docs/media/e{1,2,3}.gif, seed 0, full
+#   make media       the README's rollout GIFs (docs/results/media/e{1,2,3}.gif, seed 0, full
 #                    horizons); CONTROLLERS=rl,es-drl,NAME puts NAME beside them (with
 #                    three panels pass MEDIA_W=224 MEDIA_H=168: E2 then measured 1.6 MB)
 PY ?= python3
@@ -38,6 +38,6 @@ CONTROLLERS ?= rl,es-drl
 MEDIA_W ?= 256
 MEDIA_H ?= 192
 media: $(STAMP)
-	$(BIN)/esdrl rollout E1 --controller $(CONTROLLERS) --every 4 --fps 10 --width $(MEDIA_W) --height $(MEDIA_H) --force --video docs/media/e1.gif
-	$(BIN)/esdrl rollout E2 --controller $(CONTROLLERS) --every 6 --fps 10 --width $(MEDIA_W) --height $(MEDIA_H) --force --video docs/media/e2.gif
-	$(BIN)/esdrl rollout E3 --controller $(CONTROLLERS) --every 20 --fps 10 --width $(MEDIA_W) --height $(MEDIA_H) --force --video docs/media/e3.gif
+	$(BIN)/esdrl rollout E1 --controller $(CONTROLLERS) --every 4 --fps 10 --width $(MEDIA_W) --height $(MEDIA_H) --force --video docs/results/media/e1.gif
+	$(BIN)/esdrl rollout E2 --controller $(CONTROLLERS) --every 6 --fps 10 --width $(MEDIA_W) --height $(MEDIA_H) --force --video docs/results/media/e2.gif
+	$(BIN)/esdrl rollout E3 --controller $(CONTROLLERS) --every 20 --fps 10 --width $(MEDIA_W) --height $(MEDIA_H) --force --video docs/results/media/e3.gif

@@ -346,7 +346,7 @@ def test_the_answer_is_generated_from_the_numbers() -> None:
     assert "ES-DRL ends closer to the goal than RL-only in 0 of 2 cells (none), farther in 2" in a
     assert "in 2 of 2 cells (E0 push, E2 friction-circle), farther in 0" in b
     assert a.startswith("Mostly no") and b.startswith("Yes")
-    assert "es-goal is better than RL-only in 2" in a
+    assert "ES-goal is better than RL-only in 2" in a
     # E2: RL drops the block off the table in every episode; the answer says so.
     assert "RL-only in E2 friction-circle (12/12)" in a
     assert len(re.findall(r"[.!?](?:\s|$)", a)) == 3  # three sentences
@@ -425,3 +425,17 @@ def test_variant_sweep_halves_flags_edges_and_resumes(
     lines = (tmp_path / EPISODES_FILE).read_text().count("\n")
     assert run_variant_sweep(tmp_path, cfg, tmp_path / "vs2")["settings"] == s["settings"]
     assert (tmp_path / EPISODES_FILE).read_text().count("\n") == lines  # nothing recomputed
+
+
+def test_the_report_shows_the_rollout_gifs_of_its_folder_by_relative_path(
+    tmp_path: pathlib.Path,
+) -> None:
+    from esdrl.experiments.report import _media_blocks, render_markdown
+
+    assert _media_blocks(tmp_path) == []
+    (tmp_path / "media").mkdir()
+    for name in ("e2.gif", "e1.gif"):
+        (tmp_path / "media" / name).write_bytes(b"GIF89a")
+    md = render_markdown(_media_blocks(tmp_path))
+    assert md.index("](media/e1.gif)") < md.index("](media/e2.gif)")
+    assert str(tmp_path) not in md

@@ -682,6 +682,7 @@ def build_blocks(
                                     "Each controller minus RL-only on the cell's primary "
                                     "metric, paired over seeds, 95% intervals; filled: "
                                     "significant after Holm's correction")))
+    blocks += _media_blocks(out)
     blocks += [Block("h2", "Headline: each cell and controller")]
     blocks += _headline(records, variants, cfg.controllers)
     blocks += [Block("h2", "Does each controller beat RL-only, and one-way ES-DRL?")]
@@ -787,6 +788,20 @@ def _paper_figures(
         blocks.append(Block("img", (p.relative_to(out).as_posix(),
                                     "3D path and x, y, z(t): goal dashed, block in colour; "
                                     "dotted line: handoff")))
+    return blocks
+
+
+def _media_blocks(out: Path) -> list[Block]:
+    """Rollout GIFs the output folder holds (``media/*.gif``, written by ``esdrl rollout``
+    or ``make media``), shown as they are: the report never renders video itself."""
+    gifs = sorted((out / "media").glob("*.gif")) if (out / "media").is_dir() else []
+    if not gifs:
+        return []
+    blocks = [Block("h2", "Watch it"), Block("p", (
+        "One seed (0) of each cell, the controllers side by side, the mode (RL or ES) and d2 "
+        "on every frame; made by `esdrl rollout CELL --controller ... --video media/NAME.gif`"
+        " (`make media` for the committed report)."))]
+    blocks += [Block("img", (g.relative_to(out).as_posix(), g.stem)) for g in gifs]
     return blocks
 
 
