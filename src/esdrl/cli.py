@@ -1,7 +1,7 @@
 """The ``esdrl`` command line: train, eval (and, where built, reproduce and scenario maps).
 
     esdrl train {push,pick-and-place} --preset NAME --out DIR [--seed S] [--resume]
-                [--max-minutes M] [--epochs N]
+                [--max-minutes M] [--epochs N] [--randomize friction=LO:HI,mass=LO:HI,gain=LO:HI]
     esdrl eval POLICY_DIR [--episodes N] [--seed S] [--json]
     esdrl scenarios [--out DIR]
     esdrl reproduce [--quick] [--out DIR] [--jobs N] [--policy-push DIR] [--policy-pnp DIR]
@@ -57,6 +57,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
         overrides["seed"] = args.seed
         if args.epochs is not None:
             overrides["n_epochs"] = args.epochs
+        if args.randomize is not None:
+            overrides["randomize"] = args.randomize
         cfg = preset(args.preset, args.task, **overrides)
         result = train(cfg, args.out, resume=args.resume, max_minutes=args.max_minutes,
                        progress=not args.no_progress, snapshot_every=args.snapshot_every)
@@ -142,6 +144,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also keep the policy of every N-th epoch in OUT/snapshots/epoch-NNNN/")
     t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override one TrainConfig field, e.g. --set batch_size=512")
+    t.add_argument("--randomize", default=None, metavar="friction=LO:HI,mass=LO:HI,gain=LO:HI",
+                   help="domain randomisation: per-episode block friction, block mass scale and "
+                   "actuation gain, each optional, drawn log-uniformly; evaluation during "
+                   "training stays on the nominal task")
     t.set_defaults(func=_cmd_train)
 
     e = sub.add_parser("eval", help="success rate of a trained policy in distribution")

@@ -6,6 +6,11 @@ Gymnasium-Robotics Fetch tasks):
 * :class:`MassScale`: the block is heavier or lighter (mass and inertia times ``scale``).
 * :class:`ActuationGain`: the gripper's Cartesian commands are scaled per axis, possibly
   reversed in sign, possibly from some step of the episode on or as a function of time.
+* :class:`BlockFriction`: the block slides on the whole table with friction mu, with the
+  contact settings of a friction patch (:func:`esdrl.envs.friction_patches.patch_solimp`).
+
+Each can change its value between episodes (``set_scale``, ``set_mu``; the gains may be a
+function of time), which is what :class:`esdrl.envs.randomize.DomainRandomization` uses.
 
 This module is not for the paper's scenarios themselves (friction patches, moving goals):
 those are environments in :mod:`esdrl.envs.scenarios`.
@@ -22,7 +27,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["ActuationGain", "MassScale"]
+__all__ = ["ActuationGain", "BlockFriction", "MassScale"]
 
 Gains = Sequence[float] | NDArray[np.floating[Any]]
 
@@ -43,10 +48,7 @@ class MassScale(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorArgs
     """
 
     def __init__(self, env: gym.Env[Any, Any], scale: float, *, body: str = "object0") -> None:
-        if isinstance(scale, bool) or not isinstance(scale, int | float | np.floating):
-            raise ValueError(f"scale must be a number, got {scale!r}")
-        if not (math.isfinite(scale) and scale > 0):
-            raise ValueError(f"scale must be finite and > 0, got {scale!r}")
+        _check_scale(scale)
         gym.utils.RecordConstructorArgs.__init__(self, scale=scale, body=body)
         super().__init__(env)
         model: mujoco.MjModel = env.unwrapped.model  # type: ignore[attr-defined]
@@ -59,6 +61,13 @@ class MassScale(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorArgs
         self._inertia0 = model.body_inertia[self._body].copy()
         self._set(self._mass0 * self.scale, self._inertia0 * self.scale)
         self._restored = False
+
+    def set_scale(self, scale: float) -> None:
+        """Change the scale (of the original mass) between episodes, e.g. per episode in
+        :class:`esdrl.envs.randomize.DomainRandomization`."""
+        _check_scale(scale)
+        self.scale = float(scale)
+        self._set(self._mass0 * self.scale, self._inertia0 * self.scale)
 
     def _set(self, mass: float, inertia: NDArray[np.float64]) -> None:
         self._model.body_mass[self._body] = mass
@@ -147,6 +156,84 @@ class ActuationGain(
         a[:3] *= self.gains_at(self._t)
         self._t += 1  # action() runs once per step
         return np.clip(a, self._low, self._high)
+
+
+class BlockFriction(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorArgs):
+    """The block-table contact gets sliding friction ``mu`` (dimensionless), everywhere.
+
+    The table's geom takes the settings of a friction patch
+    (:func:`esdrl.envs.friction_patches.add_friction_patches`): friction
+    ``[mu, 0.005, 0.0001]``, ``solimp`` stiffened above mu = 1 by
+    :func:`~esdrl.envs.friction_patches.patch_solimp` (so the block rests within 0.42 mm of
+    its mu = 1 height over :data:`~esdrl.envs.friction_patches.MU_RANGE`, 0.1-10; other
+    values are a ``ValueError``), and ``priority=1``, so MuJoCo takes the contact's
+    parameters from the table and not the element-wise max with the block's (mu = 0.5
+    really gives 0.5). Unlike a patch, the table is one geom shared with the robot: the
+    gripper's contacts with the table take the same settings (condim 3 instead of the
+    fingers' 4, torsional friction 0.005 instead of 0.05, the table's ``solimp``). The
+    block's contacts with the gripper are untouched. ``close`` restores the stock geom.
+
+    >>> import esdrl, gymnasium as gym
+    >>> env = BlockFriction(gym.make("esdrl/FetchPush-v0"), 0.5)
+    >>> env.set_mu(3.0)
+    >>> round(float(env.unwrapped.model.geom_friction[env.table_geoms[0], 0]), 6)
+    3.0
+    >>> env.close()
+    """
+
+    def __init__(self, env: gym.Env[Any, Any], mu: float, *, table: str = "table0") -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, mu=mu, table=table)
+        super().__init__(env)
+        model: mujoco.MjModel = env.unwrapped.model  # type: ignore[attr-defined]
+        self._model = model
+        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, table)
+        if body < 0:
+            raise ValueError(f"table={table!r}: no such body in the model")
+        self.table_geoms = [int(i) for i in np.flatnonzero(model.geom_bodyid == body)]
+        if not self.table_geoms:
+            raise ValueError(f"table={table!r}: the body has no geom")
+        ids = self.table_geoms
+        self._stock = (model.geom_friction[ids].copy(), model.geom_solimp[ids].copy(),
+                       model.geom_priority[ids].copy())
+        self._restored = False
+        self.mu = math.nan
+        self.set_mu(mu)
+
+    def set_mu(self, mu: float) -> None:
+        """Change the friction between episodes (the next step feels it)."""
+        from esdrl.envs.friction_patches import MU_RANGE, patch_solimp
+
+        lo, hi = MU_RANGE
+        if isinstance(mu, bool) or not isinstance(mu, int | float | np.floating) or not (
+            lo <= mu <= hi
+        ):
+            raise ValueError(
+                f"mu={mu!r} is outside the validated friction range [{lo:g}, {hi:g}] "
+                "(see esdrl.envs.friction_patches)"
+            )
+        self.mu = float(mu)
+        solimp0 = self._stock[1]
+        for k, g in enumerate(self.table_geoms):
+            self._model.geom_friction[g, 0] = self.mu
+            self._model.geom_solimp[g] = patch_solimp(self.mu, solimp0[k].tolist())
+            self._model.geom_priority[g] = 1
+
+    def close(self) -> None:
+        if not self._restored:
+            friction0, solimp0, priority0 = self._stock
+            ids = self.table_geoms
+            self._model.geom_friction[ids] = friction0
+            self._model.geom_solimp[ids] = solimp0
+            self._model.geom_priority[ids] = priority0
+            self._restored = True
+        super().close()
+
+
+def _check_scale(scale: Any) -> None:
+    if isinstance(scale, bool) or not isinstance(scale, int | float | np.floating):
+        raise ValueError(f"scale must be a number, got {scale!r}")
+    if not (math.isfinite(scale) and scale > 0):
+        raise ValueError(f"scale must be finite and > 0, got {scale!r}")
 
 
 def _check_gains(name: str, gains: Any) -> NDArray[np.float64]:

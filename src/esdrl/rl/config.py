@@ -84,6 +84,10 @@ class TrainConfig:
     hidden: tuple[int, ...] = (256, 256)
     torch_threads: int = 1
     """Threads for torch; 1 is as fast as 2 at batch 256 here and leaves a core free."""
+    randomize: str | None = None
+    """Domain randomisation of the training episodes, ``friction=LO:HI,mass=LO:HI,gain=LO:HI``
+    (any subset; :mod:`esdrl.envs.randomize`), stored in canonical form; None: none. The
+    in-training evaluation always runs on the nominal task."""
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> ValueError:
@@ -121,6 +125,14 @@ class TrainConfig:
             raise bad("target_every", "must be 'update' or 'cycle'")
         if not self.hidden or any((not isinstance(h, int)) or h < 1 for h in self.hidden):
             raise bad("hidden", "must be a non-empty tuple of positive integers")
+        if self.randomize is not None:
+            from esdrl.envs.randomize import parse_randomize
+
+            try:
+                spec = parse_randomize(self.randomize).spec()
+            except ValueError as err:
+                raise bad("randomize", str(err)) from None
+            object.__setattr__(self, "randomize", spec)
 
     @property
     def env_id(self) -> str:

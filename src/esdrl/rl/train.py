@@ -98,6 +98,14 @@ class Trainer:
         torch.set_num_threads(cfg.torch_threads)
         torch.manual_seed(cfg.seed)
         self.envs = [gym.make(cfg.env_id) for _ in range(cfg.n_envs)]
+        # In-training evaluation runs on the nominal task; with domain randomisation the
+        # training envs are wrapped and the evaluation gets envs of its own.
+        self.eval_envs = self.envs
+        if cfg.randomize is not None:
+            from esdrl.envs.randomize import DomainRandomization
+
+            self.eval_envs = [gym.make(cfg.env_id) for _ in range(cfg.n_envs)]
+            self.envs = [DomainRandomization(env, cfg.randomize) for env in self.envs]
         space = self.envs[0].observation_space
         self.obs_dim = space["observation"].shape[0]  # type: ignore[index]
         self.goal_dim = space["desired_goal"].shape[0]  # type: ignore[index]
@@ -150,7 +158,9 @@ class Trainer:
     def _rollout(
         self, seeds: list[int], explore: bool
     ) -> tuple[dict[str, NDArray[Any]], NDArray[Any]]:
-        """One episode in each env (lockstep); returns the episode arrays and final d2."""
+        """One episode in each env (lockstep); returns the episode arrays and final d2.
+        Exploring episodes run in the training envs, the others in the nominal ones."""
+        envs = self.envs if explore else self.eval_envs
         n, t_max = len(seeds), EPISODE_STEPS
         ep = {
             "o": np.zeros((n, t_max + 1, self.obs_dim), np.float32),
@@ -161,14 +171,14 @@ class Trainer:
         }
         success = np.zeros(n)
         final_d2 = np.zeros(n)
-        obs = [env.reset(seed=s)[0] for env, s in zip(self.envs, seeds, strict=False)]
+        obs = [env.reset(seed=s)[0] for env, s in zip(envs, seeds, strict=False)]
         for t in range(t_max):
             o = np.stack([x["observation"] for x in obs])
             g = np.stack([x["desired_goal"] for x in obs])
             ep["o"][:, t], ep["ag"][:, t], ep["g"][:, t] = o, [x["achieved_goal"] for x in obs], g
             a = self._act(o, g, explore)
             ep["a"][:, t] = a
-            for i, env in enumerate(self.envs[:n]):
+            for i, env in enumerate(envs[:n]):
                 obs[i], _, _, _, info = env.step(a[i])
                 ep["d1"][i, t] = info["d1"]
                 success[i], final_d2[i] = info["is_success"], info["d2"]
