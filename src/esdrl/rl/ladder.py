@@ -26,6 +26,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from esdrl.envs.randomize import parse_randomize
 from esdrl.rl.checkpoint import atomic_write_text
 from esdrl.rl.evaluate import EvalResult, evaluate_policy
 from esdrl.rl.policy import load_policy
@@ -48,6 +49,10 @@ class Rung:
     epochs: int
     selection: dict[str, Any]
     command: str
+    kind: str = "nominal"
+    """``"nominal"`` (trained on the nominal task) or ``"dr"`` (domain-randomised)."""
+    randomize: dict[str, list[float]] | None = None
+    """The training ranges of a ``"dr"`` policy (:mod:`esdrl.envs.randomize`)."""
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -148,17 +153,21 @@ def write_rung_record(
     policy_dir: str | Path, name: str, *, episodes: int = 200, eval_seed: int = 0,
     command: str = "",
 ) -> Rung:
-    """Measure a finished policy (e.g. a shipped one) and write its ``rung.json``."""
+    """Measure a finished policy (e.g. a shipped one) and write its ``rung.json``; a policy
+    trained with ``--randomize`` gets ``"kind": "dr"`` and its ranges. The success is on
+    the nominal task (``esdrl eval``), whatever the training distribution."""
     policy_dir = Path(policy_dir)
     pol = load_policy(policy_dir)
     res = evaluate_policy(pol, episodes=episodes, seed=eval_seed)
+    spec = pol.meta.get("config", {}).get("randomize")
     rung = Rung(
         task=str(pol.meta["task"]), name=name, success=res.success_rate,
         success_ci95=res.success_ci95, episodes=episodes, eval_seed=eval_seed,
         env_steps=int(pol.meta["env_steps"]), epochs=int(pol.meta["epochs"]),
         selection={"target": None, "snapshot": "final", "episodes": 0, "seed": None,
                    "success": None},
-        command=command,
+        command=command, kind="nominal" if spec is None else "dr",
+        randomize=None if spec is None else parse_randomize(spec).to_dict(),
     )
     atomic_write_text(policy_dir / RUNG_FILE, json.dumps(rung.to_dict(), indent=1) + "\n")
     return rung

@@ -4,7 +4,12 @@ A rung is a policy folder (``policy.json`` + ``policy.safetensors``) whose ``run
 states what it is and how good it is in distribution::
 
     {"task": "push", "name": "push-30", "success": 0.305, "success_ci95": [0.245, 0.372],
-     "episodes": 200, "eval_seed": 0, "env_steps": 60000, "command": "esdrl train ..."}
+     "episodes": 200, "eval_seed": 0, "env_steps": 60000, "command": "esdrl train ...",
+     "kind": "nominal"}
+
+``kind`` (optional, default ``"nominal"``) is ``"dr"`` for a domain-randomised policy, which
+then states its training ranges, ``"randomize": {"friction": [0.5, 5], ...}``; the atlas
+compares those with ES-DRL on the nominal policies (:mod:`esdrl.experiments.atlas.dr`).
 
 :func:`policy_rungs` reads every ``rung.json`` under the policies folder (the ladder in
 ``policies/ladder/<task>-<NN>/``, the shipped top rungs ``policies/fetch-push/`` and
@@ -19,15 +24,19 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from esdrl.rl.pretrained import POLICIES_DIR, PRETRAINED, pretrained_dir
 
-__all__ = ["RUNG_FILE", "Rung", "policy_rungs", "read_rung", "shipped_rung"]
+__all__ = ["KINDS", "RUNG_FILE", "Rung", "policy_rungs", "read_rung", "shipped_rung",
+           "top_nominal"]
 
 RUNG_FILE = "rung.json"
+#: What a rung was trained on: the nominal task, or under domain randomisation.
+KINDS = ("nominal", "dr")
 
 
 @dataclass(frozen=True)
@@ -45,6 +54,8 @@ class Rung:
         env_steps: training env steps (None if not stated).
         command: the command that produced the policy.
         path: the policy folder.
+        kind: ``"nominal"`` or ``"dr"`` (domain-randomised training).
+        randomize: a ``"dr"`` rung's training ranges, name -> (LO, HI); None otherwise.
     """
 
     task: str
@@ -56,6 +67,8 @@ class Rung:
     env_steps: int | None
     command: str
     path: Path
+    kind: str = "nominal"
+    randomize: dict[str, tuple[float, float]] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -63,6 +76,9 @@ class Rung:
             "success_ci95": list(self.success_ci95) if self.success_ci95 else None,
             "episodes": self.episodes, "eval_seed": self.eval_seed,
             "env_steps": self.env_steps, "command": self.command, "path": str(self.path),
+            "kind": self.kind,
+            "randomize": None if self.randomize is None else {
+                k: list(v) for k, v in self.randomize.items()},
         }
 
 
@@ -115,12 +131,29 @@ def read_rung(path: str | Path) -> Rung:
     command = d.get("command", "")
     if not isinstance(command, str):
         raise _fail(path, f"command must be a string, got {command!r}")
+    kind = d.get("kind", "nominal")
+    if kind not in KINDS:
+        raise _fail(path, f"kind must be one of {list(KINDS)}, got {kind!r}")
+    randomize = d.get("randomize")
+    if randomize is not None:
+        from esdrl.envs.randomize import RandomizeRanges
+
+        if not isinstance(randomize, dict):
+            raise _fail(path, f"randomize must be an object name -> [LO, HI], got {randomize!r}")
+        try:
+            ranges = RandomizeRanges(**{k: tuple(v) if isinstance(v, list) else v
+                                        for k, v in randomize.items()})
+        except (TypeError, ValueError) as err:
+            raise _fail(path, f"randomize={randomize!r}: {err}") from None
+        randomize = {k: (float(v[0]), float(v[1])) for k, v in ranges.to_dict().items()}
+    if kind == "dr" and not randomize:
+        raise _fail(path, "a kind 'dr' rung must state its randomize ranges")
     return Rung(
         task=task, name=name, success=success, success_ci95=(lo, hi),
         episodes=_int(path, d, "episodes", required=True),
         eval_seed=_int(path, d, "eval_seed", required=False),
         env_steps=_int(path, d, "env_steps", required=False),
-        command=command, path=folder,
+        command=command, path=folder, kind=kind, randomize=randomize,
     )
 
 
@@ -147,6 +180,12 @@ def policy_rungs(task: str, root: str | Path = POLICIES_DIR) -> list[Rung]:
             )
         seen[r.name] = r.path
     return sorted(rungs, key=lambda r: (r.success if r.success is not None else -1.0, r.name))
+
+
+def top_nominal(rungs: Sequence[Rung]) -> Rung | None:
+    """The strongest nominal rung of ``rungs`` (sorted weakest first), if any."""
+    nominal = [r for r in rungs if r.kind == "nominal"]
+    return nominal[-1] if nominal else None
 
 
 def shipped_rung(task: str) -> Rung:

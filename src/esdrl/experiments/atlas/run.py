@@ -14,6 +14,8 @@ once per controller, rung and seed. A job's variant is its env spec's digest, so
 Writes into ``out``: ``episodes.jsonl`` (the runner's resumable store: a rerun skips the
 episodes it holds), ``atlas.json`` and ``atlas.csv`` (one record per episode and cell),
 ``comparisons.json`` (every paired ES-DRL-variant-minus-RL cell, Holm-adjusted),
+``dr_comparisons.json`` (where a task has a domain-randomised rung: the DR questions of
+:mod:`esdrl.experiments.atlas.dr`),
 ``atlas.md``, ``figures/`` (see :mod:`esdrl.experiments.atlas.figures`), ``policies/``
 (snapshots of the rungs used) and ``run.json`` (config, rungs, plan and wall-clock).
 Workers are spawned processes: a script calling :func:`run_atlas` with ``jobs > 1`` needs
@@ -138,12 +140,15 @@ def _spec_id(env: EnvSpec) -> str:
 
 
 def task_rungs(task: str, cfg: AtlasConfig) -> list[Rung]:
-    """The rungs the run uses for ``task``: every one found (quick: weakest, middle, top);
-    the shipped policy alone, of unmeasured success, when no ``rung.json`` exists yet."""
+    """The rungs the run uses for ``task``: every one found (quick: the weakest, middle and
+    top nominal rungs, and every domain-randomised one); the shipped policy alone, of
+    unmeasured success, when no ``rung.json`` exists yet."""
     root = Path(cfg.ladder) if cfg.ladder else POLICIES_DIR
     rungs = policy_rungs(task, root) or [shipped_rung(task)]
-    if cfg.quick and len(rungs) > QUICK_RUNGS:
-        rungs = [rungs[0], rungs[len(rungs) // 2], rungs[-1]]
+    nominal = [r for r in rungs if r.kind == "nominal"]
+    if cfg.quick and len(nominal) > QUICK_RUNGS:
+        keep = {r.name for r in (nominal[0], nominal[len(nominal) // 2], nominal[-1])}
+        rungs = [r for r in rungs if r.name in keep or r.kind == "dr"]
     return rungs
 
 
@@ -261,6 +266,7 @@ def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
               announce: bool = True) -> AtlasResult:
     """Run (or resume) the atlas and write records, comparisons, atlas.md and figures."""
     from esdrl.experiments.atlas.compare import compare_cells
+    from esdrl.experiments.atlas.dr import dr_comparisons
     from esdrl.experiments.atlas.writeup import write_atlas_md
     from esdrl.experiments.runner import read_jsonl
 
@@ -282,6 +288,9 @@ def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
     comparisons = compare_cells(records, variants, {f.name: f.metric for f in plan.families})
     (out / "comparisons.json").write_text(
         json.dumps([c.to_dict() for c in comparisons], indent=1))
+    dr = dr_comparisons(records, plan.families, plan.rungs)
+    if dr:
+        (out / "dr_comparisons.json").write_text(json.dumps([c.to_dict() for c in dr], indent=1))
     figures: list[Path] = []
     if cfg.figures:
         from esdrl.experiments.atlas.figures import plot_family, plot_heatmap

@@ -3,8 +3,11 @@
 The first screen is the answer: one sentence per ES-DRL variant (a controller using both
 the policy and ES) listing the cells (family, severity, rung) where its paired difference
 from RL-only is significant after Holm's correction over every cell of the heatmap, won and
-lost, grouped by family. Then the method, the rungs, and one table per family. Every number
-comes from the records; nothing here is typed in by hand.
+lost, grouped by family. Where the atlas has a domain-randomised rung for a task, the first
+screen then compares four arms (ES-DRL and RL-only, each on the top nominal rung and on
+the DR rung; :mod:`esdrl.experiments.atlas.dr`): where DR beats ES-DRL and where the reverse
+holds. Then the method, the rungs, and one table per family. Every number comes from the
+records; nothing here is typed in by hand.
 """
 
 from __future__ import annotations
@@ -15,8 +18,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from esdrl.experiments.atlas.compare import ALPHA, Comparison
+from esdrl.experiments.atlas.dr import dr_comparisons, dr_lines
 from esdrl.experiments.atlas.families import Family
-from esdrl.experiments.atlas.ladder import Rung
+from esdrl.experiments.atlas.ladder import Rung, top_nominal
 from esdrl.experiments.metrics import mean_ci, wilson_interval
 
 if TYPE_CHECKING:
@@ -197,8 +201,12 @@ def write_atlas_md(
         lines += [f"- {outcome_sentence(v, comparisons, names, families)}" for v in variants]
     else:
         lines.append("- No ES-DRL variant was run (controllers using both policy and ES).")
-    lines += [f"- {rl_breaks_sentence(records, families, rs[-1])}"
+    lines += [f"- {rl_breaks_sentence(records, families, top_nominal(rs) or rs[-1])}"
               for rs in rungs.values() if rs]
+    dr = dr_comparisons(records, families, rungs)
+    if dr:
+        lines += ["", "### Domain randomisation against ES-DRL", ""]
+        lines += dr_lines(records, dr, families, rungs)
     if cfg.n_seeds < 5:
         lines.append(f"- With {cfg.n_seeds} seeds per cell hardly any difference can survive "
                      "Holm's correction: this run checks the machinery; the full run's "
@@ -220,8 +228,8 @@ def write_atlas_md(
         f"blocks off the table: {sum(1 for r in records if r.get('off_table'))} of "
         f"{len(records)} records.", "",
         "## Policy rungs", "",
-        "| task | rung | in-distribution success (95% CI, episodes) | training env steps |",
-        "|---|---|---|---|",
+        "| task | rung | kind | in-distribution success (95% CI, episodes) | training env steps |",
+        "|---|---|---|---|---|",
     ]
     for t, rs in rungs.items():
         for r in rs:
@@ -230,7 +238,9 @@ def write_atlas_md(
             else:
                 ci = r.success_ci95 or (math.nan, math.nan)
                 succ = f"{r.success:.3f} [{ci[0]:.3f}, {ci[1]:.3f}], {r.episodes}"
-            lines.append(f"| {t} | {r.name} | {succ} | "
+            kind = r.kind if r.randomize is None else "dr: " + ", ".join(
+                f"{k} {v[0]:g}-{v[1]:g}" for k, v in r.randomize.items())
+            lines.append(f"| {t} | {r.name} | {kind} | {succ} | "
                          f"{r.env_steps if r.env_steps is not None else 'n/a'} |")
     lines += ["", "## Families", ""]
     for fam in families:
