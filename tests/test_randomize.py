@@ -167,15 +167,29 @@ def test_block_rests_within_a_millimetre_of_its_mu_1_height_up_to_mu_10() -> Non
         assert rest(mu) == pytest.approx(ref, abs=1e-3), mu
 
 
-def test_block_friction_close_restores_the_stock_table() -> None:
-    base = gym.make(PUSH)
-    m = base.unwrapped.model
-    stock = (m.geom_friction.copy(), m.geom_solimp.copy(), m.geom_priority.copy())
-    env = BlockFriction(base, 4.0)
-    assert not np.array_equal(m.geom_solimp, stock[1])
-    env.close()
-    for now, then in zip((m.geom_friction, m.geom_solimp, m.geom_priority), stock, strict=True):
-        np.testing.assert_array_equal(now, then)
+def test_block_friction_leaves_the_robots_table_contacts_stock_and_the_model_untouched() -> None:
+    """The gripper pressed onto the table and dragged along it (no block nearby) moves
+    exactly as in the plain env at any mu: only the block feels the randomised table."""
+
+    def drag(env: gym.Env[Any, Any]) -> np.ndarray:
+        obs, _ = env.reset(seed=0)
+        dy = -1.0 if obs["observation"][4] > 0.75 else 1.0  # away from the block
+        for a in [(0, dy, 0)] * 10 + [(0, 0, -1)] * 15 + [(0.6, 0, -1)] * 15:
+            obs, *_ = env.step(np.array([*a, 0.0]))
+        return np.asarray(obs["observation"][:3])
+
+    plain = gym.make(PUSH)
+    m = plain.unwrapped.model
+    before = (m.geom_friction.copy(), m.geom_solimp.copy(), m.body_mass.copy())
+    ref = drag(plain)
+    for mu in (0.1, 5.0, 10.0):
+        np.testing.assert_allclose(drag(BlockFriction(gym.make(PUSH), mu)), ref, atol=1e-9)
+    dr = DomainRandomization(plain, SPEC)
+    dr.reset(seed=0)
+    for now, then in zip((m.geom_friction, m.geom_solimp, m.body_mass), before, strict=True):
+        np.testing.assert_array_equal(now, then)  # the wrapped env's own model
+    with pytest.raises(ValueError, match="already has friction patches"):
+        BlockFriction(esdrl.envs.make_scenario("push-friction-patches"), 1.0)
 
 
 # -- validation -----------------------------------------------------------------------------

@@ -167,10 +167,11 @@ class DomainRandomization(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConst
         self._mass: MassScale | None = None
         self._friction: BlockFriction | None = None
         self._gain = 1.0
-        if "mass" in self.active:
-            inner = self._mass = MassScale(inner, 1.0)
+        # BlockFriction first: it rebuilds the model that MassScale then edits.
         if "friction" in self.active:
             inner = self._friction = BlockFriction(inner, 1.0)
+        if "mass" in self.active:
+            inner = self._mass = MassScale(inner, 1.0)
         if "gain" in self.active:
             # a'[0:3] = g * a[0:3], g fixed for the episode (ActuationGain's callable form)
             inner = ActuationGain(inner, lambda _t: (self._gain,) * 3)

@@ -6,8 +6,8 @@ Gymnasium-Robotics Fetch tasks):
 * :class:`MassScale`: the block is heavier or lighter (mass and inertia times ``scale``).
 * :class:`ActuationGain`: the gripper's Cartesian commands are scaled per axis, possibly
   reversed in sign, possibly from some step of the episode on or as a function of time.
-* :class:`BlockFriction`: the block slides on the whole table with friction mu, with the
-  contact settings of a friction patch (:func:`esdrl.envs.friction_patches.patch_solimp`).
+* :class:`BlockFriction`: the block slides on the whole table with friction mu: one friction
+  patch (:func:`esdrl.envs.friction_patches.add_friction_patches`) over the whole table.
 
 Each can change its value between episodes (``set_scale``, ``set_mu``; the gains may be a
 function of time), which is what :class:`esdrl.envs.randomize.DomainRandomization` uses.
@@ -159,43 +159,71 @@ class ActuationGain(
 
 
 class BlockFriction(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorArgs):
-    """The block-table contact gets sliding friction ``mu`` (dimensionless), everywhere.
+    """The block slides on the whole table with friction ``mu`` (dimensionless).
 
-    The table's geom takes the settings of a friction patch
-    (:func:`esdrl.envs.friction_patches.add_friction_patches`): friction
-    ``[mu, 0.005, 0.0001]``, ``solimp`` stiffened above mu = 1 by
-    :func:`~esdrl.envs.friction_patches.patch_solimp` (so the block rests within 0.42 mm of
-    its mu = 1 height over :data:`~esdrl.envs.friction_patches.MU_RANGE`, 0.1-10; other
-    values are a ``ValueError``), and ``priority=1``, so MuJoCo takes the contact's
-    parameters from the table and not the element-wise max with the block's (mu = 0.5
-    really gives 0.5). Unlike a patch, the table is one geom shared with the robot: the
-    gripper's contacts with the table take the same settings (condim 3 instead of the
-    fingers' 4, torsional friction 0.005 instead of 0.05, the table's ``solimp``). The
-    block's contacts with the gripper are untouched. ``close`` restores the stock geom.
+    At construction the env's model is rebuilt once, from its own XML, with one friction
+    patch spanning the table (:func:`esdrl.envs.friction_patches.add_friction_patches`): a
+    box felt by the block only, with ``priority=1`` so the contact takes the patch's
+    friction ``[mu, 0.005, 0.0001]`` (not the max with the block's) and its ``solimp``,
+    stiffened above mu = 1 by :func:`~esdrl.envs.friction_patches.patch_solimp` (the block
+    rests within 0.42 mm of its mu = 1 height over
+    :data:`~esdrl.envs.friction_patches.MU_RANGE`, 0.1-10; other values are a
+    ``ValueError``). The robot keeps the stock table box, so its contacts with the table
+    are stock (measured: a gripper dragged along the table ends where it does in the plain
+    env), and so are its contacts with the block. The simulation state is carried over and
+    the env's cached addresses and renderer are rebuilt; the original model is not changed.
+    :meth:`set_mu` sets the patch between episodes. With mu = 1 the task is the stock one to
+    1e-9 (the patch tests of ``tests/test_scenarios.py``), not bit for bit.
+
+    Needs a stock Fetch table (one box, body ``table0``); a friction-patch scenario already
+    has patches and is refused.
 
     >>> import esdrl, gymnasium as gym
     >>> env = BlockFriction(gym.make("esdrl/FetchPush-v0"), 0.5)
     >>> env.set_mu(3.0)
-    >>> round(float(env.unwrapped.model.geom_friction[env.table_geoms[0], 0]), 6)
+    >>> round(float(env.unwrapped.model.geom_friction[env.patch_geom, 0]), 6)
     3.0
-    >>> env.close()
     """
 
-    def __init__(self, env: gym.Env[Any, Any], mu: float, *, table: str = "table0") -> None:
-        gym.utils.RecordConstructorArgs.__init__(self, mu=mu, table=table)
+    def __init__(self, env: gym.Env[Any, Any], mu: float) -> None:
+        from esdrl.envs.friction_patches import add_friction_patches
+        from esdrl.envs.scenario_base import TABLE_X
+
+        gym.utils.RecordConstructorArgs.__init__(self, mu=mu)
         super().__init__(env)
-        model: mujoco.MjModel = env.unwrapped.model  # type: ignore[attr-defined]
+        u: Any = env.unwrapped
+        old_m, old_d = u.model, u.data
+        if mujoco.mj_name2id(old_m, mujoco.mjtObj.mjOBJ_GEOM, "table0:patch0") >= 0:
+            raise ValueError("BlockFriction needs the stock Fetch table; this env already has "
+                             "friction patches (table0:patch0)")
+        spec = mujoco.MjSpec.from_file(u.fullpath)
+        (name,) = add_friction_patches(spec, [1.0], TABLE_X)
+        model = spec.compile()
+        data = mujoco.MjData(model)
+        # Same joints, actuators and mocap bodies (the patch adds geoms and a static body).
+        data.time = old_d.time
+        for field in ("qpos", "qvel", "act", "ctrl", "mocap_pos", "mocap_quat"):
+            getattr(data, field)[:] = getattr(old_d, field)
+        # The stock setup edits the model once: the mocap weld's relative pose
+        # (reset_mocap_welds); the equality constraints are unchanged by the patch.
+        model.eq_data[:] = old_m.eq_data
+        model.vis.global_.offwidth = old_m.vis.global_.offwidth
+        model.vis.global_.offheight = old_m.vis.global_.offheight
+        u.model, u.data = model, data
+        u._model_names = u._utils.MujocoModelNames(model)
+        renderer = getattr(u, "mujoco_renderer", None)
+        if renderer is not None:
+            from gymnasium.envs.mujoco.mujoco_rendering import MujocoRenderer
+
+            renderer.close()
+            u.mujoco_renderer = MujocoRenderer(model, data, renderer.default_cam_config,
+                                               width=renderer.width, height=renderer.height)
+        if hasattr(u, "_cache_addresses"):
+            u._cache_addresses()  # esdrl's Fetch tasks resolve addresses once
+        mujoco.mj_forward(model, data)
         self._model = model
-        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, table)
-        if body < 0:
-            raise ValueError(f"table={table!r}: no such body in the model")
-        self.table_geoms = [int(i) for i in np.flatnonzero(model.geom_bodyid == body)]
-        if not self.table_geoms:
-            raise ValueError(f"table={table!r}: the body has no geom")
-        ids = self.table_geoms
-        self._stock = (model.geom_friction[ids].copy(), model.geom_solimp[ids].copy(),
-                       model.geom_priority[ids].copy())
-        self._restored = False
+        self.patch_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+        self._solimp0 = model.geom_solimp[self.patch_geom].tolist()
         self.mu = math.nan
         self.set_mu(mu)
 
@@ -212,21 +240,9 @@ class BlockFriction(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructor
                 "(see esdrl.envs.friction_patches)"
             )
         self.mu = float(mu)
-        solimp0 = self._stock[1]
-        for k, g in enumerate(self.table_geoms):
-            self._model.geom_friction[g, 0] = self.mu
-            self._model.geom_solimp[g] = patch_solimp(self.mu, solimp0[k].tolist())
-            self._model.geom_priority[g] = 1
-
-    def close(self) -> None:
-        if not self._restored:
-            friction0, solimp0, priority0 = self._stock
-            ids = self.table_geoms
-            self._model.geom_friction[ids] = friction0
-            self._model.geom_solimp[ids] = solimp0
-            self._model.geom_priority[ids] = priority0
-            self._restored = True
-        super().close()
+        # What add_friction_patches builds for a patch of friction mu, set in place.
+        self._model.geom_friction[self.patch_geom, 0] = self.mu
+        self._model.geom_solimp[self.patch_geom] = patch_solimp(self.mu, self._solimp0)
 
 
 def _check_scale(scale: Any) -> None:
