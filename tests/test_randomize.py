@@ -19,7 +19,7 @@ import pytest
 
 import esdrl  # noqa: F401  (registers the envs)
 from esdrl.cli import main as cli_main
-from esdrl.envs import ActuationGain, MassScale
+from esdrl.envs import ActuationGain, MassScale, make_scenario
 from esdrl.envs.randomize import DomainRandomization, parse_randomize
 from esdrl.envs.wrappers import BlockFriction
 from esdrl.rl import TrainConfig, preset, train
@@ -189,7 +189,7 @@ def test_block_friction_leaves_the_robots_table_contacts_stock_and_the_model_unt
     for now, then in zip((m.geom_friction, m.geom_solimp, m.body_mass), before, strict=True):
         np.testing.assert_array_equal(now, then)  # the wrapped env's own model
     with pytest.raises(ValueError, match="already has friction patches"):
-        BlockFriction(esdrl.envs.make_scenario("push-friction-patches"), 1.0)
+        BlockFriction(make_scenario("push-friction-patches"), 1.0)
 
 
 # -- validation -----------------------------------------------------------------------------

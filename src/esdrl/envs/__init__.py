@@ -9,7 +9,8 @@ id                                 what it is
 
 The paper's distribution-shift scenarios (friction patches, moving goals) are registered
 too, see :mod:`esdrl.envs.scenarios` and :func:`make_scenario`; task-independent shifts are
-wrappers in :mod:`esdrl.envs.wrappers`.
+wrappers in :mod:`esdrl.envs.wrappers`, and per-episode domain randomisation over them is
+:class:`esdrl.envs.randomize.DomainRandomization`.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from esdrl.envs.fetch import (
     FetchPushEnv,
     paper_reward,
 )
+from esdrl.envs.randomize import DomainRandomization
 from esdrl.envs.scenarios import (
     SCENARIOS,
     FetchPickAndPlaceTrack3DEnv,
@@ -38,13 +40,15 @@ from esdrl.envs.scenarios import (
     make_scenario,
     register_scenarios,
 )
-from esdrl.envs.wrappers import ActuationGain, MassScale
+from esdrl.envs.wrappers import ActuationGain, BlockFriction, MassScale
 
 __all__ = [
     "SCENARIOS",
     "SUCCESS_DISTANCE",
     "TASKS",
     "ActuationGain",
+    "BlockFriction",
+    "DomainRandomization",
     "FastFetchMixin",
     "FetchPickAndPlaceEnv",
     "FetchPickAndPlaceTrack3DEnv",
