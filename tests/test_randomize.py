@@ -266,3 +266,17 @@ def test_a_checkpoint_written_before_the_field_existed_still_resumes(
     # a DR run does not resume a plain one (the field is checked)
     with pytest.raises(Exception, match="randomize"):
         train(_tiny(n_epochs=3, randomize=SPEC), tmp_path, resume=True, progress=False)
+
+
+def test_eval_under_randomisation_reports_its_spec_and_nominal_ranges_change_nothing() -> None:
+    from esdrl.rl import load_policy
+    from esdrl.rl.evaluate import evaluate_policy
+    from esdrl.rl.pretrained import pretrained_dir
+
+    pol = load_policy(pretrained_dir("push"))
+    plain = evaluate_policy(pol, episodes=3, seed=5)
+    nominal = evaluate_policy(pol, episodes=3, seed=5, randomize="mass=1:1,gain=1:1")
+    assert nominal.randomize == "mass=1:1,gain=1:1" and plain.randomize is None
+    assert {**nominal.to_dict(), "randomize": None} == plain.to_dict()
+    slow = evaluate_policy(pol, episodes=3, seed=5, randomize="gain=0.1:0.1")
+    assert slow.mean_final_d2 != plain.mean_final_d2

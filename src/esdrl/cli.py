@@ -2,7 +2,7 @@
 
     esdrl train {push,pick-and-place} --preset NAME --out DIR [--seed S] [--resume]
                 [--max-minutes M] [--epochs N] [--randomize friction=LO:HI,mass=LO:HI,gain=LO:HI]
-    esdrl eval POLICY_DIR [--episodes N] [--seed S] [--json]
+    esdrl eval POLICY_DIR [--episodes N] [--seed S] [--json] [--randomize SPEC]
     esdrl scenarios [--out DIR]
     esdrl reproduce [--quick] [--out DIR] [--jobs N] [--policy-push DIR] [--policy-pnp DIR]
     esdrl sweep [--out DIR] [--results PATH] [--seeds N] [--jobs N] [--scenarios KEY,...]
@@ -83,7 +83,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     try:
         policy = load_policy(args.policy_dir)
         res = evaluate_policy(policy, episodes=args.episodes, seed=args.seed,
-                              progress=not args.json)
+                              progress=not args.json, randomize=args.randomize)
     except (ValueError, CheckpointError) as err:
         print(f"esdrl eval: error: {err}", file=sys.stderr)
         return 2
@@ -91,7 +91,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         print(json.dumps(res.to_dict()))
     else:
         lo, hi = res.success_ci95
-        print(f"{res.env_id}: success {res.success_rate:.1%} (95% CI {lo:.1%}-{hi:.1%}) over "
+        where = res.env_id + ("" if res.randomize is None else f" randomised {res.randomize}")
+        print(f"{where}: success {res.success_rate:.1%} (95% CI {lo:.1%}-{hi:.1%}) over "
               f"{res.episodes} episodes; final d2 mean {res.mean_final_d2:.4f} m, median "
               f"{res.median_final_d2:.4f} m")
     return 0
@@ -155,6 +156,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--episodes", type=int, default=100)
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--json", action="store_true", help="print one JSON object")
+    e.add_argument("--randomize", default=None, metavar="friction=LO:HI,mass=LO:HI,gain=LO:HI",
+                   help="evaluate under per-episode randomised dynamics (as esdrl train "
+                   "--randomize) instead of the nominal task")
     e.set_defaults(func=_cmd_eval)
 
     s = sub.add_parser("scenarios", help="write a top-down map (PNG) of each distribution-shift "

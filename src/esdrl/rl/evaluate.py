@@ -28,6 +28,8 @@ class EvalResult:
     success_ci95: tuple[float, float]
     mean_final_d2: float
     median_final_d2: float
+    randomize: str | None = None
+    """The randomisation spec the episodes were drawn under (None: the nominal task)."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -35,13 +37,19 @@ class EvalResult:
 
 def evaluate_policy(
     policy: Policy, *, episodes: int = 100, seed: int = 0, env_id: str | None = None,
-    progress: bool = False,
+    progress: bool = False, randomize: str | None = None,
 ) -> EvalResult:
-    """Run ``episodes`` deterministic episodes; success = d2 <= 0.05 m at the last step."""
+    """Run ``episodes`` deterministic episodes; success = d2 <= 0.05 m at the last step.
+    ``randomize`` (a ``friction=LO:HI,...`` spec, :mod:`esdrl.envs.randomize`) draws each
+    episode's dynamics from those ranges instead of the nominal task."""
     if episodes < 1:
         raise ValueError(f"episodes={episodes!r}: must be >= 1")
     env_id = env_id or policy.env_id
     env = gym.make(env_id)
+    if randomize is not None:
+        from esdrl.envs.randomize import DomainRandomization, parse_randomize
+
+        env = DomainRandomization(env, randomize)
     final_d2 = np.zeros(episodes)
     success = np.zeros(episodes, dtype=bool)
     it: Any = range(episodes)
@@ -66,4 +74,5 @@ def evaluate_policy(
         success_ci95=wilson_interval(n_ok, episodes),
         mean_final_d2=float(final_d2.mean()),
         median_final_d2=float(np.median(final_d2)),
+        randomize=None if randomize is None else parse_randomize(randomize).spec(),
     )
