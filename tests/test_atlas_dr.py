@@ -130,7 +130,9 @@ def _rung_dir(folder: Path, name: str, success: float, **extra: Any) -> Path:
     folder.mkdir(parents=True)
     src = pretrained_dir("push")
     shutil.copy(src / "policy.safetensors", folder)
-    (folder / "policy.json").write_text((src / "policy.json").read_text() + name)
+    # trailing whitespace: another snapshot (sha) of the same valid policy per rung
+    pad = " " * (sum(map(ord, name)) % 97 + 1)
+    (folder / "policy.json").write_text((src / "policy.json").read_text() + pad)
     (folder / "rung.json").write_text(json.dumps({
         "task": "push", "name": name, "success": success,
         "success_ci95": [success - 0.05, success + 0.05], "episodes": 200, **extra}))
@@ -176,3 +178,21 @@ def test_write_rung_record_marks_a_randomised_policy_as_dr(tmp_path: Path) -> No
     write_rung_record(tmp_path, "push-dr", episodes=2, command="test")
     r = read_rung(tmp_path / "rung.json")
     assert r.kind == "dr" and r.randomize == {"friction": (0.5, 5.0), "mass": (1.0, 10.0)}
+
+
+def test_a_tiny_atlas_with_a_dr_rung_writes_the_dr_screen(tmp_path: Path) -> None:
+    from esdrl.experiments.atlas import run_atlas
+
+    ladder = tmp_path / "ladder"
+    _rung_dir(ladder / "top", "push-top", 0.95)
+    _rung_dir(ladder / "dr", "push-dr", 0.9, kind="dr", randomize={"mass": [1, 10]})
+    cfg = AtlasConfig(families=("push-mass",), controllers=("rl", "es-drl"), seeds=2,
+                      ladder=str(ladder), max_horizon=3, figures=False, progress=False)
+    out = tmp_path / "atlas"
+    run_atlas(out, cfg, announce=False)
+    dr = json.loads((out / "dr_comparisons.json").read_text())
+    assert len(dr) == 3 * 4 and {c["dr"] for c in dr} == {"push-dr"}
+    assert {c["nominal"] for c in dr} == {"push-top"}
+    head = (out / "atlas.md").read_text().split("## Method")[0]
+    assert "**RL-only on push-dr** vs **ES-DRL on push-top** (push)" in head
+    assert "#### push: push-dr (DR: mass 1-10) against push-top" in head
