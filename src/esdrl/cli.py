@@ -3,7 +3,8 @@
     esdrl --version
     esdrl train {push,pick-and-place} --preset NAME --out DIR [--seed S] [--resume]
                 [--max-minutes M] [--epochs N] [--tensorboard DIR]
-    esdrl eval POLICY [--task T] [--episodes N] [--seed S] [--json]
+                [--randomize friction=LO:HI,mass=LO:HI,gain=LO:HI]
+    esdrl eval POLICY [--task T] [--episodes N] [--seed S] [--json] [--randomize SPEC]
     esdrl rollout SCENARIO --controller rl,es-drl [--policy P] [--seed S] --video OUT.gif|.mp4
     esdrl scenarios [--out DIR]
     esdrl reproduce [--quick] [--out DIR] [--jobs N] [--policy-push P] [--policy-pnp P]
@@ -83,6 +84,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
         overrides["seed"] = args.seed
         if args.epochs is not None:
             overrides["n_epochs"] = args.epochs
+        if args.randomize is not None:
+            overrides["randomize"] = args.randomize
         cfg = preset(args.preset, args.task, **overrides)
         result = train(cfg, args.out, resume=args.resume, max_minutes=args.max_minutes,
                        progress=not args.no_progress, snapshot_every=args.snapshot_every,
@@ -120,7 +123,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
             raise ValueError(f"{args.policy}: an SB3 model records no task; pass --task "
                              f"{{{','.join(sorted(TASKS))}}}")
         res = evaluate_policy(policy, episodes=args.episodes, seed=args.seed, env_id=env_id,
-                              progress=not args.json)
+                              progress=not args.json, randomize=args.randomize)
     except (ValueError, CheckpointError) as err:
         print(f"esdrl eval: error: {err}", file=sys.stderr)
         return 2
@@ -128,7 +131,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         print(json.dumps(res.to_dict()))
     else:
         lo, hi = res.success_ci95
-        print(f"{res.env_id}: success {res.success_rate:.1%} (95% CI {lo:.1%}-{hi:.1%}) over "
+        where = res.env_id + ("" if res.randomize is None else f" randomised {res.randomize}")
+        print(f"{where}: success {res.success_rate:.1%} (95% CI {lo:.1%}-{hi:.1%}) over "
               f"{res.episodes} episodes; final d2 mean {res.mean_final_d2:.4f} m, median "
               f"{res.median_final_d2:.4f} m")
     return 0
@@ -227,6 +231,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--tensorboard", default=None, metavar="DIR",
                    help="also log each epoch's metrics to TensorBoard event files in DIR "
                    "(needs: pip install 'esdrl[tensorboard]')")
+    t.add_argument("--randomize", default=None, metavar="friction=LO:HI,mass=LO:HI,gain=LO:HI",
+                   help="domain randomisation: per-episode block friction, block mass scale and "
+                   "actuation gain, each optional, drawn log-uniformly; evaluation during "
+                   "training stays on the nominal task")
     t.set_defaults(func=_cmd_train)
 
     e = sub.add_parser("eval", help="success rate of a trained policy in distribution")
@@ -237,6 +245,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--episodes", type=int, default=100)
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--json", action="store_true", help="print one JSON object")
+    e.add_argument("--randomize", default=None, metavar="friction=LO:HI,mass=LO:HI,gain=LO:HI",
+                   help="evaluate under per-episode randomised dynamics (as esdrl train "
+                   "--randomize) instead of the nominal task")
     e.set_defaults(func=_cmd_eval)
 
     from esdrl.control import CONTROLLERS

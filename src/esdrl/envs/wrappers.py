@@ -6,6 +6,11 @@ Gymnasium-Robotics Fetch tasks):
 * :class:`MassScale`: the block is heavier or lighter (mass and inertia times ``scale``).
 * :class:`ActuationGain`: the gripper's Cartesian commands are scaled per axis, possibly
   reversed in sign, possibly from some step of the episode on or as a function of time.
+* :class:`BlockFriction`: the block slides on the whole table with friction mu: one friction
+  patch (:func:`esdrl.envs.friction_patches.add_friction_patches`) over the whole table.
+
+Each can change its value between episodes (``set_scale``, ``set_mu``; the gains may be a
+function of time), which is what :class:`esdrl.envs.randomize.DomainRandomization` uses.
 
 This module is not for the paper's scenarios themselves (friction patches, moving goals):
 those are environments in :mod:`esdrl.envs.scenarios`.
@@ -22,7 +27,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["ActuationGain", "MassScale"]
+__all__ = ["ActuationGain", "BlockFriction", "MassScale"]
 
 Gains = Sequence[float] | NDArray[np.floating[Any]]
 
@@ -43,10 +48,7 @@ class MassScale(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorArgs
     """
 
     def __init__(self, env: gym.Env[Any, Any], scale: float, *, body: str = "object0") -> None:
-        if isinstance(scale, bool) or not isinstance(scale, int | float | np.floating):
-            raise ValueError(f"scale must be a number, got {scale!r}")
-        if not (math.isfinite(scale) and scale > 0):
-            raise ValueError(f"scale must be finite and > 0, got {scale!r}")
+        _check_scale(scale)
         gym.utils.RecordConstructorArgs.__init__(self, scale=scale, body=body)
         super().__init__(env)
         model: mujoco.MjModel = env.unwrapped.model  # type: ignore[attr-defined]
@@ -59,6 +61,13 @@ class MassScale(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorArgs
         self._inertia0 = model.body_inertia[self._body].copy()
         self._set(self._mass0 * self.scale, self._inertia0 * self.scale)
         self._restored = False
+
+    def set_scale(self, scale: float) -> None:
+        """Change the scale (of the original mass) between episodes, e.g. per episode in
+        :class:`esdrl.envs.randomize.DomainRandomization`."""
+        _check_scale(scale)
+        self.scale = float(scale)
+        self._set(self._mass0 * self.scale, self._inertia0 * self.scale)
 
     def _set(self, mass: float, inertia: NDArray[np.float64]) -> None:
         self._model.body_mass[self._body] = mass
@@ -147,6 +156,100 @@ class ActuationGain(
         a[:3] *= self.gains_at(self._t)
         self._t += 1  # action() runs once per step
         return np.clip(a, self._low, self._high)
+
+
+class BlockFriction(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorArgs):
+    """The block slides on the whole table with friction ``mu`` (dimensionless).
+
+    At construction the env's model is rebuilt once, from its own XML, with one friction
+    patch spanning the table (:func:`esdrl.envs.friction_patches.add_friction_patches`): a
+    box felt by the block only, with ``priority=1`` so the contact takes the patch's
+    friction ``[mu, 0.005, 0.0001]`` (not the max with the block's) and its ``solimp``,
+    stiffened above mu = 1 by :func:`~esdrl.envs.friction_patches.patch_solimp` (the block
+    rests within 0.42 mm of its mu = 1 height over
+    :data:`~esdrl.envs.friction_patches.MU_RANGE`, 0.1-10; other values are a
+    ``ValueError``). The robot keeps the stock table box, so its contacts with the table
+    are stock (measured: a gripper dragged along the table ends where it does in the plain
+    env), and so are its contacts with the block. The simulation state is carried over and
+    the env's cached addresses and renderer are rebuilt; the original model is not changed.
+    :meth:`set_mu` sets the patch between episodes. With mu = 1 the task is the stock one to
+    1e-9 (the patch tests of ``tests/test_scenarios.py``), not bit for bit.
+
+    Needs a stock Fetch table (one box, body ``table0``); a friction-patch scenario already
+    has patches and is refused.
+
+    >>> import esdrl, gymnasium as gym
+    >>> env = BlockFriction(gym.make("esdrl/FetchPush-v0"), 0.5)
+    >>> env.set_mu(3.0)
+    >>> round(float(env.unwrapped.model.geom_friction[env.patch_geom, 0]), 6)
+    3.0
+    """
+
+    def __init__(self, env: gym.Env[Any, Any], mu: float) -> None:
+        from esdrl.envs.friction_patches import add_friction_patches
+        from esdrl.envs.scenario_base import TABLE_X
+
+        gym.utils.RecordConstructorArgs.__init__(self, mu=mu)
+        super().__init__(env)
+        u: Any = env.unwrapped
+        old_m, old_d = u.model, u.data
+        if mujoco.mj_name2id(old_m, mujoco.mjtObj.mjOBJ_GEOM, "table0:patch0") >= 0:
+            raise ValueError("BlockFriction needs the stock Fetch table; this env already has "
+                             "friction patches (table0:patch0)")
+        spec = mujoco.MjSpec.from_file(u.fullpath)
+        (name,) = add_friction_patches(spec, [1.0], TABLE_X)
+        model = spec.compile()
+        data = mujoco.MjData(model)
+        # Same joints, actuators and mocap bodies (the patch adds geoms and a static body).
+        data.time = old_d.time
+        for field in ("qpos", "qvel", "act", "ctrl", "mocap_pos", "mocap_quat"):
+            getattr(data, field)[:] = getattr(old_d, field)
+        # The stock setup edits the model once: the mocap weld's relative pose
+        # (reset_mocap_welds); the equality constraints are unchanged by the patch.
+        model.eq_data[:] = old_m.eq_data
+        model.vis.global_.offwidth = old_m.vis.global_.offwidth
+        model.vis.global_.offheight = old_m.vis.global_.offheight
+        u.model, u.data = model, data
+        u._model_names = u._utils.MujocoModelNames(model)
+        renderer = getattr(u, "mujoco_renderer", None)
+        if renderer is not None:
+            from gymnasium.envs.mujoco.mujoco_rendering import MujocoRenderer
+
+            renderer.close()
+            u.mujoco_renderer = MujocoRenderer(model, data, renderer.default_cam_config,
+                                               width=renderer.width, height=renderer.height)
+        if hasattr(u, "_cache_addresses"):
+            u._cache_addresses()  # esdrl's Fetch tasks resolve addresses once
+        mujoco.mj_forward(model, data)
+        self._model = model
+        self.patch_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+        self._solimp0 = model.geom_solimp[self.patch_geom].tolist()
+        self.mu = math.nan
+        self.set_mu(mu)
+
+    def set_mu(self, mu: float) -> None:
+        """Change the friction between episodes (the next step feels it)."""
+        from esdrl.envs.friction_patches import MU_RANGE, patch_solimp
+
+        lo, hi = MU_RANGE
+        if isinstance(mu, bool) or not isinstance(mu, int | float | np.floating) or not (
+            lo <= mu <= hi
+        ):
+            raise ValueError(
+                f"mu={mu!r} is outside the validated friction range [{lo:g}, {hi:g}] "
+                "(see esdrl.envs.friction_patches)"
+            )
+        self.mu = float(mu)
+        # What add_friction_patches builds for a patch of friction mu, set in place.
+        self._model.geom_friction[self.patch_geom, 0] = self.mu
+        self._model.geom_solimp[self.patch_geom] = patch_solimp(self.mu, self._solimp0)
+
+
+def _check_scale(scale: Any) -> None:
+    if isinstance(scale, bool) or not isinstance(scale, int | float | np.floating):
+        raise ValueError(f"scale must be a number, got {scale!r}")
+    if not (math.isfinite(scale) and scale > 0):
+        raise ValueError(f"scale must be finite and > 0, got {scale!r}")
 
 
 def _check_gains(name: str, gains: Any) -> NDArray[np.float64]:
