@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 import shutil
 from pathlib import Path
 from typing import Any
@@ -293,6 +294,10 @@ def test_tiny_atlas_writes_records_answer_and_figures_and_a_rerun_computes_nothi
     assert run["records"] == len(recs) and run["episodes"] == len(res.plan.jobs)
     assert [r["name"] for r in run["rungs"]["push"]] == ["push-weak", "push-top"]
     assert not Path(run["rungs"]["push"][0]["path"]).is_absolute()
+    for name in ("run.json", "atlas.md", "atlas.json", "atlas.csv", "comparisons.json"):
+        text = (out / name).read_text()  # outputs name files relative to out, or by package
+        assert str(out) not in text and str(tmp_path) not in text, name
+        assert not re.search(r"(?<![\w.])/(?:tmp|work|home|root|usr)/", text), name
     comps = json.loads((out / "comparisons.json").read_text())
     assert len(comps) == 4 * 2 * len(es_drl_variants(CONTROLLERS))
     assert {c["outcome"] for c in comps} <= {"win", "loss", "none"}

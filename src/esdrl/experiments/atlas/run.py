@@ -310,9 +310,14 @@ def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
                    figures=[p.relative_to(out) for p in figures],
                    n_episodes=len(plan.jobs), episodes_wall_s=run_s, new_episodes=n_new)
     wall = time.perf_counter() - t0
+    from esdrl.experiments.reproduce import portable_path
+
+    config = cfg.to_dict()
+    if config.get("ladder"):
+        config["ladder"] = portable_path(config["ladder"], out)
     run_info = {
-        "config": cfg.to_dict(),
-        "rungs": {t: [{**r.to_dict(), "source": str(r.path),
+        "config": config,
+        "rungs": {t: [{**r.to_dict(), "source": portable_path(r.path, out),
                        "sha256": plan.refs[(t, r.name)].sha256,
                        "path": str(Path(plan.refs[(t, r.name)].path).relative_to(out))}
                       for r in rs] for t, rs in plan.rungs.items()},
