@@ -35,13 +35,13 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from esdrl.control.base import FloatArray, Obs, PolicyFn, as_action, switch_signal
-from esdrl.control.es_offset import OffsetES, OffsetESParams
+from esdrl.control.base import FloatArray, Obs, as_action
+from esdrl.control.es_offset import OffsetController
 
 __all__ = ["ESGoalController"]
 
 
-class ESGoalController:
+class ESGoalController(OffsetController):
     """The policy on the goal g + theta_t, theta tuned by bounded ES on d2 (module docstring).
 
     Args:
@@ -53,27 +53,10 @@ class ESGoalController:
 
     name = "es-goal"
 
-    def __init__(self, policy: PolicyFn, params: OffsetESParams, *, task: str) -> None:
-        if not isinstance(params, OffsetESParams):
-            raise TypeError(f"es-goal needs OffsetESParams, got {type(params).__name__}")
-        self.policy, self.params, self.task = policy, params, task
-        self._es = OffsetES(params, signal_key=switch_signal(task))
-
-    @property
-    def beta(self) -> int:
-        return 1  # the policy produces every action
-
     @property
     def theta(self) -> FloatArray:
         """The goal offset theta_t of the last action (metres)."""
         return self._es.x
-
-    @property
-    def t_start(self) -> int | None:
-        return self._es.t_start
-
-    def reset(self, obs: Obs, info: Mapping[str, Any]) -> None:
-        self._es.reset()
 
     def act(self, obs: Obs, info: Mapping[str, Any]) -> FloatArray:
         theta = self._es.update(info)

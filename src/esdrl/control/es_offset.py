@@ -29,10 +29,10 @@ from typing import Any, Literal
 
 import numpy as np
 
-from esdrl.control.base import FloatArray
+from esdrl.control.base import FloatArray, Obs, PolicyFn, switch_signal
 from esdrl.es import DITHERS, BoundedES
 
-__all__ = ["STARTS", "OffsetES", "OffsetESParams"]
+__all__ = ["STARTS", "OffsetController", "OffsetES", "OffsetESParams"]
 
 Start = Literal["t0", "t_c"]
 STARTS: tuple[Start, ...] = ("t0", "t_c")
@@ -172,3 +172,28 @@ class OffsetES:
             # Eq. (uESopt) with J_t = d2_t: the cost measured after the last action.
             self._x = self._es.step(float(info["d2"]))
         return self._x.copy()
+
+
+class OffsetController:
+    """What es-goal and es-residual share: the policy acts at every step (beta_t = 1) and
+    an :class:`OffsetES` tunes a bounded 3-D offset; a subclass says where the offset goes
+    (its ``act``)."""
+
+    name = "offset"
+
+    def __init__(self, policy: PolicyFn, params: OffsetESParams, *, task: str) -> None:
+        if not isinstance(params, OffsetESParams):
+            raise TypeError(f"{self.name} needs OffsetESParams, got {type(params).__name__}")
+        self.policy, self.params, self.task = policy, params, task
+        self._es = OffsetES(params, signal_key=switch_signal(task))
+
+    @property
+    def beta(self) -> int:
+        return 1  # the policy produces every action
+
+    @property
+    def t_start(self) -> int | None:
+        return self._es.t_start
+
+    def reset(self, obs: Obs, info: Mapping[str, Any]) -> None:
+        self._es.reset()

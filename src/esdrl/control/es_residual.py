@@ -30,13 +30,13 @@ from typing import Any
 
 import numpy as np
 
-from esdrl.control.base import FloatArray, Obs, PolicyFn, as_action, switch_signal
-from esdrl.control.es_offset import OffsetES, OffsetESParams
+from esdrl.control.base import FloatArray, Obs, PolicyFn, as_action
+from esdrl.control.es_offset import OffsetController, OffsetESParams
 
 __all__ = ["ESResidualController"]
 
 
-class ESResidualController:
+class ESResidualController(OffsetController):
     """The policy's action plus a bounded-ES residual on channels 0-2 (module docstring).
 
     Args:
@@ -49,30 +49,16 @@ class ESResidualController:
     name = "es-residual"
 
     def __init__(self, policy: PolicyFn, params: OffsetESParams, *, task: str) -> None:
-        if not isinstance(params, OffsetESParams):
-            raise TypeError(f"es-residual needs OffsetESParams, got {type(params).__name__}")
+        super().__init__(policy, params, task=task)
         if params.bound > 1.0:
             raise ValueError(
                 f"es-residual: Delta (params.bound) must be <= 1 (the largest action), "
                 f"got {params.bound!r}")
-        self.policy, self.params, self.task = policy, params, task
-        self._es = OffsetES(params, signal_key=switch_signal(task))
-
-    @property
-    def beta(self) -> int:
-        return 1  # the policy acts at every step
 
     @property
     def delta(self) -> FloatArray:
         """The residual delta_t of the last action (action units)."""
         return self._es.x
-
-    @property
-    def t_start(self) -> int | None:
-        return self._es.t_start
-
-    def reset(self, obs: Obs, info: Mapping[str, Any]) -> None:
-        self._es.reset()
 
     def act(self, obs: Obs, info: Mapping[str, Any]) -> FloatArray:
         a = as_action(self.policy(obs))

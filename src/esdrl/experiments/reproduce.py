@@ -27,7 +27,13 @@ from typing import Any
 
 from esdrl.control import CONTROLLERS, DEFAULT_REACQUIRE_AFTER, controller_spec
 from esdrl.control.es_action import ESParams
-from esdrl.experiments.runner import EpisodeJob, PolicyRef, execute, snapshot_policy
+from esdrl.experiments.runner import (
+    EpisodeJob,
+    PolicyRef,
+    check_run_size,
+    execute,
+    snapshot_policy,
+)
 from esdrl.experiments.settings import (
     ALT_READING_SETTINGS,
     ES_SETTINGS,
@@ -101,12 +107,7 @@ class ReproduceConfig:
                 f"experiments={tuple(self.experiments)!r}, controllers="
                 f"{tuple(self.controllers)!r}: name at least one of each"
             )
-        if self.jobs < 1:
-            raise ValueError(f"jobs must be >= 1, got {self.jobs!r}")
-        if self.seeds is not None and self.seeds < 1:
-            raise ValueError(f"seeds must be >= 1, got {self.seeds!r}")
-        if self.max_horizon is not None and self.max_horizon < 1:
-            raise ValueError(f"max_horizon must be >= 1, got {self.max_horizon!r}")
+        check_run_size(self.jobs, self.seeds, self.max_horizon)
 
     @property
     def n_seeds(self) -> int:

@@ -52,6 +52,7 @@ __all__ = [
     "EpisodeJob",
     "PolicyRef",
     "StoreError",
+    "check_run_size",
     "execute",
     "read_jsonl",
     "run_job",
@@ -274,6 +275,17 @@ def record_sha256(rec: dict[str, Any]) -> str:
     body = {k: v for k, v in rec.items() if k != "sha256"}
     blob = json.dumps(body, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()
+
+
+
+def check_run_size(jobs: int, seeds: int | None, max_horizon: int | None) -> None:
+    """The size options every recipe on this layer takes (reproduce, atlas), validated once."""
+    if jobs < 1:
+        raise ValueError(f"jobs must be >= 1, got {jobs!r}")
+    if seeds is not None and seeds < 1:
+        raise ValueError(f"seeds must be >= 1, got {seeds!r}")
+    if max_horizon is not None and max_horizon < 1:
+        raise ValueError(f"max_horizon must be >= 1, got {max_horizon!r}")
 
 
 def read_jsonl(path: Path) -> Iterator[dict[str, Any]]:

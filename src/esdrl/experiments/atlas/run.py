@@ -38,7 +38,13 @@ from esdrl.control import CONTROLLERS, DEFAULT_REACQUIRE_AFTER
 from esdrl.experiments.atlas.families import Family, atlas_families, select_families
 from esdrl.experiments.atlas.ladder import Rung, policy_rungs, shipped_rung
 from esdrl.experiments.episode import EnvSpec
-from esdrl.experiments.runner import EpisodeJob, PolicyRef, execute, snapshot_policy
+from esdrl.experiments.runner import (
+    EpisodeJob,
+    PolicyRef,
+    check_run_size,
+    execute,
+    snapshot_policy,
+)
 from esdrl.experiments.settings import ES_SETTINGS_VERSION, es_params
 from esdrl.experiments.specs import eval_seeds
 from esdrl.outdir import claim_output_dir
@@ -118,12 +124,7 @@ class AtlasConfig:
         if "rl" not in self.controllers:
             raise ValueError(f"controllers must include 'rl' (the atlas compares with it), "
                              f"got {list(self.controllers)}")
-        if self.jobs < 1:
-            raise ValueError(f"jobs must be >= 1, got {self.jobs!r}")
-        if self.seeds is not None and self.seeds < 1:
-            raise ValueError(f"seeds must be >= 1, got {self.seeds!r}")
-        if self.max_horizon is not None and self.max_horizon < 1:
-            raise ValueError(f"max_horizon must be >= 1, got {self.max_horizon!r}")
+        check_run_size(self.jobs, self.seeds, self.max_horizon)
 
     @property
     def n_seeds(self) -> int:
