@@ -257,7 +257,11 @@ def test_a_checkpoint_written_before_the_field_existed_still_resumes(
     tmp_path: pathlib.Path,
 ) -> None:
     train(_tiny(), tmp_path, progress=False)
-    state_path = tmp_path / "checkpoint" / "state.json"
+    from esdrl.rl.checkpoint import latest_checkpoint_dir
+
+    ckpt = latest_checkpoint_dir(tmp_path)
+    assert ckpt is not None
+    state_path = ckpt / "state.json"
     state = json.loads(state_path.read_text())
     del state["config"]["randomize"]  # as written before TrainConfig.randomize
     state_path.write_text(json.dumps(state))
