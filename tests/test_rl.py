@@ -360,3 +360,14 @@ def test_ladder_measures_each_rung_on_episodes_its_selection_did_not_see(
         assert "esdrl train push ..." in (d / "README.md").read_text()
     with pytest.raises(ValueError, match="select_seed and eval_seed must differ"):
         make_ladder(tmp_path / "run", tmp_path / "x", select_seed=0, eval_seed=0)
+
+
+def test_run_comparison_figure_is_written_and_cut_at_max_steps(tmp_path: pathlib.Path) -> None:
+    from esdrl.rl.plots import plot_run_comparison
+
+    rows = [{"env_steps": 5000 * (i + 1), "success_rate": 0.1 * i, "q_mean": 2.0 * i}
+            for i in range(6)]
+    out = tmp_path / "ablation.png"
+    plot_run_comparison({"a": rows, "b": rows[:2], "empty": rows[5:]}, out, max_steps=20000)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not list(tmp_path.glob(".*tmp*"))

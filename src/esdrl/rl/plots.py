@@ -1,6 +1,6 @@
-"""Training-curve figure in the style of the paper's Fig. ``fetch_sr``.
-
-Raw per-epoch success rate dotted grey, its smoothed trend solid black.
+"""Training-curve figures: one run in the style of the paper's Fig. ``fetch_sr`` (raw
+per-epoch success rate dotted grey, its smoothed trend solid black), and several runs side
+by side (success and the critic's mean Q against env steps, for ablations).
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["plot_training_curve", "smooth"]
+__all__ = ["plot_run_comparison", "plot_training_curve", "smooth"]
 
 
 def smooth(y: Sequence[float], window: int = 5) -> np.ndarray:
@@ -51,6 +51,42 @@ def plot_training_curve(
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=7, loc="lower right")
     ax.grid(alpha=0.3)
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def plot_run_comparison(
+    runs: dict[str, Sequence[dict[str, Any]]], path: Path, *, title: str = "",
+    window: int = 5, max_steps: float | None = None,
+) -> None:
+    """Write ``path`` (PNG): per run, the smoothed training success and the mean Q of the
+    critic's minibatch estimates against env steps (``metrics.csv`` rows of each run)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a_sr, a_q) = plt.subplots(1, 2, figsize=(9, 3.4), dpi=120)
+    for name, metrics in runs.items():
+        rows = [m for m in metrics if max_steps is None or float(m["env_steps"]) <= max_steps]
+        if not rows:
+            continue
+        steps = [float(m["env_steps"]) / 1000 for m in rows]
+        (line,) = a_sr.plot(steps, smooth([float(m["success_rate"]) for m in rows], window),
+                            label=name)
+        a_q.plot(steps, [float(m["q_mean"]) for m in rows], color=line.get_color(), label=name)
+    a_sr.set_xlabel("env steps (thousands)")
+    a_sr.set_ylabel(f"training success (moving mean of {window} epochs)")
+    a_sr.set_ylim(-0.02, 1.02)
+    a_q.set_xlabel("env steps (thousands)")
+    a_q.set_ylabel("mean Q of the critic's minibatch")
+    for ax in (a_sr, a_q):
+        ax.grid(alpha=0.3)
+    a_sr.legend(fontsize=7, loc="upper left")
+    fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     tmp = path.with_name(f".{path.name}.tmp.png")
     fig.savefig(tmp)
