@@ -422,6 +422,7 @@ def test_variant_sweep_halves_flags_edges_and_resumes(
         assert len(c["grid"][axis]) == len(grid["es-goal"][axis]) + 1
     assert s["settings"]["push"]["es-goal"] == c["params"]
     assert (tmp_path / "vs.json").is_file() and (tmp_path / "vs.csv").is_file()
+    assert str(tmp_path) not in (tmp_path / "vs.json").read_text()  # no machine paths
     lines = (tmp_path / EPISODES_FILE).read_text().count("\n")
     assert run_variant_sweep(tmp_path, cfg, tmp_path / "vs2")["settings"] == s["settings"]
     assert (tmp_path / EPISODES_FILE).read_text().count("\n") == lines  # nothing recomputed

@@ -30,7 +30,7 @@ from esdrl.control import DEFAULT_REACQUIRE_AFTER
 from esdrl.control.es_action import READINGS, ESParams
 from esdrl.experiments.episode import EnvSpec
 from esdrl.experiments.metrics import mean_ci
-from esdrl.experiments.reproduce import ReproduceConfig, resolve_policies
+from esdrl.experiments.reproduce import ReproduceConfig, portable_path, resolve_policies
 from esdrl.experiments.runner import EpisodeJob, execute
 from esdrl.experiments.specs import Variant, experiment_variants, sweep_seeds
 from esdrl.outdir import claim_output_dir
@@ -147,7 +147,9 @@ def run_sweep(out: str | Path, cfg: SweepConfig, results: str | Path) -> dict[st
     }
     summary.update({
         "seeds": seeds,
-        "policies": {t: {**p.to_dict(), "source": p.source} for t, p in policies.items()},
+        "policies": {t: {**p.to_dict(),
+                         "source": portable_path(p.source, results.parent) if p.source else ""}
+                     for t, p in policies.items()},
         "grid": {k: [list(x) for x in v] for k, v in GRID.items()},
         "track3d_horizon": TRACK3D_SWEEP_HORIZON,
         "horizons": {v.settings_key: v.env.horizon for v in variants},

@@ -37,7 +37,7 @@ from typing import Any
 
 from esdrl.control import OffsetESParams
 from esdrl.experiments.metrics import mean_ci
-from esdrl.experiments.reproduce import ReproduceConfig, resolve_policies
+from esdrl.experiments.reproduce import ReproduceConfig, portable_path, resolve_policies
 from esdrl.experiments.runner import EpisodeJob, PolicyRef, execute
 from esdrl.experiments.specs import Variant, sweep_seeds
 from esdrl.experiments.sweep import OBJECTIVE, sweep_variants
@@ -310,7 +310,9 @@ def run_variant_sweep(
         "seeds": sweep_seeds(max(cfg.rounds[-1][0] * seed_multiplier(v.env.horizon)
                                  for v in variants)) if variants else [],
         "horizons": {v.settings_key: v.env.horizon for v in variants},
-        "policies": {t: {**p.to_dict(), "source": p.source} for t, p in policies.items()},
+        "policies": {t: {**p.to_dict(),
+                         "source": portable_path(p.source, results.parent) if p.source else ""}
+                     for t, p in policies.items()},
         "rows": all_rows,
     }
     results.parent.mkdir(parents=True, exist_ok=True)
