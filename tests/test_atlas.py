@@ -317,6 +317,7 @@ def test_cli_prints_the_plan_and_rejects_an_unknown_family(
                  "--ladder", str(_ladder(tmp_path))]) == 0
     out = capsys.readouterr().out
     assert "atlas plan:" in out and "env steps" in out and "push-weak, push-top" in out
+    assert not (tmp_path / "a").exists()  # --plan writes nothing, so the real run can claim it
     assert main(["atlas", "--plan", "--families", "push-nope", "--out", str(tmp_path)]) == 2
     assert "unknown atlas family ['push-nope']" in capsys.readouterr().err
 

@@ -122,8 +122,11 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
             controllers=_csv(args.controllers) if args.controllers else base.controllers,
             figures=not args.no_figures, progress=not args.no_progress,
         )
-        if args.plan:
-            print(describe_plan(plan_atlas(cfg, Path(args.out)), cfg))
+        if args.plan:  # writes nothing: the policy snapshots go to a temporary folder
+            import tempfile
+
+            with tempfile.TemporaryDirectory() as tmp:
+                print(describe_plan(plan_atlas(cfg, Path(tmp)), cfg))
             return 0
         res = run_atlas(args.out, cfg)
     except (ValueError, FileNotFoundError, CheckpointError) as err:
