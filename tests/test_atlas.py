@@ -335,3 +335,15 @@ def test_every_distinct_env_of_the_atlas_builds_resets_and_steps_without_nan() -
                 break
         assert np.all(np.isfinite(obs["observation"])) and math.isfinite(info["d2"]), spec
         env.close()
+
+
+def test_atlas_tables_cut_distance_intervals_at_zero() -> None:
+    from esdrl.experiments.atlas.dr import _cell
+    from esdrl.experiments.atlas.writeup import _mean
+
+    rs = [{"final_d2": v, "success": v < 0.05} for v in (0.01, 0.02, 0.7)]
+    m = (0.01 + 0.02 + 0.7) / 3
+    assert _mean(rs, "final_d2").startswith(f"{m:.3f} [0.000, ")  # m - h < 0 here
+    assert "[0.000, " in _cell(rs, "final_d2").split(";")[1]
+    tight = [{"final_d2": v, "success": True} for v in (0.010, 0.011, 0.012)]
+    assert _mean(tight, "final_d2") == "0.011 ± 0.002"

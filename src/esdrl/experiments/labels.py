@@ -1,4 +1,4 @@
-"""Display names and colours of the controllers in tables and figures.
+"""Display names and colours of the controllers, and the one way intervals are printed.
 
 A controller registered in :data:`esdrl.control.CONTROLLERS` without an entry here is shown
 under its registry name and a colour of its own, so adding one needs no change here.
@@ -6,9 +6,12 @@ under its registry name and a colour of its own, so adding one needs no change h
 
 from __future__ import annotations
 
-from esdrl.control import CONTROLLERS
+import math
 
-__all__ = ["COLORS", "LABELS", "color", "label"]
+from esdrl.control import CONTROLLERS
+from esdrl.stats import clip_interval
+
+__all__ = ["COLORS", "LABELS", "color", "format_pm", "label"]
 
 LABELS = {"rl": "RL-only", "es": "ES-only", "es-drl": "ES-DRL",
           "es-drl-reacquire": "ES-DRL + re-acquire", "es-goal": "ES-goal",
@@ -31,3 +34,23 @@ def color(controller: str) -> str:
     others = [c for c in CONTROLLERS if c not in COLORS]
     i = others.index(controller) if controller in others else len(others)
     return _SPARE[i % len(_SPARE)]
+
+
+def format_pm(m: float, h: float, nd: int = 3, lo: float = -math.inf,
+              hi: float = math.inf) -> str:
+    """``m ± h``, or ``m [low, high]`` when the interval had to be cut to ``[lo, hi]``.
+
+    ``[lo, hi]`` is the range the metric can take (a distance is >= 0, a fraction lies in
+    [0, 1]), so a wide interval is never printed reaching outside it.
+
+    >>> format_pm(0.232, 0.9, lo=0.0)
+    '0.232 [0.000, 1.132]'
+    """
+    if not math.isfinite(m):
+        return "n/a"
+    if not math.isfinite(h):
+        return f"{m:.{nd}f}"
+    a, b = clip_interval(m - h, m + h, lo, hi)
+    if a == m - h and b == m + h:
+        return f"{m:.{nd}f} ± {h:.{nd}f}"
+    return f"{m:.{nd}f} [{a:.{nd}f}, {b:.{nd}f}]"

@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from esdrl.envs import SUCCESS_DISTANCE
-from esdrl.experiments.labels import LABELS, label
+from esdrl.experiments.labels import LABELS, format_pm, label
 from esdrl.experiments.metrics import (
     mean_ci,
     paired_difference,
@@ -39,7 +39,7 @@ from esdrl.experiments.metrics import (
     wilson_interval,
 )
 from esdrl.experiments.specs import Variant
-from esdrl.stats import PairedTest, clip_interval, holm
+from esdrl.stats import PairedTest, holm
 
 if TYPE_CHECKING:
     from esdrl.experiments.reproduce import ReproduceConfig
@@ -99,16 +99,7 @@ def _num(x: float) -> str:
     return f"{x:.4g}"
 
 
-def _pm(m: float, h: float, nd: int = 3, lo: float = -math.inf, hi: float = math.inf) -> str:
-    """``m ± h``, or ``m [low, high]`` when the interval had to be cut to ``[lo, hi]``."""
-    if not math.isfinite(m):
-        return "n/a"
-    if not math.isfinite(h):
-        return f"{m:.{nd}f}"
-    a, b = clip_interval(m - h, m + h, lo, hi)
-    if a == m - h and b == m + h:
-        return f"{m:.{nd}f} ± {h:.{nd}f}"
-    return f"{m:.{nd}f} [{a:.{nd}f}, {b:.{nd}f}]"
+_pm = format_pm
 
 
 def _ci(metric: str, mhn: tuple[float, float, int], nd: int = 3, horizon: int = 0) -> str:

@@ -39,6 +39,7 @@ from typing import Any
 from esdrl.experiments.atlas.compare import ALPHA
 from esdrl.experiments.atlas.families import Family
 from esdrl.experiments.atlas.ladder import Rung, top_nominal
+from esdrl.experiments.labels import format_pm
 from esdrl.experiments.metrics import paired_records
 from esdrl.stats import holm, mean_ci, wilson_interval
 
@@ -201,7 +202,7 @@ def _cell(rs: Sequence[Mapping[str, Any]], metric: str) -> str:
     k = sum(1 for r in rs if r["success"])
     lo, hi = wilson_interval(k, len(rs))
     m, h, n = mean_ci(math.nan if r.get(metric) is None else float(r[metric]) for r in rs)
-    mean = "n/a" if n == 0 else (f"{m:.3f}" if not math.isfinite(h) else f"{m:.3f} ± {h:.3f}")
+    mean = "n/a" if n == 0 else format_pm(m, h, lo=0.0)  # a distance: cut at 0
     return f"{k}/{len(rs)} [{lo:.2f}, {hi:.2f}]; {mean}"
 
 

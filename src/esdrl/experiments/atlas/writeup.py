@@ -21,6 +21,7 @@ from esdrl.experiments.atlas.compare import ALPHA, Comparison
 from esdrl.experiments.atlas.dr import dr_comparisons, dr_lines
 from esdrl.experiments.atlas.families import Family
 from esdrl.experiments.atlas.ladder import Rung, top_nominal
+from esdrl.experiments.labels import format_pm
 from esdrl.experiments.metrics import mean_ci, wilson_interval
 
 if TYPE_CHECKING:
@@ -135,7 +136,7 @@ def _mean(rs: Sequence[Mapping[str, Any]], metric: str) -> str:
     m, h, n = mean_ci(math.nan if r.get(metric) is None else float(r[metric]) for r in rs)
     if n == 0:
         return "n/a"
-    return f"{m:.3f}" if not math.isfinite(h) else f"{m:.3f} ± {h:.3f}"
+    return format_pm(m, h, lo=0.0)  # a distance: the interval is cut at 0
 
 
 def _family_table(
