@@ -306,6 +306,10 @@ def test_tiny_atlas_writes_records_answer_and_figures_and_a_rerun_computes_nothi
     again = run_atlas(out, cfg, announce=False)
     assert again.new_episodes == 0
     assert [r["final_d2"] for r in again.records] == [r["final_d2"] for r in res.records]
+    # the re-render keeps the wall-clock of the run that computed the episodes
+    runs = json.loads((out / "run.json").read_text())["runs"]
+    assert [r["new_episodes"] for r in runs] == [len(res.plan.jobs), 0]
+    assert f"all computed by 1 run(s): {len(res.plan.jobs)} in " in (out / "atlas.md").read_text()
 
 
 def test_cli_prints_the_plan_and_rejects_an_unknown_family(

@@ -162,7 +162,7 @@ def _where(cells: Sequence[DrComparison], families: Sequence[Family]) -> str:
 
 
 def _arm_name(arm: tuple[str, str], top: str, dr: str, variant: str) -> str:
-    from esdrl.experiments.atlas.writeup import label
+    from esdrl.experiments.labels import label
 
     c = variant if arm[0] == "es-drl" else arm[0]
     return f"{label(c)} on {top if arm[1] == 'nominal' else dr}"

@@ -18,8 +18,8 @@ from matplotlib.figure import Figure
 from esdrl.experiments.atlas.compare import Comparison
 from esdrl.experiments.atlas.families import Family
 from esdrl.experiments.atlas.ladder import Rung
-from esdrl.experiments.atlas.writeup import label
 from esdrl.experiments.figures import COLORS
+from esdrl.experiments.labels import label
 from esdrl.experiments.metrics import mean_ci, wilson_interval
 
 __all__ = ["color", "plot_family", "plot_heatmap"]

@@ -264,6 +264,32 @@ def _write_records(out: Path, records: Sequence[Mapping[str, Any]]) -> None:
             w.writerow({k: "" if r.get(k) is None else r.get(k) for k in CSV_FIELDS})
 
 
+def _run_history(path: Path) -> list[dict[str, Any]]:
+    """Earlier runs into this folder (``run.json`` ``runs``): each one's new episodes and time.
+
+    A resumed or re-rendered atlas keeps the wall-clock of the runs that computed its
+    episodes, instead of overwriting it with its own (a re-render computes none). A
+    ``run.json`` from before this list existed contributes its one run.
+    """
+    if not path.is_file():
+        return []
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return []
+    if not isinstance(old, dict):
+        return []
+    runs = old.get("runs")
+    if isinstance(runs, list):
+        return [r for r in runs if isinstance(r, dict)]
+    if old.get("new_episodes"):
+        cfg = old.get("config")
+        cfg = cfg if isinstance(cfg, dict) else {}
+        return [{"new_episodes": old["new_episodes"],
+                 "episodes_wall_s": old.get("episodes_wall_s", 0.0), "jobs": cfg.get("jobs")}]
+    return []
+
+
 def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
               announce: bool = True) -> AtlasResult:
     """Run (or resume) the atlas and write records, comparisons, atlas.md and figures."""
@@ -306,10 +332,14 @@ def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
                 figures.append(plot_heatmap(comparisons, fams, rungs, variants,
                                             out / "figures" / f"heatmap-{task}.png",
                                             n_tests=n_tests))
+    runs = _run_history(out / "run.json")
+    runs.append({"new_episodes": n_new, "episodes_wall_s": round(run_s, 2), "jobs": cfg.jobs,
+                 "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
     write_atlas_md(out / "atlas.md", records=records, comparisons=comparisons,
                    families=plan.families, rungs=plan.rungs, cfg=cfg,
                    figures=[p.relative_to(out) for p in figures],
-                   n_episodes=len(plan.jobs), episodes_wall_s=run_s, new_episodes=n_new)
+                   n_episodes=len(plan.jobs), episodes_wall_s=run_s, new_episodes=n_new,
+                   runs=runs)
     wall = time.perf_counter() - t0
     from esdrl.experiments.reproduce import portable_path
 
@@ -335,6 +365,7 @@ def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
         "env_steps_run": int(sum(e["steps"] for e in episodes)),
         "episodes_wall_s": round(run_s, 2),
         "wall_s": round(wall, 2),
+        "runs": runs,
     }
     (out / "run.json").write_text(json.dumps(run_info, indent=1))
     return AtlasResult(out=out, records=records, comparisons=comparisons, new_episodes=n_new,

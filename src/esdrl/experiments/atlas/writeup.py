@@ -21,21 +21,13 @@ from esdrl.experiments.atlas.compare import ALPHA, Comparison
 from esdrl.experiments.atlas.dr import dr_comparisons, dr_lines
 from esdrl.experiments.atlas.families import Family
 from esdrl.experiments.atlas.ladder import Rung, top_nominal
-from esdrl.experiments.labels import format_pm
+from esdrl.experiments.labels import format_pm, label
 from esdrl.experiments.metrics import mean_ci, wilson_interval
 
 if TYPE_CHECKING:
     from esdrl.experiments.atlas.run import AtlasConfig
 
-__all__ = ["LABELS", "label", "outcome_sentence", "rl_breaks_sentence", "write_atlas_md"]
-
-LABELS = {"rl": "RL-only", "es": "ES-only", "es-drl": "ES-DRL",
-          "es-drl-reacquire": "ES-DRL + re-acquire"}
-
-
-def label(controller: str) -> str:
-    """A controller's display name (its registry name if it has none here)."""
-    return LABELS.get(controller, controller)
+__all__ = ["outcome_sentence", "rl_breaks_sentence", "write_atlas_md"]
 
 
 def _cells_text(cells: Sequence[Comparison], rungs: Sequence[str],
@@ -176,10 +168,21 @@ def _family_table(
     return lines + [""]
 
 
+def _history(runs: Sequence[Mapping[str, Any]]) -> str:
+    """The runs that computed the episodes (``run.json`` ``runs``), when there were others."""
+    done = [r for r in runs if r.get("new_episodes")]
+    if not done or (len(done) == 1 and done[0] is runs[-1]):
+        return ""
+    parts = ", ".join(f"{r['new_episodes']} in {float(r['episodes_wall_s']) / 60:.1f} min with "
+                      f"{r.get('jobs', '?')} worker(s)" for r in done)
+    return f"; all computed by {len(done)} run(s): {parts}"
+
+
 def write_atlas_md(
     path: Path, *, records: Sequence[Mapping[str, Any]], comparisons: Sequence[Comparison],
     families: Sequence[Family], rungs: Mapping[str, Sequence[Rung]], cfg: AtlasConfig,
     figures: Sequence[Path], n_episodes: int, episodes_wall_s: float, new_episodes: int,
+    runs: Sequence[Mapping[str, Any]] = (),
 ) -> Path:
     """Write ``atlas.md`` (answer first, then method, rungs, tables and figures)."""
     from esdrl.experiments.atlas.run import es_drl_variants
@@ -193,7 +196,8 @@ def write_atlas_md(
         f"{sum(len(f.severities) for f in families)} severities x {len(cfg.controllers)} "
         f"controllers x policy rungs x {cfg.n_seeds} seeds = {len(records)} records from "
         f"{n_episodes} distinct episodes ({new_episodes} computed in this run, "
-        f"{episodes_wall_s / 60:.1f} min with {cfg.jobs} worker(s)). A cell is (family, "
+        f"{episodes_wall_s / 60:.1f} min with {cfg.jobs} worker(s){_history(runs)}). "
+        f"A cell is (family, "
         f"severity, rung); significant = Holm-adjusted paired p < {ALPHA:g} over all "
         f"{n_tests} cells of the heatmap.", "",
         "## The answer", "",
