@@ -8,8 +8,10 @@
     esdrl rollout SCENARIO --controller rl,es-drl [--policy P] [--seed S] --video OUT.gif|.mp4
     esdrl scenarios [--out DIR]
     esdrl reproduce [--quick] [--out DIR] [--jobs N] [--policy-push P] [--policy-pnp P]
-                    [--settings FILE]
+                    [--settings FILE] [--backend {local,ray}] [--address HOST:PORT]
     esdrl sweep [--out DIR] [--results PATH] [--seeds N] [--jobs N] [--scenarios KEY,...]
+                [--backend {local,ray}] [--address HOST:PORT]
+    esdrl atlas [--quick] [--out DIR] [--jobs N] [--backend {local,ray}] [--address HOST:PORT]
 
 A policy P is a folder written by ``esdrl train``, a shipped name (``push``,
 ``pick-and-place``) or a Stable-Baselines3 ``.zip`` (see :mod:`esdrl.rl.sb3`).

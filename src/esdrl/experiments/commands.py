@@ -3,11 +3,16 @@
     esdrl reproduce [--quick] [--out DIR] [--jobs N] [--seeds N] [--policy-push P]
                     [--policy-pnp P] [--settings FILE] [--sweep-file FILE]
                     [--experiments E0,E1,...]
-                    [--no-figures]
+                    [--no-figures] [--backend {local,ray}] [--address HOST:PORT]
     esdrl sweep [--out DIR] [--results PATH] [--seeds N] [--jobs N] [--variants]
                 [--scenarios KEY,...] [--policy-push DIR] [--policy-pnp DIR]
+                [--backend {local,ray}] [--address HOST:PORT]
     esdrl atlas [--quick] [--out DIR] [--jobs N] [--seeds N] [--families F,...]
                 [--controllers C,...] [--ladder DIR] [--plan] [--no-figures]
+                [--backend {local,ray}] [--address HOST:PORT]
+
+``--backend ray`` runs each episode as a Ray task (``pip install 'esdrl[ray]'``): on a
+local Ray instance with ``--jobs`` CPUs, or on the cluster whose head is ``--address``.
 """
 
 from __future__ import annotations
@@ -22,6 +27,27 @@ __all__ = ["add_subcommands"]
 
 def _csv(s: str) -> tuple[str, ...]:
     return tuple(x.strip() for x in s.split(",") if x.strip())
+
+
+def _backend(args: argparse.Namespace) -> dict[str, Any]:
+    """``--backend`` and ``--address`` as config fields; an address needs ``--backend ray``."""
+    if args.address is not None and args.backend != "ray":
+        raise ValueError(f"--address {args.address!r} joins a Ray cluster: it needs "
+                         f"--backend ray (got --backend {args.backend})")
+    if args.backend == "ray":
+        from esdrl.experiments.ray_backend import require_ray
+
+        require_ray()  # the missing extra, before any work
+    return {"backend": args.backend, "address": args.address}
+
+
+def _add_backend(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--backend", default="local", choices=("local", "ray"),
+                   help="where episodes run: local worker processes (default) or Ray tasks "
+                   "(needs: pip install 'esdrl[ray]')")
+    p.add_argument("--address", default=None, metavar="HOST:PORT",
+                   help="with --backend ray: the Ray cluster's head (default: start a local "
+                   "Ray with --jobs CPUs)")
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
@@ -46,6 +72,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
                 raise ValueError(f"--sweep-file {args.sweep_file!r}: file not found")
             settings["sweep_file"] = args.sweep_file
         cfg = ReproduceConfig(
+            **_backend(args),
             quick=args.quick, seeds=args.seeds, jobs=args.jobs, policy_push=args.policy_push,
             policy_pnp=args.policy_pnp, figures=not args.no_figures,
             progress=not args.no_progress,
@@ -79,12 +106,13 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         if args.variants:
             from esdrl.experiments.variant_sweep import VariantSweepConfig, run_variant_sweep
 
-            vcfg = VariantSweepConfig(keys=keys, jobs=args.jobs, policy_push=args.policy_push,
+            vcfg = VariantSweepConfig(**_backend(args), keys=keys, jobs=args.jobs,
+                                      policy_push=args.policy_push,
                                       policy_pnp=args.policy_pnp,
                                       progress=not args.no_progress)
             vsum = run_variant_sweep(args.out, vcfg, args.results)
         else:
-            cfg = SweepConfig(keys=keys, seeds=args.seeds, jobs=args.jobs,
+            cfg = SweepConfig(**_backend(args), keys=keys, seeds=args.seeds, jobs=args.jobs,
                               policy_push=args.policy_push, policy_pnp=args.policy_pnp,
                               progress=not args.no_progress)
             summary = run_sweep(args.out, cfg, args.results)
@@ -117,6 +145,7 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
     try:
         base = AtlasConfig()
         cfg = AtlasConfig(
+            **_backend(args),
             quick=args.quick, seeds=args.seeds, jobs=args.jobs, ladder=args.ladder,
             families=_csv(args.families) if args.families else None,
             controllers=_csv(args.controllers) if args.controllers else base.controllers,
@@ -142,7 +171,8 @@ def add_subcommands(sub: Any) -> None:
     r = sub.add_parser("reproduce", help="run E0-E4 for every controller; write the report")
     r.add_argument("--quick", action="store_true", help="fewer seeds, shorter horizons (~3 min)")
     r.add_argument("--out", default="results", help="output folder (resumable)")
-    r.add_argument("--jobs", type=int, default=1, help="worker processes")
+    r.add_argument("--jobs", type=int, default=1,
+                   help="episodes at once (worker processes, or Ray tasks)")
     r.add_argument("--seeds", type=int, default=None, help="seeds per cell (30 full, 8 quick)")
     r.add_argument("--experiments", default=None, help="comma-separated subset, e.g. E0,E1")
     r.add_argument("--policy-push", default=None, metavar="P",
@@ -157,6 +187,7 @@ def add_subcommands(sub: Any) -> None:
                    "report (default: the shipped sweeps/es_sweep.json)")
     r.add_argument("--no-figures", action="store_true")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_backend(r)
     r.set_defaults(func=_cmd_reproduce)
 
     s = sub.add_parser("sweep", help="sweep ES parameters on sweep seeds; write the results")
@@ -168,11 +199,13 @@ def add_subcommands(sub: Any) -> None:
     s.add_argument("--variants", action="store_true",
                    help="sweep es-goal and es-residual (successive halving; --seeds unused)")
     s.add_argument("--seeds", type=int, default=5)
-    s.add_argument("--jobs", type=int, default=1)
+    s.add_argument("--jobs", type=int, default=1,
+                   help="episodes at once (worker processes, or Ray tasks)")
     s.add_argument("--scenarios", default=None, help="comma-separated settings keys")
     s.add_argument("--policy-push", default=None, metavar="DIR")
     s.add_argument("--policy-pnp", default=None, metavar="DIR")
     s.add_argument("--no-progress", action="store_true")
+    _add_backend(s)
     s.set_defaults(func=_cmd_sweep)
 
     a = sub.add_parser("atlas", help="every controller x policy rung x shift x severity; "
@@ -180,7 +213,8 @@ def add_subcommands(sub: Any) -> None:
     a.add_argument("--quick", action="store_true",
                    help="3 seeds, 3 rungs per task, shorter horizons (< 5 min on 2 cores)")
     a.add_argument("--out", default="atlas", help="output folder (resumable)")
-    a.add_argument("--jobs", type=int, default=1, help="worker processes")
+    a.add_argument("--jobs", type=int, default=1,
+                   help="episodes at once (worker processes, or Ray tasks)")
     a.add_argument("--seeds", type=int, default=None, help="seeds per cell (20 full, 3 quick)")
     a.add_argument("--families", default=None, help="comma-separated subset of the families")
     a.add_argument("--controllers", default=None,
@@ -191,4 +225,5 @@ def add_subcommands(sub: Any) -> None:
                    help="print the plan's size and estimated cost, run nothing")
     a.add_argument("--no-figures", action="store_true")
     a.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_backend(a)
     a.set_defaults(func=_cmd_atlas)

@@ -30,6 +30,8 @@ from esdrl.control.es_action import ESParams
 from esdrl.experiments.runner import (
     EpisodeJob,
     PolicyRef,
+    backend_session,
+    check_backend,
     check_run_size,
     execute,
     snapshot_policy,
@@ -80,7 +82,11 @@ class ReproduceConfig:
     policy_pnp: str | None = None
     """Policy folder for pick-and-place; default the shipped one."""
     jobs: int = 1
-    """Worker processes."""
+    """Episodes at once (worker processes, or Ray tasks)."""
+    backend: str = "local"
+    """Where the episodes run: ``local`` (worker processes) or ``ray`` (Ray tasks)."""
+    address: str | None = None
+    """Ray cluster to join (``HOST:PORT``; backend ``ray`` only). Not written to ``run.json``."""
     max_horizon: int | None = None
     """Cut every horizon to this (tests)."""
     reacquire_after: int = DEFAULT_REACQUIRE_AFTER
@@ -108,6 +114,7 @@ class ReproduceConfig:
                 f"{tuple(self.controllers)!r}: name at least one of each"
             )
         check_run_size(self.jobs, self.seeds, self.max_horizon)
+        check_backend(self.backend, self.address)
 
     @property
     def n_seeds(self) -> int:
@@ -117,6 +124,7 @@ class ReproduceConfig:
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
+        del d["address"]  # a machine's, like an absolute path
         d["es_settings"] = _plain(self.es_settings if self.es_settings else ES_SETTINGS)
         return d
 
@@ -253,18 +261,21 @@ def reproduce(out: str | Path, cfg: ReproduceConfig | None = None) -> ReproduceR
     policies = resolve_policies(needs_policy, cfg, out)
     seeds = eval_seeds(cfg.n_seeds)
     jobs = build_jobs(variants, cfg, policies, seeds)
-    records, n_new = execute(jobs, out, n_jobs=cfg.jobs, progress=cfg.progress,
-                             desc="reproduce " + ("quick" if cfg.quick else "full"))
-    _write_results(out, records)
     readings: list[dict[str, Any]] = []
     n_alt = 0
-    if cfg.compare_readings and "es-drl" in cfg.controllers:
-        alt = build_reading_jobs(variants, cfg, policies, seeds)
-        readings, n_alt = execute(alt, out / "readings", n_jobs=cfg.jobs,
-                                  progress=cfg.progress, desc="other reading")
-        slim = [{k: v for k, v in r.items() if k not in ("d2_series", "paths")}
-                for r in readings]
-        (out / "readings.json").write_text(json.dumps(slim, indent=1))
+    with backend_session(cfg.backend):  # on Ray: one start for both stores
+        records, n_new = execute(jobs, out, n_jobs=cfg.jobs, progress=cfg.progress,
+                                 desc="reproduce " + ("quick" if cfg.quick else "full"),
+                                 backend=cfg.backend, address=cfg.address)
+        _write_results(out, records)
+        if cfg.compare_readings and "es-drl" in cfg.controllers:
+            alt = build_reading_jobs(variants, cfg, policies, seeds)
+            readings, n_alt = execute(alt, out / "readings", n_jobs=cfg.jobs,
+                                      progress=cfg.progress, desc="other reading",
+                                      backend=cfg.backend, address=cfg.address)
+            slim = [{k: v for k, v in r.items() if k not in ("d2_series", "paths")}
+                    for r in readings]
+            (out / "readings.json").write_text(json.dumps(slim, indent=1))
     run_s = time.perf_counter() - t0
     from esdrl.experiments.report import write_report
 

@@ -15,9 +15,24 @@ line instead of being used (records written before checksums existed have none a
 read as they are). A torn last line (a write cut short by a kill or a full disk) is
 dropped before the next record is appended, so it cannot swallow that record.
 
-Workers (``multiprocessing`` with ``spawn``) load each policy and build each env once, run
-with ``torch.set_num_threads(1)`` and ignore SIGINT: Ctrl-C reaches the driver alone, which
-stops with every finished episode kept.
+Where the episodes run is the *backend* (``execute(..., backend=, address=)``; the CLI's
+``--backend`` and ``--address``); the store, the resume and the progress bar are the same on
+every backend, and so is each episode's record (same seeds, same results):
+
+* ``local`` (the default, no extra dependency): the driver itself with ``n_jobs=1``, else a
+  pool of ``n_jobs`` spawned worker processes. Workers load each policy and build each env
+  once, run with ``torch.set_num_threads(1)`` and ignore SIGINT: Ctrl-C reaches the driver
+  alone, which stops with every finished episode kept.
+* ``ray`` (``pip install 'esdrl[ray]'``; :mod:`esdrl.experiments.ray_backend`): each
+  episode is a Ray task (``num_cpus=1``), at most ``n_jobs`` in flight, each record
+  written to the store as its task finishes (``ray.wait``). Without ``address`` a private
+  local Ray instance with ``num_cpus=n_jobs`` is started and shut down afterwards; with
+  ``address`` (``HOST:PORT`` of a ``ray start --head``) the driver joins that cluster; a
+  Ray already initialised by the caller is used as it is and left running. A policy
+  snapshot travels to the workers by value (its bytes, ``ray.put`` once per policy,
+  checked against its sha256 on both ends), never as a driver path, so worker nodes need
+  esdrl installed but none of the driver's files. Ctrl-C cancels the outstanding tasks
+  (``ray.cancel``) and keeps every finished episode, as on ``local``.
 """
 
 from __future__ import annotations
@@ -30,6 +45,7 @@ import os
 import signal
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -48,18 +64,25 @@ from esdrl.experiments.episode import EnvSpec, make_env, run_episode
 from esdrl.experiments.metrics import METRICS_VERSION, episode_metrics
 
 __all__ = [
+    "BACKENDS",
     "EPISODES_FILE",
     "EpisodeJob",
     "PolicyRef",
     "StoreError",
+    "backend_session",
+    "check_backend",
     "check_run_size",
     "execute",
+    "forget_env",
+    "policy_digest",
+    "policy_files",
     "read_jsonl",
     "run_job",
     "snapshot_policy",
 ]
 
 EPISODES_FILE = "episodes.jsonl"
+BACKENDS = ("local", "ray")
 _MAX_SERIES = 500  # d2(t) and paths are kept at most this many points per episode
 
 
@@ -79,6 +102,29 @@ class PolicyRef:
 
 
 SB3_ZIP = "sb3.zip"  # a Stable-Baselines3 model inside a snapshot (esdrl.rl.sb3)
+_WEIGHTS, _META = "policy.safetensors", "policy.json"
+
+
+def policy_digest(files: Mapping[str, bytes]) -> str:
+    """A snapshot's identity: sha256 of the SB3 zip, or of the weights then the metadata."""
+    if SB3_ZIP in files:
+        return hashlib.sha256(files[SB3_ZIP]).hexdigest()
+    return hashlib.sha256(files[_WEIGHTS] + files[_META]).hexdigest()
+
+
+def policy_files(ref: PolicyRef) -> dict[str, bytes]:
+    """The files of the snapshot ``ref`` names, by name, checked against ``ref.sha256``.
+
+    What a backend ships to machines that cannot read the driver's folder.
+    """
+    folder = Path(ref.path)
+    names = [SB3_ZIP] if (folder / SB3_ZIP).is_file() else [_WEIGHTS, _META]
+    files = {n: (folder / n).read_bytes() for n in names}
+    if policy_digest(files) != ref.sha256:
+        raise ValueError(f"policy snapshot {folder}: its files do not match sha256 "
+                         f"{ref.sha256[:12]}... (changed since it was snapshotted); delete the "
+                         "folder to snapshot the policy again")
+    return files
 
 
 def snapshot_policy(task: str, src: str | Path, into: Path) -> PolicyRef:
@@ -87,23 +133,23 @@ def snapshot_policy(task: str, src: str | Path, into: Path) -> PolicyRef:
     src = Path(src)
     if src.is_file():  # an SB3 zip: its bytes are the identity
         zbytes = src.read_bytes()
-        sha = hashlib.sha256(zbytes).hexdigest()
+        sha = policy_digest({SB3_ZIP: zbytes})
         dst = into / f"{task}-{sha[:12]}"
         if not (dst / SB3_ZIP).is_file():
             dst.mkdir(parents=True, exist_ok=True)
             (dst / SB3_ZIP).write_bytes(zbytes)
         return PolicyRef(task=task, path=str(dst), sha256=sha, source=str(src))
-    weights, meta = src / "policy.safetensors", src / "policy.json"
+    weights, meta = src / _WEIGHTS, src / _META
     if not (weights.is_file() and meta.is_file()):
         raise FileNotFoundError(f"no policy (policy.json + policy.safetensors) in {src}")
     # Read both files once: a training run may re-export them while we copy.
     wbytes, mbytes = weights.read_bytes(), meta.read_bytes()
-    sha = hashlib.sha256(wbytes + mbytes).hexdigest()
+    sha = policy_digest({_WEIGHTS: wbytes, _META: mbytes})
     dst = into / f"{task}-{sha[:12]}"
-    if not (dst / "policy.json").is_file():
+    if not (dst / _META).is_file():
         dst.mkdir(parents=True, exist_ok=True)
-        (dst / "policy.safetensors").write_bytes(wbytes)
-        (dst / "policy.json").write_bytes(mbytes)
+        (dst / _WEIGHTS).write_bytes(wbytes)
+        (dst / _META).write_bytes(mbytes)
     try:
         epochs = json.loads(mbytes).get("epochs")
     except json.JSONDecodeError:
@@ -205,6 +251,14 @@ def _env(spec: EnvSpec) -> Any:
     return _ENVS[key]
 
 
+def forget_env(spec: EnvSpec) -> None:
+    """Drop this process's cached env of ``spec`` (one an interrupted episode left mid-way),
+    so the next episode on it starts from a freshly built env."""
+    env = _ENVS.pop(json.dumps(spec.to_dict(), sort_keys=True), None)
+    if env is not None:
+        env.close()
+
+
 def _clean(v: Any) -> Any:
     """JSON-safe: non-finite floats become None, numpy scalars Python ones."""
     if isinstance(v, bool | np.bool_):
@@ -288,6 +342,33 @@ def check_run_size(jobs: int, seeds: int | None, max_horizon: int | None) -> Non
         raise ValueError(f"max_horizon must be >= 1, got {max_horizon!r}")
 
 
+def check_backend(backend: str, address: str | None) -> None:
+    """The backend options (``--backend``, ``--address``), validated once."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if address is not None:
+        if backend != "ray":
+            raise ValueError(f"address {address!r} is a Ray cluster's; it needs backend "
+                             f"'ray', got backend {backend!r}")
+        if not address.strip():
+            raise ValueError(f"address must be HOST:PORT of a Ray head, got {address!r}")
+
+
+@contextmanager
+def backend_session(backend: str) -> Iterator[None]:
+    """Keep a backend up across several :func:`execute` calls: on ``ray``, the Ray that the
+    first call with work starts (or joins) stays up until the block ends, instead of one
+    start per call. Nothing on ``local``."""
+    check_backend(backend, None)
+    if backend != "ray":
+        yield
+        return
+    from esdrl.experiments.ray_backend import ray_session
+
+    with ray_session():
+        yield
+
+
 def read_jsonl(path: Path) -> Iterator[dict[str, Any]]:
     """The records of a store, each checked against its ``sha256`` (then dropped).
 
@@ -364,14 +445,23 @@ def execute(
     progress: bool = True,
     desc: str = "episodes",
     on_record: Callable[[dict[str, Any]], None] | None = None,
+    backend: str = "local",
+    address: str | None = None,
 ) -> tuple[list[dict[str, Any]], int]:
     """Run the jobs not yet in ``out_dir/episodes.jsonl``; return (records of all jobs, new).
 
-    Records come back in the order of ``jobs``. ``n_jobs > 1`` uses that many spawned
-    worker processes; the longest episodes are started first.
+    Records come back in the order of ``jobs``; the longest episodes are started first.
+    ``n_jobs`` episodes run at once: spawned worker processes on ``backend="local"``, Ray
+    tasks on ``backend="ray"`` (a Ray cluster at ``address``, else a local Ray instance
+    with ``n_jobs`` CPUs; see the module docstring).
     """
     if n_jobs < 1:
         raise ValueError(f"n_jobs must be >= 1, got {n_jobs!r}")
+    check_backend(backend, address)
+    if backend == "ray":
+        from esdrl.experiments.ray_backend import require_ray
+
+        require_ray()  # before any work: a missing extra is one clear error
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / EPISODES_FILE
     done = {r["key"]: r for r in read_jsonl(path)}
@@ -395,7 +485,12 @@ def execute(
                 on_record(rec)
 
         try:
-            if n_jobs == 1 or len(todo) <= 1:
+            if backend == "ray":
+                if todo:
+                    from esdrl.experiments.ray_backend import run_on_ray
+
+                    run_on_ray(todo, keep, n_jobs=n_jobs, address=address)
+            elif n_jobs == 1 or len(todo) <= 1:
                 for job in todo:
                     keep(run_job(job))
             else:

@@ -31,7 +31,7 @@ from esdrl.control.es_action import READINGS, ESParams
 from esdrl.experiments.episode import EnvSpec
 from esdrl.experiments.metrics import mean_ci
 from esdrl.experiments.reproduce import ReproduceConfig, portable_path, resolve_policies
-from esdrl.experiments.runner import EpisodeJob, execute
+from esdrl.experiments.runner import EpisodeJob, check_backend, execute
 from esdrl.experiments.specs import Variant, experiment_variants, sweep_seeds
 from esdrl.outdir import claim_output_dir
 
@@ -69,6 +69,13 @@ class SweepConfig:
     max_horizon: int | None = None
     es_only_dts: tuple[float, ...] = (_REF_DT,)
     """The ES-only grid uses only these dts (it is the baseline, not the method)."""
+    backend: str = "local"
+    """Where the episodes run: ``local`` (worker processes) or ``ray`` (Ray tasks)."""
+    address: str | None = None
+    """Ray cluster to join (``HOST:PORT``; backend ``ray`` only)."""
+
+    def __post_init__(self) -> None:
+        check_backend(self.backend, self.address)
 
 
 def sweep_variants(keys: Sequence[str], max_horizon: int | None = None) -> list[Variant]:
@@ -120,7 +127,8 @@ def run_sweep(out: str | Path, cfg: SweepConfig, results: str | Path) -> dict[st
                 experiment="sweep", variant=v.settings_key, task=v.task, env=v.env,
                 controller="rl", seed=s, params=None, reacquire_after=None,
                 policy=policies[v.task], settings_version="sweep") for s in seeds]
-    records, _ = execute(jobs, out, n_jobs=cfg.jobs, progress=cfg.progress, desc="sweep")
+    records, _ = execute(jobs, out, n_jobs=cfg.jobs, progress=cfg.progress, desc="sweep",
+                         backend=cfg.backend, address=cfg.address)
     rows: list[dict[str, Any]] = []
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
     for r in records:

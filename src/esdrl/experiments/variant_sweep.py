@@ -38,7 +38,13 @@ from typing import Any
 from esdrl.control import OffsetESParams
 from esdrl.experiments.metrics import mean_ci
 from esdrl.experiments.reproduce import ReproduceConfig, portable_path, resolve_policies
-from esdrl.experiments.runner import EpisodeJob, PolicyRef, execute
+from esdrl.experiments.runner import (
+    EpisodeJob,
+    PolicyRef,
+    backend_session,
+    check_backend,
+    execute,
+)
 from esdrl.experiments.specs import Variant, sweep_seeds
 from esdrl.experiments.sweep import OBJECTIVE, sweep_variants
 from esdrl.outdir import claim_output_dir
@@ -113,8 +119,13 @@ class VariantSweepConfig:
     max_extensions: int = MAX_EXTENSIONS
     grid: Mapping[str, Mapping[str, Any]] | None = None
     """Override of :data:`VARIANT_GRID` (tests, smaller sweeps)."""
+    backend: str = "local"
+    """Where the episodes run: ``local`` (worker processes) or ``ray`` (Ray tasks)."""
+    address: str | None = None
+    """Ray cluster to join (``HOST:PORT``; backend ``ray`` only)."""
 
     def __post_init__(self) -> None:
+        check_backend(self.backend, self.address)
         grid = VARIANT_GRID if self.grid is None else self.grid
         bad = [v for v in self.variants if v not in grid]
         if bad:
@@ -167,7 +178,8 @@ def _halve(
         seeds = sweep_seeds(n_seeds * mult)
         jobs = [_job(v, name, p, s, policy) for p in alive for s in seeds]
         recs, _ = execute(jobs, out, n_jobs=cfg.jobs, progress=cfg.progress,
-                          desc=f"{name} {v.settings_key} round {r + 1}")
+                          desc=f"{name} {v.settings_key} round {r + 1}",
+                          backend=cfg.backend, address=cfg.address)
         by: dict[str, list[dict[str, Any]]] = {}
         for rec in recs:
             by.setdefault(json.dumps(rec["config"]["es"], sort_keys=True), []).append(rec)
@@ -211,7 +223,8 @@ def _evaluate(
     metric = OBJECTIVE[v.settings_key]
     seeds = sweep_seeds(cfg.rounds[-1][0] * seed_multiplier(v.env.horizon))
     rs, _ = execute([_job(v, name, p, s, policy) for s in seeds], out, n_jobs=cfg.jobs,
-                    progress=cfg.progress, desc=f"{name} {v.settings_key} edge")
+                    progress=cfg.progress, desc=f"{name} {v.settings_key} edge",
+                    backend=cfg.backend, address=cfg.address)
     m, h, n = mean_ci(math.nan if x[metric] is None else x[metric] for x in rs)
     row = {"scenario": v.settings_key, "controller": name, **p.to_dict(), "objective": metric,
            "mean": m, "half": h, "n": n, "round": "edge",
@@ -265,6 +278,13 @@ def run_variant_sweep(
     out: str | Path, cfg: VariantSweepConfig, results: str | Path
 ) -> dict[str, Any]:
     """Run (or resume) the variant sweep in ``out``; write ``results`` (.json and .csv)."""
+    with backend_session(cfg.backend):  # on Ray: one start for every round's store calls
+        return _run_variant_sweep(out, cfg, results)
+
+
+def _run_variant_sweep(
+    out: str | Path, cfg: VariantSweepConfig, results: str | Path
+) -> dict[str, Any]:
     out, results = claim_output_dir(out, "sweep"), Path(results)  # before any work
     variants = [_sweep_env(v) for v in sweep_variants(cfg.keys, cfg.max_horizon)]
     policies = resolve_policies([v.task for v in variants],
@@ -279,7 +299,8 @@ def run_variant_sweep(
         n_last = cfg.rounds[-1][0] * seed_multiplier(v.env.horizon)
         rl, _ = execute([_job(v, "rl", None, s, policies[v.task])
                          for s in sweep_seeds(n_last)], out, n_jobs=cfg.jobs,
-                        progress=cfg.progress, desc=f"rl {v.settings_key}")
+                        progress=cfg.progress, desc=f"rl {v.settings_key}",
+                        backend=cfg.backend, address=cfg.address)
         m, h, n = mean_ci(math.nan if x[metric] is None else x[metric] for x in rl)
         baseline[v.settings_key] = {"objective": metric, "mean": m, "half": h, "n": n,
                                     "success": sum(bool(x["success"]) for x in rl) / len(rl)}

@@ -41,6 +41,7 @@ from esdrl.experiments.episode import EnvSpec
 from esdrl.experiments.runner import (
     EpisodeJob,
     PolicyRef,
+    check_backend,
     check_run_size,
     execute,
     snapshot_policy,
@@ -110,6 +111,11 @@ class AtlasConfig:
     ladder: str | None = None
     """Folder searched for ``rung.json`` (default the package's policies folder)."""
     jobs: int = 1
+    """Episodes at once (worker processes, or Ray tasks)."""
+    backend: str = "local"
+    """Where the episodes run: ``local`` (worker processes) or ``ray`` (Ray tasks)."""
+    address: str | None = None
+    """Ray cluster to join (``HOST:PORT``; backend ``ray`` only). Not written to ``run.json``."""
     max_horizon: int | None = None
     """Cut every horizon to this (tests)."""
     reacquire_after: int = DEFAULT_REACQUIRE_AFTER
@@ -125,6 +131,7 @@ class AtlasConfig:
             raise ValueError(f"controllers must include 'rl' (the atlas compares with it), "
                              f"got {list(self.controllers)}")
         check_run_size(self.jobs, self.seeds, self.max_horizon)
+        check_backend(self.backend, self.address)
 
     @property
     def n_seeds(self) -> int:
@@ -133,7 +140,9 @@ class AtlasConfig:
         return QUICK_SEEDS if self.quick else FULL_SEEDS
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        d = asdict(self)
+        del d["address"]  # a machine's, like an absolute path
+        return d
 
 
 def _spec_id(env: EnvSpec) -> str:
@@ -281,7 +290,8 @@ def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
         print(describe_plan(plan, cfg, sum(1 for j in plan.jobs if j.key() in have)),
               flush=True)
     episodes, n_new = execute(plan.jobs, out, n_jobs=cfg.jobs, progress=cfg.progress,
-                              desc="atlas " + ("quick" if cfg.quick else "full"))
+                              desc="atlas " + ("quick" if cfg.quick else "full"),
+                              backend=cfg.backend, address=cfg.address)
     run_s = time.perf_counter() - t0
     records = join_records(plan, episodes)
     _write_records(out, records)

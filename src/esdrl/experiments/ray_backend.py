@@ -1,0 +1,221 @@
+"""The ``ray`` backend of :func:`esdrl.experiments.runner.execute`: episodes as Ray tasks.
+
+Each episode is one task (``num_cpus=1``) running :func:`~esdrl.experiments.runner.run_job`
+in a Ray worker process, which keeps its envs and policies between tasks as a pool worker
+does. The driver keeps at most ``n_jobs`` tasks in flight, longest first (the order
+``execute`` gives), and hands each record to the store as soon as ``ray.wait`` reports its
+task finished. The records are those of the ``local`` backend: the same function runs the
+same seeded episode, only in another process.
+
+A job names its policy by a snapshot folder on the driver's disk, which a worker node
+cannot read. So the driver reads each snapshot once, checks it against the job's sha256,
+and puts its bytes in the object store (``ray.put``); the job goes to the task with its
+content-addressed identity unchanged and the bytes' handle beside it, and each worker
+process fetches those bytes once, checks the sha256 again, writes them to a private
+temporary folder and loads the policy from there. A worker that computes another episode
+key than the driver's (an esdrl of another version on that node) stops the run with an
+error naming both keys rather than filling the store with records of other settings.
+
+Ray is imported only here, and only when the backend is asked for: ``pip install
+'esdrl[ray]'`` (Ray pinned in ``pyproject.toml``). This module is not a scheduler of its
+own: placement, retries of tasks whose worker died and the cluster itself are Ray's.
+"""
+
+from __future__ import annotations
+
+import logging
+import tempfile
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from esdrl.control import controller_spec
+from esdrl.experiments.runner import (
+    EpisodeJob,
+    PolicyRef,
+    forget_env,
+    policy_digest,
+    policy_files,
+    run_job,
+)
+
+__all__ = ["INSTALL_HINT", "BackendError", "ray_session", "require_ray", "run_on_ray"]
+
+INSTALL_HINT = "pip install 'esdrl[ray]'"
+_WAIT_S = 1.0  # ray.wait wakes this often, so Ctrl-C is seen within a second
+
+
+class BackendError(ValueError):
+    """Ray cannot run the episodes as set up: Ray missing, a cluster that cannot be joined,
+    a node whose esdrl differs from the driver's. The message says which and what to do."""
+
+
+def require_ray() -> Any:
+    """The ``ray`` module, or a :class:`BackendError` that says how to install it."""
+    try:
+        import ray
+    except ImportError:
+        raise BackendError(f"backend 'ray' needs Ray, which is not installed: {INSTALL_HINT}"
+                           ) from None
+    return ray
+
+
+# -- worker side ----------------------------------------------------------------------------
+_COPIES: dict[str, str] = {}  # policy sha256 -> this process's copy of the snapshot
+_TMP: tempfile.TemporaryDirectory[str] | None = None
+
+
+def _local_copy(ref: PolicyRef, files_ref: Any) -> PolicyRef:
+    """``ref`` pointing at this worker's own copy of the snapshot (fetched once)."""
+    global _TMP
+    if ref.sha256 not in _COPIES:
+        import ray
+
+        files: dict[str, bytes] = ray.get(files_ref)
+        if policy_digest(files) != ref.sha256:
+            raise ValueError(f"policy {ref.task}-{ref.sha256[:12]}: the bytes received do not "
+                             "match its sha256")
+        if _TMP is None:
+            _TMP = tempfile.TemporaryDirectory(prefix="esdrl-policies-")
+        folder = Path(_TMP.name) / f"{ref.task}-{ref.sha256[:12]}"
+        folder.mkdir(parents=True, exist_ok=True)
+        for name, blob in files.items():
+            (folder / name).write_bytes(blob)
+        _COPIES[ref.sha256] = str(folder)
+    return replace(ref, path=_COPIES[ref.sha256])
+
+
+def _episode(job: EpisodeJob, policy_bytes: list[Any]) -> dict[str, Any]:
+    """The task: one episode. ``policy_bytes`` is ``[handle]`` or ``[]``; the list keeps Ray
+    from fetching the bytes for every task (a worker that has the policy skips the fetch)."""
+    if job.policy is not None and policy_bytes:
+        job = replace(job, policy=_local_copy(job.policy, policy_bytes[0]))
+    try:
+        return run_job(job)
+    except BaseException:  # ray.cancel lands here as KeyboardInterrupt, mid-episode
+        forget_env(job.env)  # this worker lives on: its next episode gets a fresh env
+        raise
+
+
+# -- driver side ----------------------------------------------------------------------------
+def _connect(ray: Any, n_jobs: int, address: str | None) -> None:
+    quiet = {"logging_level": logging.WARNING, "include_dashboard": False}
+    if address is None:  # "local": a private instance even if a `ray start` one runs here
+        ray.init(address="local", num_cpus=n_jobs, **quiet)
+        return
+    try:
+        ray.init(address=address, **quiet)
+    except (ConnectionError, ValueError, RuntimeError) as err:
+        raise BackendError(f"address {address!r}: cannot join that Ray cluster "
+                         f"({str(err).splitlines()[0] if str(err) else type(err).__name__})"
+                         ) from None
+
+
+_SESSIONS = 0  # open ray_session blocks: a Ray started inside one lives until they end
+_STARTED = False  # this module started (or joined) the Ray that is up now
+
+
+@contextmanager
+def _ray_up(n_jobs: int, address: str | None) -> Iterator[Any]:
+    """Ray for one run: the caller's if already initialised (left running), else the
+    cluster at ``address`` or a local instance with ``n_jobs`` CPUs, shut down after the run
+    unless a :func:`ray_session` keeps it. Yields the ``ray`` module."""
+    global _STARTED
+    ray = require_ray()
+    if not ray.is_initialized():
+        _connect(ray, n_jobs, address)
+        _STARTED = True
+    try:
+        yield ray
+    finally:
+        if _STARTED and _SESSIONS == 0:
+            ray.shutdown()
+            _STARTED = False
+
+
+@contextmanager
+def ray_session() -> Iterator[None]:
+    """Keep the Ray that the runs inside the block start up until the block ends (several
+    ``execute`` calls, one Ray start). Starts nothing itself: a block whose episodes are all
+    in the store never starts Ray."""
+    global _SESSIONS, _STARTED
+    require_ray()
+    _SESSIONS += 1
+    try:
+        yield
+    finally:
+        _SESSIONS -= 1
+        if _SESSIONS == 0 and _STARTED:
+            import ray
+
+            ray.shutdown()
+            _STARTED = False
+
+
+def run_on_ray(
+    todo: Sequence[EpisodeJob],
+    keep: Callable[[dict[str, Any]], None],
+    *,
+    n_jobs: int,
+    address: str | None = None,
+) -> None:
+    """Run ``todo`` as Ray tasks, ``n_jobs`` at a time, calling ``keep`` with each record as
+    it finishes. Any exception (Ctrl-C included) cancels the outstanding tasks first.
+
+    Uses the Ray the caller initialised, if any (and leaves it running); else joins
+    ``address`` or starts a local instance with ``n_jobs`` CPUs, and shuts it down after
+    (after the enclosing :func:`ray_session`, if any).
+    """
+    with _ray_up(n_jobs, address) as ray:
+        _stream(ray, todo, keep, n_jobs)
+
+
+def _stream(ray: Any, todo: Sequence[EpisodeJob], keep: Callable[[dict[str, Any]], None],
+            n_jobs: int) -> None:
+    pending: dict[Any, str] = {}  # task's result handle -> the episode key it must return
+    try:
+        task = ray.remote(num_cpus=1)(_episode)
+        shipped: dict[str, Any] = {}  # policy sha256 -> handle of its bytes
+        queue = iter(todo)
+        more = True
+        while True:
+            while more and len(pending) < n_jobs:
+                job = next(queue, None)
+                if job is None:
+                    more = False
+                    break
+                payload = []
+                if job.policy is not None and controller_spec(job.controller).needs_policy:
+                    sha = job.policy.sha256
+                    if sha not in shipped:
+                        shipped[sha] = ray.put(policy_files(job.policy))
+                    payload = [shipped[sha]]
+                pending[task.remote(job, payload)] = job.key()
+            if not pending:
+                break
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=_WAIT_S)
+            for handle in ready:
+                want = pending.pop(handle)
+                try:
+                    rec: dict[str, Any] = ray.get(handle)
+                except ray.exceptions.RayTaskError as err:
+                    if "failed to import on the worker" in str(err.cause):
+                        raise BackendError(
+                            "a Ray worker cannot import esdrl's ray backend: install this "
+                            f"esdrl on every node ({INSTALL_HINT}, same version)") from err
+                    # The episode's own error, as the local backend raises it (the CLI's
+                    # one-line message); Ray's report with the worker's traceback is its cause.
+                    if isinstance(err.cause, Exception):
+                        raise err.cause from err
+                    raise
+                if rec.get("key") != want:
+                    raise BackendError(
+                        f"a Ray worker returned episode {rec.get('key')!r} for {want!r}: that "
+                        "node runs another esdrl (install the same version on every node)")
+                keep(rec)
+    except BaseException:
+        for handle in pending:
+            ray.cancel(handle)
+        raise
