@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import socket
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -17,6 +18,7 @@ from typing import Any
 import pytest
 
 from esdrl.experiments import ray_backend
+from esdrl.experiments.atlas.run import AtlasConfig
 from esdrl.experiments.reproduce import ReproduceConfig, build_jobs
 from esdrl.experiments.runner import (
     EPISODES_FILE,
@@ -176,7 +178,20 @@ def test_an_unknown_backend_or_an_address_without_ray_is_refused(tmp_path: Path)
         execute([], tmp_path, address="head:6379")
     with pytest.raises(ValueError, match="backend must be one of"):
         ReproduceConfig(backend="Ray")
+    for bad in ("headnode", "head:", ":6379", "head:port", "head:70000"):
+        with pytest.raises(ValueError, match=f"address must be HOST:PORT .* got '{bad}'"):
+            AtlasConfig(backend="ray", address=bad)
+    AtlasConfig(backend="ray", address="10.0.0.1:6379")
     assert not (tmp_path / EPISODES_FILE).exists()
+
+
+def test_an_address_where_nothing_listens_fails_at_once_naming_it() -> None:
+    with socket.socket() as s:  # a port that was just free: nothing listens there now
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with pytest.raises(ray_backend.BackendError,
+                       match=rf"address '127.0.0.1:{port}': nothing answers there"):
+        ray_backend._connect(ray, 1, f"127.0.0.1:{port}")
 
 
 def test_a_missing_ray_names_the_extra_to_install(

@@ -34,6 +34,12 @@ def _backend(args: argparse.Namespace) -> dict[str, Any]:
     if args.address is not None and args.backend != "ray":
         raise ValueError(f"--address {args.address!r} joins a Ray cluster: it needs "
                          f"--backend ray (got --backend {args.backend})")
+    from esdrl.experiments.runner import check_backend
+
+    try:
+        check_backend(args.backend, args.address)
+    except ValueError as err:
+        raise ValueError(f"--{err}") from None  # "--address must be HOST:PORT ..."
     if args.backend == "ray":
         from esdrl.experiments.ray_backend import require_ray
 

@@ -24,6 +24,7 @@ own: placement, retries of tasks whose worker died and the cluster itself are Ra
 from __future__ import annotations
 
 import logging
+import socket
 import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -100,17 +101,30 @@ def _episode(job: EpisodeJob, policy_bytes: list[Any]) -> dict[str, Any]:
 
 
 # -- driver side ----------------------------------------------------------------------------
+def _check_reachable(address: str) -> None:
+    """Fail at once when nothing listens at ``HOST:PORT`` (Ray itself retries for minutes)."""
+    if address == "auto" or "://" in address:
+        return  # Ray's own forms: the latest local cluster, Ray Client
+    host, _, port = address.rpartition(":")  # checked by runner.check_backend
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=10).close()
+    except OSError as err:
+        raise BackendError(f"address {address!r}: nothing answers there ({err}); is `ray start "
+                           f"--head --port={port}` running on {host}?") from None
+
+
 def _connect(ray: Any, n_jobs: int, address: str | None) -> None:
     quiet = {"logging_level": logging.WARNING, "include_dashboard": False}
     if address is None:  # "local": a private instance even if a `ray start` one runs here
         ray.init(address="local", num_cpus=n_jobs, **quiet)
         return
+    _check_reachable(address)
     try:
         ray.init(address=address, **quiet)
     except (ConnectionError, ValueError, RuntimeError) as err:
-        raise BackendError(f"address {address!r}: cannot join that Ray cluster "
-                         f"({str(err).splitlines()[0] if str(err) else type(err).__name__})"
-                         ) from None
+        first = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise BackendError(f"address {address!r}: cannot join that Ray cluster ({first})"
+                           ) from None
 
 
 _SESSIONS = 0  # open ray_session blocks: a Ray started inside one lives until they end

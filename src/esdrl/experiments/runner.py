@@ -350,8 +350,11 @@ def check_backend(backend: str, address: str | None) -> None:
         if backend != "ray":
             raise ValueError(f"address {address!r} is a Ray cluster's; it needs backend "
                              f"'ray', got backend {backend!r}")
-        if not address.strip():
-            raise ValueError(f"address must be HOST:PORT of a Ray head, got {address!r}")
+        host, sep, port = address.rpartition(":")
+        if address != "auto" and "://" not in address and not (
+                sep and host and port.isdigit() and 0 < int(port) < 65536):
+            raise ValueError(f"address must be HOST:PORT of a Ray head (e.g. 10.0.0.1:6379), "
+                             f"got {address!r}")
 
 
 @contextmanager
