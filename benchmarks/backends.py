@@ -8,7 +8,7 @@ wall-clock from ``run.json`` and their ratio ray / local. It also checks that bo
 wrote the same atlas records (every field but the wall-clock), so the two timings are of
 the same work.
 
-    python benchmarks/backends.py [--jobs 2] [--ladder DIR] [--figures]
+    python benchmarks/backends.py [--jobs 2] [--ladder DIR] [--families F,...] [--figures]
 
 Measured here (2 cores, the second of them partly busy; ``--jobs 2``, no figures):
 
@@ -36,6 +36,8 @@ def _run(backend: str, out: Path, args: argparse.Namespace) -> tuple[float, dict
            "--backend", backend, "--out", str(out), "--no-progress"]
     if args.ladder:
         cmd += ["--ladder", args.ladder]
+    if args.families:
+        cmd += ["--families", args.families]
     if not args.figures:
         cmd.append("--no-figures")
     t0 = time.perf_counter()
@@ -54,6 +56,7 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2, help="workers (processes or Ray CPUs)")
     ap.add_argument("--ladder", default=None, help="folder searched for rung.json")
     ap.add_argument("--figures", action="store_true", help="also draw the figures")
+    ap.add_argument("--families", default=None, help="a subset (default: all, as --quick)")
     args = ap.parse_args()
     os.environ.setdefault("MUJOCO_GL", "egl")
     rows = {}
@@ -64,7 +67,8 @@ def main() -> None:
             rows[backend] = (wall, float(run["episodes_wall_s"]), int(run["new_episodes"]))
             print(f"{backend}: {wall:.1f} s", flush=True)
         same = _outcomes(Path(tmp) / "local") == _outcomes(Path(tmp) / "ray")
-    print(f"\nesdrl atlas --quick --jobs {args.jobs}, {rows['local'][2]} episodes "
+    subset = f" --families {args.families}" if args.families else ""
+    print(f"\nesdrl atlas --quick{subset} --jobs {args.jobs}, {rows['local'][2]} episodes "
           f"({os.cpu_count()} cores on this machine)")
     print(f"{'backend':<8}{'command s':>12}{'episodes s':>12}{'episodes/s':>12}")
     for b, (wall, ep_s, n) in rows.items():
