@@ -32,7 +32,8 @@ every backend, and so is each episode's record (same seeds, same results):
   snapshot travels to the workers by value (its bytes, ``ray.put`` once per policy,
   checked against its sha256 on both ends), never as a driver path, so worker nodes need
   esdrl installed but none of the driver's files. Ctrl-C cancels the outstanding tasks
-  (``ray.cancel``) and keeps every finished episode, as on ``local``.
+  (``ray.cancel``) and keeps every finished episode, as on ``local``. A recipe that calls
+  ``execute`` several times wraps the calls in :func:`backend_session`, so Ray starts once.
 """
 
 from __future__ import annotations
