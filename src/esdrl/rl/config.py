@@ -20,6 +20,12 @@ Presets are configurations of the one trainer, never copies of it:
     step of tau = 0.05 per cycle: the learner costs ~6 ms per update here and the
     simulator ~0.7 ms per step, so one update per step would spend 90% of the wall-clock
     in the learner.
+* ``fast-overlap`` -- ``fast`` with one collector process (``collectors=1``): the
+  episodes run in a second process one cycle ahead of the learner, so simulation and
+  gradient steps overlap on two cores. Each cycle's episodes act with the policy of two
+  cycles back instead of one (fixed by the schedule, so runs stay reproducible and
+  ``--resume`` exact; :mod:`esdrl.rl.collector`). Any preset takes
+  ``--set collectors=C`` (C dividing ``n_envs``); ``collectors=0`` is the in-process loop.
 """
 
 from __future__ import annotations
@@ -88,6 +94,10 @@ class TrainConfig:
     """Domain randomisation of the training episodes, ``friction=LO:HI,mass=LO:HI,gain=LO:HI``
     (any subset; :mod:`esdrl.envs.randomize`), stored in canonical form; None: none. The
     in-training evaluation always runs on the nominal task."""
+    collectors: int = 0
+    """Collector processes running the episodes beside the learner, one cycle ahead of it
+    (each owns ``n_envs / collectors`` envs; :mod:`esdrl.rl.collector`); 0: collect in the
+    learner's process between its updates. Results depend on the seed and this number."""
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> ValueError:
@@ -100,12 +110,14 @@ class TrainConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise bad(name, "must be an integer >= 1")
-        for name in ("updates_per_cycle", "eval_episodes", "seed"):
+        for name in ("updates_per_cycle", "eval_episodes", "seed", "collectors"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise bad(name, "must be an integer >= 0")
         if self.seed > 2**32 - 1:
             raise bad("seed", f"must be an integer in [0, {2**32 - 1}]")
+        if self.collectors and self.n_envs % self.collectors:
+            raise bad("collectors", f"must divide n_envs={self.n_envs}")
         if self.episodes_per_epoch % self.n_envs:
             raise bad("episodes_per_epoch", f"must be a multiple of n_envs={self.n_envs}")
         if not (0.0 <= self.gamma < 1.0):
@@ -156,6 +168,12 @@ class TrainConfig:
             d["hidden"] = tuple(d["hidden"])
         return cls(**d)
 
+    @classmethod
+    def field_defaults(cls) -> dict[str, Any]:
+        """Each field's default, as :meth:`to_dict` writes it (what a config written before
+        a field existed meant by its absence)."""
+        return cls().to_dict()
+
     def replace(self, **changes: Any) -> TrainConfig:
         return dataclasses.replace(self, **changes)
 
@@ -172,6 +190,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         her_ratio=0.8, normalize=True, action_l2=1.0, target_clip=True,
     ),
 }
+PRESETS["fast-overlap"] = {**PRESETS["fast"], "collectors": 1}
 
 
 def preset(name: str, task: str = "push", **overrides: Any) -> TrainConfig:

@@ -6,6 +6,12 @@ gradient steps (:func:`esdrl.rl.ddpg.ddpg_update`). An *epoch* is ``episodes_per
 episodes; after each one the trainer evaluates the deterministic policy, appends a row to
 ``metrics.csv``, exports the policy and writes a checkpoint.
 
+With ``cfg.collectors = C >= 1`` the episodes run in C collector processes one cycle ahead
+of the learner (:mod:`esdrl.rl.collector`): cycle k's episodes act with the policy
+published after cycle k-2's updates instead of k-1's, fixed by the schedule, so collection
+and learning overlap on two cores and the result still depends on nothing but the seed
+and C.
+
 Determinism: every episode's reset seed, the exploration noise and the replay sampling
 come from generators seeded by ``cfg.seed``; network init from ``torch.manual_seed``. The
 same seed on the same machine gives identical weights, and a resumed run continues the
@@ -51,6 +57,7 @@ from esdrl.rl.checkpoint import (
     replace_dir,
     write_checkpoint,
 )
+from esdrl.rl.collector import CollectorPool, PolicyVector, explore, initial_rng_states, rollout
 from esdrl.rl.config import TrainConfig
 from esdrl.rl.ddpg import Batch, DDPGAgent, UpdateStats, ddpg_update, polyak
 from esdrl.rl.normalizer import IdentityNormalizer, RunningNormalizer
@@ -132,7 +139,12 @@ def _sigint_requests_stop(trainer: Trainer) -> Iterator[None]:
 
 
 class Trainer:
-    """Holds one run's state; :meth:`run` trains until done or out of time."""
+    """Holds one run's state; :meth:`run` trains until done or out of time.
+
+    With ``cfg.collectors >= 1`` the first :meth:`cycle` starts the collector processes;
+    :meth:`run` stops them whenever it returns or raises; who calls :meth:`cycle` directly
+    calls :meth:`close` (or uses the trainer as a context manager).
+    """
 
     def __init__(
         self, cfg: TrainConfig, run_dir: str | Path, *, snapshot_every: int | None = None
@@ -153,9 +165,10 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         self.envs = [gym.make(cfg.env_id) for _ in range(cfg.n_envs)]
         # In-training evaluation runs on the nominal task; with domain randomisation the
-        # training envs are wrapped and the evaluation gets envs of its own.
+        # training envs are wrapped and the evaluation gets envs of its own. With
+        # collectors the training envs live in the collectors; these only evaluate.
         self.eval_envs = self.envs
-        if cfg.randomize is not None:
+        if cfg.randomize is not None and not cfg.collectors:
             from esdrl.envs.randomize import DomainRandomization
 
             self.eval_envs = [gym.make(cfg.env_id) for _ in range(cfg.n_envs)]
@@ -191,55 +204,33 @@ class Trainer:
         self.epoch_stats: list[UpdateStats] = []
         self.metrics: list[dict[str, float]] = []
         self.tblog: Any = None  # an esdrl.rl.tblog.TensorBoardLogger when asked for
+        # Overlapped collection (cfg.collectors >= 1; restored on resume): P_{k-1}, the
+        # policy the in-flight episodes act with, and each collector's exploration
+        # generator after the last received episodes.
+        self.pool: CollectorPool | None = None
+        self.lagged_policy = self._published = self.published_policy()
+        self.collector_rng = initial_rng_states(cfg.seed, cfg.collectors)
 
     # -- acting ---------------------------------------------------------------------------
     def _states(self, o: NDArray[Any], g: NDArray[Any]) -> torch.Tensor:
         return torch.from_numpy(np.concatenate([self.o_norm(o), self.g_norm(g)], axis=-1))
 
-    def _act(self, o: NDArray[Any], g: NDArray[Any], explore: bool) -> NDArray[np.float32]:
+    def _act(self, o: NDArray[Any], g: NDArray[Any], exploring: bool) -> NDArray[np.float32]:
         with torch.inference_mode():
             a = self.agent.actor(self._states(o, g)).numpy()
-        if explore:
-            cfg = self.cfg
-            # a_t = mu(s_t) + epsilon_t, epsilon_t ~ N(0, sigma^2); optionally a random action
-            a = a + cfg.noise_std * self.rng.standard_normal(a.shape).astype(np.float32)
-            a = np.clip(a, -1.0, 1.0)
-            if cfg.random_eps > 0:
-                rand = self.rng.random(a.shape[0]) < cfg.random_eps
-                a[rand] = self.rng.uniform(-1.0, 1.0, (int(rand.sum()), a.shape[1]))
+        if exploring:
+            return explore(a, self.cfg.noise_std, self.cfg.random_eps, self.rng)
         out: NDArray[np.float32] = a.astype(np.float32)
         return out
 
     def _rollout(
-        self, seeds: list[int], explore: bool
+        self, seeds: list[int], exploring: bool
     ) -> tuple[dict[str, NDArray[Any]], NDArray[Any]]:
         """One episode in each env (lockstep); returns the episode arrays and final d2.
         Exploring episodes run in the training envs, the others in the nominal ones."""
-        envs = self.envs if explore else self.eval_envs
-        n, t_max = len(seeds), EPISODE_STEPS
-        ep = {
-            "o": np.zeros((n, t_max + 1, self.obs_dim), np.float32),
-            "ag": np.zeros((n, t_max + 1, self.goal_dim), np.float32),
-            "g": np.zeros((n, t_max, self.goal_dim), np.float32),
-            "a": np.zeros((n, t_max, self.act_dim), np.float32),
-            "d1": np.zeros((n, t_max), np.float32),
-        }
-        success = np.zeros(n)
-        final_d2 = np.zeros(n)
-        obs = [env.reset(seed=s)[0] for env, s in zip(envs, seeds, strict=False)]
-        for t in range(t_max):
-            o = np.stack([x["observation"] for x in obs])
-            g = np.stack([x["desired_goal"] for x in obs])
-            ep["o"][:, t], ep["ag"][:, t], ep["g"][:, t] = o, [x["achieved_goal"] for x in obs], g
-            a = self._act(o, g, explore)
-            ep["a"][:, t] = a
-            for i, env in enumerate(envs[:n]):
-                obs[i], _, _, _, info = env.step(a[i])
-                ep["d1"][i, t] = info["d1"]
-                success[i], final_d2[i] = info["is_success"], info["d2"]
-        ep["o"][:, t_max] = [x["observation"] for x in obs]
-        ep["ag"][:, t_max] = [x["achieved_goal"] for x in obs]
-        return ep, np.stack([success, final_d2], axis=1)
+        envs = self.envs if exploring else self.eval_envs
+        return rollout(envs, seeds, lambda o, g: self._act(o, g, exploring),
+                       self.obs_dim, self.goal_dim, self.act_dim)
 
     # -- learning -------------------------------------------------------------------------
     def _batch(self) -> Batch:
@@ -266,12 +257,46 @@ class Trainer:
             polyak(self.agent.actor_target, self.agent.actor, cfg.tau)
             polyak(self.agent.critic_target, self.agent.critic, cfg.tau)
 
+    def published_policy(self) -> PolicyVector:
+        """The policy the learner holds now, as the collectors receive it."""
+        return PolicyVector.of(self.agent.actor, self.o_norm, self.g_norm)
+
+    def _start_collectors(self) -> CollectorPool:
+        cfg = self.cfg
+        n_norm = 2 * (self.obs_dim + self.goal_dim)
+        cur = self.published_policy()
+        pool = CollectorPool(cfg.to_dict(), collectors=cfg.collectors, n_envs=cfg.n_envs,
+                             n_actor=cur.actor.size, n_norm=n_norm)
+        self.pool, self._published = pool, cur
+        # P_{k-1} runs E_{k+1}, P_k runs E_{k+2} (k = cycles done; P_{-1} = P_0)
+        pool.start(self.cycles, self.episodes, self.lagged_policy, cur, self.collector_rng)
+        return pool
+
+    def close(self) -> None:
+        """Stop the collector processes, if any (a later :meth:`cycle` restarts them)."""
+        if self.pool is not None:
+            pool, self.pool = self.pool, None
+            pool.close()
+
+    def __enter__(self) -> Trainer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     def cycle(self) -> None:
         cfg = self.cfg
-        seeds = [
-            episode_seed(cfg.seed, STREAM_TRAIN, self.episodes + i) for i in range(cfg.n_envs)
-        ]
-        ep, outcome = self._rollout(seeds, explore=True)
+        if cfg.collectors:
+            pool = self.pool or self._start_collectors()
+            ep, outcome, self.collector_rng = pool.receive()  # E_k, acted with P_{k-2}
+            if len(self.collector_rng) != cfg.collectors:
+                raise RuntimeError("collectors returned the wrong number of generator states")
+        else:
+            seeds = [
+                episode_seed(cfg.seed, STREAM_TRAIN, self.episodes + i)
+                for i in range(cfg.n_envs)
+            ]
+            ep, outcome = self._rollout(seeds, exploring=True)
         self.replay.add(ep)
         self.o_norm.update(ep["o"])
         self.g_norm.update(np.concatenate([ep["g"].reshape(-1, self.goal_dim),
@@ -282,6 +307,10 @@ class Trainer:
         self.cycles += 1
         if self.cycles >= cfg.learning_starts:
             self._learn()
+        if self.pool is not None:  # P_k, for E_{k+2}; the in-flight E_{k+1} acts with P_{k-1}
+            p = self.published_policy()
+            self.pool.publish(self.cycles, self.episodes, p)
+            self.lagged_policy, self._published = self._published, p
 
     def evaluate(self, episodes: int, stream: int, *key: int) -> tuple[float, float]:
         """Success rate and mean final d2 of the deterministic policy."""
@@ -292,7 +321,7 @@ class Trainer:
         for start in range(0, episodes, n):
             k = min(n, episodes - start)
             seeds = [episode_seed(self.cfg.seed, stream, *key, start + i) for i in range(k)]
-            _, outcome = self._rollout(seeds, explore=False)
+            _, outcome = self._rollout(seeds, exploring=False)
             results.append(outcome)
         res = np.concatenate(results)
         return float(res[:, 0].mean()), float(res[:, 1].mean())
@@ -365,6 +394,9 @@ class Trainer:
                     tensors[f"{name}.{idx}.{k}"] = torch.as_tensor(v)
             opt_groups[name] = sd["param_groups"]
         tensors["torch_rng"] = torch.get_rng_state()
+        if self.cfg.collectors:  # P_{k-1}: what the in-flight episodes act with
+            tensors["lagged_policy.actor"] = torch.from_numpy(self.lagged_policy.actor)
+            tensors["lagged_policy.norm"] = torch.from_numpy(self.lagged_policy.norm)
         tensors = {k: v.detach().contiguous().cpu() for k, v in tensors.items()}
         arrays = {k: np.ascontiguousarray(v) for k, v in self.replay.state_arrays().items()}
         state = {
@@ -384,6 +416,8 @@ class Trainer:
             "opt_groups": opt_groups,
             "versions": package_versions(),
         }
+        if self.cfg.collectors:
+            state["collector_rng"] = self.collector_rng
         write_checkpoint(self.run_dir, {
             "model.safetensors": lambda p: torch_save_file(tensors, str(p)),
             "replay.safetensors": lambda p: np_save_file(arrays, str(p)),
@@ -415,10 +449,12 @@ class Trainer:
         saved = state.get("config", {})
         mine = self.cfg.to_dict()
         # n_epochs may grow between sittings (train longer); everything else must match.
+        # A field newer than the checkpoint counts as its default (what that run used).
+        default = TrainConfig.field_defaults()
         diff = {
-            k: (saved.get(k), v)
+            k: (saved.get(k, default.get(k)), v)
             for k, v in mine.items()
-            if saved.get(k) != v and k != "n_epochs"
+            if saved.get(k, default.get(k)) != v and k != "n_epochs"
         }
         if diff:
             raise CheckpointError(
@@ -454,6 +490,22 @@ class Trainer:
             self.epoch_stats = [UpdateStats(*s) for s in state["epoch_stats"]]
             self.metrics = list(state["metrics"])
             self.rng.bit_generator.state = state["rng"]
+            if self.cfg.collectors:
+                self.lagged_policy = PolicyVector(
+                    tensors["lagged_policy.actor"].numpy().astype(np.float32),
+                    tensors["lagged_policy.norm"].numpy().astype(np.float64),
+                )
+                expected = self._published.actor.shape, self._published.norm.shape
+                got = self.lagged_policy.actor.shape, self.lagged_policy.norm.shape
+                if got != expected:
+                    raise ValueError(f"lagged policy has shapes {got}, expected {expected}")
+                rng_states = list(state["collector_rng"])
+                if len(rng_states) != self.cfg.collectors:
+                    raise ValueError(f"{len(rng_states)} collector generator states for "
+                                     f"collectors={self.cfg.collectors}")
+                for rs in rng_states:  # a generator refuses a malformed state here
+                    np.random.default_rng().bit_generator.state = rs
+                self.collector_rng = rng_states
         except (KeyError, ValueError, RuntimeError, TypeError) as err:
             raise CheckpointError(
                 f"{state_path}: checkpoint is incomplete or corrupt ({err})"
@@ -481,10 +533,14 @@ class Trainer:
         wall0 = self.wall_s
         deadline = None if max_minutes is None else start + 60.0 * max_minutes
         last_eval = self.metrics[-1]["eval_success_rate"] if self.metrics else math.nan
-        with _sigint_requests_stop(self):
-            stopped_early = self._loop(bar, start, wall0, deadline, stop_after_cycles, last_eval)
-            self.wall_s = wall0 + time.perf_counter() - start
-            self.save()
+        try:
+            with _sigint_requests_stop(self):
+                stopped_early = self._loop(bar, start, wall0, deadline, stop_after_cycles,
+                                           last_eval)
+                self.wall_s = wall0 + time.perf_counter() - start
+                self.save()
+        finally:  # returns, exceptions, Ctrl-C, budget: no collector outlives the run
+            self.close()
         if bar is not None:
             bar.close()
         finished = self.epoch >= cfg.n_epochs and not stopped_early
