@@ -252,3 +252,16 @@ def test_collectors_must_divide_n_envs() -> None:
     with pytest.raises(ValueError, match=r"collectors=-1"):
         preset("fast", "push", collectors=-1)
     assert preset("fast-overlap", "push").collectors == 1
+
+
+def test_an_error_inside_a_collector_reaches_the_learner_with_its_traceback(
+    tmp_path: pathlib.Path,
+) -> None:
+    t = Trainer(tiny(), tmp_path / "run")
+    p = t.published_policy()
+    bad = {**t.cfg.to_dict(), "task": "no-such-task"}  # fails in the child only
+    with CollectorPool(bad, collectors=1, n_envs=2, n_actor=p.actor.size,
+                       n_norm=p.norm.size) as pool:
+        pool.start(0, 0, p, p, t.collector_rng)
+        with pytest.raises(CollectorError, match=r"(?s)collector 0: Traceback.*no-such-task"):
+            pool.receive()
