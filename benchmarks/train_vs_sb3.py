@@ -284,10 +284,11 @@ def main() -> None:
             print(f"  {r['name']}: {hit[0]:.0f} s vs {base_hit[0]:.0f} s, "
                   f"ratio {base_hit[0] / hit[0]:.2f}x faster")
         elif base_hit:
-            print(f"  {r['name']}: not reached within {r['minutes']:g} min (best "
-                  f"{max((c[2] for c in r['curve']), default=math.nan):.2f}); "
-                  f"{base['name']} reached it in {base_hit[0]:.0f} s: ratio > "
-                  f"{60 * r['minutes'] / base_hit[0]:.1f}x slower")
+            best = max((c[2] for c in r["curve"]), default=math.nan)
+            bound = (f"ratio > {60 * r['minutes'] / base_hit[0]:.1f}x slower"
+                     if 60 * r["minutes"] > base_hit[0] else "its cap is shorter, so no bound")
+            print(f"  {r['name']}: not reached within {r['minutes']:g} min (best {best:.2f}); "
+                  f"{base['name']} reached it in {base_hit[0]:.0f} s: {bound}")
         elif hit:
             print(f"  {r['name']}: {hit[0]:.0f} s; {base['name']} not within "
                   f"{base['minutes']:g} min")
