@@ -114,17 +114,25 @@ def test_every_experiment_has_variants_with_a_committed_es_setting() -> None:
 
 
 def test_committed_settings_are_the_sweeps_choice() -> None:
-    sweep = pathlib.Path(__file__).resolve().parents[1] / "sweeps" / "es_sweep.json"
-    if not sweep.is_file():
-        pytest.skip("no committed sweep results")
-    data = json.loads(sweep.read_text())
-    for key, kinds in data["settings"].items():
-        for kind, params in kinds.items():
-            assert ESParams.from_dict(ES_SETTINGS[key][kind]) == ESParams.from_dict(params)
-    other = {"direct": "increment", "increment": "direct"}[data["default_reading"]["es-drl"]]
-    for key, best in data["best"].items():
-        assert ESParams.from_dict(ALT_READING_SETTINGS[key]) == ESParams.from_dict(
-            best[other]["params"])
+    """Every controller's committed setting, and the other ES-DRL reading's, is the Optuna
+    sweep's choice in ``sweeps/optuna_sweep.json`` (the old grid files are history)."""
+    from esdrl.control import REGISTRY
+    from esdrl.experiments.optuna_sweep import read_results
+
+    sweep = pathlib.Path(__file__).resolve().parents[1] / "sweeps" / "optuna_sweep.json"
+    data = read_results(sweep)
+    kinds = {s.settings_kind: s for s in REGISTRY.values() if s.settings_kind is not None}
+    assert set(data["settings"]) == set(ES_SETTINGS)
+    for key, per in ES_SETTINGS.items():
+        assert set(data["settings"][key]) == set(per) == set(kinds)
+        for kind, params in per.items():
+            spec = kinds[kind]
+            assert spec.params_from_dict(params) == spec.params_from_dict(
+                data["settings"][key][kind]), (key, kind)
+    assert set(data["alt_reading"]) == set(ALT_READING_SETTINGS)
+    for key, params in ALT_READING_SETTINGS.items():
+        assert ESParams.from_dict(params) == ESParams.from_dict(data["alt_reading"][key])
+        assert params["reading"] != data["default_reading"]["es-drl"]
 
 
 def test_config_hash_changes_with_what_changes_an_episode() -> None:

@@ -271,11 +271,9 @@ def test_offset_params_errors_name_the_parameter_and_value() -> None:
 
 
 def test_committed_variant_settings_are_the_sweeps_choice() -> None:
-    sweep = pathlib.Path(__file__).resolve().parents[1] / "sweeps" / "variants_sweep.json"
-    if not sweep.is_file():
-        pytest.skip("no committed variant sweep results")
+    sweep = pathlib.Path(__file__).resolve().parents[1] / "sweeps" / "optuna_sweep.json"
     data = json.loads(sweep.read_text())
     for key, per in data["settings"].items():
-        for name, params in per.items():
+        for name in ("es-goal", "es-residual"):
             assert OffsetESParams.from_dict(ES_SETTINGS[key][name]) == OffsetESParams.from_dict(
-                params)
+                per[name])

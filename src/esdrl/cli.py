@@ -9,7 +9,7 @@
     esdrl scenarios [--out DIR]
     esdrl reproduce [--quick] [--out DIR] [--jobs N] [--policy-push P] [--policy-pnp P]
                     [--settings FILE]
-    esdrl sweep [--out DIR] [--results PATH] [--seeds N] [--jobs N] [--scenarios KEY,...]
+    esdrl sweep [--out DIR] [--results PREFIX] [--sampler tpe|grid] [--jobs N] [--max-minutes M]
 
 A policy P is a folder written by ``esdrl train``, a shipped name (``push``,
 ``pick-and-place``) or a Stable-Baselines3 ``.zip`` (see :mod:`esdrl.rl.sb3`).

@@ -4,8 +4,10 @@
                     [--policy-pnp P] [--settings FILE] [--sweep-file FILE]
                     [--experiments E0,E1,...]
                     [--no-figures]
-    esdrl sweep [--out DIR] [--results PATH] [--seeds N] [--jobs N] [--variants]
-                [--scenarios KEY,...] [--policy-push DIR] [--policy-pnp DIR]
+    esdrl sweep [--out DIR] [--results PREFIX] [--scenarios KEY,...] [--kinds K,...]
+                [--sampler tpe|grid] [--seed S] [--trials N|KEY=N,...] [--rungs 3,10]
+                [--jobs N] [--max-minutes M] [--backend local|ray] [--address A]
+                [--export-only] [--policy-push P] [--policy-pnp P]
     esdrl atlas [--quick] [--out DIR] [--jobs N] [--seeds N] [--families F,...]
                 [--controllers C,...] [--ladder DIR] [--plan] [--no-figures]
 """
@@ -13,6 +15,7 @@
 from __future__ import annotations
 
 import argparse
+import itertools
 import sys
 from pathlib import Path
 from typing import Any
@@ -63,50 +66,87 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_sweep(args: argparse.Namespace) -> int:
-    from pathlib import Path
+def _positive_int(opt: str, raw: str) -> int:
+    try:
+        n = int(raw)
+    except ValueError:
+        raise ValueError(f"{opt} {raw!r}: not an integer") from None
+    if n < 1:
+        raise ValueError(f"{opt} {raw!r}: must be >= 1")
+    return n
 
-    from esdrl.experiments.sweep import OBJECTIVE, SweepConfig, run_sweep
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    import math
+
+    from esdrl.experiments.optuna_sweep import (
+        KINDS,
+        OptunaSweepConfig,
+        parse_trials,
+        run_optuna_sweep,
+    )
+    from esdrl.experiments.sweep import OBJECTIVE
     from esdrl.rl import CheckpointError
 
-    if args.results is None:  # under --out: the committed evidence is only written on request
-        args.results = str(Path(args.out) / ("variants_sweep" if args.variants else "es_sweep"))
     try:
-        keys = _csv(args.scenarios) if args.scenarios else tuple(OBJECTIVE)
+        keys = _csv(args.scenarios) if args.scenarios is not None else tuple(OBJECTIVE)
         bad = [k for k in keys if k not in OBJECTIVE]
-        if bad:
-            raise ValueError(f"unknown scenario(s) {bad}; known: {sorted(OBJECTIVE)}")
-        if args.variants:
-            from esdrl.experiments.variant_sweep import VariantSweepConfig, run_variant_sweep
-
-            vcfg = VariantSweepConfig(keys=keys, jobs=args.jobs, policy_push=args.policy_push,
-                                      policy_pnp=args.policy_pnp,
-                                      progress=not args.no_progress)
-            vsum = run_variant_sweep(args.out, vcfg, args.results)
-        else:
-            cfg = SweepConfig(keys=keys, seeds=args.seeds, jobs=args.jobs,
-                              policy_push=args.policy_push, policy_pnp=args.policy_pnp,
-                              progress=not args.no_progress)
-            summary = run_sweep(args.out, cfg, args.results)
+        if bad or not keys:
+            raise ValueError(f"--scenarios {args.scenarios!r}: unknown {bad or 'empty'}; "
+                             f"known: {','.join(OBJECTIVE)}")
+        kinds = _csv(args.kinds) if args.kinds is not None else tuple(KINDS)
+        bad = [k for k in kinds if k not in KINDS]
+        if bad or not kinds:
+            raise ValueError(f"--kinds {args.kinds!r}: unknown {bad or 'empty'}; "
+                             f"known: {','.join(KINDS)}")
+        rungs = tuple(_positive_int("--rungs", x) for x in _csv(args.rungs))
+        if not rungs or any(b <= a for a, b in itertools.pairwise(rungs)):
+            raise ValueError(f"--rungs {args.rungs!r}: need increasing seed counts, e.g. 3,10")
+        if args.jobs < 1:
+            raise ValueError(f"--jobs {args.jobs}: must be >= 1")
+        if args.seed < 0:
+            raise ValueError(f"--seed {args.seed}: must be >= 0")
+        if args.reduction_factor < 2:
+            raise ValueError(f"--reduction-factor {args.reduction_factor}: must be >= 2")
+        m = args.max_minutes
+        if m is not None and not (math.isfinite(m) and m > 0):
+            raise ValueError(f"--max-minutes {m}: must be a finite number > 0")
+        if args.address is not None and args.backend != "ray":
+            raise ValueError(f"--address {args.address!r}: only with --backend ray")
+        extra: dict[str, Any] = {}
+        if args.trials is not None:
+            extra["trials"] = parse_trials(args.trials)
+        try:
+            cfg = OptunaSweepConfig(
+                keys=keys, kinds=kinds, sampler=args.sampler, seed=args.seed,
+                rungs=rungs, reduction_factor=args.reduction_factor, jobs=args.jobs,
+                max_minutes=m, backend=args.backend, address=args.address,
+                policy_push=args.policy_push, policy_pnp=args.policy_pnp,
+                progress=not args.no_progress, baseline=not args.no_baseline,
+                **extra)
+        except ValueError as err:
+            raise ValueError(f"invalid sweep options: {err}") from None
+        summary = run_optuna_sweep(args.out, cfg, args.results, export_only=args.export_only)
     except (ValueError, FileNotFoundError, CheckpointError) as err:
         print(f"esdrl sweep: error: {err}", file=sys.stderr)
         return 2
-    if args.variants:
-        for key, per in vsum["chosen"].items():
-            for name, c in per.items():
-                p = c["params"]
-                edge = f"  EDGE {','.join(c['edge'])}" if c["edge"] else ""
-                print(f"{key} [{name}]: alpha={p['alpha']:.4g} k={p['k']:.4g} "
-                      f"dt={p['dt']:.4f} bound={p['bound']:.4g} start={p['start']}: "
-                      f"{c['objective']} {c['mean']:.4f} ± {c['half']:.4f} (n={c['n']}){edge}")
-        print(f"results: {args.results}.json / .csv")
-        return 0
-    print(f"default reading: {summary['default_reading']}")
-    for key, kinds in summary["settings"].items():
-        for kind, p in kinds.items():
-            print(f"{key} [{kind}]: reading={p['reading']} alpha={p['alpha']} k={p['k']} "
-                  f"dt={p['dt']:.4f}")
-    print(f"results: {args.results}.json / .csv")
+    print(f"default ES-DRL reading: {summary['default_reading']['es-drl']}")
+    for key, per in summary["best"].items():
+        for name, b in per.items():
+            if name == "chosen":
+                continue
+            p = ", ".join(f"{a}={v:.4g}" if isinstance(v, float) else f"{a}={v}"
+                          for a, v in b["params"].items())
+            mark = "" if b["is_chosen"] else " (other reading)"
+            print(f"{key} [{name}]: {p}: {b['objective']} {b['mean']:.4f} ± "
+                  f"{b['half']:.4f} (n={b['n']}, trial {b['number']}){mark}")
+    unfinished = [n for n, st in summary["studies"].items() if not st["finished"]]
+    if unfinished:
+        print(f"{len(unfinished)} of {len(summary['studies'])} studies below their trial "
+              "budget; run the same command again to continue", file=sys.stderr)
+    res = args.results if args.results is not None else str(Path(args.out) / "optuna_sweep")
+    print(f"results: {res}.json / .csv / _<scenario>.png ({summary['wall_s'] / 60:.1f} min "
+          "this run)")
     return 0
 
 
@@ -159,19 +199,40 @@ def add_subcommands(sub: Any) -> None:
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(func=_cmd_reproduce)
 
-    s = sub.add_parser("sweep", help="sweep ES parameters on sweep seeds; write the results")
-    s.add_argument("--out", default="runs/sweep", help="work folder (resumable)")
-    s.add_argument("--results", default=None,
-                   help="results path without suffix (.json and .csv are written); default "
-                        "OUT/es_sweep or OUT/variants_sweep. Pass sweeps/... explicitly to "
-                        "replace the committed evidence")
-    s.add_argument("--variants", action="store_true",
-                   help="sweep es-goal and es-residual (successive halving; --seeds unused)")
-    s.add_argument("--seeds", type=int, default=5)
-    s.add_argument("--jobs", type=int, default=1)
+    s = sub.add_parser(
+        "sweep", help="choose the ES settings with Optuna on sweep seeds; write the results",
+        description="One Optuna study per (scenario, kind) in OUT/optuna.journal; rerun the "
+        "same command to resume. Several workers (--jobs, or machines sharing OUT) run "
+        "trials of the same studies.")
+    s.add_argument("--out", default="runs/sweep", help="work folder (journal, episodes)")
+    s.add_argument("--results", default=None, metavar="PREFIX",
+                   help="results path without suffix (.json, .csv, _<scenario>.png); default "
+                        "OUT/optuna_sweep. Pass sweeps/optuna_sweep to replace the committed "
+                        "evidence")
     s.add_argument("--scenarios", default=None, help="comma-separated settings keys")
-    s.add_argument("--policy-push", default=None, metavar="DIR")
-    s.add_argument("--policy-pnp", default=None, metavar="DIR")
+    s.add_argument("--kinds", default=None,
+                   help="comma-separated from direct,increment,es,es-goal,es-residual")
+    s.add_argument("--sampler", default="tpe", choices=("tpe", "grid"),
+                   help="tpe (default) or grid: the documented old grid, every point")
+    s.add_argument("--seed", type=int, default=0, help="sampler seed")
+    s.add_argument("--trials", default=None, metavar="N|KEY=N,...",
+                   help="trial budget per study (default: 80 for the 50-step scenarios, "
+                   "30 for E1 and E2, 24 for E3)")
+    s.add_argument("--rungs", default="3,10",
+                   help="cumulative sweep seeds per rung (x2 for 50-step scenarios); a trial "
+                   "not in the best 1/reduction-factor after a rung is pruned")
+    s.add_argument("--reduction-factor", type=int, default=3)
+    s.add_argument("--jobs", type=int, default=1, help="worker processes sharing the studies")
+    s.add_argument("--max-minutes", type=float, default=None,
+                   help="stop cleanly after this much wall-clock (resume: same command)")
+    s.add_argument("--backend", default="local", choices=("local", "ray"),
+                   help="where a trial's episodes run (ray: needs esdrl[ray])")
+    s.add_argument("--address", default=None, help="Ray cluster address (--backend ray)")
+    s.add_argument("--export-only", action="store_true",
+                   help="run nothing; write the results from the journal in OUT")
+    s.add_argument("--no-baseline", action="store_true", help="skip the RL-only reference")
+    s.add_argument("--policy-push", default=None, metavar="P")
+    s.add_argument("--policy-pnp", default=None, metavar="P")
     s.add_argument("--no-progress", action="store_true")
     s.set_defaults(func=_cmd_sweep)
 

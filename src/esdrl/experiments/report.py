@@ -585,15 +585,20 @@ def _sweep_blocks(sweep_file: Path | None) -> list[Block]:
             if name == "chosen":
                 continue
             reading = best["reading"]
+            prm = best["params"]
+            # Optuna sweeps (esdrl-optuna-sweep/1) mark the choice and add bound / start.
+            chosen = best.get("is_chosen",
+                              res.get("chosen", {}).get(best["controller"]) == reading)
             rows.append([key, best["controller"], reading, best["objective"],
-                         _pm(best["mean"], best["half"], lo=0.0),
-                         ", ".join(f"{k} {_num(float(best['params'][k]))}"
-                                   for k in ("alpha", "k", "dt")),
-                         "yes" if res.get("chosen", {}).get(best["controller"]) == reading
-                         else ""])
+                         _pm(best["mean"], best["half"], lo=0.0)
+                         + (f" (n={best['n']})" if "n" in best else ""),
+                         ", ".join([f"{k} {_num(float(prm[k]))}" for k in ("alpha", "k", "dt")]
+                                   + ([f"bound {_num(float(prm['bound']))}, {prm['start']}"]
+                                      if "bound" in prm else [])),
+                         "yes" if chosen else ""])
     blocks.append(Block("table", (
         ["scenario", "controller", "reading", "objective", "mean, 95% CI (m)",
-         "alpha, k, dt", "chosen"], rows)))
+         "parameters", "chosen"], rows)))
     return blocks
 
 
@@ -761,9 +766,11 @@ def build_blocks(
 
 def _default_sweep_file() -> Path | None:
     """The committed sweep evidence, shipped as package data (``esdrl/sweeps/``; the
-    repository's ``sweeps/`` links there), so installed use finds it from any folder."""
-    f = Path(__file__).resolve().parents[1] / "sweeps" / "es_sweep.json"
-    return f if f.is_file() else None
+    repository's ``sweeps/`` links there), so installed use finds it from any folder: the
+    Optuna sweep's ``optuna_sweep.json``, else the old grid's ``es_sweep.json``."""
+    d = Path(__file__).resolve().parents[1] / "sweeps"
+    return next((f for f in (d / "optuna_sweep.json", d / "es_sweep.json") if f.is_file()),
+                None)
 
 
 def _paper_figures(

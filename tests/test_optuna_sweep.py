@@ -1,0 +1,221 @@
+"""``esdrl sweep`` on Optuna: journal resume, reproducible TPE, the old grid through
+GridSampler, pruning, export round trip, CLI errors. Tiny horizons (a few steps), shipped
+policies."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import pathlib
+from typing import Any
+
+import pytest
+
+from esdrl.cli import main
+from esdrl.experiments import optuna_sweep as osw
+from esdrl.experiments.optuna_sweep import (
+    KINDS,
+    OLD_GRIDS,
+    SPACES,
+    OptunaSweepConfig,
+    choose,
+    read_results,
+    run_optuna_sweep,
+)
+from esdrl.experiments.runner import EPISODES_FILE
+from esdrl.experiments.sweep import GRID
+from esdrl.experiments.variant_sweep import VARIANT_GRID
+
+
+def _cfg(**kw: Any) -> OptunaSweepConfig:
+    base: dict[str, Any] = dict(keys=("push",), kinds=("es",), trials={"push": 4},
+                                rungs=(1, 3), max_horizon=6, progress=False, baseline=False,
+                                n_startup_trials=2)
+    base.update(kw)
+    return OptunaSweepConfig(**base)
+
+
+def _trials(summary: dict[str, Any], kind: str = "es") -> list[dict[str, Any]]:
+    return sorted((t for t in summary["trials"] if t["kind"] == kind),
+                  key=lambda t: t["number"])
+
+
+def _params(t: dict[str, Any]) -> tuple[Any, ...]:
+    return tuple(t[p] for p in ("alpha", "k", "dt", "bound", "start"))
+
+
+def _episode_lines(out: pathlib.Path) -> int:
+    return sum(p.read_text().count("\n") for p in (out / "episodes").rglob(EPISODES_FILE))
+
+
+def test_search_spaces_contain_the_old_grids_within_the_legal_limits() -> None:
+    for kind, grid in OLD_GRIDS.items():
+        for name, values in grid.items():
+            spec = SPACES[kind][name]
+            for v in values:
+                if spec[0] == "choice":
+                    assert v in spec[1], (kind, name, v)
+                else:
+                    assert spec[1] <= v <= spec[2], (kind, name, v)
+        if KINDS[kind].reading == "direct":  # dt*sqrt(alpha*1.75) <= 1 on the old grid
+            for a, dt in itertools.product(grid["alpha"], grid["dt"]):
+                assert a <= osw._alpha_max_direct(dt)
+    assert max(osw.DTS) * 1.75 < math.pi and SPACES["es-residual"]["bound"][2] <= 1.0
+    assert len(osw.DTS) > 2  # dt is searched over more than the old grid's two values
+
+
+def test_an_interrupted_sweep_resumes_from_the_journal_keeping_finished_trials(
+    tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    out = tmp_path / "run"
+    first = run_optuna_sweep(out, _cfg(trials={"push": 2}))
+    assert (out / osw.JOURNAL_FILE).is_file()
+    kept = [_params(t) for t in _trials(first)]
+    assert len(kept) == 2 and first["studies"]["push/es"]["finished"]
+    # Cut the next trial short after its first episode (as --max-minutes or Ctrl-C would).
+    calls = {"n": 0}
+    real = osw._stopping
+
+    def stop_soon(ctx: Any) -> bool:
+        calls["n"] += 1
+        return calls["n"] > 2 or real(ctx)
+
+    monkeypatch.setattr(osw, "_stopping", stop_soon)
+    cut = run_optuna_sweep(out, _cfg())
+    monkeypatch.setattr(osw, "_stopping", real)
+    rows = _trials(cut)
+    assert [r["state"] for r in rows] == ["COMPLETE", "COMPLETE", "FAIL", "WAITING"]
+    assert rows[2]["interrupted"] and not cut["studies"]["push/es"]["finished"]
+    lines = _episode_lines(out)
+    done = run_optuna_sweep(out, _cfg())  # the same command again
+    rows = _trials(done)
+    assert [_params(r) for r in rows[:2]] == kept  # finished trials kept as they were
+    retry = next(r for r in rows if r["retry_of"] == 2)
+    assert _params(retry) == _params(rows[2]) and retry["state"] in ("COMPLETE", "PRUNED")
+    assert sum(r["state"] in ("COMPLETE", "PRUNED") for r in rows) == 4
+    assert done["studies"]["push/es"]["finished"]
+    # The retried trial reused the 2 episodes the interrupted one had finished.
+    new = _episode_lines(out) - lines
+    per_trial = {r["number"]: r["n"] for r in rows if r["state"] in ("COMPLETE", "PRUNED")}
+    assert new == sum(n for k, n in per_trial.items() if k not in (0, 1)) - 2
+    # A finished sweep reruns nothing.
+    assert _trials(run_optuna_sweep(out, _cfg())) == rows
+
+
+def test_tpe_with_a_fixed_seed_and_one_worker_repeats_its_trials(
+    tmp_path: pathlib.Path
+) -> None:
+    cfg = _cfg(trials={"push": 4})
+    a = _trials(run_optuna_sweep(tmp_path / "a", cfg))
+    b = _trials(run_optuna_sweep(tmp_path / "b", cfg))
+    c = _trials(run_optuna_sweep(tmp_path / "c", _cfg(trials={"push": 4}, seed=1)))
+    assert [_params(t) for t in a] == [_params(t) for t in b]
+    assert [t["value"] for t in a] == [t["value"] for t in b]
+    assert [_params(t) for t in a] != [_params(t) for t in c]
+
+
+def test_grid_sampler_runs_exactly_the_documented_old_grid(tmp_path: pathlib.Path) -> None:
+    s = run_optuna_sweep(tmp_path, _cfg(sampler="grid", max_horizon=2))
+    got = sorted((t["alpha"], t["k"], t["dt"]) for t in _trials(s))
+    alphas, ks, _ = GRID["direct"]  # ES-only: the direct alphas and ks at dt = 2 pi / 17.5
+    want = sorted(itertools.product(alphas, ks, (2 * math.pi / 17.5,)))
+    assert got == want and len(got) == osw.grid_size("es") == 20
+    assert OLD_GRIDS["es-goal"] == {a: tuple(v) for a, v in VARIANT_GRID["es-goal"].items()}
+    assert osw.grid_size("es-residual") == 162 and osw.grid_size("direct") == 40
+
+
+def test_pruned_trials_stop_at_the_first_rung_and_survivors_get_every_seed(
+    tmp_path: pathlib.Path
+) -> None:
+    s = run_optuna_sweep(tmp_path, _cfg(trials={"push": 8}, max_horizon=15))
+    rungs = s["studies"]["push/es"]["rungs"]
+    assert rungs == [2, 6]  # (1, 3) x 2 for a short horizon
+    rows = _trials(s)
+    pruned = [r for r in rows if r["state"] == "PRUNED"]
+    complete = [r for r in rows if r["state"] == "COMPLETE"]
+    assert pruned and complete
+    assert all(r["n"] == rungs[0] for r in pruned)
+    assert all(r["n"] == rungs[-1] and r["seeds"] == list(range(10**6, 10**6 + 6))
+               for r in complete)
+    best = s["best"]["push"]["es-only direct"]
+    assert best["n"] == rungs[-1]
+    assert best["mean"] == min(r["mean"] for r in complete)
+
+
+def test_the_choice_is_the_best_trial_among_those_with_the_most_seeds() -> None:
+    def row(number: int, mean: float, n: int, kind: str = "es") -> dict[str, Any]:
+        return {"scenario": "push", "kind": kind, "number": number, "state": "COMPLETE",
+                "mean": mean, "half": 0.0, "n": n, "objective": "final_d2",
+                "alpha": 0.1 * (number + 1), "k": 10.0, "dt": 0.359, "bound": None,
+                "start": None}
+
+    rows = [row(0, 0.01, 3), row(1, 0.05, 10), row(2, 0.04, 10),
+            row(3, 0.02, 10, "direct"), row(4, 0.03, 10, "increment")]
+    c = choose(rows, ("push",), ("es", "direct", "increment"))
+    assert c["best"]["push"]["es-only direct"]["number"] == 2  # not trial 0 (3 seeds)
+    assert c["default_reading"]["es-drl"] == "direct"
+    assert c["settings"]["push"]["es-drl"]["alpha"] == pytest.approx(0.4)
+    assert c["alt_reading"]["push"] == {"alpha": 0.5, "k": 10.0, "dt": 0.359,
+                                        "reading": "increment"}
+
+
+def test_export_round_trips_through_json_and_csv(tmp_path: pathlib.Path) -> None:
+    import csv
+
+    import optuna
+
+    out = tmp_path / "run"
+    s = run_optuna_sweep(out, _cfg(kinds=("es", "es-goal"), trials={"push": 3}))
+    data = read_results(out / "optuna_sweep.json")
+    assert data["trials"] == json.loads(json.dumps(s["trials"]))
+    storage = osw._storage(out)
+    for kind in ("es", "es-goal"):
+        study = optuna.load_study(study_name=f"push/{kind}", storage=storage)
+        got = {t["number"]: t for t in data["trials"] if t["kind"] == kind}
+        for t in study.get_trials():
+            assert {p: got[t.number][p] for p in t.params} == t.params
+            if t.value is not None:
+                assert got[t.number]["value"] == t.value
+    with (out / "optuna_sweep.csv").open() as f:
+        assert len(list(csv.DictReader(f))) == len(data["trials"]) == 6
+    assert (out / "optuna_sweep_push.png").stat().st_size > 0
+    assert set(data["settings"]["push"]) == {"es", "es-goal"}
+    assert str(tmp_path) not in (out / "optuna_sweep.json").read_text()  # no machine paths
+    again = run_optuna_sweep(out, _cfg(kinds=("es", "es-goal"), trials={"push": 3}),
+                             export_only=True)
+    assert again["trials"] == s["trials"] and again["settings"] == s["settings"]
+    foreign = tmp_path / "mine"
+    foreign.with_suffix(".json").write_text("{}")
+    with pytest.raises(ValueError, match="not written by esdrl sweep"):
+        run_optuna_sweep(out, _cfg(), foreign, export_only=True)
+    assert foreign.with_suffix(".json").read_text() == "{}"
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--rungs", "3,2"], "--rungs"),
+    (["--rungs", "3,5"], "rungs"),
+    (["--rungs", "x"], "--rungs"),
+    (["--trials", "push=0"], "--trials"),
+    (["--trials", "nowhere=3"], "--trials"),
+    (["--kinds", "es,bogus"], "--kinds"),
+    (["--scenarios", "mars"], "--scenarios"),
+    (["--jobs", "0"], "--jobs"),
+    (["--max-minutes", "-1"], "--max-minutes"),
+    (["--address", "ray://h:1"], "--address"),
+    (["--reduction-factor", "1"], "--reduction-factor"),
+])
+def test_bad_sweep_options_are_rejected_in_one_line(
+    argv: list[str], needle: str, tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "never"
+    assert main(["sweep", "--out", str(out), *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("esdrl sweep: error:") and needle in err and "\n" not in err
+    assert not out.exists()
+
+
+def test_an_unknown_sampler_is_an_argparse_error(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as e:
+        main(["sweep", "--sampler", "random"])
+    assert e.value.code == 2 and "--sampler" in capsys.readouterr().err
