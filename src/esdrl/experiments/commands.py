@@ -130,6 +130,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     except (ValueError, FileNotFoundError, CheckpointError) as err:
         print(f"esdrl sweep: error: {err}", file=sys.stderr)
         return 2
+    except RuntimeError as err:  # a worker failed; finished trials are in the journal
+        print(f"esdrl sweep: error: {err}", file=sys.stderr)
+        return 1
     print(f"default ES-DRL reading: {summary['default_reading']['es-drl']}")
     for key, per in summary["best"].items():
         for name, b in per.items():

@@ -50,6 +50,7 @@ import math
 import multiprocessing as mp
 import os
 import socket
+import sys
 import time
 import zlib
 from collections.abc import Callable, Mapping, Sequence
@@ -302,14 +303,18 @@ def _params_hash(p: ESParams | OffsetESParams) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
-def _make_sampler(cfg: OptunaSweepConfig, name: str, kind: str, n_done: int) -> Any:
+def _make_sampler(cfg: OptunaSweepConfig, name: str, kind: str, n_done: int,
+                  worker: int = 0) -> Any:
     """TPE seeded by (seed, study, finished trials): the same history gives the same
     suggestion, also after a resume. The grid sampler's seed only orders its grid."""
     import numpy as np
     import optuna
 
+    # With several workers, the worker's index too: two workers asking at the same moment
+    # must not get the same suggestion (and share an episode folder).
     seed = int(np.random.SeedSequence(
-        [cfg.seed, zlib.crc32(name.encode()), n_done]).generate_state(1)[0])
+        [cfg.seed, zlib.crc32(name.encode()), n_done, *([worker] if worker else [])]
+    ).generate_state(1)[0])
     if cfg.sampler == "grid":  # one seed for all: it fixes the grid's shuffled order
         return optuna.samplers.GridSampler(
             {a: list(v) for a, v in OLD_GRIDS[kind].items()}, seed=cfg.seed)
@@ -338,6 +343,7 @@ class _Context:
     policies: Mapping[str, PolicyRef]
     deadline: float | None
     stop: Any = None  # an Event (worker processes) or None
+    worker: int = 0
 
 
 def _stopping(ctx: _Context) -> bool:
@@ -405,6 +411,7 @@ def _objective(ctx: _Context, key: str, kind: str) -> Callable[[Any], float]:
 
 
 _COUNTED = ("COMPLETE", "PRUNED", "RUNNING")
+_MAX_FAILURES = 5  # trials failing in a row (an error, not a stop) end a worker
 
 
 def _n_done(trials: Sequence[Any]) -> int:
@@ -491,6 +498,7 @@ def _worker_loop(ctx: _Context, studies: Sequence[tuple[str, str, str]],
         pruner_by_key[key] = optuna.pruners.SuccessiveHalvingPruner(
             min_resource=r0, reduction_factor=ctx.cfg.reduction_factor)
     full: set[str] = set()
+    failures = 0
     while True:
         if _stopping(ctx):
             return "stopped"
@@ -510,7 +518,7 @@ def _worker_loop(ctx: _Context, studies: Sequence[tuple[str, str, str]],
         if not todo:
             return "done"
         _, _, name, key, kind, n_fin = min(todo)
-        sampler = _make_sampler(ctx.cfg, name, kind, n_fin)
+        sampler = _make_sampler(ctx.cfg, name, kind, n_fin, ctx.worker)
         study = optuna.load_study(study_name=name, storage=storage, sampler=sampler,
                                   pruner=pruner_by_key[key])
         try:
@@ -526,6 +534,14 @@ def _worker_loop(ctx: _Context, studies: Sequence[tuple[str, str, str]],
             if isinstance(err, KeyboardInterrupt):
                 raise
             return "stopped"
+        except Exception as err:  # the trial is FAIL in the journal (counted); go on
+            print(f"esdrl sweep: a trial of {name} failed: {err!r}", file=sys.stderr)
+            failures += 1
+            if failures >= _MAX_FAILURES:
+                raise RuntimeError(f"{failures} trials in a row failed, the last in {name}: "
+                                   f"{err!r}") from err
+            continue
+        failures = 0
         if on_trial is not None:
             on_trial()
 
@@ -562,9 +578,9 @@ def _run_workers(ctx: _Context, studies: Sequence[tuple[str, str, str]], total: 
             return
         mpc = mp.get_context("spawn")
         stop = mpc.Event()
-        wctx = _Context(ctx.out, ctx.cfg, ctx.variants, ctx.policies, ctx.deadline, stop)
-        procs = [mpc.Process(target=_worker_main, args=(wctx, studies), daemon=False)
-                 for _ in range(ctx.cfg.jobs)]
+        procs = [mpc.Process(target=_worker_main, daemon=False, args=(_Context(
+            ctx.out, ctx.cfg, ctx.variants, ctx.policies, ctx.deadline, stop, i + 1), studies))
+            for i in range(ctx.cfg.jobs)]
         for p in procs:
             p.start()
         try:
