@@ -100,7 +100,7 @@ def report(installed: dict[str, Any]) -> str:
 
 def test_a_one_seed_reproduce_report_has_the_sweep_section(report: str) -> None:
     assert "No sweep results file found" not in report
-    assert re.search(r"From `es_sweep\.json`: \d+ sweep seeds", report)
+    assert re.search(r"From `optuna_sweep\.json`: \d+ sweep seeds", report)
 
 
 def test_the_report_names_no_absolute_path(report: str, installed: dict[str, Any]) -> None:

@@ -24,6 +24,7 @@ from esdrl.experiments.optuna_sweep import (
     run_optuna_sweep,
 )
 from esdrl.experiments.runner import EPISODES_FILE
+from esdrl.experiments.settings import ES_SETTINGS_VERSION
 from esdrl.experiments.sweep import GRID
 from esdrl.experiments.variant_sweep import VARIANT_GRID
 
@@ -128,19 +129,31 @@ def test_grid_sampler_runs_exactly_the_documented_old_grid(tmp_path: pathlib.Pat
 def test_pruned_trials_stop_at_the_first_rung_and_survivors_get_every_seed(
     tmp_path: pathlib.Path
 ) -> None:
-    s = run_optuna_sweep(tmp_path, _cfg(trials={"push": 8}, max_horizon=15))
-    rungs = s["studies"]["push/es"]["rungs"]
+    # es-residual acts from t = 0, so its parameters change d2 within 15 steps.
+    s = run_optuna_sweep(tmp_path, _cfg(kinds=("es-residual",), trials={"push": 8},
+                                        max_horizon=15))
+    rungs = s["studies"]["push/es-residual"]["rungs"]
     assert rungs == [2, 6]  # (1, 3) x 2 for a short horizon
-    rows = _trials(s)
+    rows = _trials(s, "es-residual")
     pruned = [r for r in rows if r["state"] == "PRUNED"]
     complete = [r for r in rows if r["state"] == "COMPLETE"]
     assert pruned and complete
     assert all(r["n"] == rungs[0] for r in pruned)
     assert all(r["n"] == rungs[-1] and r["seeds"] == list(range(10**6, 10**6 + 6))
                for r in complete)
-    best = s["best"]["push"]["es-only direct"]
+    best = s["best"]["push"]["es-residual"]
     assert best["n"] == rungs[-1]
     assert best["mean"] == min(r["mean"] for r in complete)
+    # The committed setting is the first trial, on every seed, and the choice is compared
+    # with it on the same seeds.
+    assert rows[0]["committed"] == ES_SETTINGS_VERSION and rows[0]["n"] == rungs[-1]
+    assert {p: rows[0][p] for p in ("alpha", "k", "dt", "bound", "start")} == \
+        osw.committed_params("push", "es-residual")
+    vs = best["vs_committed"]
+    assert vs["trial"] == 0 and vs["n"] == rungs[-1]
+    diffs = [a - b for a, b in zip(next(r for r in rows if r["number"] == best["number"])
+                                   ["values"], rows[0]["values"], strict=True)]
+    assert vs["diff"] == pytest.approx(sum(diffs) / len(diffs))
 
 
 def test_the_choice_is_the_best_trial_among_those_with_the_most_seeds() -> None:

@@ -9,7 +9,10 @@ module             what it holds
                    (the intervals and tests themselves: :mod:`esdrl.stats`)
 ``runner``         episode jobs, worker processes, the resumable JSONL store
 ``settings``       the committed, versioned ES settings (chosen by the sweep)
-``sweep``          the ES-parameter sweep on seeds disjoint from evaluation
+``optuna_sweep``   ``esdrl sweep``: Optuna studies (TPE or the old grid) that choose
+                   the settings of every controller on sweep seeds
+``sweep``          the old fixed grid (ES-DRL, ES-only) and the horizons it shares
+``variant_sweep``  the old successive-halving grid of es-goal and es-residual
 ``labels``         controllers' display names and colours
 ``figures``        Fig. push, Fig. PickAndPlace, d2(t) bands, the forest plot
 ``report``         report.md / report.html: the answer first, then the claims

@@ -76,6 +76,10 @@ def _positive_int(opt: str, raw: str) -> int:
     return n
 
 
+def _f(x: float | None, digits: int = 4) -> str:
+    return "nan" if x is None else f"{x:.{digits}f}"
+
+
 def _cmd_sweep(args: argparse.Namespace) -> int:
     import math
 
@@ -87,6 +91,12 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     )
     from esdrl.experiments.sweep import OBJECTIVE
     from esdrl.rl import CheckpointError
+
+    try:
+        import optuna  # noqa: F401
+    except ImportError:
+        print("esdrl sweep: error: needs Optuna; pip install 'esdrl[sweep]'", file=sys.stderr)
+        return 1
 
     try:
         keys = _csv(args.scenarios) if args.scenarios is not None else tuple(OBJECTIVE)
@@ -141,8 +151,14 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             p = ", ".join(f"{a}={v:.4g}" if isinstance(v, float) else f"{a}={v}"
                           for a, v in b["params"].items())
             mark = "" if b["is_chosen"] else " (other reading)"
-            print(f"{key} [{name}]: {p}: {b['objective']} {b['mean']:.4f} ± "
-                  f"{b['half']:.4f} (n={b['n']}, trial {b['number']}){mark}")
+            vs = b.get("vs_committed")
+            if vs and vs["same"]:
+                mark += "; = the committed setting"
+            elif vs and vs["diff"] is not None:
+                mark += (f"; vs committed {_f(vs['diff'])} ± {_f(vs['diff_half'])} "
+                         f"(paired, p={_f(vs['p'], 2)})")
+            print(f"{key} [{name}]: {p}: {b['objective']} {_f(b['mean'])} ± "
+                  f"{_f(b['half'])} (n={b['n']}, trial {b['number']}){mark}")
     unfinished = [n for n, st in summary["studies"].items() if not st["finished"]]
     if unfinished:
         print(f"{len(unfinished)} of {len(summary['studies'])} studies below their trial "

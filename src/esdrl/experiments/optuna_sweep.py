@@ -81,6 +81,7 @@ __all__ = [
     "SPACES",
     "OptunaSweepConfig",
     "choose",
+    "committed_params",
     "export",
     "grid_size",
     "parse_trials",
@@ -222,6 +223,11 @@ class OptunaSweepConfig:
     max_horizon: int | None = None
     baseline: bool = True
     """Also run RL-only on each scenario's last-rung seeds (a reference, not a choice)."""
+    start_from_committed: bool = True
+    """TPE: the committed setting (:data:`esdrl.experiments.settings.ES_SETTINGS`, the other
+    reading's from ``ALT_READING_SETTINGS``) is each new study's first trial, so the new
+    choice and the old one are compared on the same seeds (``vs_committed`` in the results;
+    the first trial is never pruned)."""
 
     def __post_init__(self) -> None:
         bad = [k for k in self.keys if k not in OBJECTIVE]
@@ -380,6 +386,7 @@ def _objective(ctx: _Context, key: str, kind: str) -> Callable[[Any], float]:
         trial.set_user_attr("host", socket.gethostname())
         trial.set_user_attr("pid", os.getpid())
         store = ctx.out / "episodes" / f"{key}__{kind}" / _params_hash(p)
+        committed = bool(trial.user_attrs.get("committed"))
         mean = math.nan
         try:
             for i, n in enumerate(rungs):
@@ -400,7 +407,9 @@ def _objective(ctx: _Context, key: str, kind: str) -> Callable[[Any], float]:
                                     sum(r["t_c"] is not None for r in recs) / n)
                 if i + 1 < len(rungs):
                     trial.report(mean, step=n)
-                    if trial.should_prune():
+                    # The pruner records every trial's rung value; the committed setting
+                    # runs on every seed regardless (the old choice's reference).
+                    if trial.should_prune() and not committed:
                         raise optuna.TrialPruned
         except (_Stop, KeyboardInterrupt):
             trial.set_user_attr("interrupted", True)  # queued again by the worker loop
@@ -428,7 +437,9 @@ def _finished(trials: Sequence[Any]) -> int:
 
 
 def _requeue(study: Any, trial: Any) -> None:
-    study.enqueue_trial(dict(trial.params), user_attrs={"retry_of": trial.number})
+    keep = {a: trial.user_attrs[a] for a in ("committed", "settings_version")
+            if a in trial.user_attrs}
+    study.enqueue_trial(dict(trial.params), user_attrs={**keep, "retry_of": trial.number})
 
 
 def _pid_alive(pid: int) -> bool:
@@ -463,8 +474,23 @@ def _recover_stale(storage: Any, names: Sequence[str]) -> int:
     return n
 
 
+def committed_params(key: str, kind: str) -> dict[str, Any]:
+    """The committed setting of ``kind`` in scenario ``key``, as the study's params."""
+    from esdrl.experiments.settings import ALT_READING_SETTINGS, ES_SETTINGS
+
+    k = KINDS[kind]
+    d = ES_SETTINGS[key][k.settings_kind]
+    if k.reading is not None and d.get("reading") != k.reading:
+        d = ALT_READING_SETTINGS[key]
+    if k.reading is not None and d.get("reading") != k.reading:
+        raise ValueError(f"no committed {k.reading!r} setting for {key!r}")
+    return {p: d[p] for p in SPACES[kind]}
+
+
 def _create_studies(storage: Any, cfg: OptunaSweepConfig) -> list[tuple[str, str, str]]:
     import optuna
+
+    from esdrl.experiments.settings import ES_SETTINGS_VERSION
 
     out = []
     for key in cfg.keys:
@@ -481,6 +507,10 @@ def _create_studies(storage: Any, cfg: OptunaSweepConfig) -> list[tuple[str, str
                         f"study {name!r} in the journal was made with {a}={have[a]!r}, not "
                         f"{val!r}; use another --out")
                 study.set_user_attr(a, val)
+            if (cfg.sampler == "tpe" and cfg.start_from_committed
+                    and not study.get_trials(deepcopy=False)):
+                study.enqueue_trial(committed_params(key, kind), user_attrs={
+                    "committed": True, "settings_version": ES_SETTINGS_VERSION})
             out.append((name, key, kind))
     return out
 
@@ -715,6 +745,7 @@ def _trial_row(key: str, kind: str, t: Any) -> dict[str, Any]:
         "seeds": ua.get("seeds") or [], "values": [_none_if_nan(x) for x in values],
         "retry_of": ua.get("retry_of"),
         "interrupted": bool(ua.get("interrupted", False)),
+        "committed": ua.get("settings_version") if ua.get("committed") else None,
     }
 
 
@@ -817,6 +848,10 @@ def export(
         c = summary["best"].get(st["scenario"], {}).get(
             st["kind"] if st["kind"] != "es" else "es-only direct")
         st["choice"] = c["number"] if c else None
+        if c:
+            c["vs_committed"] = _vs_committed(
+                [r for r in rows if (r["scenario"], r["kind"]) == (st["scenario"], st["kind"])],
+                c["number"])
     top = max((r for s in studies.values() for r in s["rungs"]), default=1)
     summary = {
         "format": FORMAT,
@@ -856,6 +891,28 @@ def export(
         plot_optuna_sweep([r for r in rows if r["scenario"] == key], summary["best"].get(key, {}),
                           key, results.parent / f"{results.name}_{key}.png")
     return summary
+
+
+def _vs_committed(rows: Sequence[Mapping[str, Any]], choice: int) -> dict[str, Any] | None:
+    """The choice against the committed setting (the study's first trial, if it was run
+    on all seeds): paired difference choice - committed over their common seeds, its 95%
+    t-interval and the paired t-test's p-value (one study, no multiplicity correction)."""
+    from esdrl.stats import paired_test
+
+    old = next((r for r in rows if r["committed"] and r["state"] == "COMPLETE"), None)
+    new = next(r for r in rows if r["number"] == choice)
+    if old is None:
+        return None
+    common = sorted(set(old["seeds"]) & set(new["seeds"]))
+    a = dict(zip(new["seeds"], new["values"], strict=True))
+    b = dict(zip(old["seeds"], old["values"], strict=True))
+    t = paired_test([math.nan if a[s] is None else a[s] for s in common],
+                    [math.nan if b[s] is None else b[s] for s in common])
+    return {"trial": old["number"], "settings_version": old["committed"],
+            "params": {p: old[p] for p in _PARAMS if old[p] is not None},
+            "mean": old["mean"], "half": old["half"], "n": old["n"],
+            "diff": _none_if_nan(t.mean), "diff_half": _none_if_nan(t.half),
+            "p": _none_if_nan(t.p), "same": old["number"] == choice}
 
 
 def read_results(path: str | Path) -> dict[str, Any]:

@@ -1,4 +1,7 @@
-"""The ES-parameter sweep that chose :data:`esdrl.experiments.settings.ES_SETTINGS`.
+"""The old fixed-grid ES-parameter sweep (settings version 3-4; evidence kept as history in
+``sweeps/es_sweep.json``). ``esdrl sweep`` now runs :mod:`esdrl.experiments.optuna_sweep`,
+which reuses :data:`GRID`, :data:`OBJECTIVE` and :func:`sweep_variants` from here
+(``--sampler grid`` runs this grid through Optuna's GridSampler).
 
 For every scenario (settings key) and controller kind (``es-drl``, used by both ES-DRL
 variants, and ``es``), a small grid over the reading of eq. es_update, alpha, k and dt is

@@ -1,4 +1,7 @@
-"""The sweep that chose the es-goal and es-residual settings: successive halving on sweep seeds.
+"""The old sweep of the es-goal and es-residual settings: successive halving on sweep seeds
+(settings version 4; evidence kept as history in ``sweeps/variants_sweep.json``, run before
+contact became per-substep). ``esdrl sweep`` now runs
+:mod:`esdrl.experiments.optuna_sweep`, whose ``--sampler grid`` runs :data:`VARIANT_GRID`.
 
 For every scenario (settings key) and variant in :data:`VARIANT_GRID`, the grid over alpha, k,
 dt, the bound (rho for es-goal in metres, Delta for es-residual in action units) and the start
