@@ -143,7 +143,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     except RuntimeError as err:  # a worker failed; finished trials are in the journal
         print(f"esdrl sweep: error: {err}", file=sys.stderr)
         return 1
-    print(f"default ES-DRL reading: {summary['default_reading']['es-drl']}")
+    if summary["default_reading"]["es-drl"] is not None:
+        print(f"default ES-DRL reading: {summary['default_reading']['es-drl']}")
     for key, per in summary["best"].items():
         for name, b in per.items():
             if name == "chosen":

@@ -599,8 +599,9 @@ def _run_workers(ctx: _Context, studies: Sequence[tuple[str, str, str]], total: 
                initial=_count_finished(storage, studies))
 
     def tick() -> None:
-        bar.n = min(total, _count_finished(storage, studies))
-        bar.refresh()
+        if ctx.cfg.progress:
+            bar.n = min(total, _count_finished(storage, studies))
+            bar.refresh()
 
     try:
         if ctx.cfg.jobs == 1:
@@ -616,7 +617,7 @@ def _run_workers(ctx: _Context, studies: Sequence[tuple[str, str, str]], total: 
         try:
             while any(p.is_alive() for p in procs):
                 for p in procs:
-                    p.join(timeout=2.0 / len(procs))
+                    p.join(timeout=5.0 / len(procs))
                 tick()
         except KeyboardInterrupt:
             stop.set()

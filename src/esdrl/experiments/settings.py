@@ -1,15 +1,17 @@
 """The ES settings ``esdrl reproduce`` uses: one per scenario and controller kind, versioned.
 
-Chosen by ``esdrl sweep`` (:mod:`esdrl.experiments.sweep`) on sweep seeds disjoint from the
-evaluation seeds; the evidence is committed in ``sweeps/es_sweep.json`` (and ``.csv``), and
-``tests/test_experiments.py`` checks that the table below is that file's choice. One
+Chosen by ``esdrl sweep`` (:mod:`esdrl.experiments.optuna_sweep`: one Optuna study per
+scenario and kind) on sweep seeds disjoint from the evaluation seeds; the evidence is
+committed in ``sweeps/optuna_sweep.json`` (``.csv``, and a figure per scenario), and
+``tests/test_experiments.py`` checks that the tables below are that file's choice. One
 setting serves every seed of a scenario (never tuned per seed). ``"es-drl"`` is used by
 both ES-DRL controllers, ``"es"`` by ES-only; which kind a controller reads is its
 ``settings_kind`` in :data:`esdrl.control.REGISTRY`. ``"es-goal"`` and ``"es-residual"``
-(bound = rho or Delta, start = t0 or t_c) were chosen by ``esdrl sweep --variants``, evidence
-in ``sweeps/variants_sweep.json``. E4 uses the nominal task's setting (chosen without the
-shift). Bump :data:`ES_SETTINGS_VERSION` with any change: it is part of every
-episode's config hash, so ``reproduce`` recomputes the affected episodes.
+have bound = rho or Delta and start = t0 or t_c. E4 uses the nominal task's setting
+(chosen without the shift). Versions 3-4 came from the old fixed grids
+(``sweeps/es_sweep.json``, ``sweeps/variants_sweep.json``, kept as history). Bump
+:data:`ES_SETTINGS_VERSION` with any change: it is part of every episode's config hash, so
+``reproduce`` recomputes the affected episodes.
 """
 
 from __future__ import annotations
@@ -80,8 +82,9 @@ ES_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
     },
 })
 
-#: The best ES-DRL setting of the *other* reading of eq. es_update per scenario (same sweep),
-#: run beside the default on the evaluation seeds so the report compares both readings.
+#: The best ES-DRL setting of the *other* reading of eq. es_update per scenario (the same
+#: sweep's ``increment`` studies), run beside the default on the evaluation seeds so the
+#: report compares both readings.
 ALT_READING_SETTINGS: Mapping[str, Mapping[str, Any]] = MappingProxyType({
     "push": _p(0.1, 100.0, _REF_DT, "increment"),
     "pick-and-place": _p(0.1, 300.0, _REF_DT, "increment"),
