@@ -47,38 +47,45 @@ SETTINGS_KEYS = (
     "pick-and-place-track3d",
 )
 
-ES_SETTINGS_VERSION = "4"
+ES_SETTINGS_VERSION = "5"
 
 ES_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
     "push": {
-        "es-drl": _p(0.1, 3.0, _REF_DT, "direct"),
-        "es": _p(3.0, 100.0, _REF_DT, "direct"),
-        "es-goal": _o(0.0003, 10.0, _REF_DT, 0.015, "t0"),
+        "es-drl": _p(0.19810196189828097, 26.707906128481273, _REF_DT, "increment"),
+        "es": _p(0.27445162880480983, 942.2120045736993, 2 * _REF_DT, "direct"),
+        "es-goal": _o(
+            0.0020838864124612753, 463.92920051490273, 4 * _REF_DT, 0.006417102540954275, "t0"),
         "es-residual": _o(0.01, 100.0, 2 * _REF_DT, 0.05, "t0"),
     },
     "pick-and-place": {
-        "es-drl": _p(1.0, 30.0, _REF_DT, "direct"),
+        "es-drl": _p(0.9941500758065795, 2.3289565285376717, 4 * _REF_DT, "increment"),
         "es": _p(3.0, 100.0, _REF_DT, "direct"),
         "es-goal": _o(0.0001, 100.0, _REF_DT, 0.015, "t0"),
         "es-residual": _o(0.03, 100.0, 2 * _REF_DT, 1.0, "t_c"),
     },
     "push-friction-patches": {
-        "es-drl": _p(0.3, 30.0, _REF_DT / 2, "direct"),
-        "es": _p(3.0, 100.0, _REF_DT, "direct"),
-        "es-goal": _o(0.0003, 100.0, 2 * _REF_DT, 0.015, "t0"),
-        "es-residual": _o(0.01, 30.0, 4 * _REF_DT, 0.05, "t0"),
+        "es-drl": _p(0.08518009396431775, 1.809910286573059, _REF_DT / 2, "increment"),
+        "es": _p(1.5365709548865887, 339.6605485688396, _REF_DT / 2, "direct"),
+        "es-goal": _o(
+            0.0014711690869678, 1.0245958987705899, 2 * _REF_DT, 0.012449303631593883, "t_c"),
+        "es-residual": _o(
+            0.09494205439734306, 904.4315467749908, _REF_DT, 0.1557821121358465, "t_c"),
     },
     "push-friction-patches-circle": {
-        "es-drl": _p(1.0, 30.0, _REF_DT / 2, "direct"),
+        "es-drl": _p(0.0018938594430157136, 7.1833938466178235, _REF_DT, "increment"),
         "es": _p(3.0, 30.0, _REF_DT, "direct"),
-        "es-goal": _o(0.0003, 10.0, _REF_DT, 0.015, "t_c"),
-        "es-residual": _o(0.001, 10.0, _REF_DT, 0.05, "t0"),
+        "es-goal": _o(
+            0.0014706932846897912, 3.08137202857961, _REF_DT, 0.010457695115406484, "t_c"),
+        "es-residual": _o(
+            0.06006941897809394, 8.2512176348277, 4 * _REF_DT, 0.16471011168859806, "t0"),
     },
     "pick-and-place-track3d": {
-        "es-drl": _p(0.3, 300.0, _REF_DT, "direct"),
+        "es-drl": _p(0.03385914889904972, 202.09800176839448, _REF_DT, "increment"),
         "es": _p(0.1, 300.0, _REF_DT, "direct"),
-        "es-goal": _o(0.0001, 10.0, 4 * _REF_DT, 0.045, "t_c"),
-        "es-residual": _o(0.01, 100.0, 2 * _REF_DT, 0.45, "t_c"),
+        "es-goal": _o(
+            7.038266467711558e-05, 67.35867060870069, 2 * _REF_DT, 0.034112989120986675, "t0"),
+        "es-residual": _o(
+            0.001875441042183899, 207.53027235376416, _REF_DT / 4, 0.17924444690243366, "t0"),
     },
 })
 
@@ -86,11 +93,12 @@ ES_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
 #: sweep's ``increment`` studies), run beside the default on the evaluation seeds so the
 #: report compares both readings.
 ALT_READING_SETTINGS: Mapping[str, Mapping[str, Any]] = MappingProxyType({
-    "push": _p(0.1, 100.0, _REF_DT, "increment"),
-    "pick-and-place": _p(0.1, 300.0, _REF_DT, "increment"),
-    "push-friction-patches": _p(0.1, 30.0, _REF_DT, "increment"),
-    "push-friction-patches-circle": _p(0.1, 10.0, _REF_DT, "increment"),
-    "pick-and-place-track3d": _p(0.1, 30.0, _REF_DT / 2, "increment"),
+    "push": _p(9.585934571008336, 5.5803516289953485, _REF_DT / 4, "direct"),
+    "pick-and-place": _p(0.31837297273275067, 67.3292994875695, 2 * _REF_DT, "direct"),
+    "push-friction-patches": _p(6.546579755868357, 77.57568123143982, _REF_DT / 4, "direct"),
+    "push-friction-patches-circle": _p(
+            7.340969147542464, 4.283763730784549, _REF_DT / 2, "direct"),
+    "pick-and-place-track3d": _p(0.1997501487092767, 201.5844025341112, _REF_DT, "direct"),
 })
 
 
