@@ -214,7 +214,7 @@ def add_subcommands(sub: Any) -> None:
                    "ES_SETTINGS; entries left out keep the shipped ones)")
     r.add_argument("--sweep-file", default=None, metavar="FILE",
                    help="sweep results (.json written by esdrl sweep) to summarise in the "
-                   "report (default: the shipped sweeps/es_sweep.json)")
+                   "report (default: the shipped sweeps/optuna_sweep.json)")
     r.add_argument("--no-figures", action="store_true")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(func=_cmd_reproduce)

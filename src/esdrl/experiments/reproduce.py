@@ -92,7 +92,7 @@ class ReproduceConfig:
     compare_readings: bool = True
     """Also run ES-DRL with the other reading's best setting on E0-E3 (``readings.json``)."""
     sweep_file: str | None = None
-    """Sweep results to summarise in the report (default ``sweeps/es_sweep.json`` if found)."""
+    """Sweep results to summarise in the report (default ``sweeps/optuna_sweep.json``)."""
     extra: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
