@@ -289,7 +289,9 @@ def plot_optuna_sweep(
                 ax.set_xlim(-0.5, len(starts) - 0.5)
             if all(r["mean"] > 0 for r in rs):
                 ax.set_yscale("log")
-                ax.yaxis.set_minor_formatter(NullFormatter())
+                lo, hi = min(r["mean"] for r in rs), max(r["mean"] for r in rs)
+                if hi > 10 * lo:  # decades labelled; within one decade the minor ticks are
+                    ax.yaxis.set_minor_formatter(NullFormatter())
             ax.set_xlabel(p, fontsize=8)
             ax.tick_params(labelsize=7)
             if j == 0:
