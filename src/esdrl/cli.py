@@ -9,7 +9,7 @@
     esdrl scenarios [--out DIR]
     esdrl reproduce [--quick] [--out DIR] [--jobs N] [--policy-push P] [--policy-pnp P]
                     [--settings FILE] [--backend {local,ray}] [--address HOST:PORT]
-    esdrl sweep [--out DIR] [--results PATH] [--seeds N] [--jobs N] [--scenarios KEY,...]
+    esdrl sweep [--out DIR] [--results PREFIX] [--sampler tpe|grid] [--jobs N] [--max-minutes M]
                 [--backend {local,ray}] [--address HOST:PORT]
     esdrl atlas [--quick] [--out DIR] [--jobs N] [--backend {local,ray}] [--address HOST:PORT]
 
