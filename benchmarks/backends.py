@@ -10,12 +10,17 @@ the same work.
 
     python benchmarks/backends.py [--jobs 2] [--ladder DIR] [--families F,...] [--figures]
 
-Measured here (2 cores, the second of them partly busy; ``--jobs 2``, no figures):
+Measured here (2 cores, nothing else running; ``python benchmarks/backends.py``, one run,
+2026-12-15, 2,976 episodes, the same records on both):
 
-| backend | command wall-clock | episodes wall-clock |
-|---|---|---|
-| local | see the commit that adds this file | |
-| ray | | |
+| backend | command wall-clock | episodes wall-clock | episodes/s |
+|---|---|---|---|
+| local | 144.6 s | 140.4 s | 21.19 |
+| ray | 177.6 s | 173.2 s | 17.18 |
+| ray / local | 1.23 | 1.23 | |
+
+On one machine Ray costs 23% here (task dispatch and object transfer per 50-400-step
+episode); it pays off only where it brings more cores.
 """
 
 from __future__ import annotations

@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import csv
 import hashlib
-import inspect
 import itertools
 import json
 import math
@@ -261,9 +260,9 @@ class OptunaSweepConfig:
         m = self.max_minutes
         if m is not None and not (math.isfinite(m) and m > 0):
             raise ValueError(f"max_minutes must be a finite number > 0, got {m!r}")
-        if self.backend != "local" and "backend" not in inspect.signature(execute).parameters:
-            raise ValueError(f"backend {self.backend!r}: this esdrl's runner has only the "
-                             "local backend")
+        from esdrl.experiments.runner import check_backend
+
+        check_backend(self.backend, self.address)
 
     def budget(self, key: str, kind: str) -> int:
         if self.sampler == "grid":
