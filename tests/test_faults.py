@@ -22,7 +22,7 @@ import signal
 import subprocess
 import sys
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import pytest
@@ -254,6 +254,18 @@ def test_a_full_disk_in_any_command_is_one_line_not_a_traceback(
 
 
 # -- SIGINT ----------------------------------------------------------------------------------
+@pytest.fixture
+def default_sigint() -> Iterator[None]:
+    """Python's own SIGINT handler for the test, whatever the shell gave pytest (a job
+    started in the background of a non-interactive shell inherits SIGINT ignored)."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
+@pytest.mark.usefixtures("default_sigint")
 def test_ctrl_c_stops_training_at_a_checkpoint_and_resume_is_bit_exact(
     tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -310,6 +322,7 @@ def test_ctrl_c_in_the_cli_gives_one_line_and_keeps_the_work(tmp_path: pathlib.P
     assert saved_epoch(run) >= 1 and leftovers(run) == []
 
 
+@pytest.mark.usefixtures("default_sigint")
 def test_reproduce_workers_ignore_ctrl_c_so_the_driver_alone_stops() -> None:
     """SIGINT reaches the whole process group; pool workers must not print tracebacks."""
     import multiprocessing as mp
