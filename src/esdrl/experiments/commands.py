@@ -19,7 +19,6 @@ local Ray instance with ``--jobs`` CPUs, or on the cluster whose head is ``--add
 from __future__ import annotations
 
 import argparse
-import itertools
 import sys
 from pathlib import Path
 from typing import Any
@@ -112,8 +111,13 @@ def _f(x: float | None, digits: int = 4) -> str:
     return "nan" if x is None else f"{x:.{digits}f}"
 
 
+#: OptunaSweepConfig's fields and the ``esdrl sweep`` options that set them.
+_SWEEP_FLAGS = {"scenarios": "--scenarios", "kinds": "--kinds", "seed": "--seed",
+                "trials": "--trials", "reduction_factor": "--reduction-factor",
+                "rungs": "--rungs", "jobs": "--jobs", "max_minutes": "--max-minutes"}
+
+
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    import math
 
     from esdrl.experiments.optuna_sweep import (
         KINDS,
@@ -131,28 +135,11 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         return 1
 
     try:
+        # The values are checked once, by OptunaSweepConfig; an error names its field, which
+        # is reported as the option that set it.
         keys = _csv(args.scenarios) if args.scenarios is not None else tuple(OBJECTIVE)
-        bad = [k for k in keys if k not in OBJECTIVE]
-        if bad or not keys:
-            raise ValueError(f"--scenarios {args.scenarios!r}: unknown {bad or 'empty'}; "
-                             f"known: {','.join(OBJECTIVE)}")
         kinds = _csv(args.kinds) if args.kinds is not None else tuple(KINDS)
-        bad = [k for k in kinds if k not in KINDS]
-        if bad or not kinds:
-            raise ValueError(f"--kinds {args.kinds!r}: unknown {bad or 'empty'}; "
-                             f"known: {','.join(KINDS)}")
         rungs = tuple(_positive_int("--rungs", x) for x in _csv(args.rungs))
-        if not rungs or any(b <= a for a, b in itertools.pairwise(rungs)):
-            raise ValueError(f"--rungs {args.rungs!r}: need increasing seed counts, e.g. 3,10")
-        if args.jobs < 1:
-            raise ValueError(f"--jobs {args.jobs}: must be >= 1")
-        if args.seed < 0:
-            raise ValueError(f"--seed {args.seed}: must be >= 0")
-        if args.reduction_factor < 2:
-            raise ValueError(f"--reduction-factor {args.reduction_factor}: must be >= 2")
-        m = args.max_minutes
-        if m is not None and not (math.isfinite(m) and m > 0):
-            raise ValueError(f"--max-minutes {m}: must be a finite number > 0")
         backend = _backend(args)  # validated, Ray present if asked for
         extra: dict[str, Any] = {}
         if args.trials is not None:
@@ -161,12 +148,15 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             cfg = OptunaSweepConfig(
                 keys=keys, kinds=kinds, sampler=args.sampler, seed=args.seed,
                 rungs=rungs, reduction_factor=args.reduction_factor, jobs=args.jobs,
-                max_minutes=m, **backend,
+                max_minutes=args.max_minutes, **backend,
                 policy_push=args.policy_push, policy_pnp=args.policy_pnp,
                 progress=not args.no_progress, baseline=not args.no_baseline,
                 **extra)
         except ValueError as err:
-            raise ValueError(f"invalid sweep options: {err}") from None
+            field = str(err).split(" ", 1)[0].split("[", 1)[0]
+            flag = _SWEEP_FLAGS.get(field)
+            raise ValueError(f"{flag} {getattr(args, flag[2:].replace('-', '_'))!r}: {err}"
+                             if flag else f"invalid sweep options: {err}") from None
         summary = run_optuna_sweep(args.out, cfg, args.results, export_only=args.export_only)
     except (ValueError, FileNotFoundError, CheckpointError) as err:
         print(f"esdrl sweep: error: {err}", file=sys.stderr)
