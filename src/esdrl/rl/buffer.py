@@ -70,8 +70,21 @@ class EpisodeReplay:
         rng: np.random.Generator,
         reward_fn: RewardFn,
         her_ratio: float = 0.0,
+        n_step: int = 1,
+        gamma: float = 1.0,
     ) -> dict[str, NDArray[np.float32]]:
-        """Uniform transitions; a ``her_ratio`` fraction relabelled with a future goal."""
+        """Uniform transitions; a ``her_ratio`` fraction relabelled with a future goal.
+
+        With ``n_step = n > 1`` each sample carries an n-step return instead of one reward:
+        ``r = sum_{j<m} gamma^j r(ag_{t+j+1}, g, d1_{t+j})`` with ``m = min(n, T - t)``
+        (truncated at the time limit, where the episode is cut, not ended), ``o2`` is
+        ``o_{t+m}`` and ``disc = gamma^m`` the bootstrap's discount, so the TD target is
+        ``r + disc * Q'(s_{t+m}, mu'(s_{t+m}))``. Every reward is recomputed for the
+        (possibly relabelled) goal g, so relabelling stays exact. The return is
+        uncorrected for the behaviour policy (as in D4PG and Rainbow).
+        """
+        if n_step < 1:
+            raise ValueError(f"n_step must be >= 1, got {n_step}")
         if self.size == 0:
             raise RuntimeError("cannot sample from an empty replay buffer")
         t_max = self.horizon
@@ -83,6 +96,8 @@ class EpisodeReplay:
             # "future": an achieved goal at a step t' in (t, T], uniformly
             future = t + 1 + (rng.random(batch_size) * (t_max - t)).astype(np.int64)
             g[relabel] = self.ag[ep[relabel], future[relabel]]
+        if n_step > 1:
+            return self._n_step(ep, t, g, reward_fn, n_step, gamma)
         ag2 = self.ag[ep, t + 1]
         d1 = self.d1[ep, t]
         r = np.asarray(reward_fn(ag2, g, {"d1": d1}), dtype=np.float32)
@@ -92,6 +107,34 @@ class EpisodeReplay:
             "a": self.a[ep, t],
             "r": r,
             "o2": self.o[ep, t + 1],
+        }
+
+    def _n_step(
+        self,
+        ep: NDArray[np.int64],
+        t: NDArray[np.int64],
+        g: NDArray[np.float32],
+        reward_fn: RewardFn,
+        n: int,
+        gamma: float,
+    ) -> dict[str, NDArray[np.float32]]:
+        b = ep.shape[0]
+        m = np.minimum(n, self.horizon - t)  # steps summed, >= 1
+        j = np.arange(n)
+        valid = j[None, :] < m[:, None]  # (B, n)
+        tj = np.minimum(t[:, None] + j[None, :], self.horizon - 1)  # step t+j, clipped
+        ag2 = self.ag[ep[:, None], tj + 1].reshape(b * n, -1)
+        d1 = self.d1[ep[:, None], tj].reshape(b * n)
+        gj = np.repeat(g, n, axis=0)
+        r = np.asarray(reward_fn(ag2, gj, {"d1": d1}), dtype=np.float64).reshape(b, n)
+        ret = (r * valid * gamma ** j[None, :]).sum(axis=1)
+        return {
+            "o": self.o[ep, t],
+            "g": g,
+            "a": self.a[ep, t],
+            "r": ret.astype(np.float32),
+            "o2": self.o[ep, t + m],
+            "disc": (gamma ** m).astype(np.float32),
         }
 
     # -- persistence (plain arrays; written with safetensors by the checkpoint code) ------

@@ -94,6 +94,16 @@ class TrainConfig:
     """Domain randomisation of the training episodes, ``friction=LO:HI,mass=LO:HI,gain=LO:HI``
     (any subset; :mod:`esdrl.envs.randomize`), stored in canonical form; None: none. The
     in-training evaluation always runs on the nominal task."""
+    n_step: int = 1
+    """TD targets over n-step returns, truncated at the time limit and uncorrected for the
+    behaviour policy (:meth:`esdrl.rl.buffer.EpisodeReplay.sample`); 1: the one-step
+    target of the paper."""
+    lr_schedule: Literal["constant", "linear", "cosine"] = "constant"
+    """Both learning rates over the run: constant, or decayed linearly / by a half cosine
+    from ``actor_lr`` / ``critic_lr`` to ``lr_final`` times them at ``n_epochs``, by env
+    steps done (so a resumed run continues the same schedule)."""
+    lr_final: float = 0.1
+    """Final learning rate of a decaying schedule, as a fraction of the initial one."""
     collectors: int = 0
     """Collector processes running the episodes beside the learner, one cycle ahead of it
     (each owns ``n_envs / collectors`` envs; :mod:`esdrl.rl.collector`); 0: collect in the
@@ -106,7 +116,7 @@ class TrainConfig:
         if self.task not in TASKS:
             raise bad("task", f"unknown task; known: {sorted(TASKS)}")
         for name in ("n_epochs", "episodes_per_epoch", "n_envs", "batch_size",
-                     "buffer_episodes", "learning_starts", "torch_threads"):
+                     "buffer_episodes", "learning_starts", "torch_threads", "n_step"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise bad(name, "must be an integer >= 1")
@@ -135,6 +145,10 @@ class TrainConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise bad(name, "must be finite and >= 0")
+        if self.lr_schedule not in ("constant", "linear", "cosine"):
+            raise bad("lr_schedule", "must be 'constant', 'linear' or 'cosine'")
+        if not (math.isfinite(self.lr_final) and 0.0 <= self.lr_final <= 1.0):
+            raise bad("lr_final", "must lie in [0, 1]")
         if self.target_every not in ("update", "cycle"):
             raise bad("target_every", "must be 'update' or 'cycle'")
         if not self.hidden or any((not isinstance(h, int)) or h < 1 for h in self.hidden):

@@ -95,13 +95,15 @@ def ddpg_update(
     agent: DDPGAgent,
     batch: Batch,
     *,
-    gamma: float,
+    gamma: float | torch.Tensor,
     tau: float,
     action_l2: float = 0.0,
     target_clip: tuple[float, float] | None = None,
     update_targets: bool = True,
 ) -> UpdateStats:
-    """One DDPG gradient step on a minibatch; returns the losses and mean Q."""
+    """One DDPG gradient step on a minibatch; returns the losses and mean Q.
+
+    ``gamma`` may be a tensor of per-sample discounts (gamma^m of an m-step return)."""
     actor, critic = agent.actor, agent.critic
     # Critic: y_i = r_i + gamma (1 - d_i) Q'(s'_i, mu'(s'_i));  L = 1/N sum (Q(s_i,a_i) - y_i)^2
     with torch.no_grad():

@@ -233,22 +233,42 @@ class Trainer:
                        self.obs_dim, self.goal_dim, self.act_dim)
 
     # -- learning -------------------------------------------------------------------------
-    def _batch(self) -> Batch:
-        b = self.replay.sample(self.cfg.batch_size, self.rng, self.reward_fn, self.cfg.her_ratio)
+    def _batch(self) -> tuple[Batch, torch.Tensor | None]:
+        cfg = self.cfg
+        b = self.replay.sample(cfg.batch_size, self.rng, self.reward_fn, cfg.her_ratio,
+                               n_step=cfg.n_step, gamma=cfg.gamma)
         return Batch(
             s=self._states(b["o"], b["g"]),
             a=torch.from_numpy(b["a"]),
             r=torch.from_numpy(b["r"]),
             s2=self._states(b["o2"], b["g"]),
-            d=torch.zeros(self.cfg.batch_size),  # Fetch episodes never terminate
-        )
+            d=torch.zeros(cfg.batch_size),  # Fetch episodes never terminate
+        ), (torch.from_numpy(b["disc"]) if "disc" in b else None)
+
+    def lr_factor(self) -> float:
+        """The learning-rate schedule's factor now: 1 for ``constant``; otherwise from 1 to
+        ``lr_final`` over ``n_epochs`` of env steps, linearly or by a half cosine."""
+        cfg = self.cfg
+        if cfg.lr_schedule == "constant":
+            return 1.0
+        total = cfg.n_epochs * cfg.episodes_per_epoch * EPISODE_STEPS
+        x = min(1.0, self.env_steps / total)
+        w = 1.0 - x if cfg.lr_schedule == "linear" else 0.5 * (1.0 + math.cos(math.pi * x))
+        return cfg.lr_final + (1.0 - cfg.lr_final) * w
 
     def _learn(self) -> None:
         cfg = self.cfg
         per_update = cfg.target_every == "update"
+        if cfg.lr_schedule != "constant":
+            f = self.lr_factor()
+            for opt, lr in ((self.agent.actor_opt, cfg.actor_lr),
+                            (self.agent.critic_opt, cfg.critic_lr)):
+                for group in opt.param_groups:
+                    group["lr"] = lr * f
         for _ in range(cfg.updates_per_cycle):
+            batch, disc = self._batch()
             stats = ddpg_update(
-                self.agent, self._batch(), gamma=cfg.gamma, tau=cfg.tau,
+                self.agent, batch, gamma=cfg.gamma if disc is None else disc, tau=cfg.tau,
                 action_l2=cfg.action_l2, target_clip=self.target_clip, update_targets=per_update,
             )
             self.epoch_stats.append(stats)
