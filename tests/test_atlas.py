@@ -10,6 +10,7 @@ import json
 import math
 import re
 import shutil
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -324,6 +325,28 @@ def test_cli_prints_the_plan_and_rejects_an_unknown_family(
     assert not (tmp_path / "a").exists()  # --plan writes nothing, so the real run can claim it
     assert main(["atlas", "--plan", "--families", "push-nope", "--out", str(tmp_path)]) == 2
     assert "unknown atlas family ['push-nope']" in capsys.readouterr().err
+
+
+def test_rungs_selects_a_subset_and_an_unknown_name_is_an_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str],
+) -> None:
+    from esdrl.cli import main
+
+    ladder = str(_ladder(tmp_path))
+    cfg = AtlasConfig(families=("push-mass",), seeds=2, ladder=ladder, max_horizon=5,
+                      rungs=("push-top",))
+    plan = plan_atlas(cfg, tmp_path / "out")
+    assert [r.name for r in plan.rungs["push"]] == ["push-top"]
+    assert {row["policy"] for row in plan.rows} == {"push-top", "none"}
+    with pytest.raises(ValueError, match=r"rungs \['push-tpo'\]: none is a rung of task 'push'"):
+        plan_atlas(replace(cfg, rungs=("push-tpo",)), tmp_path / "out2")
+    with pytest.raises(ValueError, match=r"rungs \['pnp-top'\]: not a rung.*push-weak"):
+        plan_atlas(replace(cfg, rungs=("push-top", "pnp-top")), tmp_path / "out3")
+    with pytest.raises(ValueError, match="at least one rung"):
+        AtlasConfig(rungs=())
+    assert main(["atlas", "--plan", "--families", "push-mass", "--ladder", ladder,
+                 "--rungs", "push-weak", "--out", str(tmp_path / "a")]) == 0
+    assert "rungs push: push-weak\n" in capsys.readouterr().out
 
 
 @pytest.mark.slow

@@ -9,7 +9,7 @@
                 [--jobs N] [--max-minutes M] [--backend local|ray] [--address A]
                 [--export-only] [--policy-push P] [--policy-pnp P]
     esdrl atlas [--quick] [--out DIR] [--jobs N] [--seeds N] [--families F,...]
-                [--controllers C,...] [--ladder DIR] [--plan] [--no-figures]
+                [--controllers C,...] [--ladder DIR] [--rungs R,...] [--plan] [--no-figures]
                 [--backend {local,ray}] [--address HOST:PORT]
 
 ``--backend ray`` runs each episode as a Ray task (``pip install 'esdrl[ray]'``): on a
@@ -202,6 +202,7 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
             quick=args.quick, seeds=args.seeds, jobs=args.jobs, ladder=args.ladder,
             families=_csv(args.families) if args.families else None,
             controllers=_csv(args.controllers) if args.controllers else base.controllers,
+            rungs=_csv(args.rungs) if args.rungs else None,
             figures=not args.no_figures, progress=not args.no_progress,
         )
         if args.plan:  # writes nothing: the policy snapshots go to a temporary folder
@@ -291,6 +292,9 @@ def add_subcommands(sub: Any) -> None:
                    help="comma-separated subset of the registered controllers (needs rl)")
     a.add_argument("--ladder", default=None, metavar="DIR",
                    help="folder searched for rung.json (default: the shipped policies)")
+    a.add_argument("--rungs", default=None,
+                   help="comma-separated subset of the rungs, e.g. push-top,push-dr "
+                   "(default: every rung found)")
     a.add_argument("--plan", action="store_true",
                    help="print the plan's size and estimated cost, run nothing")
     a.add_argument("--no-figures", action="store_true")

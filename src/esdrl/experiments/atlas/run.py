@@ -30,7 +30,7 @@ import json
 import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -110,6 +110,9 @@ class AtlasConfig:
     controllers: tuple[str, ...] = CONTROLLERS
     ladder: str | None = None
     """Folder searched for ``rung.json`` (default the package's policies folder)."""
+    rungs: tuple[str, ...] | None = None
+    """Rung names to run (default every rung found; e.g. ``push-top,push-dr``). A task
+    whose rungs are all left out keeps none, so its families must be left out too."""
     jobs: int = 1
     """Episodes at once (worker processes, or Ray tasks)."""
     backend: str = "local"
@@ -132,6 +135,8 @@ class AtlasConfig:
                              f"got {list(self.controllers)}")
         check_run_size(self.jobs, self.seeds, self.max_horizon)
         check_backend(self.backend, self.address)
+        if self.rungs is not None and not self.rungs:
+            raise ValueError("rungs must name at least one rung (or be None for all)")
 
     @property
     def n_seeds(self) -> int:
@@ -156,6 +161,11 @@ def task_rungs(task: str, cfg: AtlasConfig) -> list[Rung]:
     unmeasured success, when no ``rung.json`` exists yet."""
     root = Path(cfg.ladder) if cfg.ladder else POLICIES_DIR
     rungs = policy_rungs(task, root) or [shipped_rung(task)]
+    if cfg.rungs is not None:
+        rungs = [r for r in rungs if r.name in cfg.rungs]
+        if not rungs:
+            raise ValueError(f"rungs {list(cfg.rungs)}: none is a rung of task {task!r}; "
+                             f"leave out its families or name one of its rungs")
     nominal = [r for r in rungs if r.kind == "nominal"]
     if cfg.quick and len(nominal) > QUICK_RUNGS:
         keep = {r.name for r in (nominal[0], nominal[len(nominal) // 2], nominal[-1])}
@@ -179,12 +189,22 @@ class AtlasPlan:
         return sum(j.env.horizon for j in self.jobs)
 
 
+def _all(cfg: AtlasConfig) -> AtlasConfig:
+    return replace(cfg, rungs=None)
+
+
 def plan_atlas(cfg: AtlasConfig, out: Path) -> AtlasPlan:
     """Families, rungs (snapshotted into ``out/policies``), jobs and record layout."""
     fams = select_families(cfg.families, atlas_families(quick=cfg.quick,
                                                         max_horizon=cfg.max_horizon))
     tasks: list[str] = sorted({f.task for f in fams})
     rungs: dict[str, list[Rung]] = {t: task_rungs(t, cfg) for t in tasks}
+    if cfg.rungs is not None:
+        found = {r.name for rs in rungs.values() for r in rs}
+        unknown = [n for n in cfg.rungs if n not in found]
+        if unknown:
+            raise ValueError(f"rungs {unknown}: not a rung of the families' tasks; found: "
+                             f"{sorted(r.name for t in tasks for r in task_rungs(t, _all(cfg)))}")
     refs: dict[tuple[str, str], PolicyRef] = {
         (t, r.name): snapshot_policy(t, r.path, out / "policies") for t in tasks for r in rungs[t]
     }
