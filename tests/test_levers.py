@@ -13,10 +13,10 @@ import pathlib
 import numpy as np
 import pytest
 import torch
+from test_rl import _fill_replay, tiny  # pytest puts tests/ on sys.path (no __init__.py)
 
 from esdrl.rl import TrainConfig, Trainer, load_policy, train
 from esdrl.rl.ddpg import Batch, DDPGAgent, ddpg_update
-from tests.test_rl import _fill_replay, tiny
 
 
 @pytest.mark.parametrize("n", [3, 10])
