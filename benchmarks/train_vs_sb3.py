@@ -121,8 +121,7 @@ def run_esdrl(spec: str, overrides: dict[str, Any], minutes: float, eval_every: 
     # learner alone: gradient steps on replayed batches of 256, sampling included
     t0, n = time.perf_counter(), 200
     for _ in range(n):
-        batch, disc = trainer._batch()
-        ddpg_update(trainer.agent, batch, gamma=cfg.gamma if disc is None else disc, tau=cfg.tau,
+        ddpg_update(trainer.agent, trainer._batch(), gamma=cfg.gamma, tau=cfg.tau,
                     action_l2=cfg.action_l2, target_clip=trainer.target_clip)
     learner_ms = (time.perf_counter() - t0) / n * 1e3
     return {"name": f"esdrl {spec}", "wall": wall, "steps": trainer.env_steps,

@@ -64,13 +64,14 @@ def test_n_step_of_one_is_the_one_step_sample() -> None:
 def test_per_sample_discount_enters_the_td_target() -> None:
     torch.manual_seed(0)
     agent = DDPGAgent.create(6, 2, hidden=(16, 16), critic_lr=1e-3)
-    b = Batch(torch.randn(64, 6), torch.rand(64, 2) * 2 - 1, torch.randn(64), torch.randn(64, 6),
-              torch.zeros(64))
     disc = 0.9 ** torch.randint(1, 4, (64,)).float()
+    b = Batch(torch.randn(64, 6), torch.rand(64, 2) * 2 - 1, torch.randn(64), torch.randn(64, 6),
+              torch.zeros(64), discount=disc)
     with torch.no_grad():  # y_i = R_i + gamma^{m_i} Q'(s_{t+m_i}, mu'(s_{t+m_i}))
         y = b.r + disc * agent.critic_target(b.s2, agent.actor_target(b.s2))
         expected = ((agent.critic(b.s, b.a) - y) ** 2).mean().item()
-    assert ddpg_update(agent, b, gamma=disc, tau=0.01).critic_loss == pytest.approx(
+    # the scalar gamma is ignored where the batch carries its own discounts
+    assert ddpg_update(agent, b, gamma=0.5, tau=0.01).critic_loss == pytest.approx(
         expected, rel=1e-6)
 
 

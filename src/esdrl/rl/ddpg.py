@@ -22,13 +22,15 @@ __all__ = ["Batch", "DDPGAgent", "UpdateStats", "ddpg_update", "polyak"]
 
 
 class Batch(NamedTuple):
-    """A minibatch {(s_i, a_i, r_i, s'_i, d_i)}, states already normalised."""
+    """A minibatch {(s_i, a_i, r_i, s'_i, d_i)}, states already normalised; ``discount``
+    holds per-sample bootstrap discounts gamma^m_i (m-step returns), None: the scalar gamma."""
 
     s: torch.Tensor
     a: torch.Tensor
     r: torch.Tensor
     s2: torch.Tensor
     d: torch.Tensor
+    discount: torch.Tensor | None = None
 
 
 class UpdateStats(NamedTuple):
@@ -95,19 +97,18 @@ def ddpg_update(
     agent: DDPGAgent,
     batch: Batch,
     *,
-    gamma: float | torch.Tensor,
+    gamma: float,
     tau: float,
     action_l2: float = 0.0,
     target_clip: tuple[float, float] | None = None,
     update_targets: bool = True,
 ) -> UpdateStats:
-    """One DDPG gradient step on a minibatch; returns the losses and mean Q.
-
-    ``gamma`` may be a tensor of per-sample discounts (gamma^m of an m-step return)."""
+    """One DDPG gradient step on a minibatch; returns the losses and mean Q."""
     actor, critic = agent.actor, agent.critic
     # Critic: y_i = r_i + gamma (1 - d_i) Q'(s'_i, mu'(s'_i));  L = 1/N sum (Q(s_i,a_i) - y_i)^2
     with torch.no_grad():
-        y = batch.r + gamma * (1.0 - batch.d) * agent.critic_target(
+        disc = gamma if batch.discount is None else batch.discount  # gamma^m for m steps
+        y = batch.r + disc * (1.0 - batch.d) * agent.critic_target(
             batch.s2, agent.actor_target(batch.s2)
         )
         if target_clip is not None:  # optional: the returns' known range (not in the paper)

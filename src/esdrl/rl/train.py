@@ -233,7 +233,7 @@ class Trainer:
                        self.obs_dim, self.goal_dim, self.act_dim)
 
     # -- learning -------------------------------------------------------------------------
-    def _batch(self) -> tuple[Batch, torch.Tensor | None]:
+    def _batch(self) -> Batch:
         cfg = self.cfg
         b = self.replay.sample(cfg.batch_size, self.rng, self.reward_fn, cfg.her_ratio,
                                n_step=cfg.n_step, gamma=cfg.gamma)
@@ -243,7 +243,8 @@ class Trainer:
             r=torch.from_numpy(b["r"]),
             s2=self._states(b["o2"], b["g"]),
             d=torch.zeros(cfg.batch_size),  # Fetch episodes never terminate
-        ), (torch.from_numpy(b["disc"]) if "disc" in b else None)
+            discount=torch.from_numpy(b["disc"]) if "disc" in b else None,
+        )
 
     def lr_factor(self) -> float:
         """The learning-rate schedule's factor now: 1 for ``constant``; otherwise from 1 to
@@ -266,9 +267,8 @@ class Trainer:
                 for group in opt.param_groups:
                     group["lr"] = lr * f
         for _ in range(cfg.updates_per_cycle):
-            batch, disc = self._batch()
             stats = ddpg_update(
-                self.agent, batch, gamma=cfg.gamma if disc is None else disc, tau=cfg.tau,
+                self.agent, self._batch(), gamma=cfg.gamma, tau=cfg.tau,
                 action_l2=cfg.action_l2, target_clip=self.target_clip, update_targets=per_update,
             )
             self.epoch_stats.append(stats)
