@@ -1,21 +1,27 @@
-"""Env step throughput: stock Gymnasium-Robotics Fetch vs esdrl's cached-address tasks.
+"""Env step throughput: stock Gymnasium-Robotics Fetch, esdrl before and now, and the floor.
 
-Prints, from one run, steps/s side by side of
+Prints, from one run and per task (push, pick-and-place), steps/s side by side of
 
-* the stock task;
-* esdrl reading contact once, at the end of the step (one ``mj_step(nstep=20)`` call: what
-  esdrl did before ``info["contact"]`` covered every substep);
-* esdrl as shipped: 20 ``mj_step`` calls with a contact-list scan after each;
+* ``stock``: the stock task (``FetchPush-v4``, ``FetchPickAndPlace-v4``);
+* ``before``: esdrl with ``contact_sensing="scan"``, the reference path: 20 ``mj_step``
+  calls with a Python contact-list scan after each, stock's full ``mj_forward`` after
+  pinning the fingers (what esdrl shipped before the contact sensors);
+* ``now``: esdrl as shipped (contact sensors with a history buffer, one
+  ``mj_step(nstep=20)``);
+* ``floor``: the ``mj_step(nstep=20)`` call alone, timed inside the same episodes
+  (action setting and finger pinning run untimed): no step can be cheaper than its physics;
 
-their ratios to stock, and the physics bound (the ``mj_step(nstep=20)`` call alone): no
-observation code can make a step cheaper than that.
+each one's ratio to stock (> 1: faster than stock) and the fraction of the floor it
+reaches (floor time / its time: 1 would be a step that costs only its physics).
 
     python benchmarks/env_step.py [--episodes 60]
 
-All envs come from ``gym.make`` (same wrappers) and run the same pre-drawn random actions,
-one 50-step episode (the time limit, reset included) at a time, taking turns episode by
-episode so that load from other processes hits all of them alike. Steps/s is from the
-median episode time (robust to a loaded machine); the ratios use the same medians.
+All envs come from ``gym.make`` (same wrappers, the passive env checker's first step kept
+out) and run the same pre-drawn random actions, one 50-step episode (the time limit, reset
+included) at a time, taking turns episode by episode so that load from other processes
+hits all of them alike. Steps/s is from the median episode time (robust to a loaded
+machine); the ratios use the same medians. On an esdrl without ``contact_sensing``
+(before the sensors) ``before`` is the default env, the same as ``now``.
 """
 
 from __future__ import annotations
@@ -40,19 +46,14 @@ PAIRS = [
     ("FetchPickAndPlace-v4", "esdrl/FetchPickAndPlace-v0"),
 ]
 STEPS = 50  # the Fetch time limit
+COLUMNS = ("stock", "before", "now", "floor")
 
 
-def _end_of_step_only(u: Any) -> tuple[bool, bool, bool]:
-    """The step's physics as one ``mj_step(nstep=20)``, contact read only after it."""
-    mujoco.mj_step(u.model, u.data, nstep=u.n_substeps)
-    return False, False, False
-
-
-def _make(env_id: str, end_only: bool = False) -> gym.Env[Any, Any]:
-    env = gym.make(env_id)
-    if end_only:
-        u = env.unwrapped
-        u._simulate = lambda: _end_of_step_only(u)  # type: ignore[attr-defined]
+def _make(env_id: str, **kwargs: Any) -> gym.Env[Any, Any]:
+    try:
+        env = gym.make(env_id, **kwargs)
+    except TypeError:  # an esdrl from before contact_sensing: its only path
+        env = gym.make(env_id)
     env.reset(seed=0)
     env.step(env.action_space.sample())  # the passive env checker runs once: keep it out
     return env
@@ -73,7 +74,7 @@ def _physics_episode(env: gym.Env[Any, Any], seed: int, actions: np.ndarray) -> 
     m, d, n_sub = u.model, u.data, u.n_substeps  # type: ignore[attr-defined]
     spent = 0.0
     for a in actions:
-        u._set_action(a)  # type: ignore[attr-defined]
+        u._set_action(np.clip(a, -1.0, 1.0))  # type: ignore[attr-defined]
         t0 = time.perf_counter()
         mujoco.mj_step(m, d, nstep=n_sub)
         spent += time.perf_counter() - t0
@@ -87,28 +88,32 @@ def main() -> None:
     args = p.parse_args()
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1, 1, size=(args.episodes, STEPS, 4))
-    print(f"{'task (steps/s)':<22}{'stock':>8}{'end-only':>10}{'ratio':>7}{'substeps':>10}"
-          f"{'ratio':>7}{'bound':>8}")
+    head = "".join(f"{c:>9}" for c in COLUMNS)
+    print(f"{'steps/s':<22}{head}   now/before  x stock: before now floor   of floor: "
+          "stock before now")
     for stock_id, ours_id in PAIRS:
         runs: dict[str, tuple[gym.Env[Any, Any], Callable[..., float]]] = {
             "stock": (_make(stock_id), _episode),
-            "end": (_make(ours_id, end_only=True), _episode),
-            "every": (_make(ours_id), _episode),
-            "bound": (_make(ours_id), _physics_episode),
+            "before": (_make(ours_id, contact_sensing="scan"), _episode),
+            "now": (_make(ours_id), _episode),
+            "floor": (_make(ours_id), _physics_episode),
         }
         times: dict[str, list[float]] = {k: [] for k in runs}
         for i in range(args.episodes):  # take turns, episode by episode
             for key, (env, run) in runs.items():
                 times[key].append(run(env, i, actions[i]))
         rate = {k: STEPS / statistics.median(v) for k, v in times.items()}
-        print(f"{stock_id:<22}{rate['stock']:>8.0f}{rate['end']:>10.0f}"
-              f"{rate['end'] / rate['stock']:>6.2f}x{rate['every']:>10.0f}"
-              f"{rate['every'] / rate['stock']:>6.2f}x{rate['bound']:>8.0f}")
+        cells = "".join(f"{rate[c]:>9.0f}" for c in COLUMNS)
+        x_stock = "  ".join(f"{rate[c] / rate['stock']:.2f}x" for c in ("before", "now", "floor"))
+        of_floor = "  ".join(f"{rate[c] / rate['floor']:.2f}" for c in ("stock", "before", "now"))
+        print(f"{stock_id:<22}{cells}   {rate['now'] / rate['before']:>9.2f}x  {x_stock:>24}"
+              f"   {of_floor:>16}")
         for env, _ in runs.values():
             env.close()
-    print("end-only: esdrl with contact read once after mj_step(nstep=20) (the old signal);")
-    print("substeps: esdrl as shipped (contact scanned at each of the 20 substeps);")
-    print("bound = 1 / (time of mj_step(nstep=20) alone): physics, no observation or Python.")
+    print("before: contact_sensing='scan' (Python scan after each of 20 mj_step calls, full "
+          "mj_forward after pinning);")
+    print("now: contact sensors with a history buffer, one mj_step(nstep=20); floor: that "
+          "call alone.")
 
 
 if __name__ == "__main__":

@@ -277,6 +277,180 @@ def test_es_drl_supervisor_switches_on_the_every_substep_contact_signal() -> Non
     assert sum(beta_new) < sum(beta_end)  # ES holds on through the between-substep touches
 
 
+# -- contact sensors against the Python scan (contact_sensing="scan", the reference) ------
+def _scripted_push(obs: dict[str, Any], rng: np.random.Generator, mem: dict[str, Any]) -> Any:
+    """Pushes the block to the goal, then on to random points of the table: to the point
+    5.5 cm behind the block (over it when coming from in front, along the table else),
+    down, then through the block at 0.3 of full speed; 5% random jolts and strikes."""
+    o = obs["observation"]
+    grip, block = o[:3], o[3:6]
+    goal = mem.setdefault("goal", obs["desired_goal"][:2].copy())
+    if np.linalg.norm(goal - block[:2]) < 0.02:
+        mem["goal"] = goal = rng.uniform((1.15, 0.55), (1.45, 0.95))
+    u = (goal - block[:2]) / np.linalg.norm(goal - block[:2])
+    rel = grip[:2] - block[:2]
+    along = float(rel @ u)
+    across = float(np.linalg.norm(rel - along * u))
+    behind = block[:2] - 0.055 * u
+    phase, k = mem.get("phase", 0), mem.get("k", 0) + 1
+    if phase == 0:
+        if along > 0.01 and grip[2] < block[2] + 0.07 and mem.get("lift", True):
+            target = np.array([*grip[:2], block[2] + 0.09])
+            mem["lift"] = abs(grip[2] - target[2]) > 0.015
+        else:
+            z = max(grip[2] - 0.03, block[2] + 0.06) if along > 0.01 else block[2]
+            target = np.array([*behind, z])
+            if np.abs(grip[:2] - behind).max() < 0.015 or k > 12:
+                phase, k, mem["lift"] = 1, 0, True
+    elif phase == 1:
+        target = np.array([*behind, block[2]])
+        if abs(grip[2] - block[2]) < 0.02 or k > 2:
+            phase, k = 2, 0
+    else:
+        target = np.array([*(block[:2] + 0.02 * u), block[2]])
+        if along > 0.005 or np.hypot(along, across) > 0.1:
+            phase, k = 0, 0
+    mem["phase"], mem["k"] = phase, k
+    a = np.clip((target - grip) / 0.05 * (1.0 if phase < 2 else 0.3), -1, 1)
+    if rng.uniform() < 0.05:
+        a = rng.uniform(-1, 1, 3)
+    return np.array([*a, rng.uniform(-1, 1)])
+
+
+def _scripted_grasp(obs: dict[str, Any], rng: np.random.Generator, mem: dict[str, Any]) -> Any:
+    """Over the block with the fingers open, down around it, close, carry it to the goal;
+    lets go now and then (4% a step, or when it slipped) and starts over; 5% random jolts."""
+    o = obs["observation"]
+    grip, block, goal = o[:3], o[3:6], obs["desired_goal"]
+    phase, k, fingers = mem.get("phase", 0), mem.get("k", 0), 1.0
+    if phase == 0:
+        target = block + [0.0, 0.0, 0.05]
+        if np.abs(grip - target).max() < 0.01:
+            phase = 1
+    elif phase == 1:
+        target = block.copy()
+        if np.abs(grip - block).max() < 0.008:
+            phase, k = 2, 0
+    elif phase == 2:
+        target, fingers, k = block.copy(), -1.0, k + 1
+        if k >= 3:
+            phase = 3
+    else:
+        target, fingers = goal.copy(), -1.0
+        if np.linalg.norm(grip - block) > 0.03 or rng.uniform() < 0.04:
+            phase = 0
+    mem["phase"], mem["k"] = phase, k
+    a = np.clip((target - grip) / 0.05, -1, 1) * (0.5 if phase == 3 else 1.0)
+    if rng.uniform() < 0.05:
+        a = rng.uniform(-1, 1, 3)
+    return np.array([*a, fingers])
+
+
+def _randomized(env_id: str, ranges: str) -> Any:
+    from esdrl.envs import DomainRandomization
+
+    return lambda **kw: DomainRandomization(gym.make(env_id, **kw), ranges)
+
+
+#: case -> (env maker taking contact_sensing, scripted controller); scenario episodes are
+#: cut to 100 steps (the block leaves the table or the goal is reached well before 400).
+SENSING_CASES: dict[str, tuple[Any, Any]] = {
+    "push": (lambda **kw: gym.make("esdrl/FetchPush-v0", **kw), _scripted_push),
+    "pick-and-place": (lambda **kw: gym.make("esdrl/FetchPickAndPlace-v0", **kw),
+                       _scripted_grasp),
+    "push-friction-patches": (
+        lambda **kw: esdrl.envs.make_scenario("push-friction-patches", max_episode_steps=100,
+                                              **kw), _scripted_push),
+    "push-friction-patches-circle": (
+        lambda **kw: esdrl.envs.make_scenario("push-friction-patches-circle",
+                                              max_episode_steps=100, **kw), _scripted_push),
+    "pick-and-place-track3d": (
+        lambda **kw: esdrl.envs.make_scenario("pick-and-place-track3d", max_episode_steps=100,
+                                              **kw), _scripted_grasp),
+    "push-randomized": (_randomized("esdrl/FetchPush-v0", "friction=0.3:3,mass=0.5:5,gain=0.5:1"),
+                        _scripted_push),
+    "pick-and-place-randomized": (
+        _randomized("esdrl/FetchPickAndPlace-v0", "friction=0.3:3,mass=0.5:3,gain=0.5:1"),
+        _scripted_grasp),
+}
+FLAGS = ("contact", "grasp", "contact_end", "grasp_end", "unstable")
+
+
+def _bits(a: Any) -> bytes:
+    return bytes(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+
+
+def _sensors_against_scan(case: str, episodes: int) -> dict[str, int]:
+    """Runs the case's scripted controller on the sensor env and the scan env side by side
+    and asserts every step equal: each info entry (the flags, d1, d2, ...), reward,
+    termination, observation and qpos/qvel, bit for bit. Returns step and flag counts."""
+    make, controller = SENSING_CASES[case]
+    sensors, scan = make(contact_sensing="sensors"), make(contact_sensing="scan")
+    assert sensors.unwrapped.model.nsensor == 3 and scan.unwrapped.model.nsensor == 0
+    counts = dict.fromkeys(("episodes", "steps", *FLAGS, "between_substeps_only"), 0)
+    for seed in range(episodes):
+        rng, mem = np.random.default_rng(seed), {}
+        obs, info = sensors.reset(seed=seed)
+        obs_ref, info_ref = scan.reset(seed=seed)
+        assert info == info_ref
+        done, t = False, 0
+        while not done:
+            action = controller(obs, rng, mem)
+            obs, r, term, trunc, info = sensors.step(action)
+            obs_ref, r_ref, term_ref, trunc_ref, info_ref = scan.step(action)
+            t += 1
+            where = f"{case}, seed {seed}, step {t}"
+            assert info == info_ref, f"{where}: info differs: " + str(
+                {k: (info[k], info_ref[k]) for k in info if info[k] != info_ref.get(k)})
+            assert (r, term, trunc) == (r_ref, term_ref, trunc_ref), where
+            for key in obs:
+                assert _bits(obs[key]) == _bits(obs_ref[key]), f"{where}: obs {key} differs"
+            d, d_ref = sensors.unwrapped.data, scan.unwrapped.data
+            assert _bits(d.qpos) == _bits(d_ref.qpos), f"{where}: qpos differs"
+            assert _bits(d.qvel) == _bits(d_ref.qvel), f"{where}: qvel differs"
+            counts["steps"] += 1
+            for flag in FLAGS:
+                counts[flag] += bool(info[flag])
+            counts["between_substeps_only"] += info["contact"] and not info["contact_end"]
+            done = term or trunc
+        counts["episodes"] += 1
+    sensors.close()
+    scan.close()
+    print(f"{case}: {counts}")
+    return counts
+
+
+@pytest.mark.parametrize("case", list(SENSING_CASES))
+def test_contact_sensors_give_the_scans_flags_and_physics_bit_for_bit(case: str) -> None:
+    counts = _sensors_against_scan(case, episodes=2)
+    assert counts["contact"] >= 0.3 * counts["steps"]  # the script makes contact
+    assert counts["between_substeps_only"] > 0  # and touches the slow end reading misses
+    if "pick" in case:
+        assert counts["grasp"] >= 0.3 * counts["steps"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("case", "episodes"), [
+    ("push", 200), ("pick-and-place", 200), ("push-friction-patches", 200),
+    ("push-friction-patches-circle", 200), ("pick-and-place-track3d", 50),
+    ("push-randomized", 50), ("pick-and-place-randomized", 50),
+])
+def test_contact_sensors_equal_the_scan_over_many_scripted_episodes(
+    case: str, episodes: int
+) -> None:
+    counts = _sensors_against_scan(case, episodes)
+    assert counts["contact"] > 0.5 * counts["steps"]  # contact in most steps
+    assert counts["between_substeps_only"] > 0.05 * counts["steps"]
+    if "pick" in case:
+        assert counts["grasp"] > 0.5 * counts["steps"]
+
+
+def test_contact_sensing_must_be_sensors_or_scan() -> None:
+    with pytest.raises(ValueError, match=r"contact_sensing must be one of \['sensors', "
+                                         r"'scan'\], got 'fast'"):
+        gym.make("esdrl/FetchPush-v0", contact_sensing="fast")
+
+
 # -- bad inputs and unstable steps --------------------------------------------------------
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 def test_non_finite_action_is_rejected_naming_the_action(bad: float) -> None:
@@ -292,15 +466,19 @@ def test_a_diverged_simulation_step_terminates_with_info_unstable(
     env_id: str, tmp_path: Any, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning to ./MUJOCO_LOG.TXT
-    env = gym.make(env_id, disable_env_checker=True)
-    _, info = env.reset(seed=0)
-    assert info["unstable"] is False
-    _, _, terminated, _, info = env.step(np.zeros(4))
-    assert info["unstable"] is False and not terminated
-    u = env.unwrapped
-    u.data.qvel[0] = 1e12  # type: ignore[attr-defined]  # beyond MuJoCo's mjMAXVAL: it resets
-    _, _, terminated, _, info = env.step(np.zeros(4))
-    assert info["unstable"] is True and terminated
+    steps = []
+    for sensing in ("sensors", "scan"):
+        env = gym.make(env_id, disable_env_checker=True, contact_sensing=sensing)
+        _, info = env.reset(seed=0)
+        assert info["unstable"] is False
+        _, _, terminated, _, info = env.step(np.zeros(4))
+        assert info["unstable"] is False and not terminated
+        u = env.unwrapped
+        u.data.qvel[0] = 1e12  # type: ignore[attr-defined]  # beyond mjMAXVAL: MuJoCo resets
+        obs, _, terminated, _, info = env.step(np.zeros(4))
+        assert info["unstable"] is True and terminated
+        steps.append((info, _bits(obs["observation"]), _bits(u.data.qpos)))  # type: ignore[attr-defined]
+    assert steps[0] == steps[1]  # the reset came before substep 0: the same flags
 
 
 # -- compute_reward -------------------------------------------------------------------------

@@ -20,16 +20,13 @@ changes and nothing else:
 ``info`` also carries the signals the ES-DRL supervisor switches on, read from MuJoCo's
 contact list:
 
-* ``contact``: some gripper geom touched the block at **any** of the step's 20 physics
-  substeps; ``grasp``: both fingers touched it at the same substep. The step runs the
-  substeps itself (``mj_step`` once per substep, the same arithmetic as stock's
-  ``mj_step(nstep=20)``) and scans the contact list after each. A control step is 40 ms,
-  long enough for a fast gripper to strike the block and bounce off between two end-of-step
-  readings. Measured on E1 (``push-friction-patches``) with the shipped push policy, seeds
-  0-9, first 60 steps: the first touch comes at step 7-8, the end-of-step reading first
-  fires at step 8-14; 104 steps touch the block at some substep, 57 at the end of the step.
-  The scan costs about 10 % of a step (``benchmarks/env_step.py``): it runs only where
-  bounding spheres of a gripper geom and the block overlap.
+* ``contact``: some gripper geom (any geom of the ``robot0:gripper_link`` subtree: palm,
+  fingers) touched the block at **any** of the step's 20 physics substeps; ``grasp``: both
+  fingers touched it at the same substep. A control step is 40 ms, long enough for a fast
+  gripper to strike the block and bounce off between two end-of-step readings. Measured on
+  E1 (``push-friction-patches``) with the shipped push policy, seeds 0-9, first 60 steps:
+  the first touch comes at step 7-8, the end-of-step reading first fires at step 8-14;
+  104 steps touch the block at some substep, 57 at the end of the step.
 * ``contact_end``, ``grasp_end``: the same conditions read once, after the step (what
   ``contact``/``grasp`` meant before).
 * ``unstable``: MuJoCo reported a bad simulation state during the step (its warning
@@ -38,6 +35,34 @@ contact list:
   the state is not a continuation of the episode (MuJoCo's auto-reset teleports the block),
   so nothing after it, nor a bootstrapped value from it, means anything. ``False`` on every
   normal step.
+
+**How contact is sensed** (``contact_sensing``, a keyword of ``gym.make``):
+
+* ``"sensors"`` (default): the model carries three MuJoCo contact sensors
+  (:func:`add_contact_sensors`, ``mjSENS_CONTACT`` with data ``found``: gripper subtree vs
+  block, each finger vs block), each with a history buffer of one sample per substep. The
+  step is a single ``mj_step(nstep=20)`` and reads the 20 samples back: no Python runs
+  between substeps. After ``mj_step`` a sample, like the contact list, is the one of the
+  substep's *starting* state, so the samples cover substeps 0..19 (0 is the previous
+  step's end), exactly what the scan below reads.
+* ``"scan"``: the reference implementation, what esdrl did before: 20 calls of
+  ``mj_step`` (bit-identical to one ``mj_step(nstep=20)``) with a Python scan of the
+  contact list after each, skipped where bounding spheres rule a touch out, and stock's
+  full ``mj_forward`` after pinning the fingers. Same flags, same physics bit for bit
+  (``tests/test_envs.py`` compares them step for step on scripted pushes and grasps), and
+  slower (``benchmarks/env_step.py``).
+
+One caveat on ``"sensors"``: MuJoCo's auto-reset after a diverged substep also clears the
+history buffers, so on an ``unstable`` step whose state MuJoCo reset *after* substep 0,
+``contact``/``grasp`` cover only the substeps after the reset (the scan also read the
+ones before). Such a step terminates and its state is meaningless either way.
+
+What the step leaves in ``env.unwrapped.data``: after a push step (fingers pinned) the
+poses, the Jacobian inputs (``mj_kinematics``, ``mj_comPos``), the contact list and the
+contact sensors are those of the final state, while forces and accelerations are those
+of the last substep (``"scan"`` runs a full ``mj_forward``); after a pick-and-place step
+everything is the last substep's, as stock leaves it. Neither affects the physics: the
+next ``mj_step`` recomputes all of it from the state.
 
 A non-finite action is rejected with a ``ValueError`` (MuJoCo would otherwise reset the
 simulation silently).
@@ -75,15 +100,19 @@ from typing import Any
 
 import mujoco
 import numpy as np
+from gymnasium.utils import EzPickle
 from gymnasium_robotics.envs.fetch.pick_and_place import MujocoFetchPickAndPlaceEnv
 from gymnasium_robotics.envs.fetch.push import MujocoFetchPushEnv
 from numpy.typing import NDArray
 
 __all__ = [
+    "CONTACT_SENSING",
+    "CONTACT_SENSORS",
     "SUCCESS_DISTANCE",
     "FastFetchMixin",
     "FetchPickAndPlaceEnv",
     "FetchPushEnv",
+    "add_contact_sensors",
     "distance",
     "paper_reward",
 ]
@@ -94,6 +123,53 @@ SUCCESS_DISTANCE = 0.05
 _GRIPPER_BODY = "robot0:gripper_link"
 _FINGER_GEOMS = ("robot0:l_gripper_finger_link", "robot0:r_gripper_finger_link")
 _FINGER_JOINTS = ("robot0:l_gripper_finger_joint", "robot0:r_gripper_finger_joint")
+_BLOCK_GEOM = "object0"
+
+#: The ways a task senses contact (module docstring); the first is the default.
+CONTACT_SENSING = ("sensors", "scan")
+#: Names of the contact sensors :func:`add_contact_sensors` adds: gripper subtree vs block,
+#: left finger vs block, right finger vs block.
+CONTACT_SENSORS = ("esdrl:gripper_block", "esdrl:l_finger_block", "esdrl:r_finger_block")
+
+
+def add_contact_sensors(spec: mujoco.MjSpec, nsample: int) -> None:
+    """Adds the three contact sensors of :data:`CONTACT_SENSORS` to a Fetch model's spec.
+
+    Each is an ``mjSENS_CONTACT`` sensor reporting only ``found`` (the number of matching
+    contacts in ``data.contact``, one slot, no force computed) against the block geom
+    ``object0``: the first matches any geom of the ``robot0:gripper_link`` subtree, the
+    others one finger geom each. ``nsample`` is the length of each sensor's history buffer:
+    ``mj_step`` appends one sample per substep, so ``nsample = n_substeps`` holds a whole
+    env step. Sensors do not act on the simulation: the physics is the same bit for bit.
+    """
+    obj = mujoco.mjtObj
+    found = 1 << int(mujoco.mjtConDataField.mjCONDATA_FOUND)
+    sensed = ((obj.mjOBJ_XBODY, _GRIPPER_BODY), (obj.mjOBJ_GEOM, _FINGER_GEOMS[0]),
+              (obj.mjOBJ_GEOM, _FINGER_GEOMS[1]))
+    for name, (objtype, objname) in zip(CONTACT_SENSORS, sensed, strict=True):
+        spec.add_sensor(
+            name=name, type=mujoco.mjtSensor.mjSENS_CONTACT, objtype=objtype, objname=objname,
+            reftype=obj.mjOBJ_GEOM, refname=_BLOCK_GEOM,
+            intprm=[found, 0, 1],  # data fields, reduce: none, one slot
+            nsample=nsample,
+        )
+
+
+def _contact_sensor_ids(model: mujoco.MjModel) -> list[int] | None:
+    """Ids of the :data:`CONTACT_SENSORS` in ``model``, or None if it has none of them."""
+    ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, n) for n in CONTACT_SENSORS]
+    if all(i < 0 for i in ids):
+        return None
+    if any(i < 0 for i in ids):
+        raise ValueError(f"the model has some of the contact sensors {CONTACT_SENSORS} but "
+                         f"not all (ids {ids}); add them with add_contact_sensors")
+    return ids
+
+
+def _check_contact_sensing(value: Any) -> str:
+    if value not in CONTACT_SENSING:
+        raise ValueError(f"contact_sensing must be one of {list(CONTACT_SENSING)}, got {value!r}")
+    return str(value)
 
 
 def paper_reward(d1: Any, d2: Any) -> Any:
@@ -118,6 +194,13 @@ def distance(a: Any, b: Any) -> Any:
     """
     d = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
     return np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2])
+
+
+def _distance3(a: Sequence[float], b: Sequence[float]) -> float:
+    """:func:`distance` of two 3-vectors of Python floats: the same float operations in
+    the same order (IEEE products, sums and a correctly rounded sqrt), so the same bits."""
+    dx, dy, dz = a[0] - b[0], a[1] - b[1], a[2] - b[2]
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
 
 
 _NEEDS_D1 = (
@@ -167,9 +250,11 @@ _BAD_STATE_WARNINGS = [
 ]
 
 _EPS4 = np.finfo(np.float64).eps * 4.0
+#: A time before any sample (s): written into the sensors' history before each step.
+_LONG_AGO = -1e300
 
 
-def _mat2euler(xmat: NDArray[np.float64]) -> NDArray[np.float64]:
+def _mat2euler_list(xmat: NDArray[np.float64]) -> list[float]:
     """``gymnasium_robotics.utils.rotations.mat2euler`` for one row-major 3x3 matrix.
 
     The same formulas and branch, in scalar ``math`` (same libm ``atan2``), so the result
@@ -178,10 +263,13 @@ def _mat2euler(xmat: NDArray[np.float64]) -> NDArray[np.float64]:
     m00, m01, m02, m10, m11, m12, _, _, m22 = xmat.tolist()
     cy = math.sqrt(m22 * m22 + m12 * m12)
     if cy > _EPS4:
-        return np.array(
-            [-math.atan2(m12, m22), -math.atan2(-m02, cy), -math.atan2(m01, m00)]
-        )
-    return np.array([0.0, -math.atan2(-m02, cy), -math.atan2(-m10, m11)])
+        return [-math.atan2(m12, m22), -math.atan2(-m02, cy), -math.atan2(m01, m00)]
+    return [0.0, -math.atan2(-m02, cy), -math.atan2(-m10, m11)]
+
+
+def _mat2euler(xmat: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`_mat2euler_list` as an array."""
+    return np.array(_mat2euler_list(xmat))
 
 
 class FastFetchMixin:
@@ -198,6 +286,43 @@ class FastFetchMixin:
     block_gripper: bool
     render_mode: str | None
     action_space: Any
+    fullpath: str
+    initial_qpos: Any  # stock: a dict of joint values, then the settled qpos array
+    initial_qvel: NDArray[np.float64]
+    initial_time: float
+    width: int
+    height: int
+    _utils: Any
+    _model_names: Any
+    #: How contact is sensed (module docstring), set before the stock constructor runs.
+    contact_sensing: str = CONTACT_SENSING[0]
+
+    # -- model construction ---------------------------------------------------------------
+    def _initialize_simulation(self) -> None:
+        """Stock ``MujocoRobotEnv._initialize_simulation``, compiled from an ``MjSpec`` so
+        that a scenario's edits (:meth:`_edit_spec`) and the contact sensors go in first.
+        The stock setup then runs on the compiled model (it edits ``model.eq_data``)."""
+        spec = mujoco.MjSpec.from_file(self.fullpath)
+        self._edit_spec(spec)
+        if self.contact_sensing == "sensors":
+            add_contact_sensors(spec, self.n_substeps)
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self._model_names = self._utils.MujocoModelNames(self.model)
+        self.model.vis.global_.offwidth = self.width
+        self.model.vis.global_.offheight = self.height
+        self._env_setup(initial_qpos=self._setup_qpos())  # type: ignore[attr-defined]
+        self.initial_time = self.data.time
+        self.initial_qpos = np.copy(self.data.qpos)
+        self.initial_qvel = np.copy(self.data.qvel)
+        self._cache_addresses()
+
+    def _edit_spec(self, spec: mujoco.MjSpec) -> None:
+        """Edits the model before it is compiled (a scenario's table); nothing here."""
+
+    def _setup_qpos(self) -> Any:
+        """The joint values the stock setup settles the robot and block from."""
+        return self.initial_qpos
 
     def _cache_addresses(self) -> None:
         m = self.model
@@ -259,6 +384,23 @@ class FastFetchMixin:
             self._mocap, self._welded_body = int(m.body_mocapid[b1]), b2
         else:
             self._mocap, self._welded_body = int(m.body_mocapid[b2]), b1
+        # The contact sensors' history buffers (layout per sensor: user slot, cursor,
+        # nsample times, nsample values; MuJoCo's mju_historyInsert).
+        ids = _contact_sensor_ids(m)
+        self._sensor_adr: list[int] | None = None
+        if ids is not None:
+            n = self.n_substeps
+            bad = [i for i in ids if tuple(m.sensor_history[i]) != (n, 0) or m.sensor_dim[i] != 1]
+            if bad:
+                raise ValueError(
+                    f"contact sensors {[CONTACT_SENSORS[ids.index(i)] for i in bad]} need a "
+                    f"history of n_substeps={n} samples of one value each, got "
+                    f"{m.sensor_history[bad].tolist()} (add them with add_contact_sensors)"
+                )
+            adr = [int(m.sensor_historyadr[i]) for i in ids]
+            self._sensor_adr = [int(m.sensor_adr[i]) for i in ids]
+            self._hist_times = np.concatenate([np.arange(a + 2, a + 2 + n) for a in adr])
+            self._hist_found = np.stack([np.arange(a + 2 + n, a + 2 + 2 * n) for a in adr])
         self._act_bias = np.asarray(m.actuator_biastype) != 0
         self._act_qpos = np.asarray(m.jnt_qposadr[m.actuator_trnid[:, 0]])
         self._dt = self.n_substeps * m.opt.timestep
@@ -286,8 +428,56 @@ class FastFetchMixin:
 
     def _step_callback(self) -> None:
         if self.block_gripper:
-            self.data.qpos[self._pinned_qpos] = 0.0
-            mujoco.mj_forward(self.model, self.data)
+            m, d = self.model, self.data
+            d.qpos[self._pinned_qpos] = 0.0
+            if self._sensor_adr is None:
+                mujoco.mj_forward(m, d)  # stock's callback, kept as the reference
+                return
+            # Of mj_forward, what the observation (poses, Jacobians), the next action
+            # (gripper pose) and the end-of-step contact reading use; the next mj_step
+            # recomputes everything from the state, so the physics is unchanged.
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            mujoco.mj_collision(m, d)
+            mujoco.mj_sensorAcc(m, d)  # the contact sensors' stage
+
+    def _get_obs(self) -> dict[str, NDArray[np.float64]]:
+        """Stock ``_get_obs`` (fetch_env.py) from the cached addresses, in Python floats.
+
+        The same float operations as stock's observation (and as
+        :meth:`generate_mujoco_observations`, what ``contact_sensing="scan"`` still builds it
+        from), bit for bit: the Jacobian products are the same 3 x nv matrix-vector products
+        (one stacked 9 x nv product rounds differently), every other operation is an
+        elementwise IEEE one, and Python floats skip numpy's per-call overhead on 3-vectors.
+        """
+        if not hasattr(self, "_grip_site"):
+            self._cache_addresses()
+        if self._sensor_adr is None:
+            return super()._get_obs()  # type: ignore[misc, no-any-return]
+        m, d, dt = self.model, self.data, self._dt
+        qvel = d.qvel
+        mujoco.mj_jacSite(m, d, self._jac_grip, None, self._grip_site)
+        mujoco.mj_jacSite(m, d, self._jacp_obj, self._jacr_obj, self._obj_site)
+        gvx, gvy, gvz = (self._jac_grip @ qvel).tolist()
+        ovx, ovy, ovz = (self._jacp_obj @ qvel).tolist()
+        orx, ory, orz = (self._jacr_obj @ qvel).tolist()
+        gx, gy, gz = d.site_xpos[self._grip_site].tolist()
+        ox, oy, oz = d.site_xpos[self._obj_site].tolist()
+        gvx, gvy, gvz = gvx * dt, gvy * dt, gvz * dt
+        f1, f2 = d.qvel[self._finger_qvel].tolist()
+        obs = np.array([
+            gx, gy, gz, ox, oy, oz, ox - gx, oy - gy, oz - gz,
+            *d.qpos[self._finger_qpos].tolist(),
+            *_mat2euler_list(d.site_xmat[self._obj_site]),
+            ovx * dt - gvx, ovy * dt - gvy, ovz * dt - gvz,
+            orx * dt, ory * dt, orz * dt,
+            gvx, gvy, gvz, f1 * dt, f2 * dt,
+        ])
+        return {
+            "observation": obs,
+            "achieved_goal": np.array([ox, oy, oz]),
+            "desired_goal": self.goal.copy(),
+        }
 
     def generate_mujoco_observations(self) -> tuple[NDArray[np.float64], ...]:
         if not hasattr(self, "_grip_site"):
@@ -345,7 +535,34 @@ class FastFetchMixin:
         return contact, fingers <= touching
 
     def _simulate(self) -> tuple[bool, bool, bool]:
-        """The step's physics: ``n_substeps`` calls of ``mj_step`` (bit-identical to stock's
+        """The step's physics, one ``mj_step(nstep=n_substeps)`` as stock, and the contact
+        sensors' samples of its substeps. Returns (contact at some substep, grasp at some
+        substep, unstable). Without the sensors (``contact_sensing="scan"``):
+        :meth:`_simulate_scan`."""
+        if self._sensor_adr is None:
+            return self._simulate_scan()
+        m, d = self.model, self.data
+        t_end = d.time + self.n_substeps * m.opt.timestep
+        warnings = d.warning.number[_BAD_STATE_WARNINGS].tolist()
+        history = d.history
+        # Every stored sample older than the step: each substep then appends (the buffer
+        # keeps samples in time order, and a reset or a restored state can move time back),
+        # so after the step the n_substeps slots hold exactly this step's samples, in the
+        # same slots for the three sensors (their cursors move together).
+        history[self._hist_times] = _LONG_AGO
+        mujoco.mj_step(m, d, nstep=self.n_substeps)
+        gripper, left, right = history[self._hist_found].tolist()
+        contact = any(gripper)
+        grasp = any(map(min, left, right))  # both fingers at the same substep
+        unstable = (
+            abs(d.time - t_end) > 0.5 * m.opt.timestep  # MuJoCo reset the state mid-step
+            or warnings != d.warning.number[_BAD_STATE_WARNINGS].tolist()
+            or not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
+        )
+        return contact, grasp, unstable
+
+    def _simulate_scan(self) -> tuple[bool, bool, bool]:
+        """The reference: ``n_substeps`` calls of ``mj_step`` (bit-identical to stock's
         single ``mj_step(nstep=n_substeps)``), scanning the contact list after each.
 
         After ``mj_step`` the contact list is the one of the substep's starting state, so
@@ -387,10 +604,14 @@ class FastFetchMixin:
         self, obs: Mapping[str, NDArray[np.float64]], during: tuple[bool, bool] = (False, False)
     ) -> dict[str, Any]:
         """The step's info; ``during`` is (contact, grasp) seen at the step's substeps."""
-        ee, obj, g = obs["observation"][:3], obs["achieved_goal"], obs["desired_goal"]
-        d1 = float(distance(ee, obj))
-        d2 = float(distance(obj, g))
-        contact_end, grasp_end = self._scan_contacts()
+        ee = obs["observation"][:3].tolist()
+        obj, g = obs["achieved_goal"].tolist(), obs["desired_goal"].tolist()
+        d1, d2 = _distance3(ee, obj), _distance3(obj, g)
+        if self._sensor_adr is None:
+            contact_end, grasp_end = self._scan_contacts()
+        else:  # the sensors as last computed, with the contact list (mj_forward, mj_step)
+            gripper, left, right = self.data.sensordata[self._sensor_adr].tolist()
+            contact_end, grasp_end = gripper > 0, left > 0 and right > 0
         return {
             "d1": d1,
             "d2": d2,
@@ -432,7 +653,7 @@ class FastFetchMixin:
         self, action: Any
     ) -> tuple[dict[str, NDArray[np.float64]], float, bool, bool, dict[str, Any]]:
         action = np.asarray(action)
-        if not np.issubdtype(action.dtype, np.floating):
+        if action.dtype.kind != "f":  # not a floating type
             try:
                 action = action.astype(np.float64)
             except (TypeError, ValueError) as err:
@@ -443,7 +664,9 @@ class FastFetchMixin:
             )
         if not np.isfinite(action).all():
             raise ValueError(f"action must be finite, got {action!r}")
-        action = np.clip(action, self.action_space.low, self.action_space.high)
+        # np.clip's result (dtype included) without its Python layers; no NaN gets here.
+        space = self.action_space
+        action = np.minimum(np.maximum(action, space.low), space.high)
         self._set_action(action)
         contact, grasp, unstable = self._simulate()
         self._step_callback()
@@ -452,7 +675,8 @@ class FastFetchMixin:
         obs = self._get_obs()  # type: ignore[attr-defined]
         info = self._step_info(obs, (contact, grasp))
         info["unstable"] = unstable
-        reward = float(paper_reward(info["d1"], info["d2"]))
+        d1, d2 = info["d1"], info["d2"]
+        reward = -d1 - d2 + (2.0 if d2 <= SUCCESS_DISTANCE else 0.0)  # paper_reward, scalar
         return obs, reward, unstable, False, info
 
     def reset(
@@ -479,19 +703,21 @@ class FetchPushEnv(FastFetchMixin, MujocoFetchPushEnv):  # type: ignore[misc]
     ``info["grasp"]`` is always reported but cannot meaningfully occur.
     """
 
-    def __init__(self, **kwargs: Any) -> None:
+    def __init__(self, *, contact_sensing: str = CONTACT_SENSING[0], **kwargs: Any) -> None:
         kwargs.pop("reward_type", None)
         _check_render_mode(kwargs)
+        self.contact_sensing = _check_contact_sensing(contact_sensing)
         super().__init__(reward_type="dense", **kwargs)
-        self._cache_addresses()
+        EzPickle.__init__(self, contact_sensing=contact_sensing, **kwargs)
 
 
 class FetchPickAndPlaceEnv(FastFetchMixin, MujocoFetchPickAndPlaceEnv):  # type: ignore[misc]
     """``FetchPickAndPlace-v4`` with the paper's reward, cached addresses and contact/grasp
     sensing. Half of the goals are in the air (up to 0.45 m above the table), as stock."""
 
-    def __init__(self, **kwargs: Any) -> None:
+    def __init__(self, *, contact_sensing: str = CONTACT_SENSING[0], **kwargs: Any) -> None:
         kwargs.pop("reward_type", None)
         _check_render_mode(kwargs)
+        self.contact_sensing = _check_contact_sensing(contact_sensing)
         super().__init__(reward_type="dense", **kwargs)
-        self._cache_addresses()
+        EzPickle.__init__(self, contact_sensing=contact_sensing, **kwargs)

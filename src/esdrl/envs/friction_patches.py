@@ -57,7 +57,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import mujoco
-import numpy as np
 from gymnasium.utils import EzPickle
 
 from esdrl.envs.fetch import FetchPushEnv
@@ -368,7 +367,6 @@ class FetchPushFrictionPatchesEnv(ScenarioMixin, FetchPushEnv):
     """
 
     scenario: FrictionPatchesConfig
-    initial_qpos: Any  # stock: a dict of joint values, then the settled qpos array
 
     def __init__(self, **kwargs: Any) -> None:
         ours, base = _split_kwargs(FrictionPatchesConfig, kwargs)
@@ -377,15 +375,10 @@ class FetchPushFrictionPatchesEnv(ScenarioMixin, FetchPushEnv):
         self._init_scenario()
         EzPickle.__init__(self, **kwargs)
 
-    def _initialize_simulation(self) -> None:
-        # Stock MujocoRobotEnv._initialize_simulation, with the table edited before compiling.
-        spec = mujoco.MjSpec.from_file(self.fullpath)
+    def _edit_spec(self, spec: mujoco.MjSpec) -> None:
         self.patch_geoms = add_friction_patches(spec, self.scenario.mu, self.scenario.edges)
-        self.model = spec.compile()
-        self.data = mujoco.MjData(self.model)
-        self._model_names = self._utils.MujocoModelNames(self.model)
-        self.model.vis.global_.offwidth = self.width
-        self.model.vis.global_.offheight = self.height
+
+    def _setup_qpos(self) -> Any:
         # Stock settles the block from (1.25, 0.53, 0.40), 2.5 cm deep in the table and, here,
         # on the default 0.8|1.2 seam, where depenetrating from two boxes pushes it sideways
         # and tilts it. Settle it the same way in the middle of the widest band instead.
@@ -393,8 +386,4 @@ class FetchPushFrictionPatchesEnv(ScenarioMixin, FetchPushEnv):
         widest = max(itertools.pairwise(xs), key=lambda ab: ab[1] - ab[0])
         qpos = dict(self.initial_qpos)
         qpos["object0:joint"] = [sum(widest) / 2.0, *list(qpos["object0:joint"])[1:]]
-        self._env_setup(initial_qpos=qpos)
-        self.initial_time = self.data.time
-        self.initial_qpos = np.copy(self.data.qpos)
-        self.initial_qvel = np.copy(self.data.qvel)
-        self._cache_addresses()
+        return qpos

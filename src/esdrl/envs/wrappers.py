@@ -186,6 +186,7 @@ class BlockFriction(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructor
     """
 
     def __init__(self, env: gym.Env[Any, Any], mu: float) -> None:
+        from esdrl.envs.fetch import _contact_sensor_ids, add_contact_sensors
         from esdrl.envs.friction_patches import add_friction_patches
         from esdrl.envs.scenario_base import TABLE_X
 
@@ -198,6 +199,9 @@ class BlockFriction(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructor
                              "friction patches (table0:patch0)")
         spec = mujoco.MjSpec.from_file(u.fullpath)
         (name,) = add_friction_patches(spec, [1.0], TABLE_X)
+        sensors = _contact_sensor_ids(old_m)
+        if sensors is not None:  # an esdrl task that senses contact with sensors keeps them
+            add_contact_sensors(spec, int(old_m.sensor_history[sensors[0], 0]))
         model = spec.compile()
         data = mujoco.MjData(model)
         # Same joints, actuators and mocap bodies (the patch adds geoms and a static body).
