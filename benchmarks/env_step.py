@@ -88,9 +88,7 @@ def main() -> None:
     args = p.parse_args()
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1, 1, size=(args.episodes, STEPS, 4))
-    head = "".join(f"{c:>9}" for c in COLUMNS)
-    print(f"{'steps/s':<22}{head}   now/before  x stock: before now floor   of floor: "
-          "stock before now")
+    print(f"{'steps/s (median episode)':<28}" + "".join(f"{c:>8}" for c in COLUMNS))
     for stock_id, ours_id in PAIRS:
         runs: dict[str, tuple[gym.Env[Any, Any], Callable[..., float]]] = {
             "stock": (_make(stock_id), _episode),
@@ -103,11 +101,11 @@ def main() -> None:
             for key, (env, run) in runs.items():
                 times[key].append(run(env, i, actions[i]))
         rate = {k: STEPS / statistics.median(v) for k, v in times.items()}
-        cells = "".join(f"{rate[c]:>9.0f}" for c in COLUMNS)
-        x_stock = "  ".join(f"{rate[c] / rate['stock']:.2f}x" for c in ("before", "now", "floor"))
-        of_floor = "  ".join(f"{rate[c] / rate['floor']:.2f}" for c in ("stock", "before", "now"))
-        print(f"{stock_id:<22}{cells}   {rate['now'] / rate['before']:>9.2f}x  {x_stock:>24}"
-              f"   {of_floor:>16}")
+        print(f"{stock_id:<28}" + "".join(f"{rate[c]:>8.0f}" for c in COLUMNS))
+        print(f"{'  x stock':<28}" + "".join(f"{rate[c] / rate['stock']:>8.2f}" for c in COLUMNS))
+        print(f"{'  fraction of the floor':<28}"
+              + "".join(f"{rate[c] / rate['floor']:>8.2f}" for c in COLUMNS))
+        print(f"{'  now / before':<28}{rate['now'] / rate['before']:>8.2f}x")
         for env, _ in runs.values():
             env.close()
     print("before: contact_sensing='scan' (Python scan after each of 20 mj_step calls, full "

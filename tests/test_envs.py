@@ -279,12 +279,13 @@ def test_es_drl_supervisor_switches_on_the_every_substep_contact_signal() -> Non
 
 # -- contact sensors against the Python scan (contact_sensing="scan", the reference) ------
 def _scripted_push(obs: dict[str, Any], rng: np.random.Generator, mem: dict[str, Any]) -> Any:
-    """Pushes the block to the goal, then on to random points of the table: to the point
-    5.5 cm behind the block (over it when coming from in front, along the table else),
-    down, then through the block at 0.3 of full speed; 5% random jolts and strikes."""
+    """Pushes the block to the goal (kept 10-15 cm inside the table's edges), then on to
+    random points of the table: to the point 5.5 cm behind the block (over it when coming
+    from in front, along the table else), down, then through the block at 0.3 of full
+    speed; 5% random jolts and strikes."""
     o = obs["observation"]
     grip, block = o[:3], o[3:6]
-    goal = mem.setdefault("goal", obs["desired_goal"][:2].copy())
+    goal = mem.setdefault("goal", np.clip(obs["desired_goal"][:2], (1.15, 0.55), (1.45, 0.95)))
     if np.linalg.norm(goal - block[:2]) < 0.02:
         mem["goal"] = goal = rng.uniform((1.15, 0.55), (1.45, 0.95))
     u = (goal - block[:2]) / np.linalg.norm(goal - block[:2])
@@ -443,6 +444,38 @@ def test_contact_sensors_equal_the_scan_over_many_scripted_episodes(
     assert counts["between_substeps_only"] > 0.05 * counts["steps"]
     if "pick" in case:
         assert counts["grasp"] > 0.5 * counts["steps"]
+
+
+def test_contact_sensors_stay_right_when_time_is_moved_back_without_their_history() -> None:
+    """Restoring an earlier state without the sensors' history (time, qpos, qvel, ...; what
+    a user's save/restore or Gymnasium's ``set_state`` does) leaves newer samples in the
+    buffer; the step must still read only its own substeps, as the scan does."""
+    make, controller = SENSING_CASES["push"]
+    envs = [make(contact_sensing="sensors"), make(contact_sensing="scan")]
+    spec = int(mujoco.mjtState.mjSTATE_INTEGRATION) & ~int(mujoco.mjtState.mjSTATE_HISTORY)
+    contacts = 0
+    for seed in range(3):
+        rngs = [np.random.default_rng(seed) for _ in envs]
+        mems: list[dict[str, Any]] = [{}, {}]
+        obs = [env.reset(seed=seed)[0] for env in envs]
+        saved: list[Any] = [None, None]
+        for t in range(45):
+            if t == 30:  # back to step 15's state: time moves back 0.6 s
+                for env, state in zip(envs, saved, strict=True):
+                    u = env.unwrapped
+                    mujoco.mj_setState(u.model, u.data, state, spec)  # type: ignore[attr-defined]
+                    mujoco.mj_forward(u.model, u.data)  # type: ignore[attr-defined]
+            out = [env.step(controller(o, rng, mem))
+                   for env, o, rng, mem in zip(envs, obs, rngs, mems, strict=True)]
+            obs = [o for o, *_ in out]
+            assert out[0][4] == out[1][4], f"seed {seed}, step {t}"
+            contacts += t >= 30 and out[0][4]["contact"]
+            if t == 15:
+                for i, env in enumerate(envs):
+                    u = env.unwrapped
+                    saved[i] = np.empty(mujoco.mj_stateSize(u.model, spec))  # type: ignore[attr-defined]
+                    mujoco.mj_getState(u.model, u.data, saved[i], spec)  # type: ignore[attr-defined]
+    assert contacts >= 10  # after the restore, the gripper touches the block
 
 
 def test_contact_sensing_must_be_sensors_or_scan() -> None:

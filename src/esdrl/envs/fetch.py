@@ -1,7 +1,8 @@
 """The Fetch push and pick-and-place tasks as the paper trains and evaluates them.
 
 These are Gymnasium-Robotics' ``FetchPush-v4`` and ``FetchPickAndPlace-v4`` with two
-changes and nothing else:
+changes and nothing else (the model also carries three contact sensors, which do not act
+on the simulation):
 
 * **The paper's dense reward** (eq. ``reward``)::
 
@@ -12,10 +13,11 @@ changes and nothing else:
   :meth:`FastFetchMixin.compute_reward` reads it back (batched too).
 * **Speed.** Stock Gymnasium-Robotics resolves every body, site and joint by name on each
   step (``mj_name2id`` and Python loops over joints and equality constraints); that is about
-  a third of a step. Here the addresses are resolved once, at construction, and the
-  observation is built from them. It is the same observation (same MuJoCo calls, same
-  arithmetic): ``tests/test_envs.py`` checks equality with the stock task to 1e-12 and
-  ``benchmarks/env_step.py`` measures the speed-up.
+  a third of a step. Here the addresses are resolved once, at construction, the
+  observation is built from them in Python floats, and contact is sensed in C (below). It
+  is the same observation (same MuJoCo calls, same arithmetic): ``tests/test_envs.py``
+  checks equality with the stock task to 1e-12 and ``benchmarks/env_step.py`` measures
+  the speed-up.
 
 ``info`` also carries the signals the ES-DRL supervisor switches on, read from MuJoCo's
 contact list:

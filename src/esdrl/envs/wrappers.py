@@ -171,7 +171,9 @@ class BlockFriction(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructor
     ``ValueError``). The robot keeps the stock table box, so its contacts with the table
     are stock (measured: a gripper dragged along the table ends where it does in the plain
     env), and so are its contacts with the block. The simulation state is carried over and
-    the env's cached addresses and renderer are rebuilt; the original model is not changed.
+    the env's cached addresses and renderer are rebuilt (an esdrl task's contact sensors,
+    :func:`esdrl.envs.fetch.add_contact_sensors`, are added to the rebuilt model too); the
+    original model is not changed.
     :meth:`set_mu` sets the patch between episodes. With mu = 1 the task is the stock one to
     1e-9 (the patch tests of ``tests/test_scenarios.py``), not bit for bit.
 
