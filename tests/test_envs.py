@@ -441,9 +441,11 @@ def test_contact_sensors_equal_the_scan_over_many_scripted_episodes(
 ) -> None:
     counts = _sensors_against_scan(case, episodes)
     assert counts["contact"] > 0.5 * counts["steps"]  # contact in most steps
-    assert counts["between_substeps_only"] > 0.05 * counts["steps"]
-    if "pick" in case:
+    if "pick" in case:  # held: touches between substeps only come at grasping and letting go
         assert counts["grasp"] > 0.5 * counts["steps"]
+        assert counts["between_substeps_only"] > 0.01 * counts["steps"]
+    else:
+        assert counts["between_substeps_only"] > 0.1 * counts["steps"]
 
 
 def test_contact_sensors_stay_right_when_time_is_moved_back_without_their_history() -> None:
