@@ -3,12 +3,16 @@ resume, and strict, pickle-free loading."""
 
 from __future__ import annotations
 
+import copy
 import csv
+import itertools
 import json
+import os
 import pathlib
 import re
 import subprocess
 import sys
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -327,7 +331,7 @@ def test_cli_errors_are_one_line_not_tracebacks(tmp_path: pathlib.Path) -> None:
     assert r.returncode == 2 and "gamma=2.0" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_numpy_fast_path_matches_the_torch_actor(policy_dir: pathlib.Path) -> None:
+def test_policy_acts_like_the_float32_torch_actor(policy_dir: pathlib.Path) -> None:
     pi = load_policy(policy_dir)
     env = gym.make("esdrl/FetchPush-v0")
     rng = np.random.default_rng(0)
@@ -337,6 +341,148 @@ def test_numpy_fast_path_matches_the_torch_actor(policy_dir: pathlib.Path) -> No
             ref = pi.actor(torch.from_numpy(pi.state(obs))).numpy()
         np.testing.assert_allclose(pi(obs), ref, atol=1e-5)
         obs, *_ = env.step(rng.uniform(-1, 1, 4))
+
+
+def _rollout_obs(pi: Any, n: int, seed: int = 0) -> dict[str, np.ndarray]:
+    """n observations of push episodes driven by ``pi`` and, every third step, at random."""
+    env = gym.make("esdrl/FetchPush-v0")
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    seen: list[dict[str, np.ndarray]] = []
+    for t in range(n):
+        seen.append(obs)
+        obs, *_ = env.step(pi(obs) if t % 3 else rng.uniform(-1, 1, 4))
+        if t % 40 == 39:
+            obs, _ = env.reset(seed=seed + t)
+    return {k: np.stack([o[k] for o in seen]) for k in ("observation", "desired_goal",
+                                                        "achieved_goal")}
+
+
+@pytest.mark.parametrize("which", ["trained here", "shipped push"])
+def test_policy_actions_are_the_float64_actor_rounded_to_float32(
+    policy_dir: pathlib.Path, which: str,
+) -> None:
+    from esdrl.rl import pretrained_policy
+
+    pi = load_policy(policy_dir) if which == "trained here" else pretrained_policy("push")
+    obs = _rollout_obs(pi, 120)
+    s = pi.state(obs)
+    actor64 = copy.deepcopy(pi.actor).double()  # the oracle: torch, in float64
+    with torch.inference_mode():
+        ref = actor64(torch.from_numpy(s.astype(np.float64))).numpy()
+    a = np.stack([pi({k: v[i] for k, v in obs.items()}) for i in range(len(s))])
+    assert a.dtype == np.float32
+    # At most one float32 ulp from the float64 network, and almost always its rounding.
+    assert np.all(np.abs(a - ref) <= np.spacing(np.abs(ref).astype(np.float32)))
+    assert np.mean(a == ref.astype(np.float32)) >= 0.99
+
+
+def test_batched_calls_return_the_bits_of_single_calls(policy_dir: pathlib.Path) -> None:
+    pi = load_policy(policy_dir)
+    obs = _rollout_obs(pi, 37)  # more than two chunks of FixedOrderMLP.CHUNK, not a multiple
+    single = np.stack([pi({k: v[i] for k, v in obs.items()}) for i in range(37)])
+    assert pi(obs).tobytes() == single.tobytes()
+    grid = {k: v[:36].reshape(6, 6, -1) for k, v in obs.items()}
+    assert pi(grid).shape == (6, 6, 4)
+    assert pi(grid).reshape(36, 4).tobytes() == single[:36].tobytes()
+
+
+def test_fixed_tanh_is_within_4_ulps_of_libm_and_exact_at_the_ends() -> None:
+    import math
+
+    from esdrl.rl.policy import fixed_tanh
+
+    x = np.concatenate([np.linspace(-25, 25, 20001), np.geomspace(1e-300, 3, 2000),
+                        -np.geomspace(1e-12, 3, 500)]).tolist()
+    ours = np.array([fixed_tanh(v) for v in x])
+    libm = np.array([math.tanh(v) for v in x])
+    assert np.all(np.abs(ours - libm) <= 4 * np.spacing(np.abs(libm)))
+    assert np.all(np.diff(ours[:20001]) >= 0)  # monotone on the grid
+    assert fixed_tanh(30.0) == 1.0 and fixed_tanh(-30.0) == -1.0
+    assert math.copysign(1.0, fixed_tanh(-0.0)) == -1.0 and fixed_tanh(1e-300) == 1e-300
+    assert math.isnan(fixed_tanh(math.nan))
+
+
+#: Emulated CPUs: the kernels each library would pick on an AVX2 machine and on an SSE4.2
+#: one, forced by the libraries' own dispatch overrides (each a ceiling or a kernel this
+#: CPU can run: the AVX2 one only where the CPU has AVX2 and FMA).
+EMULATED_CPUS = {
+    "avx2": {"OPENBLAS_CORETYPE": "Haswell", "NPY_DISABLE_CPU_FEATURES": "X86_V4",
+             "ATEN_CPU_CAPABILITY": "avx2", "MKL_ENABLE_INSTRUCTIONS": "AVX2",
+             "DNNL_MAX_CPU_ISA": "AVX2"},
+    "sse": {"OPENBLAS_CORETYPE": "Nehalem", "NPY_DISABLE_CPU_FEATURES": "X86_V3,X86_V4",
+            "ATEN_CPU_CAPABILITY": "default", "MKL_ENABLE_INSTRUCTIONS": "SSE4_2",
+            "DNNL_MAX_CPU_ISA": "SSE41", "MKL_CBWR": "COMPATIBLE",
+            "GLIBC_TUNABLES": "glibc.cpu.hwcaps=-AVX2,-FMA,-AVX512F"},
+}
+
+_DIGESTS = """
+import hashlib, json, sys
+import numpy as np
+from esdrl.rl.pretrained import pretrained_policy
+from esdrl.rl.sb3 import SB3Policy
+
+def digests(path):
+    d = np.load(path)
+    obs = {k: d[k] for k in ("observation", "desired_goal", "achieved_goal")}
+    each = [{k: v[i] for k, v in obs.items()} for i in range(len(d["observation"]))]
+    pi = pretrained_policy("push")
+    one = lambda f: np.stack([f(o) for o in each])
+    sb3 = SB3Policy({k: d[k] for k in d.files if k.startswith("actor.")})
+    w1 = pi.actor.net[0].weight.detach().numpy().T.copy()
+    blas32 = np.stack([pi.state(o) @ w1 for o in each])  # the old float32 forward's sgemv
+    h = lambda a: hashlib.sha256(a.tobytes()).hexdigest()
+    return {"policy": h(one(pi)), "batched": h(pi(obs)), "sb3": h(one(sb3)),
+            "sb3_batched": h(sb3(obs)), "float32_blas": h(blas32)}
+
+if __name__ == "__main__":
+    print(json.dumps(digests(sys.argv[1])))
+"""
+
+
+def test_actions_are_the_same_bits_under_every_emulated_cpu(tmp_path: pathlib.Path) -> None:
+    """Policy and SB3Policy actions, single and batched, compared byte for byte between
+    this process and subprocesses whose numpy, OpenBLAS, torch, MKL and oneDNN are forced
+    to other kernels; the first layer's float32 BLAS product is the control that shows
+    the forcing takes effect."""
+    import platform
+
+    from esdrl.provenance import DISPATCH_ENV, cpu_info, numpy_blas
+    from esdrl.rl import pretrained_policy
+
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        pytest.skip("the emulated kernels are x86's")
+    flags = cpu_info()["flags"]
+    emulated = {k: v for k, v in EMULATED_CPUS.items()
+                if k != "avx2" or (flags["avx2"] and flags["fma"])}
+    rng = np.random.default_rng(3)
+    obs = _rollout_obs(pretrained_policy("push"), 24, seed=11)
+    sizes = [31, 64, 64, 4]  # an SB3 TD3 actor: Linear/ReLU/Linear/ReLU/Linear, tanh
+    sb3 = {}
+    for i, (n_in, n_out) in enumerate(itertools.pairwise(sizes)):
+        sb3[f"actor.mu.{2 * i}.weight"] = rng.normal(0, n_in**-0.5, (n_out, n_in))
+        sb3[f"actor.mu.{2 * i}.bias"] = rng.normal(0, 0.1, n_out)
+    data = tmp_path / "obs.npz"
+    np.savez(data, **obs, **{k: v.astype(np.float32) for k, v in sb3.items()})
+    script = tmp_path / "digests.py"
+    script.write_text(_DIGESTS)
+    clean = {k: v for k, v in os.environ.items() if k not in DISPATCH_ENV}
+    procs = {name: subprocess.Popen([sys.executable, str(script), str(data)],
+                                    env={**clean, **over}, stdout=subprocess.PIPE,
+                                    stderr=subprocess.PIPE, text=True)
+             for name, over in emulated.items()}
+    ns: dict[str, Any] = {}
+    exec(compile(_DIGESTS, "digests", "exec"), ns)  # the same code, in this process
+    got = {"native": ns["digests"](data)}
+    for name, p in procs.items():
+        out, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err[-2000:]
+        got[name] = json.loads(out.strip().splitlines()[-1])
+    for key in ("policy", "batched", "sb3", "sb3_batched"):
+        assert {g[key] for g in got.values()} == {got["native"][key]}, (key, got)
+    assert got["native"]["policy"] == got["native"]["batched"]
+    if numpy_blas()["openblas_core"] is not None:  # the control: OpenBLAS kernels moved
+        assert len({g["float32_blas"] for g in got.values()}) > 1, got
 
 
 def test_ladder_measures_each_rung_on_episodes_its_selection_did_not_see(

@@ -4,6 +4,7 @@ error for SB3's default HerReplayBuffer names the fix."""
 
 from __future__ import annotations
 
+import copy
 import io
 import json
 import pathlib
@@ -59,6 +60,30 @@ def test_zip_policy_gives_sb3_predict_actions_along_an_episode(
         np.testing.assert_allclose(a, model.predict(obs, deterministic=True)[0], atol=1e-5)
         obs, *_ = env.step(a)
     assert pi.env_id == ENV_ID and pi.kind == "td3"
+
+
+def test_zip_policy_actions_are_sb3s_float64_actor_rounded_to_float32(
+    ddpg_zip: tuple[pathlib.Path, Any],
+) -> None:
+    """The oracle is SB3's own actor network (``actor.mu``), run by torch in float64 on
+    the Dict observation flattened in SB3's key order."""
+    path, model = ddpg_zip
+    pi = policy_from_sb3(path, task="push")
+    mu64 = copy.deepcopy(model.actor.mu).double()
+    env = gym.make(ENV_ID)
+    rng = np.random.default_rng(2)
+    obs, _ = env.reset(seed=7)
+    got, ref = [], []
+    for _ in range(100):
+        x = np.concatenate([obs[k].astype(np.float32) for k in sorted(obs)])
+        with torch.inference_mode():
+            ref.append(mu64(torch.from_numpy(x.astype(np.float64))).numpy())
+        got.append(pi(obs))
+        obs, *_ = env.step(rng.uniform(-1, 1, 4))
+    a, r = np.array(got), np.array(ref)
+    assert a.dtype == np.float32
+    assert np.all(np.abs(a - r) <= np.spacing(np.abs(r).astype(np.float32)))
+    assert np.mean(a == r.astype(np.float32)) >= 0.99
 
 
 def test_live_sac_and_td3_models_give_their_predict_actions() -> None:

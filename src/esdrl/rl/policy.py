@@ -3,11 +3,22 @@
 >>> from esdrl.rl import load_policy                     # doctest: +SKIP
 >>> pi = load_policy("policies/fetch-push")              # doctest: +SKIP
 >>> action = pi(obs)   # obs: the Fetch observation dict  # doctest: +SKIP
+
+The actor runs in :class:`FixedOrderMLP`, whose actions are the same bits on every x86-64
+CPU. A float32 forward pass through a BLAS or through torch is not: the kernel a library
+picks for the CPU (OpenBLAS's SkylakeX or Haswell sgemv, MKL's AVX-512 or AVX2 sgemm)
+fixes the order in which each dot product is summed, so an AVX2 and an AVX-512 machine get
+actions a few float32 ulps apart, and the closed loop of policy and contact grows that into
+a different episode (E1 seed 0 under RL-only: final d2 0.03707 m with OpenBLAS's Haswell
+kernels, 0.03637 m with its SkylakeX ones). Training is not affected: the learner and the
+collectors keep torch.
 """
 
 from __future__ import annotations
 
 import json
+import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -27,38 +38,153 @@ from esdrl.rl.checkpoint import (
 from esdrl.rl.networks import Actor
 from esdrl.rl.normalizer import IdentityNormalizer, RunningNormalizer
 
-__all__ = ["POLICY_FORMAT", "Policy", "load_policy", "save_policy"]
+__all__ = ["POLICY_FORMAT", "POLICY_FORWARD", "FixedOrderMLP", "Policy", "fixed_tanh",
+           "load_policy", "save_policy"]
 
 POLICY_FORMAT = "esdrl-policy/1"
 WEIGHTS, META = "policy.safetensors", "policy.json"
+#: The forward pass that computes every loaded policy's actions; a new value means actions
+#: may change in their last bits (results from before it are not comparable bit for bit).
+POLICY_FORWARD = "fixed-order-float64/1"
+
+#: One layer of :class:`FixedOrderMLP`: ``("linear", W, b)`` with W of shape (n_in, n_out),
+#: ``("layernorm", gain, bias)`` or ``("relu", _, _)``.
+Layer = tuple[str, NDArray[Any], NDArray[Any]]
+
+# expm1 by range reduction y = k ln2 + r, |r| <= ln2/2, with fdlibm's split of ln 2 (k *
+# _LN2_HI is exact for |k| < 2^20) and the Taylor series of expm1(r) up to r^14/14!, whose
+# remainder there is below 1e-19 |r|.
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+_INV_LN2 = 1.44269504088896338700e00
+_EXPM1_TAYLOR = tuple(1.0 / math.factorial(k) for k in range(14, 1, -1))  # 1/14!, ..., 1/2!
 
 
-def _numpy_layers(actor: Actor) -> list[tuple[str, NDArray[np.float32], NDArray[np.float32]]]:
-    """The actor's layers as numpy arrays: ("linear"|"layernorm"|"relu", weight, bias)."""
-    layers: list[tuple[str, NDArray[np.float32], NDArray[np.float32]]] = []
-    empty = np.zeros(0, np.float32)
-    for m in actor.net:
-        if isinstance(m, torch.nn.Linear):
-            layers.append(("linear", m.weight.detach().numpy().T.copy(),
-                           m.bias.detach().numpy().copy()))
-        elif isinstance(m, torch.nn.LayerNorm):
-            layers.append(("layernorm", m.weight.detach().numpy().copy(),
-                           m.bias.detach().numpy().copy()))
-        elif isinstance(m, torch.nn.ReLU):
-            layers.append(("relu", empty, empty))
-        else:  # pragma: no cover - Actor only builds the three kinds
-            raise TypeError(f"unsupported layer {m!r}")
-    return layers
+def fixed_tanh(x: float) -> float:
+    """tanh(x) from IEEE-754 basic operations and exact scalings only.
+
+    libm's ``tanh`` is not one function across CPUs (glibc picks an FMA or a non-FMA
+    variant at load time) and numpy's is vectorised per ISA; these bits depend on ``x``
+    alone. tanh(x) = -m / (2 + m) with m = expm1(-2|x|), signed as x; within 4 float64 ulps
+    of libm's (tested).
+
+    >>> fixed_tanh(0.5), fixed_tanh(-30.0)
+    (0.46211715726000974, -1.0)
+    """
+    if x != x:  # NaN passes through, for the controller's finiteness check to catch
+        return x
+    y = -2.0 * min(abs(x), 20.0)  # tanh(20) rounds to 1 in float64
+    k = round(y * _INV_LN2)
+    r = (y - k * _LN2_HI) - k * _LN2_LO
+    q = 0.0
+    for c in _EXPM1_TAYLOR:
+        q = q * r + c
+    m = r + r * r * q  # expm1(r)
+    if k:
+        m = math.ldexp(m + 1.0, k) - 1.0  # expm1(y) = 2^k (expm1(r) + 1) - 1
+    return math.copysign(-m / (2.0 + m), x)
+
+
+def _sum_rows(p: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Sum over axis 0 by a pairwise tree that depends on the row count alone: with n rows
+    left, row i += row i + n - n//2 (in place), until one row is left."""
+    n = p.shape[0]
+    while n > 1:
+        k = n // 2
+        np.add(p[:k], p[n - k:n], out=p[:k])
+        n -= k
+    out: NDArray[np.float64] = p[0]
+    return out
+
+
+class FixedOrderMLP:
+    """An MLP of Linear, LayerNorm and ReLU layers ending in tanh, whose float32 output is
+    the same bits on every x86-64 CPU.
+
+    Everything is float64, and every step is an IEEE-754 basic operation that numpy applies
+    element by element (x * y, x + y, x - y, x / y, sqrt): each is correctly rounded, so
+    the SIMD width a CPU uses (SSE, AVX2, AVX-512) cannot change a bit. What a BLAS or torch
+    leaves to the CPU's kernel is fixed here: each dot product sum_i h_i W_ij, and
+    LayerNorm's mean and variance, are summed by :func:`_sum_rows`'s tree, and tanh is
+    :func:`fixed_tanh`. The result is rounded to float32 once, at the end: the float64
+    network's output to within one float32 ulp. Batch rows are computed independently, so
+    a batched call returns the bits of single calls.
+
+    Args:
+        layers: ``("linear", W, b)`` with W of shape (n_in, n_out) (torch's weight,
+            transposed), ``("layernorm", gain, bias)``, ``("relu", _, _)``; the last
+            is linear.
+        ln_eps: LayerNorm's epsilon (torch's default 1e-5).
+    """
+
+    #: Batch rows computed together: bounds the (n_in, rows, n_out) array of products.
+    CHUNK = 16
+
+    def __init__(self, layers: Sequence[Layer], *, ln_eps: float = 1e-5) -> None:
+        kinds = [k for k, _, _ in layers]
+        if not kinds or kinds[-1] != "linear" or set(kinds) - {"linear", "layernorm", "relu"}:
+            raise ValueError(f"layers must be linear/layernorm/relu and end in linear, got "
+                             f"{kinds}")
+        self.layers: list[tuple[str, NDArray[np.float64], NDArray[np.float64]]] = [
+            (k, np.ascontiguousarray(w, dtype=np.float64), np.asarray(b, dtype=np.float64))
+            for k, w, b in layers
+        ]
+        self.ln_eps = float(ln_eps)
+        self.in_dim = int(self.layers[0][1].shape[0])
+        self.out_dim = int(self.layers[-1][1].shape[1])
+
+    @classmethod
+    def from_actor(cls, actor: Actor) -> FixedOrderMLP:
+        """The layers of esdrl's :class:`~esdrl.rl.networks.Actor`."""
+        layers: list[Layer] = []
+        eps = 1e-5
+        for m in actor.net:
+            if isinstance(m, torch.nn.Linear):
+                layers.append(("linear", m.weight.detach().numpy().T, m.bias.detach().numpy()))
+            elif isinstance(m, torch.nn.LayerNorm):
+                eps = float(m.eps)
+                layers.append(("layernorm", m.weight.detach().numpy(), m.bias.detach().numpy()))
+            elif isinstance(m, torch.nn.ReLU):
+                layers.append(("relu", np.zeros(0), np.zeros(0)))
+            else:  # pragma: no cover - Actor only builds the three kinds
+                raise TypeError(f"unsupported layer {m!r}")
+        return cls(layers, ln_eps=eps)
+
+    def _pre_tanh(self, s: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The last linear layer's output for states s of shape (rows, n_in), as
+        (n_out, rows): units along axis 0, so every sum runs over axis 0."""
+        h = np.ascontiguousarray(s.T)
+        for kind, w, b in self.layers:
+            if kind == "linear":  # h'_j = sum_i h_i W_ij + b_j
+                h = _sum_rows(h[:, :, None] * w[:, None, :]).T + b[:, None]
+            elif kind == "layernorm":  # (h - mean) / sqrt(var + eps) * gain + bias
+                n = h.shape[0]
+                d = h - _sum_rows(h.copy()) / n
+                var = _sum_rows(d * d) / n
+                h = d / np.sqrt(var + self.ln_eps) * w[:, None] + b[:, None]
+            else:
+                h = np.maximum(h, 0.0)
+        return h
+
+    def __call__(self, s: NDArray[Any]) -> NDArray[np.float32]:
+        """tanh(MLP(s)) as float32, for one state (n_in,) or a batch (..., n_in)."""
+        x = np.asarray(s, dtype=np.float64)
+        if x.shape[-1:] != (self.in_dim,):
+            raise ValueError(f"state must have {self.in_dim} entries, got shape {x.shape}")
+        rows = x.reshape(-1, self.in_dim)
+        pre = [self._pre_tanh(rows[i:i + self.CHUNK]).T.ravel().tolist()
+               for i in range(0, len(rows), self.CHUNK)]
+        out = np.array([fixed_tanh(v) for chunk in pre for v in chunk], dtype=np.float64)
+        return out.astype(np.float32).reshape(*x.shape[:-1], self.out_dim)
 
 
 class Policy:
     """The frozen actor mu_theta with its input normalisation; no exploration noise.
 
-    Calls on a single observation run the actor in numpy from weights copied at
-    construction: at batch 1 torch's per-op dispatch dominates (measured here about
-    150 us a call, a quarter of an env step, against ~30 us in numpy; see
-    ``benchmarks/controller_overhead.py``). Batched calls use torch. Both give the same
-    action to float32 rounding (``tests/test_rl.py``).
+    Calls, single or batched, run the actor in :class:`FixedOrderMLP` (``mlp``, from
+    weights copied at construction): an action is the same bits on every x86-64 CPU, and a
+    batched call returns the rows of single calls. ``actor`` is the torch module they were
+    copied from; ``benchmarks/policy_forward.py`` times the two.
     """
 
     def __init__(
@@ -68,14 +194,12 @@ class Policy:
         g_norm: RunningNormalizer,
         meta: dict[str, Any],
     ) -> None:
-        self.actor = actor  # used under inference_mode only; not modified here
-        self._layers = _numpy_layers(actor)
+        self.actor = actor  # not modified here, nor used by __call__
+        self.mlp = FixedOrderMLP.from_actor(actor)
         identity = isinstance(o_norm, IdentityNormalizer)
         self._mean = np.concatenate([o_norm.mean, g_norm.mean]) * (not identity)
         self._std = np.where(identity, 1.0, np.concatenate([o_norm.std, g_norm.std]))
         self._clip = np.inf if identity else o_norm.clip
-        self._ln_eps = float(next(
-            (m.eps for m in actor.net if isinstance(m, torch.nn.LayerNorm)), 1e-5))
         self.o_norm, self.g_norm = o_norm, g_norm
         self.meta = meta
         self.env_id: str = meta["env_id"]
@@ -106,29 +230,9 @@ class Policy:
         out: NDArray[np.float32] = np.clip(z, -self._clip, self._clip).astype(np.float32)
         return out
 
-    def _forward_numpy(self, s: NDArray[np.float32]) -> NDArray[np.float32]:
-        h = s
-        for kind, w, b in self._layers:
-            if kind == "linear":
-                h = h @ w + b
-            elif kind == "layernorm":
-                mu = h.mean(axis=-1, keepdims=True)
-                var = ((h - mu) ** 2).mean(axis=-1, keepdims=True)
-                h = (h - mu) / np.sqrt(var + self._ln_eps) * w + b
-            else:
-                h = np.maximum(h, 0.0)
-        out: NDArray[np.float32] = np.tanh(h).astype(np.float32)
-        return out
-
     def __call__(self, obs: dict[str, NDArray[Any]]) -> NDArray[np.float32]:
         """a_t^RL = mu_theta(s_t), in [-1, 1]^act_dim (batched if obs is)."""
-        s = self.state(obs)
-        if s.ndim == 1:
-            return self._forward_numpy(s)
-        with torch.inference_mode():
-            a = self.actor(torch.from_numpy(s))
-        out: NDArray[np.float32] = a.numpy()
-        return out
+        return self.mlp(self.state(obs))
 
 
 def save_policy(

@@ -44,6 +44,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from esdrl.rl.policy import FixedOrderMLP
+
 __all__ = ["SB3Policy", "is_sb3_zip", "policy_from_sb3"]
 
 #: SB3's ``CombinedExtractor`` flattens each entry of the observation Dict in the Dict's
@@ -52,6 +54,7 @@ OBS_KEYS = ("achieved_goal", "desired_goal", "observation")
 #: Sizes of the Fetch observation entries (push and pick-and-place alike) and the action.
 FETCH_SIZES = {"achieved_goal": 3, "desired_goal": 3, "observation": 25}
 ACT_DIM = 4
+_RELU = ("relu", np.zeros(0), np.zeros(0))
 
 
 def is_sb3_zip(path: str | Path) -> bool:
@@ -78,7 +81,8 @@ def _layers(sd: Mapping[str, Any], prefix: str) -> list[tuple[NDArray[np.float32
 
 
 class SB3Policy:
-    """The deterministic actor of an SB3 DDPG/TD3/SAC model, in numpy.
+    """The deterministic actor of an SB3 DDPG/TD3/SAC model, run by
+    :class:`~esdrl.rl.policy.FixedOrderMLP`: the same action bits on every x86-64 CPU.
 
     Args:
         state_dict: The SB3 policy's weights (``policy.pth`` of the zip, or
@@ -117,6 +121,10 @@ class SB3Policy:
                 f"MultiInputPolicy maps {expected_in} (achieved_goal 3 + desired_goal 3 + "
                 f"observation 25) to {ACT_DIM}"
             )
+        self.mlp = FixedOrderMLP([
+            *(layer for w, b in self._hidden for layer in (("linear", w, b), _RELU)),
+            ("linear", *self._out),
+        ])
         self.task = task
         self.env_id: str | None = None
         if task is not None:
@@ -142,12 +150,7 @@ class SB3Policy:
 
     def __call__(self, obs: Mapping[str, NDArray[Any]]) -> NDArray[np.float32]:
         """a_t^RL = tanh(mu(s_t)) in [-1, 1]^4 (the Fetch action box, so no rescaling)."""
-        h = self.state(obs)
-        for w, b in self._hidden:
-            h = np.maximum(h @ w + b, 0.0)
-        w, b = self._out
-        out: NDArray[np.float32] = np.tanh(h @ w + b).astype(np.float32)
-        return out
+        return self.mlp(self.state(obs))
 
 
 def _read_zip(path: Path) -> dict[str, Any]:
