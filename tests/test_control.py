@@ -241,6 +241,50 @@ def test_every_controller_name_builds_and_unknown_names_list_the_known() -> None
 
 
 # -- one real episode -------------------------------------------------------------------------
+class GoalPolicy(CountingPolicy):
+    """A fake policy whose action also moves with the goal it is shown (10 x g[:3])."""
+
+    def __call__(self, obs: dict[str, Any]) -> FloatArray:
+        a = super().__call__(obs)
+        return a + np.append(10.0 * np.asarray(obs["desired_goal"]), 0.0)
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_every_registry_property_is_what_the_controller_does(name: str) -> None:
+    """What code asks the registry instead of a name, checked against behaviour: the
+    baseline acts as the policy alone; a controller that needs no policy builds without
+    one and never calls it; ES shows in the actions; one with a switch hands over (beta
+    1 -> 0) at the first contact; one that re-acquires hands back after its debounce."""
+    from esdrl.control import BASELINE, METHOD, controller_spec
+
+    spec = controller_spec(name)
+    signals = [False, False, True] + [False] * 7
+    pi = GoalPolicy()
+    ctrl = make_controller(name, task="push", policy=pi if spec.needs_policy else None,
+                           reacquire_after=2)
+
+    def obs(t: int) -> dict[str, Any]:
+        return {"t": np.array([t]), "desired_goal": np.zeros(3)}
+
+    ctrl.reset(obs(0), _info(False))
+    actions, betas = [], []
+    for t, sig in enumerate(signals):
+        actions.append(ctrl.act(obs(t), _info(sig, d2=0.3 - 0.01 * t)))
+        betas.append(ctrl.beta)
+    if not spec.needs_policy:
+        assert pi.calls == []
+    policy_alone = all(np.allclose(a, np.clip(CountingPolicy.action_at(t), -1, 1))
+                       for t, a in enumerate(actions))
+    assert spec.baseline == (spec.needs_policy and policy_alone)
+    assert spec.uses_es == (not policy_alone)
+    assert spec.has_switch == (betas[:2] == [1, 1] and betas[2] == 0)
+    assert spec.reacquires == (spec.has_switch and 1 in betas[3:])
+    assert spec.es_with_policy == (spec.needs_policy and spec.uses_es)
+    assert [n for n in CONTROLLERS if controller_spec(n).baseline] == [BASELINE]
+    assert [n for n in CONTROLLERS if controller_spec(n).method] == [METHOD]
+    assert controller_spec(METHOD).has_switch and not controller_spec(METHOD).reacquires
+
+
 def _scripted_push(obs: dict[str, Any]) -> FloatArray:
     """Go behind the block (seen from the goal), then push through it: contact within ~20."""
     o, g = obs["observation"], obs["desired_goal"]

@@ -15,9 +15,13 @@ module                 what it holds
 =====================  ==============================================================
 
 Controllers are built by name with :func:`make_controller`; :data:`REGISTRY` is the one
-table that lists them (name -> builder, parameter type, ES-settings kind), and
-:data:`CONTROLLERS` its names in report order. Adding a controller is one file here and
-one entry in :data:`REGISTRY`: reproduce, the sweep and the atlas iterate over it.
+table that lists them (name -> builder, parameter type, ES-settings kind, and what the
+controller is: whether it runs the policy, uses ES, has a switch, re-acquires contact, is
+the baseline or the paper's method), and :data:`CONTROLLERS` its names in report order.
+Adding a controller is one file here and one entry in :data:`REGISTRY`: reproduce, the
+sweep and the atlas iterate over it and ask its :class:`ControllerSpec`, never its name.
+:data:`BASELINE` (RL-only) and :data:`METHOD` (the paper's one-way ES-DRL) are the two
+entries that comparisons are measured against.
 """
 
 from __future__ import annotations
@@ -47,9 +51,11 @@ from esdrl.control.supervisor import Supervisor, beta_switch, reacquire_switch
 
 __all__ = [
     "ACTION_DIM",
+    "BASELINE",
     "CONTROLLERS",
     "DEFAULT_REACQUIRE_AFTER",
     "GRIPPER_CLOSED",
+    "METHOD",
     "READINGS",
     "REGISTRY",
     "SWITCH_SIGNAL",
@@ -86,12 +92,12 @@ Builder = Callable[[PolicyFn | None, Any, str, int], Controller]
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    """One registered controller: how to build it and what it needs.
+    """One registered controller: how to build it, and what it is.
 
-    ``settings_kind`` is the key of its ES setting within a scenario's entry of
-    :data:`esdrl.experiments.settings.ES_SETTINGS` (None: no ES parameters, RL-only);
-    ``params_type`` parses that setting; ``has_switch`` says whether it has a supervisor
-    whose beta_t marks t_c (metrics read t_c from beta).
+    Code outside this package asks these fields instead of comparing names, so a new
+    controller is one entry. ``settings_kind`` is the key of its ES setting within a
+    scenario's entry of :data:`esdrl.experiments.settings.ES_SETTINGS` (None: no ES
+    parameters, RL-only); ``params_type`` parses that setting.
     """
 
     name: str
@@ -100,7 +106,30 @@ class ControllerSpec:
     settings_kind: str | None
     params_type: type[ESParams] | type[OffsetESParams] | None
     needs_policy: bool = True
+    """It runs the policy (every controller but ES-only); one without runs once per cell
+    of the atlas, not once per policy rung."""
     has_switch: bool = False
+    """It has a supervisor whose beta_t marks t_c (the metrics read t_c from beta)."""
+    reacquires: bool = False
+    """Its supervisor returns to RL after ``reacquire_after`` contact-free ES steps (the
+    debounce is then part of the episode's config)."""
+    baseline: bool = False
+    """The policy alone (RL-only): the reference every comparison is measured against.
+    Exactly one entry."""
+    method: bool = False
+    """The paper's method (one-way ES-DRL): the second reference of the report, the arm of
+    the atlas's domain-randomisation questions, the controller the paper's claims are about.
+    Exactly one entry."""
+
+    @property
+    def uses_es(self) -> bool:
+        """It runs bounded ES (it takes ES parameters)."""
+        return self.params_type is not None
+
+    @property
+    def es_with_policy(self) -> bool:
+        """An ES-DRL variant: it uses both the policy and ES (compared with RL in the atlas)."""
+        return self.needs_policy and self.uses_es
 
     def params_from_dict(self, d: Mapping[str, Any]) -> ControllerParams:
         if self.params_type is None:
@@ -116,17 +145,18 @@ def _need(policy: PolicyFn | None, name: str) -> PolicyFn:
 
 REGISTRY: Mapping[str, ControllerSpec] = MappingProxyType({
     "rl": ControllerSpec(
-        "rl", lambda pol, p, task, ra: RLController(_need(pol, "rl")), None, None),
+        "rl", lambda pol, p, task, ra: RLController(_need(pol, "rl")), None, None,
+        baseline=True),
     "es": ControllerSpec(
         "es", lambda pol, p, task, ra: ESController(p), "es", ESParams, needs_policy=False),
     "es-drl": ControllerSpec(
         "es-drl", lambda pol, p, task, ra: ESDRLController(_need(pol, "es-drl"), p, task=task),
-        "es-drl", ESParams, has_switch=True),
+        "es-drl", ESParams, has_switch=True, method=True),
     "es-drl-reacquire": ControllerSpec(
         "es-drl-reacquire",
         lambda pol, p, task, ra: ESDRLController(
             _need(pol, "es-drl-reacquire"), p, task=task, reacquire_after=ra),
-        "es-drl", ESParams, has_switch=True),
+        "es-drl", ESParams, has_switch=True, reacquires=True),
     "es-goal": ControllerSpec(
         "es-goal", lambda pol, p, task, ra: ESGoalController(_need(pol, "es-goal"), p, task=task),
         "es-goal", OffsetESParams),
@@ -138,6 +168,19 @@ REGISTRY: Mapping[str, ControllerSpec] = MappingProxyType({
 
 #: Controller names, in the order reports list them.
 CONTROLLERS: tuple[str, ...] = tuple(REGISTRY)
+
+
+def _the_one(role: str) -> str:
+    names = [n for n, s in REGISTRY.items() if getattr(s, role)]
+    if len(names) != 1:
+        raise RuntimeError(f"the registry must mark exactly one controller {role}, got {names}")
+    return names[0]
+
+
+#: The baseline every comparison is measured against (RL-only).
+BASELINE: str = _the_one("baseline")
+#: The paper's method, the report's second reference (one-way ES-DRL).
+METHOD: str = _the_one("method")
 
 
 def controller_spec(name: str) -> ControllerSpec:

@@ -26,21 +26,67 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
-from typing import Any, Literal
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any, Literal, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from esdrl.es import DITHERS, BoundedES
 
-__all__ = ["READINGS", "ActionES", "ESParams"]
+__all__ = ["READINGS", "REF_DT", "REF_OMEGAS", "ActionES", "ESParams", "check_es_fields",
+           "params_from_dict"]
 
 FloatArray = NDArray[np.float64]
+_P = TypeVar("_P")
 Reading = Literal["increment", "direct"]
 READINGS: tuple[Reading, ...] = ("increment", "direct")
 
-_REF_OMEGAS = (1.0, 1.375, 1.75)  # Scheinker's linspace(1, 1.75, 3): distinct, non-resonant
+#: Scheinker's linspace(1, 1.75, 3): distinct, non-resonant dither frequencies.
+REF_OMEGAS: tuple[float, float, float] = (1.0, 1.375, 1.75)
+#: The reference ES time step: 10 samples per period of the fastest dither.
+REF_DT = 2.0 * math.pi / (10.0 * max(REF_OMEGAS))
+
+
+def check_es_fields(owner: str, params: Any, *, nonnegative: tuple[str, ...] = ("alpha",)
+                    ) -> tuple[float, float, float]:
+    """The checks every bounded-ES parameter set shares (:class:`ESParams` and
+    :class:`~esdrl.control.es_offset.OffsetESParams`), with errors naming ``owner.field``
+    and the value: alpha, k, dt (and the ``nonnegative`` fields) finite numbers, those
+    >= 0, k > 0, a known dither, three omegas. Returns the omegas as floats.
+
+    >>> check_es_fields("P", ESParams())
+    (1.0, 1.375, 1.75)
+    """
+    for name in ("alpha", "k", "dt", *(n for n in nonnegative if n != "alpha")):
+        v = getattr(params, name)
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise ValueError(f"{owner}.{name} must be a finite number, got {v!r}")
+    for name in nonnegative:
+        if getattr(params, name) < 0:
+            raise ValueError(f"{owner}.{name} must be >= 0, got {getattr(params, name)!r}")
+    if params.k <= 0:
+        raise ValueError(f"{owner}.k must be > 0 (k > 0 minimises d2), got {params.k!r}")
+    if params.dither not in DITHERS:
+        raise ValueError(f"{owner}.dither must be one of {sorted(DITHERS)}, got {params.dither!r}")
+    om = tuple(float(w) for w in params.omegas)
+    if len(om) != 3:
+        raise ValueError(f"{owner}.omegas needs 3 frequencies (channels 0-2), got {om!r}")
+    return (om[0], om[1], om[2])
+
+
+def params_from_dict(cls: type[_P], d: Mapping[str, Any]) -> _P:
+    """``cls(**d)`` for a parameter dataclass, refusing unknown keys (listing the known
+    ones) and reading ``omegas`` from a JSON list."""
+    known = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+    unknown = set(d) - known
+    if unknown:
+        raise ValueError(f"{cls.__name__}: unknown keys {sorted(unknown)}; known {sorted(known)}")
+    kw = dict(d)
+    if "omegas" in kw:
+        om: Sequence[float] = kw["omegas"]
+        kw["omegas"] = tuple(float(w) for w in om)
+    return cls(**kw)
 
 
 @dataclass(frozen=True)
@@ -54,7 +100,7 @@ class ESParams:
         >>> ESParams(alpha=0.5, k=-1.0)
         Traceback (most recent call last):
         ...
-        ValueError: ESParams.k must be finite and > 0 (k > 0 minimises d2), got -1.0
+        ValueError: ESParams.k must be > 0 (k > 0 minimises d2), got -1.0
     """
 
     alpha: float = 0.01
@@ -62,10 +108,10 @@ class ESParams:
     dt*sqrt(alpha*omega_i) per step."""
     k: float = 5.0
     """ES gain k (> 0, minimises J); J = d2 is in metres."""
-    dt: float = 2.0 * math.pi / (10.0 * 1.75)
+    dt: float = REF_DT
     """ES time step: one env step advances ES time by dt (default: 10 samples per
     period of the fastest dither)."""
-    omegas: tuple[float, float, float] = field(default=_REF_OMEGAS)
+    omegas: tuple[float, float, float] = field(default=REF_OMEGAS)
     """Dither frequencies omega_1..3, pairwise distinct."""
     reading: Reading = "increment"
     """Which reading of eq. (es_update): ``"increment"`` or ``"direct"`` (module docstring)."""
@@ -73,25 +119,9 @@ class ESParams:
     """Dither shape, one of :data:`esdrl.es.DITHERS`."""
 
     def __post_init__(self) -> None:
-        for name in ("alpha", "k", "dt"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise ValueError(f"ESParams.{name} must be a finite number, got {v!r}")
-        if self.alpha < 0:
-            raise ValueError(f"ESParams.alpha must be >= 0, got {self.alpha!r}")
-        if self.k <= 0:
-            raise ValueError(
-                f"ESParams.k must be finite and > 0 (k > 0 minimises d2), got {self.k!r}"
-            )
+        om = check_es_fields("ESParams", self)
         if self.reading not in READINGS:
             raise ValueError(f"ESParams.reading must be one of {READINGS}, got {self.reading!r}")
-        if self.dither not in DITHERS:
-            raise ValueError(
-                f"ESParams.dither must be one of {sorted(DITHERS)}, got {self.dither!r}"
-            )
-        om = tuple(float(w) for w in self.omegas)
-        if len(om) != 3:
-            raise ValueError(f"ESParams.omegas needs 3 frequencies (channels 0-2), got {om!r}")
         object.__setattr__(self, "omegas", om)
         es = self.make_es()  # BoundedES validates omegas and dt (names the bad value)
         if self.reading == "direct" and float(es.step_bound.max()) > 1.0:
@@ -117,15 +147,7 @@ class ESParams:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> ESParams:
-        known = {"alpha", "k", "dt", "omegas", "reading", "dither"}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(f"ESParams: unknown keys {sorted(unknown)}; known {sorted(known)}")
-        kw = dict(d)
-        if "omegas" in kw:
-            om: Sequence[float] = kw["omegas"]
-            kw["omegas"] = tuple(float(w) for w in om)
-        return cls(**kw)
+        return params_from_dict(cls, d)
 
 
 class ActionES:

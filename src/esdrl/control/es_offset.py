@@ -22,21 +22,20 @@ freezes x at 0. This module holds no controller; it only owns the offset and its
 
 from __future__ import annotations
 
-import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
 import numpy as np
 
 from esdrl.control.base import FloatArray, Obs, PolicyFn, switch_signal
-from esdrl.es import DITHERS, BoundedES
+from esdrl.control.es_action import REF_DT, REF_OMEGAS, check_es_fields, params_from_dict
+from esdrl.es import BoundedES
 
 __all__ = ["STARTS", "OffsetController", "OffsetES", "OffsetESParams"]
 
 Start = Literal["t0", "t_c"]
 STARTS: tuple[Start, ...] = ("t0", "t_c")
-_REF_OMEGAS = (1.0, 1.375, 1.75)  # Scheinker's linspace(1, 1.75, 3): distinct, non-resonant
 
 
 @dataclass(frozen=True)
@@ -58,36 +57,22 @@ class OffsetESParams:
     sqrt(alpha/omega_i) and moves at most dt*sqrt(alpha*omega_i) per step."""
     k: float = 30.0
     """ES gain k (> 0 minimises J = d2, in metres)."""
-    dt: float = 2.0 * math.pi / (10.0 * 1.75)
+    dt: float = REF_DT
     """ES time per env step (default: 10 samples per period of the fastest dither)."""
     bound: float = 0.05
     """Per-axis bound b on the offset (rho of es-goal in metres, Delta of es-residual in
     action units), >= 0."""
     start: Start = "t0"
     """When ES starts: ``"t0"`` (first step) or ``"t_c"`` (the switch signal's first step)."""
-    omegas: tuple[float, float, float] = field(default=_REF_OMEGAS)
+    omegas: tuple[float, float, float] = field(default=REF_OMEGAS)
     """Dither frequencies omega_1..3, pairwise distinct."""
     dither: str = "cos"
     """Dither shape, one of :data:`esdrl.es.DITHERS`."""
 
     def __post_init__(self) -> None:
-        for name in ("alpha", "k", "dt", "bound"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise ValueError(f"OffsetESParams.{name} must be a finite number, got {v!r}")
-        for name in ("alpha", "bound"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"OffsetESParams.{name} must be >= 0, got {getattr(self, name)!r}")
-        if self.k <= 0:
-            raise ValueError(f"OffsetESParams.k must be > 0 (k > 0 minimises d2), got {self.k!r}")
+        om = check_es_fields("OffsetESParams", self, nonnegative=("alpha", "bound"))
         if self.start not in STARTS:
             raise ValueError(f"OffsetESParams.start must be one of {STARTS}, got {self.start!r}")
-        if self.dither not in DITHERS:
-            raise ValueError(
-                f"OffsetESParams.dither must be one of {sorted(DITHERS)}, got {self.dither!r}")
-        om = tuple(float(w) for w in self.omegas)
-        if len(om) != 3:
-            raise ValueError(f"OffsetESParams.omegas needs 3 frequencies, got {om!r}")
         object.__setattr__(self, "omegas", om)
         # BoundedES validates omegas and dt (naming the bad value); bound 1 is a stand-in
         # because BoundedES needs low < high and b = 0 is legal here.
@@ -111,16 +96,7 @@ class OffsetESParams:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> OffsetESParams:
-        known = {"alpha", "k", "dt", "bound", "start", "omegas", "dither"}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(
-                f"OffsetESParams: unknown keys {sorted(unknown)}; known {sorted(known)}")
-        kw = dict(d)
-        if "omegas" in kw:
-            om: Sequence[float] = kw["omegas"]
-            kw["omegas"] = tuple(float(w) for w in om)
-        return cls(**kw)
+        return params_from_dict(cls, d)
 
 
 class OffsetES:
