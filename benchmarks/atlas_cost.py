@@ -26,8 +26,8 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from esdrl.experiments.atlas.run import AtlasConfig, plan_atlas
-from esdrl.experiments.runner import run_job
+from esdrl.experiments.atlas.plan import AtlasConfig, plan_atlas
+from esdrl.experiments.jobs import run_job
 
 
 def main() -> None:

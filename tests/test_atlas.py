@@ -26,18 +26,19 @@ from esdrl.experiments.atlas import (
     AtlasConfig,
     atlas_families,
     compare_cells,
-    holm,
     plan_atlas,
     policy_rungs,
-    read_rung,
     run_atlas,
 )
-from esdrl.experiments.atlas.compare import Comparison
+from esdrl.experiments.atlas.claims import es_drl_variants
 from esdrl.experiments.atlas.families import OFFGOAL_GOAL
-from esdrl.experiments.atlas.run import es_drl_variants
 from esdrl.experiments.atlas.writeup import outcome_sentence
+from esdrl.experiments.compare import Comparison
 from esdrl.experiments.episode import EnvSpec, make_env, run_episode
+from esdrl.experiments.runner import RunOptions
+from esdrl.rl.ladder import read_rung
 from esdrl.rl.pretrained import pretrained_dir
+from esdrl.stats import PairedTest, holm
 
 #: FetchPush's training goals (measured, /work/shared/FACTS.md): x and y ranges.
 TRAIN_GOAL_X, TRAIN_GOAL_Y = (1.213, 1.513), (0.599, 0.899)
@@ -86,8 +87,9 @@ def test_atlas_p_values_are_scipys_paired_t_test() -> None:
         assert c.p_holm == pytest.approx(c.p, rel=1e-12)  # one test: Holm changes nothing
 
 
-def _rows(family: str, severity: str, controller: str, values: list[float]) -> list[dict[str, Any]]:
-    return [{"family": family, "severity": severity, "policy": "p", "controller": controller,
+def _rows(family: str, severity: str, controller: str, values: list[float],
+          policy: str = "p") -> list[dict[str, Any]]:
+    return [{"family": family, "severity": severity, "policy": policy, "controller": controller,
              "seed": i, "final_d2": v, "success": v <= 0.05} for i, v in enumerate(values)]
 
 
@@ -97,10 +99,9 @@ def test_compare_cells_marks_a_clear_win_a_clear_loss_and_a_tie() -> None:
     rows = (_rows("f", "win", "rl", base) + _rows("f", "win", "v", [0.02] * 20)
             + _rows("f", "loss", "rl", [0.02] * 20) + _rows("f", "loss", "v", base)
             + _rows("f", "tie", "rl", base) + _rows("f", "tie", "v", base)
-            + _rows("f", "win", "es", [0.3] * 20))
-    out = {c.severity: c for c in compare_cells(rows, ["v"], {"f": "final_d2"})}
-    assert out["win"].outcome == "win" and out["win"].successes == 20
-    assert out["win"].rl_successes == 0
+            + _rows("f", "win", "es", [0.3] * 20, policy="none"))
+    out = {c.where["severity"]: c for c in compare_cells(rows, ["v"], {"f": "final_d2"})}
+    assert out["win"].outcome == "win" and out["win"].successes == (20, 0)
     assert out["loss"].outcome == "loss" and out["tie"].outcome == "none"
     assert out["tie"].p == 1.0 and len(out) == 3  # ES-only is never paired
 
@@ -109,7 +110,8 @@ def test_sentence_names_the_cells_won_and_lost() -> None:
     fams = [f for f in atlas_families() if f.name in ("pnp-mass", "pnp-reverse-xy")]
 
     def c(fam: str, sev: str, pol: str, mean: float, p: float) -> Comparison:
-        return Comparison(fam, sev, pol, "es-drl", "final_d2", mean, 0.01, 20, p, p, 0, 0)
+        return Comparison({"family": fam, "severity": sev, "policy": pol}, "es-drl", "rl",
+                          "final_d2", PairedTest(mean, 0.01, 20, p), p_holm=p)
 
     comps = [c("pnp-reverse-xy", "k=0", "a", -0.9, 1e-6), c("pnp-reverse-xy", "k=0", "b", -0.8,
              1e-6), c("pnp-mass", "x30", "a", 0.1, 1e-4), c("pnp-mass", "x3", "a", 0.01, 0.5)]
@@ -121,8 +123,9 @@ def test_sentence_names_the_cells_won_and_lost() -> None:
 
 
 def test_rl_breaks_sentence_names_the_first_severity_below_half() -> None:
-    from esdrl.experiments.atlas.ladder import Rung
+    from esdrl.experiments.atlas.claims import rl_breaks
     from esdrl.experiments.atlas.writeup import rl_breaks_sentence
+    from esdrl.rl.ladder import Rung
 
     fams = [f for f in atlas_families() if f.name in ("push-mass", "push-gain")]
     top = Rung("push", "top", 0.99, (0.95, 1.0), 200, 0, None, "", Path("."))
@@ -131,7 +134,7 @@ def test_rl_breaks_sentence_names_the_first_severity_below_half() -> None:
              "success": i < k} for sev, k in wins.items() for i in range(4)]
     recs += [{"family": "push-gain", "severity": s.label, "controller": "rl", "policy": "top",
               "success": True} for s in fams[1].severities]
-    s = rl_breaks_sentence(recs, fams, top)
+    s = rl_breaks_sentence(rl_breaks(recs, fams, top))
     assert "fewer than half of the seeds at push-mass at x10 (1/4)." in s
     assert "at least half at every severity of push-gain." in s
 
@@ -258,7 +261,8 @@ def test_plan_runs_es_only_once_per_cell_and_the_shared_nominal_task_once(
     tmp_path: Path,
 ) -> None:
     fams = ("push-mass", "push-gain", "push-reverse-x")
-    cfg = AtlasConfig(families=fams, seeds=2, ladder=str(_ladder(tmp_path)), max_horizon=5)
+    cfg = AtlasConfig(families=fams, ladder=str(_ladder(tmp_path)),
+                      run=RunOptions(seeds=2, max_horizon=5))
     plan = plan_atlas(cfg, tmp_path / "out")
     n_pol = len([c for c in CONTROLLERS if c != "es"])
     n_sev = 4 * len(fams)
@@ -273,8 +277,8 @@ def test_plan_runs_es_only_once_per_cell_and_the_shared_nominal_task_once(
 def test_tiny_atlas_writes_records_answer_and_figures_and_a_rerun_computes_nothing(
     tmp_path: Path,
 ) -> None:
-    cfg = AtlasConfig(families=("push-mass",), seeds=2, ladder=str(_ladder(tmp_path)),
-                      max_horizon=3, progress=False)
+    cfg = AtlasConfig(families=("push-mass",), ladder=str(_ladder(tmp_path)),
+                      run=RunOptions(seeds=2, max_horizon=3, progress=False))
     out = tmp_path / "atlas"
     res = run_atlas(out, cfg, announce=False)
     n_pol = len([c for c in CONTROLLERS if c != "es"])
@@ -333,8 +337,8 @@ def test_rungs_selects_a_subset_and_an_unknown_name_is_an_error(
     from esdrl.cli import main
 
     ladder = str(_ladder(tmp_path))
-    cfg = AtlasConfig(families=("push-mass",), seeds=2, ladder=ladder, max_horizon=5,
-                      rungs=("push-top",))
+    cfg = AtlasConfig(families=("push-mass",), ladder=ladder, rungs=("push-top",),
+                      run=RunOptions(seeds=2, max_horizon=5))
     plan = plan_atlas(cfg, tmp_path / "out")
     assert [r.name for r in plan.rungs["push"]] == ["push-top"]
     assert {row["policy"] for row in plan.rows} == {"push-top", "none"}
@@ -365,12 +369,12 @@ def test_every_distinct_env_of_the_atlas_builds_resets_and_steps_without_nan() -
 
 
 def test_atlas_tables_cut_distance_intervals_at_zero() -> None:
-    from esdrl.experiments.atlas.dr import _cell
-    from esdrl.experiments.atlas.writeup import _mean
+    from esdrl.experiments.atlas.writeup import _cell, _mean
+    from esdrl.experiments.metrics import summarize
 
-    rs = [{"final_d2": v, "success": v < 0.05} for v in (0.01, 0.02, 0.7)]
+    rs = summarize([{"final_d2": v, "success": v < 0.05} for v in (0.01, 0.02, 0.7)])
     m = (0.01 + 0.02 + 0.7) / 3
     assert _mean(rs, "final_d2").startswith(f"{m:.3f} [0.000, ")  # m - h < 0 here
     assert "[0.000, " in _cell(rs, "final_d2").split(";")[1]
-    tight = [{"final_d2": v, "success": True} for v in (0.010, 0.011, 0.012)]
+    tight = summarize([{"final_d2": v, "success": True} for v in (0.010, 0.011, 0.012)])
     assert _mean(tight, "final_d2") == "0.011 ± 0.002"

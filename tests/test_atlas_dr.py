@@ -1,4 +1,4 @@
-"""The atlas's domain-randomisation screen (esdrl.experiments.atlas.dr) on synthetic records,
+"""The atlas's domain-randomisation screen (esdrl.experiments.atlas.claims) on synthetic records,
 and the DR marker of rung.json. Oracles: SciPy's paired t-test and Holm's rule written out
 for the smallest p; the generated sentences are checked word for word on known cells."""
 
@@ -13,11 +13,14 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from esdrl.experiments.atlas import AtlasConfig, atlas_families, read_rung
-from esdrl.experiments.atlas.dr import dr_comparisons, dr_lines, dr_sentence
-from esdrl.experiments.atlas.ladder import Rung, top_nominal
-from esdrl.experiments.atlas.run import task_rungs
-from esdrl.experiments.atlas.writeup import write_atlas_md
+from esdrl.experiments.atlas import AtlasConfig, atlas_families
+from esdrl.experiments.atlas.claims import atlas_findings, dr_comparisons
+from esdrl.experiments.atlas.ladder import top_nominal
+from esdrl.experiments.atlas.plan import task_rungs
+from esdrl.experiments.atlas.writeup import dr_blocks, dr_sentence, write_atlas_md
+from esdrl.experiments.document import render_markdown
+from esdrl.experiments.runner import RunOptions
+from esdrl.rl.ladder import Rung, read_rung
 from esdrl.rl.pretrained import pretrained_dir
 
 N = 20
@@ -70,14 +73,14 @@ def test_dr_comparisons_find_the_known_winners_with_scipys_p_and_holms_rule() ->
     recs, table = _records()
     out = dr_comparisons(recs, FAMS, RUNGS)
     assert len(out) == 3 * 4  # three questions x four severities
-    by = {(c.question, c.severity): c for c in out}
-    assert by[("dr-vs-es-drl", "x3")].outcome == "a"  # DR beats ES-DRL
-    assert by[("dr-vs-es-drl", "x10")].outcome == "b"  # ES-DRL beats DR
-    assert by[("es-drl-on-dr", "x30")].outcome == "a"  # ES still adds to the DR policy
-    assert by[("dr-vs-rl", "x3")].outcome == "a"
+    by = {(c.where["question"], c.where["severity"]): c for c in out}
+    assert by[("dr-vs-es-drl", "x3")].outcome == "win"  # DR (arm a) beats ES-DRL
+    assert by[("dr-vs-es-drl", "x10")].outcome == "loss"  # ES-DRL (arm b) beats DR
+    assert by[("es-drl-on-dr", "x30")].outcome == "win"  # ES still adds to the DR policy
+    assert by[("dr-vs-rl", "x3")].outcome == "win"
     assert by[("dr-vs-es-drl", "x1")].outcome == "none"
     assert by[("dr-vs-es-drl", "x1")].p == 1.0  # identical arms
-    assert by[("es-drl-on-dr", "x3")].outcome == "b"  # there ES-DRL on DR is the worse
+    assert by[("es-drl-on-dr", "x3")].outcome == "loss"  # there ES-DRL on DR is the worse
     wins = {k for k, c in by.items() if c.outcome != "none"}
     assert wins == {("dr-vs-es-drl", "x3"), ("dr-vs-es-drl", "x10"), ("es-drl-on-dr", "x3"),
                     ("es-drl-on-dr", "x30"), ("dr-vs-rl", "x3")}
@@ -85,7 +88,8 @@ def test_dr_comparisons_find_the_known_winners_with_scipys_p_and_holms_rule() ->
     a, b = table[("x10", "rl", "push-dr")], table[("x10", "es-drl", "push-top")]
     assert c.p == pytest.approx(stats.ttest_rel(a, b).pvalue, rel=1e-12)
     assert c.mean == pytest.approx(float(np.mean(a - b)), rel=1e-12)
-    assert c.successes == (0, N) and c.nominal == "push-top" and c.dr == "push-dr"
+    assert c.successes == (0, N) and c.where["nominal"] == "push-top"
+    assert c.where["dr"] == "push-dr"
     # Holm over all 12 tests: the smallest p is multiplied by 12
     smallest = min(out, key=lambda x: x.p)
     assert smallest.p_holm == pytest.approx(min(1.0, 12 * smallest.p), rel=1e-12)
@@ -100,7 +104,8 @@ def test_dr_sentences_name_where_dr_beats_es_drl_and_the_reverse() -> None:
                         "(final_d2 difference -")
     assert " ES-DRL on push-top is significantly better in 1 cell: push-mass at x10 " in s
     assert s.endswith("In the other 2 cells the difference is not significant.")
-    lines = dr_lines(recs, out, FAMS, RUNGS)
+    findings = atlas_findings(recs, FAMS, RUNGS, ("rl", "es-drl"))
+    lines = render_markdown(dr_blocks(findings, FAMS, RUNGS)).splitlines()
     assert any("| push-mass | x3 |" in ln and f"{N}/{N}" in ln for ln in lines)
     assert "#### push: push-dr (DR: friction 0.5-5, mass 1-10, gain 0.25-1) against push-top" \
         in lines
@@ -109,14 +114,17 @@ def test_dr_sentences_name_where_dr_beats_es_drl_and_the_reverse() -> None:
 def test_no_dr_rung_means_no_dr_screen() -> None:
     recs, _ = _records()
     rungs = {"push": RUNGS["push"][:2]}
-    assert dr_comparisons(recs, FAMS, rungs) == [] and dr_lines(recs, [], FAMS, rungs) == []
+    assert dr_comparisons(recs, FAMS, rungs) == []
+    assert dr_blocks(atlas_findings(recs, FAMS, rungs, ("rl", "es-drl")), FAMS, rungs) == []
 
 
 def test_atlas_md_first_screen_has_the_dr_comparison(tmp_path: Path) -> None:
     recs, _ = _records()
-    cfg = AtlasConfig(families=("push-mass",), controllers=("rl", "es-drl"), seeds=N)
-    md = write_atlas_md(tmp_path / "atlas.md", records=recs, comparisons=[], families=FAMS,
-                        rungs=RUNGS, cfg=cfg, figures=[], n_episodes=0, episodes_wall_s=0.0,
+    cfg = AtlasConfig(families=("push-mass",), controllers=("rl", "es-drl"),
+                      run=RunOptions(seeds=N))
+    findings = atlas_findings(recs, FAMS, RUNGS, cfg.controllers)
+    md = write_atlas_md(tmp_path / "atlas.md", findings, families=FAMS, rungs=RUNGS, cfg=cfg,
+                        figures=[], n_records=len(recs), n_episodes=0, episodes_wall_s=0.0,
                         new_episodes=0).read_text()
     head = md.split("## Method")[0]
     assert "### Domain randomisation against ES-DRL" in head
@@ -186,8 +194,9 @@ def test_a_tiny_atlas_with_a_dr_rung_writes_the_dr_screen(tmp_path: Path) -> Non
     ladder = tmp_path / "ladder"
     _rung_dir(ladder / "top", "push-top", 0.95)
     _rung_dir(ladder / "dr", "push-dr", 0.9, kind="dr", randomize={"mass": [1, 10]})
-    cfg = AtlasConfig(families=("push-mass",), controllers=("rl", "es-drl"), seeds=2,
-                      ladder=str(ladder), max_horizon=3, figures=False, progress=False)
+    cfg = AtlasConfig(families=("push-mass",), controllers=("rl", "es-drl"),
+                      ladder=str(ladder), figures=False,
+                      run=RunOptions(seeds=2, max_horizon=3, progress=False))
     out = tmp_path / "atlas"
     run_atlas(out, cfg, announce=False)
     dr = json.loads((out / "dr_comparisons.json").read_text())

@@ -327,9 +327,9 @@ def test_reproduce_workers_ignore_ctrl_c_so_the_driver_alone_stops() -> None:
     """SIGINT reaches the whole process group; pool workers must not print tracebacks."""
     import multiprocessing as mp
 
-    from esdrl.experiments.runner import _init_worker
+    from esdrl.experiments.jobs import init_worker
 
-    with mp.get_context("spawn").Pool(1, initializer=_init_worker) as pool:
+    with mp.get_context("spawn").Pool(1, initializer=init_worker) as pool:
         assert pool.apply(signal.getsignal, (signal.SIGINT,)) == signal.SIG_IGN
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # driver unchanged
 
@@ -338,11 +338,12 @@ def test_ctrl_c_during_reproduce_keeps_the_finished_episodes(
     tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     import esdrl.experiments.runner as runner
-    from esdrl.experiments.runner import EPISODES_FILE, read_jsonl
+    from esdrl.experiments.jobs import EpisodeJob
+    from esdrl.experiments.store import EPISODES_FILE, read_jsonl
 
     run_job, done = runner.run_job, []
 
-    def two_then_ctrl_c(job: runner.EpisodeJob) -> dict[str, object]:
+    def two_then_ctrl_c(job: EpisodeJob) -> dict[str, object]:
         if len(done) == 2:
             raise KeyboardInterrupt  # what SIGINT raises in the driver
         done.append(job)
@@ -539,7 +540,7 @@ def test_a_checkpoint_counter_of_the_wrong_type_is_one_line_naming_it(
 def _store_jobs(n: int) -> list:  # type: ignore[type-arg]
     from esdrl.control import ESParams
     from esdrl.experiments.episode import EnvSpec
-    from esdrl.experiments.runner import EpisodeJob
+    from esdrl.experiments.jobs import EpisodeJob
 
     return [EpisodeJob(experiment="F", variant="push", task="push",
                        env=EnvSpec("esdrl/FetchPush-v0", horizon=3), controller="es", seed=s,
@@ -548,26 +549,30 @@ def _store_jobs(n: int) -> list:  # type: ignore[type-arg]
 
 
 def test_a_torn_last_line_never_swallows_the_next_record(tmp_path: pathlib.Path) -> None:
-    from esdrl.experiments.runner import EPISODES_FILE, execute, read_jsonl
+    from esdrl.experiments.runner import RunOptions, execute
+    from esdrl.experiments.store import EPISODES_FILE, read_jsonl
 
+    quiet = RunOptions(progress=False)
     jobs = _store_jobs(3)
-    execute(jobs[:1], tmp_path, progress=False)
+    execute(jobs[:1], tmp_path, quiet)
     store = tmp_path / EPISODES_FILE
     with store.open("a") as f:
         f.write('{"key": "F|push|es|1|torn", "final_d2": 0.')  # a write cut short
-    records, new = execute(jobs[:2], tmp_path, progress=False)
+    records, new = execute(jobs[:2], tmp_path, quiet)
     assert new == 1 and [r["seed"] for r in records] == [0, 1]
     assert [r["seed"] for r in read_jsonl(store)] == [0, 1]
-    assert execute(jobs[:2], tmp_path, progress=False)[1] == 0  # nothing lost, nothing redone
+    assert execute(jobs[:2], tmp_path, quiet)[1] == 0  # nothing lost, nothing redone
 
 
 def test_an_edited_or_damaged_record_is_refused_naming_file_and_line(
     tmp_path: pathlib.Path,
 ) -> None:
-    from esdrl.experiments.runner import EPISODES_FILE, StoreError, execute, read_jsonl
+    from esdrl.experiments.runner import RunOptions, execute
+    from esdrl.experiments.store import EPISODES_FILE, StoreError, read_jsonl
 
+    quiet = RunOptions(progress=False)
     jobs = _store_jobs(2)
-    execute(jobs, tmp_path, progress=False)
+    execute(jobs, tmp_path, quiet)
     store = tmp_path / EPISODES_FILE
     good = store.read_text()
     lines = good.splitlines(keepends=True)
@@ -578,10 +583,10 @@ def test_an_edited_or_damaged_record_is_refused_naming_file_and_line(
         list(read_jsonl(store))
     store.write_text("not json\n" + good)
     with pytest.raises(StoreError, match=rf"{EPISODES_FILE}:1: not a JSON record"):
-        execute(jobs, tmp_path, progress=False)
+        execute(jobs, tmp_path, quiet)
     legacy = [{k: v for k, v in json.loads(x).items() if k != "sha256"} for x in lines]
     store.write_text("".join(json.dumps(r) + "\n" for r in legacy))  # before checksums
-    assert execute(jobs, tmp_path, progress=False)[1] == 0
+    assert execute(jobs, tmp_path, quiet)[1] == 0
 
 
 # -- every CLI value: one line naming the parameter and the value ------------------------------

@@ -18,18 +18,12 @@ from typing import Any
 import pytest
 
 from esdrl.experiments import ray_backend
-from esdrl.experiments.atlas.run import AtlasConfig
+from esdrl.experiments.atlas import AtlasConfig
+from esdrl.experiments.jobs import EpisodeJob, PolicyRef, policy_files, snapshot_policy
 from esdrl.experiments.reproduce import ReproduceConfig, build_jobs
-from esdrl.experiments.runner import (
-    EPISODES_FILE,
-    EpisodeJob,
-    PolicyRef,
-    execute,
-    policy_files,
-    read_jsonl,
-    snapshot_policy,
-)
+from esdrl.experiments.runner import RunOptions, execute
 from esdrl.experiments.specs import eval_seeds, experiment_variants
+from esdrl.experiments.store import EPISODES_FILE, read_jsonl
 from esdrl.rl.pretrained import pretrained_dir
 
 ray = pytest.importorskip("ray")
@@ -59,7 +53,8 @@ def snapshots(tmp_path_factory: pytest.TempPathFactory) -> dict[str, PolicyRef]:
 def _jobs(policies: dict[str, PolicyRef]) -> list[EpisodeJob]:
     """E0 (push, pick-and-place), E1 (friction patches) and E3 (3D goal), cut short."""
     variants = experiment_variants(("E0", "E1", "E3"), quick=True, max_horizon=HORIZON)
-    cfg = ReproduceConfig(quick=True, controllers=CONTROLLERS, max_horizon=HORIZON)
+    cfg = ReproduceConfig(quick=True, controllers=CONTROLLERS,
+                          run=RunOptions(max_horizon=HORIZON))
     return build_jobs(variants, cfg, policies, eval_seeds(3))
 
 
@@ -70,7 +65,8 @@ def _outcome(rec: dict[str, Any]) -> dict[str, Any]:
 @pytest.fixture(scope="module")
 def local_records(snapshots: dict[str, PolicyRef],
                   tmp_path_factory: pytest.TempPathFactory) -> list[dict[str, Any]]:
-    recs, n = execute(_jobs(snapshots), tmp_path_factory.mktemp("local"), progress=False)
+    recs, n = execute(_jobs(snapshots), tmp_path_factory.mktemp("local"),
+                      RunOptions(progress=False))
     assert n == len(recs)
     return recs
 
@@ -94,7 +90,7 @@ def test_ray_tasks_give_the_local_backends_records_without_the_drivers_files(
 
     monkeypatch.setattr(ray_backend, "policy_files", read_then_hide)
     try:
-        recs, n = execute(jobs, tmp_path, n_jobs=2, progress=False, backend="ray")
+        recs, n = execute(jobs, tmp_path, RunOptions(jobs=2, progress=False, backend="ray"))
     finally:
         for src, hidden in moved:
             hidden.rename(src)
@@ -115,15 +111,15 @@ def test_ray_resumes_a_store_the_local_backend_began(
 ) -> None:
     jobs = _jobs(snapshots)
     first = jobs[::3]
-    execute(first, tmp_path, progress=False)
+    execute(first, tmp_path, RunOptions(progress=False))
     before = (tmp_path / EPISODES_FILE).read_bytes()
-    recs, n = execute(jobs, tmp_path, n_jobs=2, progress=False, backend="ray")
+    recs, n = execute(jobs, tmp_path, RunOptions(jobs=2, progress=False, backend="ray"))
     assert n == len(jobs) - len(first)  # the done keys were skipped
     after = (tmp_path / EPISODES_FILE).read_bytes()
     assert after.startswith(before)  # appended to, never rewritten
     assert len(after.splitlines()) == len(jobs)
     assert [_outcome(r) for r in recs] == [_outcome(r) for r in local_records]
-    _, n_again = execute(jobs, tmp_path, n_jobs=2, progress=False, backend="ray")
+    _, n_again = execute(jobs, tmp_path, RunOptions(jobs=2, progress=False, backend="ray"))
     assert n_again == 0
 
 
@@ -140,12 +136,12 @@ def test_an_interrupt_keeps_finished_episodes_and_a_rerun_completes_the_rest(
             raise KeyboardInterrupt  # what Ctrl-C raises in the driver
 
     with pytest.raises(KeyboardInterrupt):
-        execute(jobs, tmp_path, n_jobs=2, progress=False, backend="ray",
+        execute(jobs, tmp_path, RunOptions(jobs=2, progress=False, backend="ray"),
                 on_record=stop_after_three)
     kept = [r["key"] for r in read_jsonl(tmp_path / EPISODES_FILE)]
     assert kept == seen  # every finished episode, and only those, is in the store
     assert ray.is_initialized()  # the caller's Ray is left running
-    recs, n = execute(jobs, tmp_path, n_jobs=2, progress=False, backend="ray")
+    recs, n = execute(jobs, tmp_path, RunOptions(jobs=2, progress=False, backend="ray"))
     assert n == len(jobs) - 3
     # Workers whose tasks were cancelled mid-episode give the same records afterwards.
     assert [_outcome(r) for r in recs] == [_outcome(r) for r in local_records]
@@ -166,22 +162,22 @@ def test_a_snapshot_changed_after_it_was_taken_is_refused_before_any_task(
     jobs = [j for j in _jobs({"push": ref, "pick-and-place": snapshots["pick-and-place"]})
             if j.task == "push" and j.controller == "rl"]
     with pytest.raises(ValueError, match="do not match sha256"):
-        execute(jobs, tmp_path / "out", progress=False, backend="ray")
+        execute(jobs, tmp_path / "out", RunOptions(progress=False, backend="ray"))
     assert not list(read_jsonl(tmp_path / "out" / EPISODES_FILE))
 
 
 # -- options --------------------------------------------------------------------------------
 def test_an_unknown_backend_or_an_address_without_ray_is_refused(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"backend must be one of \('local', 'ray'\), got 'dask'"):
-        execute([], tmp_path, backend="dask")
+        execute([], tmp_path, RunOptions(backend="dask"))
     with pytest.raises(ValueError, match=r"address 'head:6379' .* needs backend 'ray'"):
-        execute([], tmp_path, address="head:6379")
+        execute([], tmp_path, RunOptions(address="head:6379"))
     with pytest.raises(ValueError, match="backend must be one of"):
-        ReproduceConfig(backend="Ray")
+        ReproduceConfig(run=RunOptions(backend="Ray"))
     for bad in ("headnode", "head:", ":6379", "head:port", "head:70000"):
         with pytest.raises(ValueError, match=f"address must be HOST:PORT .* got '{bad}'"):
-            AtlasConfig(backend="ray", address=bad)
-    AtlasConfig(backend="ray", address="10.0.0.1:6379")
+            AtlasConfig(run=RunOptions(backend="ray", address=bad))
+    AtlasConfig(run=RunOptions(backend="ray", address="10.0.0.1:6379"))
     assert not (tmp_path / EPISODES_FILE).exists()
 
 
@@ -199,7 +195,7 @@ def test_a_missing_ray_names_the_extra_to_install(
 ) -> None:
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray now raises ImportError
     with pytest.raises(ValueError, match=r"pip install 'esdrl\[ray\]'"):
-        execute([], tmp_path, backend="ray")
+        execute([], tmp_path, RunOptions(backend="ray"))
     from esdrl.cli import main
 
     assert main(["atlas", "--quick", "--backend", "ray", "--out", str(tmp_path / "a")]) == 2

@@ -14,6 +14,9 @@ holds, and a later call of the same kind resumes in it. Anything else is refused
 Folders written by esdrl before the marker existed are recognised by their content (see
 ``_LEGACY``) and marked on first use, so old runs still resume.
 
+:func:`portable_path` is how outputs name a file: package data by its place in the
+package, anything else relative to the output folder, never by a machine's absolute path.
+
 What it is not for: locking against two processes writing one folder at once.
 """
 
@@ -24,7 +27,7 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["MARKER", "OutputDirError", "claim_output_dir", "output_kind"]
+__all__ = ["MARKER", "OutputDirError", "claim_output_dir", "output_kind", "portable_path"]
 
 MARKER = ".esdrl-output.json"
 _FORMAT = "esdrl-output/1"
@@ -137,3 +140,21 @@ def claim_output_dir(path: str | os.PathLike[str], kind: str, *, option: str = "
         )
     _write_marker(d, kind)
     return d
+
+
+def portable_path(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> str:
+    """How outputs name a file: ``esdrl:<path in the package>`` for package data (the
+    shipped policies, the sweep evidence), else the path relative to the output folder
+    ``out``; never a machine's absolute path.
+
+    >>> from esdrl.rl.pretrained import pretrained_dir
+    >>> portable_path(pretrained_dir("push"), Path("/tmp/results"))
+    'esdrl:policies/fetch-push'
+    >>> portable_path("/tmp/results/policies/x", Path("/tmp/results"))
+    'policies/x'
+    """
+    p = Path(path).resolve()
+    pkg = Path(__file__).resolve().parent  # this module sits at the package's root
+    if p.is_relative_to(pkg):
+        return "esdrl:" + p.relative_to(pkg).as_posix()
+    return Path(os.path.relpath(p, Path(out).resolve())).as_posix()

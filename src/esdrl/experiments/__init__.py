@@ -1,24 +1,35 @@
 """The paper's experiments (E0-E4) and beyond, run for every controller, in one command.
 
+In layers, bottom up; a layer imports only those below it, and the three recipes on top
+(``reproduce``, ``atlas``, ``sweep``) never import each other.
+
 =================  =============================================================
 module             what it holds
 =================  =============================================================
-``specs``          the experiments' envs, horizons and seeds (E0-E4)
+*what an episode is*
 ``episode``        building an env from a spec, running one episode
 ``metrics``        per-episode metrics and their across-seed summaries
                    (the intervals and tests themselves: :mod:`esdrl.stats`)
-``runner``         episode jobs, worker processes, the resumable JSONL store
+``specs``          the experiments' envs, horizons and seeds (E0-E4)
 ``settings``       the committed, versioned ES settings (chosen by the sweep)
-``optuna_sweep``   ``esdrl sweep``: Optuna studies (TPE or the old grid) that choose
-                   the settings of every controller on sweep seeds
-``sweep``          the old fixed grid (ES-DRL, ES-only) and the horizons it shares
-``variant_sweep``  the old successive-halving grid of es-goal and es-residual
-``labels``         controllers' display names and colours
-``figures``        Fig. push, Fig. PickAndPlace, d2(t) bands, the forest plot
-``report``         report.md / report.html: the answer first, then the claims
-                   checked from the data
-``reproduce``      ``esdrl reproduce``: all of the above
+``user_settings``  a user's settings file (``--settings FILE``)
+*the shared layer: where episodes run and where records live*
+``jobs``           :class:`EpisodeJob`, policy snapshots, running one job
+``store``          the checksummed, resumable episode store (``episodes.jsonl``)
+``runner``         :class:`RunOptions`, :func:`execute` and the backends
+``ray_backend``    the ``ray`` backend: episodes as Ray tasks
+``policies``       resolving ``--policy-push`` / ``--policy-pnp`` to snapshots
+``provenance``     ``run.json``: what every run records about itself
+*comparing and writing up*
+``compare``        one paired comparison, Holm's correction, one outcome vocabulary
+``document``       one document model (blocks) and its Markdown and HTML renderers
+``palette``        one palette: display names, colours, intervals, the figure saver
+*recipes*
+``reproduce``      ``esdrl reproduce``: E0-E4, claims, report and figures
 ``atlas``          ``esdrl atlas``: controllers x policy rungs x shifts x severities
+``sweep``          ``esdrl sweep``: Optuna studies that choose the ES settings
+*on top*
+``rollout``        ``esdrl rollout``: one rendered episode per controller
 ``commands``       the ``reproduce``, ``sweep`` and ``atlas`` subcommands of ``esdrl``
 =================  =============================================================
 """
@@ -27,12 +38,14 @@ from __future__ import annotations
 
 from esdrl.experiments.metrics import Trajectory, episode_metrics, mean_ci, wilson_interval
 from esdrl.experiments.reproduce import ReproduceConfig, ReproduceResult, reproduce
+from esdrl.experiments.runner import RunOptions
 from esdrl.experiments.specs import EXPERIMENTS, eval_seeds, experiment_variants, sweep_seeds
 
 __all__ = [
     "EXPERIMENTS",
     "ReproduceConfig",
     "ReproduceResult",
+    "RunOptions",
     "Trajectory",
     "episode_metrics",
     "eval_seeds",

@@ -21,7 +21,10 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from esdrl.experiments.runner import RunOptions
 
 __all__ = ["add_subcommands"]
 
@@ -30,13 +33,14 @@ def _csv(s: str) -> tuple[str, ...]:
     return tuple(x.strip() for x in s.split(",") if x.strip())
 
 
-def _backend(args: argparse.Namespace) -> dict[str, Any]:
-    """``--backend`` and ``--address`` as config fields; an address needs ``--backend ray``."""
+def _check_backend(args: argparse.Namespace) -> None:
+    """``--backend`` and ``--address``: an address needs ``--backend ray``, and Ray must be
+    installed when asked for."""
+    from esdrl.experiments.runner import check_backend
+
     if args.address is not None and args.backend != "ray":
         raise ValueError(f"--address {args.address!r} joins a Ray cluster: it needs "
                          f"--backend ray (got --backend {args.backend})")
-    from esdrl.experiments.runner import check_backend
-
     try:
         check_backend(args.backend, args.address)
     except ValueError as err:
@@ -45,7 +49,16 @@ def _backend(args: argparse.Namespace) -> dict[str, Any]:
         from esdrl.experiments.ray_backend import require_ray
 
         require_ray()  # the missing extra, before any work
-    return {"backend": args.backend, "address": args.address}
+
+
+def _run_options(args: argparse.Namespace) -> RunOptions:
+    """The options every recipe shares (``--jobs``, ``--backend``, ``--address``,
+    ``--no-progress``, ``--seeds``) as one :class:`~esdrl.experiments.runner.RunOptions`."""
+    from esdrl.experiments.runner import RunOptions
+
+    _check_backend(args)
+    return RunOptions(jobs=args.jobs, backend=args.backend, address=args.address,
+                      progress=not args.no_progress, seeds=getattr(args, "seeds", None))
 
 
 def _add_backend(p: argparse.ArgumentParser) -> None:
@@ -79,10 +92,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
                 raise ValueError(f"--sweep-file {args.sweep_file!r}: file not found")
             settings["sweep_file"] = args.sweep_file
         cfg = ReproduceConfig(
-            **_backend(args),
-            quick=args.quick, seeds=args.seeds, jobs=args.jobs, policy_push=args.policy_push,
+            run=_run_options(args),
+            quick=args.quick, policy_push=args.policy_push,
             policy_pnp=args.policy_pnp, figures=not args.no_figures,
-            progress=not args.no_progress,
             experiments=_csv(args.experiments) if args.experiments is not None
             else base.experiments,
             **settings,
@@ -119,13 +131,13 @@ _SWEEP_FLAGS = {"scenarios": "--scenarios", "kinds": "--kinds", "seed": "--seed"
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
 
-    from esdrl.experiments.optuna_sweep import (
+    from esdrl.experiments.sweep import (
         KINDS,
+        OBJECTIVE,
         OptunaSweepConfig,
         parse_trials,
         run_optuna_sweep,
     )
-    from esdrl.experiments.sweep import OBJECTIVE
     from esdrl.rl import CheckpointError
 
     try:
@@ -140,18 +152,18 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         keys = _csv(args.scenarios) if args.scenarios is not None else tuple(OBJECTIVE)
         kinds = _csv(args.kinds) if args.kinds is not None else tuple(KINDS)
         rungs = tuple(_positive_int("--rungs", x) for x in _csv(args.rungs))
-        backend = _backend(args)  # validated, Ray present if asked for
+        _check_backend(args)  # validated, Ray present if asked for
         extra: dict[str, Any] = {}
         if args.trials is not None:
             extra["trials"] = parse_trials(args.trials)
         try:
+            run = _run_options(args)
             cfg = OptunaSweepConfig(
                 keys=keys, kinds=kinds, sampler=args.sampler, seed=args.seed,
-                rungs=rungs, reduction_factor=args.reduction_factor, jobs=args.jobs,
-                max_minutes=args.max_minutes, **backend,
+                rungs=rungs, reduction_factor=args.reduction_factor,
+                max_minutes=args.max_minutes, run=run,
                 policy_push=args.policy_push, policy_pnp=args.policy_pnp,
-                progress=not args.no_progress, baseline=not args.no_baseline,
-                **extra)
+                baseline=not args.no_baseline, **extra)
         except ValueError as err:
             field = str(err).split(" ", 1)[0].split("[", 1)[0]
             flag = _SWEEP_FLAGS.get(field)
@@ -192,18 +204,19 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_atlas(args: argparse.Namespace) -> int:
-    from esdrl.experiments.atlas.run import AtlasConfig, describe_plan, plan_atlas, run_atlas
+    from esdrl.experiments.atlas.plan import AtlasConfig, describe_plan, plan_atlas
+    from esdrl.experiments.atlas.run import run_atlas
     from esdrl.rl import CheckpointError
 
     try:
         base = AtlasConfig()
         cfg = AtlasConfig(
-            **_backend(args),
-            quick=args.quick, seeds=args.seeds, jobs=args.jobs, ladder=args.ladder,
+            run=_run_options(args),
+            quick=args.quick, ladder=args.ladder,
             families=_csv(args.families) if args.families else None,
             controllers=_csv(args.controllers) if args.controllers else base.controllers,
             rungs=_csv(args.rungs) if args.rungs else None,
-            figures=not args.no_figures, progress=not args.no_progress,
+            figures=not args.no_figures,
         )
         if args.plan:  # writes nothing: the policy snapshots go to a temporary folder
             import tempfile

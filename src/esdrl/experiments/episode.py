@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from esdrl.control.base import Controller
 from esdrl.experiments.metrics import Trajectory
 
-__all__ = ["TABLE_TOP_Z", "EnvSpec", "EpisodeTrace", "make_env", "run_episode"]
+__all__ = ["TABLE_TOP_Z", "EnvSpec", "EpisodeTrace", "make_env", "off_table", "run_episode"]
 
 #: Table top height (m); a block centre below TABLE_TOP_Z - 0.05 has fallen off the table.
 TABLE_TOP_Z = 0.40
@@ -95,7 +95,9 @@ class EpisodeTrace:
     unstable: bool = False
 
 
-def _off_table(obs: Mapping[str, Any], info: Mapping[str, Any]) -> bool:
+def off_table(obs: Mapping[str, Any], info: Mapping[str, Any]) -> bool:
+    """Whether the block has left the table: the env's ``info["off_table"]`` if it says,
+    else the block centre below :data:`TABLE_TOP_Z` - 0.05 m."""
     if "off_table" in info:
         return bool(info["off_table"])
     return bool(float(np.asarray(obs["achieved_goal"])[2]) < TABLE_TOP_Z - 0.05)
@@ -117,7 +119,7 @@ def run_episode(
     d2 = [float(info["d2"])]
     sig = [bool(info[signal_key])]
     beta: list[int] = []
-    off = _off_table(obs, info)
+    off = off_table(obs, info)
     unstable = bool(info.get("unstable", False))
     paths: list[NDArray[np.float64]] = []
     if keep_paths:
@@ -129,7 +131,7 @@ def run_episode(
         obs, _, terminated, truncated, info = env.step(action)
         d2.append(float(info["d2"]))
         sig.append(bool(info[signal_key]))
-        off = off or _off_table(obs, info)
+        off = off or off_table(obs, info)
         unstable = unstable or bool(info.get("unstable", False))
         if keep_paths:
             paths.append(np.concatenate([obs["achieved_goal"], obs["desired_goal"],

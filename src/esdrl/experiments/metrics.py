@@ -15,7 +15,8 @@ without a switch. An episode that ended early (the block left the table) counts 
 remaining steps with its final d2 in ``mean_d2`` and ``tracking_error`` (the block does
 not come back), and as outside the goal in ``fraction_within_goal``.
 
-Not for plotting or file formats; see :mod:`esdrl.experiments.report`.
+Not for comparing two controllers (:mod:`esdrl.experiments.compare`), plotting or file
+formats.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from esdrl.envs import SUCCESS_DISTANCE
-from esdrl.stats import PairedTest, mean_ci, paired_test, student_t_975, wilson_interval
+from esdrl.stats import mean_ci, student_t_975, wilson_interval
 
 __all__ = [
     "METRICS",
@@ -38,8 +39,6 @@ __all__ = [
     "Trajectory",
     "episode_metrics",
     "mean_ci",
-    "paired_difference",
-    "paired_records",
     "student_t_975",
     "summarize",
     "wilson_interval",
@@ -165,34 +164,6 @@ def episode_metrics(traj: Trajectory, *, delta: float = SUCCESS_DISTANCE) -> dic
 # from this module.
 
 
-def _value(r: Mapping[str, Any], metric: str) -> float:
-    v = r.get(metric)
-    return math.nan if v is None else float(v)
-
-
-def paired_difference(
-    records: Sequence[Mapping[str, Any]], a: str, b: str, metric: str
-) -> tuple[float, float, int]:
-    """Mean and 95% t half-width of ``metric(a) - metric(b)`` over the seeds both have.
-
-    The seed-by-seed pairing of :func:`paired_records`; :func:`esdrl.stats.paired_test`
-    gives the p-value too.
-    """
-    t = paired_records(records, a, b, metric)
-    return t.mean, t.half, t.n
-
-
-def paired_records(
-    records: Sequence[Mapping[str, Any]], a: str, b: str, metric: str
-) -> PairedTest:
-    """:func:`esdrl.stats.paired_test` of controller ``a`` against ``b`` on ``metric``,
-    pairing episode records by seed (seeds only one of them has are left out)."""
-    va = {r["seed"]: _value(r, metric) for r in records if r["controller"] == a}
-    vb = {r["seed"]: _value(r, metric) for r in records if r["controller"] == b}
-    common = sorted(set(va) & set(vb))
-    return paired_test([va[s] for s in common], [vb[s] for s in common])
-
-
 @dataclass(frozen=True)
 class Summary:
     """Across-seed summary of one (experiment, variant, controller) cell."""
@@ -206,23 +177,24 @@ class Summary:
 
 _MEAN_METRICS = (
     "final_d2", "min_d2", "time_to_goal", "tracking_error", "fraction_within_goal",
-    "contact_losses", "mean_d2",
+    "contact_losses", "mean_d2", "d2_at_t_c",
 )
 
 
-def _reached(r: dict[str, Any]) -> bool:
-    t = r["time_to_goal"]
+def _reached(r: Mapping[str, Any]) -> bool:
+    t = r.get("time_to_goal")
     return t is not None and math.isfinite(float(t))
 
 
-_RATE_METRICS: dict[str, Callable[[dict[str, Any]], bool]] = {
-    "success": lambda r: bool(r["success"]),
+#: A record without the field counts as not (a record of another recipe may carry fewer).
+_RATE_METRICS: dict[str, Callable[[Mapping[str, Any]], bool]] = {
+    "success": lambda r: bool(r.get("success")),
     "reached_goal": _reached,
-    "off_table": lambda r: bool(r["off_table"]),
+    "off_table": lambda r: bool(r.get("off_table")),
 }
 
 
-def summarize(records: Sequence[dict[str, Any]]) -> Summary:
+def summarize(records: Sequence[Mapping[str, Any]]) -> Summary:
     """Summary of episode records of one cell (``time_to_goal`` averages reached episodes)."""
     means = {
         m: mean_ci(math.nan if r.get(m) is None else float(r[m]) for r in records)

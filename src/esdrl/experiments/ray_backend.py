@@ -1,6 +1,6 @@
 """The ``ray`` backend of :func:`esdrl.experiments.runner.execute`: episodes as Ray tasks.
 
-Each episode is one task (``num_cpus=1``) running :func:`~esdrl.experiments.runner.run_job`
+Each episode is one task (``num_cpus=1``) running :func:`~esdrl.experiments.jobs.run_job`
 in a Ray worker process, which keeps its envs and policies between tasks as a pool worker
 does. The driver keeps at most ``n_jobs`` tasks in flight, longest first (the order
 ``execute`` gives), and hands each record to the store as soon as ``ray.wait`` reports its
@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from esdrl.control import controller_spec
-from esdrl.experiments.runner import (
+from esdrl.experiments.jobs import (
     EpisodeJob,
     PolicyRef,
     forget_env,
@@ -105,7 +105,7 @@ def _check_reachable(address: str) -> None:
     """Fail at once when nothing listens at ``HOST:PORT`` (Ray itself retries for minutes)."""
     if address == "auto" or "://" in address:
         return  # Ray's own forms: the latest local cluster, Ray Client
-    host, _, port = address.rpartition(":")  # checked by runner.check_backend
+    host, _, port = address.rpartition(":")  # checked by runner.RunOptions
     try:
         socket.create_connection((host.strip("[]"), int(port)), timeout=10).close()
     except OSError as err:

@@ -143,8 +143,8 @@ def rollout_frames(
     ``steps`` cuts the horizon. ``summary``, if given, is filled per controller with the
     final d2, whether the block left the table, the first ES step and the step count.
     """
-    from esdrl.control import CONTROLLERS, make_controller, switch_signal
-    from esdrl.experiments.episode import EnvSpec, make_env
+    from esdrl.control import CONTROLLERS, controller_spec, make_controller, switch_signal
+    from esdrl.experiments.episode import EnvSpec, make_env, off_table
     from esdrl.experiments.settings import es_params
     from esdrl.rl.pretrained import load_policy_source, pretrained_policy
 
@@ -162,7 +162,7 @@ def rollout_frames(
     _ensure_headless_gl()
     horizon = variant.env.horizon if steps is None else min(steps, variant.env.horizon)
     pi = None
-    if set(controllers) - {"es"}:
+    if any(controller_spec(c).needs_policy for c in controllers):
         pi = (load_policy_source(policy, task=variant.task) if policy
               else pretrained_policy(variant.task))
     spec = EnvSpec(variant.env.name,
@@ -176,7 +176,7 @@ def rollout_frames(
             env = make_env(spec)
             ctrl = make_controller(
                 c, task=variant.task, policy=pi,
-                params=es_params(variant.settings_key, c if c != "rl" else "es-drl", settings))
+                params=es_params(variant.settings_key, c, settings))
             obs, info = env.reset(seed=seed)
             ctrl.reset(obs, info)
             # One fixed camera per episode, centred on the gripper, block and goal at reset
@@ -187,8 +187,8 @@ def rollout_frames(
             env.unwrapped.mujoco_renderer.default_cam_config = cam  # type: ignore[attr-defined]
             envs.append(env)
             ctrls.append(ctrl)
-            state.append({"obs": obs, "info": info, "off": _off(obs, info), "t_es": None,
-                          "mode": "ES" if c == "es" else "RL"})
+            state.append({"obs": obs, "info": info, "off": off_table(obs, info), "t_es": None,
+                          "mode": "RL" if ctrl.beta == 1 else "ES"})
 
         def frame(t: int) -> NDArray[np.uint8]:
             panels = []
@@ -207,7 +207,7 @@ def rollout_frames(
                 if ctrl.beta == 0 and s["t_es"] is None:
                     s["t_es"] = t - 1
                 s["obs"], _, _, _, s["info"] = env.step(a)
-                s["off"] = s["off"] or _off(s["obs"], s["info"])
+                s["off"] = s["off"] or off_table(s["obs"], s["info"])
             if t % every == 0 or t == horizon:
                 yield frame(t)
         if summary is not None:
@@ -218,14 +218,6 @@ def rollout_frames(
     finally:
         for env in envs:
             env.close()
-
-
-def _off(obs: Mapping[str, Any], info: Mapping[str, Any]) -> bool:
-    from esdrl.experiments.episode import TABLE_TOP_Z
-
-    if "off_table" in info:
-        return bool(info["off_table"])
-    return bool(float(np.asarray(obs["achieved_goal"])[2]) < TABLE_TOP_Z - 0.05)
 
 
 def _write_gif(frames: Iterator[NDArray[np.uint8]], path: Path, fps: float) -> int:

@@ -1,6 +1,6 @@
 """The ES settings ``esdrl reproduce`` uses: one per scenario and controller kind, versioned.
 
-Chosen by ``esdrl sweep`` (:mod:`esdrl.experiments.optuna_sweep`: one Optuna study per
+Chosen by ``esdrl sweep`` (:mod:`esdrl.experiments.sweep`: one Optuna study per
 scenario and kind) on sweep seeds disjoint from the evaluation seeds; the evidence is
 committed in ``sweeps/optuna_sweep.json`` (``.csv``, and a figure per scenario), and
 ``tests/test_experiments.py`` checks that the tables below are that file's choice. One
@@ -16,12 +16,12 @@ have bound = rho or Delta and start = t0 or t_c. E4 uses the nominal task's sett
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from types import MappingProxyType
 from typing import Any
 
 from esdrl.control import ControllerParams, controller_spec
+from esdrl.control.es_action import REF_DT
 
 __all__ = [
     "ALT_READING_SETTINGS",
@@ -30,9 +30,6 @@ __all__ = [
     "SETTINGS_KEYS",
     "es_params",
 ]
-
-_REF_DT = 2.0 * math.pi / (10.0 * 1.75)  # 10 samples per period of the fastest dither
-
 
 def _p(alpha: float, k: float, dt: float, reading: str) -> Mapping[str, Any]:
     return MappingProxyType({"alpha": alpha, "k": k, "dt": dt, "reading": reading})
@@ -51,41 +48,41 @@ ES_SETTINGS_VERSION = "5"
 
 ES_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
     "push": {
-        "es-drl": _p(0.19810196189828097, 26.707906128481273, _REF_DT, "increment"),
-        "es": _p(0.27445162880480983, 942.2120045736993, 2 * _REF_DT, "direct"),
+        "es-drl": _p(0.19810196189828097, 26.707906128481273, REF_DT, "increment"),
+        "es": _p(0.27445162880480983, 942.2120045736993, 2 * REF_DT, "direct"),
         "es-goal": _o(
-            0.0020838864124612753, 463.92920051490273, 4 * _REF_DT, 0.006417102540954275, "t0"),
-        "es-residual": _o(0.01, 100.0, 2 * _REF_DT, 0.05, "t0"),
+            0.0020838864124612753, 463.92920051490273, 4 * REF_DT, 0.006417102540954275, "t0"),
+        "es-residual": _o(0.01, 100.0, 2 * REF_DT, 0.05, "t0"),
     },
     "pick-and-place": {
-        "es-drl": _p(0.9941500758065795, 2.3289565285376717, 4 * _REF_DT, "increment"),
-        "es": _p(3.0, 100.0, _REF_DT, "direct"),
-        "es-goal": _o(0.0001, 100.0, _REF_DT, 0.015, "t0"),
-        "es-residual": _o(0.03, 100.0, 2 * _REF_DT, 1.0, "t_c"),
+        "es-drl": _p(0.9941500758065795, 2.3289565285376717, 4 * REF_DT, "increment"),
+        "es": _p(3.0, 100.0, REF_DT, "direct"),
+        "es-goal": _o(0.0001, 100.0, REF_DT, 0.015, "t0"),
+        "es-residual": _o(0.03, 100.0, 2 * REF_DT, 1.0, "t_c"),
     },
     "push-friction-patches": {
-        "es-drl": _p(0.08518009396431775, 1.809910286573059, _REF_DT / 2, "increment"),
-        "es": _p(1.5365709548865887, 339.6605485688396, _REF_DT / 2, "direct"),
+        "es-drl": _p(0.08518009396431775, 1.809910286573059, REF_DT / 2, "increment"),
+        "es": _p(1.5365709548865887, 339.6605485688396, REF_DT / 2, "direct"),
         "es-goal": _o(
-            0.0014711690869678, 1.0245958987705899, 2 * _REF_DT, 0.012449303631593883, "t_c"),
+            0.0014711690869678, 1.0245958987705899, 2 * REF_DT, 0.012449303631593883, "t_c"),
         "es-residual": _o(
-            0.09494205439734306, 904.4315467749908, _REF_DT, 0.1557821121358465, "t_c"),
+            0.09494205439734306, 904.4315467749908, REF_DT, 0.1557821121358465, "t_c"),
     },
     "push-friction-patches-circle": {
-        "es-drl": _p(0.0018938594430157136, 7.1833938466178235, _REF_DT, "increment"),
-        "es": _p(3.0, 30.0, _REF_DT, "direct"),
+        "es-drl": _p(0.0018938594430157136, 7.1833938466178235, REF_DT, "increment"),
+        "es": _p(3.0, 30.0, REF_DT, "direct"),
         "es-goal": _o(
-            0.0014706932846897912, 3.08137202857961, _REF_DT, 0.010457695115406484, "t_c"),
+            0.0014706932846897912, 3.08137202857961, REF_DT, 0.010457695115406484, "t_c"),
         "es-residual": _o(
-            0.06006941897809394, 8.2512176348277, 4 * _REF_DT, 0.16471011168859806, "t0"),
+            0.06006941897809394, 8.2512176348277, 4 * REF_DT, 0.16471011168859806, "t0"),
     },
     "pick-and-place-track3d": {
-        "es-drl": _p(0.03385914889904972, 202.09800176839448, _REF_DT, "increment"),
-        "es": _p(0.1, 300.0, _REF_DT, "direct"),
+        "es-drl": _p(0.03385914889904972, 202.09800176839448, REF_DT, "increment"),
+        "es": _p(0.1, 300.0, REF_DT, "direct"),
         "es-goal": _o(
-            7.038266467711558e-05, 67.35867060870069, 2 * _REF_DT, 0.034112989120986675, "t0"),
+            7.038266467711558e-05, 67.35867060870069, 2 * REF_DT, 0.034112989120986675, "t0"),
         "es-residual": _o(
-            0.001875441042183899, 207.53027235376416, _REF_DT / 4, 0.17924444690243366, "t0"),
+            0.001875441042183899, 207.53027235376416, REF_DT / 4, 0.17924444690243366, "t0"),
     },
 })
 
@@ -93,12 +90,12 @@ ES_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
 #: sweep's ``increment`` studies), run beside the default on the evaluation seeds so the
 #: report compares both readings.
 ALT_READING_SETTINGS: Mapping[str, Mapping[str, Any]] = MappingProxyType({
-    "push": _p(9.585934571008336, 5.5803516289953485, _REF_DT / 4, "direct"),
-    "pick-and-place": _p(0.31837297273275067, 67.3292994875695, 2 * _REF_DT, "direct"),
-    "push-friction-patches": _p(6.546579755868357, 77.57568123143982, _REF_DT / 4, "direct"),
+    "push": _p(9.585934571008336, 5.5803516289953485, REF_DT / 4, "direct"),
+    "pick-and-place": _p(0.31837297273275067, 67.3292994875695, 2 * REF_DT, "direct"),
+    "push-friction-patches": _p(6.546579755868357, 77.57568123143982, REF_DT / 4, "direct"),
     "push-friction-patches-circle": _p(
-            7.340969147542464, 4.283763730784549, _REF_DT / 2, "direct"),
-    "pick-and-place-track3d": _p(0.1997501487092767, 201.5844025341112, _REF_DT, "direct"),
+            7.340969147542464, 4.283763730784549, REF_DT / 2, "direct"),
+    "pick-and-place-track3d": _p(0.1997501487092767, 201.5844025341112, REF_DT, "direct"),
 })
 
 

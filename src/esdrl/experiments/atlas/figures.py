@@ -1,7 +1,9 @@
 """Figures of the atlas: each family against severity, and the heatmap of ES-DRL minus RL.
 
-Drawn with matplotlib's Agg canvas (no pyplot). Severities sit at equal spacing on the x
-axis, labelled with their values (they are not on one numeric scale across families).
+Drawn with matplotlib's Agg canvas (no pyplot) in the one palette
+(:mod:`esdrl.experiments.palette`), from the findings (each cell's summary over seeds, the
+heatmap's comparisons). Severities sit at equal spacing on the x axis, labelled with their
+values (they are not on one numeric scale across families).
 """
 
 from __future__ import annotations
@@ -9,41 +11,25 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from esdrl.experiments.atlas.compare import Comparison
+from esdrl.control import controller_spec
+from esdrl.experiments.atlas.claims import policy_of
 from esdrl.experiments.atlas.families import Family
-from esdrl.experiments.atlas.ladder import Rung
-from esdrl.experiments.figures import COLORS
-from esdrl.experiments.labels import label
-from esdrl.experiments.metrics import mean_ci, wilson_interval
+from esdrl.experiments.compare import Comparison
+from esdrl.experiments.metrics import Summary
+from esdrl.experiments.palette import color, label, save_figure
+from esdrl.rl.ladder import Rung
 
-__all__ = ["color", "plot_family", "plot_heatmap"]
+__all__ = ["plot_family", "plot_heatmap"]
 
-_EXTRA = ("#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf", "#ff7f0e")
-
-
-def color(controller: str, controllers: Sequence[str]) -> str:
-    """The report's colour of a controller; registered newcomers get the next free one."""
-    if controller in COLORS:
-        return COLORS[controller]
-    new = [c for c in controllers if c not in COLORS]
-    return _EXTRA[new.index(controller) % len(_EXTRA)] if controller in new else "k"
-
-
-def _save(fig: Figure, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=100)
-    return path
+_DPI = 100  # many panels: a little smaller than the report's figures
 
 
 def plot_family(
-    records: Sequence[Mapping[str, Any]], fam: Family, rungs: Sequence[Rung],
+    cells: Mapping[tuple[str, str, str, str], Summary], fam: Family, rungs: Sequence[Rung],
     controllers: Sequence[str], path: Path,
 ) -> Path:
     """Success rate (Wilson 95%) and the family's d2 metric (95% t) against severity: one
@@ -51,29 +37,27 @@ def plot_family(
     n = max(1, len(rungs))
     fig = Figure(figsize=(3.2 * n, 5.2))
     x = np.arange(len(fam.severities))
-    fr = [r for r in records if r["family"] == fam.name]
     for j, rung in enumerate(rungs):
         ax_s = fig.add_subplot(2, n, j + 1)
         ax_d = fig.add_subplot(2, n, n + j + 1)
         for c in controllers:
-            pol = "none" if c == "es" else rung.name
             succ, lo, hi, mean, half = [], [], [], [], []
             for sev in fam.severities:
-                rs = [r for r in fr if r["severity"] == sev.label and r["controller"] == c
-                      and r["policy"] == pol]
-                k = sum(1 for r in rs if r["success"])
-                w = wilson_interval(k, len(rs))
-                succ.append(k / len(rs) if rs else math.nan)
-                lo.append(w[0])
-                hi.append(w[1])
-                m, h, _ = mean_ci(math.nan if r.get(fam.metric) is None else
-                                  float(r[fam.metric]) for r in rs)
+                cell = cells.get((fam.name, sev.label, c, policy_of(c, rung.name)))
+                rate, w_lo, w_hi = cell.rates["success"][:3] if cell else (math.nan,) * 3
+                m, h = cell.means[fam.metric][:2] if cell else (math.nan, math.nan)
+                succ.append(rate)
+                lo.append(w_lo)
+                hi.append(w_hi)
                 mean.append(m)
                 half.append(h if math.isfinite(h) else 0.0)
-            col, ls = color(c, controllers), "--" if c == "es" else "-"
-            s = np.asarray(succ)
-            ax_s.errorbar(x, s, yerr=[s - np.asarray(lo), np.asarray(hi) - s], color=col,
-                          ls=ls, marker="o", ms=3, lw=1.2, capsize=2, label=label(c))
+            # dashed: a controller without a policy, the same line in every column
+            col = color(c)
+            ls = "-" if controller_spec(c).needs_policy else "--"
+            s_arr = np.asarray(succ)
+            ax_s.errorbar(x, s_arr, yerr=[s_arr - np.asarray(lo), np.asarray(hi) - s_arr],
+                          color=col, ls=ls, marker="o", ms=3, lw=1.2, capsize=2,
+                          label=label(c))
             ax_d.errorbar(x, mean, yerr=half, color=col, ls=ls, marker="o", ms=3, lw=1.2,
                           capsize=2)
         succ_txt = "" if rung.success is None else f" ({rung.success:.0%} in distribution)"
@@ -90,7 +74,7 @@ def plot_family(
             ax_s.legend(fontsize=6, loc="best")
     fig.suptitle(f"{fam.name}: {fam.description}", fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path, dpi=_DPI)
 
 
 def plot_heatmap(
@@ -104,8 +88,8 @@ def plot_heatmap(
     row_keys = [(f.name, s.label) for f in families for s in f.severities]
     cols = [r.name for r in rungs]
     names = {f.name for f in families}
-    mine = [c for c in comparisons if c.family in names]
-    by = {(c.controller, c.family, c.severity, c.policy): c for c in mine}
+    mine = [c for c in comparisons if c.where["family"] in names]
+    by = {(c.a, c.where["family"], c.where["severity"], c.where["policy"]): c for c in mine}
     finite = [abs(c.mean) for c in mine if math.isfinite(c.mean)]
     vmax = max(finite) if finite and max(finite) > 0 else 1.0
     fig = Figure(figsize=(2.4 + (0.45 * len(cols) + 1.3) * len(variants),
@@ -133,4 +117,4 @@ def plot_heatmap(
     fig.suptitle(f"{families[0].task if families else ''}: * significant, paired t, "
                  f"Holm-corrected over all{n} cells of the atlas (5%)", fontsize=7)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path, dpi=_DPI)

@@ -5,9 +5,12 @@ the policy and ES) listing the cells (family, severity, rung) where its paired d
 from RL-only is significant after Holm's correction over every cell of the heatmap, won and
 lost, grouped by family. Where the atlas has a domain-randomised rung for a task, the first
 screen then compares four arms (ES-DRL and RL-only, each on the top nominal rung and on
-the DR rung; :mod:`esdrl.experiments.atlas.dr`): where DR beats ES-DRL and where the reverse
-holds. Then the method, the rungs, and one table per family. Every number comes from the
-records; nothing here is typed in by hand.
+the DR rung): where DR beats ES-DRL and where the reverse holds. Then the method, the
+rungs, and one table per family.
+
+A template filled from :class:`~esdrl.experiments.atlas.claims.AtlasFindings` (computed
+before, from the records), laid out as blocks of the one document model
+(:mod:`esdrl.experiments.document`); nothing here is typed in by hand or computed.
 """
 
 from __future__ import annotations
@@ -15,19 +18,28 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-from esdrl.experiments.atlas.compare import ALPHA, Comparison
-from esdrl.experiments.atlas.dr import dr_comparisons, dr_lines
+from esdrl.control import METHOD
+from esdrl.experiments.atlas.claims import (
+    ARMS,
+    QUESTIONS,
+    AtlasFindings,
+    Breaks,
+    arm_controller,
+    dr_pairs,
+    policy_of,
+)
 from esdrl.experiments.atlas.families import Family
-from esdrl.experiments.atlas.ladder import Rung, top_nominal
-from esdrl.experiments.labels import format_pm, label
-from esdrl.experiments.metrics import mean_ci, wilson_interval
+from esdrl.experiments.atlas.plan import AtlasConfig
+from esdrl.experiments.compare import ALPHA, Comparison
+from esdrl.experiments.document import Block, render_markdown
+from esdrl.experiments.metrics import Summary
+from esdrl.experiments.palette import format_pm, label
+from esdrl.rl.ladder import Rung
 
-if TYPE_CHECKING:
-    from esdrl.experiments.atlas.run import AtlasConfig
-
-__all__ = ["outcome_sentence", "rl_breaks_sentence", "write_atlas_md"]
+__all__ = ["atlas_blocks", "dr_blocks", "dr_sentence", "outcome_sentence",
+           "rl_breaks_sentence", "write_atlas_md"]
 
 
 def _cells_text(cells: Sequence[Comparison], rungs: Sequence[str],
@@ -35,12 +47,12 @@ def _cells_text(cells: Sequence[Comparison], rungs: Sequence[str],
     """``family at sev, sev (rungs; d2 a to b m); ...`` in family and severity order."""
     parts = []
     for fam, sevs in severities.items():
-        fc = [c for c in cells if c.family == fam]
+        fc = [c for c in cells if c.where["family"] == fam]
         if not fc:
             continue
         by_sev: list[str] = []
         for sev in sevs:
-            pols = [c.policy for c in fc if c.severity == sev]
+            pols = [c.where["policy"] for c in fc if c.where["severity"] == sev]
             if not pols:
                 continue
             which = "every rung" if set(pols) >= set(rungs) and len(rungs) > 1 else ", ".join(
@@ -52,12 +64,16 @@ def _cells_text(cells: Sequence[Comparison], rungs: Sequence[str],
     return "; ".join(parts)
 
 
+def _cells(k: int) -> str:
+    return f"{k} cell" + ("" if k == 1 else "s")
+
+
 def outcome_sentence(
     controller: str, comparisons: Sequence[Comparison], rungs: Mapping[str, Sequence[str]],
     families: Sequence[Family],
 ) -> str:
     """The atlas's answer for one ES-DRL variant: its significant wins and losses vs RL."""
-    mine = [c for c in comparisons if c.controller == controller]
+    mine = [c for c in comparisons if c.a == controller]
     wins = [c for c in mine if c.outcome == "win"]
     losses = [c for c in mine if c.outcome == "loss"]
     sev = {f.name: [s.label for s in f.severities] for f in families}
@@ -67,94 +83,78 @@ def outcome_sentence(
     def text(cells: Sequence[Comparison]) -> str:
         parts = []
         for task in dict.fromkeys(task_of.values()):
-            tc = [c for c in cells if task_of[c.family] == task]
+            tc = [c for c in cells if task_of[c.where["family"]] == task]
             if tc:
                 parts.append(_cells_text(tc, list(rungs.get(task, all_rungs)),
                                          {f: s for f, s in sev.items() if task_of[f] == task}))
         return "; ".join(parts)
 
-    def cells(k: int) -> str:
-        return f"{k} cell" + ("" if k == 1 else "s")
-
     name = label(controller)
     n = len(mine)
     if n == 0:
         return f"{name} was not compared with RL-only (no cells)."
-    s = (f"**{name}** beats RL-only significantly in {len(wins)} of {cells(n)}"
+    s = (f"**{name}** beats RL-only significantly in {len(wins)} of {_cells(n)}"
          + (f": {text(wins)}." if wins else "."))
-    s += (f" It loses significantly in {cells(len(losses))}"
+    s += (f" It loses significantly in {_cells(len(losses))}"
           + (f": {text(losses)}." if losses else "."))
     rest = n - len(wins) - len(losses)
-    s += f" In the other {cells(rest)} the difference is not significant."
+    s += f" In the other {_cells(rest)} the difference is not significant."
     return s
 
 
-def rl_breaks_sentence(
-    records: Sequence[Mapping[str, Any]], families: Sequence[Family], rung: Rung,
-) -> str:
-    """Where RL-only with ``rung`` first succeeds in fewer than half of the seeds, per family
-    of the rung's task (the baseline the ES-DRL variants are measured against)."""
-    broken, held = [], []
-    for fam in (f for f in families if f.task == rung.task):
-        first = None
-        for sev in fam.severities:
-            rs = [r for r in records if r["family"] == fam.name and r["severity"] == sev.label
-                  and r["controller"] == "rl" and r["policy"] == rung.name]
-            if rs and sum(1 for r in rs if r["success"]) < len(rs) / 2:
-                first = (sev.label, sum(1 for r in rs if r["success"]), len(rs))
-                break
-        if first is None:
-            held.append(fam.name)
-        else:
-            broken.append(f"{fam.name} at {first[0]} ({first[1]}/{first[2]})")
+def rl_breaks_sentence(breaks: Breaks) -> str:
+    """Where RL-only with the rung first succeeds in fewer than half of the seeds, per
+    family of the rung's task (the baseline the ES-DRL variants are measured against)."""
+    rung = breaks.rung
     out = f"RL-only with {rung.task}'s strongest rung ({rung.name}) "
-    if broken:
-        out += "first succeeds in fewer than half of the seeds at " + "; ".join(broken) + "."
-        if held:
-            out += " It keeps at least half at every severity of " + ", ".join(held) + "."
+    if breaks.broken:
+        out += "first succeeds in fewer than half of the seeds at " + "; ".join(
+            f"{fam} at {sev} ({k}/{n})" for fam, sev, k, n in breaks.broken) + "."
+        if breaks.held:
+            out += " It keeps at least half at every severity of " + ", ".join(breaks.held) + "."
     else:
         out += "keeps at least half of its successes at every severity of every family."
     return out
 
 
-def _rate(k: int, n: int) -> str:
-    if n == 0:
+def _rate(s: Summary) -> str:
+    if s.n == 0:
         return "n/a"
-    lo, hi = wilson_interval(k, n)
-    return f"{k}/{n} [{lo:.2f}, {hi:.2f}]"
+    _, lo, hi, k = s.rates["success"]
+    return f"{k}/{s.n} [{lo:.2f}, {hi:.2f}]"
 
 
-def _mean(rs: Sequence[Mapping[str, Any]], metric: str) -> str:
-    m, h, n = mean_ci(math.nan if r.get(metric) is None else float(r[metric]) for r in rs)
+def _mean(s: Summary, metric: str) -> str:
+    m, h, n = s.means[metric]
     if n == 0:
         return "n/a"
     return format_pm(m, h, lo=0.0)  # a distance: the interval is cut at 0
 
 
-def _family_table(
-    fam: Family, records: Sequence[Mapping[str, Any]], comparisons: Sequence[Comparison],
-    rungs: Sequence[Rung], controllers: Sequence[str], variants: Sequence[str],
-) -> list[str]:
+def _cell(s: Summary | None, metric: str) -> str:
+    """A DR table's cell: success (Wilson 95%); mean metric (95% t)."""
+    if s is None or s.n == 0:
+        return "n/a"
+    return f"{_rate(s)}; {_mean(s, metric)}"
+
+
+def _family_table(fam: Family, findings: AtlasFindings, rungs: Sequence[Rung],
+                  controllers: Sequence[str]) -> list[Block]:
+    variants = findings.variants
     head = ["severity", "rung"] + [label(c) for c in controllers] + [
         f"{label(v)} - RL (p Holm)" for v in variants]
-    lines = [
-        f"### {fam.name}", "",
-        f"{fam.description}. Severity: {fam.axis}; horizon "
-        f"{fam.severities[0].env.horizon} steps; ES setting of `{fam.settings_key}`; cells "
-        f"show success (Wilson 95%) and mean {fam.metric} (m, 95% t); differences are paired.",
-        "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head),
-    ]
-    cmp = {(c.severity, c.policy, c.controller): c for c in comparisons if c.family == fam.name}
-    fr = [r for r in records if r["family"] == fam.name]
+    cmp = {(c.where["severity"], c.where["policy"], c.a): c for c in findings.comparisons
+           if c.where["family"] == fam.name}
+    rows = []
     for sev in fam.severities:
         for rung in rungs:
             row = [sev.label, rung.name]
             for c in controllers:
-                pol = "none" if c == "es" else rung.name
-                rs = [r for r in fr if r["severity"] == sev.label and r["controller"] == c
-                      and r["policy"] == pol]
-                k = sum(1 for r in rs if r["success"])
-                row.append(f"{_rate(k, len(rs))}; {_mean(rs, fam.metric)}")
+                s = findings.cells.get((fam.name, sev.label, c, policy_of(c, rung.name)))
+                if s is None:
+                    row.append("n/a; n/a")
+                else:
+                    row.append(f"{_rate(s)}; {_mean(s, fam.metric)}")
             for v in variants:
                 x = cmp.get((sev.label, rung.name, v))
                 if x is None or not math.isfinite(x.mean):
@@ -164,10 +164,98 @@ def _family_table(
                 half = f" ± {x.half:.3f}" if math.isfinite(x.half) else ""
                 p = f"{x.p_holm:.2g}" if math.isfinite(x.p_holm) else "n/a"
                 row.append(f"{x.mean:+.3f}{half} ({p}){mark}")
-            lines.append("| " + " | ".join(row) + " |")
-    return lines + [""]
+            rows.append(row)
+    return [
+        Block("h3", fam.name),
+        Block("p", f"{fam.description}. Severity: {fam.axis}; horizon "
+                   f"{fam.severities[0].env.horizon} steps; ES setting of `{fam.settings_key}`; "
+                   f"cells show success (Wilson 95%) and mean {fam.metric} (m, 95% t); "
+                   "differences are paired."),
+        Block("table", (head, rows)),
+    ]
 
 
+# -- the domain-randomisation screen --------------------------------------------------------
+def _where(cells: Sequence[Comparison], families: Sequence[Family]) -> str:
+    """``family at sev, sev (metric a to b m); ...`` in family and severity order."""
+    parts = []
+    for fam in families:
+        fc = [c for c in cells if c.where["family"] == fam.name]
+        if not fc:
+            continue
+        order = [s.label for s in fam.severities]
+        sevs = sorted({c.where["severity"] for c in fc}, key=order.index)
+        lo, hi = min(c.mean for c in fc), max(c.mean for c in fc)
+        rng = f"{lo:+.3f} m" if math.isclose(lo, hi) else f"{lo:+.3f} to {hi:+.3f} m"
+        parts.append(f"{fam.name} at {', '.join(sevs)} ({fc[0].metric} difference {rng})")
+    return "; ".join(parts)
+
+
+def _arm_name(arm: tuple[str, str], top: str, dr: str, variant: str) -> str:
+    return f"{label(arm_controller(arm, variant))} on {top if arm[1] == 'nominal' else dr}"
+
+
+def dr_sentence(
+    question: str, comparisons: Sequence[Comparison], families: Sequence[Family], *,
+    variant: str = METHOD,
+) -> list[str]:
+    """One generated sentence per (task, DR rung) for ``question``, from the comparisons
+    (``variant``: the ES-DRL controller of the method's arms)."""
+    a, b = QUESTIONS[question]
+    v = variant
+    out = []
+    mine = [c for c in comparisons if c.where["question"] == question]
+    for task, dr in dict.fromkeys((c.where["task"], c.where["dr"]) for c in mine):
+        cs = [c for c in mine if c.where["task"] == task and c.where["dr"] == dr]
+        top = cs[0].where["nominal"]
+        na, nb = _arm_name(a, top, dr, v), _arm_name(b, top, dr, v)
+        wa = [c for c in cs if c.outcome == "win"]
+        wb = [c for c in cs if c.outcome == "loss"]
+        n = len(cs)
+        s = (f"**{na}** vs **{nb}** ({task}): {na} is significantly better in {len(wa)} of "
+             f"{_cells(n)}" + (f": {_where(wa, families)}." if wa else "."))
+        s += (f" {nb} is significantly better in {_cells(len(wb))}"
+              + (f": {_where(wb, families)}." if wb else "."))
+        s += f" In the other {_cells(n - len(wa) - len(wb))} the difference is not significant."
+        out.append(s)
+    return out
+
+
+def dr_blocks(findings: AtlasFindings, families: Sequence[Family],
+              rungs: Mapping[str, Sequence[Rung]], *, variant: str = METHOD) -> list[Block]:
+    """The first screen's DR bullets, then one table per (task, DR rung) of the four arms."""
+    pairs = dr_pairs(rungs)
+    if not pairs:
+        return []
+    v = variant
+    n_tests = sum(1 for c in findings.dr if math.isfinite(c.p))
+    bullets = [s for q in QUESTIONS for s in dr_sentence(q, findings.dr, families, variant=v)]
+    bullets.append(
+        f"DR comparisons: paired over seeds, Holm-adjusted together over their {n_tests} "
+        f"tests (a family of its own, apart from the heatmap's); DR rungs are trained "
+        "under randomised dynamics and measured in distribution on the nominal task.")
+    blocks = [Block("ul", bullets)]
+    for task, top, dr in pairs:
+        ranges = ", ".join(f"{k} {lo:g}-{hi:g}" for k, (lo, hi) in (dr.randomize or {}).items())
+        head = ["family", "severity"] + [_arm_name(a, top.name, dr.name, v) for a in ARMS]
+        rows = []
+        for fam in (f for f in families if f.task == task):
+            for sev in fam.severities:
+                row = [fam.name, sev.label]
+                for a in ARMS:
+                    pol = top.name if a[1] == "nominal" else dr.name
+                    row.append(_cell(findings.cells.get(
+                        (fam.name, sev.label, arm_controller(a, v), pol)), fam.metric))
+                rows.append(row)
+        blocks += [
+            Block("h4", f"{task}: {dr.name} (DR: {ranges}) against {top.name}"),
+            Block("p", "Success (Wilson 95%); mean metric (m, 95% t)."),
+            Block("table", (head, rows)),
+        ]
+    return blocks
+
+
+# -- the document ---------------------------------------------------------------------------
 def _history(runs: Sequence[Mapping[str, Any]]) -> str:
     """The runs that computed the episodes (``run.json`` ``runs``), when there were others."""
     done = [r for r in runs if r.get("new_episodes")]
@@ -178,64 +266,62 @@ def _history(runs: Sequence[Mapping[str, Any]]) -> str:
     return f"; all computed by {len(done)} run(s): {parts}"
 
 
-def write_atlas_md(
-    path: Path, *, records: Sequence[Mapping[str, Any]], comparisons: Sequence[Comparison],
-    families: Sequence[Family], rungs: Mapping[str, Sequence[Rung]], cfg: AtlasConfig,
-    figures: Sequence[Path], n_episodes: int, episodes_wall_s: float, new_episodes: int,
+def atlas_blocks(
+    findings: AtlasFindings, *, families: Sequence[Family],
+    rungs: Mapping[str, Sequence[Rung]], cfg: AtlasConfig, figures: Sequence[Path],
+    n_records: int, n_episodes: int, episodes_wall_s: float, new_episodes: int,
     runs: Sequence[Mapping[str, Any]] = (),
-) -> Path:
-    """Write ``atlas.md`` (answer first, then method, rungs, tables and figures)."""
-    from esdrl.experiments.atlas.run import es_drl_variants
-
-    variants = es_drl_variants(cfg.controllers)
+) -> list[Block]:
+    """The atlas's blocks: answer first, then method, rungs, tables and figures."""
     names = {t: [r.name for r in rs] for t, rs in rungs.items()}
-    n_tests = sum(1 for c in comparisons if math.isfinite(c.p))
-    lines = [
-        "# Robustness atlas: where does ES-DRL beat RL?", "",
-        f"{'Quick' if cfg.quick else 'Full'} run: {len(families)} shift families x "
-        f"{sum(len(f.severities) for f in families)} severities x {len(cfg.controllers)} "
-        f"controllers x policy rungs x {cfg.n_seeds} seeds = {len(records)} records from "
-        f"{n_episodes} distinct episodes ({new_episodes} computed in this run, "
-        f"{episodes_wall_s / 60:.1f} min with {cfg.jobs} worker(s){_history(runs)}). "
-        f"A cell is (family, "
-        f"severity, rung); significant = Holm-adjusted paired p < {ALPHA:g} over all "
-        f"{n_tests} cells of the heatmap.", "",
-        "## The answer", "",
+    n_tests = sum(1 for c in findings.comparisons if math.isfinite(c.p))
+    answer = [outcome_sentence(v, findings.comparisons, names, families)
+              for v in findings.variants] or [
+        "No ES-DRL variant was run (controllers using both policy and ES)."]
+    answer += [rl_breaks_sentence(b) for b in findings.breaks]
+    dr = dr_blocks(findings, families, rungs) if findings.dr else []
+    note = ([f"With {cfg.n_seeds} seeds per cell hardly any difference can survive Holm's "
+             "correction: this run checks the machinery; the full run's 20 seeds give the "
+             "answer."] if cfg.n_seeds < 5 else [])
+    blocks = [
+        Block("h1", "Robustness atlas: where does ES-DRL beat RL?"),
+        Block("p",
+              f"{'Quick' if cfg.quick else 'Full'} run: {len(families)} shift families x "
+              f"{sum(len(f.severities) for f in families)} severities x "
+              f"{len(cfg.controllers)} controllers x policy rungs x {cfg.n_seeds} seeds = "
+              f"{n_records} records from {n_episodes} distinct episodes ({new_episodes} "
+              f"computed in this run, {episodes_wall_s / 60:.1f} min with {cfg.run.jobs} "
+              f"worker(s){_history(runs)}). A cell is (family, severity, rung); significant "
+              f"= Holm-adjusted paired p < {ALPHA:g} over all {n_tests} cells of the heatmap."),
+        Block("h2", "The answer"),
     ]
-    if variants:
-        lines += [f"- {outcome_sentence(v, comparisons, names, families)}" for v in variants]
-    else:
-        lines.append("- No ES-DRL variant was run (controllers using both policy and ES).")
-    lines += [f"- {rl_breaks_sentence(records, families, top_nominal(rs) or rs[-1])}"
-              for rs in rungs.values() if rs]
-    dr = dr_comparisons(records, families, rungs)
     if dr:
-        lines += ["", "### Domain randomisation against ES-DRL", ""]
-        lines += dr_lines(records, dr, families, rungs)
-    if cfg.n_seeds < 5:
-        lines.append(f"- With {cfg.n_seeds} seeds per cell hardly any difference can survive "
-                     "Holm's correction: this run checks the machinery; the full run's "
-                     "20 seeds give the answer.")
-    lines += [
-        "", "## Method", "",
-        "Every registered controller runs every family at every severity with every policy "
-        "rung (ES-only, which uses no policy, once per family and severity) on the same "
-        f"evaluation seeds 0..{cfg.n_seeds - 1}. ES parameters are the nominal scenario's "
-        "(chosen by the sweep without the shift) at every severity. Success = final d2 <= "
-        "0.05 m with the block on the table. Each ES-DRL variant (a controller that uses "
-        "both the policy and ES) is compared with RL-only in every cell by the paired "
-        "difference of the family's metric (final d2 for a fixed goal, mean d2 for a moving "
-        "one; lower is better), with a 95% Student-t interval over seeds; its two-sided "
-        "p-value is the paired t-test's. The p-values of all cells of all variants are "
-        "adjusted together by Holm's step-down method (family-wise error 5%): a win is a "
-        "negative difference with adjusted p < 0.05, a loss a positive one. Unstable "
-        f"episodes (simulation warnings): {sum(1 for r in records if r.get('unstable'))}; "
-        f"blocks off the table: {sum(1 for r in records if r.get('off_table'))} of "
-        f"{len(records)} records.", "",
-        "## Policy rungs", "",
-        "| task | rung | kind | in-distribution success (95% CI, episodes) | training env steps |",
-        "|---|---|---|---|---|",
+        blocks += [Block("ul", answer), Block("h3", "Domain randomisation against ES-DRL"),
+                   *dr]
+        if note:
+            blocks.append(Block("ul", note))
+    else:
+        blocks.append(Block("ul", answer + note))
+    blocks += [
+        Block("h2", "Method"),
+        Block("p",
+              "Every registered controller runs every family at every severity with every "
+              "policy rung (ES-only, which uses no policy, once per family and severity) on "
+              f"the same evaluation seeds 0..{cfg.n_seeds - 1}. ES parameters are the nominal "
+              "scenario's (chosen by the sweep without the shift) at every severity. Success "
+              "= final d2 <= 0.05 m with the block on the table. Each ES-DRL variant (a "
+              "controller that uses both the policy and ES) is compared with RL-only in every "
+              "cell by the paired difference of the family's metric (final d2 for a fixed "
+              "goal, mean d2 for a moving one; lower is better), with a 95% Student-t "
+              "interval over seeds; its two-sided p-value is the paired t-test's. The "
+              "p-values of all cells of all variants are adjusted together by Holm's "
+              "step-down method (family-wise error 5%): a win is a negative difference with "
+              "adjusted p < 0.05, a loss a positive one. Unstable episodes (simulation "
+              f"warnings): {findings.n_unstable}; blocks off the table: "
+              f"{findings.n_off_table} of {n_records} records."),
+        Block("h2", "Policy rungs"),
     ]
+    rows = []
     for t, rs in rungs.items():
         for r in rs:
             if r.success is None:
@@ -244,16 +330,22 @@ def write_atlas_md(
                 ci = r.success_ci95 or (math.nan, math.nan)
                 succ = f"{r.success:.3f} [{ci[0]:.3f}, {ci[1]:.3f}], {r.episodes}"
             kind = r.kind if r.randomize is None else "dr: " + ", ".join(
-                f"{k} {v[0]:g}-{v[1]:g}" for k, v in r.randomize.items())
-            lines.append(f"| {t} | {r.name} | {kind} | {succ} | "
-                         f"{r.env_steps if r.env_steps is not None else 'n/a'} |")
-    lines += ["", "## Families", ""]
+                f"{k} {lo:g}-{hi:g}" for k, (lo, hi) in r.randomize.items())
+            rows.append([t, r.name, kind, succ,
+                         f"{r.env_steps if r.env_steps is not None else 'n/a'}"])
+    blocks.append(Block("table", (["task", "rung", "kind",
+                                   "in-distribution success (95% CI, episodes)",
+                                   "training env steps"], rows)))
+    blocks.append(Block("h2", "Families"))
     for fam in families:
-        lines += _family_table(fam, records, comparisons, rungs[fam.task], cfg.controllers,
-                               variants)
+        blocks += _family_table(fam, findings, rungs[fam.task], cfg.controllers)
     if figures:
-        lines += ["## Figures", ""]
-        lines += [f"![{p.stem}]({p.as_posix()})" for p in figures]
-        lines.append("")
-    path.write_text("\n".join(lines))
+        blocks += [Block("h2", "Figures"),
+                   Block("imgs", [(p.as_posix(), p.stem) for p in figures])]
+    return blocks
+
+
+def write_atlas_md(path: Path, findings: AtlasFindings, **layout: Any) -> Path:
+    """Write ``atlas.md`` from the findings (``layout``: :func:`atlas_blocks`'s keywords)."""
+    path.write_text(render_markdown(atlas_blocks(findings, **layout)))
     return path

@@ -1,6 +1,6 @@
-"""``esdrl sweep`` on Optuna: journal resume, reproducible TPE, the old grid through
-GridSampler, pruning, export round trip, CLI errors. Tiny horizons (a few steps), shipped
-policies."""
+"""``esdrl sweep`` (`esdrl.experiments.sweep`) on Optuna: journal resume, reproducible TPE, the
+old grids (checked against the committed evidence they produced) through GridSampler,
+pruning, export round trip, CLI errors. Tiny horizons (a few steps), shipped policies."""
 
 from __future__ import annotations
 
@@ -13,26 +13,32 @@ from typing import Any
 import pytest
 
 from esdrl.cli import main
-from esdrl.experiments import optuna_sweep as osw
-from esdrl.experiments.optuna_sweep import (
+from esdrl.experiments.runner import RunOptions
+from esdrl.experiments.settings import ES_SETTINGS_VERSION
+from esdrl.experiments.store import EPISODES_FILE
+from esdrl.experiments.sweep import (
+    JOURNAL_FILE,
     KINDS,
     OLD_GRIDS,
     SPACES,
     OptunaSweepConfig,
     choose,
+    committed_params,
+    grid_size,
     read_results,
     run_optuna_sweep,
+    spaces,
 )
-from esdrl.experiments.runner import EPISODES_FILE
-from esdrl.experiments.settings import ES_SETTINGS_VERSION
-from esdrl.experiments.sweep import GRID
-from esdrl.experiments.variant_sweep import VARIANT_GRID
+from esdrl.experiments.sweep import run as sweep_run
+from esdrl.experiments.sweep.study import open_journal
+
+SWEEPS = pathlib.Path(__file__).resolve().parents[1] / "sweeps"
 
 
 def _cfg(**kw: Any) -> OptunaSweepConfig:
+    run = RunOptions(max_horizon=kw.pop("max_horizon", 6), progress=False)
     base: dict[str, Any] = dict(keys=("push",), kinds=("es",), trials={"push": 4},
-                                rungs=(1, 3), max_horizon=6, progress=False, baseline=False,
-                                n_startup_trials=2)
+                                rungs=(1, 3), run=run, baseline=False, n_startup_trials=2)
     base.update(kw)
     return OptunaSweepConfig(**base)
 
@@ -61,9 +67,9 @@ def test_search_spaces_contain_the_old_grids_within_the_legal_limits() -> None:
                     assert spec[1] <= v <= spec[2], (kind, name, v)
         if KINDS[kind].reading == "direct":  # dt*sqrt(alpha*1.75) <= 1 on the old grid
             for a, dt in itertools.product(grid["alpha"], grid["dt"]):
-                assert a <= osw._alpha_max_direct(dt)
-    assert max(osw.DTS) * 1.75 < math.pi and SPACES["es-residual"]["bound"][2] <= 1.0
-    assert len(osw.DTS) > 2  # dt is searched over more than the old grid's two values
+                assert a <= spaces._alpha_max_direct(dt)
+    assert max(spaces.DTS) * 1.75 < math.pi and SPACES["es-residual"]["bound"][2] <= 1.0
+    assert len(spaces.DTS) > 2  # dt is searched over more than the old grid's two values
 
 
 def test_an_interrupted_sweep_resumes_from_the_journal_keeping_finished_trials(
@@ -71,20 +77,20 @@ def test_an_interrupted_sweep_resumes_from_the_journal_keeping_finished_trials(
 ) -> None:
     out = tmp_path / "run"
     first = run_optuna_sweep(out, _cfg(trials={"push": 2}))
-    assert (out / osw.JOURNAL_FILE).is_file()
+    assert (out / JOURNAL_FILE).is_file()
     kept = [_params(t) for t in _trials(first)]
     assert len(kept) == 2 and first["studies"]["push/es"]["finished"]
     # Cut the next trial short after its first episode (as --max-minutes or Ctrl-C would).
     calls = {"n": 0}
-    real = osw._stopping
+    real = sweep_run._stopping
 
     def stop_soon(ctx: Any) -> bool:
         calls["n"] += 1
         return calls["n"] > 2 or real(ctx)
 
-    monkeypatch.setattr(osw, "_stopping", stop_soon)
+    monkeypatch.setattr(sweep_run, "_stopping", stop_soon)
     cut = run_optuna_sweep(out, _cfg())
-    monkeypatch.setattr(osw, "_stopping", real)
+    monkeypatch.setattr(sweep_run, "_stopping", real)
     rows = _trials(cut)
     assert [r["state"] for r in rows] == ["COMPLETE", "COMPLETE", "FAIL", "WAITING"]
     assert rows[2]["interrupted"] and not cut["studies"]["push/es"]["finished"]
@@ -119,11 +125,26 @@ def test_tpe_with_a_fixed_seed_and_one_worker_repeats_its_trials(
 def test_grid_sampler_runs_exactly_the_documented_old_grid(tmp_path: pathlib.Path) -> None:
     s = run_optuna_sweep(tmp_path, _cfg(sampler="grid", max_horizon=2))
     got = sorted((t["alpha"], t["k"], t["dt"]) for t in _trials(s))
-    alphas, ks, _ = GRID["direct"]  # ES-only: the direct alphas and ks at dt = 2 pi / 17.5
+    # ES-only: the old grid's direct alphas and ks (sweeps/es_sweep.json) at dt = 2 pi / 17.5
+    alphas, ks, _ = json.loads((SWEEPS / "es_sweep.json").read_text())["grid"]["direct"]
     want = sorted(itertools.product(alphas, ks, (2 * math.pi / 17.5,)))
-    assert got == want and len(got) == osw.grid_size("es") == 20
-    assert OLD_GRIDS["es-goal"] == {a: tuple(v) for a, v in VARIANT_GRID["es-goal"].items()}
-    assert osw.grid_size("es-residual") == 162 and osw.grid_size("direct") == 40
+    assert got == want and len(got) == grid_size("es") == 20
+    assert grid_size("es-residual") == 162 and grid_size("direct") == 40
+
+
+def test_the_old_grids_are_the_ones_the_committed_history_ran() -> None:
+    """OLD_GRIDS is data now; the oracle is the evidence the old runners committed: the
+    fixed grid in ``es_sweep.json``, every grid point of the successive halving (its rows
+    but the edge extensions) in ``variants_sweep.json``."""
+    old = json.loads((SWEEPS / "es_sweep.json").read_text())["grid"]
+    for reading in ("direct", "increment"):
+        assert [list(OLD_GRIDS[reading][a]) for a in ("alpha", "k", "dt")] == old[reading]
+    rows = json.loads((SWEEPS / "variants_sweep.json").read_text())["rows"]
+    for name in ("es-goal", "es-residual"):
+        first = [r for r in rows if r["controller"] == name and r["round"] != "edge"]
+        ran = {a: sorted({r[a] for r in first}) for a in ("alpha", "k", "dt", "bound", "start")}
+        assert ran == {a: sorted(v) for a, v in OLD_GRIDS[name].items()}, name
+        assert len(first) == 5 * grid_size(name)  # every point, once per scenario
 
 
 def test_pruned_trials_stop_at_the_first_rung_and_survivors_get_every_seed(
@@ -148,7 +169,7 @@ def test_pruned_trials_stop_at_the_first_rung_and_survivors_get_every_seed(
     # with it on the same seeds.
     assert rows[0]["committed"] == ES_SETTINGS_VERSION and rows[0]["n"] == rungs[-1]
     assert {p: rows[0][p] for p in ("alpha", "k", "dt", "bound", "start")} == \
-        osw.committed_params("push", "es-residual")
+        committed_params("push", "es-residual")
     vs = best["vs_committed"]
     assert vs["trial"] == 0 and vs["n"] == rungs[-1]
     diffs = [a - b for a, b in zip(next(r for r in rows if r["number"] == best["number"])
@@ -182,7 +203,7 @@ def test_export_round_trips_through_json_and_csv(tmp_path: pathlib.Path) -> None
     s = run_optuna_sweep(out, _cfg(kinds=("es", "es-goal"), trials={"push": 3}))
     data = read_results(out / "optuna_sweep.json")
     assert data["trials"] == json.loads(json.dumps(s["trials"]))
-    storage = osw._storage(out)
+    storage = open_journal(out)
     for kind in ("es", "es-goal"):
         study = optuna.load_study(study_name=f"push/{kind}", storage=storage)
         got = {t["number"]: t for t in data["trials"] if t["kind"] == kind}

@@ -1,7 +1,9 @@
-"""Figures of the experiments: the paper's Fig. push and Fig. PickAndPlace, and d2(t) bands.
+"""Figures of the reproduction report: the paper's Fig. push and Fig. PickAndPlace, d2(t)
+bands and the forest plot.
 
-Drawn with matplotlib's Agg canvas (no pyplot, no global backend switch) from episode
-records (:func:`esdrl.experiments.runner.run_job`): paths come from each cell's first seed,
+Drawn with matplotlib's Agg canvas (no pyplot, no global backend switch;
+:func:`esdrl.experiments.palette.save_figure`) in the one palette, from episode records
+(:func:`esdrl.experiments.jobs.run_job`): paths come from each cell's first seed,
 bands from every seed. An episode that ended early (block off the table) keeps its last d2
 for the rest of the horizon in the bands.
 """
@@ -15,26 +17,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Rectangle
-from matplotlib.ticker import NullFormatter
 
 from esdrl.envs import SUCCESS_DISTANCE
-from esdrl.experiments.labels import COLORS, color, label
+from esdrl.experiments.palette import color, label, save_figure
 from esdrl.stats import mean_band
 
-__all__ = ["COLORS", "ForestRow", "plot_d2_bands", "plot_forest", "plot_optuna_sweep",
-           "plot_pnp_paths", "plot_push_paths"]
-
-
-
-def _save(fig: Figure, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=110)
-    return path
+__all__ = ["ForestRow", "plot_d2_bands", "plot_forest", "plot_pnp_paths", "plot_push_paths"]
 
 
 def _padded(
@@ -79,7 +70,7 @@ def plot_d2_bands(
     ax.set_ylim(bottom=0)
     ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _patch_map(ax: Any, scenario: str) -> None:
@@ -143,7 +134,7 @@ def plot_push_paths(
             ax.text(0.98, 0.02, f"final d2 {r['final_d2']:.3f} m", transform=ax.transAxes,
                     ha="right", fontsize=6)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_pnp_paths(
@@ -178,7 +169,7 @@ def plot_pnp_paths(
             if i == 0 and a == 0:
                 ax.legend(fontsize=6)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 @dataclass(frozen=True)
@@ -241,63 +232,4 @@ def plot_forest(rows: Sequence[ForestRow], path: Path, *, linthresh: float = 0.1
     ax.set_title("Each controller against RL-only, per cell: 95% paired intervals",
                  fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
-
-
-def plot_optuna_sweep(
-    rows: Sequence[dict[str, Any]], best: dict[str, Any], scenario: str, path: Path
-) -> Path:
-    """Objective against each parameter, one row of panels per study (kind) of one scenario.
-
-    ``rows`` are the sweep's trial rows (:func:`esdrl.experiments.optuna_sweep.export`):
-    trials that reached the most seeds are filled, pruned ones (fewer seeds) hollow, the
-    choice a red star; alpha, k and the bound on log axes, the objective too when positive.
-    """
-    params = ("alpha", "k", "dt", "bound", "start")
-    kinds = list(dict.fromkeys(r["kind"] for r in rows))
-    fig = Figure(figsize=(3.0 * len(params), 2.4 * max(1, len(kinds))))
-    for i, kind in enumerate(kinds):
-        rs = [r for r in rows if r["kind"] == kind and r["mean"] is not None
-              and math.isfinite(r["mean"])]
-        top = max((r["n"] for r in rs), default=0)
-        chosen = next((b for b in best.values()
-                       if isinstance(b, dict) and b.get("kind") == kind), None)
-        for j, p in enumerate(params):
-            ax = fig.add_subplot(len(kinds), len(params), i * len(params) + j + 1)
-            xs = [r[p] for r in rs if r[p] is not None]
-            if not xs:
-                ax.axis("off")
-                continue
-            starts = sorted({str(x) for x in xs}) if p == "start" else []
-
-            def pos(x: Any, p: str = p, starts: list[str] = starts) -> float:
-                return float(starts.index(str(x))) if p == "start" else float(x)
-
-            for full in (False, True):
-                sel = [r for r in rs if r[p] is not None and (r["n"] == top) == full]
-                ax.scatter([pos(r[p]) for r in sel], [r["mean"] for r in sel], s=14,
-                           facecolors="C0" if full else "none", edgecolors="C0",
-                           alpha=0.8 if full else 0.5,
-                           label=f"{top} seeds" if full else "pruned (fewer seeds)")
-            if chosen is not None and chosen["params"].get(p) is not None:
-                ax.scatter([pos(chosen["params"][p])], [chosen["mean"]], marker="*", s=120,
-                           color="red", zorder=5, label="choice")
-            if p in ("alpha", "k", "bound"):
-                ax.set_xscale("log")
-            if p == "start":
-                ax.set_xticks(range(len(starts)), starts)
-                ax.set_xlim(-0.5, len(starts) - 0.5)
-            if all(r["mean"] > 0 for r in rs):
-                ax.set_yscale("log")
-                lo, hi = min(r["mean"] for r in rs), max(r["mean"] for r in rs)
-                if hi > 10 * lo:  # decades labelled; within one decade the minor ticks are
-                    ax.yaxis.set_minor_formatter(NullFormatter())
-            ax.set_xlabel(p, fontsize=8)
-            ax.tick_params(labelsize=7)
-            if j == 0:
-                ax.set_ylabel(f"{kind}\n{rs[0]['objective'] if rs else ''} (m)", fontsize=8)
-            if i == 0 and j == 0:
-                ax.legend(fontsize=6, loc="best")
-    fig.suptitle(f"esdrl sweep (Optuna): {scenario}", fontsize=10)
-    fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)

@@ -1,0 +1,207 @@
+"""What an ``esdrl atlas`` run is, and its plan: the config, the rungs, the jobs, the layout.
+
+:class:`AtlasConfig` says which families, controllers and rungs; :func:`plan_atlas` turns it
+into one :class:`~esdrl.experiments.jobs.EpisodeJob` per distinct episode and, for each
+record of the atlas, which job gives it. Distinct, because the same episode can appear in
+several cells: a controller without a policy (ES-only) runs once per (family, severity,
+seed), not once per rung; and the nominal severity of the mass, gain and reversal families
+is the same env (the nominal task), run once per controller, rung and seed. A job's
+variant is its env spec's digest, so its key (and the resume) does not depend on which
+families were asked for. :func:`describe_plan` prints its size and estimated cost
+(``esdrl atlas --plan``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from esdrl.control import BASELINE, CONTROLLERS, DEFAULT_REACQUIRE_AFTER, controller_spec
+from esdrl.experiments.atlas.families import Family, atlas_families, select_families
+from esdrl.experiments.atlas.ladder import policy_rungs, shipped_rung
+from esdrl.experiments.episode import EnvSpec
+from esdrl.experiments.jobs import EpisodeJob, PolicyRef, snapshot_policy
+from esdrl.experiments.runner import RunOptions
+from esdrl.experiments.settings import ES_SETTINGS_VERSION, es_params
+from esdrl.experiments.specs import eval_seeds
+from esdrl.rl.ladder import Rung
+from esdrl.rl.pretrained import POLICIES_DIR
+
+__all__ = [
+    "FULL_SEEDS",
+    "QUICK_RUNGS",
+    "QUICK_SEEDS",
+    "STEP_COST_S",
+    "AtlasConfig",
+    "AtlasPlan",
+    "describe_plan",
+    "plan_atlas",
+    "task_rungs",
+]
+
+FULL_SEEDS, QUICK_SEEDS = 20, 3
+#: Rungs per task in ``--quick``: the weakest, the middle one and the strongest.
+QUICK_RUNGS = 3
+#: CPU cost of one env step with a controller on one core of the project machine (seconds),
+#: for the plan's estimate: 0.69 (ES-only) to 0.86 ms (RL-only) measured by
+#: ``benchmarks/atlas_cost.py``; a machine shared with other work takes longer.
+STEP_COST_S = 0.9e-3
+
+
+@dataclass(frozen=True)
+class AtlasConfig:
+    """Settings of one ``atlas`` run (written to ``run.json``)."""
+
+    quick: bool = False
+    """Fewer seeds, rungs (:data:`QUICK_RUNGS`) and shorter horizons."""
+    families: tuple[str, ...] | None = None
+    """Families to run (default all, :data:`~esdrl.experiments.atlas.families.FAMILIES`)."""
+    controllers: tuple[str, ...] = CONTROLLERS
+    ladder: str | None = None
+    """Folder searched for ``rung.json`` (default the package's policies folder)."""
+    rungs: tuple[str, ...] | None = None
+    """Rung names to run (default every rung found; e.g. ``push-top,push-dr``). A task
+    whose rungs are all left out keeps none, so its families must be left out too."""
+    reacquire_after: int = DEFAULT_REACQUIRE_AFTER
+    figures: bool = True
+    extra: Mapping[str, Any] = field(default_factory=dict)
+    run: RunOptions = field(default_factory=RunOptions)
+    """How the episodes run (jobs, backend, progress) and the run's size (``seeds``:
+    default 20 full, 3 quick; ``max_horizon``)."""
+
+    def __post_init__(self) -> None:
+        bad = [c for c in self.controllers if c not in CONTROLLERS]
+        if bad:
+            raise ValueError(f"controllers {bad} unknown; known: {list(CONTROLLERS)}")
+        if BASELINE not in self.controllers:
+            raise ValueError(f"controllers must include {BASELINE!r} (the atlas compares with "
+                             f"it), got {list(self.controllers)}")
+        if self.rungs is not None and not self.rungs:
+            raise ValueError("rungs must name at least one rung (or be None for all)")
+
+    @property
+    def n_seeds(self) -> int:
+        if self.run.seeds is not None:
+            return self.run.seeds
+        return QUICK_SEEDS if self.quick else FULL_SEEDS
+
+    def to_dict(self) -> dict[str, Any]:
+        """The config as ``run.json`` records it: the run options among the other fields
+        (without the Ray address)."""
+        d = asdict(self)
+        d.update(self.run.to_dict())
+        del d["run"]
+        return d
+
+
+def _spec_id(env: EnvSpec) -> str:
+    blob = json.dumps(env.to_dict(), sort_keys=True, separators=(",", ":"))
+    return f"{env.name}#{hashlib.sha256(blob.encode()).hexdigest()[:10]}"
+
+
+def task_rungs(task: str, cfg: AtlasConfig) -> list[Rung]:
+    """The rungs the run uses for ``task``: every one found (quick: the weakest, middle and
+    top nominal rungs, and every domain-randomised one); the shipped policy alone, of
+    unmeasured success, when no ``rung.json`` exists yet."""
+    root = Path(cfg.ladder) if cfg.ladder else POLICIES_DIR
+    rungs = policy_rungs(task, root) or [shipped_rung(task)]
+    if cfg.rungs is not None:
+        rungs = [r for r in rungs if r.name in cfg.rungs]
+        if not rungs:
+            raise ValueError(f"rungs {list(cfg.rungs)}: none is a rung of task {task!r}; "
+                             f"leave out its families or name one of its rungs")
+    nominal = [r for r in rungs if r.kind == "nominal"]
+    if cfg.quick and len(nominal) > QUICK_RUNGS:
+        keep = {r.name for r in (nominal[0], nominal[len(nominal) // 2], nominal[-1])}
+        rungs = [r for r in rungs if r.name in keep or r.kind == "dr"]
+    return rungs
+
+
+@dataclass
+class AtlasPlan:
+    """The jobs to run and, for each record of the atlas, which job gives it."""
+
+    families: list[Family]
+    rungs: dict[str, list[Rung]]
+    refs: dict[tuple[str, str], PolicyRef]
+    jobs: list[EpisodeJob]
+    rows: list[dict[str, Any]]
+    """Per atlas record: family, severity, policy, controller, seed, ... and ``key``."""
+
+    @property
+    def env_steps(self) -> int:
+        return sum(j.env.horizon for j in self.jobs)
+
+
+def _all(cfg: AtlasConfig) -> AtlasConfig:
+    return replace(cfg, rungs=None)
+
+
+def plan_atlas(cfg: AtlasConfig, out: Path) -> AtlasPlan:
+    """Families, rungs (snapshotted into ``out/policies``), jobs and record layout."""
+    fams = select_families(cfg.families, atlas_families(quick=cfg.quick,
+                                                        max_horizon=cfg.run.max_horizon))
+    tasks: list[str] = sorted({f.task for f in fams})
+    rungs: dict[str, list[Rung]] = {t: task_rungs(t, cfg) for t in tasks}
+    if cfg.rungs is not None:
+        found = {r.name for rs in rungs.values() for r in rs}
+        unknown = [n for n in cfg.rungs if n not in found]
+        if unknown:
+            raise ValueError(f"rungs {unknown}: not a rung of the families' tasks; found: "
+                             f"{sorted(r.name for t in tasks for r in task_rungs(t, _all(cfg)))}")
+    refs: dict[tuple[str, str], PolicyRef] = {
+        (t, r.name): snapshot_policy(t, r.path, out / "policies") for t in tasks for r in rungs[t]
+    }
+    seeds = eval_seeds(cfg.n_seeds)
+    jobs: dict[str, EpisodeJob] = {}
+    rows: list[dict[str, Any]] = []
+    for fam in fams:
+        for rank, sev in enumerate(fam.severities):
+            for c in cfg.controllers:
+                spec = controller_spec(c)
+                params = es_params(fam.settings_key, c) if spec.uses_es else None
+                for rung in rungs[fam.task] if spec.needs_policy else [None]:
+                    ref = refs[(fam.task, rung.name)] if rung is not None else None
+                    for s in seeds:
+                        job = EpisodeJob(
+                            experiment="atlas", variant=_spec_id(sev.env), task=fam.task,
+                            env=sev.env, controller=c, seed=s, params=params,
+                            reacquire_after=cfg.reacquire_after if spec.reacquires else None,
+                            policy=ref, settings_version=ES_SETTINGS_VERSION,
+                            extra=cfg.extra,
+                        )
+                        key = job.key()
+                        jobs.setdefault(key, job)
+                        rows.append({
+                            "family": fam.name, "task": fam.task, "severity": sev.label,
+                            "severity_rank": rank, "severity_value": sev.value,
+                            "policy": rung.name if rung is not None else "none",
+                            "policy_success": rung.success if rung is not None else None,
+                            "policy_env_steps": rung.env_steps if rung is not None else None,
+                            "controller": c, "seed": s, "metric": fam.metric,
+                            "horizon": sev.env.horizon, "key": key,
+                        })
+    return AtlasPlan(families=fams, rungs=rungs, refs=refs, jobs=list(jobs.values()),
+                     rows=rows)
+
+
+def describe_plan(plan: AtlasPlan, cfg: AtlasConfig, done: int = 0) -> str:
+    """The plan's size and its estimated cost, for printing before the run."""
+    n_rows, n_jobs, steps = len(plan.rows), len(plan.jobs), plan.env_steps
+    core_min = steps * STEP_COST_S / 60.0
+    rungs = "; ".join(f"{t}: {', '.join(r.name for r in rs)}" for t, rs in plan.rungs.items())
+    return (
+        f"atlas plan: {len(plan.families)} families, "
+        f"{sum(len(f.severities) for f in plan.families)} severities, "
+        f"{len(cfg.controllers)} controllers, {cfg.n_seeds} seeds; rungs {rungs}\n"
+        f"  {n_rows} records from {n_jobs} distinct episodes ({done} already done), "
+        f"at most {steps:,} env steps: about {core_min:.0f} core-min at "
+        f"{STEP_COST_S * 1e3:.1f} ms/step, {core_min / cfg.run.jobs:.0f} min with "
+        f"{cfg.run.jobs} worker(s) on idle cores (less if blocks leave the table early)"
+    )
+
+

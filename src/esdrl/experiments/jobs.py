@@ -1,0 +1,295 @@
+"""What an episode is: the job that names it, the policy snapshot it runs, and running it.
+
+An :class:`EpisodeJob` is plain, picklable data: experiment, variant, task, env spec,
+controller, seed, ES parameters, re-acquisition debounce, policy and settings version. Its
+:meth:`~EpisodeJob.config` is everything that can change the episode's outcome or its
+metrics (env spec and horizon, controller, ES parameters and settings version, debounce,
+the metrics' version and the policy's weights), and its key (experiment, variant,
+controller, seed, hash of that config) is what the store resumes by.
+
+A policy enters a job as a :class:`PolicyRef`: a snapshot copied into ``DIR/policies/``
+and named by the sha256 of its files (:func:`snapshot_policy`), so a policy re-exported by
+a training run mid-way cannot mix in, and a backend can ship the bytes to machines that
+cannot read the driver's folder (:func:`policy_files`).
+
+:func:`run_job` runs one job in the calling process and returns its record; a worker
+process keeps each policy and env it has loaded (:func:`forget_env` drops a spoiled env).
+Where jobs run, and where records go, is not this module's business:
+:mod:`esdrl.experiments.runner` and :mod:`esdrl.experiments.store`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import multiprocessing as mp
+import signal
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from esdrl.control import (
+    CONTROLLERS,
+    ControllerParams,
+    controller_spec,
+    make_controller,
+    switch_signal,
+)
+from esdrl.control.base import PolicyFn
+from esdrl.experiments.episode import EnvSpec, make_env, run_episode
+from esdrl.experiments.metrics import METRICS_VERSION, episode_metrics
+
+__all__ = [
+    "SB3_ZIP",
+    "EpisodeJob",
+    "PolicyRef",
+    "forget_env",
+    "init_worker",
+    "policy_digest",
+    "policy_files",
+    "run_job",
+    "snapshot_policy",
+]
+
+_MAX_SERIES = 500  # d2(t) and paths are kept at most this many points per episode
+
+
+
+@dataclass(frozen=True)
+class PolicyRef:
+    """A policy snapshot: where it is, its weights' sha256 and its training epochs."""
+
+    task: str
+    path: str
+    sha256: str
+    epochs: int | None = None
+    source: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        """What identifies the policy in an episode's config: its content, not its path."""
+        return {"task": self.task, "sha256": self.sha256, "epochs": self.epochs}
+
+
+SB3_ZIP = "sb3.zip"  # a Stable-Baselines3 model inside a snapshot (esdrl.rl.sb3)
+_WEIGHTS, _META = "policy.safetensors", "policy.json"
+
+
+def policy_digest(files: Mapping[str, bytes]) -> str:
+    """A snapshot's identity: sha256 of the SB3 zip, or of the weights then the metadata."""
+    if SB3_ZIP in files:
+        return hashlib.sha256(files[SB3_ZIP]).hexdigest()
+    return hashlib.sha256(files[_WEIGHTS] + files[_META]).hexdigest()
+
+
+def policy_files(ref: PolicyRef) -> dict[str, bytes]:
+    """The files of the snapshot ``ref`` names, by name, checked against ``ref.sha256``.
+
+    What a backend ships to machines that cannot read the driver's folder.
+    """
+    folder = Path(ref.path)
+    names = [SB3_ZIP] if (folder / SB3_ZIP).is_file() else [_WEIGHTS, _META]
+    files = {n: (folder / n).read_bytes() for n in names}
+    if policy_digest(files) != ref.sha256:
+        raise ValueError(f"policy snapshot {folder}: its files do not match sha256 "
+                         f"{ref.sha256[:12]}... (changed since it was snapshotted); delete the "
+                         "folder to snapshot the policy again")
+    return files
+
+
+def snapshot_policy(task: str, src: str | Path, into: Path) -> PolicyRef:
+    """Copy the policy in ``src`` (a policy folder or an SB3 ``.zip``) to
+    ``into/<task>-<sha12>/`` and describe it."""
+    src = Path(src)
+    if src.is_file():  # an SB3 zip: its bytes are the identity
+        zbytes = src.read_bytes()
+        sha = policy_digest({SB3_ZIP: zbytes})
+        dst = into / f"{task}-{sha[:12]}"
+        if not (dst / SB3_ZIP).is_file():
+            dst.mkdir(parents=True, exist_ok=True)
+            (dst / SB3_ZIP).write_bytes(zbytes)
+        return PolicyRef(task=task, path=str(dst), sha256=sha, source=str(src))
+    weights, meta = src / _WEIGHTS, src / _META
+    if not (weights.is_file() and meta.is_file()):
+        raise FileNotFoundError(f"no policy (policy.json + policy.safetensors) in {src}")
+    # Read both files once: a training run may re-export them while we copy.
+    wbytes, mbytes = weights.read_bytes(), meta.read_bytes()
+    sha = policy_digest({_WEIGHTS: wbytes, _META: mbytes})
+    dst = into / f"{task}-{sha[:12]}"
+    if not (dst / _META).is_file():
+        dst.mkdir(parents=True, exist_ok=True)
+        (dst / _WEIGHTS).write_bytes(wbytes)
+        (dst / _META).write_bytes(mbytes)
+    try:
+        epochs = json.loads(mbytes).get("epochs")
+    except json.JSONDecodeError:
+        epochs = None
+    return PolicyRef(task=task, path=str(dst), sha256=sha,
+                     epochs=int(epochs) if epochs is not None else None, source=str(src))
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    """Everything one episode needs; picklable for worker processes."""
+
+    experiment: str
+    variant: str
+    task: str
+    env: EnvSpec
+    controller: str
+    seed: int
+    params: ControllerParams | None
+    reacquire_after: int | None
+    policy: PolicyRef | None
+    settings_version: str
+    keep_paths: bool = False
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        spec = controller_spec(self.controller)
+        if spec.needs_policy and self.policy is None:
+            raise ValueError(f"controller {self.controller!r} needs a policy")
+        if spec.params_type is not None and not isinstance(self.params, spec.params_type):
+            raise ValueError(f"controller {self.controller!r} needs ES params of type "
+                             f"{spec.params_type.__name__}, got {self.params!r}")
+
+    def config(self) -> dict[str, Any]:
+        """The full config of the episode (what the hash covers), JSON-serialisable."""
+        spec = controller_spec(self.controller)
+        uses_es = spec.uses_es
+        return {
+            "experiment": self.experiment,
+            "variant": self.variant,
+            "task": self.task,
+            "env": self.env.to_dict(),
+            "controller": self.controller,
+            "es": self.params.to_dict() if uses_es and self.params is not None else None,
+            "es_settings_version": self.settings_version if uses_es else None,
+            "reacquire_after": self.reacquire_after if spec.reacquires else None,
+            "switch_signal": switch_signal(self.task),
+            "metrics_version": METRICS_VERSION,
+            "policy": self.policy.to_dict() if spec.needs_policy and self.policy else None,
+            **dict(self.extra),
+        }
+
+    def config_hash(self) -> str:
+        blob = json.dumps(self.config(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+    def key(self) -> str:
+        return f"{self.experiment}|{self.variant}|{self.controller}|{self.seed}|" + (
+            self.config_hash()
+        )
+
+
+# -- running one job (in whichever process runs it) -----------------------------------------
+_POLICIES: dict[str, PolicyFn] = {}
+_ENVS: dict[str, Any] = {}
+_INITIALISED = False
+
+
+def init_worker() -> None:
+    """Set up a process that runs episodes: one torch thread; in a pool worker, Ctrl-C is
+    ignored (the driver alone handles it and stops with every finished episode kept)."""
+    global _INITIALISED
+    if _INITIALISED:
+        return
+    import torch
+
+    torch.set_num_threads(1)
+    if mp.parent_process() is not None:  # a pool worker: Ctrl-C is the driver's to handle
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _INITIALISED = True
+
+
+def _policy(ref: PolicyRef) -> PolicyFn:
+    if ref.path not in _POLICIES:
+        from esdrl.envs import TASKS
+        from esdrl.rl import load_policy, policy_from_sb3
+
+        zip_path = Path(ref.path) / SB3_ZIP
+        _POLICIES[ref.path] = (policy_from_sb3(zip_path, task=ref.task) if zip_path.is_file()
+                               else load_policy(ref.path, env_id=TASKS[ref.task]))
+    return _POLICIES[ref.path]
+
+
+def _env(spec: EnvSpec) -> Any:
+    key = json.dumps(spec.to_dict(), sort_keys=True)
+    if key not in _ENVS:
+        _ENVS[key] = make_env(spec)
+    return _ENVS[key]
+
+
+def forget_env(spec: EnvSpec) -> None:
+    """Drop this process's cached env of ``spec`` (one an interrupted episode left mid-way),
+    so the next episode on it starts from a freshly built env."""
+    env = _ENVS.pop(json.dumps(spec.to_dict(), sort_keys=True), None)
+    if env is not None:
+        env.close()
+
+
+def _clean(v: Any) -> Any:
+    """JSON-safe: non-finite floats become None, numpy scalars Python ones."""
+    if isinstance(v, bool | np.bool_):
+        return bool(v)
+    if isinstance(v, int | np.integer):
+        return int(v)
+    if isinstance(v, float | np.floating):
+        f = float(v)
+        return f if math.isfinite(f) else None
+    return v
+
+
+def _series(x: np.ndarray[Any, Any], stride: int, digits: int = 4) -> list[Any]:
+    out: list[Any] = np.round(x[::stride], digits).tolist()
+    return out
+
+
+def run_job(job: EpisodeJob) -> dict[str, Any]:
+    """Run one episode and return its record (metrics, config, d2 series, paths)."""
+    init_worker()
+    t0 = time.perf_counter()
+    spec = controller_spec(job.controller)
+    policy = _policy(job.policy) if spec.needs_policy and job.policy else None
+    ctrl = make_controller(
+        job.controller, task=job.task, policy=policy, params=job.params,
+        reacquire_after=job.reacquire_after if job.reacquire_after is not None else 0,
+    )
+    trace = run_episode(
+        _env(job.env), ctrl, seed=job.seed, horizon=job.env.horizon,
+        signal_key=switch_signal(job.task), has_switch=spec.has_switch,
+        keep_paths=job.keep_paths,
+    )
+    metrics = {k: _clean(v) for k, v in episode_metrics(trace.trajectory).items()}
+    # From the horizon, not the length: episodes cut short share the stride of full ones.
+    stride = max(1, math.ceil((job.env.horizon + 1) / _MAX_SERIES))
+    rec: dict[str, Any] = {
+        "key": job.key(),
+        "experiment": job.experiment,
+        "variant": job.variant,
+        "task": job.task,
+        "controller": job.controller,
+        "seed": job.seed,
+        "config_hash": job.config_hash(),
+        **metrics,
+        "unstable": trace.unstable,
+        "wall_s": round(time.perf_counter() - t0, 4),
+        "config": job.config(),
+        "series_stride": stride,
+        "d2_series": _series(trace.trajectory.d2, stride),
+    }
+    if job.keep_paths and trace.block is not None and trace.goal is not None:
+        rec["paths"] = {
+            "block": _series(trace.block, stride),
+            "goal": _series(trace.goal, stride),
+            "gripper": _series(trace.gripper, stride) if trace.gripper is not None else None,
+            "beta": trace.trajectory.beta[::stride].tolist(),
+        }
+    return rec
+

@@ -1,0 +1,95 @@
+"""What every figure and table of the experiments shares: names, colours, intervals, saving.
+
+One palette for the report, the atlas and the sweep: a controller's display name
+(:func:`label`) and colour (:func:`color`). A controller registered in
+:data:`esdrl.control.CONTROLLERS` without an entry here is shown under its registry name
+and a colour of its own, the same in every figure, so adding one needs no change here.
+:func:`format_pm` is the one way an interval is printed, :func:`save_figure` the one way a
+figure is written (matplotlib's Agg canvas, no pyplot, no global backend switch).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from esdrl.control import CONTROLLERS
+from esdrl.stats import clip_interval
+
+__all__ = ["COLORS", "LABELS", "METRIC_RANGE", "color", "format_metric", "format_pm", "label",
+           "save_figure"]
+
+LABELS = {"rl": "RL-only", "es": "ES-only", "es-drl": "ES-DRL",
+          "es-drl-reacquire": "ES-DRL + re-acquire", "es-goal": "ES-goal",
+          "es-residual": "ES-residual"}
+COLORS = {"rl": "#1f77b4", "es": "#7f7f7f", "es-drl": "#d62728", "es-drl-reacquire": "#2ca02c",
+          "es-goal": "#9467bd", "es-residual": "#ff7f0e"}
+# For controllers without a colour above: matplotlib's tab10 minus the six used there.
+_SPARE = ("#8c564b", "#e377c2", "#bcbd22", "#17becf")
+
+
+def label(controller: str) -> str:
+    """The display name of a controller (its registry name if it has none)."""
+    return LABELS.get(controller, controller)
+
+
+def color(controller: str) -> str:
+    """A colour per controller, stable across figures of one run."""
+    if controller in COLORS:
+        return COLORS[controller]
+    others = [c for c in CONTROLLERS if c not in COLORS]
+    i = others.index(controller) if controller in others else len(others)
+    return _SPARE[i % len(_SPARE)]
+
+
+def format_pm(m: float, h: float, nd: int = 3, lo: float = -math.inf,
+              hi: float = math.inf) -> str:
+    """``m ± h``, or ``m [low, high]`` when the interval had to be cut to ``[lo, hi]``.
+
+    ``[lo, hi]`` is the range the metric can take (a distance is >= 0, a fraction lies in
+    [0, 1]), so a wide interval is never printed reaching outside it.
+
+    >>> format_pm(0.232, 0.9, lo=0.0)
+    '0.232 [0.000, 1.132]'
+    """
+    if not math.isfinite(m):
+        return "n/a"
+    if not math.isfinite(h):
+        return f"{m:.{nd}f}"
+    a, b = clip_interval(m - h, m + h, lo, hi)
+    if a == m - h and b == m + h:
+        return f"{m:.{nd}f} ± {h:.{nd}f}"
+    return f"{m:.{nd}f} [{a:.{nd}f}, {b:.{nd}f}]"
+
+
+#: What each metric can take, to cut intervals to: (low, high); None: the cell's horizon.
+METRIC_RANGE: dict[str, tuple[float, float | None]] = {
+    "final_d2": (0.0, math.inf), "min_d2": (0.0, math.inf), "mean_d2": (0.0, math.inf),
+    "tracking_error": (0.0, math.inf), "d2_at_t_c": (0.0, math.inf),
+    "time_to_goal": (0.0, None), "fraction_within_goal": (0.0, 1.0),
+    "contact_losses": (0.0, math.inf),
+}
+
+
+def format_metric(metric: str, mhn: tuple[float, float, int], nd: int = 3,
+                  horizon: int = 0) -> str:
+    """A metric's mean and interval ``(mean, half-width, n)``, cut to the metric's range
+    (:data:`METRIC_RANGE`; a time to ``[0, horizon]``).
+
+    >>> format_metric("fraction_within_goal", (0.9, 0.2, 5), 2)
+    '0.90 [0.70, 1.00]'
+    """
+    lo, hi = METRIC_RANGE.get(metric, (-math.inf, math.inf))
+    return format_pm(mhn[0], mhn[1], nd, lo, float(horizon) if hi is None else hi)
+
+
+def save_figure(fig: Figure, path: Path, *, dpi: int = 110) -> Path:
+    """Write ``fig`` to ``path`` (its folder made if needed) on an Agg canvas; returns
+    ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    FigureCanvasAgg(fig)
+    fig.savefig(path, dpi=dpi)
+    return path

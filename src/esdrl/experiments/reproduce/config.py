@@ -1,0 +1,81 @@
+"""What one ``esdrl reproduce`` run is: :class:`ReproduceConfig`, validated at construction.
+
+Read by the run (:mod:`esdrl.experiments.reproduce.run`) and the report
+(:mod:`esdrl.experiments.reproduce.report`), written to ``run.json``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from esdrl.control import CONTROLLERS, DEFAULT_REACQUIRE_AFTER
+from esdrl.experiments.runner import RunOptions
+from esdrl.experiments.settings import ES_SETTINGS, ES_SETTINGS_VERSION
+from esdrl.experiments.specs import EXPERIMENTS
+
+__all__ = ["FULL_SEEDS", "QUICK_SEEDS", "ReproduceConfig"]
+
+FULL_SEEDS, QUICK_SEEDS = 30, 8
+
+
+@dataclass(frozen=True)
+class ReproduceConfig:
+    """Settings of one ``reproduce`` run (written to ``run.json``)."""
+
+    quick: bool = False
+    """Fewer seeds and shorter horizons (specs' quick column)."""
+    experiments: tuple[str, ...] = EXPERIMENTS
+    controllers: tuple[str, ...] = CONTROLLERS
+    policy_push: str | None = None
+    """Policy for push (folder, shipped name or SB3 ``.zip``); default the shipped one."""
+    policy_pnp: str | None = None
+    """Policy for pick-and-place; default the shipped one."""
+    reacquire_after: int = DEFAULT_REACQUIRE_AFTER
+    figures: bool = True
+    es_settings: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None
+    """Override of :data:`esdrl.experiments.settings.ES_SETTINGS` (e.g. by the sweep)."""
+    settings_version: str = ES_SETTINGS_VERSION
+    compare_readings: bool = True
+    """Also run ES-DRL with the other reading's best setting on E0-E3 (``readings.json``)."""
+    sweep_file: str | None = None
+    """Sweep results to summarise in the report (default ``sweeps/optuna_sweep.json``)."""
+    extra: Mapping[str, Any] = field(default_factory=dict)
+    run: RunOptions = field(default_factory=RunOptions)
+    """How the episodes run (jobs, backend, progress) and the run's size (``seeds``:
+    default 30 full, 8 quick; ``max_horizon``)."""
+
+    def __post_init__(self) -> None:
+        bad = [c for c in self.controllers if c not in CONTROLLERS]
+        if bad:
+            raise ValueError(f"controllers {bad} unknown; known: {list(CONTROLLERS)}")
+        bad = [e for e in self.experiments if e not in EXPERIMENTS]
+        if bad:
+            raise ValueError(f"experiments {bad} unknown; known: {list(EXPERIMENTS)}")
+        if not self.experiments or not self.controllers:
+            raise ValueError(
+                f"experiments={tuple(self.experiments)!r}, controllers="
+                f"{tuple(self.controllers)!r}: name at least one of each"
+            )
+
+    @property
+    def n_seeds(self) -> int:
+        if self.run.seeds is not None:
+            return self.run.seeds
+        return QUICK_SEEDS if self.quick else FULL_SEEDS
+
+    def to_dict(self) -> dict[str, Any]:
+        """The config as ``run.json`` records it: the run options among the other fields
+        (without the Ray address), the ES settings table written out."""
+        d = asdict(self)
+        d.update(self.run.to_dict())
+        del d["run"]
+        d["es_settings"] = _plain(self.es_settings if self.es_settings else ES_SETTINGS)
+        return d
+
+
+def _plain(m: Any) -> Any:
+    if isinstance(m, Mapping):
+        return {k: _plain(v) for k, v in m.items()}
+    return m

@@ -1,0 +1,182 @@
+"""A sweep's studies: its config, the journal they live in, their samplers.
+
+All studies of a sweep live in one Optuna JournalStorage file, ``OUT/optuna.journal``
+(:data:`JOURNAL_FILE`), locked per write, so rerunning the same command resumes and several
+workers (processes, or machines sharing ``OUT``) run trials of the same studies.
+
+* **Sampler**: TPE (independent, seeded per trial from ``seed``, the study's name and the
+  number of finished trials, so one worker with a fixed seed repeats its suggestions), or
+  ``grid``: Optuna's GridSampler over the documented old grids
+  (:data:`esdrl.experiments.sweep.spaces.OLD_GRIDS`).
+* **Start**: with TPE, each new study's first trial is the committed setting, so the new
+  choice and the old one are compared on the same seeds.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import zlib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from esdrl.experiments.runner import RunOptions
+from esdrl.experiments.sweep.spaces import (
+    DEFAULT_RUNGS,
+    DEFAULT_TRIALS,
+    KINDS,
+    OBJECTIVE,
+    OLD_GRIDS,
+    committed_params,
+    grid_size,
+    seed_multiplier,
+    study_name,
+)
+
+__all__ = ["JOURNAL_FILE", "OptunaSweepConfig", "create_studies", "finished_trials", "make_sampler",
+           "open_journal"]
+
+JOURNAL_FILE = "optuna.journal"
+
+
+@dataclass(frozen=True)
+class OptunaSweepConfig:
+    """What ``esdrl sweep`` runs (validated at construction)."""
+
+    keys: tuple[str, ...] = tuple(OBJECTIVE)
+    kinds: tuple[str, ...] = tuple(KINDS)
+    sampler: str = "tpe"
+    """``"tpe"`` or ``"grid"`` (the documented old grid, every point)."""
+    seed: int = 0
+    """Seed of the samplers (not of the episodes: those use the sweep seeds)."""
+    trials: Mapping[str, int] = field(default_factory=lambda: dict(DEFAULT_TRIALS))
+    """Trial budget per study, by scenario (TPE; the grid sampler runs its grid)."""
+    rungs: tuple[int, ...] = DEFAULT_RUNGS
+    """Cumulative seeds per rung, x :func:`seed_multiplier` for short horizons."""
+    reduction_factor: int = 3
+    n_startup_trials: int = 10
+    """TPE's random trials before it models the objective."""
+    max_minutes: float | None = None
+    """Stop cleanly after this much wall-clock (the sweep resumes from the journal)."""
+    policy_push: str | None = None
+    policy_pnp: str | None = None
+    baseline: bool = True
+    """Also run RL-only on each scenario's last-rung seeds (a reference, not a choice)."""
+    start_from_committed: bool = True
+    """TPE: the committed setting (:data:`esdrl.experiments.settings.ES_SETTINGS`, the other
+    reading's from ``ALT_READING_SETTINGS``) is each new study's first trial, so the new
+    choice and the old one are compared on the same seeds (``vs_committed`` in the results;
+    the first trial is never pruned)."""
+    run: RunOptions = field(default_factory=RunOptions)
+    """How trials run: ``jobs`` worker processes share the studies (each runs its trials'
+    episodes on ``backend``), ``progress``, ``max_horizon``; the seeds come from ``rungs``,
+    so ``run.seeds`` must be None."""
+
+    def __post_init__(self) -> None:
+        bad = [k for k in self.keys if k not in OBJECTIVE]
+        if bad or not self.keys:
+            raise ValueError(f"scenarios {list(bad) or '(none)'} unknown; known: "
+                             f"{','.join(OBJECTIVE)}")
+        bad = [k for k in self.kinds if k not in KINDS]
+        if bad or not self.kinds:
+            raise ValueError(f"kinds {list(bad) or '(none)'} unknown; known: {','.join(KINDS)}")
+        if self.sampler not in ("tpe", "grid"):
+            raise ValueError(f"sampler must be 'tpe' or 'grid', got {self.sampler!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        for key, n in self.trials.items():
+            if key not in OBJECTIVE or not isinstance(n, int) or n < 1:
+                raise ValueError(f"trials[{key!r}] = {n!r}: need a known scenario and N >= 1")
+        if self.reduction_factor < 2:
+            raise ValueError(f"reduction_factor must be >= 2, got {self.reduction_factor!r}")
+        r = self.rungs
+        if not r or any(b <= a for a, b in itertools.pairwise(r)) or r[0] < 1:
+            raise ValueError(f"rungs must be increasing seed counts >= 1, got {r!r}")
+        for i, n in enumerate(r):  # SuccessiveHalvingPruner decides rung i at r0 * eta^i
+            if n < r[0] * self.reduction_factor ** i:
+                raise ValueError(
+                    f"rungs {r!r}: rung {i} has {n} seeds, fewer than rungs[0] * "
+                    f"reduction_factor^{i} = {r[0] * self.reduction_factor ** i}")
+        if self.n_startup_trials < 0:
+            raise ValueError(f"n_startup_trials must be >= 0, got {self.n_startup_trials!r}")
+        m = self.max_minutes
+        if m is not None and not (math.isfinite(m) and m > 0):
+            raise ValueError(f"max_minutes must be a finite number > 0, got {m!r}")
+        if self.run.seeds is not None:
+            raise ValueError(f"seeds come from rungs in a sweep; run.seeds must be None, got "
+                             f"{self.run.seeds!r}")
+
+    def budget(self, key: str, kind: str) -> int:
+        if self.sampler == "grid":
+            return grid_size(kind)
+        return self.trials.get(key, DEFAULT_TRIALS[key])
+
+    def rungs_for(self, horizon: int) -> tuple[int, ...]:
+        m = seed_multiplier(horizon)
+        return tuple(n * m for n in self.rungs)
+
+
+def make_sampler(cfg: OptunaSweepConfig, name: str, kind: str, n_done: int,
+                 worker: int = 0) -> Any:
+    """TPE seeded by (seed, study, finished trials): the same history gives the same
+    suggestion, also after a resume. The grid sampler's seed only orders its grid."""
+    import numpy as np
+    import optuna
+
+    # With several workers, the worker's index too: two workers asking at the same moment
+    # must not get the same suggestion (and share an episode folder).
+    seed = int(np.random.SeedSequence(
+        [cfg.seed, zlib.crc32(name.encode()), n_done, *([worker] if worker else [])]
+    ).generate_state(1)[0])
+    if cfg.sampler == "grid":  # one seed for all: it fixes the grid's shuffled order
+        return optuna.samplers.GridSampler(
+            {a: list(v) for a, v in OLD_GRIDS[kind].items()}, seed=cfg.seed)
+    return optuna.samplers.TPESampler(
+        seed=seed, n_startup_trials=cfg.n_startup_trials, multivariate=False,
+        constant_liar=cfg.run.jobs > 1)
+
+
+def open_journal(out: Path) -> Any:
+    """The sweep's journal in ``out``."""
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    return JournalStorage(JournalFileBackend(str(out / JOURNAL_FILE)))
+
+
+def create_studies(journal: Any, cfg: OptunaSweepConfig) -> list[tuple[str, str, str]]:
+    """Create (or load) every (scenario, kind) study; returns (name, scenario, kind)s."""
+    import optuna
+
+    from esdrl.experiments.settings import ES_SETTINGS_VERSION
+
+    out = []
+    for key in cfg.keys:
+        for kind in cfg.kinds:
+            name = study_name(key, kind)
+            study = optuna.create_study(study_name=name, storage=journal, direction="minimize",
+                                        load_if_exists=True)
+            attrs = {"scenario": key, "kind": kind, "sampler": cfg.sampler,
+                     "objective": OBJECTIVE[key]}
+            have = study.user_attrs
+            for a, val in attrs.items():
+                if a in have and have[a] != val:
+                    raise ValueError(
+                        f"study {name!r} in the journal was made with {a}={have[a]!r}, not "
+                        f"{val!r}; use another --out")
+                study.set_user_attr(a, val)
+            if (cfg.sampler == "tpe" and cfg.start_from_committed
+                    and not study.get_trials(deepcopy=False)):
+                study.enqueue_trial(committed_params(key, kind), user_attrs={
+                    "committed": True, "settings_version": ES_SETTINGS_VERSION})
+            out.append((name, key, kind))
+    return out
+
+
+def finished_trials(trials: Sequence[Any]) -> int:
+    """Trials that are done: complete, pruned, or failed on their own (not cut short by
+    the sweep's stop, which queues them again)."""
+    return sum(t.state.name in ("COMPLETE", "PRUNED") or (
+        t.state.name == "FAIL" and not t.user_attrs.get("interrupted")) for t in trials)
