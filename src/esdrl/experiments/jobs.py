@@ -163,6 +163,10 @@ class EpisodeJob:
         """The full config of the episode (what the hash covers), JSON-serialisable."""
         spec = controller_spec(self.controller)
         uses_es = spec.uses_es
+        runs_policy = spec.needs_policy and self.policy is not None
+        if runs_policy:
+            # The forward pass is part of what an episode computes: a new one is new episodes.
+            from esdrl.rl.policy import POLICY_FORWARD
         return {
             "experiment": self.experiment,
             "variant": self.variant,
@@ -174,7 +178,8 @@ class EpisodeJob:
             "reacquire_after": self.reacquire_after if spec.reacquires else None,
             "switch_signal": switch_signal(self.task),
             "metrics_version": METRICS_VERSION,
-            "policy": self.policy.to_dict() if spec.needs_policy and self.policy else None,
+            "policy": self.policy.to_dict() if runs_policy and self.policy else None,
+            "policy_forward": POLICY_FORWARD if runs_policy else None,
             **dict(self.extra),
         }
 
