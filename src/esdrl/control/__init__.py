@@ -12,6 +12,8 @@ module                 what it holds
 ``es_offset``          :class:`OffsetESParams`, bounded ES on a zero-started 3-D offset
 ``es_goal``            :class:`ESGoalController`: the policy on the goal g + theta_t
 ``es_residual``        :class:`ESResidualController`: the policy's action + delta_t
+``es_rescue``          :class:`ESRescueController`: the policy until its progress fails,
+                       then bounded ES inside a trust region
 =====================  ==============================================================
 
 Controllers are built by name with :func:`make_controller`; :data:`REGISTRY` is the one
@@ -44,6 +46,7 @@ from esdrl.control.es_action import READINGS, ActionES, ESParams
 from esdrl.control.es_goal import ESGoalController
 from esdrl.control.es_offset import OffsetES, OffsetESParams
 from esdrl.control.es_only import ESController
+from esdrl.control.es_rescue import ESRescueController, RescueParams, RescueSupervisor
 from esdrl.control.es_residual import ESResidualController
 from esdrl.control.esdrl import ESDRLController
 from esdrl.control.rl import RLController
@@ -67,11 +70,14 @@ __all__ = [
     "ESDRLController",
     "ESGoalController",
     "ESParams",
+    "ESRescueController",
     "ESResidualController",
     "OffsetES",
     "OffsetESParams",
     "PolicyFn",
     "RLController",
+    "RescueParams",
+    "RescueSupervisor",
     "Supervisor",
     "beta_switch",
     "controller_spec",
@@ -86,7 +92,7 @@ __all__ = [
 #: steps and 87% of them last <= 10 steps (p95 14, max 30), so 10 rides out the flicker.
 DEFAULT_REACQUIRE_AFTER = 10
 
-ControllerParams = ESParams | OffsetESParams
+ControllerParams = ESParams | OffsetESParams | RescueParams
 Builder = Callable[[PolicyFn | None, Any, str, int], Controller]
 
 
@@ -104,7 +110,7 @@ class ControllerSpec:
     build: Builder
     """(policy, params, task, reacquire_after) -> controller."""
     settings_kind: str | None
-    params_type: type[ESParams] | type[OffsetESParams] | None
+    params_type: type[ESParams] | type[OffsetESParams] | type[RescueParams] | None
     needs_policy: bool = True
     """It runs the policy (every controller but ES-only); one without runs once per cell
     of the atlas, not once per policy rung."""
@@ -164,6 +170,10 @@ REGISTRY: Mapping[str, ControllerSpec] = MappingProxyType({
         "es-residual",
         lambda pol, p, task, ra: ESResidualController(_need(pol, "es-residual"), p, task=task),
         "es-residual", OffsetESParams),
+    "es-rescue": ControllerSpec(
+        "es-rescue",
+        lambda pol, p, task, ra: ESRescueController(_need(pol, "es-rescue"), p, task=task),
+        "es-rescue", RescueParams, has_switch=True),
 })
 
 #: Controller names, in the order reports list them.

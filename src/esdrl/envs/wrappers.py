@@ -8,6 +8,20 @@ Gymnasium-Robotics Fetch tasks):
   reversed in sign, possibly from some step of the episode on or as a function of time.
 * :class:`BlockFriction`: the block slides on the whole table with friction mu: one friction
   patch (:func:`esdrl.envs.friction_patches.add_friction_patches`) over the whole table.
+* :class:`GainDrift`: the Cartesian gain drifts during the episode, from 1 to a final value.
+* :class:`ActionRotation`: the planar (x, y) command is rotated by a fixed angle (a
+  mis-mounted base or a wrongly calibrated frame).
+* :class:`GoalBias`: the goal the policy sees is off by a fixed distance (a calibration
+  error of the goal's sensor); the task, its reward and ``info["d2"]`` keep the true goal.
+* :class:`BlockBias`: the block position the policy sees is off by a fixed distance (a
+  camera calibration error); the physics, ``achieved_goal`` and ``info`` stay true.
+
+* :class:`WorkspaceGuard`: the commanded gripper position is kept inside the arm's
+  workspace box (:data:`WORKSPACE`), as a real arm's workspace and joint limits would keep
+  it; every experiment episode runs under it, whatever the controller.
+
+The two bias wrappers draw the bias's direction in the table plane once per episode, from
+the episode's generator (``self.np_random`` after ``reset(seed=...)``), so a seed repeats it.
 
 Each can change its value between episodes (``set_scale``, ``set_mu``; the gains may be a
 function of time), which is what :class:`esdrl.envs.randomize.DomainRandomization` uses.
@@ -27,7 +41,19 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["ActuationGain", "BlockFriction", "MassScale"]
+from esdrl.envs.scenario_base import ReachBox
+
+__all__ = [
+    "WORKSPACE",
+    "ActionRotation",
+    "ActuationGain",
+    "BlockBias",
+    "BlockFriction",
+    "GainDrift",
+    "GoalBias",
+    "MassScale",
+    "WorkspaceGuard",
+]
 
 Gains = Sequence[float] | NDArray[np.floating[Any]]
 
@@ -267,3 +293,216 @@ def _check_gains(name: str, gains: Any) -> NDArray[np.float64]:
         raise ValueError(f"{name} must be three finite numbers, got {gains!r}")
     return g
 
+
+
+class GainDrift(ActuationGain):
+    """The Cartesian gain drifts linearly from 1 to ``final_gain`` over ``steps`` steps.
+
+    ``g(t) = 1 + (final_gain - 1) * min(t / steps, 1)`` on x, y and z (t = steps already
+    taken in the episode), then held: wear, a weakening motor or a payload picked up. The
+    finger command is left alone and the result is clipped, as :class:`ActuationGain` does.
+
+    >>> import esdrl, gymnasium as gym
+    >>> env = GainDrift(gym.make("esdrl/FetchPush-v0"), 0.2, steps=40)
+    >>> [round(float(env.gains_at(t)[0]), 6) for t in (0, 20, 40, 99)]
+    [1.0, 0.6, 0.2, 0.2]
+    """
+
+    def __init__(self, env: gym.Env[Any, Any], final_gain: float, *, steps: int) -> None:
+        if isinstance(final_gain, bool) or not isinstance(final_gain, int | float | np.floating) \
+                or not math.isfinite(final_gain):
+            raise ValueError(f"final_gain must be a finite number, got {final_gain!r}")
+        if isinstance(steps, bool) or not isinstance(steps, int | np.integer) or steps < 1:
+            raise ValueError(f"steps must be an integer >= 1, got {steps!r}")
+        self.final_gain, self.steps = float(final_gain), int(steps)
+        g1, n = self.final_gain, self.steps
+        super().__init__(env, lambda t: [1.0 + (g1 - 1.0) * min(t / n, 1.0)] * 3)
+        # RecordConstructorArgs: record this wrapper's own arguments, not the lambda.
+        gym.utils.RecordConstructorArgs.__init__(self, final_gain=final_gain, steps=steps)
+
+
+class ActionRotation(
+    gym.ActionWrapper[Any, NDArray[np.float64], NDArray[Any]], gym.utils.RecordConstructorArgs
+):
+    """Rotates the planar command (action channels 0, 1) by ``degrees`` about z.
+
+    ``a'_xy = R(phi) a_xy`` with ``R(phi) = [[cos phi, -sin phi], [sin phi, cos phi]]``,
+    then clipped to the action space; z and the fingers are left alone. 90 degrees sends
+    a command for +x to +y; 180 degrees is the xy reversal of :class:`ActuationGain`.
+
+    >>> import esdrl, gymnasium as gym
+    >>> env = ActionRotation(gym.make("esdrl/FetchPush-v0"), 90.0)
+    >>> np.round(env.action(np.array([0.5, 0.0, 0.2, 1.0])), 6).tolist()
+    [0.0, 0.5, 0.2, 1.0]
+    """
+
+    def __init__(self, env: gym.Env[Any, Any], degrees: float) -> None:
+        if isinstance(degrees, bool) or not isinstance(degrees, int | float | np.floating) \
+                or not math.isfinite(degrees):
+            raise ValueError(f"degrees must be a finite number, got {degrees!r}")
+        space = env.action_space
+        if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1 or space.shape[0] < 2:
+            raise ValueError(f"env's action space must be a Box vector of >= 2, got {space}")
+        gym.utils.RecordConstructorArgs.__init__(self, degrees=degrees)
+        super().__init__(env)
+        self.degrees = float(degrees)
+        phi = math.radians(self.degrees)
+        self._rot = np.array([[math.cos(phi), -math.sin(phi)], [math.sin(phi), math.cos(phi)]])
+        self._low = np.asarray(space.low, dtype=np.float64)
+        self._high = np.asarray(space.high, dtype=np.float64)
+
+    def action(self, action: NDArray[Any]) -> NDArray[np.float64]:
+        a = np.array(action, dtype=np.float64)
+        a[:2] = self._rot @ a[:2]
+        return np.clip(a, self._low, self._high)
+
+
+class _PlanarBias(gym.ObservationWrapper[Any, Any, Any], gym.utils.RecordConstructorArgs):
+    """A bias of fixed length ``distance`` (m) in the table plane, its direction drawn per
+    episode from the episode's generator; subclasses say what it shifts."""
+
+    def __init__(self, env: gym.Env[Any, Any], distance: float) -> None:
+        if isinstance(distance, bool) or not isinstance(distance, int | float | np.floating) \
+                or not (math.isfinite(distance) and distance >= 0):
+            raise ValueError(f"distance must be a finite number >= 0 (m), got {distance!r}")
+        gym.utils.RecordConstructorArgs.__init__(self, distance=distance)
+        super().__init__(env)
+        self.distance = float(distance)
+        self.bias = np.zeros(3)
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        phi = float(self.np_random.uniform(0.0, 2.0 * math.pi))
+        self.bias = self.distance * np.array([math.cos(phi), math.sin(phi), 0.0])
+        info = dict(info)
+        info["observation_bias"] = self.bias.copy()
+        return self.observation(obs), info
+
+
+class GoalBias(_PlanarBias):
+    """The policy sees the goal ``distance`` metres off, in a direction drawn per episode.
+
+    ``desired_goal`` is replaced by ``g + b`` with ``|b| = distance`` in the table plane;
+    the env's reward, ``info["d2"]`` and ``is_success`` keep the true goal g. A policy that
+    trusts what it sees ends about ``distance`` from the goal.
+
+    >>> import esdrl, gymnasium as gym
+    >>> env = GoalBias(gym.make("esdrl/FetchPush-v0"), 0.04)
+    >>> obs, info = env.reset(seed=0)
+    >>> true = env.unwrapped._get_obs()["desired_goal"]
+    >>> round(float(np.linalg.norm(obs["desired_goal"] - true)), 6)
+    0.04
+    """
+
+    def observation(self, observation: Any) -> Any:
+        out = dict(observation)
+        out["desired_goal"] = np.asarray(observation["desired_goal"]) + self.bias
+        return out
+
+
+class BlockBias(_PlanarBias):
+    """The policy sees the block ``distance`` metres off, in a direction drawn per episode.
+
+    The block position (``observation[3:6]``) and the block-minus-gripper vector
+    (``observation[6:9]``) are shifted by ``b`` (``|b| = distance``, in the table plane);
+    ``achieved_goal``, the physics and ``info`` stay true, as an external tracker would
+    measure them for the metrics.
+
+    >>> import esdrl, gymnasium as gym
+    >>> env = BlockBias(gym.make("esdrl/FetchPush-v0"), 0.03)
+    >>> obs, info = env.reset(seed=0)
+    >>> round(float(np.linalg.norm(obs["observation"][3:6] - obs["achieved_goal"])), 6)
+    0.03
+    """
+
+    def observation(self, observation: Any) -> Any:
+        out = dict(observation)
+        o = np.array(observation["observation"], dtype=np.float64)
+        o[3:6] += self.bias
+        o[6:9] += self.bias
+        out["observation"] = o.astype(np.asarray(observation["observation"]).dtype)
+        return out
+
+
+#: The arm's workspace (m): the box the guard keeps the commanded gripper position in. The
+#: table top (x 1.05-1.55, y 0.40-1.10, z 0.40) with room around it: the shipped push policy
+#: commands positions up to x 1.77 (past the far edge, where it lowers the gripper to
+#: z 0.30) and pick-and-place lifts goals to z 0.875; measured over 60 nominal episodes of
+#: each shipped policy (100 steps), no commanded position left this box.
+WORKSPACE = ReachBox(lo=(0.95, 0.30, 0.30), hi=(1.80, 1.20, 0.95))
+#: Metres of gripper motion per unit of action on channels 0-2 (the Fetch tasks' scale).
+ACTION_SCALE = 0.05
+
+
+class WorkspaceGuard(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorArgs):
+    """Keeps the commanded gripper position inside ``box`` (default :data:`WORKSPACE`).
+
+    With p_t the gripper position of the last observation (``observation[0:3]``) and one
+    action unit commanding 0.05 m, the Cartesian channels become
+
+        a'_i = clip(clip(a_i, (lo_i - p_i) / 0.05, (hi_i - p_i) / 0.05), -1, 1),  i = x, y, z
+
+    so the commanded position p_t + 0.05 a'_t stays in the box (a gripper outside it is
+    sent back in at full speed). The fingers are left alone, and an action that commands a
+    position inside the box passes unchanged, bit for bit. Wrap it directly around the task
+    (inside the action shifts, such as :class:`ActuationGain`), so that it limits what the
+    arm is finally commanded, whatever a controller or a shift asked for.
+
+    >>> import esdrl, gymnasium as gym
+    >>> env = WorkspaceGuard(gym.make("esdrl/FetchPush-v0"))
+    >>> obs, _ = env.reset(seed=0)
+    >>> for _ in range(40):
+    ...     obs, *_ = env.step(np.array([0.0, 0.0, 1.0, 0.0]))  # straight up
+    >>> bool(obs["observation"][2] <= WORKSPACE.hi[2] + 0.01)
+    True
+    """
+
+    def __init__(self, env: gym.Env[Any, Any], box: ReachBox | None = None) -> None:
+        box = WORKSPACE if box is None else box
+        lo, hi = np.asarray(box.lo, dtype=np.float64), np.asarray(box.hi, dtype=np.float64)
+        if lo.shape != (3,) or hi.shape != (3,) or not np.all(lo < hi):
+            raise ValueError(f"box must have lo < hi on x, y and z, got {box!r}")
+        space = env.action_space
+        if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1 or space.shape[0] < 3:
+            raise ValueError(f"env's action space must be a Box vector of >= 3, got {space}")
+        gym.utils.RecordConstructorArgs.__init__(self, box=box)
+        super().__init__(env)
+        self.box = box
+        self._lo, self._hi = lo, hi
+        self._alow = np.asarray(space.low, dtype=np.float64)
+        self._ahigh = np.asarray(space.high, dtype=np.float64)
+        self._p: NDArray[np.float64] | None = None
+        self.clipped_steps = 0
+        """Steps of the current episode whose command the guard changed."""
+
+    def _remember(self, obs: Any) -> None:
+        self._p = np.array(obs["observation"][:3], dtype=np.float64)
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._remember(obs)
+        self.clipped_steps = 0
+        return obs, info
+
+    def guard(self, action: NDArray[Any]) -> NDArray[np.float64]:
+        """The action with its Cartesian command kept inside the box."""
+        if self._p is None:
+            raise RuntimeError("WorkspaceGuard: call reset() before step()")
+        a = np.array(action, dtype=np.float64)
+        lo = (self._lo - self._p) / ACTION_SCALE
+        hi = (self._hi - self._p) / ACTION_SCALE
+        a[:3] = np.minimum(np.maximum(a[:3], lo), hi)
+        return np.clip(a, self._alow, self._ahigh)
+
+    def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]:
+        a = self.guard(action)
+        if not np.array_equal(a, np.clip(np.asarray(action, dtype=np.float64), self._alow,
+                                          self._ahigh)):
+            self.clipped_steps += 1
+        obs, reward, terminated, truncated, info = self.env.step(a)
+        self._remember(obs)
+        return obs, reward, terminated, truncated, info

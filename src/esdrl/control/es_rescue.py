@@ -1,0 +1,361 @@
+"""es-rescue: the policy acts until its progress fails; only then does bounded ES take over.
+
+The paper's ES-DRL hands over at the first contact, which puts ES in charge exactly where a
+policy that still works would have finished the task. es-rescue keeps the policy in charge
+and watches its progress on the measured cost d2_t = |p_obj - g_t|; ES takes the three
+Cartesian channels only when the policy stops making progress after it has touched (push)
+or grasped (pick-and-place) the block, and gives them back as soon as ES itself stops
+helping. With a policy that succeeds, the trigger never fires and every action is the
+policy's, bit for bit.
+
+Trigger (RL mode, beta_t = 1). Let t_s be the last step carrying the task's switch signal
+(contact for push, grasp for pick-and-place; :data:`esdrl.control.base.SWITCH_SIGNAL`) and
+n_t the number of RL steps since the first signal or since the last return to RL. ES takes
+over at step t (beta_t = 0) when
+
+    d2_t > d*,   t - t_s <= R,   n_t > W,   |g_t - g_{t-W}| < s,   and
+    stall:   d2_{t-W} - d2_t < eps                      (less than eps of progress in W steps)
+    or growth: d2_t - min_{t-W <= j <= t} d2_j > delta  (the block is being carried away)
+
+with d* the success distance (0.05 m). Before the first signal the trigger is disarmed: the
+approach is the policy's, whatever it does. With a moving goal (|g_t - g_{t-W}| >= s) d2
+carries the goal's motion rather than the policy's progress, so the policy keeps the arm.
+
+Handoff, and the two ES halves (``RescueParams.half``):
+
+``"action"``
+    ES takes the three Cartesian channels: the action at the handoff is the policy's,
+    a^ES_{t_h} = a^RL_{t_h} (eq. es_init), the gripper command a^RL_{t_h,3} is held (a grasp
+    is kept), and then bounded ES of eq. (es_update) in the ``direct`` reading
+    (:class:`~esdrl.control.es_action.ActionES`) moves the commanded gripper position on
+    J_t = d2_t, at most dt sqrt(alpha omega_i) action units (times 5 cm) per step on axis i,
+    which :class:`RescueParams` keeps well under one action unit.
+``"goal"``
+    The policy keeps acting, on the goal g_t + theta_t (es-goal's shift, started only now):
+    theta_{t_h} = 0, theta_{t+1} = clip(theta_t + dt sqrt(alpha omega_i) cos(omega_i s_t +
+    k d2_t), -rho, rho) (eq. uESopt), so the policy's own skill carries the correction of a
+    steady offset: a biased goal or block reading, a weak or drifting gain.
+
+Release (ES mode), checked at every ES step, in this order:
+
+    trust region: d2_t > d2_{t_h} + Delta   -> RL, and no new handoff in this episode
+    ES stall:     no eps improvement of min d2 since t_h for 2W steps  -> RL  (action half)
+    contact lost: t - t_s > L                                       -> RL  (action half)
+
+so ES never keeps the arm once it has made d2 more than Delta worse than where the policy
+had left it (the trust region), and a return to RL re-arms the trigger only after another W
+RL steps. The goal
+half is released by the trust region only: its policy is in the loop and may leave the block
+to walk around it.
+
+Where it helps and where it cannot: it rescues failures that happen after contact or grasp
+(a reversed or weakened actuation, a biased observation the policy acts on) while the block
+can still be moved by moving the gripper or by aiming the policy. It cannot
+rescue a policy that never touches the block (a rotated action frame before contact, a
+block position seen centimetres off): the trigger stays disarmed and the episode is
+RL-only's.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from esdrl.control.base import (
+    FloatArray,
+    Obs,
+    PolicyFn,
+    as_action,
+    check_obs,
+    check_policy_task,
+    info_float,
+    info_value,
+    switch_signal,
+)
+from esdrl.control.es_action import ActionES, ESParams
+from esdrl.es import DITHERS, BoundedES
+
+__all__ = ["MAX_STEP_BOUND", "ESRescueController", "RescueParams", "RescueSupervisor"]
+
+#: Largest per-step ES bound dt*sqrt(alpha*max(omega)) accepted, in action units (one unit
+#: commands 5 cm of gripper motion): ES moves the arm gently, never bang-bang.
+MAX_STEP_BOUND = 0.5
+#: d* (m): the task's success distance; no handoff once the block is this close.
+SUCCESS_D2 = 0.05
+_REF_OMEGAS = (1.0, 1.375, 1.75)
+Half = Literal["action", "goal"]
+HALVES: tuple[Half, ...] = ("action", "goal")
+
+
+def _check_num(name: str, v: Any, *, low: float, strict: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise ValueError(f"RescueParams.{name} must be a finite number, got {v!r}")
+    if v < low or (strict and v == low):
+        raise ValueError(f"RescueParams.{name} must be {'>' if strict else '>='} {low:g}, "
+                         f"got {v!r}")
+    return float(v)
+
+
+def _check_int(name: str, v: Any, *, low: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or v < low:
+        raise ValueError(f"RescueParams.{name} must be an integer >= {low}, got {v!r}")
+    return int(v)
+
+
+@dataclass(frozen=True)
+class RescueParams:
+    """The trigger's thresholds and the ES half's parameters (validated at construction).
+
+    Example:
+        >>> p = RescueParams(alpha=0.05, k=30.0)
+        >>> round(p.step_bound, 4)
+        0.1062
+        >>> RescueParams(alpha=4.0, k=30.0)  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        ValueError: RescueParams: the ES step bound ... = 0.9499 must be <= 0.5 action units
+    """
+
+    alpha: float = 0.05
+    """ES dither-amplitude parameter alpha (>= 0)."""
+    k: float = 30.0
+    """ES gain k (> 0 minimises d2, metres)."""
+    dt: float = 2.0 * math.pi / (10.0 * 1.75)
+    """ES time per env step."""
+    window: int = 20
+    """W (steps): the progress window of the trigger; ES stalls after 2W."""
+    eps: float = 0.005
+    """eps (m): less progress than this over W steps is a stall."""
+    growth: float = 0.03
+    """delta (m): d2 this far above its minimum over the last W steps is growth."""
+    recency: int = 10
+    """R (steps): a handoff needs the switch signal within the last R steps."""
+    release: int = 10
+    """L (steps): ES returns the arm after this many steps without the switch signal."""
+    trust: float = 0.03
+    """Delta (m): the trust region; ES ends for good once d2 exceeds its handoff value
+    by more than this."""
+    still: float = 0.01
+    """(m) a handoff needs the goal to have moved less than this over the last W steps: with
+    a moving goal d2 carries the goal's motion, not the policy's progress."""
+    half: Half = "action"
+    """What ES tunes after the handoff: ``"action"`` (the arm, policy out of the loop) or
+    ``"goal"`` (the goal the policy sees, policy in the loop)."""
+    bound: float = 0.1
+    """rho (m): the per-axis bound of the goal offset of the ``"goal"`` half."""
+    omegas: tuple[float, float, float] = field(default=_REF_OMEGAS)
+    """Dither frequencies omega_1..3, pairwise distinct."""
+    dither: str = "cos"
+    """Dither shape, one of :data:`esdrl.es.DITHERS`."""
+
+    def __post_init__(self) -> None:
+        _check_num("alpha", self.alpha, low=0.0)
+        _check_num("k", self.k, low=0.0, strict=True)
+        _check_num("dt", self.dt, low=0.0, strict=True)
+        _check_int("window", self.window, low=1)
+        _check_num("eps", self.eps, low=0.0)
+        _check_num("growth", self.growth, low=0.0, strict=True)
+        _check_int("recency", self.recency, low=0)
+        _check_int("release", self.release, low=0)
+        _check_num("trust", self.trust, low=0.0, strict=True)
+        _check_num("still", self.still, low=0.0)
+        _check_num("bound", self.bound, low=0.0, strict=True)
+        if self.half not in HALVES:
+            raise ValueError(f"RescueParams.half must be one of {HALVES}, got {self.half!r}")
+        if self.dither not in DITHERS:
+            raise ValueError(f"RescueParams.dither must be one of {sorted(DITHERS)}, got "
+                             f"{self.dither!r}")
+        object.__setattr__(self, "omegas", tuple(float(w) for w in self.omegas))
+        self.es_params()  # ESParams validates omegas and dt, naming the bad value
+        if self.half == "action" and self.step_bound > MAX_STEP_BOUND:
+            raise ValueError(
+                f"RescueParams: the ES step bound dt*sqrt(alpha*max(omegas)) = "
+                f"{self.step_bound:.4f} must be <= {MAX_STEP_BOUND:g} action units")
+
+    @property
+    def step_bound(self) -> float:
+        """The largest per-step ES move, dt*sqrt(alpha*max(omega_i)), in action units."""
+        return self.dt * math.sqrt(self.alpha * max(self.omegas))
+
+    def es_params(self) -> ESParams:
+        """The action half: bounded ES on channels 0-2 in the ``direct`` reading."""
+        return ESParams(alpha=self.alpha, k=self.k, dt=self.dt, omegas=self.omegas,
+                        reading="direct", dither=self.dither)
+
+    def goal_es(self) -> BoundedES:
+        """The goal half: bounded ES on the goal offset theta, clipped to [-rho, rho]."""
+        return BoundedES(alpha=self.alpha, k=self.k, omegas=self.omegas, dt=self.dt,
+                         low=-self.bound, high=self.bound, dither=self.dither)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["omegas"] = list(self.omegas)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> RescueParams:
+        known = {f for f in cls.__dataclass_fields__}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"RescueParams: unknown keys {sorted(unknown)}; known "
+                             f"{sorted(known)}")
+        kw = dict(d)
+        if "omegas" in kw:
+            om: Sequence[float] = kw["omegas"]
+            kw["omegas"] = tuple(float(w) for w in om)
+        return cls(**kw)
+
+
+class RescueSupervisor:
+    """The switch beta_t of es-rescue (module docstring): trigger, trust region, release.
+
+    Feed it one step at a time with :meth:`update`; it only decides beta, the actions are
+    the controller's business.
+
+    Example (W = 2, eps = 0.01): the policy touches the block at t = 0, then stalls.
+        >>> s = RescueSupervisor(RescueParams(window=2, eps=0.01, recency=5, release=5))
+        >>> [s.update(t, d2, True) for t, d2 in enumerate([0.3, 0.2, 0.2, 0.2])]
+        [1, 1, 1, 0]
+        >>> s.handoffs
+        [3]
+    """
+
+    def __init__(self, params: RescueParams) -> None:
+        self.params = params
+        self.reset()
+
+    def reset(self) -> None:
+        self.beta = 1
+        self.handoffs: list[int] = []
+        self.reasons: list[str] = []
+        self._d2: list[float] = []
+        self._goal: list[NDArray[np.float64] | None] = []
+        self._last_signal: int | None = None
+        self._rl_steps = 0
+        self._disabled = False
+        self._d2_handoff = math.inf
+        self._best = math.inf
+        self._best_t = 0
+
+    def update(self, t: int, d2: float, signal: bool,
+               goal: NDArray[np.floating[Any]] | None = None) -> int:
+        """beta_t at step ``t`` (steps come in order from 0) given d2_t, the switch signal
+        and the goal g_t observed at t; a step where beta goes 1 -> 0 is appended to
+        :attr:`handoffs`. ``goal=None`` means a goal that does not move."""
+        p = self.params
+        self._d2.append(d2)
+        self._goal.append(None if goal is None else np.asarray(goal, dtype=np.float64))
+        if signal:
+            self._last_signal = t
+        if self.beta == 0:
+            if d2 > self._d2_handoff + p.trust:
+                self._to_rl("trust", disable=True)
+            elif p.half == "action":  # the goal half keeps the policy in the loop: no release
+                if d2 < self._best - p.eps:
+                    self._best, self._best_t = d2, t
+                assert self._last_signal is not None
+                if t - self._best_t >= 2 * p.window:
+                    self._to_rl("es-stall")
+                elif t - self._last_signal > p.release:
+                    self._to_rl("lost")
+            if self.beta == 0:
+                return 0
+            # Returned to RL at this step: the trigger waits W more RL steps.
+        if self._last_signal is None:
+            return 1  # not armed: the approach is the policy's
+        self._rl_steps += 1
+        if self._disabled or d2 <= SUCCESS_D2 or t - self._last_signal > p.recency:
+            return 1
+        w = p.window
+        if self._rl_steps <= w or len(self._d2) <= w:
+            return 1
+        g0, g1 = self._goal[-w - 1], self._goal[-1]
+        if g0 is not None and g1 is not None and float(np.linalg.norm(g1 - g0)) >= p.still:
+            return 1  # a moving goal: d2 does not measure the policy's progress
+        past = self._d2[-w - 1:]  # d2_{t-W} .. d2_t
+        stall = past[0] - d2 < p.eps
+        growth = d2 - min(past) > p.growth
+        if stall or growth:
+            self.beta = 0
+            self.handoffs.append(t)
+            self.reasons.append("stall" if stall else "growth")
+            self._d2_handoff = self._best = d2
+            self._best_t = t
+        return self.beta
+
+    def _to_rl(self, why: str, *, disable: bool = False) -> None:
+        self.beta = 1
+        self._rl_steps = 0
+        self._disabled = self._disabled or disable
+        self.reasons.append(why)
+
+
+class ESRescueController:
+    """The policy, with bounded ES taking channels 0-2 only while the policy fails.
+
+    Args:
+        policy: The frozen actor (observation dict -> action).
+        params: Trigger thresholds and ES parameters (:class:`RescueParams`).
+        task: ``"push"`` (armed by the first contact) or ``"pick-and-place"`` (first grasp).
+    """
+
+    name = "es-rescue"
+
+    def __init__(self, policy: PolicyFn, params: RescueParams, *, task: str) -> None:
+        if not isinstance(params, RescueParams):
+            raise TypeError(f"es-rescue needs RescueParams, got {type(params).__name__}")
+        self.signal_key = switch_signal(task)
+        check_policy_task(policy, task)
+        self.policy, self.params, self.task = policy, params, task
+        self.supervisor = RescueSupervisor(params)
+        self._es = ActionES(params.es_params())
+        self._goal_es = params.goal_es()
+        self._theta = np.zeros(3)
+        self._gripper = 0.0
+        self._t = 0
+
+    @property
+    def beta(self) -> int:
+        return self.supervisor.beta
+
+    @property
+    def handoffs(self) -> list[int]:
+        return list(self.supervisor.handoffs)
+
+    @property
+    def theta(self) -> FloatArray:
+        """The goal offset of the ``"goal"`` half (metres; zero in RL mode)."""
+        return self._theta.copy() if self.supervisor.beta == 0 else np.zeros(3)
+
+    def reset(self, obs: Obs, info: Mapping[str, Any]) -> None:
+        self.supervisor.reset()
+        self._theta = np.zeros(3)
+        self._t = 0
+
+    def act(self, obs: Obs, info: Mapping[str, Any]) -> FloatArray:
+        check_obs(obs)
+        prev = self.supervisor.beta
+        d2 = info_float(info, "d2")
+        beta = self.supervisor.update(self._t, d2, bool(info_value(info, self.signal_key)),
+                                      obs.get("desired_goal"))
+        self._t += 1
+        if beta == 1:
+            return as_action(self.policy(obs))
+        if self.params.half == "goal":
+            if prev == 1:  # the handoff: theta_{t_h} = 0, so a_{t_h} = a^RL_{t_h}
+                self._theta = self._goal_es.reset(np.zeros(3))
+            else:  # eq. (uESopt) on J_t = d2_t, theta clipped to [-rho, rho] per axis
+                self._theta = self._goal_es.step(d2)
+            seen = dict(obs)
+            seen["desired_goal"] = np.asarray(obs["desired_goal"]) + self._theta  # g + theta
+            return as_action(self.policy(seen))
+        if prev == 1:  # the handoff: a^ES_{t_h} = a^RL_{t_h} (eq. es_init), gripper held
+            a_rl = as_action(self.policy(obs))
+            self._gripper = float(a_rl[3])
+            return np.append(self._es.reset(a_rl[:3]), self._gripper)
+        return np.append(self._es.step(d2), self._gripper)  # eq. (es_update), direct
