@@ -31,7 +31,7 @@ from esdrl.experiments.atlas import (
     run_atlas,
 )
 from esdrl.experiments.atlas.claims import es_drl_variants
-from esdrl.experiments.atlas.families import OFFGOAL_GOAL
+from esdrl.experiments.families import OFFGOAL_GOAL
 from esdrl.experiments.atlas.writeup import outcome_sentence
 from esdrl.experiments.compare import Comparison
 from esdrl.experiments.episode import EnvSpec, make_env, run_episode

@@ -35,10 +35,15 @@ from esdrl.experiments.sweep.study import open_journal
 SWEEPS = pathlib.Path(__file__).resolve().parents[1] / "sweeps"
 
 
+#: One tuning family of "push": its 4 severities are the cells.
+FAMS = ("push-mass",)
+N_CELLS = 4
+
+
 def _cfg(**kw: Any) -> OptunaSweepConfig:
     run = RunOptions(max_horizon=kw.pop("max_horizon", 6), progress=False)
     base: dict[str, Any] = dict(keys=("push",), kinds=("es",), trials={"push": 4},
-                                rungs=(1, 3), run=run, baseline=False, n_startup_trials=2)
+                                rungs=(1, 3), run=run, n_startup_trials=2, families=FAMS)
     base.update(kw)
     return OptunaSweepConfig(**base)
 
@@ -80,7 +85,7 @@ def test_an_interrupted_sweep_resumes_from_the_journal_keeping_finished_trials(
     assert (out / JOURNAL_FILE).is_file()
     kept = [_params(t) for t in _trials(first)]
     assert len(kept) == 2 and first["studies"]["push/es"]["finished"]
-    # Cut the next trial short after its first episode (as --max-minutes or Ctrl-C would).
+    # Cut the next trial short after its second episode (as --max-minutes or Ctrl-C would).
     calls = {"n": 0}
     real = sweep_run._stopping
 
@@ -105,7 +110,7 @@ def test_an_interrupted_sweep_resumes_from_the_journal_keeping_finished_trials(
     # The retried trial reused the 2 episodes the interrupted one had finished.
     new = _episode_lines(out) - lines
     per_trial = {r["number"]: r["n"] for r in rows if r["state"] in ("COMPLETE", "PRUNED")}
-    assert new == sum(n for k, n in per_trial.items() if k not in (0, 1)) - 2
+    assert new == N_CELLS * sum(n for k, n in per_trial.items() if k not in (0, 1)) - 2
     # A finished sweep reruns nothing.
     assert _trials(run_optuna_sweep(out, _cfg())) == rows
 
@@ -154,13 +159,14 @@ def test_pruned_trials_stop_at_the_first_rung_and_survivors_get_every_seed(
     s = run_optuna_sweep(tmp_path, _cfg(kinds=("es-residual",), trials={"push": 8},
                                         max_horizon=15))
     rungs = s["studies"]["push/es-residual"]["rungs"]
-    assert rungs == [2, 6]  # (1, 3) x 2 for a short horizon
+    assert rungs == [1, 3]
     rows = _trials(s, "es-residual")
     pruned = [r for r in rows if r["state"] == "PRUNED"]
     complete = [r for r in rows if r["state"] == "COMPLETE"]
     assert pruned and complete
     assert all(r["n"] == rungs[0] for r in pruned)
-    assert all(r["n"] == rungs[-1] and r["seeds"] == list(range(10**6, 10**6 + 6))
+    assert all(r["n"] == rungs[-1] and r["seeds"] == list(range(10**6, 10**6 + 3))
+               and len(r["pairs"]) == N_CELLS * 3 and len(r["deltas"]) == N_CELLS
                for r in complete)
     best = s["best"]["push"]["es-residual"]
     assert best["n"] == rungs[-1]
@@ -172,26 +178,49 @@ def test_pruned_trials_stop_at_the_first_rung_and_survivors_get_every_seed(
         committed_params("push", "es-residual")
     vs = best["vs_committed"]
     assert vs["trial"] == 0 and vs["n"] == rungs[-1]
-    diffs = [a - b for a, b in zip(next(r for r in rows if r["number"] == best["number"])
-                                   ["values"], rows[0]["values"], strict=True)]
+    chosen = next(r for r in rows if r["number"] == best["number"])
+    old = {(c, s): d for c, s, d in rows[0]["pairs"]}
+    diffs = [d - old[(c, s)] for c, s, d in chosen["pairs"]]
     assert vs["diff"] == pytest.approx(sum(diffs) / len(diffs))
+    # The value is the objective of the cells' mean paired differences to RL-only.
+    assert chosen["value"] == pytest.approx(spaces.objective_value(
+        list(chosen["deltas"].values())))
 
 
 def test_the_choice_is_the_best_trial_among_those_with_the_most_seeds() -> None:
-    def row(number: int, mean: float, n: int, kind: str = "es") -> dict[str, Any]:
-        return {"scenario": "push", "kind": kind, "number": number, "state": "COMPLETE",
-                "mean": mean, "half": 0.0, "n": n, "objective": "final_d2",
+    def row(number: int, mean: float, n: int, kind: str = "es", key: str = "push"
+            ) -> dict[str, Any]:
+        return {"scenario": key, "kind": kind, "number": number, "state": "COMPLETE",
+                "mean": mean, "n": n, "objective": "delta", "worse_cells": 0,
                 "alpha": 0.1 * (number + 1), "k": 10.0, "dt": 0.359, "bound": None,
                 "start": None}
 
     rows = [row(0, 0.01, 3), row(1, 0.05, 10), row(2, 0.04, 10),
-            row(3, 0.02, 10, "direct"), row(4, 0.03, 10, "increment")]
-    c = choose(rows, ("push",), ("es", "direct", "increment"))
+            row(3, 0.02, 10, "direct"), row(4, 0.03, 10, "increment"),
+            row(5, 0.02, 10, "direct", "pick-and-place"),
+            row(6, -0.01, 10, "increment", "pick-and-place")]
+    c = choose(rows, ("push", "pick-and-place"), ("es", "direct", "increment"))
     assert c["best"]["push"]["es-only direct"]["number"] == 2  # not trial 0 (3 seeds)
-    assert c["default_reading"]["es-drl"] == "direct"
+    # The reading is decided per settings key, by the same objective.
+    assert c["chosen"]["push"]["es-drl"] == "direct"
+    assert c["chosen"]["pick-and-place"]["es-drl"] == "increment"
     assert c["settings"]["push"]["es-drl"]["alpha"] == pytest.approx(0.4)
-    assert c["alt_reading"]["push"] == {"alpha": 0.5, "k": 10.0, "dt": 0.359,
-                                        "reading": "increment"}
+    assert c["settings"]["pick-and-place"]["es-drl"]["reading"] == "increment"
+    alt = c["alt_reading"]["push"]
+    assert (alt["alpha"], alt["k"], alt["dt"], alt["reading"]) == (0.5, 10.0, 0.359,
+                                                                  "increment")
+    assert c["alt_reading"]["pick-and-place"]["reading"] == "direct"
+
+
+def test_a_held_out_family_is_never_a_sweep_cell() -> None:
+    with pytest.raises(ValueError, match="held out"):
+        _cfg(families=("push-mass", "push-reverse-y"))
+    cells = spaces.sweep_cells(("push", "pick-and-place"))
+    from esdrl.experiments.families import SPLIT
+
+    assert {c.name.split("/")[0] for cs in cells.values() for c in cs} == {
+        f for f, side in SPLIT.items() if side == "tuning" and not f.startswith(
+            ("push-far", "push-circle", "pnp-track"))}
 
 
 def test_export_round_trips_through_json_and_csv(tmp_path: pathlib.Path) -> None:
@@ -215,6 +244,8 @@ def test_export_round_trips_through_json_and_csv(tmp_path: pathlib.Path) -> None
         assert len(list(csv.DictReader(f))) == len(data["trials"]) == 6
     assert (out / "optuna_sweep_push.png").stat().st_size > 0
     assert set(data["settings"]["push"]) == {"es", "es-goal"}
+    assert {c["name"] for c in data["cells"]["push"]} == {
+        c.name for c in spaces.sweep_cells(("push",), families=FAMS)["push"]}
     assert str(tmp_path) not in (out / "optuna_sweep.json").read_text()  # no machine paths
     again = run_optuna_sweep(out, _cfg(kinds=("es", "es-goal"), trials={"push": 3}),
                              export_only=True)

@@ -59,7 +59,7 @@ RL-only's.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
@@ -77,8 +77,15 @@ from esdrl.control.base import (
     info_value,
     switch_signal,
 )
-from esdrl.control.es_action import ActionES, ESParams
-from esdrl.es import DITHERS, BoundedES
+from esdrl.control.es_action import (
+    REF_DT,
+    REF_OMEGAS,
+    ActionES,
+    ESParams,
+    check_es_fields,
+    params_from_dict,
+)
+from esdrl.es import BoundedES
 
 __all__ = ["MAX_STEP_BOUND", "ESRescueController", "RescueParams", "RescueSupervisor"]
 
@@ -87,7 +94,6 @@ __all__ = ["MAX_STEP_BOUND", "ESRescueController", "RescueParams", "RescueSuperv
 MAX_STEP_BOUND = 0.5
 #: d* (m): the task's success distance; no handoff once the block is this close.
 SUCCESS_D2 = 0.05
-_REF_OMEGAS = (1.0, 1.375, 1.75)
 Half = Literal["action", "goal"]
 HALVES: tuple[Half, ...] = ("action", "goal")
 
@@ -125,7 +131,7 @@ class RescueParams:
     """ES dither-amplitude parameter alpha (>= 0)."""
     k: float = 30.0
     """ES gain k (> 0 minimises d2, metres)."""
-    dt: float = 2.0 * math.pi / (10.0 * 1.75)
+    dt: float = REF_DT
     """ES time per env step."""
     window: int = 20
     """W (steps): the progress window of the trigger; ES stalls after 2W."""
@@ -148,15 +154,13 @@ class RescueParams:
     ``"goal"`` (the goal the policy sees, policy in the loop)."""
     bound: float = 0.1
     """rho (m): the per-axis bound of the goal offset of the ``"goal"`` half."""
-    omegas: tuple[float, float, float] = field(default=_REF_OMEGAS)
+    omegas: tuple[float, float, float] = field(default=REF_OMEGAS)
     """Dither frequencies omega_1..3, pairwise distinct."""
     dither: str = "cos"
     """Dither shape, one of :data:`esdrl.es.DITHERS`."""
 
     def __post_init__(self) -> None:
-        _check_num("alpha", self.alpha, low=0.0)
-        _check_num("k", self.k, low=0.0, strict=True)
-        _check_num("dt", self.dt, low=0.0, strict=True)
+        om = check_es_fields("RescueParams", self)
         _check_int("window", self.window, low=1)
         _check_num("eps", self.eps, low=0.0)
         _check_num("growth", self.growth, low=0.0, strict=True)
@@ -167,10 +171,7 @@ class RescueParams:
         _check_num("bound", self.bound, low=0.0, strict=True)
         if self.half not in HALVES:
             raise ValueError(f"RescueParams.half must be one of {HALVES}, got {self.half!r}")
-        if self.dither not in DITHERS:
-            raise ValueError(f"RescueParams.dither must be one of {sorted(DITHERS)}, got "
-                             f"{self.dither!r}")
-        object.__setattr__(self, "omegas", tuple(float(w) for w in self.omegas))
+        object.__setattr__(self, "omegas", om)
         self.es_params()  # ESParams validates omegas and dt, naming the bad value
         if self.half == "action" and self.step_bound > MAX_STEP_BOUND:
             raise ValueError(
@@ -199,16 +200,7 @@ class RescueParams:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> RescueParams:
-        known = {f for f in cls.__dataclass_fields__}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(f"RescueParams: unknown keys {sorted(unknown)}; known "
-                             f"{sorted(known)}")
-        kw = dict(d)
-        if "omegas" in kw:
-            om: Sequence[float] = kw["omegas"]
-            kw["omegas"] = tuple(float(w) for w in om)
-        return cls(**kw)
+        return params_from_dict(cls, d)
 
 
 class RescueSupervisor:

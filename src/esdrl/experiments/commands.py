@@ -126,7 +126,8 @@ def _f(x: float | None, digits: int = 4) -> str:
 #: OptunaSweepConfig's fields and the ``esdrl sweep`` options that set them.
 _SWEEP_FLAGS = {"scenarios": "--scenarios", "kinds": "--kinds", "seed": "--seed",
                 "trials": "--trials", "reduction_factor": "--reduction-factor",
-                "rungs": "--rungs", "jobs": "--jobs", "max_minutes": "--max-minutes"}
+                "rungs": "--rungs", "jobs": "--jobs", "max_minutes": "--max-minutes",
+                "families": "--families"}
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
@@ -163,7 +164,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
                 rungs=rungs, reduction_factor=args.reduction_factor,
                 max_minutes=args.max_minutes, run=run,
                 policy_push=args.policy_push, policy_pnp=args.policy_pnp,
-                baseline=not args.no_baseline, **extra)
+                families=_csv(args.families) if args.families is not None else None, **extra)
         except ValueError as err:
             field = str(err).split(" ", 1)[0].split("[", 1)[0]
             flag = _SWEEP_FLAGS.get(field)
@@ -176,23 +177,21 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     except RuntimeError as err:  # a worker failed; finished trials are in the journal
         print(f"esdrl sweep: error: {err}", file=sys.stderr)
         return 1
-    if summary["default_reading"]["es-drl"] is not None:
-        print(f"default ES-DRL reading: {summary['default_reading']['es-drl']}")
     for key, per in summary["best"].items():
         for name, b in per.items():
             if name == "chosen":
                 continue
             p = ", ".join(f"{a}={v:.4g}" if isinstance(v, float) else f"{a}={v}"
                           for a, v in b["params"].items())
-            mark = "" if b["is_chosen"] else " (other reading)"
+            mark = "" if b["is_chosen"] else " (not chosen)"
             vs = b.get("vs_committed")
             if vs and vs["same"]:
                 mark += "; = the committed setting"
             elif vs and vs["diff"] is not None:
                 mark += (f"; vs committed {_f(vs['diff'])} ± {_f(vs['diff_half'])} "
                          f"(paired, p={_f(vs['p'], 2)})")
-            print(f"{key} [{name}]: {p}: {b['objective']} {_f(b['mean'])} ± "
-                  f"{_f(b['half'])} (n={b['n']}, trial {b['number']}){mark}")
+            print(f"{key} [{name}]: {p}: value {_f(b['mean'])} m vs RL-only, worse in "
+                  f"{b.get('worse_cells')} cells (n={b['n']} seeds, trial {b['number']}){mark}")
     unfinished = [n for n, st in summary["studies"].items() if not st["finished"]]
     if unfinished:
         print(f"{len(unfinished)} of {len(summary['studies'])} studies below their trial "
@@ -269,23 +268,26 @@ def add_subcommands(sub: Any) -> None:
                         "evidence")
     s.add_argument("--scenarios", default=None, help="comma-separated settings keys")
     s.add_argument("--kinds", default=None,
-                   help="comma-separated from direct,increment,es,es-goal,es-residual")
+                   help="comma-separated from direct,increment,es,es-goal,es-residual,"
+                   "rescue-action,rescue-goal")
+    s.add_argument("--families", default=None,
+                   help="comma-separated tuning families to judge settings on (default: "
+                   "every tuning family; held-out ones are refused)")
     s.add_argument("--sampler", default="tpe", choices=("tpe", "grid"),
                    help="tpe (default) or grid: the documented old grid, every point")
     s.add_argument("--seed", type=int, default=0, help="sampler seed")
     s.add_argument("--trials", default=None, metavar="N|KEY=N,...",
-                   help="trial budget per study (default: 80 for the 50-step scenarios, "
-                   "30 for E1 and E2, 24 for E3)")
+                   help="trial budget per study (default: 30 for push and pick-and-place, "
+                   "16 for the friction, circle and track scenarios)")
     s.add_argument("--rungs", default="3,10",
-                   help="cumulative sweep seeds per rung (x2 for 50-step scenarios); a trial "
-                   "not in the best 1/reduction-factor after a rung is pruned")
+                   help="cumulative sweep seeds per rung, each on every tuning cell of the "
+                   "key; a trial not in the best 1/reduction-factor after a rung is pruned")
     s.add_argument("--reduction-factor", type=int, default=3)
     s.add_argument("--jobs", type=int, default=1, help="worker processes sharing the studies")
     s.add_argument("--max-minutes", type=float, default=None,
                    help="stop cleanly after this much wall-clock (resume: same command)")
     s.add_argument("--export-only", action="store_true",
                    help="run nothing; write the results from the journal in OUT")
-    s.add_argument("--no-baseline", action="store_true", help="skip the RL-only reference")
     s.add_argument("--policy-push", default=None, metavar="P")
     s.add_argument("--policy-pnp", default=None, metavar="P")
     s.add_argument("--no-progress", action="store_true")

@@ -3,7 +3,10 @@
 The env is described by an :class:`EnvSpec` (plain data, so it can be hashed and written
 beside the results). A spec names either a registered gym id or a scenario known to
 :func:`esdrl.envs.make_scenario`, plus the wrappers of :mod:`esdrl.envs.wrappers` to apply
-(one distribution shift each) and the horizon.
+(one distribution shift each) and the horizon. Every experiment env runs under the
+workspace guard (:class:`esdrl.envs.wrappers.WorkspaceGuard`), directly around the task and
+inside the shifts, so that no controller can command the gripper out of the arm's
+workspace, whatever a shift does to its commands.
 """
 
 from __future__ import annotations
@@ -30,13 +33,15 @@ TABLE_TOP_Z = 0.40
 class EnvSpec:
     """An env to build: gym id or scenario name, its kwargs, wrappers and horizon.
 
-    ``wrappers`` is a tuple of ``(class name in esdrl.envs.wrappers, kwargs)``.
+    ``wrappers`` is a tuple of ``(class name in esdrl.envs.wrappers, kwargs)``; ``guard``
+    puts :class:`~esdrl.envs.wrappers.WorkspaceGuard` around the task, inside them.
     """
 
     name: str
     kwargs: Mapping[str, Any] = field(default_factory=dict)
     wrappers: tuple[tuple[str, Mapping[str, Any]], ...] = ()
     horizon: int = 50
+    guard: bool = True
 
     def __post_init__(self) -> None:
         if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or self.horizon < 1:
@@ -48,6 +53,7 @@ class EnvSpec:
             "kwargs": dict(self.kwargs),
             "wrappers": [[w, dict(kw)] for w, kw in self.wrappers],
             "horizon": self.horizon,
+            "guard": self.guard,
         }
 
 
@@ -69,8 +75,10 @@ def make_env(spec: EnvSpec) -> gym.Env[Any, Any]:
                     f"{spec.name!r} is not a registered gym id and no make_scenario exists"
                 ) from err
         env = make_scenario(spec.name, max_episode_steps=spec.horizon, **dict(spec.kwargs))
+    wrappers = importlib.import_module("esdrl.envs.wrappers")
+    if spec.guard:
+        env = wrappers.WorkspaceGuard(env)
     if spec.wrappers:
-        wrappers = importlib.import_module("esdrl.envs.wrappers")
         for wname, kw in spec.wrappers:
             cls = getattr(wrappers, wname, None)
             if cls is None:

@@ -168,7 +168,7 @@ def rollout_frames(
     spec = EnvSpec(variant.env.name,
                    kwargs={**variant.env.kwargs, "render_mode": "rgb_array",
                            "width": width, "height": height},
-                   wrappers=variant.env.wrappers, horizon=horizon)
+                   wrappers=variant.env.wrappers, horizon=horizon, guard=variant.env.guard)
     key = switch_signal(variant.task)
     envs, ctrls, state = [], [], []
     try:

@@ -39,12 +39,23 @@ def _o(alpha: float, k: float, dt: float, bound: float, start: str) -> Mapping[s
     return MappingProxyType({"alpha": alpha, "k": k, "dt": dt, "bound": bound, "start": start})
 
 
+def _r(**kw: Any) -> Mapping[str, Any]:
+    """An es-rescue setting (:class:`esdrl.control.RescueParams` fields)."""
+    return MappingProxyType(kw)
+
+
+# Provisional es-rescue settings (the prototype's, chosen on sweep seeds by hand) until
+# ``esdrl sweep`` chooses them on the tuning families.
+_RESCUE_GOAL = _r(half="goal", alpha=4e-4, k=15.0, dt=REF_DT, bound=0.1, trust=0.1)
+_RESCUE_ACTION = _r(half="action", alpha=0.3, k=30.0, dt=REF_DT, trust=0.1)
+
+
 SETTINGS_KEYS = (
     "push", "pick-and-place", "push-friction-patches", "push-friction-patches-circle",
     "pick-and-place-track3d",
 )
 
-ES_SETTINGS_VERSION = "5"
+ES_SETTINGS_VERSION = "6"
 
 ES_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
     "push": {
@@ -53,12 +64,14 @@ ES_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
         "es-goal": _o(
             0.0020838864124612753, 463.92920051490273, 4 * REF_DT, 0.006417102540954275, "t0"),
         "es-residual": _o(0.01, 100.0, 2 * REF_DT, 0.05, "t0"),
+        "es-rescue": _RESCUE_GOAL,
     },
     "pick-and-place": {
         "es-drl": _p(0.9941500758065795, 2.3289565285376717, 4 * REF_DT, "increment"),
         "es": _p(3.0, 100.0, REF_DT, "direct"),
         "es-goal": _o(0.0001, 100.0, REF_DT, 0.015, "t0"),
         "es-residual": _o(0.03, 100.0, 2 * REF_DT, 1.0, "t_c"),
+        "es-rescue": _RESCUE_ACTION,
     },
     "push-friction-patches": {
         "es-drl": _p(0.08518009396431775, 1.809910286573059, REF_DT / 2, "increment"),
@@ -67,6 +80,7 @@ ES_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
             0.0014711690869678, 1.0245958987705899, 2 * REF_DT, 0.012449303631593883, "t_c"),
         "es-residual": _o(
             0.09494205439734306, 904.4315467749908, REF_DT, 0.1557821121358465, "t_c"),
+        "es-rescue": _RESCUE_GOAL,
     },
     "push-friction-patches-circle": {
         "es-drl": _p(0.0018938594430157136, 7.1833938466178235, REF_DT, "increment"),
@@ -75,6 +89,7 @@ ES_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
             0.0014706932846897912, 3.08137202857961, REF_DT, 0.010457695115406484, "t_c"),
         "es-residual": _o(
             0.06006941897809394, 8.2512176348277, 4 * REF_DT, 0.16471011168859806, "t0"),
+        "es-rescue": _RESCUE_GOAL,
     },
     "pick-and-place-track3d": {
         "es-drl": _p(0.03385914889904972, 202.09800176839448, REF_DT, "increment"),
@@ -83,6 +98,7 @@ ES_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
             7.038266467711558e-05, 67.35867060870069, 2 * REF_DT, 0.034112989120986675, "t0"),
         "es-residual": _o(
             0.001875441042183899, 207.53027235376416, REF_DT / 4, 0.17924444690243366, "t0"),
+        "es-rescue": _RESCUE_ACTION,
     },
 })
 

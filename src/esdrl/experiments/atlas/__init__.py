@@ -19,10 +19,10 @@ A recipe on the shared layer (jobs, store, runner); it imports no other recipe.
 from __future__ import annotations
 
 from esdrl.experiments.atlas.claims import compare_cells
-from esdrl.experiments.atlas.families import FAMILIES, Family, Severity, atlas_families
 from esdrl.experiments.atlas.ladder import policy_rungs
 from esdrl.experiments.atlas.plan import AtlasConfig, plan_atlas
 from esdrl.experiments.atlas.run import AtlasResult, run_atlas
+from esdrl.experiments.families import FAMILIES, Family, Severity, atlas_families
 
 __all__ = [
     "FAMILIES",

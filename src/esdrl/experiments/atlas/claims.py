@@ -46,9 +46,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from esdrl.control import BASELINE, METHOD, controller_spec
-from esdrl.experiments.atlas.families import Family
 from esdrl.experiments.atlas.ladder import top_nominal
 from esdrl.experiments.compare import Comparison, holm_adjust, paired
+from esdrl.experiments.families import Family
 from esdrl.experiments.metrics import Summary, summarize
 from esdrl.rl.ladder import Rung
 

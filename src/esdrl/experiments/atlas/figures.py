@@ -17,8 +17,8 @@ from matplotlib.figure import Figure
 
 from esdrl.control import controller_spec
 from esdrl.experiments.atlas.claims import policy_of
-from esdrl.experiments.atlas.families import Family
 from esdrl.experiments.compare import Comparison
+from esdrl.experiments.families import Family
 from esdrl.experiments.metrics import Summary
 from esdrl.experiments.palette import color, label, save_figure
 from esdrl.rl.ladder import Rung

@@ -21,9 +21,9 @@ from pathlib import Path
 from typing import Any
 
 from esdrl.control import BASELINE, CONTROLLERS, DEFAULT_REACQUIRE_AFTER, controller_spec
-from esdrl.experiments.atlas.families import Family, atlas_families, select_families
 from esdrl.experiments.atlas.ladder import policy_rungs, shipped_rung
 from esdrl.experiments.episode import EnvSpec
+from esdrl.experiments.families import Family, atlas_families, select_families
 from esdrl.experiments.jobs import EpisodeJob, PolicyRef, snapshot_policy
 from esdrl.experiments.runner import RunOptions
 from esdrl.experiments.settings import ES_SETTINGS_VERSION, es_params
@@ -59,7 +59,7 @@ class AtlasConfig:
     quick: bool = False
     """Fewer seeds, rungs (:data:`QUICK_RUNGS`) and shorter horizons."""
     families: tuple[str, ...] | None = None
-    """Families to run (default all, :data:`~esdrl.experiments.atlas.families.FAMILIES`)."""
+    """Families to run (default all, :data:`~esdrl.experiments.families.FAMILIES`)."""
     controllers: tuple[str, ...] = CONTROLLERS
     ladder: str | None = None
     """Folder searched for ``rung.json`` (default the package's policies folder)."""

@@ -30,10 +30,10 @@ from esdrl.experiments.atlas.claims import (
     dr_pairs,
     policy_of,
 )
-from esdrl.experiments.atlas.families import Family
 from esdrl.experiments.atlas.plan import AtlasConfig
 from esdrl.experiments.compare import ALPHA, Comparison
 from esdrl.experiments.document import Block, render_markdown
+from esdrl.experiments.families import Family
 from esdrl.experiments.metrics import Summary
 from esdrl.experiments.palette import format_pm, label
 from esdrl.rl.ladder import Rung

@@ -27,7 +27,7 @@ from esdrl.envs import SUCCESS_DISTANCE
 from esdrl.experiments.compare import ALPHA, Comparison
 from esdrl.experiments.document import Block, render_html, render_markdown
 from esdrl.experiments.jobs import PolicyRef
-from esdrl.experiments.palette import format_metric, format_pm, label
+from esdrl.experiments.palette import format_metric, label
 from esdrl.experiments.reproduce import figures
 from esdrl.experiments.reproduce.claims import (
     METRIC_NAME,
@@ -175,35 +175,34 @@ def _sweep_blocks(sweep_file: Path | None) -> list[Block]:
     pols = "; ".join(f"{t}: epochs {p.get('epochs')}, sha256 {str(p.get('sha256'))[:12]}"
                      for t, p in data.get("policies", {}).items())
     seeds = data.get("seeds") or []
-    reading = ", ".join(f"{k}: {v}" for k, v in (data.get("default_reading") or {}).items())
-    rl = "; ".join(f"{k}: {format_pm(v['mean'], v['half'], lo=0.0)} m ({v['objective']})"
-                   for k, v in data.get("rl_baseline", {}).items())
+    obj = data.get("objective") or {}
+    cells = data.get("cells") or {}
+    fams = sorted({c["family"] for cs in cells.values() for c in cs})
     blocks = [Block("p", (
         f"From `{sweep_file.name}`: {len(seeds)} sweep seeds from {seeds[0] if seeds else '-'} "
-        f"(disjoint from the evaluation seeds), objective per scenario as listed, policies "
-        f"{pols}; default reading chosen: {reading}. RL-only on the "
-        f"sweep seeds, for reference: {rl or 'n/a'}. Best setting of each reading:"
+        f"(disjoint from the evaluation seeds), policies {pols}. Every setting is judged on "
+        f"every severity of the tuning families of its settings key ({', '.join(fams)}; "
+        "never a held-out family), by the mean over cells of its paired difference to RL-only "
+        f"plus {obj.get('loss_weight', '?')} times the mean over cells of the positive part "
+        "(lower is better; negative: better than RL-only). Where kinds compete for one "
+        "setting (the two readings of eq. es_update; es-rescue's two halves), the lower value "
+        "wins per settings key. Best setting of each kind:"
     ))]
     rows = []
     for key, res in data.get("best", {}).items():
         for name, best in res.items():
             if name == "chosen":
                 continue
-            reading = best["reading"]
             prm = best["params"]
-            # Optuna sweeps (esdrl-optuna-sweep/1) mark the choice and add bound / start.
-            chosen = best.get("is_chosen",
-                              res.get("chosen", {}).get(best["controller"]) == reading)
-            rows.append([key, best["controller"], reading, best["objective"],
-                         format_pm(best["mean"], best["half"], lo=0.0)
-                         + (f" (n={best['n']})" if "n" in best else ""),
-                         ", ".join([f"{k} {_num(float(prm[k]))}" for k in ("alpha", "k", "dt")]
-                                   + ([f"bound {_num(float(prm['bound']))}, {prm['start']}"]
-                                      if "bound" in prm else [])),
-                         "yes" if chosen else ""])
+            rows.append([key, best["controller"], name, _num(float(best["mean"])),
+                         str(best.get("worse_cells", "-")), str(best.get("n", "-")),
+                         ", ".join(f"{k} {_num(float(v)) if isinstance(v, int | float) else v}"
+                                   for k, v in prm.items()
+                                   if k not in ("omegas", "dither", "reading", "half")),
+                         "yes" if best.get("is_chosen") else ""])
     blocks.append(Block("table", (
-        ["scenario", "controller", "reading", "objective", "mean, 95% CI (m)",
-         "parameters", "chosen"], rows)))
+        ["settings key", "controller", "kind", "value vs RL-only (m)", "cells worse",
+         "seeds", "parameters", "chosen"], rows)))
     return blocks
 
 

@@ -4,8 +4,9 @@
 (params, state, value, seeds, per-seed objectives, 95% t-interval), a CSV with one row per
 trial and one figure per scenario of the objective against each parameter, to ``results``
 (default ``OUT/optuna_sweep``). The choice of a study is its best trial among those
-evaluated on the most seeds (:func:`choose`); the default ES-DRL reading is the one whose
-choices win on more scenarios. :func:`read_results` reads such a file back, checked by its
+evaluated on the most seeds (:func:`choose`); kinds that compete for one setting (the two
+readings of eq. es_update, es-rescue's two halves) are decided per settings key by the same
+objective. :func:`read_results` reads such a file back, checked by its
 format tag. A results file that esdrl did not write is never overwritten (the caller
 checks, :mod:`esdrl.experiments.sweep.run`).
 """
@@ -21,46 +22,56 @@ from pathlib import Path
 from typing import Any
 
 from matplotlib.figure import Figure
-from matplotlib.ticker import NullFormatter
 
+from esdrl.experiments.families import SPLIT, Cell
 from esdrl.experiments.jobs import PolicyRef
-from esdrl.experiments.metrics import mean_ci
 from esdrl.experiments.palette import save_figure
 from esdrl.experiments.provenance import policy_record
-from esdrl.experiments.specs import Variant, sweep_seeds
+from esdrl.experiments.specs import sweep_seeds
 from esdrl.experiments.sweep.spaces import (
+    COMPETING,
     KINDS,
-    OBJECTIVE,
+    LOSS_WEIGHT,
     OLD_GRIDS,
     READING_KINDS,
     SPACES,
-    TRACK3D_SWEEP_HORIZON,
     grid_size,
+    params_of,
     study_name,
 )
-from esdrl.experiments.sweep.study import OptunaSweepConfig, finished_trials, open_journal
+from esdrl.experiments.sweep.study import (
+    OBJECTIVE_NAME,
+    OptunaSweepConfig,
+    finished_trials,
+    open_journal,
+)
 
 __all__ = ["FORMAT", "choose", "export", "plot_optuna_sweep", "read_results"]
 
-FORMAT = "esdrl-optuna-sweep/1"
-_PARAMS = ("alpha", "k", "dt", "bound", "start")
+FORMAT = "esdrl-optuna-sweep/2"
+#: Every parameter any kind searches, in a fixed order (the CSV's columns).
+_PARAMS: tuple[str, ...] = tuple(dict.fromkeys(p for sp in SPACES.values() for p in sp))
 
 
 def _trial_row(key: str, kind: str, t: Any) -> dict[str, Any]:
     ua = t.user_attrs
-    values = ua.get("values") or []
+    pairs = ua.get("pairs") or []
+    value = t.value if t.value is not None else (
+        t.intermediate_values[t.last_step] if t.last_step is not None else None)
     return {
         "scenario": key, "kind": kind, "controller": KINDS[kind].controller,
         "reading": KINDS[kind].reading or "-", "number": t.number, "state": t.state.name,
         **{p: t.params.get(p) for p in _PARAMS},
-        "objective": OBJECTIVE[key],
-        "value": _none_if_nan(t.value if t.value is not None else (
-            t.intermediate_values[t.last_step] if t.last_step is not None else None)),
-        "mean": _none_if_nan(mean_ci(values)[0]) if values else None,
-        "half": _none_if_nan(ua.get("half")), "n": len(values),
+        "objective": OBJECTIVE_NAME,
+        "value": _none_if_nan(value),
+        "mean": _none_if_nan(value),
+        "n": len(ua.get("seeds") or []),
+        "worse_cells": ua.get("worse_cells"),
         "success": ua.get("success"), "off_table": ua.get("off_table"),
         "handoff_rate": ua.get("handoff_rate"),
-        "seeds": ua.get("seeds") or [], "values": [_none_if_nan(x) for x in values],
+        "seeds": ua.get("seeds") or [],
+        "deltas": {c: _none_if_nan(d) for c, d in (ua.get("deltas") or {}).items()},
+        "pairs": [[c, s, _none_if_nan(d)] for c, s, d in pairs],
         "retry_of": ua.get("retry_of"),
         "interrupted": bool(ua.get("interrupted", False)),
         "committed": ua.get("settings_version") if ua.get("committed") else None,
@@ -76,17 +87,16 @@ def _finite(x: Any) -> bool:
 
 
 def _params_of(kind: str, row: Mapping[str, Any]) -> dict[str, Any]:
-    k = KINDS[kind]
-    if k.reading is not None:
-        return {"alpha": row["alpha"], "k": row["k"], "dt": row["dt"], "reading": k.reading}
-    return {p: row[p] for p in _PARAMS}
+    """A study's choice as its settings entry (validated by the parameter type)."""
+    return params_of(kind, row).to_dict()
 
 
 def choose(rows: Sequence[Mapping[str, Any]], keys: Sequence[str],
            kinds: Sequence[str]) -> dict[str, Any]:
-    """The choice per study (best mean among the complete trials with the most seeds), the
-    default ES-DRL reading (the one whose choice wins on more scenarios; ties: the lower
-    sum of means), the settings table and the other reading's choices."""
+    """The choice per study (the best value among the complete trials with the most seeds);
+    per settings key, the better of the kinds that compete for one setting
+    (:data:`~esdrl.experiments.sweep.spaces.COMPETING`: the ES-DRL reading, es-rescue's
+    half); the settings table and the other reading's choices."""
     chosen: dict[str, dict[str, Mapping[str, Any]]] = {}
     for key in keys:
         for kind in kinds:
@@ -97,43 +107,37 @@ def choose(rows: Sequence[Mapping[str, Any]], keys: Sequence[str],
             top = max(r["n"] for r in cand)
             chosen.setdefault(key, {})[kind] = min(
                 (r for r in cand if r["n"] == top), key=lambda r: (r["mean"], r["number"]))
-    readings = [k for k in READING_KINDS if k in kinds]
-    wins = dict.fromkeys(readings, 0)
-    total = dict.fromkeys(readings, 0.0)
-    for key in keys:
-        b = {rd: chosen.get(key, {}).get(rd) for rd in readings}
-        if readings and all(x is not None for x in b.values()):
-            winner = min(readings, key=lambda rd: b[rd]["mean"])  # type: ignore[index]
-            wins[winner] += 1
-            for rd in readings:
-                total[rd] += b[rd]["mean"]  # type: ignore[index]
-    default = max(readings, key=lambda rd: (wins[rd], -total[rd], rd == "direct")) \
-        if readings else None
-    other = next((rd for rd in readings if rd != default), None)
     settings: dict[str, dict[str, Any]] = {}
     alt: dict[str, Any] = {}
     best: dict[str, dict[str, Any]] = {}
+    winners: dict[str, dict[str, str]] = {}
     for key, per in chosen.items():
+        # Per settings kind: the competing kind with the lower value wins (ties: listed order).
+        win: dict[str, str] = {}
+        for skind, group in COMPETING.items():
+            have = [k for k in group if k in per]
+            if have:
+                win[skind] = min(have, key=lambda k: (per[k]["mean"], group.index(k)))
+        winners[key] = win
         for kind, row in per.items():
             k = KINDS[kind]
-            is_default = kind not in READING_KINDS or kind == default
-            if is_default:
+            is_chosen = win.get(k.settings_kind, kind) == kind
+            if is_chosen:
                 settings.setdefault(key, {})[k.settings_kind] = _params_of(kind, row)
-            elif kind == other:
+            elif kind in READING_KINDS:
                 alt[key] = _params_of(kind, row)
             best.setdefault(key, {})[k.label] = {
                 "controller": k.controller, "reading": k.reading or "-", "kind": kind,
-                "objective": row["objective"], "mean": row["mean"], "half": row["half"],
-                "n": row["n"], "number": row["number"], "params": _params_of(kind, row),
-                "is_chosen": is_default,
+                "objective": row["objective"], "mean": row["mean"], "n": row["n"],
+                "worse_cells": row.get("worse_cells"), "number": row["number"],
+                "params": _params_of(kind, row), "is_chosen": is_chosen,
             }
-        best[key]["chosen"] = {"es-drl": default, "es": "direct"}
-    return {"default_reading": {"es-drl": default, "es": "direct"}, "settings": settings,
-            "alt_reading": alt, "best": best}
+        best[key]["chosen"] = dict(win)
+    return {"chosen": winners, "settings": settings, "alt_reading": alt, "best": best}
 
 
 def export(
-    out: Path, cfg: OptunaSweepConfig, results: Path, *, variants: Mapping[str, Variant],
+    out: Path, cfg: OptunaSweepConfig, results: Path, *, cells: Mapping[str, Sequence[Cell]],
     policies: Mapping[str, PolicyRef], baseline: Mapping[str, Any],
     run: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
@@ -155,7 +159,7 @@ def export(
             budget = cfg.budget(key, kind)
             studies[name] = {
                 "scenario": key, "kind": kind, "budget": budget,
-                "rungs": list(cfg.rungs_for(variants[key].env.horizon)),
+                "rungs": list(cfg.rungs),
                 **{s.lower(): states.count(s) for s in ("COMPLETE", "PRUNED", "FAIL",
                                                         "RUNNING", "WAITING")},
                 "finished": finished_trials(trials) >= budget,
@@ -179,9 +183,10 @@ def export(
         "spaces": {k: {p: list(s) if s[0] == "log" else ["choice", list(s[1])]
                        for p, s in SPACES[k].items()} for k in cfg.kinds},
         "old_grids": {k: {p: list(v) for p, v in OLD_GRIDS[k].items()} for k in cfg.kinds},
-        "objective": {k: OBJECTIVE[k] for k in cfg.keys},
-        "horizons": {k: v.env.horizon for k, v in variants.items()},
-        "track3d_horizon": TRACK3D_SWEEP_HORIZON,
+        "objective": {"name": OBJECTIVE_NAME, "loss_weight": LOSS_WEIGHT},
+        "cells": {k: [{"name": c.name, "metric": c.metric, "horizon": c.env.horizon,
+                       "family": c.name.split("/")[0]} for c in cs] for k, cs in cells.items()},
+        "split": dict(SPLIT),
         "seeds": sweep_seeds(top),
         "policies": {t: policy_record(p, results.parent) for t, p in policies.items()},
         "rl_baseline": dict(baseline),
@@ -194,7 +199,7 @@ def export(
     tmp = results.parent / f".{results.name}.json.tmp{os.getpid()}"
     tmp.write_text(json.dumps(summary, indent=1))
     os.replace(tmp, results.with_suffix(".json"))
-    fields = [f for f in rows[0] if f not in ("seeds", "values")] if rows else []
+    fields = [f for f in rows[0] if f not in ("seeds", "pairs", "deltas")] if rows else []
     with results.with_suffix(".csv").open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
         w.writeheader()
@@ -207,22 +212,23 @@ def export(
 
 def _vs_committed(rows: Sequence[Mapping[str, Any]], choice: int) -> dict[str, Any] | None:
     """The choice against the committed setting (the study's first trial, if it was run
-    on all seeds): paired difference choice - committed over their common seeds, its 95%
-    t-interval and the paired t-test's p-value (one study, no multiplicity correction)."""
+    on all seeds): paired difference choice - committed over their common (cell, seed)
+    episodes, its 95% t-interval and the paired t-test's p-value (one study, no
+    multiplicity correction)."""
     from esdrl.stats import paired_test
 
     old = next((r for r in rows if r["committed"] and r["state"] == "COMPLETE"), None)
     new = next(r for r in rows if r["number"] == choice)
     if old is None:
         return None
-    common = sorted(set(old["seeds"]) & set(new["seeds"]))
-    a = dict(zip(new["seeds"], new["values"], strict=True))
-    b = dict(zip(old["seeds"], old["values"], strict=True))
-    t = paired_test([math.nan if a[s] is None else a[s] for s in common],
-                    [math.nan if b[s] is None else b[s] for s in common])
+    a = {(c, s): d for c, s, d in new["pairs"]}
+    b = {(c, s): d for c, s, d in old["pairs"]}
+    common = sorted(set(a) & set(b))
+    t = paired_test([math.nan if a[x] is None else a[x] for x in common],
+                    [math.nan if b[x] is None else b[x] for x in common])
     return {"trial": old["number"], "settings_version": old["committed"],
             "params": {p: old[p] for p in _PARAMS if old[p] is not None},
-            "mean": old["mean"], "half": old["half"], "n": old["n"],
+            "value": old["mean"], "n": old["n"],
             "diff": _none_if_nan(t.mean), "diff_half": _none_if_nan(t.half),
             "p": _none_if_nan(t.p), "same": old["number"] == choice}
 
@@ -245,7 +251,7 @@ def plot_optuna_sweep(
     trials that reached the most seeds are filled, pruned ones (fewer seeds) hollow, the
     choice a red star; alpha, k and the bound on log axes, the objective too when positive.
     """
-    params = ("alpha", "k", "dt", "bound", "start")
+    params = ("alpha", "k", "dt", "bound", "start", "window", "trust")
     kinds = list(dict.fromkeys(r["kind"] for r in rows))
     fig = Figure(figsize=(3.0 * len(params), 2.4 * max(1, len(kinds))))
     for i, kind in enumerate(kinds):
@@ -279,15 +285,11 @@ def plot_optuna_sweep(
             if p == "start":
                 ax.set_xticks(range(len(starts)), starts)
                 ax.set_xlim(-0.5, len(starts) - 0.5)
-            if all(r["mean"] > 0 for r in rs):
-                ax.set_yscale("log")
-                lo, hi = min(r["mean"] for r in rs), max(r["mean"] for r in rs)
-                if hi > 10 * lo:  # decades labelled; within one decade the minor ticks are
-                    ax.yaxis.set_minor_formatter(NullFormatter())
+            ax.axhline(0.0, color="0.6", lw=0.6)  # RL-only
             ax.set_xlabel(p, fontsize=8)
             ax.tick_params(labelsize=7)
             if j == 0:
-                ax.set_ylabel(f"{kind}\n{rs[0]['objective'] if rs else ''} (m)", fontsize=8)
+                ax.set_ylabel(f"{kind}\nvalue vs RL-only (m)", fontsize=8)
             if i == 0 and j == 0:
                 ax.legend(fontsize=6, loc="best")
     fig.suptitle(f"esdrl sweep (Optuna): {scenario}", fontsize=10)

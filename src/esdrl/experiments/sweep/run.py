@@ -1,10 +1,12 @@
 """Running ``esdrl sweep``: worker processes that run Optuna trials against the shared journal.
 
-* **Value of a trial**: the mean objective over its sweep seeds
-  (:data:`esdrl.experiments.sweep.spaces.OBJECTIVE`). Seeds come in rungs (default 3 then
-  10, x2 for the 50-step scenarios): after each rung but the last the mean is reported
-  and Optuna's SuccessiveHalvingPruner (reduction factor 3) stops the trial unless it is
-  in the best third of the trials at that rung; survivors get the next rung's seeds.
+* **Value of a trial**: :func:`esdrl.experiments.sweep.spaces.objective_value` of its
+  cells' mean paired differences to RL-only, over every cell of the settings key's tuning
+  families (:func:`~esdrl.experiments.sweep.spaces.sweep_cells`) on its sweep seeds; RL-only
+  runs once per cell and seed (``OUT/baseline``) before any trial. Seeds come in rungs
+  (default 3 then 10): after each rung but the last the value is reported and Optuna's
+  SuccessiveHalvingPruner (reduction factor 3) stops the trial unless it is in the best
+  third of the trials at that rung; survivors get the next rung's seeds.
 * **Resume**: finished trials are kept in the journal; a trial cut short (``--max-minutes``,
   Ctrl-C, a killed process on this host) is queued again with the same parameters and its
   finished episodes (``OUT/episodes/<study>/<params>/episodes.jsonl``) are reused.
@@ -33,14 +35,15 @@ from pathlib import Path
 from typing import Any
 
 from esdrl.control import BASELINE, controller_spec
+from esdrl.experiments.families import Cell
 from esdrl.experiments.jobs import EpisodeJob, PolicyRef
 from esdrl.experiments.metrics import mean_ci
 from esdrl.experiments.policies import resolve_policies
 from esdrl.experiments.runner import execute
-from esdrl.experiments.specs import Variant, sweep_seeds
+from esdrl.experiments.specs import sweep_seeds
 from esdrl.experiments.store import read_store
 from esdrl.experiments.sweep.export import FORMAT, export
-from esdrl.experiments.sweep.spaces import KINDS, OBJECTIVE, params_hash, suggest, sweep_variants
+from esdrl.experiments.sweep.spaces import KINDS, objective_value, params_hash, suggest, sweep_cells
 from esdrl.experiments.sweep.study import (
     OptunaSweepConfig,
     create_studies,
@@ -62,7 +65,7 @@ class _Stop(Exception):
 class _Context:
     out: Path
     cfg: OptunaSweepConfig
-    variants: Mapping[str, Variant]
+    cells: Mapping[str, Sequence[Cell]]
     policies: Mapping[str, PolicyRef]
     deadline: float | None
     stop: Any = None  # an Event (worker processes) or None
@@ -87,14 +90,29 @@ def _execute(ctx: _Context, jobs: list[EpisodeJob], out: Path) -> list[dict[str,
     return recs
 
 
-def _objective(ctx: _Context, key: str, kind: str) -> Callable[[Any], float]:
+def _cell_jobs(ctx: _Context, key: str, controller: str, params: Any,
+               seeds: Sequence[int]) -> list[EpisodeJob]:
+    """One job per (cell of ``key``, seed); the variant is the cell's name."""
+    spec = controller_spec(controller)
+    return [EpisodeJob(
+        experiment="sweep-optuna", variant=c.name, task=c.task, env=c.env,
+        controller=controller, seed=s, params=params, reacquire_after=None,
+        policy=ctx.policies[c.task] if spec.needs_policy else None, settings_version="sweep")
+        for c in ctx.cells[key] for s in seeds]
+
+
+def _metric(r: Mapping[str, Any], metric: str) -> float:
+    v = r.get(metric)
+    return math.nan if v is None else float(v)
+
+
+def _objective(ctx: _Context, key: str, kind: str,
+               rl: Mapping[tuple[str, int], float]) -> Callable[[Any], float]:
     import optuna
 
-    v = ctx.variants[key]
-    metric = OBJECTIVE[key]
     k = KINDS[kind]
-    policy = ctx.policies[v.task] if controller_spec(k.controller).needs_policy else None
-    rungs = ctx.cfg.rungs_for(v.env.horizon)
+    metric = {c.name: c.metric for c in ctx.cells[key]}
+    rungs = ctx.cfg.rungs
 
     def objective(trial: optuna.Trial) -> float:
         p = suggest(trial, kind)
@@ -102,26 +120,28 @@ def _objective(ctx: _Context, key: str, kind: str) -> Callable[[Any], float]:
         trial.set_user_attr("pid", os.getpid())
         store = ctx.out / "episodes" / f"{key}__{kind}" / params_hash(p)
         committed = bool(trial.user_attrs.get("committed"))
-        mean = math.nan
+        value = math.nan
         try:
             for i, n in enumerate(rungs):
                 seeds = sweep_seeds(n)
-                jobs = [EpisodeJob(
-                    experiment="sweep-optuna", variant=key, task=v.task, env=v.env,
-                    controller=k.controller, seed=s, params=p, reacquire_after=None,
-                    policy=policy, settings_version="sweep") for s in seeds]
-                recs = _execute(ctx, jobs, store)
-                xs = [math.nan if r[metric] is None else float(r[metric]) for r in recs]
-                mean, half, _ = mean_ci(xs)
+                recs = _execute(ctx, _cell_jobs(ctx, key, k.controller, p, seeds), store)
+                # Paired with RL-only on the same cell and seed: what the kind adds.
+                pairs = [[r["variant"], r["seed"],
+                          _metric(r, metric[r["variant"]]) - rl[(r["variant"], r["seed"])]]
+                         for r in recs]
+                deltas = {c: sum(d for cc, _, d in pairs if cc == c) / n for c in metric}
+                value = objective_value(list(deltas.values()))
                 trial.set_user_attr("seeds", seeds)
-                trial.set_user_attr("values", xs)
-                trial.set_user_attr("half", half)
-                trial.set_user_attr("success", sum(bool(r["success"]) for r in recs) / n)
-                trial.set_user_attr("off_table", sum(bool(r["off_table"]) for r in recs) / n)
+                trial.set_user_attr("pairs", pairs)
+                trial.set_user_attr("deltas", deltas)
+                trial.set_user_attr("worse_cells", sum(d > 0 for d in deltas.values()))
+                trial.set_user_attr("success", sum(bool(r["success"]) for r in recs) / len(recs))
+                trial.set_user_attr("off_table",
+                                    sum(bool(r["off_table"]) for r in recs) / len(recs))
                 trial.set_user_attr("handoff_rate",
-                                    sum(r["t_c"] is not None for r in recs) / n)
+                                    sum(r["t_c"] is not None for r in recs) / len(recs))
                 if i + 1 < len(rungs):
-                    trial.report(mean, step=n)
+                    trial.report(value, step=n)
                     # The pruner records every trial's rung value; the committed setting
                     # runs on every seed regardless (the old choice's reference).
                     if trial.should_prune() and not committed:
@@ -129,7 +149,7 @@ def _objective(ctx: _Context, key: str, kind: str) -> Callable[[Any], float]:
         except (_Stop, KeyboardInterrupt):
             trial.set_user_attr("interrupted", True)  # queued again by the worker loop
             raise
-        return mean
+        return value
 
     return objective
 
@@ -192,11 +212,9 @@ def _worker_loop(ctx: _Context, studies: Sequence[tuple[str, str, str]],
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     storage = open_journal(ctx.out)
-    pruner_by_key = {}
-    for _, key, _kind in studies:
-        r0 = ctx.cfg.rungs_for(ctx.variants[key].env.horizon)[0]
-        pruner_by_key[key] = optuna.pruners.SuccessiveHalvingPruner(
-            min_resource=r0, reduction_factor=ctx.cfg.reduction_factor)
+    pruner = optuna.pruners.SuccessiveHalvingPruner(
+        min_resource=ctx.cfg.rungs[0], reduction_factor=ctx.cfg.reduction_factor)
+    rl = _baseline_values(ctx)
     full: set[str] = set()
     failures = 0
     while True:
@@ -220,10 +238,10 @@ def _worker_loop(ctx: _Context, studies: Sequence[tuple[str, str, str]],
         _, _, name, key, kind, n_fin = min(todo)
         sampler = make_sampler(ctx.cfg, name, kind, n_fin, ctx.worker)
         study = optuna.load_study(study_name=name, storage=storage, sampler=sampler,
-                                  pruner=pruner_by_key[key])
+                                  pruner=pruner)
         try:
             # One trial per call: the loop re-picks the study and re-seeds the sampler.
-            study.optimize(_objective(ctx, key, kind), n_trials=1, gc_after_trial=False)
+            study.optimize(_objective(ctx, key, kind, rl), n_trials=1, gc_after_trial=False)
         except (_Stop, KeyboardInterrupt) as err:
             last = study.get_trials(deepcopy=False)
             retried = {u.user_attrs.get("retry_of") for u in last}
@@ -280,7 +298,7 @@ def _run_workers(ctx: _Context, studies: Sequence[tuple[str, str, str]], total: 
         mpc = mp.get_context("spawn")
         stop = mpc.Event()
         procs = [mpc.Process(target=_worker_main, daemon=False, args=(_Context(
-            ctx.out, ctx.cfg, ctx.variants, ctx.policies, ctx.deadline, stop, i + 1), studies))
+            ctx.out, ctx.cfg, ctx.cells, ctx.policies, ctx.deadline, stop, i + 1), studies))
             for i in range(ctx.cfg.run.jobs)]
         for p in procs:
             p.start()
@@ -337,43 +355,43 @@ def run_optuna_sweep(
     results = Path(results) if results is not None else Path(out) / "optuna_sweep"
     _check_results(results)  # before any work
     out = claim_output_dir(out, "sweep")
-    variants = {v.settings_key: v for v in sweep_variants(cfg.keys, cfg.run.max_horizon)}
-    policies = resolve_policies(sorted({v.task for v in variants.values()}), out,
+    cells = sweep_cells(cfg.keys, cfg.run.max_horizon, cfg.families)
+    policies = resolve_policies(sorted({c.task for cs in cells.values() for c in cs}), out,
                                 policy_push=cfg.policy_push, policy_pnp=cfg.policy_pnp)
     storage = open_journal(out)
     studies = create_studies(storage, cfg)
     deadline = None if cfg.max_minutes is None else t0 + 60.0 * cfg.max_minutes
-    ctx = _Context(out, cfg, variants, policies, deadline)
-    baseline: dict[str, Any] = {}
+    ctx = _Context(out, cfg, cells, policies, deadline)
     stopped = False
     if not export_only:
         _recover_stale(storage, [n for n, _, _ in studies])
-        if cfg.baseline:
-            baseline = _baseline(ctx)
+        baseline = _baseline(ctx)
         total = sum(cfg.budget(key, kind) for _, key, kind in studies)
         try:
             _run_workers(ctx, studies, total)
         except KeyboardInterrupt:  # finished trials are in the journal: export them, stop
-            export(out, cfg, results, variants=variants, policies=policies,
+            export(out, cfg, results, cells=cells, policies=policies,
                    baseline=baseline, run={"interrupted": True,
                                            "wall_s": round(time.time() - t0, 1)})
             raise
         stopped = _stopping(ctx)
-    elif cfg.baseline:
+    else:
         baseline = _baseline(ctx, compute=False)
-    return export(out, cfg, results, variants=variants, policies=policies, baseline=baseline,
+    return export(out, cfg, results, cells=cells, policies=policies, baseline=baseline,
                   run={"stopped_by_budget": stopped, "export_only": export_only,
                        "jobs": cfg.run.jobs, "max_minutes": cfg.max_minutes,
                        "wall_s": round(time.time() - t0, 1)})
 
 
+def _baseline_jobs(ctx: _Context) -> list[EpisodeJob]:
+    seeds = sweep_seeds(ctx.cfg.rungs[-1])
+    return [j for key in ctx.cells for j in _cell_jobs(ctx, key, BASELINE, None, seeds)]
+
+
 def _baseline(ctx: _Context, compute: bool = True) -> dict[str, Any]:
-    """RL-only on each scenario's last-rung seeds (OUT/baseline/episodes.jsonl)."""
-    jobs = [EpisodeJob(experiment="sweep-optuna", variant=key, task=v.task, env=v.env,
-                       controller=BASELINE, seed=s, params=None, reacquire_after=None,
-                       policy=ctx.policies[v.task], settings_version="sweep")
-            for key, v in ctx.variants.items()
-            for s in sweep_seeds(ctx.cfg.rungs_for(v.env.horizon)[-1])]
+    """RL-only on every cell and sweep seed (``OUT/baseline``): what every trial is paired
+    with. Returns its summary per settings key and cell."""
+    jobs = _baseline_jobs(ctx)
     if compute:
         # On the local backend whatever the sweep's (as the sweep always ran it).
         recs, _ = execute(jobs, ctx.out / "baseline",
@@ -383,14 +401,29 @@ def _baseline(ctx: _Context, compute: bool = True) -> dict[str, Any]:
         have = read_store(ctx.out / "baseline")
         recs = [have[j.key()] for j in jobs if j.key() in have]
     out: dict[str, Any] = {}
-    for key in ctx.variants:
-        rs = [r for r in recs if r["variant"] == key]
-        if not rs:
-            continue
-        metric = OBJECTIVE[key]
-        m, h, n = mean_ci(math.nan if r[metric] is None else r[metric] for r in rs)
-        out[key] = {"objective": metric, "mean": m, "half": h, "n": n,
-                    "success": sum(bool(r["success"]) for r in rs) / len(rs)}
+    for key, cells in ctx.cells.items():
+        per: dict[str, Any] = {}
+        for c in cells:
+            rs = [r for r in recs if r["variant"] == c.name and r["task"] == c.task]
+            if not rs:
+                continue
+            m, h, n = mean_ci(_metric(r, c.metric) for r in rs)
+            per[c.name] = {"metric": c.metric, "mean": m, "half": h, "n": n,
+                           "success": sum(bool(r["success"]) for r in rs) / len(rs)}
+        if per:
+            out[key] = per
     return out
 
 
+def _baseline_values(ctx: _Context) -> dict[tuple[str, int], float]:
+    """RL-only's metric per (cell, seed), read from ``OUT/baseline`` (run first)."""
+    have = read_store(ctx.out / "baseline")
+    metric = {c.name: c.metric for cs in ctx.cells.values() for c in cs}
+    out = {}
+    for j in _baseline_jobs(ctx):
+        r = have.get(j.key())
+        if r is None:
+            raise RuntimeError(f"sweep: RL-only's episode {j.key()!r} is missing from "
+                               f"{ctx.out / 'baseline'}; rerun the sweep")
+        out[(j.variant, j.seed)] = _metric(r, metric[j.variant])
+    return out

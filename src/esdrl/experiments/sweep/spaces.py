@@ -1,25 +1,39 @@
 """What ``esdrl sweep`` searches: the studies' kinds, search spaces, old grids and objective.
 
-One Optuna study per (scenario, kind), where the scenarios are
+One Optuna study per (settings key, kind), where the settings keys are
 :data:`esdrl.experiments.settings.SETTINGS_KEYS` and the kinds are :data:`KINDS`: ES-DRL
-under each reading of eq. es_update (``direct``, the default, and ``increment``, the
-alternative reading), ES-only (``es``, direct reading) and the policy-in-the-loop variants
-``es-goal`` and ``es-residual``.
+under each reading of eq. es_update (``direct`` and ``increment``), ES-only (``es``, direct
+reading), the policy-in-the-loop variants ``es-goal`` and ``es-residual``, and es-rescue
+with each of its ES halves (``rescue-action``, ``rescue-goal``). Kinds that compete for one
+setting (:data:`COMPETING`: the two readings; the two halves) are decided per settings key,
+on the same objective: the better one is the setting, the other reading is kept as the
+alternative the report runs beside it.
 
+* **Where a setting is judged** (:func:`sweep_cells`): on every severity, the nominal one
+  and the shifted ones, of the *tuning* families that use the settings key
+  (:func:`esdrl.experiments.families.tuning_cells`; the split is
+  :data:`esdrl.experiments.families.SPLIT`), never on a held-out family and never on an
+  evaluation seed. A setting chosen on the nominal task alone is tuned for the regime
+  where ES is not needed.
+* **Objective** (:func:`objective_value`): with Delta_c the mean over the trial's sweep
+  seeds of the paired difference ``metric(kind) - metric(RL-only)`` in cell c (each cell on
+  its own metric: final d2 for a fixed goal, mean d2 for a moving one; lower is better),
+
+      value = mean_c Delta_c + LOSS_WEIGHT * mean_c max(Delta_c, 0),
+
+  the mean gain over RL-only with every cell where the kind is worse counted
+  :data:`LOSS_WEIGHT` more times: a setting is chosen for helping where RL-only fails
+  without costing where it works.
 * **Search spaces** (:data:`SPACES`) cover and extend the old grids: alpha, k and the bound
   on log scales, dt one of five values (2.5 to 40 samples per period of the fastest
-  dither), the start t0 or t_c. Legal limits are kept: the direct reading needs
-  dt*sqrt(alpha*max(omega)) <= 1 (alpha's upper end shrinks with dt), Delta <= 1,
-  dt*max(omega) < pi.
+  dither), the start t0 or t_c, and for es-rescue its trigger's window, progress, growth,
+  trust region, recency and release. Legal limits are kept: the direct reading needs
+  dt*sqrt(alpha*max(omega)) <= 1 and es-rescue's action half <= 0.5 (alpha's upper end
+  shrinks with dt), Delta <= 1, dt*max(omega) < pi.
 * **Old grids** (:data:`OLD_GRIDS`, ``--sampler grid``): the fixed grids that chose settings
   versions 3-4, kept as data (their evidence: ``sweeps/es_sweep.json`` and
   ``sweeps/variants_sweep.json``).
-* **Objective** (:data:`OBJECTIVE`): the mean final d2 for fixed goals (``push``,
-  ``pick-and-place``, ``push-friction-patches``) and the mean d2 over the episode for
-  moving goals; lower is better. Each scenario is swept on its experiment's env
-  (:func:`sweep_variants`), E3's shortened to :data:`TRACK3D_SWEEP_HORIZON` steps.
-* **Seeds** come in rungs (:data:`DEFAULT_RUNGS`, x :func:`seed_multiplier` for the 50-step
-  scenarios).
+* **Seeds** come in rungs (:data:`DEFAULT_RUNGS`), each rung every cell of the key.
 
 Not for running the studies (:mod:`esdrl.experiments.sweep.run`) or writing their results
 (:mod:`esdrl.experiments.sweep.export`).
@@ -34,33 +48,34 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from esdrl.control import OffsetESParams
+from esdrl.control import OffsetESParams, RescueParams
 from esdrl.control.es_action import REF_DT, REF_OMEGAS, ESParams
-from esdrl.experiments.episode import EnvSpec
-from esdrl.experiments.specs import Variant, experiment_variants
+from esdrl.control.es_rescue import MAX_STEP_BOUND
+from esdrl.experiments.families import Cell, tuning_cells
 
 if TYPE_CHECKING:
     import optuna
 
 __all__ = [
+    "COMPETING",
     "DEFAULT_RUNGS",
     "DEFAULT_TRIALS",
     "DTS",
     "KINDS",
+    "LOSS_WEIGHT",
     "OBJECTIVE",
     "OLD_GRIDS",
     "READING_KINDS",
     "SPACES",
-    "TRACK3D_SWEEP_HORIZON",
     "Kind",
     "committed_params",
     "grid_size",
+    "objective_value",
     "params_hash",
     "parse_trials",
-    "seed_multiplier",
     "study_name",
     "suggest",
-    "sweep_variants",
+    "sweep_cells",
 ]
 
 _OMEGA_MAX = max(REF_OMEGAS)
@@ -68,14 +83,27 @@ _OMEGA_MAX = max(REF_OMEGAS)
 #: the largest keeps dt*max(omega) = 2.51 < pi (BoundedES's limit).
 DTS: tuple[float, ...] = (REF_DT / 4, REF_DT / 2, REF_DT, 2 * REF_DT, 4 * REF_DT)
 
-#: settings key -> the metric minimised.
+#: The settings keys, each with its tuning families' primary metric (cells of a moving goal
+#: use mean d2, fixed goals final d2; :func:`sweep_cells` says which cell uses which).
 OBJECTIVE: Mapping[str, str] = {
     "push": "final_d2", "pick-and-place": "final_d2", "push-friction-patches": "final_d2",
     "push-friction-patches-circle": "mean_d2", "pick-and-place-track3d": "mean_d2",
 }
-#: Horizon of the 3D-tracking sweep: two xy periods and the goal's rise to its top (the
-#: full 2000 steps would make the sweep's cost dominated by one scenario).
-TRACK3D_SWEEP_HORIZON = 1000
+#: How many times more a cell where the kind is worse than RL-only counts (module docstring).
+LOSS_WEIGHT = 4.0
+
+
+def objective_value(deltas: Sequence[float]) -> float:
+    """mean_c Delta_c + LOSS_WEIGHT * mean_c max(Delta_c, 0) over the cells' mean paired
+    differences to RL-only (metres; lower is better); NaN if a cell has none.
+
+    >>> round(objective_value([-0.4, 0.0, 0.01, 0.0]), 6)
+    -0.0875
+    """
+    d = [float(x) for x in deltas]
+    if not d or any(not math.isfinite(x) for x in d):
+        return math.nan
+    return sum(d) / len(d) + LOSS_WEIGHT * sum(max(x, 0.0) for x in d) / len(d)
 
 
 @dataclass(frozen=True)
@@ -97,10 +125,16 @@ KINDS: Mapping[str, Kind] = {
     "es": Kind("es", "direct", "es", "es-only direct"),
     "es-goal": Kind("es-goal", None, "es-goal", "es-goal"),
     "es-residual": Kind("es-residual", None, "es-residual", "es-residual"),
+    "rescue-action": Kind("es-rescue", None, "es-rescue", "es-rescue action"),
+    "rescue-goal": Kind("es-rescue", None, "es-rescue", "es-rescue goal"),
 }
-#: The kinds that compete for one setting, as the two readings of eq. es_update: the one
-#: whose choices win on more scenarios is the default, the other the alternative.
+#: The two readings of eq. es_update: per settings key the better one is ES-DRL's setting,
+#: the other the alternative the report runs beside it.
 READING_KINDS = ("direct", "increment")
+#: Kinds that compete for one settings kind, decided per settings key by the objective.
+COMPETING: Mapping[str, tuple[str, ...]] = {
+    "es-drl": READING_KINDS, "es-rescue": ("rescue-action", "rescue-goal"),
+}
 
 #: kind -> param -> ("log", lo, hi) | ("choice", values). Each range contains the old grid
 #: (:data:`OLD_GRIDS`) and extends it, most where the old choice sat on an edge.
@@ -121,6 +155,23 @@ SPACES: Mapping[str, Mapping[str, tuple[Any, ...]]] = {
     "es-residual": {"alpha": ("log", 3e-4, 0.1), "k": ("log", 1.0, 1000.0),
                     "dt": ("choice", DTS), "bound": ("log", 0.015, 1.0),
                     "start": ("choice", ("t0", "t_c"))},
+    # es-rescue, action half: the direct reading's gripper dither, capped at 0.5 action
+    # units a step (MAX_STEP_BOUND); the trigger's thresholds around the prototype's
+    # (W 20 steps, eps 5 mm, delta 3 cm, 10 steps of contact recency and release).
+    "rescue-action": {"alpha": ("log", 0.03, 3.0), "k": ("log", 1.0, 1000.0),
+                      "dt": ("choice", DTS), "window": ("choice", (10, 20, 30)),
+                      "eps": ("choice", (0.002, 0.005, 0.01)),
+                      "growth": ("choice", (0.02, 0.03, 0.05)),
+                      "trust": ("choice", (0.03, 0.05, 0.1, 0.2)),
+                      "recency": ("choice", (5, 10, 20)), "release": ("choice", (5, 10, 20))},
+    # es-rescue, goal half: es-goal's offset (dither sqrt(alpha/omega) m), rho in m.
+    "rescue-goal": {"alpha": ("log", 1e-5, 3e-3), "k": ("log", 1.0, 1000.0),
+                    "dt": ("choice", DTS), "bound": ("log", 0.02, 0.15),
+                    "window": ("choice", (10, 20, 30)),
+                    "eps": ("choice", (0.002, 0.005, 0.01)),
+                    "growth": ("choice", (0.02, 0.03, 0.05)),
+                    "trust": ("choice", (0.03, 0.05, 0.1, 0.2)),
+                    "recency": ("choice", (5, 10, 20, 50))},
 }
 
 _KS = (3.0, 10.0, 30.0, 100.0, 300.0)
@@ -142,12 +193,13 @@ OLD_GRIDS: Mapping[str, Mapping[str, tuple[Any, ...]]] = {
                     "start": ("t0", "t_c")},
 }
 
-#: Trials per study by scenario (every kind), sized for about 20 min on 2 cores with the
-#: default rungs (a trial runs ~6.5 episodes on average, 13 on the 50-step scenarios): a
-#: 50-step trial costs ~0.8 CPU-s, an E1 / E2 trial ~3 s, an E3 trial (1000 steps) ~5.5 s.
+#: Trials per study by settings key (every kind). A trial runs every cell of its key's
+#: tuning families (17 of 100 steps for push and pick-and-place, 4 of 250-500 steps for
+#: the scenario keys) on each rung's seeds, so a push trial to the last rung costs about
+#: 170 episodes.
 DEFAULT_TRIALS: Mapping[str, int] = {
-    "push": 80, "pick-and-place": 80, "push-friction-patches": 30,
-    "push-friction-patches-circle": 30, "pick-and-place-track3d": 24,
+    "push": 30, "pick-and-place": 30, "push-friction-patches": 16,
+    "push-friction-patches-circle": 16, "pick-and-place-track3d": 16,
 }
 DEFAULT_RUNGS = (3, 10)
 
@@ -185,23 +237,18 @@ def parse_trials(spec: str) -> dict[str, int]:
     return out
 
 
-def seed_multiplier(horizon: int) -> int:
-    """More seeds per rung for short episodes (E0's 50 steps: x2), capped at 2."""
-    return max(1, min(2, 400 // max(horizon, 1)))
-
-
-def sweep_variants(keys: Sequence[str], max_horizon: int | None = None) -> list[Variant]:
-    """The variant each settings key is swept on (E0 push/pnp, E1, E2, E3 shortened)."""
-    out = []
-    for v in experiment_variants(("E0", "E1", "E2", "E3"), max_horizon=max_horizon):
-        if v.settings_key not in keys:
-            continue
-        if v.settings_key == "pick-and-place-track3d":
-            h = min(TRACK3D_SWEEP_HORIZON, v.env.horizon)
-            v = Variant(v.experiment, v.variant, v.task,
-                        EnvSpec(v.env.name, v.env.kwargs, v.env.wrappers, h),
-                        v.settings_key, v.description)
-        out.append(v)
+def sweep_cells(keys: Sequence[str], max_horizon: int | None = None,
+                families: Sequence[str] | None = None) -> dict[str, list[Cell]]:
+    """The cells each settings key is judged on: every severity of its tuning families
+    (only those of ``families``, if given)."""
+    out = {}
+    for key in keys:
+        cells = tuning_cells(key, max_horizon=max_horizon, families=families)
+        if not cells:
+            raise ValueError(f"settings key {key!r} has no tuning family "
+                             + ("among families " + ",".join(families) if families else
+                                "(esdrl.experiments.families.SPLIT)"))
+        out[key] = cells
     return out
 
 
@@ -211,13 +258,20 @@ def _alpha_max_direct(dt: float) -> float:
     return 0.999 / (dt * dt * _OMEGA_MAX)
 
 
-def suggest(trial: optuna.Trial, kind: str) -> ESParams | OffsetESParams:
+def _alpha_max_rescue(dt: float) -> float:
+    """Largest alpha of es-rescue's action half at ``dt``: its step bound <= 0.5."""
+    return 0.999 * (MAX_STEP_BOUND / dt) ** 2 / _OMEGA_MAX
+
+
+Params = ESParams | OffsetESParams | RescueParams
+
+
+def suggest(trial: optuna.Trial, kind: str) -> Params:
     """The trial's ES parameters for ``kind`` (:data:`SPACES`)."""
     space = SPACES[kind]
     vals: dict[str, Any] = {}
-    for name in ("dt", "start", "alpha", "k", "bound"):  # dt before alpha: alpha's range
-        if name not in space:
-            continue
+    # dt before alpha (alpha's range depends on it), the rest in the space's order.
+    for name in ["dt", *(n for n in space if n != "dt")]:
         spec = space[name]
         if spec[0] == "choice":
             vals[name] = trial.suggest_categorical(name, spec[1])
@@ -225,29 +279,47 @@ def suggest(trial: optuna.Trial, kind: str) -> ESParams | OffsetESParams:
         lo, hi = spec[1], spec[2]
         if name == "alpha" and KINDS[kind].reading == "direct":
             hi = min(hi, _alpha_max_direct(vals["dt"]))
+        if name == "alpha" and kind == "rescue-action":
+            hi = min(hi, _alpha_max_rescue(vals["dt"]))
         vals[name] = trial.suggest_float(name, lo, hi, log=True)
+    return params_of(kind, vals)
+
+
+def params_of(kind: str, vals: Mapping[str, Any]) -> Params:
+    """The parameters of ``kind`` from a trial's (or a results row's) values."""
     reading = KINDS[kind].reading
     if reading is not None:
         return ESParams.from_dict({"alpha": vals["alpha"], "k": vals["k"], "dt": vals["dt"],
                                    "reading": reading})
+    if KINDS[kind].controller == "es-rescue":
+        half = "action" if kind == "rescue-action" else "goal"
+        return RescueParams.from_dict({"half": half, **{p: vals[p] for p in SPACES[kind]}})
     return OffsetESParams(alpha=vals["alpha"], k=vals["k"], dt=vals["dt"],
                           bound=vals["bound"], start=vals["start"])
 
 
-def params_hash(p: ESParams | OffsetESParams) -> str:
+def params_hash(p: Params) -> str:
     """A short content hash of a trial's parameters (its episode folder's name)."""
     blob = json.dumps(p.to_dict(), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
-def committed_params(key: str, kind: str) -> dict[str, Any]:
-    """The committed setting of ``kind`` in scenario ``key``, as the study's params."""
+def committed_params(key: str, kind: str) -> dict[str, Any] | None:
+    """The committed setting of ``kind`` in scenario ``key``, as the study's params; None
+    when the committed table has none of this kind (a new kind, or the other half)."""
     from esdrl.experiments.settings import ALT_READING_SETTINGS, ES_SETTINGS
 
     k = KINDS[kind]
-    d = ES_SETTINGS[key][k.settings_kind]
+    d = ES_SETTINGS.get(key, {}).get(k.settings_kind)
+    if d is None:
+        return None
     if k.reading is not None and d.get("reading") != k.reading:
-        d = ALT_READING_SETTINGS[key]
+        d = ALT_READING_SETTINGS.get(key, {})
     if k.reading is not None and d.get("reading") != k.reading:
-        raise ValueError(f"no committed {k.reading!r} setting for {key!r}")
+        return None
+    if k.controller == "es-rescue" and d.get("half") != ("action" if kind == "rescue-action"
+                                                         else "goal"):
+        return None
+    if any(p not in d for p in SPACES[kind]):
+        return None
     return {p: d[p] for p in SPACES[kind]}

@@ -31,7 +31,6 @@ from esdrl.experiments.sweep.spaces import (
     OLD_GRIDS,
     committed_params,
     grid_size,
-    seed_multiplier,
     study_name,
 )
 
@@ -39,6 +38,8 @@ __all__ = ["JOURNAL_FILE", "OptunaSweepConfig", "create_studies", "finished_tria
            "open_journal"]
 
 JOURNAL_FILE = "optuna.journal"
+#: What every study minimises (:func:`esdrl.experiments.sweep.spaces.objective_value`).
+OBJECTIVE_NAME = "tuning-cells-delta-vs-rl"
 
 
 @dataclass(frozen=True)
@@ -53,8 +54,11 @@ class OptunaSweepConfig:
     """Seed of the samplers (not of the episodes: those use the sweep seeds)."""
     trials: Mapping[str, int] = field(default_factory=lambda: dict(DEFAULT_TRIALS))
     """Trial budget per study, by scenario (TPE; the grid sampler runs its grid)."""
+    families: tuple[str, ...] | None = None
+    """Tuning families to judge settings on (default: every tuning family of each key); a
+    held-out family is refused: nothing is ever chosen on one."""
     rungs: tuple[int, ...] = DEFAULT_RUNGS
-    """Cumulative seeds per rung, x :func:`seed_multiplier` for short horizons."""
+    """Cumulative sweep seeds per rung (each rung runs every cell of the study's key)."""
     reduction_factor: int = 3
     n_startup_trials: int = 10
     """TPE's random trials before it models the objective."""
@@ -62,8 +66,6 @@ class OptunaSweepConfig:
     """Stop cleanly after this much wall-clock (the sweep resumes from the journal)."""
     policy_push: str | None = None
     policy_pnp: str | None = None
-    baseline: bool = True
-    """Also run RL-only on each scenario's last-rung seeds (a reference, not a choice)."""
     start_from_committed: bool = True
     """TPE: the committed setting (:data:`esdrl.experiments.settings.ES_SETTINGS`, the other
     reading's from ``ALT_READING_SETTINGS``) is each new study's first trial, so the new
@@ -82,6 +84,17 @@ class OptunaSweepConfig:
         bad = [k for k in self.kinds if k not in KINDS]
         if bad or not self.kinds:
             raise ValueError(f"kinds {list(bad) or '(none)'} unknown; known: {','.join(KINDS)}")
+        if self.families is not None:
+            from esdrl.experiments.families import FAMILIES, SPLIT
+
+            bad = [f for f in self.families if f not in FAMILIES]
+            if bad or not self.families:
+                raise ValueError(f"families {list(bad) or '(none)'} unknown; known tuning "
+                                 f"families: {[f for f in FAMILIES if SPLIT[f] == 'tuning']}")
+            held = [f for f in self.families if SPLIT[f] != "tuning"]
+            if held:
+                raise ValueError(f"families {held} are held out: settings are never chosen "
+                                 "on a held-out family (esdrl.experiments.families.SPLIT)")
         if self.sampler not in ("tpe", "grid"):
             raise ValueError(f"sampler must be 'tpe' or 'grid', got {self.sampler!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
@@ -112,10 +125,6 @@ class OptunaSweepConfig:
         if self.sampler == "grid":
             return grid_size(kind)
         return self.trials.get(key, DEFAULT_TRIALS[key])
-
-    def rungs_for(self, horizon: int) -> tuple[int, ...]:
-        m = seed_multiplier(horizon)
-        return tuple(n * m for n in self.rungs)
 
 
 def make_sampler(cfg: OptunaSweepConfig, name: str, kind: str, n_done: int,
@@ -159,7 +168,7 @@ def create_studies(journal: Any, cfg: OptunaSweepConfig) -> list[tuple[str, str,
             study = optuna.create_study(study_name=name, storage=journal, direction="minimize",
                                         load_if_exists=True)
             attrs = {"scenario": key, "kind": kind, "sampler": cfg.sampler,
-                     "objective": OBJECTIVE[key]}
+                     "objective": OBJECTIVE_NAME}
             have = study.user_attrs
             for a, val in attrs.items():
                 if a in have and have[a] != val:
@@ -167,9 +176,10 @@ def create_studies(journal: Any, cfg: OptunaSweepConfig) -> list[tuple[str, str,
                         f"study {name!r} in the journal was made with {a}={have[a]!r}, not "
                         f"{val!r}; use another --out")
                 study.set_user_attr(a, val)
-            if (cfg.sampler == "tpe" and cfg.start_from_committed
+            committed = committed_params(key, kind)
+            if (cfg.sampler == "tpe" and cfg.start_from_committed and committed is not None
                     and not study.get_trials(deepcopy=False)):
-                study.enqueue_trial(committed_params(key, kind), user_attrs={
+                study.enqueue_trial(committed, user_attrs={
                     "committed": True, "settings_version": ES_SETTINGS_VERSION})
             out.append((name, key, kind))
     return out

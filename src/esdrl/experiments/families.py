@@ -1,8 +1,10 @@
-"""The atlas's shift families: one distribution shift each, at four or more severities.
+"""The shift families: one distribution shift each, at four or more severities, and the split.
 
-Every family names its task, the ES setting it uses (the *nominal* scenario's, chosen by
-the sweep without the shift, as E4 does), the metric its comparisons use (final d2 for a
-fixed goal, mean d2 for a moving one) and its severities, mildest first; the first is the
+Shared by the atlas (which maps every controller over them) and the sweep (which chooses
+every ES setting on sweep seeds of the *tuning* families only). Every family names its
+task, the ES setting it uses (its settings key's), the metric its comparisons use (final d2
+for a fixed goal, mean d2 for a moving one), which side of the split it is on
+(:data:`SPLIT`) and its severities, mildest first; the first is the
 nominal one (no shift, or the paper's setting where the family extends a paper scenario).
 
 ==========================  ====================================================  =========
@@ -22,7 +24,23 @@ family                      shift (severities, nominal first)                   
 ``pnp-gain``                as push                                               100 / 60
 ``pnp-reverse-x|y|xy``      as push                                               100 / 60
 ``pnp-track-speed``         eq. goalPP with T_xy 500 (E3), 250, 125, 62.5 steps   500 / 200
+``push|pnp-rotation``       planar command rotated by 0, 30, 60, 90, 135 degrees  100 / 60
+``push|pnp-goal-bias``      the goal the policy sees is 0, 2, 4, 8 cm off         100 / 60
+``push|pnp-block-bias``     the block the policy sees is 0, 1, 2, 4 cm off        100 / 60
+``push|pnp-gain-drift``     gain drifting over 50 steps from 1 to 1, 0.5, 0.2,    100 / 60
+                            0.05
 ==========================  ====================================================  =========
+
+**The split** (:data:`SPLIT`, the one place it is written down). Every ES setting and every
+supervisor parameter is chosen by ``esdrl sweep`` on sweep seeds of the *tuning* families,
+shifted severities included (a setting chosen on the nominal task alone is tuned for the
+regime where ES is not needed); nothing is chosen on evaluation seeds or on *held-out*
+families, which the atlas reports apart ("never tuned here"). The held-out side holds two
+mechanisms that no tuning family has (a biased block reading, a drifting gain) and sisters
+of tuned ones (reversal of y or of both axes where x is tuned; the off-goal friction layout
+where the far-friction one is tuned; the circle's radius where its speed is tuned). Every
+settings key keeps at least one tuning family. The bias wrappers draw the bias's direction
+per episode from the episode's generator (:mod:`esdrl.envs.wrappers`).
 
 Horizons (full / quick) are sized to the task: a trained push takes about 50 steps on the
 nominal task, so the nominal-task families get twice that; the friction families carry a
@@ -37,8 +55,9 @@ at rest) until the per-band contact settings of issue 8 section 2 land in
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, replace
+from types import MappingProxyType
+from typing import Any, Literal
 
 from esdrl.control.base import Task
 from esdrl.envs.scenarios import scenario_config
@@ -50,11 +69,18 @@ __all__ = [
     "OFFGOAL_GOAL",
     "OFFGOAL_START",
     "RADIUS_CENTER",
+    "SPLIT",
+    "SPLITS",
+    "Cell",
     "Family",
     "Severity",
     "atlas_families",
     "select_families",
+    "tuning_cells",
 ]
+
+Split = Literal["tuning", "held-out"]
+SPLITS: tuple[Split, ...] = ("tuning", "held-out")
 
 
 @dataclass(frozen=True)
@@ -80,8 +106,13 @@ class Family:
     metric: str
     """``final_d2`` (fixed goal) or ``mean_d2`` (moving goal): what comparisons use."""
     severities: tuple[Severity, ...]
+    split: Split = "tuning"
+    """``"tuning"`` (settings are chosen on its sweep seeds) or ``"held-out"`` (never)."""
 
     def __post_init__(self) -> None:
+        if self.split not in SPLITS:
+            raise ValueError(f"family {self.name!r}: split must be one of {SPLITS}, got "
+                             f"{self.split!r}")
         if len(self.severities) < 4:
             raise ValueError(f"family {self.name!r} needs >= 4 severities, got "
                              f"{len(self.severities)}")
@@ -100,6 +131,9 @@ OFFGOAL_START = (1.16, 0.98)
 #: Centre of the radius family's circle: radius 0.20 m still keeps every goal 5 cm inside
 #: the table edges and within the reach box (x 1.10-1.50, y 0.55-0.95).
 RADIUS_CENTER = (1.30, 0.75)
+
+#: Steps over which the gain-drift family's gain goes from 1 to its final value.
+GAIN_DRIFT_STEPS = 50
 
 _NOMINAL_ENV = {"push": "esdrl/FetchPush-v0", "pick-and-place": "esdrl/FetchPickAndPlace-v0"}
 _TAG = {"push": "push", "pick-and-place": "pnp"}
@@ -148,7 +182,41 @@ def _nominal_task_families(task: Task, h: int) -> list[Family]:
                         wrapped("ActuationGain", {"gains": gains, "switch_step": k}))
                for k in (30, 10, 0))),
         ))
-    return out
+    out += [
+        Family(
+            f"{tag}-rotation", task, f"{task}, planar (x, y) command rotated about z",
+            "rotation of the planar command (degrees)", task, "final_d2",
+            (Severity("0", 0.0, nominal),
+             *(Severity(_g(d), d, wrapped("ActionRotation", {"degrees": d}))
+               for d in (30.0, 60.0, 90.0, 135.0))),
+        ),
+        Family(
+            f"{tag}-goal-bias", task,
+            f"{task}, the goal the policy sees off by a fixed distance (direction per episode)",
+            "goal bias (m)", task, "final_d2",
+            (Severity("0", 0.0, nominal),
+             *(Severity(_g(b), b, wrapped("GoalBias", {"distance": b}))
+               for b in (0.02, 0.04, 0.08))),
+        ),
+        Family(
+            f"{tag}-block-bias", task,
+            f"{task}, the block the policy sees off by a fixed distance (direction per episode)",
+            "block bias (m)", task, "final_d2",
+            (Severity("0", 0.0, nominal),
+             *(Severity(_g(b), b, wrapped("BlockBias", {"distance": b}))
+               for b in (0.01, 0.02, 0.04))),
+        ),
+        Family(
+            f"{tag}-gain-drift", task,
+            f"{task}, Cartesian gain drifting from 1 to a final value over {GAIN_DRIFT_STEPS} "
+            "steps", "final gain of the drift", task, "final_d2",
+            (Severity("1", 1.0, nominal),
+             *(Severity(_g(g), g, wrapped("GainDrift", {"final_gain": g,
+                                                        "steps": GAIN_DRIFT_STEPS}))
+               for g in (0.5, 0.2, 0.05))),
+        ),
+    ]
+    return [replace(f, split=SPLIT[f.name]) for f in out]
 
 
 def atlas_families(*, quick: bool = False, max_horizon: int | None = None) -> list[Family]:
@@ -204,7 +272,52 @@ def atlas_families(*, quick: bool = False, max_horizon: int | None = None) -> li
                   for t in (500.0, 250.0, 125.0, 62.5)),
         ),
     ]
-    return push + pnp
+    return [replace(f, split=SPLIT[f.name]) for f in push + pnp]
+
+
+#: Which side of the split each family is on (module docstring): the one place it is written.
+SPLIT: Mapping[str, Split] = MappingProxyType({
+    # push
+    "push-far-friction": "tuning", "push-offgoal-friction": "held-out",
+    "push-mass": "tuning", "push-gain": "tuning",
+    "push-reverse-x": "tuning", "push-reverse-y": "held-out", "push-reverse-xy": "held-out",
+    "push-circle-speed": "tuning", "push-circle-radius": "held-out",
+    "push-rotation": "tuning", "push-goal-bias": "tuning",
+    "push-block-bias": "held-out", "push-gain-drift": "held-out",
+    # pick-and-place
+    "pnp-mass": "tuning", "pnp-gain": "tuning",
+    "pnp-reverse-x": "tuning", "pnp-reverse-y": "held-out", "pnp-reverse-xy": "held-out",
+    "pnp-track-speed": "tuning",
+    "pnp-rotation": "tuning", "pnp-goal-bias": "tuning",
+    "pnp-block-bias": "held-out", "pnp-gain-drift": "held-out",
+})
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One distinct env of the tuning families: what the sweep evaluates a setting on."""
+
+    name: str
+    """``family/severity`` of its first family (the nominal env is shared by several)."""
+    task: Task
+    env: EnvSpec
+    metric: str
+
+
+def tuning_cells(settings_key: str, *, quick: bool = False, max_horizon: int | None = None,
+                 families: Sequence[str] | None = None) -> list[Cell]:
+    """The distinct envs, every severity, of the tuning families using ``settings_key``
+    (only those named in ``families``, if given)."""
+    cells: dict[str, Cell] = {}
+    for f in atlas_families(quick=quick, max_horizon=max_horizon):
+        if f.split != "tuning" or f.settings_key != settings_key:
+            continue
+        if families is not None and f.name not in families:
+            continue
+        for sev in f.severities:
+            ident = repr(sorted(sev.env.to_dict().items()))
+            cells.setdefault(ident, Cell(f"{f.name}/{sev.label}", f.task, sev.env, f.metric))
+    return list(cells.values())
 
 
 #: Family names, in the order the atlas lists them.
