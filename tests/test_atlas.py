@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from esdrl.control import CONTROLLERS
+from esdrl.control import BASELINE, CONTROLLERS
 from esdrl.envs.scenarios import scenario_config
 from esdrl.experiments.atlas import (
     FAMILIES,
@@ -31,10 +31,10 @@ from esdrl.experiments.atlas import (
     run_atlas,
 )
 from esdrl.experiments.atlas.claims import es_drl_variants
-from esdrl.experiments.families import OFFGOAL_GOAL
 from esdrl.experiments.atlas.writeup import outcome_sentence
 from esdrl.experiments.compare import Comparison
 from esdrl.experiments.episode import EnvSpec, make_env, run_episode
+from esdrl.experiments.families import OFFGOAL_GOAL
 from esdrl.experiments.runner import RunOptions
 from esdrl.rl.ladder import read_rung
 from esdrl.rl.pretrained import pretrained_dir
@@ -304,7 +304,7 @@ def test_tiny_atlas_writes_records_answer_and_figures_and_a_rerun_computes_nothi
         assert str(out) not in text and str(tmp_path) not in text, name
         assert not re.search(r"(?<![\w.])/(?:tmp|work|home|root|usr)/", text), name
     comps = json.loads((out / "comparisons.json").read_text())
-    assert len(comps) == 4 * 2 * len(es_drl_variants(CONTROLLERS))
+    assert len(comps) == 4 * 2 * len([c for c in CONTROLLERS if c != BASELINE])
     assert {c["outcome"] for c in comps} <= {"win", "loss", "none"}
     assert (out / "figures" / "push-mass.png").is_file()
     assert (out / "figures" / "heatmap-push.png").is_file()

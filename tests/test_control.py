@@ -258,7 +258,9 @@ def test_every_registry_property_is_what_the_controller_does(name: str) -> None:
     from esdrl.control import BASELINE, METHOD, controller_spec
 
     spec = controller_spec(name)
-    signals = [False, False, True] + [False] * 7
+    on_failure = spec.hands_over_on == "failure"
+    # contact at step 2; a failure-triggered switch also needs the policy to stall after it
+    signals = [False, False, True] + ([True] * 40 if on_failure else [False] * 7)
     pi = GoalPolicy()
     ctrl = make_controller(name, task="push", policy=pi if spec.needs_policy else None,
                            reacquire_after=2)
@@ -269,7 +271,8 @@ def test_every_registry_property_is_what_the_controller_does(name: str) -> None:
     ctrl.reset(obs(0), _info(False))
     actions, betas = [], []
     for t, sig in enumerate(signals):
-        actions.append(ctrl.act(obs(t), _info(sig, d2=0.3 - 0.01 * t)))
+        d2 = 0.3 if on_failure else 0.3 - 0.01 * t  # no progress at all, or steady progress
+        actions.append(ctrl.act(obs(t), _info(sig, d2=d2)))
         betas.append(ctrl.beta)
     if not spec.needs_policy:
         assert pi.calls == []
@@ -277,8 +280,12 @@ def test_every_registry_property_is_what_the_controller_does(name: str) -> None:
                        for t, a in enumerate(actions))
     assert spec.baseline == (spec.needs_policy and policy_alone)
     assert spec.uses_es == (not policy_alone)
-    assert spec.has_switch == (betas[:2] == [1, 1] and betas[2] == 0)
-    assert spec.reacquires == (spec.has_switch and 1 in betas[3:])
+    switched = 0 in betas[2:] if on_failure else betas[2] == 0
+    assert spec.has_switch == (betas[:2] == [1, 1] and switched)
+    if on_failure:  # the policy keeps the arm through the contact until its progress fails
+        assert betas[:20] == [1] * 20
+    after = betas[betas.index(0):] if 0 in betas else []
+    assert spec.reacquires == (spec.has_switch and 1 in after and not on_failure)
     assert spec.es_with_policy == (spec.needs_policy and spec.uses_es)
     assert [n for n in CONTROLLERS if controller_spec(n).baseline] == [BASELINE]
     assert [n for n in CONTROLLERS if controller_spec(n).method] == [METHOD]

@@ -31,7 +31,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Any
+from typing import Any, Literal
 
 from esdrl.control.base import (
     ACTION_DIM,
@@ -116,6 +116,9 @@ class ControllerSpec:
     of the atlas, not once per policy rung."""
     has_switch: bool = False
     """It has a supervisor whose beta_t marks t_c (the metrics read t_c from beta)."""
+    hands_over_on: Literal["contact", "failure"] = "contact"
+    """What its switch waits for: the first contact or grasp (the paper's ES-DRL), or the
+    policy's progress failing after it (es-rescue); meaningful with ``has_switch``."""
     reacquires: bool = False
     """Its supervisor returns to RL after ``reacquire_after`` contact-free ES steps (the
     debounce is then part of the episode's config)."""
@@ -173,7 +176,7 @@ REGISTRY: Mapping[str, ControllerSpec] = MappingProxyType({
     "es-rescue": ControllerSpec(
         "es-rescue",
         lambda pol, p, task, ra: ESRescueController(_need(pol, "es-rescue"), p, task=task),
-        "es-rescue", RescueParams, has_switch=True),
+        "es-rescue", RescueParams, has_switch=True, hands_over_on="failure"),
 })
 
 #: Controller names, in the order reports list them.

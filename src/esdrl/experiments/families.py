@@ -71,9 +71,9 @@ __all__ = [
     "RADIUS_CENTER",
     "SPLIT",
     "SPLITS",
-    "Cell",
     "Family",
     "Severity",
+    "TuningCell",
     "atlas_families",
     "select_families",
     "tuning_cells",
@@ -294,7 +294,7 @@ SPLIT: Mapping[str, Split] = MappingProxyType({
 
 
 @dataclass(frozen=True)
-class Cell:
+class TuningCell:
     """One distinct env of the tuning families: what the sweep evaluates a setting on."""
 
     name: str
@@ -305,10 +305,10 @@ class Cell:
 
 
 def tuning_cells(settings_key: str, *, quick: bool = False, max_horizon: int | None = None,
-                 families: Sequence[str] | None = None) -> list[Cell]:
+                 families: Sequence[str] | None = None) -> list[TuningCell]:
     """The distinct envs, every severity, of the tuning families using ``settings_key``
     (only those named in ``families``, if given)."""
-    cells: dict[str, Cell] = {}
+    cells: dict[str, TuningCell] = {}
     for f in atlas_families(quick=quick, max_horizon=max_horizon):
         if f.split != "tuning" or f.settings_key != settings_key:
             continue
@@ -316,7 +316,7 @@ def tuning_cells(settings_key: str, *, quick: bool = False, max_horizon: int | N
             continue
         for sev in f.severities:
             ident = repr(sorted(sev.env.to_dict().items()))
-            cells.setdefault(ident, Cell(f"{f.name}/{sev.label}", f.task, sev.env, f.metric))
+            cells.setdefault(ident, TuningCell(f"{f.name}/{sev.label}", f.task, sev.env, f.metric))
     return list(cells.values())
 
 

@@ -7,12 +7,19 @@ RL-only with the strongest rung first breaks. :mod:`esdrl.experiments.atlas.writ
 to ``comparisons.json`` and ``dr_comparisons.json``.
 
 **The heatmap** (:func:`compare_cells`). A cell is (family, severity, policy rung). In each,
-a controller that uses both the policy and ES (an *ES-DRL variant*,
-:attr:`esdrl.control.ControllerSpec.es_with_policy`) is compared with RL-only
-(:data:`esdrl.control.BASELINE`) on the same seeds by the paired difference of the
-family's metric (:mod:`esdrl.experiments.compare`). The p-values of every cell of the
-heatmap (every variant, family, severity and rung together) are adjusted by Holm's method.
-A controller without a policy has no rung to pair with and is not in the heatmap.
+every controller but RL-only (:data:`esdrl.control.BASELINE`) is compared with RL-only on
+the same seeds by the paired difference of the family's metric
+(:mod:`esdrl.experiments.compare`); a controller that runs no policy (ES-only) runs once per
+(family, severity) and is paired with RL-only of each rung. The p-values of every cell of
+every controller are adjusted together by Holm's method. The heatmap figures show the
+*ES-DRL variants* (controllers using both the policy and ES,
+:attr:`esdrl.control.ControllerSpec.es_with_policy`).
+
+**The scoreboard** (:func:`scoreboard`): per controller, its significant wins and losses
+against RL-only, apart for the tuning and the held-out families
+(:data:`esdrl.experiments.families.SPLIT`), whether it meets "never significantly worse than
+RL-only in any cell", and, in the cells where RL-only fails (success in fewer than half of
+the seeds), how many it wins and how often it succeeds there.
 
 **Domain randomisation against ES-DRL** (:func:`dr_comparisons`). Where the atlas has a
 domain-randomised rung (``"kind": "dr"`` in its ``rung.json``) for a task, every family of
@@ -48,7 +55,7 @@ from typing import Any
 from esdrl.control import BASELINE, METHOD, controller_spec
 from esdrl.experiments.atlas.ladder import top_nominal
 from esdrl.experiments.compare import Comparison, holm_adjust, paired
-from esdrl.experiments.families import Family
+from esdrl.experiments.families import SPLITS, Family
 from esdrl.experiments.metrics import Summary, summarize
 from esdrl.rl.ladder import Rung
 
@@ -57,6 +64,7 @@ __all__ = [
     "QUESTIONS",
     "AtlasFindings",
     "Breaks",
+    "ScoreRow",
     "arm_controller",
     "atlas_findings",
     "compare_cells",
@@ -65,6 +73,8 @@ __all__ = [
     "es_drl_variants",
     "policy_of",
     "rl_breaks",
+    "rl_fails",
+    "scoreboard",
 ]
 
 #: An arm: (role, rung kind); the role is ``"method"`` (the ES-DRL variant of the DR
@@ -105,30 +115,109 @@ def _arm(records: Sequence[Mapping[str, Any]], fam: str, sev: str, controller: s
 
 
 def compare_cells(
-    rows: Sequence[Mapping[str, Any]], variants: Sequence[str],
+    rows: Sequence[Mapping[str, Any]], controllers: Sequence[str],
     metric_of: Mapping[str, str],
 ) -> list[Comparison]:
-    """Every (variant, family, severity, policy) cell against the baseline, Holm-adjusted
-    together. ``where`` is ``{"family", "severity", "policy"}``.
+    """Every (controller, family, severity, policy) cell against the baseline, Holm-adjusted
+    together. ``where`` is ``{"family", "severity", "policy"}``; a controller that runs no
+    policy is paired with the baseline of every rung of its (family, severity).
 
     ``rows`` are atlas records (keys family, severity, policy, controller, seed, success
     and the metric); ``metric_of`` maps family -> metric.
     """
     cells: dict[tuple[str, str, str], list[Mapping[str, Any]]] = {}
+    nopol: dict[tuple[str, str, str], list[Mapping[str, Any]]] = {}
     for r in rows:
         if r["policy"] == "none":
-            continue  # a controller without a policy has no rung to pair with
-        cells.setdefault((r["family"], r["severity"], r["policy"]), []).append(r)
+            nopol.setdefault((r["family"], r["severity"], r["controller"]), []).append(r)
+        else:
+            cells.setdefault((r["family"], r["severity"], r["policy"]), []).append(r)
+    no_policy = {c for (_, _, c) in nopol}  # its records say it ran without a policy
     raw: list[Comparison] = []
-    for c in variants:
+    for c in controllers:
+        uses_policy = c not in no_policy
         for (fam, sev, pol), rs in cells.items():
-            mine = [r for r in rs if r["controller"] == c]
-            if not mine:
+            mine = ([r for r in rs if r["controller"] == c] if uses_policy
+                    else nopol.get((fam, sev, c), []))
+            base = [r for r in rs if r["controller"] == BASELINE]
+            if not mine or not base:
                 continue
             raw.append(paired({"family": fam, "severity": sev, "policy": pol}, c, BASELINE,
-                              metric_of[fam], mine,
-                              [r for r in rs if r["controller"] == BASELINE]))
+                              metric_of[fam], mine, base))
     return holm_adjust(raw)
+
+
+@dataclass(frozen=True)
+class ScoreRow:
+    """One controller's line of the scoreboard (:func:`scoreboard`)."""
+
+    controller: str
+    cells: Mapping[str, int]
+    """split -> cells compared with RL-only."""
+    wins: Mapping[str, int]
+    losses: Mapping[str, int]
+    fail_cells: int
+    """Cells where RL-only fails (success in fewer than half of the seeds) and this
+    controller was compared."""
+    fail_wins: int
+    """Of those, the ones it wins."""
+    fail_success: float
+    """Its success rate over the episodes of those cells (NaN without any)."""
+    rl_fail_success: float
+    """RL-only's success rate over the same episodes."""
+
+    @property
+    def never_worse(self) -> bool:
+        """No significant loss against RL-only in any cell."""
+        return sum(self.losses.values()) == 0
+
+
+def rl_fails(findings_cells: Mapping[tuple[str, str, str, str], Summary]
+             ) -> list[tuple[str, str, str]]:
+    """The (family, severity, rung) cells where RL-only succeeds in fewer than half of the
+    seeds."""
+    out = []
+    for (fam, sev, ctrl, pol), s in findings_cells.items():
+        if ctrl == BASELINE and s.n and s.rates["success"][3] < s.n / 2:
+            out.append((fam, sev, pol))
+    return out
+
+
+def scoreboard(comparisons: Sequence[Comparison], families: Sequence[Family],
+               cells: Mapping[tuple[str, str, str, str], Summary],
+               controllers: Sequence[str]) -> list[ScoreRow]:
+    """Per compared controller: wins and losses against RL-only by split, and what it
+    recovers where RL-only fails."""
+    split = {f.name: f.split for f in families}
+    fails = set(rl_fails(cells))
+    out = []
+    for c in controllers:
+        mine = [x for x in comparisons if x.a == c]
+        if not mine:
+            continue
+        n: dict[str, int] = dict.fromkeys(SPLITS, 0)
+        w: dict[str, int] = dict.fromkeys(SPLITS, 0)
+        lo: dict[str, int] = dict.fromkeys(SPLITS, 0)
+        fw = fc = 0
+        k_c = k_rl = n_ep = 0
+        for x in mine:
+            where = (x.where["family"], x.where["severity"], x.where["policy"])
+            sp = split[where[0]]
+            n[sp] += 1
+            w[sp] += x.outcome == "win"
+            lo[sp] += x.outcome == "loss"
+            if where in fails:
+                fc += 1
+                fw += x.outcome == "win"
+                mine_s = cells.get((where[0], where[1], c, policy_of(c, where[2])))
+                rl_s = cells.get((where[0], where[1], BASELINE, where[2]))
+                if mine_s is not None and rl_s is not None:
+                    k_c += mine_s.rates["success"][3]
+                    k_rl += rl_s.rates["success"][3]
+                    n_ep += rl_s.n
+        out.append(ScoreRow(c, n, w, lo, fc, fw, k_c / n_ep if n_ep else float("nan"),
+                            k_rl / n_ep if n_ep else float("nan")))
+    return out
 
 
 def dr_pairs(rungs: Mapping[str, Sequence[Rung]]) -> list[tuple[str, Rung, Rung]]:
@@ -203,9 +292,11 @@ class AtlasFindings:
     """Everything the atlas states, computed; ``atlas.md`` and the figures lay it out."""
 
     variants: list[str]
-    """The ES-DRL variants compared with RL-only."""
+    """The ES-DRL variants (the heatmap figures' rows)."""
     comparisons: list[Comparison]
-    """The heatmap: every variant against RL-only in every cell, Holm over all."""
+    """Every controller but RL-only against RL-only in every cell, Holm over all."""
+    scoreboard: list[ScoreRow]
+    """Per compared controller: wins and losses by split, what it recovers where RL fails."""
     dr: list[Comparison]
     """The DR questions, Holm over them (empty without a DR rung)."""
     cells: Mapping[tuple[str, str, str, str], Summary]
@@ -220,14 +311,18 @@ def atlas_findings(records: Sequence[Mapping[str, Any]], families: Sequence[Fami
          rungs: Mapping[str, Sequence[Rung]], controllers: Sequence[str]) -> AtlasFindings:
     """The atlas's findings from its records."""
     variants = es_drl_variants(controllers)
+    compared = [c for c in controllers if c != BASELINE]
     by: dict[tuple[str, str, str, str], list[Mapping[str, Any]]] = {}
     for r in records:
         by.setdefault((r["family"], r["severity"], r["controller"], r["policy"]), []).append(r)
+    cells = {k: summarize(rs) for k, rs in by.items()}
+    comparisons = compare_cells(records, compared, {f.name: f.metric for f in families})
     return AtlasFindings(
         variants=variants,
-        comparisons=compare_cells(records, variants, {f.name: f.metric for f in families}),
+        comparisons=comparisons,
+        scoreboard=scoreboard(comparisons, families, cells, compared),
         dr=dr_comparisons(records, families, rungs),
-        cells={k: summarize(rs) for k, rs in by.items()},
+        cells=cells,
         breaks=[rl_breaks(records, families, top_nominal(rs) or rs[-1])
                 for rs in rungs.values() if rs],
         n_unstable=sum(1 for r in records if r.get("unstable")),

@@ -12,7 +12,8 @@ records back into the atlas's cells, finds what they say
 
 Writes into ``out``: ``episodes.jsonl`` (the runner's resumable store: a rerun skips the
 episodes it holds), ``atlas.json`` and ``atlas.csv`` (one record per episode and cell),
-``comparisons.json`` (every paired ES-DRL-variant-minus-RL cell, Holm-adjusted),
+``comparisons.json`` (every paired controller-minus-RL cell, Holm-adjusted), ``scoreboard.json``
+(per controller: wins and losses by split, what it recovers where RL-only fails),
 ``dr_comparisons.json`` (where a task has a domain-randomised rung: the DR questions),
 ``atlas.md``, ``figures/`` (see :mod:`esdrl.experiments.atlas.figures`), ``policies/``
 (snapshots of the rungs used) and ``run.json`` (config, rungs, plan and wall-clock).
@@ -31,7 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from esdrl.experiments.atlas.claims import atlas_findings
+from esdrl.experiments.atlas.claims import ScoreRow, atlas_findings
 from esdrl.experiments.atlas.figures import plot_family, plot_heatmap
 from esdrl.experiments.atlas.plan import AtlasConfig, AtlasPlan, describe_plan, plan_atlas
 from esdrl.experiments.atlas.writeup import write_atlas_md
@@ -121,6 +122,17 @@ def _dr_json(c: Comparison) -> dict[str, Any]:
     return {**c.where, **c.numbers(), "successes": list(c.successes)}
 
 
+def _score_json(r: ScoreRow) -> dict[str, Any]:
+    """A scoreboard line as ``scoreboard.json`` holds it."""
+    def num(x: float) -> float | None:
+        return x if math.isfinite(x) else None
+
+    return {"controller": r.controller, "cells": dict(r.cells), "wins": dict(r.wins),
+            "losses": dict(r.losses), "never_worse": r.never_worse,
+            "rl_fail_cells": r.fail_cells, "rl_fail_wins": r.fail_wins,
+            "rl_fail_success": num(r.fail_success), "rl_fail_rl_success": num(r.rl_fail_success)}
+
+
 def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
               announce: bool = True) -> AtlasResult:
     """Run (or resume) the atlas and write records, comparisons, atlas.md and figures."""
@@ -143,6 +155,8 @@ def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
     if findings.dr:
         (out / "dr_comparisons.json").write_text(
             json.dumps([_dr_json(c) for c in findings.dr], indent=1))
+    (out / "scoreboard.json").write_text(json.dumps(
+        [_score_json(r) for r in findings.scoreboard], indent=1))
     figures: list[Path] = []
     if cfg.figures:
         for fam in plan.families:

@@ -1,9 +1,11 @@
-"""``atlas.md``: where each ES-DRL variant beats RL and where it loses, in generated sentences.
+"""``atlas.md``: where each controller beats RL and where it loses: scoreboard and sentences.
 
-The first screen is the answer: one sentence per ES-DRL variant (a controller using both
-the policy and ES) listing the cells (family, severity, rung) where its paired difference
-from RL-only is significant after Holm's correction over every cell of the heatmap, won and
-lost, grouped by family. Where the atlas has a domain-randomised rung for a task, the first
+The first screen is the answer: the scoreboard (per controller, its significant wins and
+losses against RL-only apart for the tuning and the held-out families, whether it meets
+"never worse", and what it recovers where RL-only fails), then one sentence per controller
+listing the cells (family, severity, rung) where its paired difference from RL-only is
+significant after Holm's correction over every cell, won and lost, grouped by family.
+Where the atlas has a domain-randomised rung for a task, the first
 screen then compares four arms (ES-DRL and RL-only, each on the top nominal rung and on
 the DR rung): where DR beats ES-DRL and where the reverse holds. Then the method, the
 rungs, and one table per family.
@@ -26,6 +28,7 @@ from esdrl.experiments.atlas.claims import (
     QUESTIONS,
     AtlasFindings,
     Breaks,
+    ScoreRow,
     arm_controller,
     dr_pairs,
     policy_of,
@@ -39,7 +42,7 @@ from esdrl.experiments.palette import format_pm, label
 from esdrl.rl.ladder import Rung
 
 __all__ = ["atlas_blocks", "dr_blocks", "dr_sentence", "outcome_sentence",
-           "rl_breaks_sentence", "write_atlas_md"]
+           "rl_breaks_sentence", "scoreboard_blocks", "write_atlas_md"]
 
 
 def _cells_text(cells: Sequence[Comparison], rungs: Sequence[str],
@@ -117,6 +120,34 @@ def rl_breaks_sentence(breaks: Breaks) -> str:
     return out
 
 
+def _pct(x: float) -> str:
+    return "n/a" if not math.isfinite(x) else f"{x:.0%}"
+
+
+def scoreboard_blocks(rows: Sequence[ScoreRow]) -> list[Block]:
+    """The scoreboard table and its legend."""
+    table = []
+    for r in rows:
+        cells = [f"{r.wins[sp]} / {r.losses[sp]} of {r.cells[sp]}"
+                 for sp in ("tuning", "held-out")]
+        table.append([label(r.controller), *cells,
+                      "**yes**" if r.never_worse else f"no ({sum(r.losses.values())} losses)",
+                      f"{r.fail_wins} of {r.fail_cells}",
+                      f"{_pct(r.fail_success)} (RL-only {_pct(r.rl_fail_success)})"])
+    return [
+        Block("table", (["controller", "tuning families: wins / losses", "held-out families "
+                         "(never tuned here): wins / losses", "never worse than RL-only",
+                         "cells where RL-only fails: wins", "success there"], table)),
+        Block("p", "Wins and losses: cells (family, severity, rung) where the paired "
+                   "difference from RL-only is significant after Holm's correction over every "
+                   "cell of every controller. Tuning families are the ones the ES settings "
+                   "and the supervisor's parameters were chosen on (on sweep seeds, never on "
+                   "these evaluation seeds); held-out families were never used to choose "
+                   "anything. RL-only fails in a cell when it succeeds in fewer than half of "
+                   "the seeds; 'success there' pools the episodes of those cells."),
+    ]
+
+
 def _rate(s: Summary) -> str:
     if s.n == 0:
         return "n/a"
@@ -140,7 +171,7 @@ def _cell(s: Summary | None, metric: str) -> str:
 
 def _family_table(fam: Family, findings: AtlasFindings, rungs: Sequence[Rung],
                   controllers: Sequence[str]) -> list[Block]:
-    variants = findings.variants
+    variants = [r.controller for r in findings.scoreboard]
     head = ["severity", "rung"] + [label(c) for c in controllers] + [
         f"{label(v)} - RL (p Holm)" for v in variants]
     cmp = {(c.where["severity"], c.where["policy"], c.a): c for c in findings.comparisons
@@ -166,7 +197,7 @@ def _family_table(fam: Family, findings: AtlasFindings, rungs: Sequence[Rung],
                 row.append(f"{x.mean:+.3f}{half} ({p}){mark}")
             rows.append(row)
     return [
-        Block("h3", fam.name),
+        Block("h3", f"{fam.name} ({fam.split})"),
         Block("p", f"{fam.description}. Severity: {fam.axis}; horizon "
                    f"{fam.severities[0].env.horizon} steps; ES setting of `{fam.settings_key}`; "
                    f"cells show success (Wilson 95%) and mean {fam.metric} (m, 95% t); "
@@ -275,16 +306,16 @@ def atlas_blocks(
     """The atlas's blocks: answer first, then method, rungs, tables and figures."""
     names = {t: [r.name for r in rs] for t, rs in rungs.items()}
     n_tests = sum(1 for c in findings.comparisons if math.isfinite(c.p))
-    answer = [outcome_sentence(v, findings.comparisons, names, families)
-              for v in findings.variants] or [
-        "No ES-DRL variant was run (controllers using both policy and ES)."]
+    answer = [outcome_sentence(r.controller, findings.comparisons, names, families)
+              for r in findings.scoreboard] or [
+        "No controller but RL-only was run."]
     answer += [rl_breaks_sentence(b) for b in findings.breaks]
     dr = dr_blocks(findings, families, rungs) if findings.dr else []
     note = ([f"With {cfg.n_seeds} seeds per cell hardly any difference can survive Holm's "
              "correction: this run checks the machinery; the full run's 20 seeds give the "
              "answer."] if cfg.n_seeds < 5 else [])
     blocks = [
-        Block("h1", "Robustness atlas: where does ES-DRL beat RL?"),
+        Block("h1", "Robustness atlas: where does ES help the policy, and where does it hurt?"),
         Block("p",
               f"{'Quick' if cfg.quick else 'Full'} run: {len(families)} shift families x "
               f"{sum(len(f.severities) for f in families)} severities x "
@@ -293,6 +324,8 @@ def atlas_blocks(
               f"computed in this run, {episodes_wall_s / 60:.1f} min with {cfg.run.jobs} "
               f"worker(s){_history(runs)}). A cell is (family, severity, rung); significant "
               f"= Holm-adjusted paired p < {ALPHA:g} over all {n_tests} cells of the heatmap."),
+        Block("h2", "Scoreboard"),
+        *scoreboard_blocks(findings.scoreboard),
         Block("h2", "The answer"),
     ]
     if dr:
@@ -307,14 +340,16 @@ def atlas_blocks(
         Block("p",
               "Every registered controller runs every family at every severity with every "
               "policy rung (ES-only, which uses no policy, once per family and severity) on "
-              f"the same evaluation seeds 0..{cfg.n_seeds - 1}. ES parameters are the nominal "
-              "scenario's (chosen by the sweep without the shift) at every severity. Success "
-              "= final d2 <= 0.05 m with the block on the table. Each ES-DRL variant (a "
-              "controller that uses both the policy and ES) is compared with RL-only in every "
+              f"the same evaluation seeds 0..{cfg.n_seeds - 1}. ES parameters are the family's "
+              "settings key's, one setting for every severity, chosen by the sweep on sweep "
+              "seeds of the tuning families (every severity) and never on a held-out family. "
+              "Every episode runs under the workspace guard. Success "
+              "= final d2 <= 0.05 m with the block on the table. Each controller but RL-only "
+              "is compared with RL-only in every "
               "cell by the paired difference of the family's metric (final d2 for a fixed "
               "goal, mean d2 for a moving one; lower is better), with a 95% Student-t "
               "interval over seeds; its two-sided p-value is the paired t-test's. The "
-              "p-values of all cells of all variants are adjusted together by Holm's "
+              "p-values of all cells of all controllers are adjusted together by Holm's "
               "step-down method (family-wise error 5%): a win is a negative difference with "
               "adjusted p < 0.05, a loss a positive one. Unstable episodes (simulation "
               f"warnings): {findings.n_unstable}; blocks off the table: "

@@ -23,7 +23,7 @@ from typing import Any
 
 from matplotlib.figure import Figure
 
-from esdrl.experiments.families import SPLIT, Cell
+from esdrl.experiments.families import SPLIT, TuningCell
 from esdrl.experiments.jobs import PolicyRef
 from esdrl.experiments.palette import save_figure
 from esdrl.experiments.provenance import policy_record
@@ -137,7 +137,7 @@ def choose(rows: Sequence[Mapping[str, Any]], keys: Sequence[str],
 
 
 def export(
-    out: Path, cfg: OptunaSweepConfig, results: Path, *, cells: Mapping[str, Sequence[Cell]],
+    out: Path, cfg: OptunaSweepConfig, results: Path, *, cells: Mapping[str, Sequence[TuningCell]],
     policies: Mapping[str, PolicyRef], baseline: Mapping[str, Any],
     run: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:

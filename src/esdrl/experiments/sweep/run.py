@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from esdrl.control import BASELINE, controller_spec
-from esdrl.experiments.families import Cell
+from esdrl.experiments.families import TuningCell
 from esdrl.experiments.jobs import EpisodeJob, PolicyRef
 from esdrl.experiments.metrics import mean_ci
 from esdrl.experiments.policies import resolve_policies
@@ -65,7 +65,7 @@ class _Stop(Exception):
 class _Context:
     out: Path
     cfg: OptunaSweepConfig
-    cells: Mapping[str, Sequence[Cell]]
+    cells: Mapping[str, Sequence[TuningCell]]
     policies: Mapping[str, PolicyRef]
     deadline: float | None
     stop: Any = None  # an Event (worker processes) or None

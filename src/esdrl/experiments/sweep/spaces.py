@@ -51,7 +51,7 @@ from typing import TYPE_CHECKING, Any
 from esdrl.control import OffsetESParams, RescueParams
 from esdrl.control.es_action import REF_DT, REF_OMEGAS, ESParams
 from esdrl.control.es_rescue import MAX_STEP_BOUND
-from esdrl.experiments.families import Cell, tuning_cells
+from esdrl.experiments.families import TuningCell, tuning_cells
 
 if TYPE_CHECKING:
     import optuna
@@ -238,7 +238,7 @@ def parse_trials(spec: str) -> dict[str, int]:
 
 
 def sweep_cells(keys: Sequence[str], max_horizon: int | None = None,
-                families: Sequence[str] | None = None) -> dict[str, list[Cell]]:
+                families: Sequence[str] | None = None) -> dict[str, list[TuningCell]]:
     """The cells each settings key is judged on: every severity of its tuning families
     (only those of ``families``, if given)."""
     out = {}
