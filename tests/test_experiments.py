@@ -109,21 +109,24 @@ def test_every_experiment_has_variants_with_a_committed_es_setting() -> None:
 
 
 def test_committed_settings_are_the_sweeps_choice() -> None:
-    """Every controller's committed setting, and the other ES-DRL reading's, is the Optuna
-    sweep's choice in ``sweeps/optuna_sweep.json`` (the old grid files are history)."""
+    """Every controller's committed setting, and the other ES-DRL reading's, is the choice
+    of the committed sweep named for its kind in ``SWEEP_FILES`` (the old grid files are
+    history)."""
     from esdrl.control import REGISTRY
+    from esdrl.experiments.settings import SWEEP_FILES
     from esdrl.experiments.sweep import read_results
 
-    sweep = pathlib.Path(__file__).resolve().parents[1] / "sweeps" / "optuna_sweep.json"
-    data = read_results(sweep)
+    sweeps = pathlib.Path(__file__).resolve().parents[1] / "sweeps"
     kinds = {s.settings_kind: s for s in REGISTRY.values() if s.settings_kind is not None}
-    assert set(data["settings"]) == set(ES_SETTINGS)
+    assert set(SWEEP_FILES) == set(kinds)
+    files = {f: read_results(sweeps / f) for f in set(SWEEP_FILES.values())}
     for key, per in ES_SETTINGS.items():
-        assert set(data["settings"][key]) == set(per) == set(kinds)
+        assert set(per) == set(kinds), key
         for kind, params in per.items():
             spec = kinds[kind]
-            assert spec.params_from_dict(params) == spec.params_from_dict(
-                data["settings"][key][kind]), (key, kind)
+            chosen = files[SWEEP_FILES[kind]]["settings"][key][kind]
+            assert spec.params_from_dict(params) == spec.params_from_dict(chosen), (key, kind)
+    data = files[SWEEP_FILES["es-drl"]]
     assert set(data["alt_reading"]) == set(ALT_READING_SETTINGS)
     for key, params in ALT_READING_SETTINGS.items():
         assert ESParams.from_dict(params) == ESParams.from_dict(data["alt_reading"][key])

@@ -28,6 +28,7 @@ __all__ = [
     "ES_SETTINGS",
     "ES_SETTINGS_VERSION",
     "SETTINGS_KEYS",
+    "SWEEP_FILES",
     "es_params",
 ]
 
@@ -48,6 +49,17 @@ def _r(**kw: Any) -> Mapping[str, Any]:
 # ``esdrl sweep`` chooses them on the tuning families.
 _RESCUE_GOAL = _r(half="goal", alpha=4e-4, k=15.0, dt=REF_DT, bound=0.1, trust=0.1)
 _RESCUE_ACTION = _r(half="action", alpha=0.3, k=30.0, dt=REF_DT, trust=0.1)
+
+
+#: settings kind -> the committed sweep results file (in ``sweeps/``) whose choice it is.
+#: The five older kinds were chosen by the version-1 sweep (each key's nominal scenario
+#: only); es-rescue by a version-2 sweep judged on every severity of the key's tuning
+#: families against RL-only (:mod:`esdrl.experiments.sweep.spaces`).
+SWEEP_FILES: Mapping[str, str] = MappingProxyType({
+    "es-drl": "optuna_sweep.json", "es": "optuna_sweep.json",
+    "es-goal": "optuna_sweep.json", "es-residual": "optuna_sweep.json",
+    "es-rescue": "rescue_sweep.json",
+})
 
 
 SETTINGS_KEYS = (

@@ -168,41 +168,53 @@ def _comparison_blocks(comps: Sequence[Comparison], controllers: Sequence[str]) 
     ]
 
 
-def _sweep_blocks(sweep_file: Path | None) -> list[Block]:
-    if sweep_file is None or not sweep_file.is_file():
+def _sweep_blocks(sweep_files: Sequence[Path]) -> list[Block]:
+    """One paragraph and one table per sweep results file: how it judged settings (by its
+    format) and the best setting of each kind, the chosen ones marked."""
+    files = [f for f in sweep_files if f.is_file()]
+    if not files:
         return [Block("p", "No sweep results file found; the settings above are as committed.")]
-    data = json.loads(sweep_file.read_text())
-    pols = "; ".join(f"{t}: epochs {p.get('epochs')}, sha256 {str(p.get('sha256'))[:12]}"
-                     for t, p in data.get("policies", {}).items())
-    seeds = data.get("seeds") or []
-    obj = data.get("objective") or {}
-    cells = data.get("cells") or {}
-    fams = sorted({c["family"] for cs in cells.values() for c in cs})
-    blocks = [Block("p", (
-        f"From `{sweep_file.name}`: {len(seeds)} sweep seeds from {seeds[0] if seeds else '-'} "
-        f"(disjoint from the evaluation seeds), policies {pols}. Every setting is judged on "
-        f"every severity of the tuning families of its settings key ({', '.join(fams)}; "
-        "never a held-out family), by the mean over cells of its paired difference to RL-only "
-        f"plus {obj.get('loss_weight', '?')} times the mean over cells of the positive part "
-        "(lower is better; negative: better than RL-only). Where kinds compete for one "
-        "setting (the two readings of eq. es_update; es-rescue's two halves), the lower value "
-        "wins per settings key. Best setting of each kind:"
-    ))]
-    rows = []
-    for key, res in data.get("best", {}).items():
-        for name, best in res.items():
-            if name == "chosen":
-                continue
-            prm = best["params"]
-            rows.append([key, best["controller"], name, _num(float(best["mean"])),
-                         str(best.get("worse_cells", "-")), str(best.get("n", "-")),
-                         ", ".join(f"{k} {_num(float(v)) if isinstance(v, int | float) else v}"
-                                   for k, v in prm.items()
-                                   if k not in ("omegas", "dither", "reading", "half")),
-                         "yes" if best.get("is_chosen") else ""])
-    blocks.append(Block("table", (
-        ["settings key", "controller", "kind", "value vs RL-only (m)", "cells worse",
-         "seeds", "parameters", "chosen"], rows)))
+    blocks: list[Block] = []
+    for sweep_file in files:
+        data = json.loads(sweep_file.read_text())
+        pols = "; ".join(f"{t}: epochs {p.get('epochs')}, sha256 {str(p.get('sha256'))[:12]}"
+                         for t, p in data.get("policies", {}).items())
+        seeds = data.get("seeds") or []
+        obj = data.get("objective") or {}
+        head = (f"From `{sweep_file.name}`: {len(seeds)} sweep seeds from "
+                f"{seeds[0] if seeds else '-'} (disjoint from the evaluation seeds), "
+                f"policies {pols}. ")
+        if data.get("format") == "esdrl-optuna-sweep/1":
+            head += ("It judged every setting on each settings key's own nominal scenario "
+                     "only, by the mean of the key's metric (lower is better); its choices "
+                     "are the settings of the kinds listed here.")
+        else:
+            cells = data.get("cells") or {}
+            fams = sorted({c["family"] for cs in cells.values() for c in cs})
+            head += (
+                "Every setting is judged on every severity of the tuning families of its "
+                f"settings key ({', '.join(fams)}; never a held-out family), by the mean over "
+                "cells of its paired difference to RL-only plus "
+                f"{obj.get('loss_weight', '?')} times the mean over cells of the positive part "
+                "(lower is better; negative: better than RL-only). Where kinds compete for one "
+                "setting (the two readings of eq. es_update; es-rescue's two halves), the lower "
+                "value wins per settings key.")
+        blocks.append(Block("p", head + " Best setting of each kind:"))
+        rows = []
+        for key, res in data.get("best", {}).items():
+            for name, best in res.items():
+                if name == "chosen":
+                    continue
+                prm = best["params"]
+                rows.append([key, best["controller"], name, _num(float(best["mean"])),
+                             str(best.get("worse_cells", "-")), str(best.get("n", "-")),
+                             ", ".join(f"{k} {_num(float(v)) if isinstance(v, int | float) else v}"
+                                       for k, v in prm.items()
+                                       if k not in ("omegas", "dither", "reading", "half")),
+                             "yes" if best.get("is_chosen") else ""])
+        blocks.append(Block("table", (
+            ["settings key", "controller", "kind", "value (m)", "cells worse",
+             "seeds", "parameters", "chosen"], rows)))
     return blocks
 
 
@@ -310,8 +322,8 @@ def build_blocks(
         Block("h2", "ES settings and the two readings of eq. es_update"),
         _settings_table(cfg),
     ]
-    sweep = Path(cfg.sweep_file) if cfg.sweep_file else _default_sweep_file()
-    blocks += _sweep_blocks(sweep)
+    sweeps = [Path(cfg.sweep_file)] if cfg.sweep_file else _default_sweep_files()
+    blocks += _sweep_blocks(sweeps)
     if readings:
         blocks += _reading_blocks(findings.reading_rows, findings.reading_claims)
     figdir = out / "figures"
@@ -341,13 +353,15 @@ def build_blocks(
     return blocks
 
 
-def _default_sweep_file() -> Path | None:
+def _default_sweep_files() -> list[Path]:
     """The committed sweep evidence, shipped as package data (``esdrl/sweeps/``; the
     repository's ``sweeps/`` links there), so installed use finds it from any folder: the
-    Optuna sweep's ``optuna_sweep.json``, else the old grid's ``es_sweep.json``."""
+    Optuna sweeps that chose the shipped settings
+    (:data:`esdrl.experiments.settings.SWEEP_FILES`)."""
+    from esdrl.experiments.settings import SWEEP_FILES
+
     d = Path(__file__).resolve().parents[2] / "sweeps"
-    return next((f for f in (d / "optuna_sweep.json", d / "es_sweep.json") if f.is_file()),
-                None)
+    return [d / f for f in dict.fromkeys(SWEEP_FILES.values())]
 
 
 def _paper_figures(

@@ -49,6 +49,9 @@ from esdrl.experiments.sweep.study import (
 __all__ = ["FORMAT", "choose", "export", "plot_optuna_sweep", "read_results"]
 
 FORMAT = "esdrl-optuna-sweep/2"
+#: Earlier formats :func:`read_results` still reads: version 1 judged settings on the
+#: nominal cells against a fixed reference (``sweeps/optuna_sweep.json``, settings v5).
+OLD_FORMATS = ("esdrl-optuna-sweep/1",)
 #: Every parameter any kind searches, in a fixed order (the CSV's columns).
 _PARAMS: tuple[str, ...] = tuple(dict.fromkeys(p for sp in SPACES.values() for p in sp))
 
@@ -182,7 +185,8 @@ def export(
         "reduction_factor": cfg.reduction_factor, "n_startup_trials": cfg.n_startup_trials,
         "spaces": {k: {p: list(s) if s[0] == "log" else ["choice", list(s[1])]
                        for p, s in SPACES[k].items()} for k in cfg.kinds},
-        "old_grids": {k: {p: list(v) for p, v in OLD_GRIDS[k].items()} for k in cfg.kinds},
+        "old_grids": {k: {p: list(v) for p, v in OLD_GRIDS[k].items()} for k in cfg.kinds
+                      if k in OLD_GRIDS},
         "objective": {"name": OBJECTIVE_NAME, "loss_weight": LOSS_WEIGHT},
         "cells": {k: [{"name": c.name, "metric": c.metric, "horizon": c.env.horizon,
                        "family": c.name.split("/")[0]} for c in cs] for k, cs in cells.items()},
@@ -237,7 +241,7 @@ def read_results(path: str | Path) -> dict[str, Any]:
     """A results file written by :func:`export` (checked by its format tag)."""
     p = Path(path)
     data = json.loads(p.read_text())
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
+    if not isinstance(data, dict) or data.get("format") not in (FORMAT, *OLD_FORMATS):
         raise ValueError(f"{p}: not an esdrl sweep results file (format {FORMAT!r})")
     return data
 

@@ -97,6 +97,8 @@ class OptunaSweepConfig:
                                  "on a held-out family (esdrl.experiments.families.SPLIT)")
         if self.sampler not in ("tpe", "grid"):
             raise ValueError(f"sampler must be 'tpe' or 'grid', got {self.sampler!r}")
+        if self.sampler == "grid" and (nogrid := [k for k in self.kinds if k not in OLD_GRIDS]):
+            raise ValueError(f"sampler 'grid' runs the old grids; kinds {nogrid} never had one")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
         for key, n in self.trials.items():

@@ -1,0 +1,122 @@
+"""The shift wrappers the atlas's newer families use, and the workspace guard every experiment
+runs under: each checked against what it claims (an analytic rotation, the unwrapped env's
+own reward and distances, the box), plus the module's examples."""
+
+from __future__ import annotations
+
+import doctest
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import esdrl  # noqa: F401  (registers the esdrl/ ids)
+from esdrl.envs import wrappers
+from esdrl.envs.wrappers import (
+    ACTION_SCALE,
+    WORKSPACE,
+    ActionRotation,
+    ActuationGain,
+    BlockBias,
+    GainDrift,
+    GoalBias,
+    WorkspaceGuard,
+)
+
+
+def test_the_wrappers_module_examples_hold() -> None:
+    res = doctest.testmod(wrappers, optionflags=doctest.ELLIPSIS)
+    assert res.attempted >= 5 and res.failed == 0
+
+
+def test_a_rotation_turns_the_planar_command_by_its_angle_and_keeps_its_length() -> None:
+    env = gym.make("esdrl/FetchPush-v0")
+    rng = np.random.default_rng(0)
+    for deg in (30.0, 90.0, 135.0, -60.0):
+        w = ActionRotation(env, deg)
+        for _ in range(50):
+            a = rng.uniform(-0.6, 0.6, 4)  # |a_xy| < 0.85: no clipping after rotation
+            b = w.action(a)
+            assert math.isclose(np.hypot(*b[:2]), np.hypot(*a[:2]), rel_tol=1e-12)
+            turn = math.degrees(math.atan2(b[1], b[0]) - math.atan2(a[1], a[0]))
+            assert math.isclose((turn - deg + 180) % 360 - 180, 0.0, abs_tol=1e-9)
+            assert b[2] == a[2] and b[3] == a[3]
+    half = ActionRotation(env, 180.0)
+    flip = ActuationGain(env, lambda t: [-1.0, -1.0, 1.0])
+    a = np.array([0.3, -0.7, 0.1, -1.0])
+    assert np.allclose(half.action(a), flip.action(a), atol=1e-12)
+
+
+def test_a_drifting_gain_is_one_at_the_start_and_its_final_value_from_steps_on() -> None:
+    env = GainDrift(gym.make("esdrl/FetchPush-v0"), 0.05, steps=50)
+    assert np.allclose([float(env.gains_at(t)[0]) for t in (0, 50, 99)], [1.0, 0.05, 0.05],
+                       rtol=0, atol=1e-15)
+    assert math.isclose(float(env.gains_at(25)[2]), 0.525)
+    with pytest.raises(ValueError, match="steps must be an integer >= 1, got 0"):
+        GainDrift(gym.make("esdrl/FetchPush-v0"), 0.5, steps=0)
+
+
+def _run(env: gym.Env, seed: int, n: int = 15) -> tuple[list, list, list]:  # type: ignore[type-arg]
+    obs, info = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    rewards, d2s, seen = [], [], [obs]
+    for _ in range(n):
+        obs, r, _, _, info = env.step(rng.uniform(-1, 1, 4))
+        rewards.append(r)
+        d2s.append(info["d2"])
+        seen.append(obs)
+    return rewards, d2s, seen
+
+
+@pytest.mark.parametrize("cls", [GoalBias, BlockBias])
+def test_a_bias_changes_what_the_policy_sees_only_and_its_direction_repeats_with_the_seed(
+    cls: type[GoalBias] | type[BlockBias],
+) -> None:
+    plain = _run(gym.make("esdrl/FetchPush-v0"), 3)
+    biased_env = cls(gym.make("esdrl/FetchPush-v0"), 0.04)
+    biased = _run(biased_env, 3)
+    assert biased[0] == plain[0] and biased[1] == plain[1]  # reward and d2: the true task
+    b = biased_env.bias
+    assert math.isclose(float(np.linalg.norm(b)), 0.04) and b[2] == 0.0
+    for o_b, o in zip(biased[2], plain[2], strict=True):
+        assert np.array_equal(o_b["achieved_goal"], o["achieved_goal"])
+        if cls is GoalBias:
+            assert np.allclose(o_b["desired_goal"] - o["desired_goal"], b)
+            assert np.array_equal(o_b["observation"], o["observation"])
+        else:
+            assert np.allclose(o_b["observation"][3:6] - o["observation"][3:6], b, atol=1e-6)
+            assert np.allclose(o_b["observation"][6:9] - o["observation"][6:9], b, atol=1e-6)
+            assert np.array_equal(o_b["desired_goal"], o["desired_goal"])
+    again = cls(gym.make("esdrl/FetchPush-v0"), 0.04)
+    again.reset(seed=3)
+    assert np.array_equal(again.bias, b)
+    again.reset(seed=4)
+    assert not np.array_equal(again.bias, b)
+
+
+def test_the_guard_keeps_every_commanded_position_in_the_box_and_passes_the_rest_unchanged(
+) -> None:
+    env = WorkspaceGuard(gym.make("esdrl/FetchPickAndPlace-v0"))
+    lo, hi = np.array(WORKSPACE.lo), np.array(WORKSPACE.hi)
+    rng = np.random.default_rng(1)
+    obs, _ = env.reset(seed=1)
+    unchanged = 0
+    for t in range(150):
+        # a drift that pushes towards a corner of the box, with noise
+        a = np.clip(np.array([1.0, -1.0, 1.0, 0.0]) * (t < 75) - 0.5 * (t >= 75)
+                    + rng.normal(0, 0.3, 4), -1, 1)
+        p = np.array(obs["observation"][:3], dtype=np.float64)
+        g = env.guard(a)
+        commanded = p + ACTION_SCALE * g[:3]
+        assert np.all(commanded >= lo - 1e-12) or np.any(p < lo)  # sent back in if outside
+        assert np.all(commanded <= hi + 1e-12) or np.any(p > hi)
+        assert g[3] == a[3]
+        if np.all(p + ACTION_SCALE * a[:3] >= lo) and np.all(p + ACTION_SCALE * a[:3] <= hi):
+            assert np.array_equal(g, a)
+            unchanged += 1
+        obs, *_ = env.step(a)
+    assert 0 < unchanged < 150 and env.clipped_steps > 0
+    with pytest.raises(ValueError, match="box must have lo < hi"):
+        WorkspaceGuard(gym.make("esdrl/FetchPush-v0"),
+                       type(WORKSPACE)(lo=(1.0, 1.0, 1.0), hi=(0.0, 2.0, 2.0)))
