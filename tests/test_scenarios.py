@@ -13,6 +13,7 @@ import pytest
 import esdrl  # noqa: F401  (registers the envs)
 from esdrl.cli import main as cli_main
 from esdrl.envs import SCENARIOS, ActuationGain, MassScale, make_scenario
+from esdrl.envs.scenario_base import TABLE_X
 from esdrl.envs.scenarios import (
     REACH,
     FrictionPatchesConfig,
@@ -361,6 +362,66 @@ def test_block_carried_beyond_the_edge_is_off_the_table_only_once_it_falls() -> 
         if terminated:
             break
     assert info["off_table"] and terminated
+
+
+# -- the off-table rule: held, let go, pushed ----------------------------------------------
+def _steer(env: Any, target: np.ndarray, grip: float, steps: int) -> list[dict[str, Any]]:
+    """Proportional gripper moves toward ``target`` with gripper command ``grip`` (+1 open,
+    -1 close); the infos of the steps taken (it stops at termination)."""
+    u, infos = env.unwrapped, []
+    for _ in range(steps):
+        p = u.data.site_xpos[u._grip_site]
+        _, _, terminated, _, info = env.step(np.r_[np.clip((target - p) / 0.05, -1, 1), grip])
+        infos.append({**info, "terminated": terminated,
+                      "block": np.array(u.data.qpos[_block_qpos(u):_block_qpos(u) + 3])})
+        if terminated:
+            break
+    return infos
+
+
+def _carry_over_the_near_edge(env: Any) -> list[dict[str, Any]]:
+    """E3's held-over-the-edge case: grasp the block where it starts, lift it to z 0.432
+    (under the 1 cm "lifted" clearance over its rest height 0.425) and carry it to x 1.02,
+    beyond the table's near edge at x = 1.05. Returns the carry's infos."""
+    obs, _ = env.reset(seed=0)
+    b = obs["achieved_goal"].copy()
+    _steer(env, np.r_[b[:2], 0.47], 1.0, 25)  # above the block, fingers open
+    _steer(env, b, 1.0, 25)  # down around it
+    _steer(env, b, -1.0, 10)  # close
+    return _steer(env, np.r_[1.02, b[1], 0.432], -1.0, 40)
+
+
+def test_a_block_held_by_both_fingers_beyond_the_near_edge_is_never_off_the_table() -> None:
+    env = make_scenario("pick-and-place-track3d")
+    carry = _carry_over_the_near_edge(env)
+    rest = env.unwrapped.height_offset
+    assert len(carry) == 40 and not any(i["terminated"] or i["off_table"] for i in carry)
+    assert all(i["grasp"] for i in carry)
+    x, _, z = carry[-1]["block"]
+    # The case the rule is for: outside the table top and not lifted (what counted as off).
+    assert x < TABLE_X[0] - 0.02 and z < rest + 0.01
+
+
+def test_a_block_let_go_beyond_the_edge_is_off_the_table_within_steps() -> None:
+    env = make_scenario("pick-and-place-track3d")
+    _carry_over_the_near_edge(env)
+    drop = _steer(env, np.r_[1.02, 0.84, 0.432], 1.0, 10)  # open the fingers over the floor
+    assert drop[-1]["off_table"] and drop[-1]["terminated"] and not drop[-1]["grasp"]
+    assert len(drop) <= 5 and drop[-1]["block"][0] < TABLE_X[0]
+
+
+def test_a_block_pushed_off_the_near_edge_is_off_the_table_though_both_fingertips_touch() -> None:
+    """Push's fingers are pinned closed: both fingertips on the block's face is a push (the
+    env reports ``grasp``), not a hold, and the block counts as off once past the edge."""
+    env = make_scenario("push-friction-patches")
+    env.reset(seed=0)
+    _place_block(env.unwrapped, 1.12, 0.75)
+    _steer(env, np.array([1.19, 0.75, 0.50]), 0.0, 30)  # behind the block, +x side
+    _steer(env, np.array([1.19, 0.75, 0.43]), 0.0, 20)
+    push = _steer(env, np.array([0.98, 0.75, 0.43]), 0.0, 60)  # toward the robot
+    assert any(i["grasp"] for i in push)
+    assert push[-1]["off_table"] and push[-1]["terminated"] and len(push) < 60
+    assert push[-1]["block"][0] < TABLE_X[0]
 
 
 # -- validation -----------------------------------------------------------------------------

@@ -20,15 +20,23 @@ Conventions (all lengths in metres, world frame, x away from the robot, z up):
   at the far top corners; under 0.5 cm for x <= 1.46); beyond x = 1.50 the arm falls
   short (1-2 cm at x = 1.55-1.65, up to 9 cm at 1.75). Every goal a scenario can produce,
   and every block start, must lie in it.
-* **Off the table.** ``info["off_table"]`` is true when the block centre is outside the
-  table top in xy while not lifted (z < rest height + 1 cm), or is more than 3 cm below the
-  table top, or floats: more than 3 cm (:data:`FLOAT_HEIGHT`) above its rest height while
-  not falling (vertical velocity >= 0) and untouched by the gripper at every substep of the
-  step (a block at rest tipped onto a corner is 1.8 cm up; higher, unheld and not falling
-  means it was launched: a solver fault, as MuJoCo's soft contacts gave at mu = 1e-6 before
-  :data:`MU_RANGE`). The episode then terminates. A block carried in the air beyond the
-  table's edge (the track of pick-and-place passes 3.75 cm beyond x = 1.05) is not off the
-  table, nor is one falling after a release.
+* **Off the table.** A block held by both fingers (``info["grasp"]``: both fingers touched
+  it at some substep of the step, or at its end, in a task whose gripper opens and closes)
+  is never off the table. With push's fingers pinned closed, both fingertips touch a block
+  pushed face-on: that is a push, not a hold, and does not count as held. Otherwise
+  ``info["off_table"]`` is true when the block centre is more than 3 cm below the table top
+  (it fell past an edge), or lies outside the table top in xy while not lifted (z < rest
+  height + 1 cm), or floats: more than 3 cm (:data:`FLOAT_HEIGHT`) above its rest height
+  while not falling (vertical velocity >= 0) and untouched by the gripper at every substep
+  of the step (a block at rest tipped onto a corner is 1.8 cm up; higher, unheld and not
+  falling means it was launched: a solver fault, as MuJoCo's soft contacts gave at
+  mu = 1e-6 before :data:`MU_RANGE`). The episode then terminates. So a block carried
+  beyond the table's edge (the track of pick-and-place passes 3.75 cm beyond x = 1.05),
+  held, or in the air, is not off the table, at any height; one let go there is, as soon
+  as it is neither held nor lifted, and one pushed past an edge is once its centre is.
+  Before this rule a block held at z 0.429-0.434 beyond the near edge, just under the
+  1 cm "lifted" clearance, counted as off: 7 of 10 RL-only episodes of E3 that ended "off
+  table" still held it.
 * **Start.** The robot starts as in the stock task (gripper at about (1.35, 0.75)); the
   block starts at a documented point plus a seeded uniform offset of +-``start_noise`` in x
   and y, drawn from ``self.np_random`` (the same seed gives the same episode).
@@ -208,6 +216,7 @@ class ScenarioMixin:
     data: mujoco.MjData
     goal: NDArray[np.float64]
     height_offset: float
+    block_gripper: bool
     np_random: np.random.Generator
 
     def _init_scenario(self) -> None:
@@ -239,14 +248,19 @@ class ScenarioMixin:
         return np.array(self.scenario.goal_at(0, self._rest_z))
 
     def off_table(
-        self, block_pos: NDArray[np.float64], vz: float = 0.0, touched: bool = True
+        self, block_pos: NDArray[np.float64], vz: float = 0.0, touched: bool = True,
+        held: bool = False,
     ) -> bool:
         """Whether a block centre at ``block_pos`` has left the table (module docstring).
 
-        ``vz`` is the block's vertical velocity (m/s) and ``touched`` whether the gripper
-        touched it during the step: a block more than :data:`FLOAT_HEIGHT` above its rest
-        height that nothing touched and that is not falling has left the table too.
+        ``held``: both fingers held the block during the step (``info["grasp"]``, where the
+        gripper can close); a held block is never off the table. ``vz`` is the block's
+        vertical velocity (m/s) and ``touched`` whether the gripper touched it during the
+        step: a block more than :data:`FLOAT_HEIGHT` above its rest height that nothing
+        touched and that is not falling has left the table too.
         """
+        if held:
+            return False
         x, y, z = block_pos.tolist()
         over = TABLE_X[0] <= x <= TABLE_X[1] and TABLE_Y[0] <= y <= TABLE_Y[1]
         lifted = z >= self._rest_z + _LIFT_CLEARANCE
@@ -261,7 +275,8 @@ class ScenarioMixin:
             self.goal = np.array(self.scenario.goal_at(self._t, self._rest_z))
         obs, reward, terminated, truncated, info = super().step(action)  # type: ignore[misc]
         vz = float(self.data.qvel[self._block_dof + 2])
-        off = self.off_table(obs["achieved_goal"], vz, bool(info["contact"]))
+        held = bool(info["grasp"]) and not self.block_gripper  # push: fingers pinned closed
+        off = self.off_table(obs["achieved_goal"], vz, touched=bool(info["contact"]), held=held)
         info["off_table"] = off
         info["t"] = self._t
         return obs, reward, bool(terminated or off), truncated, info

@@ -3,6 +3,12 @@
 :func:`goal_pp` is eq. goalPP, :class:`Track3DConfig` holds and validates its parameters,
 and :class:`FetchPickAndPlaceTrack3DEnv` is the environment (stock table, mu = 1),
 registered in :mod:`esdrl.envs.scenarios`.
+
+The paper's track is centred at x_c = 0.75 x_max = 1.1625 m with r = 0.15 m, so its near
+side (x down to 1.0125 m) passes beyond the table's near edge (x = 1.05 m):
+:meth:`Track3DConfig.steps_beyond_table` says at which steps (460 of 2000, 23%), and
+``x_shift`` moves the whole track (and the block's start) in x, e.g. so that it stays over
+the table (E3's ``inset`` cell, :mod:`esdrl.experiments.specs`).
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ from gymnasium.utils import EzPickle
 
 from esdrl.envs.fetch import FetchPickAndPlaceEnv
 from esdrl.envs.scenario_base import (
+    BLOCK_HALF_SIZE,
     REACH,
     TABLE_X,
     TABLE_Y,
@@ -56,8 +63,10 @@ class Track3DConfig:
 
     Attributes:
         x_max, y_max: the paper's "maximum table bounds" (m), read as the table top's
-            largest world coordinates, 1.55 and 1.10; x_c = 0.75 x_max = 1.1625 and
-            y_c = 0.75 y_max = 0.825.
+            largest world coordinates, 1.55 and 1.10; x_c = 0.75 x_max + x_shift = 1.1625
+            and y_c = 0.75 y_max = 0.825.
+        x_shift: moves the track's centre (and the default block start with it) this far
+            in x (m); 0 is the paper's geometry.
         z0: height the goal starts from (m); the paper's 0.45 (the block rests at 0.425).
         r: radius of the xy circle (m), 0.15. a_z: z amplitude (m), 0.20.
         t_xy, t_z: periods (steps, at least :data:`MIN_PERIOD_STEPS` = 4), 500 and 4000.
@@ -76,6 +85,7 @@ class Track3DConfig:
 
     x_max: float = TABLE_X[1]
     y_max: float = TABLE_Y[1]
+    x_shift: float = 0.0
     z0: float = 0.45
     r: float = 0.15
     a_z: float = 0.20
@@ -88,6 +98,7 @@ class Track3DConfig:
         put = object.__setattr__
         for name in ("x_max", "y_max", "z0"):
             put(self, name, _number(name, getattr(self, name), positive=True))
+        put(self, "x_shift", _number("x_shift", self.x_shift))
         put(self, "r", _number("r", self.r, nonneg=True))
         put(self, "a_z", _number("a_z", self.a_z, nonneg=True))
         put(self, "t_xy", _period("t_xy", self.t_xy))
@@ -96,7 +107,8 @@ class Track3DConfig:
         hi = (self.x_c + self.r, self.y_c + self.r, self.z0 + self.a_z)
         params = (
             f"(x_max, y_max, z0, r, a_z)=({self.x_max:g}, {self.y_max:g}, {self.z0:g}, "
-            f"{self.r:g}, {self.a_z:g})"
+            f"{self.r:g}, {self.a_z:g})" + (f" with x_shift={self.x_shift:g}"
+                                              if self.x_shift else "")
         )
         if not (REACH.contains(lo) and REACH.contains(hi)):
             raise ValueError(
@@ -114,7 +126,7 @@ class Track3DConfig:
 
     @property
     def x_c(self) -> float:
-        return 0.75 * self.x_max
+        return 0.75 * self.x_max + self.x_shift
 
     @property
     def y_c(self) -> float:
@@ -136,11 +148,37 @@ class Track3DConfig:
             t_xy=self.t_xy, t_z=self.t_z,
         )
 
+    def steps_beyond_table(self, horizon: int, margin: float = 0.0) -> list[int]:
+        """The steps t = 1..``horizon`` whose goal lies outside the table top in xy, or
+        within ``margin`` (m) of an edge: where a block held at the goal is over the floor
+        (``margin`` = :data:`BLOCK_HALF_SIZE`: where part of it is).
+
+        >>> cfg = Track3DConfig()
+        >>> len(cfg.steps_beyond_table(2000)), cfg.steps_beyond_table(500)[0]
+        (460, 318)
+        >>> Track3DConfig(x_shift=0.0625).steps_beyond_table(2000, margin=0.025)
+        []
+        """
+        (x0, x1), (y0, y1) = TABLE_X, TABLE_Y
+        out = []
+        for t in range(1, horizon + 1):
+            x, y, _ = self.goal_at(t)
+            if not (x0 + margin <= x <= x1 - margin and y0 + margin <= y <= y1 - margin):
+                out.append(t)
+        return out
+
+    def inset_shift(self) -> float:
+        """The smallest shift in +x (m) that keeps a block centred anywhere on this track
+        (half-size :data:`BLOCK_HALF_SIZE`) over the table top's near edge; 0 if it is."""
+        return max(0.0, TABLE_X[0] + BLOCK_HALF_SIZE - (self.x_c - self.r))
+
     def describe(self) -> list[str]:
         return [
             "patches: none (stock table, mu=1)",
             f"goal: eq. goalPP, centre (x_c, y_c) = {_fmt((self.x_c, self.y_c))} "
-            f"(0.75 x ({self.x_max:g}, {self.y_max:g})), r={self.r:g} m, z0={self.z0:g} m, "
+            f"(0.75 x ({self.x_max:g}, {self.y_max:g})"
+            + (f" + ({self.x_shift:g}, 0)" if self.x_shift else "")
+            + f"), r={self.r:g} m, z0={self.z0:g} m, "
             f"A_z={self.a_z:g} m, T_xy={self.t_xy:g}, T_z={self.t_z:g} steps; "
             f"g(0) = {_fmt(self.goal_at(0))}, g(T_z/4) = {_fmt(self.goal_at(self.t_z / 4))}",
             f"block start: {_fmt(self.start_xy)} +- {self.start_noise:g} (uniform, x and y), "
@@ -151,8 +189,9 @@ class Track3DConfig:
 class FetchPickAndPlaceTrack3DEnv(ScenarioMixin, FetchPickAndPlaceEnv):
     """``esdrl/FetchPickAndPlace-v0`` with the goal on eq. goalPP (paper, Fig. PickAndPlace).
 
-    Keyword arguments: the fields of :class:`Track3DConfig` (``x_max``, ``y_max``, ``z0``,
-    ``r``, ``a_z``, ``t_xy``, ``t_z``, ``block_start``, ``start_noise``), the rest go to the
+    Keyword arguments: the fields of :class:`Track3DConfig` (``x_max``, ``y_max``,
+    ``x_shift``, ``z0``, ``r``, ``a_z``, ``t_xy``, ``t_z``, ``block_start``, ``start_noise``),
+    the rest go to the
     base task. Stock table (mu = 1). Observation, action, reward and info as the base task,
     plus ``info["off_table"]`` and ``info["t"]``.
     """

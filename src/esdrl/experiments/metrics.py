@@ -47,8 +47,10 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 #: Bumped when a metric's definition changes; part of every episode's config hash, so cached
-#: episodes are recomputed rather than mixed with differently defined ones.
-METRICS_VERSION = 2
+#: episodes are recomputed rather than mixed with differently defined ones. 3: a block held
+#: by both fingers is never off the table (:mod:`esdrl.envs.scenario_base`), which also
+#: changes when a scenario episode ends.
+METRICS_VERSION = 3
 
 #: Per-episode metrics every record carries (see :func:`episode_metrics`).
 METRICS = (
