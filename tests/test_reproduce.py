@@ -50,8 +50,8 @@ def test_tiny_reproduce_writes_every_file_and_a_rerun_computes_nothing(
                           policy_push=policies[0], policy_pnp=policies[1],
                           run=RunOptions(seeds=2, max_horizon=12, progress=False))
     res = reproduce(tmp_path, cfg)
-    n = (2 + 1 + 1) * len(CONTROLLERS) * 2  # variants x controllers x seeds
-    n_alt = (2 + 1 + 1) * 2  # ES-DRL with the other reading, per variant and seed
+    n = (2 + 1 + 2) * len(CONTROLLERS) * 2  # variants (E3: track3d, inset) x controllers x seeds
+    n_alt = (2 + 1 + 2) * 2  # ES-DRL with the other reading, per variant and seed
     assert res.new_episodes == n + n_alt and len(res.records) == n
     assert len(json.loads((tmp_path / "readings.json").read_text())) == n_alt
     data = json.loads((tmp_path / "results.json").read_text())

@@ -14,7 +14,7 @@ import pytest
 
 from esdrl.cli import main
 from esdrl.experiments.runner import RunOptions
-from esdrl.experiments.settings import ES_SETTINGS_VERSION
+from esdrl.experiments.settings import ES_SETTINGS_VERSION, settings_sha256
 from esdrl.experiments.store import EPISODES_FILE
 from esdrl.experiments.sweep import (
     JOURNAL_FILE,
@@ -216,6 +216,13 @@ def test_export_round_trips_through_json_and_csv(tmp_path: pathlib.Path) -> None
     assert (out / "optuna_sweep_push.png").stat().st_size > 0
     assert set(data["settings"]["push"]) == {"es", "es-goal"}
     assert str(tmp_path) not in (out / "optuna_sweep.json").read_text()  # no machine paths
+    run = json.loads((out / "run.json").read_text())  # what the results were computed with
+    block = run["provenance"]
+    assert run["results"] == "optuna_sweep.json" and block["es_settings_role"] == "chosen"
+    assert block["es_settings_version"] is None  # a two-kind push sweep is not the shipped table
+    assert block["es_settings_sha256"] == settings_sha256(data["settings"], data["alt_reading"])
+    assert [p["name"] for p in block["policies"]] == ["push"] and "cpu" in run["machine"]
+    assert str(tmp_path) not in (out / "run.json").read_text()
     again = run_optuna_sweep(out, _cfg(kinds=("es", "es-goal"), trials={"push": 3}),
                              export_only=True)
     assert again["trials"] == s["trials"] and again["settings"] == s["settings"]

@@ -1,15 +1,16 @@
 """The ``reproduce`` and ``sweep`` subcommands of ``esdrl`` (added by :mod:`esdrl.cli`).
 
-    esdrl reproduce [--quick] [--out DIR] [--jobs N] [--seeds N] [--policy-push P]
-                    [--policy-pnp P] [--settings FILE] [--sweep-file FILE]
+    esdrl reproduce [--quick] [--out DIR] [--jobs N] [--seeds N] [--first-seed S]
+                    [--policy-push P] [--policy-pnp P] [--settings FILE] [--sweep-file FILE]
                     [--experiments E0,E1,...]
                     [--no-figures] [--backend {local,ray}] [--address HOST:PORT]
     esdrl sweep [--out DIR] [--results PREFIX] [--scenarios KEY,...] [--kinds K,...]
                 [--sampler tpe|grid] [--seed S] [--trials N|KEY=N,...] [--rungs 3,10]
                 [--jobs N] [--max-minutes M] [--backend local|ray] [--address A]
                 [--export-only] [--policy-push P] [--policy-pnp P]
-    esdrl atlas [--quick] [--out DIR] [--jobs N] [--seeds N] [--families F,...]
-                [--controllers C,...] [--ladder DIR] [--rungs R,...] [--plan] [--no-figures]
+    esdrl atlas [--quick] [--out DIR] [--jobs N] [--seeds N] [--first-seed S]
+                [--families F,...] [--controllers C,...] [--ladder DIR] [--rungs R,...]
+                [--plan] [--no-figures]
                 [--backend {local,ray}] [--address HOST:PORT]
 
 ``--backend ray`` runs each episode as a Ray task (``pip install 'esdrl[ray]'``): on a
@@ -53,12 +54,15 @@ def _check_backend(args: argparse.Namespace) -> None:
 
 def _run_options(args: argparse.Namespace) -> RunOptions:
     """The options every recipe shares (``--jobs``, ``--backend``, ``--address``,
-    ``--no-progress``, ``--seeds``) as one :class:`~esdrl.experiments.runner.RunOptions`."""
+    ``--no-progress``, ``--seeds``, ``--first-seed``) as one
+    :class:`~esdrl.experiments.runner.RunOptions`."""
     from esdrl.experiments.runner import RunOptions
 
     _check_backend(args)
+    first = getattr(args, "first_seed", None)
     return RunOptions(jobs=args.jobs, backend=args.backend, address=args.address,
-                      progress=not args.no_progress, seeds=getattr(args, "seeds", None))
+                      progress=not args.no_progress, seeds=getattr(args, "seeds", None),
+                      **({"first_seed": first} if first is not None else {}))
 
 
 def _add_backend(p: argparse.ArgumentParser) -> None:
@@ -241,6 +245,9 @@ def add_subcommands(sub: Any) -> None:
     r.add_argument("--jobs", type=int, default=1,
                    help="episodes at once (worker processes, or Ray tasks)")
     r.add_argument("--seeds", type=int, default=None, help="seeds per cell (30 full, 8 quick)")
+    r.add_argument("--first-seed", type=int, default=None, metavar="S",
+                   help="evaluation seeds S..S+n-1 (default 0); a range overlapping the "
+                   "sweep's seeds (1000000-1999999) is refused")
     r.add_argument("--experiments", default=None, help="comma-separated subset, e.g. E0,E1")
     r.add_argument("--policy-push", default=None, metavar="P",
                    help="push policy: folder, shipped name or SB3 .zip (default: shipped)")
@@ -300,6 +307,9 @@ def add_subcommands(sub: Any) -> None:
     a.add_argument("--jobs", type=int, default=1,
                    help="episodes at once (worker processes, or Ray tasks)")
     a.add_argument("--seeds", type=int, default=None, help="seeds per cell (20 full, 3 quick)")
+    a.add_argument("--first-seed", type=int, default=None, metavar="S",
+                   help="evaluation seeds S..S+n-1 (default 0); a range overlapping the "
+                   "sweep's seeds (1000000-1999999) is refused")
     a.add_argument("--families", default=None, help="comma-separated subset of the families")
     a.add_argument("--controllers", default=None,
                    help="comma-separated subset of the registered controllers (needs rl)")

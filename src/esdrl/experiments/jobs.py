@@ -52,6 +52,7 @@ __all__ = [
     "init_worker",
     "policy_digest",
     "policy_files",
+    "read_policy_folder",
     "run_job",
     "snapshot_policy",
 ]
@@ -86,14 +87,20 @@ def policy_digest(files: Mapping[str, bytes]) -> str:
     return hashlib.sha256(files[_WEIGHTS] + files[_META]).hexdigest()
 
 
+def read_policy_folder(folder: Path) -> dict[str, bytes]:
+    """The files that identify the policy in ``folder`` (a policy folder, or a snapshot
+    holding an SB3 zip), by name: what :func:`policy_digest` hashes."""
+    names = [SB3_ZIP] if (folder / SB3_ZIP).is_file() else [_WEIGHTS, _META]
+    return {n: (folder / n).read_bytes() for n in names}
+
+
 def policy_files(ref: PolicyRef) -> dict[str, bytes]:
     """The files of the snapshot ``ref`` names, by name, checked against ``ref.sha256``.
 
     What a backend ships to machines that cannot read the driver's folder.
     """
     folder = Path(ref.path)
-    names = [SB3_ZIP] if (folder / SB3_ZIP).is_file() else [_WEIGHTS, _META]
-    files = {n: (folder / n).read_bytes() for n in names}
+    files = read_policy_folder(folder)
     if policy_digest(files) != ref.sha256:
         raise ValueError(f"policy snapshot {folder}: its files do not match sha256 "
                          f"{ref.sha256[:12]}... (changed since it was snapshotted); delete the "

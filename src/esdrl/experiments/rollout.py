@@ -51,19 +51,21 @@ def rollout_targets(*, quick: bool = False) -> dict[str, Variant]:
     """Rollout names -> experiment cells.
 
     A single-cell experiment is named by its id (``E1``, ``E2``, ``E3``); the others by
-    ``E0/push``, ``E4/pnp-mass-x3``, ... Each scenario's name (``push-friction-patches``,
-    ...) and the nominal task names (``push``, ``pick-and-place``) are aliases.
+    ``E0/push``, ``E4/pnp-mass-x3``, ..., and a sensitivity variant beside an experiment's
+    cell by ``E3/inset``. Each scenario's name (``push-friction-patches``, ...) and the
+    nominal task names (``push``, ``pick-and-place``) are aliases.
     """
     variants = experiment_variants(quick=quick)
     per_exp: dict[str, int] = {}
     for v in variants:
-        per_exp[v.experiment] = per_exp.get(v.experiment, 0) + 1
+        if v.sensitivity_of is None:
+            per_exp[v.experiment] = per_exp.get(v.experiment, 0) + 1
     out: dict[str, Variant] = {}
     for v in variants:
-        name = v.experiment if per_exp[v.experiment] == 1 else f"{v.experiment}/{v.variant}"
-        out[name] = v
+        own = v.sensitivity_of is None and per_exp[v.experiment] == 1
+        out[v.experiment if own else f"{v.experiment}/{v.variant}"] = v
     for v in variants:  # aliases: scenario names and the nominal tasks (E0)
-        if per_exp[v.experiment] == 1:
+        if v.sensitivity_of is None and per_exp[v.experiment] == 1:
             out.setdefault(v.env.name, v)
         elif v.experiment == "E0":
             out.setdefault(v.task, v)

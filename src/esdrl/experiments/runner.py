@@ -5,7 +5,7 @@
 episodes in flight), longest first, and returns every job's record in the jobs' order. How
 it runs them is one :class:`RunOptions`, which every recipe's config embeds (``reproduce``,
 ``atlas``, ``sweep``): how many episodes at once, on which backend, with a progress bar or
-not, and the run's size (seeds per cell, a horizon cap).
+not, and the run's size (seeds per cell and the first seed, a horizon cap).
 
 The *backend* (``RunOptions.backend`` and ``address``; the CLI's ``--backend`` and
 ``--address``) decides where the episodes run; the store, the resume and the progress bar
@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from esdrl.experiments.jobs import EpisodeJob, init_worker, run_job
+from esdrl.experiments.specs import EVAL_SEED0
 from esdrl.experiments.store import appender, read_store
 
 __all__ = ["BACKENDS", "RunOptions", "backend_session", "check_backend", "execute"]
@@ -82,6 +83,9 @@ class RunOptions:
     """Show a progress bar."""
     seeds: int | None = None
     """Seeds per cell; None: the recipe's default (full or quick)."""
+    first_seed: int = EVAL_SEED0
+    """The first evaluation seed: a cell runs seeds first_seed .. first_seed + seeds - 1
+    (:func:`esdrl.experiments.specs.eval_seeds`, which refuses the sweep's range)."""
     max_horizon: int | None = None
     """Cut every horizon to this (tests)."""
 
@@ -90,6 +94,9 @@ class RunOptions:
             raise ValueError(f"jobs must be >= 1, got {self.jobs!r}")
         if self.seeds is not None and self.seeds < 1:
             raise ValueError(f"seeds must be >= 1, got {self.seeds!r}")
+        if (isinstance(self.first_seed, bool) or not isinstance(self.first_seed, int)
+                or self.first_seed < 0):
+            raise ValueError(f"first_seed must be an integer >= 0, got {self.first_seed!r}")
         if self.max_horizon is not None and self.max_horizon < 1:
             raise ValueError(f"max_horizon must be >= 1, got {self.max_horizon!r}")
         check_backend(self.backend, self.address)

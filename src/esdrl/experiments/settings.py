@@ -11,11 +11,14 @@ have bound = rho or Delta and start = t0 or t_c. E4 uses the nominal task's sett
 (chosen without the shift). Versions 3-4 came from the old fixed grids
 (``sweeps/es_sweep.json``, ``sweeps/variants_sweep.json``, kept as history). Bump
 :data:`ES_SETTINGS_VERSION` with any change: it is part of every episode's config hash, so
-``reproduce`` recomputes the affected episodes.
+``reproduce`` recomputes the affected episodes. :func:`settings_sha256` is the content hash
+that every ``run.json`` records beside the version (:mod:`esdrl.experiments.provenance`).
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 from collections.abc import Mapping
 from types import MappingProxyType
 from typing import Any
@@ -29,6 +32,7 @@ __all__ = [
     "ES_SETTINGS_VERSION",
     "SETTINGS_KEYS",
     "es_params",
+    "settings_sha256",
 ]
 
 def _p(alpha: float, k: float, dt: float, reading: str) -> Mapping[str, Any]:
@@ -114,3 +118,28 @@ def es_params(
         raise ValueError(f"no {spec.settings_kind!r} setting for {settings_key!r}; known: "
                          f"{sorted(table[settings_key])}")
     return spec.params_from_dict(table[settings_key][spec.settings_kind])
+
+
+def _canonical(x: Any) -> Any:
+    """Plain JSON values, every number a float (``30`` and ``30.0`` are one setting)."""
+    if isinstance(x, Mapping):
+        return {str(k): _canonical(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_canonical(v) for v in x]
+    if isinstance(x, int | float) and not isinstance(x, bool):
+        return float(x)
+    return x
+
+
+def settings_sha256(
+    settings: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None,
+    alt_reading: Mapping[str, Mapping[str, Any]] | None = None,
+) -> str:
+    """sha256 of a settings table's content (default :data:`ES_SETTINGS`) together with the
+    other reading's table (default :data:`ALT_READING_SETTINGS`): the two halves of one
+    settings version. Numbers compare as floats; key order does not matter."""
+    blob = json.dumps({"es_settings": _canonical(ES_SETTINGS if settings is None else settings),
+                       "alt_reading": _canonical(ALT_READING_SETTINGS if alt_reading is None
+                                                 else alt_reading)},
+                      sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()

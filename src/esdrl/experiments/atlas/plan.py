@@ -71,7 +71,7 @@ class AtlasConfig:
     extra: Mapping[str, Any] = field(default_factory=dict)
     run: RunOptions = field(default_factory=RunOptions)
     """How the episodes run (jobs, backend, progress) and the run's size (``seeds``:
-    default 20 full, 3 quick; ``max_horizon``)."""
+    default 20 full, 3 quick, from ``first_seed``, default 0; ``max_horizon``)."""
 
     def __post_init__(self) -> None:
         bad = [c for c in self.controllers if c not in CONTROLLERS]
@@ -82,6 +82,11 @@ class AtlasConfig:
                              f"it), got {list(self.controllers)}")
         if self.rungs is not None and not self.rungs:
             raise ValueError("rungs must name at least one rung (or be None for all)")
+        self.seeds()  # a range that overlaps the sweep's seeds is refused here, before any work
+
+    def seeds(self) -> list[int]:
+        """The evaluation seeds every cell runs."""
+        return eval_seeds(self.n_seeds, self.run.first_seed)
 
     @property
     def n_seeds(self) -> int:
@@ -156,7 +161,7 @@ def plan_atlas(cfg: AtlasConfig, out: Path) -> AtlasPlan:
     refs: dict[tuple[str, str], PolicyRef] = {
         (t, r.name): snapshot_policy(t, r.path, out / "policies") for t in tasks for r in rungs[t]
     }
-    seeds = eval_seeds(cfg.n_seeds)
+    seeds = cfg.seeds()
     jobs: dict[str, EpisodeJob] = {}
     rows: list[dict[str, Any]] = []
     for fam in fams:

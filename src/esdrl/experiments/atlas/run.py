@@ -15,7 +15,8 @@ episodes it holds), ``atlas.json`` and ``atlas.csv`` (one record per episode and
 ``comparisons.json`` (every paired ES-DRL-variant-minus-RL cell, Holm-adjusted),
 ``dr_comparisons.json`` (where a task has a domain-randomised rung: the DR questions),
 ``atlas.md``, ``figures/`` (see :mod:`esdrl.experiments.atlas.figures`), ``policies/``
-(snapshots of the rungs used) and ``run.json`` (config, rungs, plan and wall-clock).
+(snapshots of the rungs used) and ``run.json`` (config, rungs, plan, seeds and wall-clock,
+and its provenance: :mod:`esdrl.experiments.provenance`).
 Workers are spawned processes: a script calling :func:`run_atlas` with ``jobs > 1`` needs
 the usual ``if __name__ == "__main__":`` guard.
 """
@@ -36,9 +37,9 @@ from esdrl.experiments.atlas.figures import plot_family, plot_heatmap
 from esdrl.experiments.atlas.plan import AtlasConfig, AtlasPlan, describe_plan, plan_atlas
 from esdrl.experiments.atlas.writeup import write_atlas_md
 from esdrl.experiments.compare import Comparison
-from esdrl.experiments.provenance import read_run_json, write_run_json
+from esdrl.experiments.provenance import check_one_evidence_base, read_run_json, write_run_json
 from esdrl.experiments.runner import execute
-from esdrl.experiments.specs import eval_seeds
+from esdrl.experiments.settings import ES_SETTINGS_VERSION, settings_sha256
 from esdrl.experiments.store import read_store
 from esdrl.outdir import claim_output_dir, portable_path
 
@@ -135,6 +136,9 @@ def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
     episodes, n_new = execute(plan.jobs, out, cfg.run,
                               desc="atlas " + ("quick" if cfg.quick else "full"))
     run_s = time.perf_counter() - t0
+    by_key = {e["key"]: e for e in episodes}
+    check_one_evidence_base((f"{row['task']}/{row['policy']}", by_key[row["key"]]["config"])
+                            for row in plan.rows)
     records = join_records(plan, episodes)
     _write_records(out, records)
     findings = atlas_findings(records, plan.families, plan.rungs, cfg.controllers)
@@ -168,7 +172,7 @@ def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
     config = cfg.to_dict()
     if config.get("ladder"):
         config["ladder"] = portable_path(config["ladder"], out)
-    write_run_json(out, {
+    info = {
         "config": config,
         "rungs": {t: [{**r.to_dict(), "source": portable_path(r.path, out),
                        "sha256": plan.refs[(t, r.name)].sha256,
@@ -179,7 +183,7 @@ def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
                       "severities": [{"label": s.label, "value": s.value,
                                       "env": s.env.to_dict()} for s in f.severities]}
                      for f in plan.families],
-        "seeds": eval_seeds(cfg.n_seeds),
+        "seeds": cfg.seeds(),
         "records": len(records),
         "episodes": len(plan.jobs),
         "new_episodes": n_new,
@@ -188,6 +192,8 @@ def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
         "episodes_wall_s": round(run_s, 2),
         "wall_s": round(wall, 2),
         "runs": runs,
-    })
+    }
+    write_run_json(out, info, policies={name: ref for (_, name), ref in plan.refs.items()},
+                   settings_version=ES_SETTINGS_VERSION, settings_hash=settings_sha256())
     return AtlasResult(out=out, records=records, comparisons=findings.comparisons,
                        new_episodes=n_new, wall_s=wall, plan=plan)

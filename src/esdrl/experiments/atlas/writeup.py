@@ -274,6 +274,7 @@ def atlas_blocks(
 ) -> list[Block]:
     """The atlas's blocks: answer first, then method, rungs, tables and figures."""
     names = {t: [r.name for r in rs] for t, rs in rungs.items()}
+    seeds = cfg.seeds()
     n_tests = sum(1 for c in findings.comparisons if math.isfinite(c.p))
     answer = [outcome_sentence(v, findings.comparisons, names, families)
               for v in findings.variants] or [
@@ -288,7 +289,8 @@ def atlas_blocks(
         Block("p",
               f"{'Quick' if cfg.quick else 'Full'} run: {len(families)} shift families x "
               f"{sum(len(f.severities) for f in families)} severities x "
-              f"{len(cfg.controllers)} controllers x policy rungs x {cfg.n_seeds} seeds = "
+              f"{len(cfg.controllers)} controllers x policy rungs x {cfg.n_seeds} seeds "
+              f"({seeds[0]}..{seeds[-1]}) = "
               f"{n_records} records from {n_episodes} distinct episodes ({new_episodes} "
               f"computed in this run, {episodes_wall_s / 60:.1f} min with {cfg.run.jobs} "
               f"worker(s){_history(runs)}). A cell is (family, severity, rung); significant "
@@ -307,7 +309,7 @@ def atlas_blocks(
         Block("p",
               "Every registered controller runs every family at every severity with every "
               "policy rung (ES-only, which uses no policy, once per family and severity) on "
-              f"the same evaluation seeds 0..{cfg.n_seeds - 1}. ES parameters are the nominal "
+              f"the same evaluation seeds {seeds[0]}..{seeds[-1]}. ES parameters are the nominal "
               "scenario's (chosen by the sweep without the shift) at every severity. Success "
               "= final d2 <= 0.05 m with the block on the table. Each ES-DRL variant (a "
               "controller that uses both the policy and ES) is compared with RL-only in every "

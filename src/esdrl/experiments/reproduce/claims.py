@@ -28,6 +28,9 @@ from typing import Any
 import numpy as np
 
 from esdrl.control import BASELINE, METHOD, REGISTRY, controller_spec
+from esdrl.envs.scenario_base import TABLE_X, TABLE_Y
+from esdrl.envs.scenarios import SCENARIOS, scenario_config
+from esdrl.envs.track3d import Track3DConfig
 from esdrl.experiments.compare import (
     ALPHA,
     Comparison,
@@ -52,6 +55,7 @@ __all__ = [
     "comparisons",
     "primary",
     "report_findings",
+    "track_note",
     "verdict",
 ]
 
@@ -253,8 +257,9 @@ Cells = Mapping[tuple[str, str, str], Cell]
 
 
 def _claim(records: Sequence[dict[str, Any]], cells: Cells, a: str, b: str, metric: str,
-           what: str) -> _Pending | None:
-    """``a`` against ``b`` on ``metric`` in one cell (``records``: the cell's episodes)."""
+           what: str, name: str | None = None) -> _Pending | None:
+    """``a`` against ``b`` on ``metric`` in one cell (``records``: the cell's episodes;
+    ``name``: how the sentence names the cell, default its experiment)."""
     if not records:
         return None
     exp, variant = records[0]["experiment"], records[0]["variant"]
@@ -266,7 +271,7 @@ def _claim(records: Sequence[dict[str, Any]], cells: Cells, a: str, b: str, metr
     handed = (f"; {label(a)} handed over to ES in {n_tc}/{ca.summary.n} episodes"
               if controller_spec(a).has_switch else "")
     return _Pending(
-        f"{exp}: {label(a)}'s {METRIC_NAME.get(metric, metric)} is "
+        f"{name or exp}: {label(a)}'s {METRIC_NAME.get(metric, metric)} is "
         f"{format_metric(metric, ca.summary.means[metric])} vs {label(b)}'s "
         f"{format_metric(metric, cb.summary.means[metric])} m (paired difference "
         f"{format_pm(t.mean, t.half)} m over {t.n} seeds, {_p(t.p)}{handed})", what, t)
@@ -358,22 +363,58 @@ def _claims(records: Sequence[dict[str, Any]], cells: Cells) -> list[str]:
         ("E2", "mean_d2", "ES-DRL tracks the circling goal more closely than RL"),
         ("E3", "mean_d2", "ES-DRL tracks the 3D goal more closely than RL"),
     ):
-        for rs in by_exp.get(exp, {}).values():
-            add(_claim(rs, cells, METHOD, BASELINE, metric, what))
-            add(_mechanism(rs, exp))
+        for variant, rs in by_exp.get(exp, {}).items():
+            name = _name(by_exp, exp, variant)
+            add(_claim(rs, cells, METHOD, BASELINE, metric, what, name))
+            add(_mechanism(rs, name))
             add(_claim(rs, cells, METHOD, BASELINE, "tracking_error",
-                       f"{what} after its handoff (tracking error; RL counted from step 1)"))
+                       f"{what} after its handoff (tracking error; RL counted from step 1)",
+                       name))
     for exp, metric in (("E1", "final_d2"), ("E2", "mean_d2"), ("E3", "mean_d2")):
-        for rs in by_exp.get(exp, {}).values():
+        for variant, rs in by_exp.get(exp, {}).items():
+            name = _name(by_exp, exp, variant)
             for c in _REACQUIRING:
                 add(_claim(rs, cells, c, METHOD, metric,
                            "re-acquiring contact improves on the one-way switch "
-                           "(the paper's future work)"))
+                           "(the paper's future work)", name))
                 add(_claim(rs, cells, c, BASELINE, metric,
-                           "ES-DRL with re-acquisition beats RL-only (not a claim of the paper)"))
+                           "ES-DRL with re-acquisition beats RL-only (not a claim of the paper)",
+                           name))
     for v, rs in sorted(by_exp.get("E4", {}).items()):
         add(_claim(rs, cells, METHOD, BASELINE, "final_d2", f"ES-DRL beats RL under {v}"))
     return _resolve(out)
+
+
+def _name(by_exp: Mapping[str, Mapping[str, Any]], exp: str, variant: str) -> str:
+    """How a claim names a cell: its experiment, with the variant where there are several."""
+    return exp if len(by_exp.get(exp, {})) <= 1 else f"{exp} {variant}"
+
+
+def track_note(v: Variant) -> str | None:
+    """Where a pick-and-place track's goal leaves the table top, from the track itself
+    (:meth:`~esdrl.envs.track3d.Track3DConfig.steps_beyond_table`) over the cell's horizon;
+    None for a cell of another scenario."""
+    cfg = scenario_config(v.env.name, **dict(v.env.kwargs)) if v.env.name in SCENARIOS else None
+    if not isinstance(cfg, Track3DConfig):
+        return None
+    h = v.env.horizon
+    beyond = cfg.steps_beyond_table(h)
+    xs = [cfg.goal_at(t)[0] for t in range(1, h + 1)]
+    table = (f"the table top (x {TABLE_X[0]:g}-{TABLE_X[1]:g} m, y {TABLE_Y[0]:g}-"
+             f"{TABLE_Y[1]:g} m)")
+    if not beyond:
+        return (f"The goal stays over {table} at all {h} steps (x {min(xs):.4f}-"
+                f"{max(xs):.4f} m).")
+    near = sum(cfg.goal_at(t)[0] < TABLE_X[0] for t in beyond)
+    which = ("all of them beyond its near edge" if near == len(beyond)
+             else f"{near} of them beyond its near edge")
+    return (
+        f"The goal lies outside {table} at {len(beyond)} of the {h} steps "
+        f"({len(beyond) / h:.1%}), {which} (x down to {min(xs):.4f} m): a block held at the "
+        "goal there is over the floor. It counts as off the table only once it is let go "
+        "(neither held by both fingers nor lifted 1 cm above its rest height) or falls more "
+        "than 3 cm below the table top; a held block never does."
+    )
 
 
 def _by_variant_of_exp(records: Sequence[dict[str, Any]]
@@ -438,6 +479,8 @@ class Findings:
     claims: list[str]
     reading_rows: list[ReadingRow]
     reading_claims: list[str]
+    track_notes: Mapping[tuple[str, str], str]
+    """(experiment, variant) -> where its moving goal leaves the table (:func:`track_note`)."""
 
 
 def report_findings(records: Sequence[dict[str, Any]], variants: Sequence[Variant],
@@ -449,4 +492,6 @@ def report_findings(records: Sequence[dict[str, Any]], variants: Sequence[Varian
     return Findings(cells=cells, comparisons=comps,
                     answer=_answer(comps, cells, variants, controllers),
                     claims=_claims(records, cells), reading_rows=rows,
-                    reading_claims=reading_claims)
+                    reading_claims=reading_claims,
+                    track_notes={(v.experiment, v.variant): note for v in variants
+                                 if (note := track_note(v)) is not None})

@@ -13,7 +13,7 @@ from typing import Any
 from esdrl.control import CONTROLLERS, DEFAULT_REACQUIRE_AFTER
 from esdrl.experiments.runner import RunOptions
 from esdrl.experiments.settings import ES_SETTINGS, ES_SETTINGS_VERSION
-from esdrl.experiments.specs import EXPERIMENTS
+from esdrl.experiments.specs import EXPERIMENTS, eval_seeds
 
 __all__ = ["FULL_SEEDS", "QUICK_SEEDS", "ReproduceConfig"]
 
@@ -44,7 +44,7 @@ class ReproduceConfig:
     extra: Mapping[str, Any] = field(default_factory=dict)
     run: RunOptions = field(default_factory=RunOptions)
     """How the episodes run (jobs, backend, progress) and the run's size (``seeds``:
-    default 30 full, 8 quick; ``max_horizon``)."""
+    default 30 full, 8 quick, from ``first_seed``, default 0; ``max_horizon``)."""
 
     def __post_init__(self) -> None:
         bad = [c for c in self.controllers if c not in CONTROLLERS]
@@ -58,6 +58,11 @@ class ReproduceConfig:
                 f"experiments={tuple(self.experiments)!r}, controllers="
                 f"{tuple(self.controllers)!r}: name at least one of each"
             )
+        self.seeds()  # a range that overlaps the sweep's seeds is refused here, before any work
+
+    def seeds(self) -> list[int]:
+        """The evaluation seeds every cell runs."""
+        return eval_seeds(self.n_seeds, self.run.first_seed)
 
     @property
     def n_seeds(self) -> int:

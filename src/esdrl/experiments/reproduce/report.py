@@ -328,6 +328,9 @@ def build_blocks(
                 continue
             blocks.append(Block("h3", f"{exp} {v.variant}: {v.description} "
                                       f"(horizon {v.env.horizon} steps)"))
+            note = findings.track_notes.get((exp, v.variant))
+            if note:
+                blocks.append(Block("p", note))
             blocks.append(_table(cells, cfg.controllers, tracking=exp in TRACKING))
             if cfg.figures:
                 recs = [r for r in by_exp[exp] if r["variant"] == v.variant]
@@ -338,7 +341,9 @@ def build_blocks(
                     f"{exp} {v.variant}: mean d2(t), 95% t-band; an episode that ended early "
                     "is held at its last d2 up to the horizon")))
     if cfg.figures:
-        blocks += _paper_figures(out, by_exp, cfg)
+        own = {(v.experiment, v.variant) for v in variants if v.sensitivity_of is None}
+        blocks += _paper_figures(out, {e: [r for r in rs if (e, r["variant"]) in own]
+                                       for e, rs in by_exp.items()}, cfg)
     return blocks
 
 
@@ -357,14 +362,14 @@ def _paper_figures(
     blocks: list[Block] = []
     rows = [(title, scen, by_exp[e]) for e, title, scen in (
         ("E1", "fixed goal", "push-friction-patches"),
-        ("E2", "moving goal", "push-friction-patches-circle")) if e in by_exp]
+        ("E2", "moving goal", "push-friction-patches-circle")) if by_exp.get(e)]
     if rows:
         blocks.append(Block("h2", "Fig. push: paths over the friction patches (first seed)"))
         p = figures.plot_push_paths(rows, cfg.controllers, out / "figures" / "fig_push.png")
         blocks.append(Block("img", (p.relative_to(out).as_posix(),
                                     "block (colour) and goal (black) paths, gripper in grey; "
                                     "x marks the RL -> ES handoff")))
-    if "E3" in by_exp:
+    if by_exp.get("E3"):
         blocks.append(Block("h2", "Fig. PickAndPlace: 3D tracking (first seed)"))
         p = figures.plot_pnp_paths(by_exp["E3"], cfg.controllers,
                                    out / "figures" / "fig_pick_and_place.png")

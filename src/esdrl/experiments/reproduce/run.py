@@ -13,7 +13,7 @@ skips what it holds), ``results.json`` and ``results.csv`` (one record per episo
 full config), ``readings.json`` (ES-DRL under the other reading of eq. es_update, E0-E3,
 from ``readings/episodes.jsonl``), ``report.md``, ``report.html``, ``figures/*.png``,
 ``policies/`` (snapshots of the policies used) and ``run.json`` (the run's config,
-policies, settings and wall-clock).
+policies, seeds and wall-clock, and its provenance: :mod:`esdrl.experiments.provenance`).
 
 Workers are spawned processes: a script calling :func:`reproduce` with ``jobs > 1`` needs
 the usual ``if __name__ == "__main__":`` guard.
@@ -33,13 +33,17 @@ from esdrl.control import METHOD, controller_spec
 from esdrl.control.es_action import ESParams
 from esdrl.experiments.jobs import EpisodeJob, PolicyRef
 from esdrl.experiments.policies import resolve_policies
-from esdrl.experiments.provenance import policy_record, write_run_json
+from esdrl.experiments.provenance import (
+    check_one_evidence_base,
+    policy_record,
+    write_run_json,
+)
 from esdrl.experiments.reproduce.claims import report_findings
 from esdrl.experiments.reproduce.config import ReproduceConfig
 from esdrl.experiments.reproduce.report import write_report
 from esdrl.experiments.runner import backend_session, execute
-from esdrl.experiments.settings import ALT_READING_SETTINGS, es_params
-from esdrl.experiments.specs import Variant, eval_seeds, experiment_variants
+from esdrl.experiments.settings import ALT_READING_SETTINGS, es_params, settings_sha256
+from esdrl.experiments.specs import Variant, experiment_variants
 from esdrl.outdir import claim_output_dir, portable_path
 
 __all__ = [
@@ -134,7 +138,7 @@ def reproduce(out: str | Path, cfg: ReproduceConfig | None = None) -> ReproduceR
     t0 = time.perf_counter()
     variants = experiment_variants(cfg.experiments, quick=cfg.quick,
                                    max_horizon=cfg.run.max_horizon)
-    seeds = eval_seeds(cfg.n_seeds)
+    seeds = cfg.seeds()
     needs_policy = ([v.task for v in variants]
                     if any(controller_spec(c).needs_policy for c in cfg.controllers) else [])
     policies = resolve_policies(needs_policy, out, policy_push=cfg.policy_push,
@@ -151,6 +155,7 @@ def reproduce(out: str | Path, cfg: ReproduceConfig | None = None) -> ReproduceR
             readings, n_alt = execute(alt, out / "readings", cfg.run, desc="other reading")
             (out / "readings.json").write_text(json.dumps(_slim(readings), indent=1))
     run_s = time.perf_counter() - t0
+    check_one_evidence_base((r["task"], r["config"]) for r in [*records, *readings])
     findings = report_findings(records, variants, cfg.controllers, readings)
     write_report(out, findings, records, variants=variants, cfg=cfg, policies=policies,
                  episodes_wall_s=run_s, new_episodes=n_new, readings=readings,
@@ -160,7 +165,7 @@ def reproduce(out: str | Path, cfg: ReproduceConfig | None = None) -> ReproduceR
     for k in ("policy_push", "policy_pnp", "sweep_file"):
         if config.get(k):
             config[k] = portable_path(config[k], out)
-    write_run_json(out, {
+    info = {
         "config": config,
         "policies": {k: policy_record(v, out) for k, v in policies.items()},
         "seeds": seeds,
@@ -170,6 +175,8 @@ def reproduce(out: str | Path, cfg: ReproduceConfig | None = None) -> ReproduceR
         "new_reading_episodes": n_alt,
         "episodes_wall_s": round(run_s, 2),
         "wall_s": round(wall, 2),
-    })
+    }
+    write_run_json(out, info, policies=policies, settings_version=cfg.settings_version,
+                   settings_hash=settings_sha256(cfg.es_settings))
     return ReproduceResult(out=out, records=records, new_episodes=n_new + n_alt, wall_s=wall,
                            policies=policies, variants=variants)

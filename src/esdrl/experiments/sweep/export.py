@@ -3,11 +3,12 @@
 :func:`export` reads the journal and writes one JSON file (:data:`FORMAT`) with every trial
 (params, state, value, seeds, per-seed objectives, 95% t-interval), a CSV with one row per
 trial and one figure per scenario of the objective against each parameter, to ``results``
-(default ``OUT/optuna_sweep``). The choice of a study is its best trial among those
-evaluated on the most seeds (:func:`choose`); the default ES-DRL reading is the one whose
-choices win on more scenarios. :func:`read_results` reads such a file back, checked by its
-format tag. A results file that esdrl did not write is never overwritten (the caller
-checks, :mod:`esdrl.experiments.sweep.run`).
+(default ``OUT/optuna_sweep``), and ``run.json`` beside them (the run's provenance:
+:mod:`esdrl.experiments.provenance`; one sweep's results per folder). The choice of a
+study is its best trial among those evaluated on the most seeds (:func:`choose`); the
+default ES-DRL reading is the one whose choices win on more scenarios. :func:`read_results`
+reads such a file back, checked by its format tag. A results file that esdrl did not
+write is never overwritten (the caller checks, :mod:`esdrl.experiments.sweep.run`).
 """
 
 from __future__ import annotations
@@ -26,7 +27,8 @@ from matplotlib.ticker import NullFormatter
 from esdrl.experiments.jobs import PolicyRef
 from esdrl.experiments.metrics import mean_ci
 from esdrl.experiments.palette import save_figure
-from esdrl.experiments.provenance import policy_record
+from esdrl.experiments.provenance import policy_record, read_run_json, write_run_json
+from esdrl.experiments.settings import ES_SETTINGS_VERSION, settings_sha256
 from esdrl.experiments.specs import Variant, sweep_seeds
 from esdrl.experiments.sweep.spaces import (
     KINDS,
@@ -39,8 +41,9 @@ from esdrl.experiments.sweep.spaces import (
     study_name,
 )
 from esdrl.experiments.sweep.study import OptunaSweepConfig, finished_trials, open_journal
+from esdrl.outdir import portable_path
 
-__all__ = ["FORMAT", "choose", "export", "plot_optuna_sweep", "read_results"]
+__all__ = ["FORMAT", "check_run_json", "choose", "export", "plot_optuna_sweep", "read_results"]
 
 FORMAT = "esdrl-optuna-sweep/1"
 _PARAMS = ("alpha", "k", "dt", "bound", "start")
@@ -202,7 +205,36 @@ def export(
     for key in cfg.keys:
         plot_optuna_sweep([r for r in rows if r["scenario"] == key], summary["best"].get(key, {}),
                           key, results.parent / f"{results.name}_{key}.png")
+    _write_run_json(results, cfg, summary, policies)
     return summary
+
+
+def _write_run_json(results: Path, cfg: OptunaSweepConfig, summary: Mapping[str, Any],
+                    policies: Mapping[str, PolicyRef]) -> None:
+    """``run.json`` beside the results: what they were computed with. The settings it
+    records are the ones it *chose*: with the shipped version once they are the shipped
+    table (export again after committing them), else none."""
+    chosen = settings_sha256(summary["settings"], summary["alt_reading"])
+    config = cfg.to_dict()
+    for k in ("policy_push", "policy_pnp"):
+        if config.get(k):
+            config[k] = portable_path(config[k], results.parent)
+    write_run_json(results.parent, {
+        "results": results.with_suffix(".json").name, "config": config,
+        "seeds": summary["seeds"], "run": summary["run"],
+    }, policies=policies,
+        settings_version=ES_SETTINGS_VERSION if chosen == settings_sha256() else None,
+        settings_hash=chosen, settings_role="chosen")
+
+
+def check_run_json(results: Path) -> None:
+    """Refuse a results folder whose ``run.json`` describes something else than these
+    results (another run's, or another sweep's results file in the same folder)."""
+    old = read_run_json(results.parent)
+    if (results.parent / "run.json").exists() and (
+            old is None or old.get("results") != results.with_suffix(".json").name):
+        raise ValueError(f"--results {str(results)!r}: {results.parent.name or '.'}/run.json "
+                         "exists and describes another run; choose another folder")
 
 
 def _vs_committed(rows: Sequence[Mapping[str, Any]], choice: int) -> dict[str, Any] | None:

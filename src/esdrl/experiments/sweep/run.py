@@ -39,7 +39,7 @@ from esdrl.experiments.policies import resolve_policies
 from esdrl.experiments.runner import execute
 from esdrl.experiments.specs import Variant, sweep_seeds
 from esdrl.experiments.store import read_store
-from esdrl.experiments.sweep.export import FORMAT, export
+from esdrl.experiments.sweep.export import FORMAT, check_run_json, export
 from esdrl.experiments.sweep.spaces import KINDS, OBJECTIVE, params_hash, suggest, sweep_variants
 from esdrl.experiments.sweep.study import (
     OptunaSweepConfig,
@@ -314,12 +314,14 @@ def _check_results(results: Path) -> None:
         if not ok:
             raise ValueError(f"--results {str(results)!r}: {js.name} exists and was not "
                              "written by esdrl sweep; choose another PREFIX")
+        check_run_json(results)
         return
     others = [results.with_suffix(".csv"), *results.parent.glob(f"{results.name}_*.png")]
     have = [p.name for p in others if p.exists()]
     if have:
         raise ValueError(f"--results {str(results)!r}: {', '.join(have)} exist(s) without "
                          f"{js.name}, not written by esdrl sweep; choose another PREFIX")
+    check_run_json(results)
 
 
 def run_optuna_sweep(

@@ -31,12 +31,11 @@ import hashlib
 import json
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 from esdrl.control import OffsetESParams
 from esdrl.control.es_action import REF_DT, REF_OMEGAS, ESParams
-from esdrl.experiments.episode import EnvSpec
 from esdrl.experiments.specs import Variant, experiment_variants
 
 if TYPE_CHECKING:
@@ -194,13 +193,11 @@ def sweep_variants(keys: Sequence[str], max_horizon: int | None = None) -> list[
     """The variant each settings key is swept on (E0 push/pnp, E1, E2, E3 shortened)."""
     out = []
     for v in experiment_variants(("E0", "E1", "E2", "E3"), max_horizon=max_horizon):
-        if v.settings_key not in keys:
-            continue
+        if v.settings_key not in keys or v.sensitivity_of is not None:
+            continue  # a sensitivity variant (E3 inset) uses its cell's setting
         if v.settings_key == "pick-and-place-track3d":
             h = min(TRACK3D_SWEEP_HORIZON, v.env.horizon)
-            v = Variant(v.experiment, v.variant, v.task,
-                        EnvSpec(v.env.name, v.env.kwargs, v.env.wrappers, h),
-                        v.settings_key, v.description)
+            v = replace(v, env=replace(v.env, horizon=h))
         out.append(v)
     return out
 

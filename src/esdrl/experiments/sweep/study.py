@@ -18,11 +18,12 @@ import itertools
 import math
 import zlib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from esdrl.experiments.runner import RunOptions
+from esdrl.experiments.specs import EVAL_SEED0, SWEEP_SEED0
 from esdrl.experiments.sweep.spaces import (
     DEFAULT_RUNGS,
     DEFAULT_TRIALS,
@@ -72,7 +73,7 @@ class OptunaSweepConfig:
     run: RunOptions = field(default_factory=RunOptions)
     """How trials run: ``jobs`` worker processes share the studies (each runs its trials'
     episodes on ``backend``), ``progress``, ``max_horizon``; the seeds come from ``rungs``,
-    so ``run.seeds`` must be None."""
+    so ``run.seeds`` must be None and ``run.first_seed`` the default."""
 
     def __post_init__(self) -> None:
         bad = [k for k in self.keys if k not in OBJECTIVE]
@@ -107,6 +108,17 @@ class OptunaSweepConfig:
         if self.run.seeds is not None:
             raise ValueError(f"seeds come from rungs in a sweep; run.seeds must be None, got "
                              f"{self.run.seeds!r}")
+        if self.run.first_seed != EVAL_SEED0:
+            raise ValueError(f"a sweep runs the sweep seeds from {SWEEP_SEED0}; run.first_seed "
+                             f"is for evaluation seeds, got {self.run.first_seed!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """The config as ``run.json`` records it: the run options among the other fields
+        (without the Ray address)."""
+        d = asdict(self)
+        d.update(self.run.to_dict())
+        del d["run"]
+        return d
 
     def budget(self, key: str, kind: str) -> int:
         if self.sampler == "grid":
