@@ -49,10 +49,34 @@ def _r(**kw: Any) -> Mapping[str, Any]:
     return MappingProxyType(kw)
 
 
-# Provisional es-rescue settings (the prototype's, chosen on sweep seeds by hand) until
-# ``esdrl sweep`` chooses them on the tuning families.
-_RESCUE_GOAL = _r(half="goal", alpha=4e-4, k=15.0, dt=REF_DT, bound=0.1, trust=0.1)
-_RESCUE_ACTION = _r(half="action", alpha=0.3, k=30.0, dt=REF_DT, trust=0.1)
+# es-rescue: the choice of sweeps/rescue/rescue_sweep.json (tuning families, vs RL-only).
+_RESCUE_PUSH = _r(
+    alpha=1.3390688941145993e-05, k=5.457024548259818, dt=0.35903916041026207, window=30,
+    eps=0.005, growth=0.05, recency=5, release=10, trust=0.05, still=0.01, half="goal",
+    bound=0.09986575416875448,
+    omegas=(1.0, 1.375, 1.75), dither="cos",
+)
+_RESCUE_PICK_AND_PLACE = _r(
+    alpha=0.031052455561138805, k=74.54808713517654, dt=1.4361566416410483, window=30, eps=0.01,
+    growth=0.03, recency=10, release=5, trust=0.2, still=0.01, half="action", bound=0.1,
+    omegas=(1.0, 1.375, 1.75), dither="cos",
+)
+_RESCUE_PUSH_FRICTION_PATCHES = _r(
+    alpha=2.2929376727007286e-05, k=477.3905932713817, dt=0.7180783208205241, window=20,
+    eps=0.005, growth=0.02, recency=50, release=10, trust=0.05, still=0.01, half="goal",
+    bound=0.09033870183637283,
+    omegas=(1.0, 1.375, 1.75), dither="cos",
+)
+_RESCUE_PUSH_FRICTION_PATCHES_CIRCLE = _r(
+    alpha=0.05816690967022541, k=396.8489459063094, dt=0.7180783208205241, window=10, eps=0.005,
+    growth=0.05, recency=10, release=20, trust=0.03, still=0.01, half="action", bound=0.1,
+    omegas=(1.0, 1.375, 1.75), dither="cos",
+)
+_RESCUE_PICK_AND_PLACE_TRACK3D = _r(
+    alpha=0.06681252643241749, k=43.3687168069999, dt=1.4361566416410483, window=20, eps=0.005,
+    growth=0.05, recency=5, release=10, trust=0.05, still=0.01, half="action", bound=0.1,
+    omegas=(1.0, 1.375, 1.75), dither="cos",
+)
 
 
 #: settings kind -> the committed sweep results file (in ``sweeps/``) whose choice it is.
@@ -62,7 +86,7 @@ _RESCUE_ACTION = _r(half="action", alpha=0.3, k=30.0, dt=REF_DT, trust=0.1)
 SWEEP_FILES: Mapping[str, str] = MappingProxyType({
     "es-drl": "optuna_sweep.json", "es": "optuna_sweep.json",
     "es-goal": "optuna_sweep.json", "es-residual": "optuna_sweep.json",
-    "es-rescue": "rescue_sweep.json",
+    "es-rescue": "rescue/rescue_sweep.json",
 })
 
 
@@ -80,14 +104,14 @@ ES_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
         "es-goal": _o(
             0.0020838864124612753, 463.92920051490273, 4 * REF_DT, 0.006417102540954275, "t0"),
         "es-residual": _o(0.01, 100.0, 2 * REF_DT, 0.05, "t0"),
-        "es-rescue": _RESCUE_GOAL,
+        "es-rescue": _RESCUE_PUSH,
     },
     "pick-and-place": {
         "es-drl": _p(0.9941500758065795, 2.3289565285376717, 4 * REF_DT, "increment"),
         "es": _p(3.0, 100.0, REF_DT, "direct"),
         "es-goal": _o(0.0001, 100.0, REF_DT, 0.015, "t0"),
         "es-residual": _o(0.03, 100.0, 2 * REF_DT, 1.0, "t_c"),
-        "es-rescue": _RESCUE_ACTION,
+        "es-rescue": _RESCUE_PICK_AND_PLACE,
     },
     "push-friction-patches": {
         "es-drl": _p(0.08518009396431775, 1.809910286573059, REF_DT / 2, "increment"),
@@ -96,7 +120,7 @@ ES_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
             0.0014711690869678, 1.0245958987705899, 2 * REF_DT, 0.012449303631593883, "t_c"),
         "es-residual": _o(
             0.09494205439734306, 904.4315467749908, REF_DT, 0.1557821121358465, "t_c"),
-        "es-rescue": _RESCUE_GOAL,
+        "es-rescue": _RESCUE_PUSH_FRICTION_PATCHES,
     },
     "push-friction-patches-circle": {
         "es-drl": _p(0.0018938594430157136, 7.1833938466178235, REF_DT, "increment"),
@@ -105,7 +129,7 @@ ES_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
             0.0014706932846897912, 3.08137202857961, REF_DT, 0.010457695115406484, "t_c"),
         "es-residual": _o(
             0.06006941897809394, 8.2512176348277, 4 * REF_DT, 0.16471011168859806, "t0"),
-        "es-rescue": _RESCUE_GOAL,
+        "es-rescue": _RESCUE_PUSH_FRICTION_PATCHES_CIRCLE,
     },
     "pick-and-place-track3d": {
         "es-drl": _p(0.03385914889904972, 202.09800176839448, REF_DT, "increment"),
@@ -114,7 +138,7 @@ ES_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
             7.038266467711558e-05, 67.35867060870069, 2 * REF_DT, 0.034112989120986675, "t0"),
         "es-residual": _o(
             0.001875441042183899, 207.53027235376416, REF_DT / 4, 0.17924444690243366, "t0"),
-        "es-rescue": _RESCUE_ACTION,
+        "es-rescue": _RESCUE_PICK_AND_PLACE_TRACK3D,
     },
 })
 

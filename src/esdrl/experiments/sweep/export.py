@@ -28,7 +28,12 @@ from esdrl.experiments.families import SPLIT, TuningCell
 from esdrl.experiments.jobs import PolicyRef
 from esdrl.experiments.palette import save_figure
 from esdrl.experiments.provenance import policy_record, read_run_json, write_run_json
-from esdrl.experiments.settings import ES_SETTINGS_VERSION, settings_sha256
+from esdrl.experiments.settings import (
+    ALT_READING_SETTINGS,
+    ES_SETTINGS,
+    ES_SETTINGS_VERSION,
+    settings_sha256,
+)
 from esdrl.experiments.specs import sweep_seeds
 from esdrl.experiments.sweep.spaces import (
     COMPETING,
@@ -222,8 +227,12 @@ def _write_run_json(results: Path, cfg: OptunaSweepConfig, summary: Mapping[str,
                     policies: Mapping[str, PolicyRef]) -> None:
     """``run.json`` beside the results: what they were computed with. The settings it
     records are the ones it *chose*: with the shipped version once they are the shipped
-    table (export again after committing them), else none."""
-    chosen = settings_sha256(summary["settings"], summary["alt_reading"])
+    table (export again after committing them), else none. A sweep of some kinds only
+    chooses those: the table it leads to is the shipped one with its choices put in."""
+    table = {key: {**per, **summary["settings"].get(key, {})}
+             for key, per in ES_SETTINGS.items()}
+    alt = {**ALT_READING_SETTINGS, **summary["alt_reading"]}
+    chosen = settings_sha256(table, alt)
     config = cfg.to_dict()
     for k in ("policy_push", "policy_pnp"):
         if config.get(k):
