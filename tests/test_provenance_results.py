@@ -134,7 +134,7 @@ def test_a_fresh_run_json_records_the_shipped_provenance_and_passes(
 
 @pytest.mark.parametrize(("change", "field"), [
     (lambda r: r["provenance"].update(es_settings_version="4"),
-     "provenance.es_settings_version: recorded 4, package ships 5"),
+     f"provenance.es_settings_version: recorded 4, package ships {ES_SETTINGS_VERSION}"),
     (lambda r: r["provenance"].update(es_settings_sha256="0" * 64),
      "provenance.es_settings_sha256: recorded 000000000000..."),
     (lambda r: r["provenance"].update(esdrl_version="0.0.9"),
@@ -231,7 +231,8 @@ def test_reproduce_refuses_to_render_records_of_two_settings_versions(
         return [*recs[:-1], old], n
 
     monkeypatch.setattr(reproduce_run, "execute", mixed)
-    with pytest.raises(ValueError, match=r"mix ES settings versions \['4', '5'\]"):
+    mix = rf"mix ES settings versions \['4', '{ES_SETTINGS_VERSION}'\]"
+    with pytest.raises(ValueError, match=mix):
         reproduce(tmp_path, ReproduceConfig(
             experiments=("E0",), controllers=("rl", "es-drl"), compare_readings=False,
             figures=False, run=RunOptions(seeds=1, max_horizon=2, progress=False)))
@@ -351,11 +352,13 @@ def test_the_inset_track_keeps_a_held_block_over_the_table_and_in_reach() -> Non
 
 def test_the_report_says_what_share_of_each_e3_track_is_beyond_the_table() -> None:
     from esdrl.experiments.reproduce.claims import track_note
-    from esdrl.experiments.sweep.spaces import sweep_variants
+    from esdrl.experiments.sweep.spaces import sweep_cells
 
     e3, e3i = experiment_variants(("E3",))
     assert "460 of the 2000 steps (23.0%), all of them beyond its near edge" in str(
         track_note(e3))
     assert "stays over the table top" in str(track_note(e3i))
     assert track_note(experiment_variants(("E1",))[0]) is None
-    assert [v.variant for v in sweep_variants(("pick-and-place-track3d",))] == ["track3d"]
+    # the inset is a sensitivity check, never a cell the sweep judges a setting on
+    assert not any("inset" in c.name for c in sweep_cells(("pick-and-place-track3d",))[
+        "pick-and-place-track3d"])
