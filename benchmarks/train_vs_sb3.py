@@ -43,7 +43,8 @@ import torch
 import esdrl  # noqa: F401
 from esdrl.rl import preset
 from esdrl.rl.ddpg import ddpg_update
-from esdrl.rl.train import STREAM_EVAL, Trainer, episode_seed
+from esdrl.rl.seeding import STREAM_EVAL, episode_seed
+from esdrl.rl.train import Trainer
 
 ENV_ID = "esdrl/FetchPush-v0"
 

@@ -52,7 +52,6 @@ import torch
 from numpy.typing import NDArray
 from safetensors import SafetensorError, safe_open
 from safetensors.numpy import load_file as np_load_file
-from safetensors.numpy import save_file as np_save_file
 from safetensors.torch import load_file, save_file
 
 __all__ = [
@@ -209,12 +208,6 @@ def save_tensors(path: Path, tensors: dict[str, torch.Tensor]) -> str:
     """Write torch tensors to ``path`` atomically; return the file's sha256."""
     cpu = _tensors_cpu(tensors)
     return _atomic(path, lambda p: save_file(cpu, str(p)))
-
-
-def save_arrays(path: Path, arrays: dict[str, NDArray[Any]]) -> str:
-    """Write numpy arrays to ``path`` atomically; return the file's sha256."""
-    contiguous = {k: np.ascontiguousarray(v) for k, v in arrays.items()}
-    return _atomic(path, lambda p: np_save_file(contiguous, str(p)))
 
 
 def _read_safetensors(path: Path, loader: Any) -> Any:

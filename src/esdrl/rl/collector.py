@@ -1,9 +1,10 @@
-"""Rollouts, in the learner's process or in collector processes beside it.
+"""Training episodes, in the learner's process or in collector processes beside it.
 
-:func:`rollout` runs one episode in each of a list of environments in lockstep (one
-batched policy forward per step) and returns the episode arrays the replay stores. The
-trainer (:mod:`esdrl.rl.train`) calls it in-process when ``cfg.collectors == 0``; with
-``collectors = C >= 1`` a :class:`CollectorPool` runs it in C processes, each owning
+:func:`run_episodes` runs one episode in each of a list of environments in lockstep (one
+batched policy forward per step) and returns the episode arrays the replay stores;
+:func:`training_envs` makes the environments training episodes run in. The trainer
+(:mod:`esdrl.rl.train`) calls both in-process when ``cfg.collectors == 0``; with
+``collectors = C >= 1`` a :class:`CollectorPool` runs them in C processes, each owning
 ``n_envs / C`` of the cycle's environments, so one core simulates while the other learns.
 
 **The pipeline is fixed by the schedule, not by timing.** Let ``E_k`` be cycle k's
@@ -20,10 +21,11 @@ trainer, whose ``E_k`` acts with ``P_{k-1}``), whatever the processes' speeds. `
 goes to slot ``k mod 2`` of a shared-memory double buffer: the learner writes slot
 ``k mod 2`` only after receiving ``E_k``, the last episode that read it. Episodes come back
 over a pipe and are stored in collector order, each collector's exploration noise comes
-from its own generator (``SeedSequence([seed, 98, j])``) and every episode's reset seed is
-the in-process trainer's (:func:`esdrl.rl.train.episode_seed`), so a run is a function of
-the seed and C alone. A checkpoint holds ``P_{k-1}`` and each collector's generator state
-after ``E_k``; ``--resume`` restarts the collectors there and repeats ``E_{k+1}`` exactly.
+from its own generator (:func:`esdrl.rl.seeding.collector_rng_states`) and every episode's
+reset seed is the in-process trainer's (:func:`esdrl.rl.seeding.episode_seed`), so a run is
+a function of the seed and C alone. A checkpoint holds ``P_{k-1}`` and each collector's
+generator state after ``E_k``; ``--resume`` restarts the collectors there and repeats
+``E_{k+1}`` exactly.
 
 **Processes.** Collectors start by multiprocessing's *spawn* method (a fresh interpreter:
 no fork of a process holding torch's threads), so a script that trains with collectors
@@ -54,13 +56,16 @@ from numpy.typing import NDArray
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
 from esdrl.envs import EPISODE_STEPS
+from esdrl.rl.config import TrainConfig
 from esdrl.rl.networks import Actor
 from esdrl.rl.normalizer import IdentityNormalizer, RunningNormalizer
+from esdrl.rl.seeding import STREAM_TRAIN, episode_seed
 
-__all__ = ["CollectorError", "CollectorPool", "PolicyVector", "explore", "rollout"]
+__all__ = [
+    "CollectorError", "CollectorPool", "PolicyVector", "explore", "run_episodes",
+    "space_dims", "training_envs",
+]
 
-#: Stream of the collectors' exploration generators (``SeedSequence([seed, 98, j])``).
-STREAM_COLLECTOR = 98
 _JOIN_S = 2.0  # grace before SIGTERM, then before SIGKILL
 
 Act = Callable[[NDArray[Any], NDArray[Any]], NDArray[np.float32]]
@@ -84,7 +89,27 @@ def explore(
     return out
 
 
-def rollout(
+def training_envs(cfg: TrainConfig, n: int) -> list[gym.Env[Any, Any]]:
+    """The ``n`` environments a run's training episodes act in: ``cfg``'s task, each
+    wrapped in ``cfg.randomize``'s domain randomisation if it has one."""
+    envs: list[gym.Env[Any, Any]] = [gym.make(cfg.env_id) for _ in range(n)]
+    if cfg.randomize is not None:
+        from esdrl.envs.randomize import DomainRandomization
+
+        envs = [DomainRandomization(env, cfg.randomize) for env in envs]
+    return envs
+
+
+def space_dims(env: gym.Env[Any, Any]) -> tuple[int, int, int]:
+    """Sizes of a Fetch task's observation, goal and action."""
+    space = env.observation_space
+    obs_dim = space["observation"].shape[0]  # type: ignore[index]
+    goal_dim = space["desired_goal"].shape[0]  # type: ignore[index]
+    act_dim = env.action_space.shape[0]  # type: ignore[index]
+    return int(obs_dim), int(goal_dim), int(act_dim)
+
+
+def run_episodes(
     envs: Sequence[gym.Env[Any, Any]], seeds: Sequence[int], act: Act,
     obs_dim: int, goal_dim: int, act_dim: int,
 ) -> tuple[dict[str, NDArray[Any]], NDArray[Any]]:
@@ -171,20 +196,10 @@ def _collector_main(
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the learner handles Ctrl-C
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     try:
-        from esdrl.rl.config import TrainConfig
-        from esdrl.rl.train import STREAM_TRAIN, episode_seed
-
         cfg = TrainConfig.from_dict(cfg_dict)
         torch.set_num_threads(1)
-        envs: list[gym.Env[Any, Any]] = [gym.make(cfg.env_id) for _ in range(n_envs)]
-        if cfg.randomize is not None:
-            from esdrl.envs.randomize import DomainRandomization
-
-            envs = [DomainRandomization(env, cfg.randomize) for env in envs]
-        space = envs[0].observation_space
-        obs_dim = space["observation"].shape[0]  # type: ignore[index]
-        goal_dim = space["desired_goal"].shape[0]  # type: ignore[index]
-        act_dim = envs[0].action_space.shape[0]  # type: ignore[index]
+        envs = training_envs(cfg, n_envs)
+        obs_dim, goal_dim, act_dim = space_dims(envs[0])
         actor = Actor(obs_dim + goal_dim, act_dim, cfg.hidden)
         norm = RunningNormalizer if cfg.normalize else IdentityNormalizer
         o_norm, g_norm = norm(obs_dim, clip=cfg.clip_obs), norm(goal_dim, clip=cfg.clip_obs)
@@ -204,7 +219,7 @@ def _collector_main(
                          actor, o_norm, g_norm)
             seeds = [episode_seed(cfg.seed, STREAM_TRAIN, first + env_offset + i)
                      for i in range(n_envs)]
-            ep, outcome = rollout(envs, seeds, act, obs_dim, goal_dim, act_dim)
+            ep, outcome = run_episodes(envs, seeds, act, obs_dim, goal_dim, act_dim)
             conn.send(("ep", ep, outcome, rng.bit_generator.state))
     except (EOFError, BrokenPipeError, ConnectionResetError):
         return  # the learner closed the pipe (or died): nothing left to do
@@ -326,9 +341,3 @@ class CollectorPool:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def initial_rng_states(seed: int, collectors: int) -> list[dict[str, Any]]:
-    """The collectors' exploration generators at the start of a run."""
-    return [dict(np.random.default_rng(np.random.SeedSequence([seed, STREAM_COLLECTOR, j]))
-                 .bit_generator.state) for j in range(collectors)]

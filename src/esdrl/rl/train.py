@@ -1,4 +1,4 @@
-"""The DDPG trainer: rollouts, replay, updates, epochs, checkpoints, resume, budget.
+"""The DDPG trainer: episodes, replay, updates, epochs, checkpoints, resume, budget.
 
 One loop serves every preset (:mod:`esdrl.rl.config`). A *cycle* runs one episode in each
 of ``n_envs`` lockstep environments, stores them, then makes ``updates_per_cycle``
@@ -57,13 +57,31 @@ from esdrl.rl.checkpoint import (
     replace_dir,
     write_checkpoint,
 )
-from esdrl.rl.collector import CollectorPool, PolicyVector, explore, initial_rng_states, rollout
+from esdrl.rl.collector import (
+    CollectorPool,
+    PolicyVector,
+    explore,
+    run_episodes,
+    space_dims,
+    training_envs,
+)
 from esdrl.rl.config import TrainConfig
 from esdrl.rl.ddpg import Batch, DDPGAgent, UpdateStats, ddpg_update, polyak
 from esdrl.rl.normalizer import IdentityNormalizer, RunningNormalizer
 from esdrl.rl.policy import Policy, save_policy
+from esdrl.rl.seeding import (
+    STREAM_EVAL,
+    STREAM_EVAL_IN_TRAINING,
+    STREAM_TRAIN,
+    collector_rng_states,
+    episode_seed,
+    learner_rng,
+)
 
-__all__ = ["TrainResult", "Trainer", "episode_seed", "train"]
+# STREAM_EVAL and episode_seed stay importable from here for code written before
+# esdrl.rl.seeding existed (their home now).
+__all__ = ["STREAM_EVAL", "STREAM_EVAL_IN_TRAINING", "TrainResult", "Trainer", "episode_seed",
+           "train"]
 
 METRICS = "metrics.csv"
 SNAPSHOTS = "snapshots"
@@ -73,15 +91,6 @@ CSV_FIELDS = [
 ]
 # Reward range of eq. (reward) on the Fetch table: r in [-(d1 + d2), 2], d1 + d2 < 2 m.
 R_MIN, R_MAX = -2.0, 2.0
-
-STREAM_TRAIN, STREAM_EVAL_IN_TRAINING, STREAM_EVAL = 0, 1, 2
-
-
-def episode_seed(seed: int, stream: int, *index: int) -> int:
-    """Reset seed of one episode: training, in-training evaluation and ``esdrl eval``
-    draw from disjoint streams of one ``SeedSequence``, so evaluation never replays a
-    training episode (up to a 2**-32 collision chance)."""
-    return int(np.random.SeedSequence([seed, stream, *index]).generate_state(1)[0])
 
 
 @dataclass
@@ -163,20 +172,18 @@ class Trainer:
         self.snapshot_every = snapshot_every
         torch.set_num_threads(cfg.torch_threads)
         torch.manual_seed(cfg.seed)
-        self.envs = [gym.make(cfg.env_id) for _ in range(cfg.n_envs)]
         # In-training evaluation runs on the nominal task; with domain randomisation the
         # training envs are wrapped and the evaluation gets envs of its own. With
         # collectors the training envs live in the collectors; these only evaluate.
-        self.eval_envs = self.envs
-        if cfg.randomize is not None and not cfg.collectors:
-            from esdrl.envs.randomize import DomainRandomization
-
-            self.eval_envs = [gym.make(cfg.env_id) for _ in range(cfg.n_envs)]
-            self.envs = [DomainRandomization(env, cfg.randomize) for env in self.envs]
-        space = self.envs[0].observation_space
-        self.obs_dim = space["observation"].shape[0]  # type: ignore[index]
-        self.goal_dim = space["desired_goal"].shape[0]  # type: ignore[index]
-        self.act_dim = self.envs[0].action_space.shape[0]  # type: ignore[index]
+        self.envs: list[gym.Env[Any, Any]]
+        if cfg.collectors:
+            self.envs = [gym.make(cfg.env_id) for _ in range(cfg.n_envs)]
+            self.eval_envs = self.envs
+        else:
+            self.envs = training_envs(cfg, cfg.n_envs)
+            self.eval_envs = (self.envs if cfg.randomize is None
+                              else [gym.make(cfg.env_id) for _ in range(cfg.n_envs)])
+        self.obs_dim, self.goal_dim, self.act_dim = space_dims(self.envs[0])
         self.reward_fn = self.envs[0].unwrapped.compute_reward  # type: ignore[attr-defined]
         n_s = self.obs_dim + self.goal_dim
         self.agent = DDPGAgent.create(
@@ -189,7 +196,7 @@ class Trainer:
             capacity_episodes=cfg.buffer_episodes, horizon=EPISODE_STEPS,
             obs_dim=self.obs_dim, goal_dim=self.goal_dim, act_dim=self.act_dim,
         )
-        self.rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 99]))
+        self.rng = learner_rng(cfg.seed)
         self.target_clip = (
             (R_MIN / (1.0 - cfg.gamma), R_MAX / (1.0 - cfg.gamma)) if cfg.target_clip else None
         )
@@ -209,7 +216,7 @@ class Trainer:
         # generator after the last received episodes.
         self.pool: CollectorPool | None = None
         self.lagged_policy = self._published = self.published_policy()
-        self.collector_rng = initial_rng_states(cfg.seed, cfg.collectors)
+        self.collector_rng = collector_rng_states(cfg.seed, cfg.collectors)
 
     # -- acting ---------------------------------------------------------------------------
     def _states(self, o: NDArray[Any], g: NDArray[Any]) -> torch.Tensor:
@@ -229,8 +236,8 @@ class Trainer:
         """One episode in each env (lockstep); returns the episode arrays and final d2.
         Exploring episodes run in the training envs, the others in the nominal ones."""
         envs = self.envs if exploring else self.eval_envs
-        return rollout(envs, seeds, lambda o, g: self._act(o, g, exploring),
-                       self.obs_dim, self.goal_dim, self.act_dim)
+        return run_episodes(envs, seeds, lambda o, g: self._act(o, g, exploring),
+                            self.obs_dim, self.goal_dim, self.act_dim)
 
     # -- learning -------------------------------------------------------------------------
     def _batch(self) -> Batch:
