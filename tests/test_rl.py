@@ -3,6 +3,7 @@ resume, and strict, pickle-free loading."""
 
 from __future__ import annotations
 
+import copy
 import csv
 import json
 import pathlib
@@ -19,7 +20,7 @@ import esdrl  # noqa: F401
 from esdrl.rl import CheckpointError, TrainConfig, Trainer, load_policy, preset, train
 from esdrl.rl.buffer import EpisodeReplay
 from esdrl.rl.ddpg import Batch, DDPGAgent, ddpg_update, polyak
-from esdrl.rl.networks import Actor, Critic
+from esdrl.rl.networks import Actor, Critic, NumpyActor
 
 SRC = pathlib.Path(__file__).resolve().parents[1] / "src" / "esdrl"
 
@@ -74,6 +75,82 @@ def test_actor_step_ascends_q_and_leaves_the_critic_alone() -> None:
         ddpg_update(agent, b, gamma=0.0, tau=0.0 + 1e-9)
     assert agent.critic(s, agent.actor(s)).mean().item() > q0
     assert all(p.requires_grad for p in agent.critic.parameters())
+
+
+def test_the_actor_step_backpropagates_into_the_actor_alone() -> None:
+    """Oracle: on a copy of the agent, the critic step done by hand, then the actor loss's
+    gradient with respect to the actor's parameters only (torch.autograd.grad)."""
+    torch.manual_seed(2)
+    agent = DDPGAgent.create(6, 2, hidden=(16, 16), actor_lr=1e-3, critic_lr=1e-3)
+    b = Batch(torch.randn(64, 6), torch.rand(64, 2) * 2 - 1, torch.randn(64),
+              torch.randn(64, 6), torch.zeros(64))
+    ref = copy.deepcopy(agent)
+    with torch.no_grad():
+        y = b.r + 0.9 * ref.critic_target(b.s2, ref.actor_target(b.s2))
+    ref.critic_opt.zero_grad()
+    ((ref.critic(b.s, b.a) - y) ** 2).mean().backward()
+    ref.critic_opt.step()
+    critic_grad = [p.grad.clone() for p in ref.critic.parameters()]  # type: ignore[union-attr]
+    pi = ref.actor(b.s)
+    actor_loss = -ref.critic(b.s, pi).mean() + 0.5 * (pi**2).mean()
+    actor_grad = torch.autograd.grad(actor_loss, list(ref.actor.parameters()))
+
+    ddpg_update(agent, b, gamma=0.9, tau=0.1, action_l2=0.5, update_targets=False)
+    for p, g in zip(agent.actor.parameters(), actor_grad, strict=True):
+        torch.testing.assert_close(p.grad, g, rtol=0, atol=0)
+    for p, g in zip(agent.critic.parameters(), critic_grad, strict=True):  # nothing added
+        torch.testing.assert_close(p.grad, g, rtol=0, atol=0)
+    assert all(p.requires_grad for p in agent.critic.parameters())
+
+
+def test_numpy_actor_equals_the_torch_actor_to_float32_rounding() -> None:
+    torch.manual_seed(3)
+    actor = Actor(28, 4, (64, 32))
+    with torch.no_grad():  # LayerNorm gains and shifts away from 1 and 0
+        for p in actor.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+    s = (torch.randn(500, 28) * 2).clamp(-5, 5)
+    with torch.no_grad():
+        ref = actor(s).numpy()
+    mu = NumpyActor.of(actor)
+    np.testing.assert_allclose(mu(s.numpy()), ref, rtol=0, atol=2e-6)
+    np.testing.assert_allclose(mu(s[0].numpy()), ref[0], rtol=0, atol=2e-6)  # one state
+    # from the flat vector the collectors receive (parameters() order)
+    flat = NumpyActor(28, 4, (64, 32))
+    flat.load(torch.nn.utils.parameters_to_vector(actor.parameters()).detach().numpy())
+    np.testing.assert_array_equal(flat(s.numpy()), mu(s.numpy()))
+    with torch.no_grad():  # a copy: later changes to the torch actor do not reach it
+        actor.net[0].weight.mul_(-1.0)
+    np.testing.assert_allclose(mu(s.numpy()), ref, rtol=0, atol=2e-6)
+    assert np.abs(NumpyActor.of(actor)(s.numpy()) - ref).max() > 0.1
+    with pytest.raises(ValueError, match=r"shape \(3,\), expected \(4260,\)"):
+        flat.load(np.zeros(3, np.float32))
+
+
+@pytest.mark.parametrize("target_every", ["update", "cycle"])
+def test_a_cycle_is_its_updates_in_order_then_the_polyak_step(target_every: str) -> None:
+    """Oracle: ddpg_update on each minibatch in turn, TD targets computed inside each
+    step, and the Polyak step after each (``update``) or once at the end (``cycle``)."""
+    from esdrl.rl.ddpg import ddpg_cycle
+
+    torch.manual_seed(4)
+    agent = DDPGAgent.create(6, 2, hidden=(16, 16), actor_lr=1e-3, critic_lr=1e-3)
+    batches = [Batch(torch.randn(32, 6), torch.rand(32, 2) * 2 - 1, torch.randn(32),
+                     torch.randn(32, 6), torch.zeros(32), torch.rand(32))  # m-step discounts
+               for _ in range(5)]
+    ref = copy.deepcopy(agent)
+    kw = dict(gamma=0.9, tau=0.1, action_l2=0.5, target_clip=(-3.0, 3.0))
+    expected = [ddpg_update(ref, b, **kw, update_targets=target_every == "update")  # type: ignore[arg-type]
+                for b in batches]
+    if target_every == "cycle":
+        polyak(ref.actor_target, ref.actor, 0.1)
+        polyak(ref.critic_target, ref.critic, 0.1)
+    got = ddpg_cycle(agent, batches, **kw, target_every=target_every)  # type: ignore[arg-type]
+    np.testing.assert_allclose(np.array(got), np.array(expected), rtol=1e-6)
+    for name, module in ref.modules().items():
+        for p, q in zip(module.parameters(), agent.modules()[name].parameters(), strict=True):
+            torch.testing.assert_close(q, p, rtol=1e-6, atol=1e-7)
+    assert ddpg_cycle(agent, [], **kw) == []  # type: ignore[arg-type]
 
 
 def test_polyak_is_the_convex_combination() -> None:
@@ -185,6 +262,45 @@ def test_resume_after_a_kill_loses_and_repeats_nothing(
             return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(f)]
 
     assert rows("killed") == rows("straight")  # every epoch once, same numbers
+
+
+def test_a_checkpoint_with_foreach_adam_resumes_bit_exact_with_its_own_optimizer(
+    tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Checkpoints written before fused Adam (esdrl before issue 22) record foreach=True in
+    their optimiser groups; a resume takes the groups from the checkpoint, so such a run
+    goes on with the optimiser it started with, as if never stopped."""
+    create = DDPGAgent.create.__func__  # type: ignore[attr-defined]
+
+    def with_foreach_adam(cls: type[DDPGAgent], *args: object, **kw: object) -> DDPGAgent:
+        agent: DDPGAgent = create(cls, *args, **kw)
+        for name in ("actor_opt", "critic_opt"):
+            group = getattr(agent, name).param_groups[0]
+            setattr(agent, name, torch.optim.Adam(group["params"], lr=group["lr"],
+                                                   foreach=True))
+        return agent
+
+    cfg = tiny(n_epochs=2, n_envs=1)
+    monkeypatch.setattr(DDPGAgent, "create", classmethod(with_foreach_adam))
+    straight = Trainer(cfg, tmp_path / "straight")
+    straight.run(progress=False)
+    Trainer(cfg, tmp_path / "old").run(progress=False, stop_after_cycles=1)
+    monkeypatch.undo()
+
+    (ckpt,) = (tmp_path / "old").glob("checkpoint-*")
+    saved = json.loads((ckpt / "state.json").read_text())["opt_groups"]["actor_opt"][0]
+    assert saved["foreach"] is True and not saved["fused"]
+    resumed = Trainer(cfg, tmp_path / "old")
+    resumed.load()
+    assert resumed.agent.actor_opt.param_groups[0]["foreach"] is True
+    resumed.run(progress=False)
+    for k, v in weights(straight.agent.actor).items():
+        torch.testing.assert_close(resumed.agent.actor.state_dict()[k], v, rtol=0, atol=0)
+    fused = Trainer(cfg, tmp_path / "fused")  # the optimiser matters: fused rounds otherwise
+    fused.run(progress=False)
+    assert fused.agent.actor_opt.param_groups[0]["fused"] is True
+    assert any(not torch.equal(v, fused.agent.actor.state_dict()[k])
+               for k, v in weights(straight.agent.actor).items())
 
 
 def test_training_into_an_existing_run_needs_resume(tmp_path: pathlib.Path) -> None:

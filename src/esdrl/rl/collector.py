@@ -53,11 +53,11 @@ import gymnasium as gym
 import numpy as np
 import torch
 from numpy.typing import NDArray
-from torch.nn.utils import parameters_to_vector, vector_to_parameters
+from torch.nn.utils import parameters_to_vector
 
 from esdrl.envs import EPISODE_STEPS
 from esdrl.rl.config import TrainConfig
-from esdrl.rl.networks import Actor
+from esdrl.rl.networks import Actor, NumpyActor
 from esdrl.rl.normalizer import IdentityNormalizer, RunningNormalizer
 from esdrl.rl.seeding import STREAM_TRAIN, episode_seed
 
@@ -162,10 +162,9 @@ class PolicyVector:
         return cls(vec, norm.astype(np.float64))
 
 
-def _load_policy(p: PolicyVector, actor: Actor, o_norm: RunningNormalizer,
+def _load_policy(p: PolicyVector, actor: NumpyActor, o_norm: RunningNormalizer,
                  g_norm: RunningNormalizer) -> None:
-    with torch.no_grad():
-        vector_to_parameters(torch.from_numpy(p.actor.copy()), actor.parameters())
+    actor.load(p.actor)
     no, ng = o_norm.size, g_norm.size
     o_norm.mean, o_norm.std = p.norm[:no].copy(), p.norm[no:2 * no].copy()
     g_norm.mean = p.norm[2 * no:2 * no + ng].copy()
@@ -197,10 +196,9 @@ def _collector_main(
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     try:
         cfg = TrainConfig.from_dict(cfg_dict)
-        torch.set_num_threads(1)
         envs = training_envs(cfg, n_envs)
         obs_dim, goal_dim, act_dim = space_dims(envs[0])
-        actor = Actor(obs_dim + goal_dim, act_dim, cfg.hidden)
+        actor = NumpyActor(obs_dim + goal_dim, act_dim, cfg.hidden)
         norm = RunningNormalizer if cfg.normalize else IdentityNormalizer
         o_norm, g_norm = norm(obs_dim, clip=cfg.clip_obs), norm(goal_dim, clip=cfg.clip_obs)
         rng = np.random.default_rng()
@@ -208,9 +206,7 @@ def _collector_main(
         actor_slots, norm_slots = slots.views()
 
         def act(o: NDArray[Any], g: NDArray[Any]) -> NDArray[np.float32]:
-            s = torch.from_numpy(np.concatenate([o_norm(o), g_norm(g)], axis=-1))
-            with torch.inference_mode():
-                a = actor(s).numpy()
+            a = actor(np.concatenate([o_norm(o), g_norm(g)], axis=-1))
             return explore(a, cfg.noise_std, cfg.random_eps, rng)
 
         while True:

@@ -10,15 +10,20 @@ elsewhere.
 from __future__ import annotations
 
 import copy
+import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 
 import torch
 from torch import nn
 
 from esdrl.rl.networks import Actor, Critic
 
-__all__ = ["Batch", "DDPGAgent", "UpdateStats", "ddpg_update", "polyak"]
+__all__ = [
+    "Batch", "DDPGAgent", "UpdateStats", "ddpg_cycle", "ddpg_update", "polyak", "stack_batches",
+    "td_target",
+]
 
 
 class Batch(NamedTuple):
@@ -69,8 +74,10 @@ class DDPGAgent:
             critic,
             actor_target,
             critic_target,
-            torch.optim.Adam(actor.parameters(), lr=actor_lr, foreach=True),
-            torch.optim.Adam(critic.parameters(), lr=critic_lr, foreach=True),
+            # fused: one kernel per step for all tensors (foreach=True, esdrl's choice
+            # before, falls back to per-tensor ops on CPU; benchmarks/update_cost.py)
+            torch.optim.Adam(actor.parameters(), lr=actor_lr, fused=True),
+            torch.optim.Adam(critic.parameters(), lr=critic_lr, fused=True),
         )
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
@@ -93,6 +100,30 @@ def polyak(target: nn.Module, source: nn.Module, tau: float) -> None:
         torch._foreach_lerp_(t, s, tau)
 
 
+def td_target(
+    agent: DDPGAgent,
+    batch: Batch,
+    *,
+    gamma: float,
+    target_clip: tuple[float, float] | None = None,
+) -> torch.Tensor:
+    """y_i = r_i + gamma (1 - d_i) Q'(s'_i, mu'(s'_i)), the TD target (eq. after "Critic
+    update"); ``batch.discount`` replaces gamma by gamma^m_i for m-step returns.
+
+    Row by row, so one call on several minibatches stacked gives each one's targets: the
+    same numbers, in one forward pass (:func:`ddpg_cycle` does, while the target networks
+    stay fixed).
+    """
+    with torch.no_grad():
+        disc = gamma if batch.discount is None else batch.discount
+        y: torch.Tensor = batch.r + disc * (1.0 - batch.d) * agent.critic_target(
+            batch.s2, agent.actor_target(batch.s2)
+        )
+        if target_clip is not None:  # optional: the returns' known range (not in the paper)
+            y = y.clamp(*target_clip)
+    return y
+
+
 def ddpg_update(
     agent: DDPGAgent,
     batch: Batch,
@@ -102,39 +133,77 @@ def ddpg_update(
     action_l2: float = 0.0,
     target_clip: tuple[float, float] | None = None,
     update_targets: bool = True,
+    y: torch.Tensor | None = None,
 ) -> UpdateStats:
-    """One DDPG gradient step on a minibatch; returns the losses and mean Q."""
+    """One DDPG gradient step on a minibatch; returns the losses and mean Q. ``y``: the
+    batch's TD targets if already computed (:func:`td_target`), else computed here."""
     actor, critic = agent.actor, agent.critic
-    # Critic: y_i = r_i + gamma (1 - d_i) Q'(s'_i, mu'(s'_i));  L = 1/N sum (Q(s_i,a_i) - y_i)^2
-    with torch.no_grad():
-        disc = gamma if batch.discount is None else batch.discount  # gamma^m for m steps
-        y = batch.r + disc * (1.0 - batch.d) * agent.critic_target(
-            batch.s2, agent.actor_target(batch.s2)
-        )
-        if target_clip is not None:  # optional: the returns' known range (not in the paper)
-            y = y.clamp(*target_clip)
+    # Critic: L = 1/N sum (Q(s_i, a_i) - y_i)^2
+    if y is None:
+        y = td_target(agent, batch, gamma=gamma, target_clip=target_clip)
     q = critic(batch.s, batch.a)
     critic_loss = (q - y).pow(2).mean()
     agent.critic_opt.zero_grad(set_to_none=True)
     critic_loss.backward()
     agent.critic_opt.step()
 
-    # Actor, eq. (actor-grad): ascend 1/N sum Q(s_i, mu(s_i)). The critic's weights get no
-    # gradient here (only its input does), which skips their weight-gradient matmuls.
-    for p in critic.parameters():
-        p.requires_grad_(False)
+    # Actor, eq. (actor-grad): ascend 1/N sum Q(s_i, mu(s_i)). Backpropagating into the
+    # actor's parameters only, autograd skips the critic's weight-gradient matmuls.
     pi = actor(batch.s)
     actor_loss = -critic(batch.s, pi).mean()
     if action_l2 > 0.0:  # optional: penalty on action magnitude (not in the paper)
         actor_loss = actor_loss + action_l2 * pi.pow(2).mean()
     agent.actor_opt.zero_grad(set_to_none=True)
-    actor_loss.backward()
+    actor_loss.backward(inputs=list(actor.parameters()))
     agent.actor_opt.step()
-    for p in critic.parameters():
-        p.requires_grad_(True)
 
     # Targets: theta' <- tau theta + (1 - tau) theta'
     if update_targets:
         polyak(agent.actor_target, actor, tau)
         polyak(agent.critic_target, critic, tau)
     return UpdateStats(critic_loss.item(), actor_loss.item(), q.detach().mean().item())
+
+
+def stack_batches(batches: Sequence[Batch]) -> Batch:
+    """One minibatch holding ``batches`` one after another."""
+    def cat(field: str) -> torch.Tensor:
+        return torch.cat([getattr(b, field) for b in batches])
+
+    discount = None if batches[0].discount is None else cat("discount")
+    return Batch(cat("s"), cat("a"), cat("r"), cat("s2"), cat("d"), discount)
+
+
+def ddpg_cycle(
+    agent: DDPGAgent,
+    batches: Sequence[Batch],
+    *,
+    gamma: float,
+    tau: float,
+    action_l2: float = 0.0,
+    target_clip: tuple[float, float] | None = None,
+    target_every: Literal["update", "cycle"] = "update",
+) -> list[UpdateStats]:
+    """One gradient step per minibatch, in order; the Polyak step after every one
+    (``target_every="update"``) or once after the last (``"cycle"``).
+
+    With the target networks fixed over the cycle, every step's TD targets are known
+    before the first: they are computed in one forward pass over all the minibatches
+    (bit-identical to one pass per step here; ``benchmarks/update_cost.py``).
+    """
+    if not batches:
+        return []
+    per_update = target_every == "update"
+    ys: list[torch.Tensor | None] = [None] * len(batches)
+    if not per_update:
+        y_all = td_target(agent, stack_batches(batches), gamma=gamma, target_clip=target_clip)
+        ends = list(itertools.accumulate(b.r.shape[0] for b in batches))
+        ys = [y_all[end - b.r.shape[0]:end] for b, end in zip(batches, ends, strict=True)]
+    stats = [
+        ddpg_update(agent, b, gamma=gamma, tau=tau, action_l2=action_l2,
+                    target_clip=target_clip, update_targets=per_update, y=y)
+        for b, y in zip(batches, ys, strict=True)
+    ]
+    if not per_update:
+        polyak(agent.actor_target, agent.actor, tau)
+        polyak(agent.critic_target, agent.critic, tau)
+    return stats

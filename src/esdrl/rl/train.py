@@ -2,7 +2,7 @@
 
 One loop serves every preset (:mod:`esdrl.rl.config`). A *cycle* runs one episode in each
 of ``n_envs`` lockstep environments, stores them, then makes ``updates_per_cycle``
-gradient steps (:func:`esdrl.rl.ddpg.ddpg_update`). An *epoch* is ``episodes_per_epoch``
+gradient steps (:func:`esdrl.rl.ddpg.ddpg_cycle`). An *epoch* is ``episodes_per_epoch``
 episodes; after each one the trainer evaluates the deterministic policy, appends a row to
 ``metrics.csv``, exports the policy and writes a checkpoint.
 
@@ -66,7 +66,8 @@ from esdrl.rl.collector import (
     training_envs,
 )
 from esdrl.rl.config import TrainConfig
-from esdrl.rl.ddpg import Batch, DDPGAgent, UpdateStats, ddpg_update, polyak
+from esdrl.rl.ddpg import Batch, DDPGAgent, UpdateStats, ddpg_cycle
+from esdrl.rl.networks import NumpyActor
 from esdrl.rl.normalizer import IdentityNormalizer, RunningNormalizer
 from esdrl.rl.policy import Policy, save_policy
 from esdrl.rl.seeding import (
@@ -219,36 +220,35 @@ class Trainer:
         self.collector_rng = collector_rng_states(cfg.seed, cfg.collectors)
 
     # -- acting ---------------------------------------------------------------------------
-    def _states(self, o: NDArray[Any], g: NDArray[Any]) -> torch.Tensor:
-        return torch.from_numpy(np.concatenate([self.o_norm(o), self.g_norm(g)], axis=-1))
-
-    def _act(self, o: NDArray[Any], g: NDArray[Any], exploring: bool) -> NDArray[np.float32]:
-        with torch.inference_mode():
-            a = self.agent.actor(self._states(o, g)).numpy()
-        if exploring:
-            return explore(a, self.cfg.noise_std, self.cfg.random_eps, self.rng)
-        out: NDArray[np.float32] = a.astype(np.float32)
-        return out
-
     def _rollout(
         self, seeds: list[int], exploring: bool
     ) -> tuple[dict[str, NDArray[Any]], NDArray[Any]]:
         """One episode in each env (lockstep); returns the episode arrays and final d2.
-        Exploring episodes run in the training envs, the others in the nominal ones."""
+        Exploring episodes run in the training envs, the others in the nominal ones. The
+        actor acts in numpy from a copy of its current weights, as in the collectors."""
         envs = self.envs if exploring else self.eval_envs
-        return run_episodes(envs, seeds, lambda o, g: self._act(o, g, exploring),
-                            self.obs_dim, self.goal_dim, self.act_dim)
+        mu = NumpyActor.of(self.agent.actor)
+        o_norm, g_norm = self.o_norm, self.g_norm
+
+        def act(o: NDArray[Any], g: NDArray[Any]) -> NDArray[np.float32]:
+            a = mu(np.concatenate([o_norm(o), g_norm(g)], axis=-1))
+            if exploring:
+                return explore(a, self.cfg.noise_std, self.cfg.random_eps, self.rng)
+            return a
+
+        return run_episodes(envs, seeds, act, self.obs_dim, self.goal_dim, self.act_dim)
 
     # -- learning -------------------------------------------------------------------------
     def _batch(self) -> Batch:
         cfg = self.cfg
         b = self.replay.sample(cfg.batch_size, self.rng, self.reward_fn, cfg.her_ratio,
                                n_step=cfg.n_step, gamma=cfg.gamma)
+        g = self.g_norm(b["g"])  # one goal for s and s'
         return Batch(
-            s=self._states(b["o"], b["g"]),
+            s=torch.from_numpy(np.concatenate([self.o_norm(b["o"]), g], axis=-1)),
             a=torch.from_numpy(b["a"]),
             r=torch.from_numpy(b["r"]),
-            s2=self._states(b["o2"], b["g"]),
+            s2=torch.from_numpy(np.concatenate([self.o_norm(b["o2"]), g], axis=-1)),
             d=torch.zeros(cfg.batch_size),  # Fetch episodes never terminate
             discount=torch.from_numpy(b["disc"]) if "disc" in b else None,
         )
@@ -266,23 +266,21 @@ class Trainer:
 
     def _learn(self) -> None:
         cfg = self.cfg
-        per_update = cfg.target_every == "update"
         if cfg.lr_schedule != "constant":
             f = self.lr_factor()
             for opt, lr in ((self.agent.actor_opt, cfg.actor_lr),
                             (self.agent.critic_opt, cfg.critic_lr)):
                 for group in opt.param_groups:
                     group["lr"] = lr * f
-        for _ in range(cfg.updates_per_cycle):
-            stats = ddpg_update(
-                self.agent, self._batch(), gamma=cfg.gamma, tau=cfg.tau,
-                action_l2=cfg.action_l2, target_clip=self.target_clip, update_targets=per_update,
-            )
-            self.epoch_stats.append(stats)
-            self.updates += 1
-        if not per_update and cfg.updates_per_cycle:
-            polyak(self.agent.actor_target, self.agent.actor, cfg.tau)
-            polyak(self.agent.critic_target, self.agent.critic, cfg.tau)
+        # All of the cycle's minibatches first: the same draws in the same order as
+        # sampling one before each step (nothing else draws from self.rng in between).
+        batches = [self._batch() for _ in range(cfg.updates_per_cycle)]
+        stats = ddpg_cycle(
+            self.agent, batches, gamma=cfg.gamma, tau=cfg.tau, action_l2=cfg.action_l2,
+            target_clip=self.target_clip, target_every=cfg.target_every,
+        )
+        self.epoch_stats.extend(stats)
+        self.updates += len(stats)
 
     def published_policy(self) -> PolicyVector:
         """The policy the learner holds now, as the collectors receive it."""
