@@ -11,14 +11,16 @@ Prints, from one run, the time per update (median over interleaved repeats) of
   :meth:`DDPGAgent.create`;
 
 with each one's ratio to ``before``. A timed block is one cycle: the preset's
-``updates_per_cycle`` updates on fresh minibatches and its Polyak step(s). Each repeat times
-every variant's block back to back in a rotating order, so load from other processes hits
-them alike; the ratio is the median of the per-repeat ratios. Times are CPU time of this
-thread (``time.thread_time``, torch runs on this one thread) and wall-clock beside it.
+``updates_per_cycle`` updates on fresh minibatches and its Polyak step(s). Each variant's
+block is timed back to back with a block of ``before`` (in alternating order), so the
+pair sees the same load from other processes; the ratio is the median of the pairs'
+ratios, with its interquartile range. Times are CPU time of this thread
+(``time.thread_time``; torch runs on this one thread), the wall-clock ratio beside it.
 
-Every variant starts from the same weights and runs the same minibatches; the last column
-says whether it ends with bit-identical actor and critic weights to ``before`` after all
-the timed cycles (``exact``) or not (``rounding``: fused Adam rounds otherwise).
+Every variant and its ``before`` start from the same weights and run the same minibatches;
+the ``weights`` column says whether the pair ends with bit-identical actor and critic
+weights after all the timed cycles (``exact``) or not (``rounding``: fused Adam rounds
+otherwise).
 
     python benchmarks/update_cost.py [--preset fast] [--threads 1] [--repeats 15]
 
@@ -41,7 +43,7 @@ from torch import nn
 import esdrl.envs  # noqa: F401  (the task registry the presets check)
 from esdrl.rl import preset
 from esdrl.rl.config import TrainConfig
-from esdrl.rl.ddpg import Batch, DDPGAgent, UpdateStats, ddpg_cycle, polyak, stack_batches
+from esdrl.rl.ddpg import Batch, DDPGAgent, UpdateStats, ddpg_cycle, polyak
 from esdrl.rl.ddpg import td_target as td_target_now
 
 N_STATE, N_ACTION = 25 + 3, 4  # Fetch: observation + goal, action
@@ -131,6 +133,13 @@ def update_variant(
 Cycle = Callable[[DDPGAgent, Sequence[Batch]], None]
 
 
+def stack_batches(batches: Sequence[Batch]) -> Batch:
+    def cat(field: str) -> torch.Tensor:
+        return torch.cat([getattr(b, field) for b in batches])
+
+    return Batch(cat("s"), cat("a"), cat("r"), cat("s2"), cat("d"))
+
+
 def cycles(cfg: TrainConfig) -> dict[str, tuple[str, Callable[[DDPGAgent], DDPGAgent], Cycle]]:
     """name -> (kept?, how to derive the variant's agent from the shipped one, one cycle)."""
     clip = (R_MIN / (1 - cfg.gamma), R_MAX / (1 - cfg.gamma)) if cfg.target_clip else None
@@ -183,7 +192,7 @@ def cycles(cfg: TrainConfig) -> dict[str, tuple[str, Callable[[DDPGAgent], DDPGA
             "kept", foreach, loop(update_variant, backward_inputs=True)),
     }
     if not per_update:
-        out["a cycle's TD targets in one pass"] = ("kept", foreach, targets_in_one_pass)
+        out["a cycle's TD targets in one pass"] = ("not kept", foreach, targets_in_one_pass)
     out |= {
         "Adam foreach=False (for-loop)": ("not kept", adam(foreach=False),
                                           loop(update_before)),
@@ -202,6 +211,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--cycles", type=int, default=4, help="distinct cycles of minibatches")
+    ap.add_argument("--only", help="comma-separated parts of the variant names to time")
     args = ap.parse_args()
     cfg = preset(args.preset, "push")
     torch.set_num_threads(args.threads)
@@ -222,41 +232,63 @@ def main() -> None:
     shipped = DDPGAgent.create(N_STATE, N_ACTION, hidden=cfg.hidden, actor_lr=cfg.actor_lr,
                                critic_lr=cfg.critic_lr)
     variants = cycles(cfg)
-    agents = {name: make(shipped) for name, (_, make, _) in variants.items()}
-    names = list(variants)
-    cpu: dict[str, list[float]] = {k: [] for k in names}
-    wall: dict[str, list[float]] = {k: [] for k in names}
-    for name in names:  # warm-up: allocator, optimiser state
-        variants[name][2](agents[name], data[0])
-    for rep in range(args.repeats):
-        order = names[rep % len(names):] + names[:rep % len(names)]
-        for name in order:
-            batches = data[rep % args.cycles]
-            t0, w0 = time.thread_time(), time.perf_counter()
-            variants[name][2](agents[name], batches)
-            cpu[name].append((time.thread_time() - t0) / n * 1e3)
-            wall[name].append((time.perf_counter() - w0) / n * 1e3)
-    # Every timed agent ran the warm-up and the same cycles in the same order.
-    ref = agents["before"]
+    names = [n for n in variants if n != "before"
+             and (not args.only or any(part in n for part in args.only.split(",")))]
+    make_before, run_before = variants["before"][1], variants["before"][2]
+    # Each variant is timed against its own copy of "before", the two blocks back to back
+    # (in alternating order), both agents running the same cycles: so each pair's ratio
+    # sees the same load, and the pair's weights can be compared at the end.
+    pairs = {name: (make_before(shipped), variants[name][1](shipped)) for name in names}
+    cpu: dict[str, list[tuple[float, float]]] = {k: [] for k in names}
+    wall: dict[str, list[tuple[float, float]]] = {k: [] for k in names}
 
-    def same(a: DDPGAgent) -> bool:
+    def timed(run: Cycle, agent: DDPGAgent, batches: Sequence[Batch]) -> tuple[float, float]:
+        t0, w0 = time.thread_time(), time.perf_counter()
+        run(agent, batches)
+        return (time.thread_time() - t0) / n * 1e3, (time.perf_counter() - w0) / n * 1e3
+
+    for name in names:  # warm-up: allocator, optimiser state
+        run_before(pairs[name][0], data[0])
+        variants[name][2](pairs[name][1], data[0])
+    for rep in range(args.repeats):
+        batches = data[rep % args.cycles]
+        for name in names:
+            ref, agent = pairs[name]
+            if rep % 2:
+                tv = timed(variants[name][2], agent, batches)
+                tb = timed(run_before, ref, batches)
+            else:
+                tb = timed(run_before, ref, batches)
+                tv = timed(variants[name][2], agent, batches)
+            cpu[name].append((tb[0], tv[0]))
+            wall[name].append((tb[1], tv[1]))
+
+    def same(a: DDPGAgent, b: DDPGAgent) -> bool:
         return all(torch.equal(p, q) for net in ("actor", "critic")
-                   for p, q in zip(getattr(a, net).parameters(), getattr(ref, net).parameters(),
+                   for p, q in zip(getattr(a, net).parameters(), getattr(b, net).parameters(),
                                    strict=True))
+
+    def med(xs: Sequence[float]) -> float:
+        return statistics.median(xs)
 
     print(f"DDPG update, preset {cfg.preset}: batch {bs}, hidden {cfg.hidden}, "
           f"{n} updates per cycle, Polyak every {cfg.target_every}; torch {torch.__version__}, "
-          f"{args.threads} thread(s); {args.repeats} interleaved repeats of one cycle each\n")
-    print(f"{'variant':38s} {'CPU ms':>8s} {'x before':>9s} {'wall ms':>8s} {'x before':>9s}"
-          "  weights    tried")
+          f"{args.threads} thread(s); {args.repeats} repeats, each variant's cycle timed back "
+          "to back with a cycle of before\n")
+    print(f"{'variant':38s} {'CPU ms':>8s} {'before':>7s} {'ratio':>6s} {'IQR':>11s} "
+          f"{'wall ms':>8s} {'ratio':>6s}  weights    tried")
+    all_before = [b for name in names for b, _ in cpu[name]]
+    print(f"{'before':38s} {med(all_before):8.3f} {'':7s} {1:6.3f} {'':11s} "
+          f"{med([b for name in names for b, _ in wall[name]]):8.3f} {1:6.3f}")
     for name in names:
-        ratio = statistics.median(t / b for t, b in zip(cpu[name], cpu["before"], strict=True))
-        wratio = statistics.median(t / b for t, b in zip(wall[name], wall["before"],
-                                                         strict=True))
-        exact = "" if name == "before" else ("exact" if same(agents[name]) else "rounding")
-        print(f"{name:38s} {statistics.median(cpu[name]):8.3f} {ratio:9.3f} "
-              f"{statistics.median(wall[name]):8.3f} {wratio:9.3f}  {exact:9s}  "
-              f"{variants[name][0]}")
+        ratios = sorted(v / b for b, v in cpu[name])
+        q1, q3 = ratios[len(ratios) // 4], ratios[(3 * len(ratios)) // 4]
+        wratio = med([v / b for b, v in wall[name]])
+        exact = "exact" if same(*pairs[name]) else "rounding"
+        print(f"{name:38s} {med([v for _, v in cpu[name]]):8.3f} "
+              f"{med([b for b, _ in cpu[name]]):7.3f} {med(ratios):6.3f} "
+              f"{q1:5.3f}-{q3:5.3f} {med([v for _, v in wall[name]]):8.3f} {wratio:6.3f}  "
+              f"{exact:9s}  {variants[name][0]}")
 
 
 if __name__ == "__main__":

@@ -129,8 +129,8 @@ def test_numpy_actor_equals_the_torch_actor_to_float32_rounding() -> None:
 
 @pytest.mark.parametrize("target_every", ["update", "cycle"])
 def test_a_cycle_is_its_updates_in_order_then_the_polyak_step(target_every: str) -> None:
-    """Oracle: ddpg_update on each minibatch in turn, TD targets computed inside each
-    step, and the Polyak step after each (``update``) or once at the end (``cycle``)."""
+    """Oracle: ddpg_update on each minibatch in turn and polyak, the Polyak step after
+    each (``update``) or once at the end (``cycle``)."""
     from esdrl.rl.ddpg import ddpg_cycle
 
     torch.manual_seed(4)
@@ -146,10 +146,10 @@ def test_a_cycle_is_its_updates_in_order_then_the_polyak_step(target_every: str)
         polyak(ref.actor_target, ref.actor, 0.1)
         polyak(ref.critic_target, ref.critic, 0.1)
     got = ddpg_cycle(agent, batches, **kw, target_every=target_every)  # type: ignore[arg-type]
-    np.testing.assert_allclose(np.array(got), np.array(expected), rtol=1e-6)
+    assert got == expected
     for name, module in ref.modules().items():
         for p, q in zip(module.parameters(), agent.modules()[name].parameters(), strict=True):
-            torch.testing.assert_close(q, p, rtol=1e-6, atol=1e-7)
+            torch.testing.assert_close(q, p, rtol=0, atol=0)
     assert ddpg_cycle(agent, [], **kw) == []  # type: ignore[arg-type]
 
 

@@ -10,8 +10,7 @@ elsewhere.
 from __future__ import annotations
 
 import copy
-import itertools
-from collections.abc import Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
@@ -21,8 +20,7 @@ from torch import nn
 from esdrl.rl.networks import Actor, Critic
 
 __all__ = [
-    "Batch", "DDPGAgent", "UpdateStats", "ddpg_cycle", "ddpg_update", "polyak", "stack_batches",
-    "td_target",
+    "Batch", "DDPGAgent", "UpdateStats", "ddpg_cycle", "ddpg_update", "polyak", "td_target",
 ]
 
 
@@ -108,12 +106,7 @@ def td_target(
     target_clip: tuple[float, float] | None = None,
 ) -> torch.Tensor:
     """y_i = r_i + gamma (1 - d_i) Q'(s'_i, mu'(s'_i)), the TD target (eq. after "Critic
-    update"); ``batch.discount`` replaces gamma by gamma^m_i for m-step returns.
-
-    Row by row, so one call on several minibatches stacked gives each one's targets: the
-    same numbers, in one forward pass (:func:`ddpg_cycle` does, while the target networks
-    stay fixed).
-    """
+    update"); ``batch.discount`` replaces gamma by gamma^m_i for m-step returns."""
     with torch.no_grad():
         disc = gamma if batch.discount is None else batch.discount
         y: torch.Tensor = batch.r + disc * (1.0 - batch.d) * agent.critic_target(
@@ -164,18 +157,9 @@ def ddpg_update(
     return UpdateStats(critic_loss.item(), actor_loss.item(), q.detach().mean().item())
 
 
-def stack_batches(batches: Sequence[Batch]) -> Batch:
-    """One minibatch holding ``batches`` one after another."""
-    def cat(field: str) -> torch.Tensor:
-        return torch.cat([getattr(b, field) for b in batches])
-
-    discount = None if batches[0].discount is None else cat("discount")
-    return Batch(cat("s"), cat("a"), cat("r"), cat("s2"), cat("d"), discount)
-
-
 def ddpg_cycle(
     agent: DDPGAgent,
-    batches: Sequence[Batch],
+    batches: Iterable[Batch],
     *,
     gamma: float,
     tau: float,
@@ -183,27 +167,15 @@ def ddpg_cycle(
     target_clip: tuple[float, float] | None = None,
     target_every: Literal["update", "cycle"] = "update",
 ) -> list[UpdateStats]:
-    """One gradient step per minibatch, in order; the Polyak step after every one
-    (``target_every="update"``) or once after the last (``"cycle"``).
-
-    With the target networks fixed over the cycle, every step's TD targets are known
-    before the first: they are computed in one forward pass over all the minibatches
-    (bit-identical to one pass per step here; ``benchmarks/update_cost.py``).
-    """
-    if not batches:
-        return []
+    """One gradient step per minibatch, in order (each drawn as it is needed); the Polyak
+    step after every one (``target_every="update"``) or once after the last (``"cycle"``)."""
     per_update = target_every == "update"
-    ys: list[torch.Tensor | None] = [None] * len(batches)
-    if not per_update:
-        y_all = td_target(agent, stack_batches(batches), gamma=gamma, target_clip=target_clip)
-        ends = list(itertools.accumulate(b.r.shape[0] for b in batches))
-        ys = [y_all[end - b.r.shape[0]:end] for b, end in zip(batches, ends, strict=True)]
     stats = [
         ddpg_update(agent, b, gamma=gamma, tau=tau, action_l2=action_l2,
-                    target_clip=target_clip, update_targets=per_update, y=y)
-        for b, y in zip(batches, ys, strict=True)
+                    target_clip=target_clip, update_targets=per_update)
+        for b in batches
     ]
-    if not per_update:
+    if stats and not per_update:
         polyak(agent.actor_target, agent.actor, tau)
         polyak(agent.critic_target, agent.critic, tau)
     return stats

@@ -272,11 +272,9 @@ class Trainer:
                             (self.agent.critic_opt, cfg.critic_lr)):
                 for group in opt.param_groups:
                     group["lr"] = lr * f
-        # All of the cycle's minibatches first: the same draws in the same order as
-        # sampling one before each step (nothing else draws from self.rng in between).
-        batches = [self._batch() for _ in range(cfg.updates_per_cycle)]
         stats = ddpg_cycle(
-            self.agent, batches, gamma=cfg.gamma, tau=cfg.tau, action_l2=cfg.action_l2,
+            self.agent, (self._batch() for _ in range(cfg.updates_per_cycle)),
+            gamma=cfg.gamma, tau=cfg.tau, action_l2=cfg.action_l2,
             target_clip=self.target_clip, target_every=cfg.target_every,
         )
         self.epoch_stats.extend(stats)
