@@ -44,7 +44,6 @@ import esdrl.envs  # noqa: F401  (the task registry the presets check)
 from esdrl.rl import preset
 from esdrl.rl.config import TrainConfig
 from esdrl.rl.ddpg import Batch, DDPGAgent, UpdateStats, ddpg_cycle, polyak
-from esdrl.rl.ddpg import td_target as td_target_now
 
 N_STATE, N_ACTION = 25 + 3, 4  # Fetch: observation + goal, action
 R_MIN, R_MAX = -2.0, 2.0
@@ -175,7 +174,13 @@ def cycles(cfg: TrainConfig) -> dict[str, tuple[str, Callable[[DDPGAgent], DDPGA
         return run
 
     def targets_in_one_pass(agent: DDPGAgent, batches: Sequence[Batch]) -> None:
-        y = td_target_now(agent, stack_batches(batches), gamma=cfg.gamma, target_clip=clip)
+        # the target networks are fixed over a cycle: all its TD targets in one pass
+        b_all = stack_batches(batches)
+        with torch.no_grad():
+            y = b_all.r + cfg.gamma * (1.0 - b_all.d) * agent.critic_target(
+                b_all.s2, agent.actor_target(b_all.s2))
+            if clip is not None:
+                y = y.clamp(*clip)
         n = batches[0].r.shape[0]
         for i, b in enumerate(batches):
             update_variant(agent, b, **kw, update_targets=False, y=y[i * n:(i + 1) * n])

@@ -19,9 +19,7 @@ from torch import nn
 
 from esdrl.rl.networks import Actor, Critic
 
-__all__ = [
-    "Batch", "DDPGAgent", "UpdateStats", "ddpg_cycle", "ddpg_update", "polyak", "td_target",
-]
+__all__ = ["Batch", "DDPGAgent", "UpdateStats", "ddpg_cycle", "ddpg_update", "polyak"]
 
 
 class Batch(NamedTuple):
@@ -72,8 +70,9 @@ class DDPGAgent:
             critic,
             actor_target,
             critic_target,
-            # fused: one kernel per step for all tensors (foreach=True, esdrl's choice
-            # before, falls back to per-tensor ops on CPU; benchmarks/update_cost.py)
+            # fused: one kernel for all of a step's tensors; foreach (esdrl's choice
+            # before) runs per-tensor ops on CPU. 0.89-0.91x the update's time
+            # (benchmarks/update_cost.py); it rounds differently from foreach.
             torch.optim.Adam(actor.parameters(), lr=actor_lr, fused=True),
             torch.optim.Adam(critic.parameters(), lr=critic_lr, fused=True),
         )
@@ -98,25 +97,6 @@ def polyak(target: nn.Module, source: nn.Module, tau: float) -> None:
         torch._foreach_lerp_(t, s, tau)
 
 
-def td_target(
-    agent: DDPGAgent,
-    batch: Batch,
-    *,
-    gamma: float,
-    target_clip: tuple[float, float] | None = None,
-) -> torch.Tensor:
-    """y_i = r_i + gamma (1 - d_i) Q'(s'_i, mu'(s'_i)), the TD target (eq. after "Critic
-    update"); ``batch.discount`` replaces gamma by gamma^m_i for m-step returns."""
-    with torch.no_grad():
-        disc = gamma if batch.discount is None else batch.discount
-        y: torch.Tensor = batch.r + disc * (1.0 - batch.d) * agent.critic_target(
-            batch.s2, agent.actor_target(batch.s2)
-        )
-        if target_clip is not None:  # optional: the returns' known range (not in the paper)
-            y = y.clamp(*target_clip)
-    return y
-
-
 def ddpg_update(
     agent: DDPGAgent,
     batch: Batch,
@@ -126,14 +106,17 @@ def ddpg_update(
     action_l2: float = 0.0,
     target_clip: tuple[float, float] | None = None,
     update_targets: bool = True,
-    y: torch.Tensor | None = None,
 ) -> UpdateStats:
-    """One DDPG gradient step on a minibatch; returns the losses and mean Q. ``y``: the
-    batch's TD targets if already computed (:func:`td_target`), else computed here."""
+    """One DDPG gradient step on a minibatch; returns the losses and mean Q."""
     actor, critic = agent.actor, agent.critic
-    # Critic: L = 1/N sum (Q(s_i, a_i) - y_i)^2
-    if y is None:
-        y = td_target(agent, batch, gamma=gamma, target_clip=target_clip)
+    # Critic: y_i = r_i + gamma (1 - d_i) Q'(s'_i, mu'(s'_i));  L = 1/N sum (Q(s_i,a_i) - y_i)^2
+    with torch.no_grad():
+        disc = gamma if batch.discount is None else batch.discount  # gamma^m for m steps
+        y = batch.r + disc * (1.0 - batch.d) * agent.critic_target(
+            batch.s2, agent.actor_target(batch.s2)
+        )
+        if target_clip is not None:  # optional: the returns' known range (not in the paper)
+            y = y.clamp(*target_clip)
     q = critic(batch.s, batch.a)
     critic_loss = (q - y).pow(2).mean()
     agent.critic_opt.zero_grad(set_to_none=True)

@@ -498,6 +498,8 @@ class Trainer:
                     if k.startswith(prefix):
                         idx, key = k[len(prefix):].split(".", 1)
                         st.setdefault(int(idx), {})[key] = v
+                # The groups come from the checkpoint, foreach/fused included: a run
+                # begun with foreach Adam (esdrl before fused) goes on with it, exactly.
                 opt.load_state_dict({"state": st, "param_groups": state["opt_groups"][name]})
             torch.set_rng_state(tensors["torch_rng"])
             self.replay.load_state(
