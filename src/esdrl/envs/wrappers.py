@@ -171,7 +171,9 @@ class BlockFriction(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructor
     ``ValueError``). The robot keeps the stock table box, so its contacts with the table
     are stock (measured: a gripper dragged along the table ends where it does in the plain
     env), and so are its contacts with the block. The simulation state is carried over and
-    the env's cached addresses and renderer are rebuilt; the original model is not changed.
+    the env's cached addresses and renderer are rebuilt (an esdrl task's contact sensors,
+    :func:`esdrl.envs.fetch.add_contact_sensors`, are added to the rebuilt model too); the
+    original model is not changed.
     :meth:`set_mu` sets the patch between episodes. With mu = 1 the task is the stock one to
     1e-9 (the patch tests of ``tests/test_scenarios.py``), not bit for bit.
 
@@ -186,6 +188,7 @@ class BlockFriction(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructor
     """
 
     def __init__(self, env: gym.Env[Any, Any], mu: float) -> None:
+        from esdrl.envs.fetch import _contact_sensor_ids, add_contact_sensors
         from esdrl.envs.friction_patches import add_friction_patches
         from esdrl.envs.scenario_base import TABLE_X
 
@@ -198,6 +201,9 @@ class BlockFriction(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructor
                              "friction patches (table0:patch0)")
         spec = mujoco.MjSpec.from_file(u.fullpath)
         (name,) = add_friction_patches(spec, [1.0], TABLE_X)
+        sensors = _contact_sensor_ids(old_m)
+        if sensors is not None:  # an esdrl task that senses contact with sensors keeps them
+            add_contact_sensors(spec, int(old_m.sensor_history[sensors[0], 0]))
         model = spec.compile()
         data = mujoco.MjData(model)
         # Same joints, actuators and mocap bodies (the patch adds geoms and a static body).
