@@ -23,7 +23,8 @@ from esdrl.envs import ActuationGain, MassScale, make_scenario
 from esdrl.envs.randomize import DomainRandomization, parse_randomize
 from esdrl.envs.wrappers import BlockFriction
 from esdrl.rl import TrainConfig, preset, train
-from esdrl.rl.train import STREAM_EVAL_IN_TRAINING, Trainer
+from esdrl.rl.seeding import STREAM_EVAL_IN_TRAINING
+from esdrl.rl.train import Trainer
 
 PUSH = "esdrl/FetchPush-v0"
 SPEC = "friction=0.5:5,mass=1:10,gain=0.25:1"

@@ -1,6 +1,6 @@
 """Evaluate a frozen policy in distribution: success rate and final d2 over seeded episodes.
 
-Seeds come from the evaluation stream of :func:`esdrl.rl.train.episode_seed`, disjoint
+Seeds come from the evaluation stream of :func:`esdrl.rl.seeding.episode_seed`, disjoint
 from every training episode's.
 """
 
@@ -14,7 +14,7 @@ import numpy as np
 
 from esdrl.rl.policy import Policy
 from esdrl.rl.sb3 import SB3Policy
-from esdrl.rl.train import STREAM_EVAL, episode_seed
+from esdrl.rl.seeding import STREAM_EVAL, episode_seed
 from esdrl.stats import wilson_interval
 
 __all__ = ["EvalResult", "evaluate_policy"]

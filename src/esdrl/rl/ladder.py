@@ -9,7 +9,7 @@ Selection and measurement use disjoint episodes, so a rung's reported success is
 biased by the choice: every snapshot is scored on ``select_episodes`` episodes of the
 evaluation stream with ``select_seed``; the chosen snapshot is then measured on
 ``episodes`` held-out episodes with ``eval_seed`` (another seed of that stream, hence other
-reset seeds: :func:`esdrl.rl.train.episode_seed`), and that second number, with its
+reset seeds: :func:`esdrl.rl.seeding.episode_seed`), and that second number, with its
 Wilson interval, is what ``rung.json`` and the rung's README state.
 
 A rung folder is a normal policy folder (``policy.json``, ``policy.safetensors``) plus

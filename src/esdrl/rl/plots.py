@@ -14,6 +14,17 @@ import numpy as np
 __all__ = ["plot_run_comparison", "plot_training_curve", "smooth"]
 
 
+def _save_png(fig: Any, path: Path) -> None:
+    """Write ``fig`` to a temporary name beside ``path``, then rename it into place (a
+    reader never sees half a PNG), and close it."""
+    import matplotlib.pyplot as plt
+
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    tmp.replace(path)
+
+
 def smooth(y: Sequence[float], window: int = 5) -> np.ndarray:
     """Trailing moving average (shorter windows at the start), NaN-safe."""
     arr = np.asarray(y, dtype=np.float64)
@@ -52,10 +63,7 @@ def plot_training_curve(
     ax.legend(fontsize=7, loc="lower right")
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
+    _save_png(fig, path)
 
 
 def plot_run_comparison(
@@ -88,7 +96,4 @@ def plot_run_comparison(
     a_sr.legend(fontsize=7, loc="upper left")
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
+    _save_png(fig, path)
