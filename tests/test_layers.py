@@ -27,13 +27,14 @@ PKG = SRC / "esdrl"
 RECIPES = ("esdrl.experiments.reproduce", "esdrl.experiments.atlas", "esdrl.experiments.sweep")
 #: At most this many comparisons with a controller-name string are left in experiments/.
 MAX_NAME_COMPARISONS = 3
-#: Circles known and being removed elsewhere, each as the set of its modules: rl/collector
-#: <-> rl/train (``episode_seed`` and the streams move to rl/seeding.py on the rl branch).
-#: A circle listed here that is gone fails the test too, so the entry is then deleted.
-KNOWN_CIRCLES: set[frozenset[str]] = {frozenset({"esdrl.rl.collector", "esdrl.rl.train"})}
-#: Public names defined in two modules, known and being renamed elsewhere: the collector's
-#: ``rollout`` (rl branch) beside ``esdrl.experiments.rollout.rollout``.
-KNOWN_TWINS = {"rollout"}
+#: Circles known and being removed elsewhere, each as the set of its modules (none left:
+#: the last, rl/collector <-> rl/train, went when episode_seed and the streams moved to
+#: rl/seeding.py). A circle listed here that is gone fails the test too.
+KNOWN_CIRCLES: set[frozenset[str]] = set()
+#: Public names defined in two modules, known and being renamed elsewhere (none left: the
+#: collector's ``rollout`` is ``run_episodes`` now). A name listed here that is defined
+#: once fails the test too.
+KNOWN_TWINS: set[str] = set()
 
 
 def _module_name(path: pathlib.Path) -> str:

@@ -10,15 +10,16 @@ elsewhere.
 from __future__ import annotations
 
 import copy
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 
 import torch
 from torch import nn
 
 from esdrl.rl.networks import Actor, Critic
 
-__all__ = ["Batch", "DDPGAgent", "UpdateStats", "ddpg_update", "polyak"]
+__all__ = ["Batch", "DDPGAgent", "UpdateStats", "ddpg_cycle", "ddpg_update", "polyak"]
 
 
 class Batch(NamedTuple):
@@ -69,8 +70,11 @@ class DDPGAgent:
             critic,
             actor_target,
             critic_target,
-            torch.optim.Adam(actor.parameters(), lr=actor_lr, foreach=True),
-            torch.optim.Adam(critic.parameters(), lr=critic_lr, foreach=True),
+            # fused: one kernel for all of a step's tensors; foreach (esdrl's choice
+            # before) runs per-tensor ops on CPU. 0.89-0.91x the update's time
+            # (benchmarks/update_cost.py); it rounds differently from foreach.
+            torch.optim.Adam(actor.parameters(), lr=actor_lr, fused=True),
+            torch.optim.Adam(critic.parameters(), lr=critic_lr, fused=True),
         )
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
@@ -119,22 +123,42 @@ def ddpg_update(
     critic_loss.backward()
     agent.critic_opt.step()
 
-    # Actor, eq. (actor-grad): ascend 1/N sum Q(s_i, mu(s_i)). The critic's weights get no
-    # gradient here (only its input does), which skips their weight-gradient matmuls.
-    for p in critic.parameters():
-        p.requires_grad_(False)
+    # Actor, eq. (actor-grad): ascend 1/N sum Q(s_i, mu(s_i)). Backpropagating into the
+    # actor's parameters only, autograd skips the critic's weight-gradient matmuls.
     pi = actor(batch.s)
     actor_loss = -critic(batch.s, pi).mean()
     if action_l2 > 0.0:  # optional: penalty on action magnitude (not in the paper)
         actor_loss = actor_loss + action_l2 * pi.pow(2).mean()
     agent.actor_opt.zero_grad(set_to_none=True)
-    actor_loss.backward()
+    actor_loss.backward(inputs=list(actor.parameters()))
     agent.actor_opt.step()
-    for p in critic.parameters():
-        p.requires_grad_(True)
 
     # Targets: theta' <- tau theta + (1 - tau) theta'
     if update_targets:
         polyak(agent.actor_target, actor, tau)
         polyak(agent.critic_target, critic, tau)
     return UpdateStats(critic_loss.item(), actor_loss.item(), q.detach().mean().item())
+
+
+def ddpg_cycle(
+    agent: DDPGAgent,
+    batches: Iterable[Batch],
+    *,
+    gamma: float,
+    tau: float,
+    action_l2: float = 0.0,
+    target_clip: tuple[float, float] | None = None,
+    target_every: Literal["update", "cycle"] = "update",
+) -> list[UpdateStats]:
+    """One gradient step per minibatch, in order (each drawn as it is needed); the Polyak
+    step after every one (``target_every="update"``) or once after the last (``"cycle"``)."""
+    per_update = target_every == "update"
+    stats = [
+        ddpg_update(agent, b, gamma=gamma, tau=tau, action_l2=action_l2,
+                    target_clip=target_clip, update_targets=per_update)
+        for b in batches
+    ]
+    if stats and not per_update:
+        polyak(agent.actor_target, agent.actor, tau)
+        polyak(agent.critic_target, agent.critic, tau)
+    return stats

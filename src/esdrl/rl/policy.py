@@ -10,8 +10,9 @@ picks for the CPU (OpenBLAS's SkylakeX or Haswell sgemv, MKL's AVX-512 or AVX2 s
 fixes the order in which each dot product is summed, so an AVX2 and an AVX-512 machine get
 actions a few float32 ulps apart, and the closed loop of policy and contact grows that into
 a different episode (E1 seed 0 under RL-only: final d2 0.03707 m with OpenBLAS's Haswell
-kernels, 0.03637 m with its SkylakeX ones). Training is not affected: the learner and the
-collectors keep torch.
+kernels, 0.03637 m with its SkylakeX ones). Training is not affected: the learner keeps
+torch and the training episodes act with :class:`esdrl.rl.networks.NumpyActor` (float32
+through numpy's BLAS, for speed), so a training run's bits may depend on the CPU's kernels.
 """
 
 from __future__ import annotations

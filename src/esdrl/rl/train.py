@@ -1,8 +1,8 @@
-"""The DDPG trainer: rollouts, replay, updates, epochs, checkpoints, resume, budget.
+"""The DDPG trainer: episodes, replay, updates, epochs, checkpoints, resume, budget.
 
 One loop serves every preset (:mod:`esdrl.rl.config`). A *cycle* runs one episode in each
 of ``n_envs`` lockstep environments, stores them, then makes ``updates_per_cycle``
-gradient steps (:func:`esdrl.rl.ddpg.ddpg_update`). An *epoch* is ``episodes_per_epoch``
+gradient steps (:func:`esdrl.rl.ddpg.ddpg_cycle`). An *epoch* is ``episodes_per_epoch``
 episodes; after each one the trainer evaluates the deterministic policy, appends a row to
 ``metrics.csv``, exports the policy and writes a checkpoint.
 
@@ -57,13 +57,32 @@ from esdrl.rl.checkpoint import (
     replace_dir,
     write_checkpoint,
 )
-from esdrl.rl.collector import CollectorPool, PolicyVector, explore, initial_rng_states, rollout
+from esdrl.rl.collector import (
+    CollectorPool,
+    PolicyVector,
+    explore,
+    run_episodes,
+    space_dims,
+    training_envs,
+)
 from esdrl.rl.config import TrainConfig
-from esdrl.rl.ddpg import Batch, DDPGAgent, UpdateStats, ddpg_update, polyak
+from esdrl.rl.ddpg import Batch, DDPGAgent, UpdateStats, ddpg_cycle
+from esdrl.rl.networks import NumpyActor
 from esdrl.rl.normalizer import IdentityNormalizer, RunningNormalizer
 from esdrl.rl.policy import Policy, save_policy
+from esdrl.rl.seeding import (
+    STREAM_EVAL,
+    STREAM_EVAL_IN_TRAINING,
+    STREAM_TRAIN,
+    collector_rng_states,
+    episode_seed,
+    learner_rng,
+)
 
-__all__ = ["TrainResult", "Trainer", "episode_seed", "train"]
+# STREAM_EVAL and episode_seed stay importable from here for code written before
+# esdrl.rl.seeding existed (their home now).
+__all__ = ["STREAM_EVAL", "STREAM_EVAL_IN_TRAINING", "TrainResult", "Trainer", "episode_seed",
+           "train"]
 
 METRICS = "metrics.csv"
 SNAPSHOTS = "snapshots"
@@ -73,15 +92,6 @@ CSV_FIELDS = [
 ]
 # Reward range of eq. (reward) on the Fetch table: r in [-(d1 + d2), 2], d1 + d2 < 2 m.
 R_MIN, R_MAX = -2.0, 2.0
-
-STREAM_TRAIN, STREAM_EVAL_IN_TRAINING, STREAM_EVAL = 0, 1, 2
-
-
-def episode_seed(seed: int, stream: int, *index: int) -> int:
-    """Reset seed of one episode: training, in-training evaluation and ``esdrl eval``
-    draw from disjoint streams of one ``SeedSequence``, so evaluation never replays a
-    training episode (up to a 2**-32 collision chance)."""
-    return int(np.random.SeedSequence([seed, stream, *index]).generate_state(1)[0])
 
 
 @dataclass
@@ -163,20 +173,18 @@ class Trainer:
         self.snapshot_every = snapshot_every
         torch.set_num_threads(cfg.torch_threads)
         torch.manual_seed(cfg.seed)
-        self.envs = [gym.make(cfg.env_id) for _ in range(cfg.n_envs)]
         # In-training evaluation runs on the nominal task; with domain randomisation the
         # training envs are wrapped and the evaluation gets envs of its own. With
         # collectors the training envs live in the collectors; these only evaluate.
-        self.eval_envs = self.envs
-        if cfg.randomize is not None and not cfg.collectors:
-            from esdrl.envs.randomize import DomainRandomization
-
-            self.eval_envs = [gym.make(cfg.env_id) for _ in range(cfg.n_envs)]
-            self.envs = [DomainRandomization(env, cfg.randomize) for env in self.envs]
-        space = self.envs[0].observation_space
-        self.obs_dim = space["observation"].shape[0]  # type: ignore[index]
-        self.goal_dim = space["desired_goal"].shape[0]  # type: ignore[index]
-        self.act_dim = self.envs[0].action_space.shape[0]  # type: ignore[index]
+        self.envs: list[gym.Env[Any, Any]]
+        if cfg.collectors:
+            self.envs = [gym.make(cfg.env_id) for _ in range(cfg.n_envs)]
+            self.eval_envs = self.envs
+        else:
+            self.envs = training_envs(cfg, cfg.n_envs)
+            self.eval_envs = (self.envs if cfg.randomize is None
+                              else [gym.make(cfg.env_id) for _ in range(cfg.n_envs)])
+        self.obs_dim, self.goal_dim, self.act_dim = space_dims(self.envs[0])
         self.reward_fn = self.envs[0].unwrapped.compute_reward  # type: ignore[attr-defined]
         n_s = self.obs_dim + self.goal_dim
         self.agent = DDPGAgent.create(
@@ -189,7 +197,7 @@ class Trainer:
             capacity_episodes=cfg.buffer_episodes, horizon=EPISODE_STEPS,
             obs_dim=self.obs_dim, goal_dim=self.goal_dim, act_dim=self.act_dim,
         )
-        self.rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 99]))
+        self.rng = learner_rng(cfg.seed)
         self.target_clip = (
             (R_MIN / (1.0 - cfg.gamma), R_MAX / (1.0 - cfg.gamma)) if cfg.target_clip else None
         )
@@ -209,39 +217,38 @@ class Trainer:
         # generator after the last received episodes.
         self.pool: CollectorPool | None = None
         self.lagged_policy = self._published = self.published_policy()
-        self.collector_rng = initial_rng_states(cfg.seed, cfg.collectors)
+        self.collector_rng = collector_rng_states(cfg.seed, cfg.collectors)
 
     # -- acting ---------------------------------------------------------------------------
-    def _states(self, o: NDArray[Any], g: NDArray[Any]) -> torch.Tensor:
-        return torch.from_numpy(np.concatenate([self.o_norm(o), self.g_norm(g)], axis=-1))
-
-    def _act(self, o: NDArray[Any], g: NDArray[Any], exploring: bool) -> NDArray[np.float32]:
-        with torch.inference_mode():
-            a = self.agent.actor(self._states(o, g)).numpy()
-        if exploring:
-            return explore(a, self.cfg.noise_std, self.cfg.random_eps, self.rng)
-        out: NDArray[np.float32] = a.astype(np.float32)
-        return out
-
     def _rollout(
         self, seeds: list[int], exploring: bool
     ) -> tuple[dict[str, NDArray[Any]], NDArray[Any]]:
         """One episode in each env (lockstep); returns the episode arrays and final d2.
-        Exploring episodes run in the training envs, the others in the nominal ones."""
+        Exploring episodes run in the training envs, the others in the nominal ones. The
+        actor acts in numpy from a copy of its current weights, as in the collectors."""
         envs = self.envs if exploring else self.eval_envs
-        return rollout(envs, seeds, lambda o, g: self._act(o, g, exploring),
-                       self.obs_dim, self.goal_dim, self.act_dim)
+        mu = NumpyActor.of(self.agent.actor)
+        o_norm, g_norm = self.o_norm, self.g_norm
+
+        def act(o: NDArray[Any], g: NDArray[Any]) -> NDArray[np.float32]:
+            a = mu(np.concatenate([o_norm(o), g_norm(g)], axis=-1))
+            if exploring:
+                return explore(a, self.cfg.noise_std, self.cfg.random_eps, self.rng)
+            return a
+
+        return run_episodes(envs, seeds, act, self.obs_dim, self.goal_dim, self.act_dim)
 
     # -- learning -------------------------------------------------------------------------
     def _batch(self) -> Batch:
         cfg = self.cfg
         b = self.replay.sample(cfg.batch_size, self.rng, self.reward_fn, cfg.her_ratio,
                                n_step=cfg.n_step, gamma=cfg.gamma)
+        g = self.g_norm(b["g"])  # one goal for s and s'
         return Batch(
-            s=self._states(b["o"], b["g"]),
+            s=torch.from_numpy(np.concatenate([self.o_norm(b["o"]), g], axis=-1)),
             a=torch.from_numpy(b["a"]),
             r=torch.from_numpy(b["r"]),
-            s2=self._states(b["o2"], b["g"]),
+            s2=torch.from_numpy(np.concatenate([self.o_norm(b["o2"]), g], axis=-1)),
             d=torch.zeros(cfg.batch_size),  # Fetch episodes never terminate
             discount=torch.from_numpy(b["disc"]) if "disc" in b else None,
         )
@@ -259,23 +266,19 @@ class Trainer:
 
     def _learn(self) -> None:
         cfg = self.cfg
-        per_update = cfg.target_every == "update"
         if cfg.lr_schedule != "constant":
             f = self.lr_factor()
             for opt, lr in ((self.agent.actor_opt, cfg.actor_lr),
                             (self.agent.critic_opt, cfg.critic_lr)):
                 for group in opt.param_groups:
                     group["lr"] = lr * f
-        for _ in range(cfg.updates_per_cycle):
-            stats = ddpg_update(
-                self.agent, self._batch(), gamma=cfg.gamma, tau=cfg.tau,
-                action_l2=cfg.action_l2, target_clip=self.target_clip, update_targets=per_update,
-            )
-            self.epoch_stats.append(stats)
-            self.updates += 1
-        if not per_update and cfg.updates_per_cycle:
-            polyak(self.agent.actor_target, self.agent.actor, cfg.tau)
-            polyak(self.agent.critic_target, self.agent.critic, cfg.tau)
+        stats = ddpg_cycle(
+            self.agent, (self._batch() for _ in range(cfg.updates_per_cycle)),
+            gamma=cfg.gamma, tau=cfg.tau, action_l2=cfg.action_l2,
+            target_clip=self.target_clip, target_every=cfg.target_every,
+        )
+        self.epoch_stats.extend(stats)
+        self.updates += len(stats)
 
     def published_policy(self) -> PolicyVector:
         """The policy the learner holds now, as the collectors receive it."""
@@ -495,6 +498,8 @@ class Trainer:
                     if k.startswith(prefix):
                         idx, key = k[len(prefix):].split(".", 1)
                         st.setdefault(int(idx), {})[key] = v
+                # The groups come from the checkpoint, foreach/fused included: a run
+                # begun with foreach Adam (esdrl before fused) goes on with it, exactly.
                 opt.load_state_dict({"state": st, "param_groups": state["opt_groups"][name]})
             torch.set_rng_state(tensors["torch_rng"])
             self.replay.load_state(
