@@ -226,12 +226,12 @@ def test_a_write_the_kernel_refuses_gives_one_line_naming_the_file(
             resource.setrlimit(resource.RLIMIT_FSIZE, (limit, hard))
             try:
                 save_as(t, d, 2)()
-            except CheckpointError as err:
+            except OSError as err:  # esdrl.atomic.WriteError
                 resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
                 msg.write_text(str(err))
                 raise
 
-        assert in_child(save) == 3
+        assert in_child(save) == 4
         text = msg.read_text()
         assert "\n" not in text and "could not write" in text and str(d) in text
         assert saved_epoch(d) == 1 and load_policy(d).meta["epochs"] in (1, 2)
@@ -427,7 +427,7 @@ def test_marked_folders_are_resumed_by_their_own_kind_only(tmp_path: pathlib.Pat
     assert claim_output_dir(d, "reproduce") == d and output_kind(d) == "reproduce"
     with pytest.raises(OutputDirError, match="holds esdrl reproduce output, not train"):
         claim_output_dir(d, "train")
-    with pytest.raises(OutputDirError, match="not empty"):
+    with pytest.raises(OutputDirError, match="inside the esdrl package"):
         claim_output_dir(SHIPPED / "fetch-push", "train")
     (tmp_path / "empty").mkdir()
     assert output_kind(claim_output_dir(tmp_path / "empty", "atlas")) == "atlas"
@@ -442,7 +442,10 @@ def test_a_run_from_before_the_marker_and_generations_still_resumes(
     tmp_path: pathlib.Path,
 ) -> None:
     """The layout of esdrl <= 0.1 (checkpoint/ + checkpoint.old/, no marker, no
-    checksums), as the runs now in progress have: recognised, resumed bit-exact."""
+    checksums), as the runs now in progress have: refused until `esdrl migrate` lists its
+    files, then resumed bit-exact."""
+    from esdrl.migrate import migrate
+
     cfg = tiny(n_epochs=2)
     straight = Trainer(cfg, tmp_path / "straight")
     straight.run(progress=False)
@@ -457,6 +460,9 @@ def test_a_run_from_before_the_marker_and_generations_still_resumes(
     gen.rename(run / "checkpoint")
     shutil.copytree(run / "checkpoint", run / "checkpoint.old")
     (run / "checkpoint.old" / "replay.safetensors").unlink()  # the issue's half-removed old
+    with pytest.raises(OutputDirError, match="esdrl migrate"):
+        train(cfg, run, resume=True, progress=False)
+    assert any("marked as esdrl train output" in line for line in migrate(run))
     result = train(cfg, run, resume=True, progress=False)
     assert result.finished and output_kind(run) == "train"
     assert next(p.name for p in checkpoint_candidates(run)).startswith("checkpoint-")
@@ -491,6 +497,7 @@ def test_bit_flipped_weights_are_refused_naming_the_file(
         load_policy(d)
     code, err = cli("eval", str(d), "--episodes", "1", capsys=capsys)
     assert code == 2 and "policy.safetensors" in one_line(err)
+    shutil.copy(base / "policy.safetensors", d / "policy.safetensors")  # as esdrl wrote it
     (model,) = d.glob("checkpoint-*/model.safetensors")
     flip_last_byte(model)
     with pytest.raises(CheckpointError, match=r"no complete checkpoint.*model\.safetensors"), \
@@ -584,9 +591,14 @@ def test_an_edited_or_damaged_record_is_refused_naming_file_and_line(
     store.write_text("not json\n" + good)
     with pytest.raises(StoreError, match=rf"{EPISODES_FILE}:1: not a JSON record"):
         execute(jobs, tmp_path, quiet)
+    from esdrl.migrate import migrate
+
     legacy = [{k: v for k, v in json.loads(x).items() if k != "sha256"} for x in lines]
     store.write_text("".join(json.dumps(r) + "\n" for r in legacy))  # before checksums
-    assert execute(jobs, tmp_path, quiet)[1] == 0
+    with pytest.raises(StoreError, match=rf"{EPISODES_FILE}:1: .*no sha256.*esdrl migrate"):
+        execute(jobs, tmp_path, quiet)
+    assert f"{EPISODES_FILE}: sha256 added to 2 of 2 records" in migrate(tmp_path)
+    assert execute(jobs, tmp_path, quiet)[1] == 0 and store.read_text() == good
 
 
 # -- every CLI value: one line naming the parameter and the value ------------------------------

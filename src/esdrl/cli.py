@@ -26,6 +26,8 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from esdrl import cli_checks
+
 __all__ = ["main"]
 
 Command = Callable[[argparse.Namespace], int]
@@ -162,7 +164,7 @@ def _cmd_ladder(args: argparse.Namespace) -> int:
     from esdrl.rl.ladder import make_ladder
 
     try:
-        targets = [float(v) for v in args.targets.split(",")]
+        targets = list(cli_checks.ladder(args))
         make_ladder(args.run_dir, args.out, targets=targets, select_episodes=args.select_episodes,
                     select_seed=args.select_seed, episodes=args.episodes,
                     eval_seed=args.seed, train_command=args.train_command)
@@ -182,7 +184,7 @@ def _cmd_rollout(args: argparse.Namespace) -> int:
             from esdrl.experiments.user_settings import load_settings_file
 
             settings, _ = load_settings_file(args.settings)
-        ctrls = [c.strip() for c in args.controller.split(",") if c.strip()]
+        ctrls = list(cli_checks.rollout(args))
         res = rollout(args.scenario, ctrls, args.video, seed=args.seed, policy=args.policy,
                       settings=settings, quick=args.quick, steps=args.steps, every=args.every,
                       fps=args.fps, width=args.width, height=args.height, force=args.force)
@@ -194,6 +196,18 @@ def _cmd_rollout(args: argparse.Namespace) -> int:
         print(f"{c}: final d2 {s['final_d2']:.3f} m, off table {'yes' if s['off_table'] else 'no'}"
               f", ES from {handoff}")
     print(f"{res.frames} frames ({res.summary[ctrls[0]]['steps']} steps) -> {args.video}")
+    return 0
+
+
+def _cmd_migrate(args: argparse.Namespace) -> int:
+    from esdrl.migrate import migrate
+
+    try:
+        for line in migrate(args.folder):
+            print(line)
+    except ValueError as err:
+        print(f"esdrl migrate: error: {err}", file=sys.stderr)
+        return 2
     return 0
 
 
@@ -293,6 +307,16 @@ def build_parser() -> argparse.ArgumentParser:
     ld.add_argument("--seed", type=int, default=0, help="eval seed of the held-out episodes")
     ld.add_argument("--train-command", default="", help="recorded in each rung's README")
     ld.set_defaults(func=_cmd_ladder)
+
+    mg = sub.add_parser(
+        "migrate", help="add the checksums and the file listing that folders written by an "
+        "older esdrl lack (then they resume)",
+        description="Give a folder esdrl wrote before checksums and listing markers existed "
+        "what the current esdrl requires: sha256 on every episode record, weights_sha256 in "
+        "every policy.json, checksums in every checkpoint's state.json, and a marker that "
+        "lists the files esdrl wrote. Prints what it did; refuses folders esdrl did not write.")
+    mg.add_argument("folder", metavar="DIR", help="an output folder or a policy folder")
+    mg.set_defaults(func=_cmd_migrate)
 
     from esdrl.experiments.commands import add_subcommands
 

@@ -1,102 +1,363 @@
-"""Output-folder ownership: esdrl writes only into folders it made (or that are empty).
+"""Output folders: which folders are esdrl's, which files in them it wrote, one run at a time.
 
 Every command that writes a folder of results (``train --out``, ``reproduce --out``,
-``scenarios --out``, and any later one) calls :func:`claim_output_dir` once, before any
-work. The folder is then marked with ``.esdrl-output.json`` naming the kind of output it
-holds, and a later call of the same kind resumes in it. Anything else is refused with an
-:class:`OutputDirError` naming the folder:
+``atlas --out``, ``sweep --out``, ``scenarios --out``, ``ladder --out``) calls
+:func:`claim_output_dir` once, before any work:
 
-* an empty path, or a path that is an existing file;
-* a non-empty folder without the marker (the user's own files, or a *copy* of a shipped
-  policy, which holds ``policy.json`` but is not a run);
-* a marked folder of another kind (a reproduce folder given to ``train``).
+* a new or empty folder becomes esdrl's: it gets the marker ``.esdrl-output.json``
+  (:data:`MARKER`) naming the kind of output it holds;
+* a folder whose marker names the same kind is resumed;
+* anything else is refused with an :class:`OutputDirError` naming the folder: ``""``, a
+  file, a folder inside the installed esdrl package (shipped policies and sweeps are never
+  outputs), a non-empty folder without the marker however esdrl-like its content (a
+  folder written before the marker existed is given one by ``esdrl migrate DIR``), a
+  marker of another kind, or one of the old format that did not list its files.
 
-Folders written by esdrl before the marker existed are recognised by their content (see
-``_LEGACY``) and marked on first use, so old runs still resume.
+**The marker lists the files esdrl wrote there** (``"files"``: path relative to the folder
+-> the sha256 digests it may have, ``"append"`` for a store esdrl appends checksummed
+records to, or ``"dir"`` for a folder esdrl writes as a whole: a checkpoint generation, a
+sweep's episode stores). Every file esdrl writes goes through :mod:`esdrl.atomic`, and the
+guard this module installs there lets a write replace a file only if the folder's marker
+lists it with the digest it has now; the new digest is listed *before* the new file takes
+its name, so a kill between the two never leaves esdrl's own file unlisted. So a user's
+file is never replaced: not at a name esdrl does not write, and not at a name it does
+either, when the content differs from what esdrl wrote (a marker copied into another
+folder lists files that are not there, or other bytes). A claim refuses at once a folder
+where such a file sits at a name this kind of run writes (:data:`OUTPUTS`), rather than
+after the work.
+
+**One run per folder**: a claim holds an exclusive ``flock`` on ``.esdrl-lock`` (:data:`LOCK`)
+until :func:`release_output_dir` (or :func:`output_dir`'s block) ends or the process
+exits, so a second run on the same folder is refused in one line naming the pid that holds
+it, or waits (``wait=True``).
 
 :func:`portable_path` is how outputs name a file: package data by its place in the
 package, anything else relative to the output folder, never by a machine's absolute path.
-
-What it is not for: locking against two processes writing one folder at once.
 """
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import json
 import os
-from collections.abc import Callable
+import re
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-__all__ = ["MARKER", "OutputDirError", "claim_output_dir", "output_kind", "portable_path"]
+from esdrl import atomic
+
+__all__ = [
+    "APPEND",
+    "DIR",
+    "LOCK",
+    "MARKER",
+    "OUTPUTS",
+    "OutputDirError",
+    "claim_output_dir",
+    "find_output_root",
+    "is_package_path",
+    "note_append",
+    "note_dir",
+    "output_dir",
+    "output_kind",
+    "portable_path",
+    "read_marker",
+    "release_output_dir",
+    "write_marker",
+]
 
 MARKER = ".esdrl-output.json"
-_FORMAT = "esdrl-output/1"
+LOCK = ".esdrl-lock"
+_FORMAT = "esdrl-output/2"
+_OLD_FORMATS = ("esdrl-output/1",)
+APPEND, DIR = "append", "dir"
+_PACKAGE = Path(__file__).resolve().parent  # this module sits at the package's root
+
+#: What each kind of run writes, as patterns relative to its folder (``x/``: everything
+#: under the folder ``x``). A file at one of these names that the marker does not list
+#: (with its current digest) makes a claim fail; ``esdrl migrate`` lists what matches.
+OUTPUTS: Mapping[str, tuple[str, ...]] = {
+    "train": ("policy.json", "policy.safetensors", "metrics.csv", "curve.png",
+              "checkpoint-*/", "checkpoint/", "checkpoint.old/", "checkpoint.tmp/",
+              "snapshots/"),
+    "reproduce": ("episodes.jsonl", "readings/", "results.json", "results.csv",
+                  "readings.json", "report.md", "report.html", "run.json", "figures/",
+                  "policies/"),
+    "atlas": ("episodes.jsonl", "atlas.json", "atlas.csv", "comparisons.json",
+              "dr_comparisons.json", "atlas.md", "run.json", "figures/", "policies/"),
+    "sweep": ("optuna.journal", "episodes/", "baseline/", "policies/", "optuna_sweep.json",
+              "optuna_sweep.csv", "optuna_sweep_*.png"),
+    "scenarios": ("*.png",),
+    "ladder": ("push-*/", "pick-and-place-*/"),
+}
+
+# Names only esdrl's own writes make: temporary files (.NAME.tmpPID[.suffix]) and folders
+# (NAME.tmp, .NAME.tmp), and folders being removed (NAME.del).
+_TEMP = re.compile(r"^(\..+\.tmp\d+(\.[^.]+)?|\.?.+\.tmp|.+\.del)$")
+_BOOKKEEPING = (MARKER, LOCK)
 
 
 class OutputDirError(ValueError):
-    """An ``--out`` that esdrl may not write into."""
+    """An ``--out`` (or a file in it) that esdrl may not write into."""
 
 
-def _has_checkpoint(d: Path) -> bool:
-    return any(
-        (p / "state.json").is_file()
-        for p in d.iterdir()
-        if p.is_dir() and p.name.startswith("checkpoint")
-    )
-
-
-def _has_episode_store(d: Path) -> bool:
-    store = d / "episodes.jsonl"
-    if not store.is_file():
-        return False
-    with store.open() as f:
-        first = f.readline()
+# -- the marker -------------------------------------------------------------------------------
+def _load(folder: Path) -> dict[str, Any] | None:
     try:
-        rec = json.loads(first)
-    except json.JSONDecodeError:
-        return False
-    return isinstance(rec, dict) and {"key", "config_hash"} <= set(rec)
+        data = json.loads((folder / MARKER).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    return data if isinstance(data, dict) else None
 
 
-def _is_ladder(d: Path) -> bool:
-    """A folder of policy-ladder rungs (``esdrl ladder``): each subfolder has a rung.json."""
-    subs = [p for p in d.iterdir() if p.is_dir()]
-    return bool(subs) and all((p / "rung.json").is_file() for p in subs)
-
-
-# Content that only esdrl writes, per kind: folders from before the marker existed.
-_LEGACY: dict[str, Callable[[Path], bool]] = {
-    "train": _has_checkpoint,
-    "reproduce": _has_episode_store,
-    "atlas": _has_episode_store,
-    "sweep": _has_episode_store,
-    "ladder": _is_ladder,
-}
+def read_marker(folder: str | os.PathLike[str]) -> dict[str, Any] | None:
+    """``folder``'s marker if it is one of the current format (kind and file listing)."""
+    data = _load(Path(folder))
+    if data is None or data.get("format") != _FORMAT or not isinstance(data.get("kind"), str):
+        return None
+    files = data.get("files")
+    if not isinstance(files, dict):
+        return None
+    return data
 
 
 def output_kind(path: str | os.PathLike[str]) -> str | None:
-    """The kind recorded in ``path``'s marker, or None if it has no (readable) marker."""
-    marker = Path(path) / MARKER
-    try:
-        data = json.loads(marker.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-        return None
-    if not isinstance(data, dict) or data.get("format") != _FORMAT:
+    """The kind named by ``path``'s marker (of any format), or None without one."""
+    data = _load(Path(path))
+    if data is None or data.get("format") not in (_FORMAT, *_OLD_FORMATS):
         return None
     kind = data.get("kind")
     return kind if isinstance(kind, str) else None
 
 
-def _write_marker(d: Path, kind: str) -> None:
-    tmp = d / f".{MARKER}.tmp{os.getpid()}"
-    tmp.write_text(json.dumps({"format": _FORMAT, "kind": kind}) + "\n")
-    os.replace(tmp, d / MARKER)
+def write_marker(folder: Path, kind: str, files: Mapping[str, Any]) -> None:
+    """Write ``folder``'s marker (the caller holds the folder's lock)."""
+    body = {"format": _FORMAT, "kind": kind, "files": dict(sorted(files.items()))}
+    atomic.write_file(folder / MARKER, json.dumps(body, indent=0) + "\n", guarded=False)
 
 
-def claim_output_dir(path: str | os.PathLike[str], kind: str, *, option: str = "--out") -> Path:
-    """Make ``path`` an esdrl output folder of ``kind`` (creating it), or refuse.
+def find_output_root(path: str | os.PathLike[str]) -> Path | None:
+    """The nearest folder at or above ``path`` holding a marker (of any format)."""
+    p = Path(os.path.abspath(path))
+    for d in (p, *p.parents):
+        if (d / MARKER).is_file():
+            return d
+    return None
 
-    Returns the folder. ``option`` names the parameter in the error message.
+
+def _rel(root: Path, path: Path) -> str:
+    return Path(os.path.relpath(os.path.abspath(path), root)).as_posix()
+
+
+def _covered(files: Mapping[str, Any], rel: str) -> bool:
+    """Whether ``rel`` lies in a folder the marker lists as written whole, or in one of
+    esdrl's temporary folders."""
+    parts = rel.split("/")
+    if any(_TEMP.match(p) for p in parts[:-1]):
+        return True
+    return any(files.get("/".join(parts[:i]) + "/") == DIR for i in range(1, len(parts)))
+
+
+def _owned(root: Path, files: Mapping[str, Any], rel: str) -> bool:
+    """Whether the file ``root/rel`` as it is now is one esdrl wrote."""
+    if _covered(files, rel) or _TEMP.match(rel.rsplit("/", 1)[-1]):
+        return True
+    entry = files.get(rel)
+    if entry == APPEND:
+        return True
+    return isinstance(entry, list) and atomic.sha256_file(root / rel) in entry
+
+
+# -- the lock ---------------------------------------------------------------------------------
+@dataclass
+class _Held:
+    fd: int
+    kind: str
+    count: int = 1
+
+
+_HELD: dict[Path, _Held] = {}  # resolved folder -> this process's lock on it
+
+
+def _holder(folder: Path) -> str:
+    try:
+        pid = (folder / LOCK).read_text().strip()
+    except OSError:
+        pid = ""
+    return f"pid {pid}" if pid.isdigit() else "another process"
+
+
+def _lock(folder: Path, *, wait: bool, option: str, raw: str) -> int:
+    fd = os.open(folder / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+    except OSError as err:
+        os.close(fd)
+        if err.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+            raise OutputDirError(
+                f"{option} {raw!r}: another esdrl run ({_holder(folder)}) is writing this "
+                "folder; wait for it to finish, or use another folder") from None
+        raise
+    os.ftruncate(fd, 0)
+    os.write(fd, f"{os.getpid()}\n".encode())
+    return fd
+
+
+@contextmanager
+def _locked(root: Path) -> Iterator[None]:
+    """The folder's lock for one marker update: this process's claim, or taken briefly."""
+    if root.resolve() in _HELD:
+        yield
+        return
+    fd = _lock(root, wait=False, option="folder", raw=str(root))
+    try:
+        yield
+    finally:
+        os.close(fd)
+
+
+# -- the guard of esdrl.atomic: which files a write may replace ----------------------------------
+def _roots(paths: list[Path]) -> dict[Path, list[Path]]:
+    out: dict[Path, list[Path]] = {}
+    for p in paths:
+        root = find_output_root(p.parent)
+        if root is not None:
+            out.setdefault(root, []).append(p)
+    return out
+
+
+class _MarkerGuard:
+    """Replaces only files the folder's marker lists with their current digest; lists new
+    digests before the files take their names."""
+
+    def check(self, paths: list[Path]) -> None:
+        for root, ps in _roots(paths).items():
+            data = read_marker(root)
+            if data is None:
+                raise OutputDirError(f"{ps[0]}: {root} was marked by an esdrl from before "
+                                     f"markers listed their files; run `esdrl migrate {root}`"
+                                     " once")
+            for p in ps:
+                rel = _rel(root, p)
+                if p.is_symlink() or (p.exists() and not p.is_file()):
+                    raise OutputDirError(f"{p}: not a plain file; esdrl replaces only files "
+                                         "it wrote")
+                if p.exists() and not _owned(root, data["files"], rel):
+                    raise OutputDirError(
+                        f"{p}: esdrl did not write this file (it is not listed in "
+                        f"{root / MARKER}, or it changed since); move it away or use "
+                        "another folder")
+
+    def commit(self, digests: dict[Path, str]) -> None:
+        for root, ps in _roots(list(digests)).items():
+            _update(root, {_rel(root, p): digests[p] for p in ps})
+
+
+def _update(root: Path, new: Mapping[str, str]) -> None:
+    """List ``new`` (rel -> digest, :data:`APPEND` or :data:`DIR`) in ``root``'s marker,
+    keeping the digest each file has now; drop entries of files that are gone."""
+    with _locked(root):
+        data = read_marker(root)
+        if data is None:
+            raise OutputDirError(f"{root}: its marker is missing or from an older esdrl; "
+                                 f"run `esdrl migrate {root}` once")
+        files: dict[str, Any] = data["files"]
+        changed = False
+        for rel, value in new.items():
+            if value not in (APPEND, DIR) and _covered(files, rel):
+                continue
+            old = files.get(rel)
+            if value in (APPEND, DIR):
+                if old != value:
+                    files[rel] = value
+                    changed = True
+                continue
+            keep = []
+            path = root / rel
+            if isinstance(old, list) and path.is_file():
+                now = atomic.sha256_file(path)
+                keep = [now] if now in old and now != value else []
+            files[rel] = [*keep, value]
+            changed = True
+        for rel in [r for r in files if r not in new]:
+            if not (root / rel.rstrip("/")).exists():
+                del files[rel]
+                changed = True
+        if changed:
+            write_marker(root, data["kind"], files)
+
+
+def note_dir(path: Path) -> None:
+    """List the folder ``path`` (about to be renamed into place, or to be filled by worker
+    processes) as written whole by esdrl, in the marker of the output folder it is in."""
+    root = find_output_root(path.parent)
+    if root is not None:
+        _update(root, {_rel(root, path) + "/": DIR})
+
+
+def note_append(path: Path) -> None:
+    """List ``path`` (a store esdrl is about to create) as append-only, if it is in an
+    output folder and not yet listed."""
+    root = find_output_root(path.parent)
+    if root is None:
+        return
+    data = read_marker(root)
+    rel = _rel(root, path)
+    if data is not None and (data["files"].get(rel) == APPEND or _covered(data["files"], rel)):
+        return
+    _update(root, {rel: APPEND})
+
+
+atomic.set_guard(_MarkerGuard())
+
+
+# -- claiming ---------------------------------------------------------------------------------
+def is_package_path(path: str | os.PathLike[str]) -> bool:
+    """Whether ``path`` lies inside the installed esdrl package (its policies, sweeps)."""
+    return Path(os.path.abspath(path)).resolve().is_relative_to(_PACKAGE)
+
+
+def _looks_like_esdrl(d: Path) -> bool:
+    """Content an older esdrl wrote (only ever used to word a refusal)."""
+    names = {p.name for p in d.iterdir()}
+    return bool(names & {"episodes.jsonl", "optuna.journal", MARKER}) or any(
+        n.startswith("checkpoint") for n in names) or any(
+        (p / "rung.json").is_file() for p in d.iterdir() if p.is_dir())
+
+
+def _foreign(d: Path, files: Mapping[str, Any], kind: str) -> list[str]:
+    """Files at names this kind writes that the marker does not list as they are now."""
+    bad: list[str] = []
+    for rel, entry in files.items():
+        if isinstance(entry, list) and (d / rel).is_file() and not _owned(d, files, rel):
+            bad.append(rel)
+    for pattern in OUTPUTS.get(kind, ()):
+        folder = pattern.endswith("/")
+        for p in sorted(d.glob(pattern.rstrip("/"))):
+            rel = _rel(d, p)
+            if folder and p.is_dir():
+                if _covered(files, rel + "/x"):
+                    continue
+                bad += [r for f in sorted(p.rglob("*")) if f.is_file()
+                        and not _owned(d, files, r := _rel(d, f)) and r not in bad]
+            elif not folder and p.is_file() and rel not in bad and not _owned(d, files, rel):
+                bad.append(rel)
+    return bad
+
+
+def claim_output_dir(
+    path: str | os.PathLike[str], kind: str, *, option: str = "--out", wait: bool = False
+) -> Path:
+    """Make ``path`` an esdrl output folder of ``kind`` (creating it) and hold its lock, or
+    refuse (module docstring). Returns the folder.
+
+    ``option`` names the parameter in the error message. A folder another process holds is
+    refused, or waited for with ``wait``. Claims in one process nest: each is ended by one
+    :func:`release_output_dir` (or the process's end).
 
     >>> import tempfile, pathlib
     >>> d = pathlib.Path(tempfile.mkdtemp()) / "run"
@@ -106,6 +367,7 @@ def claim_output_dir(path: str | os.PathLike[str], kind: str, *, option: str = "
     Traceback (most recent call last):
     ...
     esdrl.outdir.OutputDirError: --out '...run': holds esdrl train output, not reproduce output; ...
+    >>> release_output_dir(d)
     """
     if not isinstance(kind, str) or not kind:
         raise ValueError(f"kind must be a non-empty string, got {kind!r}")
@@ -115,31 +377,86 @@ def claim_output_dir(path: str | os.PathLike[str], kind: str, *, option: str = "
     d = Path(raw)
     if d.exists() and not d.is_dir():
         raise OutputDirError(f"{option} {raw!r}: exists and is not a folder")
+    if is_package_path(d):
+        raise OutputDirError(f"{option} {raw!r}: is inside the esdrl package ({_PACKAGE}); "
+                             "its policies and sweeps are never outputs; name a folder of "
+                             "your own")
+    held = _HELD.get(d.resolve()) if d.exists() else None
+    if held is not None:
+        if held.kind != kind:
+            raise OutputDirError(f"{option} {raw!r}: holds esdrl {held.kind} output, not "
+                                 f"{kind} output; use another folder")
+        held.count += 1
+        return d
     if not d.exists():
         try:
             d.mkdir(parents=True)
         except OSError as err:
             raise OutputDirError(f"{option} {raw!r}: cannot create the folder ({err})") from None
-        _write_marker(d, kind)
-        return d
-    have = output_kind(d)
-    if have is not None:
-        if have != kind:
+    data = _load(d)
+    if data is None:  # a folder without a marker: only an empty one is taken
+        entries = sorted(p.name for p in d.iterdir() if p.name != LOCK)
+        if entries:
+            shown = ", ".join(entries[:3]) + (", ..." if len(entries) > 3 else "")
+            hint = (f"; if an esdrl from before markers wrote it, run `esdrl migrate {raw}`"
+                    if _looks_like_esdrl(d) else "")
             raise OutputDirError(
-                f"{option} {raw!r}: holds esdrl {have} output, not {kind} output; "
-                "use another folder"
-            )
-        return d
-    entries = [p.name for p in d.iterdir()]
-    legacy = _LEGACY.get(kind)
-    if entries and not (legacy is not None and legacy(d)):
-        shown = ", ".join(sorted(entries)[:3]) + (", ..." if len(entries) > 3 else "")
-        raise OutputDirError(
-            f"{option} {raw!r}: folder is not empty and was not written by esdrl {kind} "
-            f"(holds {shown}); use a new or empty folder"
-        )
-    _write_marker(d, kind)
+                f"{option} {raw!r}: folder is not empty and has no esdrl marker (holds "
+                f"{shown}); use a new or empty folder{hint}")
+    elif data.get("format") in _OLD_FORMATS:
+        raise OutputDirError(f"{option} {raw!r}: marked by an esdrl from before markers "
+                             f"listed their files; run `esdrl migrate {raw}` once")
+    elif read_marker(d) is None:
+        raise OutputDirError(f"{option} {raw!r}: {MARKER} is not an esdrl marker; use "
+                             "another folder")
+    elif data["kind"] != kind:
+        raise OutputDirError(f"{option} {raw!r}: holds esdrl {data['kind']} output, not "
+                             f"{kind} output; use another folder")
+    fd = _lock(d, wait=wait, option=option, raw=raw)
+    try:
+        data = read_marker(d)  # again, under the lock
+        if data is None:
+            if sorted(p.name for p in d.iterdir() if p.name not in _BOOKKEEPING):
+                raise OutputDirError(f"{option} {raw!r}: another run filled the folder "
+                                     "meanwhile; use a new or empty folder")
+            write_marker(d, kind, {})
+        else:
+            bad = _foreign(d, data["files"], kind)
+            if bad:
+                shown = ", ".join(bad[:3]) + (", ..." if len(bad) > 3 else "")
+                raise OutputDirError(
+                    f"{option} {raw!r}: holds {shown}, which esdrl did not write there (not "
+                    f"listed in its {MARKER}, or changed since; a copied marker does not make "
+                    "files esdrl's); move them away or use another folder")
+    except BaseException:
+        os.close(fd)
+        raise
+    _HELD[d.resolve()] = _Held(fd, kind)
     return d
+
+
+def release_output_dir(path: str | os.PathLike[str]) -> None:
+    """End one :func:`claim_output_dir` of ``path`` by this process (the last one frees the
+    lock)."""
+    key = Path(path).resolve()
+    held = _HELD.get(key)
+    if held is None:
+        return
+    held.count -= 1
+    if held.count <= 0:
+        del _HELD[key]
+        os.close(held.fd)  # closing frees the flock (never LOCK_UN: a forked child shares it)
+
+
+@contextmanager
+def output_dir(path: str | os.PathLike[str], kind: str, *, option: str = "--out",
+               wait: bool = False) -> Iterator[Path]:
+    """:func:`claim_output_dir` for the length of a ``with`` block."""
+    d = claim_output_dir(path, kind, option=option, wait=wait)
+    try:
+        yield d
+    finally:
+        release_output_dir(d)
 
 
 def portable_path(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> str:
@@ -154,7 +471,6 @@ def portable_path(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> 
     'policies/x'
     """
     p = Path(path).resolve()
-    pkg = Path(__file__).resolve().parent  # this module sits at the package's root
-    if p.is_relative_to(pkg):
-        return "esdrl:" + p.relative_to(pkg).as_posix()
+    if p.is_relative_to(_PACKAGE):
+        return "esdrl:" + p.relative_to(_PACKAGE).as_posix()
     return Path(os.path.relpath(p, Path(out).resolve())).as_posix()

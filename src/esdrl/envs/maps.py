@@ -22,6 +22,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
+from esdrl import atomic
 from esdrl.envs.fetch import SUCCESS_DISTANCE
 from esdrl.envs.scenarios import (
     BLOCK_HALF_SIZE,
@@ -126,5 +127,5 @@ def plot_scenario_map(name: str, path: str | os.PathLike[str], **overrides: Any)
 
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
+    atomic.write_file(out, lambda p: fig.savefig(p, dpi=110))
     return out

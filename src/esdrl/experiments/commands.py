@@ -23,14 +23,12 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from esdrl.cli_checks import ints, names, seed
+
 if TYPE_CHECKING:
     from esdrl.experiments.runner import RunOptions
 
 __all__ = ["add_subcommands"]
-
-
-def _csv(s: str) -> tuple[str, ...]:
-    return tuple(x.strip() for x in s.split(",") if x.strip())
 
 
 def _check_backend(args: argparse.Namespace) -> None:
@@ -76,9 +74,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
     try:
         base = ReproduceConfig()
-        if args.experiments is not None and not _csv(args.experiments):
-            raise ValueError(f"--experiments {args.experiments!r}: names no experiment; known: "
-                             f"{','.join(base.experiments)}")
+        experiments = (names("--experiments", args.experiments)
+                       if args.experiments is not None else base.experiments)
         settings: dict[str, Any] = {}
         if args.settings:
             from esdrl.experiments.user_settings import load_settings_file
@@ -95,8 +92,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             run=_run_options(args),
             quick=args.quick, policy_push=args.policy_push,
             policy_pnp=args.policy_pnp, figures=not args.no_figures,
-            experiments=_csv(args.experiments) if args.experiments is not None
-            else base.experiments,
+            experiments=experiments,
             **settings,
         )
         res = reproduce(args.out, cfg)
@@ -107,16 +103,6 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
           f"computed now) in {res.wall_s / 60:.1f} min; "
           f"report: {res.out / 'report.md'} and {res.out / 'report.html'}")
     return 0
-
-
-def _positive_int(opt: str, raw: str) -> int:
-    try:
-        n = int(raw)
-    except ValueError:
-        raise ValueError(f"{opt} {raw!r}: not an integer") from None
-    if n < 1:
-        raise ValueError(f"{opt} {raw!r}: must be >= 1")
-    return n
 
 
 def _f(x: float | None, digits: int = 4) -> str:
@@ -149,9 +135,11 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     try:
         # The values are checked once, by OptunaSweepConfig; an error names its field, which
         # is reported as the option that set it.
-        keys = _csv(args.scenarios) if args.scenarios is not None else tuple(OBJECTIVE)
-        kinds = _csv(args.kinds) if args.kinds is not None else tuple(KINDS)
-        rungs = tuple(_positive_int("--rungs", x) for x in _csv(args.rungs))
+        keys = names("--scenarios", args.scenarios) if args.scenarios is not None \
+            else tuple(OBJECTIVE)
+        kinds = names("--kinds", args.kinds) if args.kinds is not None else tuple(KINDS)
+        rungs = ints("--rungs", args.rungs)
+        seed("--seed", args.seed)
         _check_backend(args)  # validated, Ray present if asked for
         extra: dict[str, Any] = {}
         if args.trials is not None:
@@ -213,9 +201,10 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
         cfg = AtlasConfig(
             run=_run_options(args),
             quick=args.quick, ladder=args.ladder,
-            families=_csv(args.families) if args.families else None,
-            controllers=_csv(args.controllers) if args.controllers else base.controllers,
-            rungs=_csv(args.rungs) if args.rungs else None,
+            families=names("--families", args.families) if args.families is not None else None,
+            controllers=names("--controllers", args.controllers)
+            if args.controllers is not None else base.controllers,
+            rungs=names("--rungs", args.rungs) if args.rungs is not None else None,
             figures=not args.no_figures,
         )
         if args.plan:  # writes nothing: the policy snapshots go to a temporary folder

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from esdrl import atomic
 from esdrl.control import (
     CONTROLLERS,
     ControllerParams,
@@ -43,6 +44,7 @@ from esdrl.control import (
 from esdrl.control.base import PolicyFn
 from esdrl.experiments.episode import EnvSpec, make_env, run_episode
 from esdrl.experiments.metrics import METRICS_VERSION, episode_metrics
+from esdrl.lifetime import die_with_parent
 
 __all__ = [
     "SB3_ZIP",
@@ -111,7 +113,7 @@ def snapshot_policy(task: str, src: str | Path, into: Path) -> PolicyRef:
         dst = into / f"{task}-{sha[:12]}"
         if not (dst / SB3_ZIP).is_file():
             dst.mkdir(parents=True, exist_ok=True)
-            (dst / SB3_ZIP).write_bytes(zbytes)
+            atomic.write_file(dst / SB3_ZIP, zbytes)
         return PolicyRef(task=task, path=str(dst), sha256=sha, source=str(src))
     weights, meta = src / _WEIGHTS, src / _META
     if not (weights.is_file() and meta.is_file()):
@@ -122,8 +124,7 @@ def snapshot_policy(task: str, src: str | Path, into: Path) -> PolicyRef:
     dst = into / f"{task}-{sha[:12]}"
     if not (dst / _META).is_file():
         dst.mkdir(parents=True, exist_ok=True)
-        (dst / _WEIGHTS).write_bytes(wbytes)
-        (dst / _META).write_bytes(mbytes)
+        atomic.write_files({dst / _WEIGHTS: wbytes, dst / _META: mbytes})
     try:
         epochs = json.loads(mbytes).get("epochs")
     except json.JSONDecodeError:
@@ -199,10 +200,14 @@ _ENVS: dict[str, Any] = {}
 _INITIALISED = False
 
 
-def init_worker() -> None:
-    """Set up a process that runs episodes: one torch thread; in a pool worker, Ctrl-C is
-    ignored (the driver alone handles it and stops with every finished episode kept)."""
+def init_worker(driver: int | None = None) -> None:
+    """Set up a process that runs episodes: one torch thread; in a pool worker (``driver``:
+    the pid of the process that started it), Ctrl-C is ignored (the driver alone handles
+    it and stops with every finished episode kept) and the worker ends when the driver
+    does, a SIGKILL included (:func:`esdrl.lifetime.die_with_parent`)."""
     global _INITIALISED
+    if driver is not None:
+        die_with_parent(driver)
     if _INITIALISED:
         return
     import torch

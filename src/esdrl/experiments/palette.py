@@ -16,6 +16,7 @@ from pathlib import Path
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from esdrl import atomic
 from esdrl.control import CONTROLLERS
 from esdrl.stats import clip_interval
 
@@ -87,9 +88,9 @@ def format_metric(metric: str, mhn: tuple[float, float, int], nd: int = 3,
 
 
 def save_figure(fig: Figure, path: Path, *, dpi: int = 110) -> Path:
-    """Write ``fig`` to ``path`` (its folder made if needed) on an Agg canvas; returns
-    ``path``."""
+    """Write ``fig`` to ``path`` (its folder made if needed) on an Agg canvas, through
+    :func:`esdrl.atomic.write_file` (whole and re-read, or not at all); returns ``path``."""
     path.parent.mkdir(parents=True, exist_ok=True)
     FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=dpi)
+    atomic.write_file(path, lambda p: fig.savefig(p, dpi=dpi))
     return path

@@ -17,6 +17,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from esdrl import atomic
 from esdrl.experiments.jobs import PolicyRef
 from esdrl.outdir import portable_path
 
@@ -34,7 +35,7 @@ def policy_record(ref: PolicyRef, relative_to: Path) -> dict[str, Any]:
 def write_run_json(out: Path, info: Mapping[str, Any]) -> Path:
     """Write ``out/run.json``: the run's own description (``config`` first), as given."""
     path = out / RUN_FILE
-    path.write_text(json.dumps(dict(info), indent=1))
+    atomic.write_json(path, dict(info))
     return path
 
 

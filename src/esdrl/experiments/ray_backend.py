@@ -16,6 +16,14 @@ temporary folder and loads the policy from there. A worker that computes another
 key than the driver's (an esdrl of another version on that node) stops the run with an
 error naming both keys rather than filling the store with records of other settings.
 
+A private local Ray (no ``address``) ends with the driver however the driver ends: Ray's
+GCS and raylet already die with it, and a reaper (:mod:`esdrl.experiments.ray_reaper`, a
+stdlib script bound to the driver by a pipe) SIGKILLs the rest, the agents and workers Ray
+would leave running for a minute after a SIGKILL, by a tag in their environment. Its
+session folder lives under :func:`ray_temp_dir` (not ``/tmp/ray``, which a ``ray start``
+of the user's may use) and is removed at shutdown; folders that killed drivers left are
+removed by the reaper, and before the next start.
+
 Ray is imported only here, and only when the backend is asked for: ``pip install
 'esdrl[ray]'`` (Ray pinned in ``pyproject.toml``). This module is not a scheduler of its
 own: placement, retries of tasks whose worker died and the cluster itself are Ray's.
@@ -24,8 +32,13 @@ own: placement, retries of tasks whose worker died and the cluster itself are Ra
 from __future__ import annotations
 
 import logging
+import os
+import shutil
 import socket
+import subprocess
+import sys
 import tempfile
+import uuid
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import replace
@@ -41,8 +54,10 @@ from esdrl.experiments.jobs import (
     policy_files,
     run_job,
 )
+from esdrl.experiments.ray_reaper import TAG_VAR, remove_dead_sessions
 
-__all__ = ["INSTALL_HINT", "BackendError", "ray_session", "require_ray", "run_on_ray"]
+__all__ = ["INSTALL_HINT", "BackendError", "ray_session", "ray_temp_dir", "require_ray",
+           "run_on_ray"]
 
 INSTALL_HINT = "pip install 'esdrl[ray]'"
 _WAIT_S = 1.0  # ray.wait wakes this often, so Ctrl-C is seen within a second
@@ -113,10 +128,72 @@ def _check_reachable(address: str) -> None:
                            f"--head --port={port}` running on {host}?") from None
 
 
+_REAPER: subprocess.Popen[bytes] | None = None  # the reaper of the Ray this process started
+
+
+def ray_temp_dir() -> Path:
+    """Where this user's private local Rays keep their session folders (short: Ray's
+    sockets live there)."""
+    return Path(tempfile.gettempdir()) / f"esdrl-ray-{os.getuid()}"
+
+
+def _start_local(ray: Any, n_jobs: int, quiet: dict[str, Any]) -> None:
+    """A private local Ray that ends with this process, a SIGKILL included: its processes
+    carry a tag that :mod:`~esdrl.experiments.ray_reaper` (started first, bound to this
+    process by a pipe) kills them by; its session folder lives in :func:`ray_temp_dir`,
+    and the folders of drivers that are gone are removed before it starts."""
+    global _REAPER
+    temp = ray_temp_dir()
+    temp.mkdir(parents=True, exist_ok=True)
+    remove_dead_sessions(temp)
+    tag = f"{os.getpid()}-{uuid.uuid4().hex[:12]}"
+    _REAPER = subprocess.Popen(
+        [sys.executable, "-I", str(Path(__file__).with_name("ray_reaper.py")),
+         str(os.getpid()), tag, str(temp)],
+        stdin=subprocess.PIPE, start_new_session=True, close_fds=True)
+    os.environ[TAG_VAR] = tag  # inherited by every process Ray starts now
+    try:
+        ray.init(address="local", num_cpus=n_jobs, _temp_dir=str(temp), **quiet)
+    except BaseException:
+        _stop_reaper()
+        raise
+    finally:
+        del os.environ[TAG_VAR]
+
+
+def _stop_reaper() -> None:
+    """Let the reaper end what Ray left and wait for it (a few hundred ms at most)."""
+    global _REAPER
+    reaper, _REAPER = _REAPER, None
+    if reaper is None:
+        return
+    assert reaper.stdin is not None
+    reaper.stdin.close()
+    try:
+        reaper.wait(timeout=10)
+    except subprocess.TimeoutExpired:  # pragma: no cover - the reaper only kills and exits
+        reaper.kill()
+
+
+def _shutdown(ray: Any) -> None:
+    """Shut down the Ray this module started: its processes, then its session folder."""
+    session = None
+    if _REAPER is not None:
+        try:
+            session = Path(ray._private.worker.global_worker.node.get_session_dir_path())
+        except AttributeError:  # pragma: no cover - a Ray without this private API
+            session = None
+    ray.shutdown()
+    _stop_reaper()
+    if session is not None and session.parent == ray_temp_dir():
+        shutil.rmtree(session, ignore_errors=True)
+        remove_dead_sessions(session.parent)
+
+
 def _connect(ray: Any, n_jobs: int, address: str | None) -> None:
     quiet = {"logging_level": logging.WARNING, "include_dashboard": False}
     if address is None:  # "local": a private instance even if a `ray start` one runs here
-        ray.init(address="local", num_cpus=n_jobs, **quiet)
+        _start_local(ray, n_jobs, quiet)
         return
     _check_reachable(address)
     try:
@@ -145,7 +222,7 @@ def _ray_up(n_jobs: int, address: str | None) -> Iterator[Any]:
         yield ray
     finally:
         if _STARTED and _SESSIONS == 0:
-            ray.shutdown()
+            _shutdown(ray)
             _STARTED = False
 
 
@@ -164,7 +241,7 @@ def ray_session() -> Iterator[None]:
         if _SESSIONS == 0 and _STARTED:
             import ray
 
-            ray.shutdown()
+            _shutdown(ray)
             _STARTED = False
 
 

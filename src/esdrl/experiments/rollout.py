@@ -14,11 +14,15 @@ Rendering is offscreen through MuJoCo; on Linux without a display ``MUJOCO_GL=eg
 set if unset. GIFs are written with Pillow (a matplotlib dependency); MP4 needs
 ``pip install 'esdrl[video]'`` (imageio + imageio-ffmpeg, which ships its own ffmpeg).
 This module writes exactly one file, the one named, and never replaces an existing file
-unless ``force`` is set.
+unless ``force`` is set. The video is encoded into a temporary file beside it, reopened
+and its frames counted (Pillow for a GIF, ffmpeg for an MP4) before it takes its name
+(:func:`esdrl.atomic.write_file`): a full disk, or an encoder that wrote a broken file
+without saying so, leaves the old file as it was and is one error naming the file.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 from collections.abc import Iterator, Mapping, Sequence
@@ -29,10 +33,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from esdrl import atomic
+from esdrl.atomic import check_video
 from esdrl.experiments.specs import Variant, experiment_variants
 
 __all__ = [
     "CAMERA",
+    "MAX_FPS",
+    "MAX_SIDE",
     "RolloutResult",
     "resolve_target",
     "rollout",
@@ -45,6 +53,29 @@ CAMERA: Mapping[str, Any] = {"distance": 1.2, "azimuth": 270.0, "elevation": -45
 LOOKAT_Z = 0.45  # m: just above the table top (0.40), where block and goal are
 ENV_DT = 0.04  # s per env step (20 substeps of 2 ms): real time is 25 frames/s
 _MODE_RGB = {"RL": (40, 110, 220), "ES": (235, 140, 20)}
+#: Largest panel side (pixels): MuJoCo's offscreen framebuffer is bounded by the GL
+#: implementation's renderbuffer size (commonly 8192-16384 on EGL/OSMesa), and every frame
+#: of every panel is held in memory for a GIF.
+MAX_SIDE = 4096
+MIN_SIDE = 16
+#: Largest frame rate: far above real time (25 frames/s); GIFs cap at 50 (20 ms delays).
+MAX_FPS = 240.0
+SEED_MAX = 2**32 - 1
+
+
+def _check_int(name: str, v: object, lo: int, hi: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, int | np.integer) or not lo <= v <= hi:
+        raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {v!r}")
+    return int(v)
+
+
+def check_frame(width: object, height: object, fps: object = None) -> None:
+    """Panel size and frame rate, before anything is rendered (each named in the error)."""
+    _check_int("width", width, MIN_SIDE, MAX_SIDE)
+    _check_int("height", height, MIN_SIDE, MAX_SIDE)
+    if fps is not None and (isinstance(fps, bool) or not isinstance(fps, int | float)
+                            or not (math.isfinite(fps) and 0 < fps <= MAX_FPS)):
+        raise ValueError(f"fps must be a finite number in (0, {MAX_FPS:g}], got {fps!r}")
 
 
 def rollout_targets(*, quick: bool = False) -> dict[str, Variant]:
@@ -157,8 +188,8 @@ def rollout_frames(
         raise ValueError(f"every must be >= 1, got {every!r}")
     if steps is not None and steps < 1:
         raise ValueError(f"steps must be >= 1, got {steps!r}")
-    if width < 16 or height < 16:
-        raise ValueError(f"frame size must be at least 16x16, got {width}x{height}")
+    check_frame(width, height)
+    _check_int("seed", seed, 0, SEED_MAX)
     _ensure_headless_gl()
     horizon = variant.env.horizon if steps is None else min(steps, variant.env.horizon)
     pi = None
@@ -280,19 +311,21 @@ def rollout(
         raise ValueError(f"video {str(out)!r}: folder {str(path.parent)!r} does not exist")
     if path.exists() and not force:
         raise ValueError(f"video {str(out)!r} exists; pass --force to replace it")
+    check_frame(width, height, fps)
+    _check_int("seed", seed, 0, SEED_MAX)
+    _check_int("every", every, 1, 1 << 20)
     variant = resolve_target(name, quick=quick)
     rate = fps if fps is not None else 1.0 / (ENV_DT * every)
-    if rate <= 0:
-        raise ValueError(f"fps must be > 0, got {fps!r}")
     summary: dict[str, dict[str, Any]] = {}
     frames = rollout_frames(variant, controllers, seed=seed, policy=policy, settings=settings,
                             steps=steps, every=every, width=width, height=height,
                             summary=summary)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}{suffix}")
-    try:
-        n = (_write_gif if suffix == ".gif" else _write_mp4)(frames, tmp, rate)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return RolloutResult(path=path, frames=n, summary=summary)
+    written = {"frames": 0}
+
+    def encode(tmp: Path) -> None:
+        written["frames"] = (_write_gif if suffix == ".gif" else _write_mp4)(frames, tmp, rate)
+
+    # The user named this one file (and --force to replace it): no output folder's guard.
+    atomic.write_file(path, encode, guarded=False,
+                      check=lambda p: check_video(p, frames=written["frames"]))
+    return RolloutResult(path=path, frames=written["frames"], summary=summary)

@@ -14,7 +14,8 @@ are the same on every backend, and so is each episode's record (same seeds, same
 * ``local`` (the default, no extra dependency): the driver itself with ``jobs=1``, else a
   pool of ``jobs`` spawned worker processes. Workers load each policy and build each env
   once, run with ``torch.set_num_threads(1)`` and ignore SIGINT: Ctrl-C reaches the driver
-  alone, which stops with every finished episode kept.
+  alone, which stops with every finished episode kept. A worker ends with its driver, a
+  SIGKILL of the driver included (:func:`esdrl.lifetime.die_with_parent`).
 * ``ray`` (``pip install 'esdrl[ray]'``; :mod:`esdrl.experiments.ray_backend`): each
   episode is a Ray task (``num_cpus=1``), at most ``jobs`` in flight, each record
   written to the store as its task finishes (``ray.wait``). Without ``address`` a private
@@ -33,6 +34,7 @@ What a job is and what its record holds: :mod:`esdrl.experiments.jobs`.
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
@@ -170,7 +172,8 @@ def execute(
                     keep(run_job(job))
             else:
                 ctx = mp.get_context("spawn")
-                with ctx.Pool(min(n_jobs, len(todo)), initializer=init_worker) as pool:
+                with ctx.Pool(min(n_jobs, len(todo)), initializer=init_worker,
+                              initargs=(os.getpid(),)) as pool:
                     for rec in _unordered(pool, todo):
                         keep(rec)
         finally:

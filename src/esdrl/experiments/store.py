@@ -7,10 +7,16 @@ flight.
 
 Each record carries ``sha256``, the checksum of the rest of the record; reading the store
 checks it, so an edited or damaged record raises :class:`StoreError` naming the file and
-line instead of being used (records written before checksums existed have none and are
-read as they are). A torn last line (a write cut short by a kill or a full disk) is
-dropped before the next record is appended (:func:`appender`), so it cannot swallow that
-record.
+line instead of being used. Checksums are not optional: a record without one (written
+before they existed, or with it deleted) is refused too, naming ``esdrl migrate DIR``,
+which adds them to old stores (:func:`add_checksums`). A torn last line (a write cut short
+by a kill or a full disk) is dropped before the next record is appended (:func:`appender`),
+so it cannot swallow that record; an append the disk refuses is an
+:class:`esdrl.atomic.WriteError` naming the store.
+
+The store is the one file esdrl appends to rather than writes whole (each record is its
+own checksummed unit); a new store is listed in its output folder's marker as append-only
+before it is created (:func:`esdrl.outdir.note_append`).
 
 Not for running episodes (:mod:`esdrl.experiments.runner`) or for what a record holds
 (:func:`esdrl.experiments.jobs.run_job`).
@@ -26,8 +32,11 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-__all__ = ["EPISODES_FILE", "StoreError", "appender", "read_jsonl", "read_store",
-           "record_sha256"]
+from esdrl import atomic
+from esdrl.outdir import find_output_root, note_append
+
+__all__ = ["EPISODES_FILE", "StoreError", "add_checksums", "appender", "read_jsonl",
+           "read_store", "record_sha256"]
 
 EPISODES_FILE = "episodes.jsonl"
 
@@ -43,13 +52,24 @@ def record_sha256(rec: dict[str, Any]) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
+def _migrate_hint(path: Path) -> str:
+    root = find_output_root(path.parent) or path.parent
+    return f"run `esdrl migrate {root}` once to add checksums to records from before them"
+
+
 def read_jsonl(path: Path) -> Iterator[dict[str, Any]]:
     """The records of a store, each checked against its ``sha256`` (then dropped).
 
     An unterminated last line (a write cut short) is skipped; any other line that is not a
-    record, or a record whose checksum does not match, raises :class:`StoreError` naming
-    ``path`` and the line.
+    record, a record without a checksum, or one whose checksum does not match, raises
+    :class:`StoreError` naming ``path`` and the line.
     """
+    for rec, _ in _records(path, unchecked=False):
+        yield rec
+
+
+def _records(path: Path, *, unchecked: bool) -> Iterator[tuple[dict[str, Any], bool]]:
+    """(record, whether it carried a checksum); ``unchecked``: records without one pass."""
     if not path.is_file():
         return
     with path.open("rb") as f:
@@ -72,12 +92,15 @@ def read_jsonl(path: Path) -> Iterator[dict[str, Any]]:
                 continue
             raise StoreError(f"{path}:{i}: not an episode record (no 'key')")
         sha = rec.pop("sha256", None)
+        if sha is None and not unchecked:
+            raise StoreError(f"{path}:{i}: record {rec['key']!r} has no sha256; "
+                             + _migrate_hint(path))
         if sha is not None and sha != record_sha256(rec):
             raise StoreError(
                 f"{path}:{i}: record {rec['key']!r} does not match its sha256 (edited or "
                 "corrupt); delete the line to recompute it"
             )
-        yield rec
+        yield rec, sha is not None
 
 
 def _drop_torn_tail(path: Path) -> None:
@@ -110,19 +133,52 @@ def read_store(folder: Path) -> dict[str, dict[str, Any]]:
     return {r["key"]: r for r in read_jsonl(folder / EPISODES_FILE)}
 
 
+def _line(rec: dict[str, Any]) -> str:
+    return json.dumps({**rec, "sha256": record_sha256(rec)}, separators=(",", ":")) + "\n"
+
+
 @contextmanager
 def appender(folder: Path, *, repair: bool = True) -> Iterator[Callable[[dict[str, Any]], None]]:
     """A function that appends one record (with its checksum) to ``folder``'s store and
-    flushes it; ``repair`` first cuts a torn last line."""
+    flushes it; ``repair`` first cuts a torn last line. A refused write is a
+    :class:`~esdrl.atomic.WriteError` naming the store."""
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / EPISODES_FILE
-    if repair:
-        _drop_torn_tail(path)
-    with path.open("a") as f:
+    if not path.exists():
+        note_append(path)
+    try:
+        if repair:
+            _drop_torn_tail(path)
+        f = path.open("a")
+    except OSError as err:
+        raise atomic.WriteError(f"{path}: could not open for appending "
+                                f"({err.strerror or err})", err.errno) from None
+    with f:
 
         def append(rec: dict[str, Any]) -> None:
-            f.write(json.dumps({**rec, "sha256": record_sha256(rec)}, separators=(",", ":"))
-                    + "\n")
-            f.flush()
+            try:
+                f.write(_line(rec))
+                f.flush()
+            except OSError as err:
+                raise atomic.WriteError(f"{path}: could not append a record "
+                                        f"({err.strerror or err}); the records before it "
+                                        "are kept", err.errno) from None
 
         yield append
+
+
+def add_checksums(path: Path) -> tuple[int, int]:
+    """Give every record of the store ``path`` that has none its checksum (``esdrl
+    migrate``), rewriting the store whole; returns (records, checksums added). Records
+    whose checksum does not match are an error, as on reading."""
+    pairs = list(_records(path, unchecked=True))
+    added = sum(not had for _, had in pairs)
+    if added:
+        atomic.write_file(path, "".join(_line(r) for r, _ in pairs), guarded=False,
+                          check=lambda p: _check_all(p, len(pairs)))
+    return len(pairs), added
+
+
+def _check_all(path: Path, n: int) -> None:
+    if sum(1 for _ in read_jsonl(path)) != n:
+        raise ValueError(f"does not hold the {n} records written")

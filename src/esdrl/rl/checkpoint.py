@@ -17,31 +17,26 @@ half-removed folder never looks like a checkpoint). So a complete generation exi
 every instant, and :func:`latest_checkpoint_dir` returns the newest one whose files match
 their checksums; leftovers (``*.tmp``, ``*.del``, ``.NAME.tmpPID``) are removed by the next
 save (:func:`remove_leftovers`). Single files are written to a temporary name, fsynced and
-renamed. A write that fails (full disk) removes its temporary file and raises
-:class:`CheckpointError` naming the path, leaving the previous files intact.
+renamed (:mod:`esdrl.atomic`, which also reads each file back before it takes its name).
+A write that fails (full disk) removes its temporary file and raises
+:class:`esdrl.atomic.WriteError` (an ``OSError``) naming the path, leaving the previous
+files intact. Checksums are not optional: a ``state.json`` without them (written before
+they existed) is refused with a message naming ``esdrl migrate DIR``.
 
 Loading reads tensors with safetensors and metadata with ``json``: neither can execute
 code from the file. Malformed files raise :class:`CheckpointError` with the path and what
 was wrong.
 
 Fault injection (tests only, ``tests/test_faults.py``): every filesystem operation of a
-save (write, rename, unlink, rmdir, mkdir) calls :func:`fault_point`. With
-``ESDRL_FAULT_KILL_AT=N`` in the environment the process SIGKILLs itself at the N-th
-operation (counted from process start, or from :func:`reset_fault_counter`), with
-``ESDRL_FAULT_KILL_AT=OP:PART[:K]`` at the K-th ``OP`` on a file whose name contains
-``PART`` (e.g. ``rename:checkpoint-``); ``ESDRL_FAULT_ENOSPC_AT`` (same syntax) raises
-``OSError(ENOSPC)`` there instead; ``ESDRL_FAULT_LOG=PATH`` appends one line per operation.
-Unset, it costs three dict lookups per file written.
+save (write, rename, unlink, rmdir, mkdir) calls :func:`esdrl.atomic.fault_point` (see
+there: ``ESDRL_FAULT_KILL_AT``, ``ESDRL_FAULT_ENOSPC_AT``, ``ESDRL_FAULT_LOG``).
 """
 
 from __future__ import annotations
 
-import errno
-import hashlib
 import json
 import os
 import re
-import signal
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -50,10 +45,14 @@ from typing import Any
 import numpy as np
 import torch
 from numpy.typing import NDArray
-from safetensors import SafetensorError, safe_open
+from safetensors import SafetensorError
 from safetensors.numpy import load_file as np_load_file
 from safetensors.numpy import save_file as np_save_file
 from safetensors.torch import load_file, save_file
+
+from esdrl import atomic
+from esdrl.atomic import fault_point, reset_fault_counter, sha256_file
+from esdrl.outdir import note_dir
 
 __all__ = [
     "CHECKPOINT_FORMAT",
@@ -65,6 +64,7 @@ __all__ = [
     "load_tensors",
     "package_versions",
     "read_json",
+    "reset_fault_counter",
     "save_tensors",
     "sha256_file",
     "write_checkpoint",
@@ -81,50 +81,6 @@ _LEGACY = ("checkpoint.tmp", "checkpoint", "checkpoint.old")
 
 class CheckpointError(ValueError):
     """A checkpoint or policy file is missing, truncated, corrupt or does not match."""
-
-
-# -- fault injection (test hook, see the module docstring) -------------------------------------
-_FAULT_OPS = 0
-_FAULT_MATCHES: dict[str, int] = {}
-
-
-def reset_fault_counter() -> None:
-    global _FAULT_OPS
-    _FAULT_OPS = 0
-    _FAULT_MATCHES.clear()
-
-
-def _fault_hit(spec: str | None, op: str, name: str) -> bool:
-    """``N``: the N-th operation; ``OP:PART[:K]``: the K-th (default 1st) ``OP`` on a name
-    containing ``PART``."""
-    if not spec:
-        return False
-    if spec.isdigit():
-        return int(spec) == _FAULT_OPS
-    want_op, _, rest = spec.partition(":")
-    part, _, k = rest.partition(":")
-    if op != want_op or part not in name:
-        return False
-    _FAULT_MATCHES[spec] = _FAULT_MATCHES.get(spec, 0) + 1
-    return _FAULT_MATCHES[spec] == int(k or 1)
-
-
-def fault_point(op: str, path: Path) -> None:
-    """Mark one filesystem operation of a save (``op`` on ``path``) as a fault site."""
-    global _FAULT_OPS
-    env = os.environ
-    if not ("ESDRL_FAULT_KILL_AT" in env or "ESDRL_FAULT_ENOSPC_AT" in env
-            or "ESDRL_FAULT_LOG" in env):
-        return
-    _FAULT_OPS += 1
-    log = env.get("ESDRL_FAULT_LOG")
-    if log:
-        with open(log, "a") as f:
-            f.write(f"{_FAULT_OPS} {op} {path.name}\n")
-    if _fault_hit(env.get("ESDRL_FAULT_KILL_AT"), op, path.name):
-        os.kill(os.getpid(), signal.SIGKILL)
-    if _fault_hit(env.get("ESDRL_FAULT_ENOSPC_AT"), op, path.name):
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
 
 
 # -- files ---------------------------------------------------------------------------------
@@ -145,60 +101,16 @@ def package_versions() -> dict[str, str]:
     }
 
 
-def _tmp(path: Path) -> Path:
-    return path.with_name(f".{path.name}.tmp{os.getpid()}")
-
-
-def sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def _fsync(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 def _write_new(path: Path, write: Callable[[Path], object]) -> str:
-    """Write ``path`` (a fresh name) with ``write``, fsync it; return its sha256.
-
-    A failure (full disk, EFBIG, ...) removes the partial file and raises CheckpointError.
-    """
-    try:
-        fault_point("write", path)
-        write(path)
-        _fsync(path)
-        return sha256_file(path)
-    except (OSError, SafetensorError) as err:
-        path.unlink(missing_ok=True)
-        raise CheckpointError(f"{path}: could not write ({err})") from None
-
-
-def _replace(src: Path, dst: Path) -> None:
-    try:
-        fault_point("rename", dst)
-        os.replace(src, dst)
-    except OSError as err:
-        src.unlink(missing_ok=True)
-        raise CheckpointError(f"{dst}: could not rename into place ({err})") from None
-
-
-def _atomic(path: Path, write: Callable[[Path], object]) -> str:
-    tmp = _tmp(path)
-    sha = _write_new(tmp, write)
-    _replace(tmp, path)
-    return sha
+    """Write ``path`` (a fresh name inside a folder renamed into place later) with
+    ``write``, fsync and read it back; return its sha256 (:func:`esdrl.atomic.write_synced`:
+    a failure removes the partial file and raises :class:`~esdrl.atomic.WriteError`)."""
+    return atomic.write_synced(path, write, io_errors=(SafetensorError,))
 
 
 def atomic_write_text(path: Path, text: str) -> str:
-    """Write ``text`` to ``path`` via a fsynced temporary file; return its sha256."""
-    return _atomic(path, lambda p: p.write_text(text))
+    """Write ``text`` to ``path`` via a fsynced, checked temporary file; return its sha256."""
+    return atomic.write_file(path, text)
 
 
 def _tensors_cpu(tensors: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -208,13 +120,14 @@ def _tensors_cpu(tensors: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
 def save_tensors(path: Path, tensors: dict[str, torch.Tensor]) -> str:
     """Write torch tensors to ``path`` atomically; return the file's sha256."""
     cpu = _tensors_cpu(tensors)
-    return _atomic(path, lambda p: save_file(cpu, str(p)))
+    return atomic.write_file(path, lambda p: save_file(cpu, str(p)), io_errors=(SafetensorError,))
 
 
 def save_arrays(path: Path, arrays: dict[str, NDArray[Any]]) -> str:
     """Write numpy arrays to ``path`` atomically; return the file's sha256."""
     contiguous = {k: np.ascontiguousarray(v) for k, v in arrays.items()}
-    return _atomic(path, lambda p: np_save_file(contiguous, str(p)))
+    return atomic.write_file(path, lambda p: np_save_file(contiguous, str(p)),
+                             io_errors=(SafetensorError,))
 
 
 def _read_safetensors(path: Path, loader: Any) -> Any:
@@ -290,17 +203,20 @@ def remove_dir(d: Path) -> None:
 
 
 def replace_dir(tmp: Path, final: Path) -> None:
-    """Put the complete folder ``tmp`` at ``final``, retiring what was there."""
+    """Put the complete folder ``tmp`` at ``final``, retiring what was there (listed in the
+    output folder's marker first, :func:`esdrl.outdir.note_dir`)."""
+    note_dir(final)
     if final.exists():
         remove_dir(final)
     fault_point("rename", final)
     os.replace(tmp, final)
 
 
-# Names only an interrupted save makes: checkpoint-N.tmp, X.del, .epoch-N.tmp, .NAME.tmpPID.
+# Names only an interrupted save makes: checkpoint-N.tmp, X.del, .epoch-N.tmp, .NAME.tmpPID
+# (+ the name's suffix: esdrl.atomic.temp_name).
 _LEFTOVER = re.compile(
     r"^(checkpoint-\d{6,}\.tmp|(checkpoint(-\d{6,}|\.old|\.tmp)?|epoch-\d{4,})\.del"
-    r"|\.epoch-\d{4,}\.tmp|\..+\.tmp\d+)$"
+    r"|\.epoch-\d{4,}\.tmp|\..+\.tmp\d+(\.[^.]+)?)$"
 )
 
 
@@ -348,14 +264,9 @@ def checkpoint_problem(d: Path) -> str | None:
     if state.get("format") not in _READABLE_FORMATS:
         return f"{d / STATE}: format {state.get('format')!r}, expected {CHECKPOINT_FORMAT!r}"
     files = state.get("files")
-    if files is None:  # format 1: no checksums; the files must at least be readable
-        for name in ("model.safetensors", "replay.safetensors"):
-            try:
-                with safe_open(str(d / name), framework="numpy"):
-                    pass
-            except (SafetensorError, OSError, ValueError) as err:
-                return f"{d / name}: not a readable safetensors file ({err})"
-        return None
+    if files is None:  # format 1: written before checksums; never trusted unchecked
+        return (f"{d / STATE}: lists no checksums (written by an esdrl from before them); "
+                f"run `esdrl migrate {d.parent}` once")
     if not isinstance(files, dict) or not files:
         return f"{d / STATE}: 'files' must map file names to sha256, got {files!r}"
     for name, sha in files.items():
@@ -401,18 +312,20 @@ def write_checkpoint(
         fault_point("mkdir", tmp)
         tmp.mkdir()
     except OSError as err:
-        raise CheckpointError(f"{tmp}: could not create ({err})") from None
+        raise atomic.WriteError(f"{tmp}: could not create ({err.strerror or err})",
+                                err.errno) from None
     try:
         files = {name: _write_new(tmp / name, w) for name, w in writers.items()}
         text = json.dumps({**state, "format": CHECKPOINT_FORMAT, "generation": gen,
                            "files": files})
         _write_new(tmp / STATE, lambda p: p.write_text(text))
-    except CheckpointError:
+    except (atomic.WriteError, CheckpointError):
         _remove_tree(tmp)
         raise
+    note_dir(final)  # listed in the run's marker before it takes its name
     fault_point("rename", final)
     os.replace(tmp, final)
-    _fsync(run_dir)
+    atomic.fsync_dir(run_dir)
     for old in existing:  # only now: a complete newer generation is in place
         remove_dir(old)
     return final

@@ -31,15 +31,14 @@ from __future__ import annotations
 
 import json
 import math
-import shutil
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from esdrl import atomic
 from esdrl.envs.randomize import RandomizeRanges, parse_randomize
-from esdrl.outdir import claim_output_dir
-from esdrl.rl.checkpoint import atomic_write_text
+from esdrl.outdir import claim_output_dir, release_output_dir
 from esdrl.rl.evaluate import EvalResult, evaluate_policy
 from esdrl.rl.policy import load_policy
 from esdrl.rl.pretrained import PRETRAINED
@@ -237,7 +236,23 @@ def make_ladder(
             f"select_seed and eval_seed must differ (both {eval_seed!r}): a rung's success "
             "is measured on episodes its selection did not see"
         )
+    if not sorted((run_dir / "snapshots").glob("epoch-*")):  # before --out is made or marked
+        raise ValueError(f"run_dir {str(run_dir)!r}: no snapshots/epoch-* there (a run "
+                         "trained with --snapshot-every N)")
     out_dir = claim_output_dir(out_dir, "ladder", option="out_dir")  # before any work
+    try:
+        return _make_ladder(run_dir, out_dir, targets=targets, select_episodes=select_episodes,
+                            select_seed=select_seed, episodes=episodes, eval_seed=eval_seed,
+                            train_command=train_command, log=log)
+    finally:
+        release_output_dir(out_dir)
+
+
+def _make_ladder(
+    run_dir: Path, out_dir: Path, *, targets: Sequence[float], select_episodes: int,
+    select_seed: int, episodes: int, eval_seed: int, train_command: str,
+    log: Callable[[str], None],
+) -> list[Rung]:
     scores = score_snapshots(
         run_dir, episodes=select_episodes, seed=select_seed,
         progress=lambda name, r: log(f"  {name}: selection success {r.success_rate:.2f}"),
@@ -261,11 +276,11 @@ def make_ladder(
         )
         dest = rung.path
         dest.mkdir(parents=True, exist_ok=True)
-        for f in POLICY_FILES:
-            shutil.copyfile(src / f, dest / f)
-        atomic_write_text(dest / RUNG_FILE, json.dumps(rung.to_dict(), indent=1) + "\n")
-        atomic_write_text(dest / "README.md", _readme(rung, f"snapshots/{name}",
-                                                      res.success_ci95, selection))
+        atomic.write_files({
+            **{dest / f: (src / f).read_bytes() for f in POLICY_FILES},
+            dest / RUNG_FILE: json.dumps(rung.to_dict(), indent=1) + "\n",
+            dest / "README.md": _readme(rung, f"snapshots/{name}", res.success_ci95,
+                                        selection)})
         log(f"{rung.name}: {name}, held-out success {res.success_rate:.1%} "
             f"[{res.success_ci95[0]:.1%}, {res.success_ci95[1]:.1%}]")
         rungs.append(rung)
@@ -293,5 +308,5 @@ def write_rung_record(
         randomize=None if spec is None else {
             k: (float(v[0]), float(v[1])) for k, v in parse_randomize(spec).to_dict().items()},
     )
-    atomic_write_text(policy_dir / RUNG_FILE, json.dumps(rung.to_dict(), indent=1) + "\n")
+    atomic.write_file(policy_dir / RUNG_FILE, json.dumps(rung.to_dict(), indent=1) + "\n")
     return rung

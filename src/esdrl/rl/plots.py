@@ -11,6 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from esdrl import atomic
+
 __all__ = ["plot_run_comparison", "plot_training_curve", "smooth"]
 
 
@@ -52,10 +54,10 @@ def plot_training_curve(
     ax.legend(fontsize=7, loc="lower right")
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
+    try:
+        atomic.write_file(path, lambda p: fig.savefig(p, format="png"))
+    finally:
+        plt.close(fig)
 
 
 def plot_run_comparison(
@@ -88,7 +90,7 @@ def plot_run_comparison(
     a_sr.legend(fontsize=7, loc="upper left")
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
+    try:
+        atomic.write_file(path, lambda p: fig.savefig(p, format="png"))
+    finally:
+        plt.close(fig)

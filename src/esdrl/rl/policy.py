@@ -16,6 +16,7 @@ collectors keep torch.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from collections.abc import Sequence
@@ -26,26 +27,29 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from esdrl import atomic
 from esdrl.rl.checkpoint import (
     CheckpointError,
-    atomic_write_text,
     load_tensors,
     package_versions,
     read_json,
-    save_tensors,
     verify_sha256,
 )
 from esdrl.rl.networks import Actor
 from esdrl.rl.normalizer import IdentityNormalizer, RunningNormalizer
 
-__all__ = ["POLICY_FORMAT", "POLICY_FORWARD", "FixedOrderMLP", "Policy", "fixed_tanh",
-           "load_policy", "save_policy"]
+__all__ = ["MAX_DIM", "POLICY_FORMAT", "POLICY_FORWARD", "FixedOrderMLP", "Policy",
+           "fixed_tanh", "load_policy", "policy_file_contents", "save_policy"]
 
 POLICY_FORMAT = "esdrl-policy/1"
 WEIGHTS, META = "policy.safetensors", "policy.json"
 #: The forward pass that computes every loaded policy's actions; a new value means actions
 #: may change in their last bits (results from before it are not comparable bit for bit).
 POLICY_FORWARD = "fixed-order-float64/1"
+#: Largest size (observation, goal, action, hidden width) a policy file may state: checked
+#: before anything is allocated (a Fetch policy has 25 + 3 -> 4 and 256-wide layers).
+MAX_DIM = 1 << 16
+MAX_LAYERS = 64
 
 #: One layer of :class:`FixedOrderMLP`: ``("linear", W, b)`` with W of shape (n_in, n_out),
 #: ``("layernorm", gain, bias)`` or ``("relu", _, _)``.
@@ -235,17 +239,16 @@ class Policy:
         return self.mlp(self.state(obs))
 
 
-def save_policy(
-    run_dir: Path,
+def policy_file_contents(
     actor: Actor,
     o_norm: RunningNormalizer,
     g_norm: RunningNormalizer,
     meta: dict[str, Any],
-) -> None:
-    """Write ``policy.safetensors`` and ``policy.json`` (with the weights' sha256), each
-    atomically."""
-    run_dir.mkdir(parents=True, exist_ok=True)
-    sha = save_tensors(run_dir / WEIGHTS, dict(actor.state_dict()))
+) -> dict[str, bytes | str]:
+    """``policy.safetensors`` and ``policy.json`` (with the weights' sha256), by name."""
+    from safetensors.torch import save
+
+    weights = save({k: v.detach().contiguous().cpu() for k, v in actor.state_dict().items()})
     full = {
         "format": POLICY_FORMAT,
         **meta,
@@ -254,15 +257,37 @@ def save_policy(
         "g_norm": {k: v.tolist() for k, v in g_norm.state().items()},
         "clip_obs": o_norm.clip,
         "versions": package_versions(),
-        "weights_sha256": sha,
+        "weights_sha256": hashlib.sha256(weights).hexdigest(),
     }
-    atomic_write_text(run_dir / META, json.dumps(full, indent=1))
+    return {WEIGHTS: weights, META: json.dumps(full, indent=1)}
+
+
+def save_policy(
+    run_dir: Path,
+    actor: Actor,
+    o_norm: RunningNormalizer,
+    g_norm: RunningNormalizer,
+    meta: dict[str, Any],
+) -> None:
+    """Write ``policy.safetensors`` and ``policy.json`` (with the weights' sha256), both
+    checked before either takes its name (:func:`esdrl.atomic.write_files`)."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    files = policy_file_contents(actor, o_norm, g_norm, meta)
+    atomic.write_files({run_dir / name: blob for name, blob in files.items()})
 
 
 def _require(meta: dict[str, Any], key: str, path: Path) -> Any:
     if key not in meta:
         raise CheckpointError(f"{path}: missing key {key!r}")
     return meta[key]
+
+
+def _size(meta: dict[str, Any], key: str, path: Path) -> int:
+    """A size the policy file states: an integer in [1, MAX_DIM], checked before use."""
+    v = _require(meta, key, path)
+    if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= MAX_DIM:
+        raise CheckpointError(f"{path}: {key} must be an integer in [1, {MAX_DIM}], got {v!r}")
+    return v
 
 
 def load_policy(path: str | Path, *, env_id: str | None = None) -> Policy:
@@ -288,20 +313,26 @@ def load_policy(path: str | Path, *, env_id: str | None = None) -> Policy:
         raise CheckpointError(
             f"{path}: policy was trained on {trained_on!r}, not on {env_id!r}"
         )
+    obs_dim, goal_dim, act_dim = (_size(meta, k, meta_path) for k in ("obs_dim", "goal_dim",
+                                                                     "act_dim"))
+    raw_hidden = _require(meta, "hidden", meta_path)
+    if not isinstance(raw_hidden, list) or not 1 <= len(raw_hidden) <= MAX_LAYERS:
+        raise CheckpointError(f"{meta_path}: hidden must be a list of 1 to {MAX_LAYERS} layer "
+                              f"widths, got {raw_hidden!r}")
+    hidden = tuple(_size({"hidden": h}, "hidden", meta_path) for h in raw_hidden)
     try:
-        obs_dim, goal_dim, act_dim = (
-            int(_require(meta, k, meta_path)) for k in ("obs_dim", "goal_dim", "act_dim")
-        )
-        hidden = tuple(int(h) for h in _require(meta, "hidden", meta_path))
         clip = float(meta.get("clip_obs", 5.0))
     except (TypeError, ValueError) as err:
-        raise CheckpointError(f"{meta_path}: malformed sizes ({err})") from None
-    # Policies written before checksums existed have none; every policy esdrl writes has one.
-    if "weights_sha256" in meta:
-        verify_sha256(path / WEIGHTS, meta["weights_sha256"])
+        raise CheckpointError(f"{meta_path}: malformed clip_obs ({err})") from None
+    # Checksums are not optional: a policy without one is not evaluated unchecked.
+    if "weights_sha256" not in meta:
+        raise CheckpointError(f"{meta_path}: no weights_sha256 (written by an esdrl from "
+                              f"before checksums); run `esdrl migrate {path}` once")
+    verify_sha256(path / WEIGHTS, meta["weights_sha256"])
     tensors = load_tensors(path / WEIGHTS)
-    actor = Actor(obs_dim + goal_dim, act_dim, hidden)
-    expected = {k: tuple(v.shape) for k, v in actor.state_dict().items()}
+    with torch.device("meta"):  # the shapes the sizes imply, without allocating them
+        shapes = Actor(obs_dim + goal_dim, act_dim, hidden).state_dict()
+    expected = {k: tuple(v.shape) for k, v in shapes.items()}
     got = {k: tuple(v.shape) for k, v in tensors.items()}
     if expected != got:
         diff = sorted(set(expected.items()) ^ set(got.items()))[:4]
@@ -309,6 +340,14 @@ def load_policy(path: str | Path, *, env_id: str | None = None) -> Policy:
             f"{path / WEIGHTS}: weights do not match an actor for obs {obs_dim} + goal "
             f"{goal_dim} -> action {act_dim}, hidden {hidden}; differing entries: {diff}"
         )
+    bad = [k for k, v in tensors.items() if not v.dtype.is_floating_point]
+    if bad:
+        raise CheckpointError(f"{path / WEIGHTS}: weights {bad[:4]} are not real floats "
+                              f"({tensors[bad[0]].dtype})")
+    bad = [k for k, v in tensors.items() if not torch.isfinite(v).all()]
+    if bad:
+        raise CheckpointError(f"{path / WEIGHTS}: weights {bad[:4]} are not finite")
+    actor = Actor(obs_dim + goal_dim, act_dim, hidden)
     actor.load_state_dict(tensors, strict=True)
     actor.requires_grad_(False)
     if meta.get("normalize", False):

@@ -67,17 +67,44 @@ def is_sb3_zip(path: str | Path) -> bool:
     return {"data", "policy.pth"} <= names
 
 
-def _layers(sd: Mapping[str, Any], prefix: str) -> list[tuple[NDArray[np.float32],
-                                                             NDArray[np.float32]]]:
-    """The Linear layers ``prefix.N.weight/bias`` in index order, as (W^T, b) numpy pairs."""
+def _linear(sd: Mapping[str, NDArray[Any]], name: str, source: str
+            ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """The Linear layer ``name.weight`` / ``name.bias`` as (W^T, b), checked: both present,
+    a 2-D weight (out, in) and a 1-D bias (out,), real floats, every entry finite."""
+    for part in ("weight", "bias"):
+        if f"{name}.{part}" not in sd:
+            raise ValueError(f"{source}: {name}.{part} is missing")
+    w, b = sd[f"{name}.weight"], sd[f"{name}.bias"]
+    for key, x, ndim in ((f"{name}.weight", w, 2), (f"{name}.bias", b, 1)):
+        if x.dtype.kind != "f":
+            raise ValueError(f"{source}: {key} has dtype {x.dtype}, expected real floats")
+        if x.ndim != ndim or 0 in x.shape:
+            raise ValueError(f"{source}: {key} has shape {tuple(x.shape)}, expected a "
+                             f"non-empty {ndim}-D array")
+        if not np.isfinite(x).all():
+            raise ValueError(f"{source}: {key} is not finite at "
+                             f"{np.argwhere(~np.isfinite(x))[:3].tolist()}")
+    if b.shape[0] != w.shape[0]:
+        raise ValueError(f"{source}: {name}.bias has {b.shape[0]} entries for "
+                         f"{w.shape[0]} outputs")
+    return np.asarray(w, np.float32).T.copy(), np.asarray(b, np.float32).copy()
+
+
+def _layers(sd: Mapping[str, NDArray[Any]], prefix: str, source: str
+            ) -> list[tuple[NDArray[np.float32], NDArray[np.float32]]]:
+    """The Linear layers ``prefix.N.weight/bias`` in index order, as (W^T, b) pairs."""
     pat = re.compile(re.escape(prefix) + r"\.(\d+)\.weight$")
     idx = sorted(int(m.group(1)) for k in sd if (m := pat.match(k)))
-    out = []
-    for i in idx:
-        w = np.asarray(sd[f"{prefix}.{i}.weight"], dtype=np.float32)
-        b = np.asarray(sd[f"{prefix}.{i}.bias"], dtype=np.float32)
-        out.append((w.T.copy(), b.copy()))
-    return out
+    return [_linear(sd, f"{prefix}.{i}", source) for i in idx]
+
+
+def _chain(layers: list[tuple[NDArray[np.float32], NDArray[np.float32]]], source: str) -> None:
+    """Each layer's input size must be the previous layer's output size."""
+    for i in range(1, len(layers)):
+        n_out, n_in = layers[i - 1][0].shape[1], layers[i][0].shape[0]
+        if n_in != n_out:
+            raise ValueError(f"{source}: actor layer {i} takes {n_in} inputs, but layer "
+                             f"{i - 1} gives {n_out}")
 
 
 class SB3Policy:
@@ -95,23 +122,24 @@ class SB3Policy:
     def __init__(
         self, state_dict: Mapping[str, Any], *, task: str | None = None, source: str = "model"
     ) -> None:
+        # Everything is checked here, before the first step: shapes, real float dtypes,
+        # finite entries (each error names ``source``, the zip).
         sd = {k: v.detach().cpu().numpy() if hasattr(v, "detach") else np.asarray(v)
               for k, v in state_dict.items() if k.startswith("actor.")}
         if "actor.latent_pi.0.weight" in sd:  # SAC / TQC: tanh(mu(latent_pi(x)))
             self.kind = "sac"
-            self._hidden = _layers(sd, "actor.latent_pi")
-            mu = (np.asarray(sd["actor.mu.weight"], np.float32).T.copy(),
-                  np.asarray(sd["actor.mu.bias"], np.float32).copy())
-            self._out = mu
+            self._hidden = _layers(sd, "actor.latent_pi", source)
+            self._out = _linear(sd, "actor.mu", source)
         elif "actor.mu.0.weight" in sd:  # DDPG / TD3: tanh(mu(x)), mu = Linear/ReLU stack
             self.kind = "td3"
-            layers = _layers(sd, "actor.mu")
+            layers = _layers(sd, "actor.mu", source)
             self._hidden, self._out = layers[:-1], layers[-1]
         else:
             raise ValueError(
                 f"{source}: no DDPG/TD3 ('actor.mu.0.weight') or SAC ('actor.latent_pi.0."
                 f"weight') actor in the weights; actor keys: {sorted(sd)[:6]}"
             )
+        _chain([*self._hidden, self._out], source)
         self.in_dim = int(self._hidden[0][0].shape[0] if self._hidden else self._out[0].shape[0])
         self.act_dim = int(self._out[0].shape[1])
         expected_in = sum(FETCH_SIZES.values())
@@ -161,6 +189,9 @@ def _read_zip(path: Path) -> dict[str, Any]:
             raw = z.read("policy.pth")
     except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, UnicodeDecodeError) as err:
         raise ValueError(f"{path}: not a Stable-Baselines3 model zip ({err})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: 'data' holds a JSON {type(data).__name__}, not SB3's object "
+                         "of model attributes; not a Stable-Baselines3 model zip")
     kwargs = data.get("policy_kwargs", {})
     if isinstance(kwargs, dict) and ":serialized:" in kwargs:
         raise ValueError(
@@ -188,7 +219,14 @@ def _state_dict(raw: bytes, *, source: str) -> dict[str, NDArray[Any]]:
     bad = [k for k, v in sd.items() if not isinstance(v, torch.Tensor)]
     if bad:
         raise ValueError(f"{source}: entries {bad[:4]} are not tensors")
-    return {str(k): v.detach().numpy() for k, v in sd.items()}
+    out: dict[str, NDArray[Any]] = {}
+    for k, v in sd.items():
+        try:
+            out[str(k)] = v.detach().numpy()
+        except (TypeError, RuntimeError) as err:  # bfloat16 and other non-numpy types
+            raise ValueError(f"{source}: entry {k!r} ({v.dtype}) is not an array of real "
+                             f"floats ({str(err).splitlines()[0]})") from None
+    return out
 
 
 def policy_from_sb3(path_or_model: str | Path | Any, *, task: str | None = None) -> SB3Policy:

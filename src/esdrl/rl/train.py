@@ -26,6 +26,7 @@ import math
 import signal
 import threading
 import time
+import weakref
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -39,13 +40,13 @@ from numpy.typing import NDArray
 from safetensors.numpy import save_file as np_save_file
 from safetensors.torch import save_file as torch_save_file
 
+from esdrl import atomic
 from esdrl.envs import EPISODE_STEPS
-from esdrl.outdir import claim_output_dir
+from esdrl.outdir import claim_output_dir, release_output_dir
 from esdrl.rl.buffer import EpisodeReplay
 from esdrl.rl.checkpoint import (
     STATE,
     CheckpointError,
-    atomic_write_text,
     checkpoint_candidates,
     checkpoint_problem,
     latest_checkpoint_dir,
@@ -61,7 +62,7 @@ from esdrl.rl.collector import CollectorPool, PolicyVector, explore, initial_rng
 from esdrl.rl.config import TrainConfig
 from esdrl.rl.ddpg import Batch, DDPGAgent, UpdateStats, ddpg_update, polyak
 from esdrl.rl.normalizer import IdentityNormalizer, RunningNormalizer
-from esdrl.rl.policy import Policy, save_policy
+from esdrl.rl.policy import Policy, policy_file_contents, save_policy
 
 __all__ = ["TrainResult", "Trainer", "episode_seed", "train"]
 
@@ -155,8 +156,10 @@ class Trainer:
         ):
             raise ValueError(f"snapshot_every must be a positive integer, got {snapshot_every!r}")
         self.cfg = cfg
-        # Before any work: refuse a file, "" or a folder esdrl did not write.
+        # Before any work: refuse a file, "" or a folder esdrl did not write; then hold the
+        # folder (one run at a time) until this trainer is gone.
         self.run_dir = claim_output_dir(run_dir, "train")
+        weakref.finalize(self, release_output_dir, self.run_dir)
         self.stop_requested = False
         # Export the policy to snapshots/epoch-NNNN/ every N epochs (the policy ladder).
         # Not part of the config: snapshots read the state, they never change training.
@@ -388,13 +391,17 @@ class Trainer:
         return Policy(self.agent.actor, self.o_norm, self.g_norm, self.policy_meta())
 
     def export(self) -> None:
-        """Policy export and metrics CSV, each written atomically."""
-        save_policy(self.run_dir, self.agent.actor, self.o_norm, self.g_norm, self.policy_meta())
+        """Policy export and metrics CSV: all three checked before the first is renamed
+        into place (:func:`esdrl.atomic.write_files`)."""
+        files: dict[Path, atomic.Content] = {
+            self.run_dir / name: blob for name, blob in policy_file_contents(
+                self.agent.actor, self.o_norm, self.g_norm, self.policy_meta()).items()}
         buf = io.StringIO()
         writer = csv.DictWriter(buf, fieldnames=CSV_FIELDS)
         writer.writeheader()
         writer.writerows(self.metrics)
-        atomic_write_text(self.run_dir / METRICS, buf.getvalue())
+        files[self.run_dir / METRICS] = buf.getvalue()
+        atomic.write_files(files)
 
     def save(self) -> None:
         """Policy export, metrics CSV and a new checkpoint generation (see
@@ -625,6 +632,16 @@ def train(
     ):
         raise ValueError(f"max_minutes={max_minutes!r}: must be a finite number > 0")
     run_dir = claim_output_dir(run_dir, "train")
+    try:
+        return _train(cfg, run_dir, resume=resume, max_minutes=max_minutes, progress=progress,
+                      snapshot_every=snapshot_every, tensorboard=tensorboard)
+    finally:
+        release_output_dir(run_dir)
+
+
+def _train(cfg: TrainConfig, run_dir: Path, *, resume: bool, max_minutes: float | None,
+           progress: bool, snapshot_every: int | None,
+           tensorboard: str | Path | None) -> TrainResult:
     if not resume and checkpoint_candidates(run_dir):
         raise CheckpointError(
             f"{run_dir} already holds a run; pass resume=True (--resume) or a new directory"

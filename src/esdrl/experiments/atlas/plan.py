@@ -74,12 +74,20 @@ class AtlasConfig:
     default 20 full, 3 quick; ``max_horizon``)."""
 
     def __post_init__(self) -> None:
+        for name in ("families", "controllers", "rungs"):
+            vals = list(getattr(self, name) or ())
+            dup = sorted({v for v in vals if vals.count(v) > 1})
+            if dup:
+                raise ValueError(f"{name} {dup} given more than once (a cell would count "
+                                 "twice)")
         bad = [c for c in self.controllers if c not in CONTROLLERS]
         if bad:
             raise ValueError(f"controllers {bad} unknown; known: {list(CONTROLLERS)}")
         if BASELINE not in self.controllers:
             raise ValueError(f"controllers must include {BASELINE!r} (the atlas compares with "
                              f"it), got {list(self.controllers)}")
+        if self.ladder is not None and not str(self.ladder).strip():
+            raise ValueError("ladder '': name a folder (or None for the shipped policies)")
         if self.rungs is not None and not self.rungs:
             raise ValueError("rungs must name at least one rung (or be None for all)")
 
@@ -108,7 +116,11 @@ def task_rungs(task: str, cfg: AtlasConfig) -> list[Rung]:
     top nominal rungs, and every domain-randomised one); the shipped policy alone, of
     unmeasured success, when no ``rung.json`` exists yet."""
     root = Path(cfg.ladder) if cfg.ladder else POLICIES_DIR
-    rungs = policy_rungs(task, root) or [shipped_rung(task)]
+    rungs = policy_rungs(task, root)
+    if not rungs and cfg.ladder is not None:  # never the shipped policy in its place
+        raise ValueError(f"ladder {cfg.ladder!r}: no rung.json of task {task!r} under it; "
+                         f"add rungs, or leave out the {task} families (--families)")
+    rungs = rungs or [shipped_rung(task)]
     if cfg.rungs is not None:
         rungs = [r for r in rungs if r.name in cfg.rungs]
         if not rungs:

@@ -23,6 +23,7 @@ the usual ``if __name__ == "__main__":`` guard.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import time
@@ -31,6 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from esdrl import atomic
 from esdrl.experiments.atlas.claims import atlas_findings
 from esdrl.experiments.atlas.figures import plot_family, plot_heatmap
 from esdrl.experiments.atlas.plan import AtlasConfig, AtlasPlan, describe_plan, plan_atlas
@@ -40,7 +42,7 @@ from esdrl.experiments.provenance import read_run_json, write_run_json
 from esdrl.experiments.runner import execute
 from esdrl.experiments.specs import eval_seeds
 from esdrl.experiments.store import read_store
-from esdrl.outdir import claim_output_dir, portable_path
+from esdrl.outdir import output_dir, portable_path
 
 __all__ = ["CSV_FIELDS", "AtlasResult", "join_records", "run_atlas"]
 
@@ -81,12 +83,13 @@ def join_records(plan: AtlasPlan, episodes: Sequence[Mapping[str, Any]]) -> list
 
 
 def _write_records(out: Path, records: Sequence[Mapping[str, Any]]) -> None:
-    (out / "atlas.json").write_text(json.dumps(list(records), indent=1))
-    with (out / "atlas.csv").open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(CSV_FIELDS), extrasaction="ignore")
-        w.writeheader()
-        for r in records:
-            w.writerow({k: "" if r.get(k) is None else r.get(k) for k in CSV_FIELDS})
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=list(CSV_FIELDS), extrasaction="ignore")
+    w.writeheader()
+    for r in records:
+        w.writerow({k: "" if r.get(k) is None else r.get(k) for k in CSV_FIELDS})
+    atomic.write_files({out / "atlas.json": json.dumps(list(records), indent=1),
+                        out / "atlas.csv": buf.getvalue()})
 
 
 def _run_history(out: Path) -> list[dict[str, Any]]:
@@ -125,7 +128,11 @@ def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
               announce: bool = True) -> AtlasResult:
     """Run (or resume) the atlas and write records, comparisons, atlas.md and figures."""
     cfg = cfg or AtlasConfig()
-    out = claim_output_dir(out, "atlas")  # before any work; refuses folders not ours
+    with output_dir(out, "atlas") as d:  # before any work; refuses folders not ours
+        return _run_atlas(d, cfg, announce=announce)
+
+
+def _run_atlas(out: Path, cfg: AtlasConfig, *, announce: bool) -> AtlasResult:
     t0 = time.perf_counter()
     plan = plan_atlas(cfg, out)
     if announce:
@@ -138,11 +145,10 @@ def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
     records = join_records(plan, episodes)
     _write_records(out, records)
     findings = atlas_findings(records, plan.families, plan.rungs, cfg.controllers)
-    (out / "comparisons.json").write_text(
-        json.dumps([_comparison_json(c) for c in findings.comparisons], indent=1))
+    atomic.write_json(out / "comparisons.json",
+                      [_comparison_json(c) for c in findings.comparisons])
     if findings.dr:
-        (out / "dr_comparisons.json").write_text(
-            json.dumps([_dr_json(c) for c in findings.dr], indent=1))
+        atomic.write_json(out / "dr_comparisons.json", [_dr_json(c) for c in findings.dr])
     figures: list[Path] = []
     if cfg.figures:
         for fam in plan.families:

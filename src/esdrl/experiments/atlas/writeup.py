@@ -20,6 +20,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from esdrl import atomic
 from esdrl.control import METHOD
 from esdrl.experiments.atlas.claims import (
     ARMS,
@@ -347,5 +348,5 @@ def atlas_blocks(
 
 def write_atlas_md(path: Path, findings: AtlasFindings, **layout: Any) -> Path:
     """Write ``atlas.md`` from the findings (``layout``: :func:`atlas_blocks`'s keywords)."""
-    path.write_text(render_markdown(atlas_blocks(findings, **layout)))
+    atomic.write_file(path, render_markdown(atlas_blocks(findings, **layout)))
     return path

@@ -47,6 +47,12 @@ class ReproduceConfig:
     default 30 full, 8 quick; ``max_horizon``)."""
 
     def __post_init__(self) -> None:
+        for name in ("experiments", "controllers"):
+            vals = list(getattr(self, name) or ())
+            dup = sorted({v for v in vals if vals.count(v) > 1})
+            if dup:
+                raise ValueError(f"{name} {dup} given more than once (a cell would count "
+                                 "twice)")
         bad = [c for c in self.controllers if c not in CONTROLLERS]
         if bad:
             raise ValueError(f"controllers {bad} unknown; known: {list(CONTROLLERS)}")

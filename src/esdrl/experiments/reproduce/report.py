@@ -22,6 +22,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from esdrl import atomic
 from esdrl.control import BASELINE, METHOD
 from esdrl.envs import SUCCESS_DISTANCE
 from esdrl.experiments.compare import ALPHA, Comparison
@@ -399,6 +400,6 @@ def write_report(
                           policies=policies, episodes_wall_s=episodes_wall_s,
                           new_episodes=new_episodes, readings=readings,
                           new_readings=new_readings)
-    (out / "report.md").write_text(render_markdown(blocks))
-    (out / "report.html").write_text(render_html(blocks))
+    atomic.write_files({out / "report.md": render_markdown(blocks),
+                        out / "report.html": render_html(blocks)})
     return blocks

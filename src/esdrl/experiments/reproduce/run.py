@@ -22,6 +22,7 @@ the usual ``if __name__ == "__main__":`` guard.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import time
 from collections.abc import Mapping, Sequence
@@ -29,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from esdrl import atomic
 from esdrl.control import METHOD, controller_spec
 from esdrl.control.es_action import ESParams
 from esdrl.experiments.jobs import EpisodeJob, PolicyRef
@@ -40,7 +42,7 @@ from esdrl.experiments.reproduce.report import write_report
 from esdrl.experiments.runner import backend_session, execute
 from esdrl.experiments.settings import ALT_READING_SETTINGS, es_params
 from esdrl.experiments.specs import Variant, eval_seeds, experiment_variants
-from esdrl.outdir import claim_output_dir, portable_path
+from esdrl.outdir import output_dir, portable_path
 
 __all__ = [
     "CSV_FIELDS",
@@ -117,20 +119,25 @@ def _slim(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def _write_results(out: Path, records: Sequence[dict[str, Any]]) -> None:
     slim = _slim(records)
-    (out / "results.json").write_text(json.dumps(slim, indent=1))
-    with (out / "results.csv").open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(CSV_FIELDS), extrasaction="ignore")
-        w.writeheader()
-        for r in slim:
-            row = dict(r)
-            row["config"] = json.dumps(r["config"], sort_keys=True)
-            w.writerow({k: "" if row.get(k) is None else row.get(k) for k in CSV_FIELDS})
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=list(CSV_FIELDS), extrasaction="ignore")
+    w.writeheader()
+    for r in slim:
+        row = dict(r)
+        row["config"] = json.dumps(r["config"], sort_keys=True)
+        w.writerow({k: "" if row.get(k) is None else row.get(k) for k in CSV_FIELDS})
+    atomic.write_files({out / "results.json": json.dumps(slim, indent=1),
+                        out / "results.csv": buf.getvalue()})
 
 
 def reproduce(out: str | Path, cfg: ReproduceConfig | None = None) -> ReproduceResult:
     """Run (or resume) E0-E4 and write results, report and figures into ``out``."""
     cfg = cfg or ReproduceConfig()
-    out = claim_output_dir(out, "reproduce")  # before any work; refuses folders not ours
+    with output_dir(out, "reproduce") as d:  # before any work; refuses folders not ours
+        return _reproduce(d, cfg)
+
+
+def _reproduce(out: Path, cfg: ReproduceConfig) -> ReproduceResult:
     t0 = time.perf_counter()
     variants = experiment_variants(cfg.experiments, quick=cfg.quick,
                                    max_horizon=cfg.run.max_horizon)
@@ -149,7 +156,7 @@ def reproduce(out: str | Path, cfg: ReproduceConfig | None = None) -> ReproduceR
         if cfg.compare_readings and METHOD in cfg.controllers:
             alt = build_reading_jobs(variants, cfg, policies, seeds)
             readings, n_alt = execute(alt, out / "readings", cfg.run, desc="other reading")
-            (out / "readings.json").write_text(json.dumps(_slim(readings), indent=1))
+            atomic.write_json(out / "readings.json", _slim(readings))
     run_s = time.perf_counter() - t0
     findings = report_findings(records, variants, cfg.controllers, readings)
     write_report(out, findings, records, variants=variants, cfg=cfg, policies=policies,

@@ -13,9 +13,9 @@ checks, :mod:`esdrl.experiments.sweep.run`).
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
-import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -23,6 +23,7 @@ from typing import Any
 from matplotlib.figure import Figure
 from matplotlib.ticker import NullFormatter
 
+from esdrl import atomic
 from esdrl.experiments.jobs import PolicyRef
 from esdrl.experiments.metrics import mean_ci
 from esdrl.experiments.palette import save_figure
@@ -40,18 +41,39 @@ from esdrl.experiments.sweep.spaces import (
 )
 from esdrl.experiments.sweep.study import OptunaSweepConfig, finished_trials, open_journal
 
-__all__ = ["FORMAT", "choose", "export", "plot_optuna_sweep", "read_results"]
+__all__ = ["FORMAT", "choose", "export", "numbered_trials", "plot_optuna_sweep",
+           "read_results"]
 
 FORMAT = "esdrl-optuna-sweep/1"
 _PARAMS = ("alpha", "k", "dt", "bound", "start")
 
 
-def _trial_row(key: str, kind: str, t: Any) -> dict[str, Any]:
+def numbered_trials(trials: Sequence[Any]) -> list[tuple[int, Any, int]]:
+    """A study's trials as its numbered sequence: (number, trial, times cut short).
+
+    A trial cut short (a kill, ``--max-minutes``) is queued again with its parameters, and
+    the two are one trial here, under the first one's place, in the latest one's state; a
+    trial cut while its parameters were being drawn is none (the next trial draws the same
+    ones). So a sweep killed N times numbers its trials as the uninterrupted sweep does.
+    """
+    first: dict[int, int] = {}  # journal number -> journal number of the first attempt
+    attempts: dict[int, list[Any]] = {}
+    for t in sorted(trials, key=lambda t: t.number):
+        r = t.user_attrs.get("retry_of")
+        head = first.get(r, t.number) if isinstance(r, int) else t.number
+        first[t.number] = head
+        attempts.setdefault(head, []).append(t)
+    kept = [ts for _, ts in sorted(attempts.items())
+            if not (ts[-1].state.name == "FAIL" and ts[-1].user_attrs.get("interrupted"))]
+    return [(n, ts[-1], len(ts) - 1) for n, ts in enumerate(kept)]
+
+
+def _trial_row(key: str, kind: str, t: Any, number: int, cuts: int) -> dict[str, Any]:
     ua = t.user_attrs
     values = ua.get("values") or []
     return {
         "scenario": key, "kind": kind, "controller": KINDS[kind].controller,
-        "reading": KINDS[kind].reading or "-", "number": t.number, "state": t.state.name,
+        "reading": KINDS[kind].reading or "-", "number": number, "state": t.state.name,
         **{p: t.params.get(p) for p in _PARAMS},
         "objective": OBJECTIVE[key],
         "value": _none_if_nan(t.value if t.value is not None else (
@@ -61,8 +83,7 @@ def _trial_row(key: str, kind: str, t: Any) -> dict[str, Any]:
         "success": ua.get("success"), "off_table": ua.get("off_table"),
         "handoff_rate": ua.get("handoff_rate"),
         "seeds": ua.get("seeds") or [], "values": [_none_if_nan(x) for x in values],
-        "retry_of": ua.get("retry_of"),
-        "interrupted": bool(ua.get("interrupted", False)),
+        "cuts": cuts,
         "committed": ua.get("settings_version") if ua.get("committed") else None,
     }
 
@@ -149,9 +170,9 @@ def export(
             name = study_name(key, kind)
             study = optuna.load_study(study_name=name, storage=journal)
             trials = study.get_trials(deepcopy=False)
-            rs = [_trial_row(key, kind, t) for t in trials]
+            rs = [_trial_row(key, kind, t, n, cuts) for n, t, cuts in numbered_trials(trials)]
             rows += rs
-            states = [t.state.name for t in trials]
+            states = [r["state"] for r in rs]
             budget = cfg.budget(key, kind)
             studies[name] = {
                 "scenario": key, "kind": kind, "budget": budget,
@@ -191,14 +212,13 @@ def export(
         "trials": rows,
     }
     results.parent.mkdir(parents=True, exist_ok=True)
-    tmp = results.parent / f".{results.name}.json.tmp{os.getpid()}"
-    tmp.write_text(json.dumps(summary, indent=1))
-    os.replace(tmp, results.with_suffix(".json"))
     fields = [f for f in rows[0] if f not in ("seeds", "values")] if rows else []
-    with results.with_suffix(".csv").open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(sorted(rows, key=lambda r: (r["scenario"], r["kind"], r["number"])))
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore")
+    w.writeheader()
+    w.writerows(sorted(rows, key=lambda r: (r["scenario"], r["kind"], r["number"])))
+    atomic.write_files({results.with_suffix(".json"): json.dumps(summary, indent=1),
+                        results.with_suffix(".csv"): buf.getvalue()})
     for key in cfg.keys:
         plot_optuna_sweep([r for r in rows if r["scenario"] == key], summary["best"].get(key, {}),
                           key, results.parent / f"{results.name}_{key}.png")

@@ -40,15 +40,24 @@ from esdrl.experiments.runner import execute
 from esdrl.experiments.specs import Variant, sweep_seeds
 from esdrl.experiments.store import read_store
 from esdrl.experiments.sweep.export import FORMAT, export
-from esdrl.experiments.sweep.spaces import KINDS, OBJECTIVE, params_hash, suggest, sweep_variants
+from esdrl.experiments.sweep.spaces import (
+    KINDS,
+    OBJECTIVE,
+    SPACES,
+    params_hash,
+    suggest,
+    sweep_variants,
+)
 from esdrl.experiments.sweep.study import (
+    JOURNAL_FILE,
     OptunaSweepConfig,
     create_studies,
     finished_trials,
     make_sampler,
     open_journal,
 )
-from esdrl.outdir import claim_output_dir
+from esdrl.lifetime import die_with_parent
+from esdrl.outdir import note_append, note_dir, output_dir
 
 __all__ = ["run_optuna_sweep"]
 
@@ -146,43 +155,85 @@ def _n_done(trials: Sequence[Any]) -> int:
                for t in trials)
 
 
-def _requeue(study: Any, trial: Any) -> None:
-    keep = {a: trial.user_attrs[a] for a in ("committed", "settings_version")
-            if a in trial.user_attrs}
-    study.enqueue_trial(dict(trial.params), user_attrs={**keep, "retry_of": trial.number})
+def _cut(t: Any) -> bool:
+    """A trial cut short (a kill, ``--max-minutes``, Ctrl-C): it does not count, and its
+    parameters run again as a new trial (:func:`_requeue_cut`)."""
+    return bool(t.state.name == "FAIL" and t.user_attrs.get("interrupted"))
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+def _own_params(t: Any, kind: str) -> dict[str, Any] | None:
+    """A cut trial's parameters in full, or None when it was cut while they were being
+    drawn (then the sampler, seeded by the trial's number and given the same history, draws
+    the same ones again)."""
+    fixed = t.system_attrs.get("fixed_params")
+    if isinstance(fixed, dict) and set(SPACES[kind]) <= set(fixed):
+        return dict(fixed)
+    return dict(t.params) if set(SPACES[kind]) <= set(t.params) else None
 
 
-def _recover_stale(storage: Any, names: Sequence[str]) -> int:
-    """Trials left RUNNING by a process of this host that no longer exists (killed): mark
-    them failed (interrupted) and queue their parameters again. Trials of other hosts are
-    left alone (their workers may be alive)."""
+def _requeue_cut(study: Any, kind: str, *, pid: int | None = None) -> int:
+    """Queue every cut trial (of process ``pid``, or any) not yet queued again, with its own
+    parameters and marks; returns how many. Idempotent: a kill while queueing loses nothing."""
+    trials = study.get_trials(deepcopy=False)
+    retried = {t.user_attrs.get("retry_of") for t in trials}
+    n = 0
+    for t in trials:
+        if not _cut(t) or t.number in retried or (pid is not None
+                                                   and t.user_attrs.get("pid") != pid):
+            continue
+        params = _own_params(t, kind)
+        if params is None:
+            continue
+        keep = {a: t.user_attrs[a] for a in ("committed", "settings_version")
+                if a in t.user_attrs}
+        study.enqueue_trial(params, user_attrs={**keep, "retry_of": t.number})
+        n += 1
+    return n
+
+
+def _recover_stale(storage: Any, studies: Sequence[tuple[str, str, str]]) -> int:
+    """Trials a killed run left RUNNING: cut (failed, interrupted) and queued again with
+    their own parameters. Every RUNNING trial is stale here: this process holds the
+    folder's lock, so no other sweep is running trials in it."""
     import optuna
     from optuna.trial import TrialState
 
-    host, n = socket.gethostname(), 0
-    for name in names:
+    n = 0
+    for name, _, kind in studies:
         study = optuna.load_study(study_name=name, storage=storage)
         for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-            pid = t.user_attrs.get("pid")
-            if t.user_attrs.get("host") != host or not isinstance(pid, int) or _pid_alive(pid):
-                continue
             storage.set_trial_user_attr(t._trial_id, "interrupted", True)
             storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
-            if t.params:
-                _requeue(study, t)
             n += 1
+        _requeue_cut(study, kind)
     return n
 
+
+class _CountedTrials:
+    """A study as a pruner should see it: without the trials that were cut short. A cut
+    trial runs again with its parameters, so its rung values would otherwise count twice,
+    and a run killed N times would prune differently from one never killed."""
+
+    def __init__(self, study: Any) -> None:
+        self._study = study
+
+    def get_trials(self, deepcopy: bool = True, states: Any = None) -> list[Any]:
+        return [t for t in self._study.get_trials(deepcopy=deepcopy, states=states)
+                if not _cut(t)]
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._study, name)
+
+
+def _pruner(inner: Any) -> Any:
+    """Optuna's pruner ``inner``, deciding over the trials that count (:class:`_CountedTrials`)."""
+    import optuna
+
+    class CountedPruner(optuna.pruners.BasePruner):
+        def prune(self, study: Any, trial: Any) -> bool:
+            return bool(inner.prune(_CountedTrials(study), trial))
+
+    return CountedPruner()
 
 
 def _worker_loop(ctx: _Context, studies: Sequence[tuple[str, str, str]],
@@ -195,8 +246,8 @@ def _worker_loop(ctx: _Context, studies: Sequence[tuple[str, str, str]],
     pruner_by_key = {}
     for _, key, _kind in studies:
         r0 = ctx.cfg.rungs_for(ctx.variants[key].env.horizon)[0]
-        pruner_by_key[key] = optuna.pruners.SuccessiveHalvingPruner(
-            min_resource=r0, reduction_factor=ctx.cfg.reduction_factor)
+        pruner_by_key[key] = _pruner(optuna.pruners.SuccessiveHalvingPruner(
+            min_resource=r0, reduction_factor=ctx.cfg.reduction_factor))
     full: set[str] = set()
     failures = 0
     while True:
@@ -225,12 +276,7 @@ def _worker_loop(ctx: _Context, studies: Sequence[tuple[str, str, str]],
             # One trial per call: the loop re-picks the study and re-seeds the sampler.
             study.optimize(_objective(ctx, key, kind), n_trials=1, gc_after_trial=False)
         except (_Stop, KeyboardInterrupt) as err:
-            last = study.get_trials(deepcopy=False)
-            retried = {u.user_attrs.get("retry_of") for u in last}
-            for t in last:
-                if (t.user_attrs.get("interrupted") and t.user_attrs.get("pid") == os.getpid()
-                        and t.number not in retried):
-                    _requeue(study, t)
+            _requeue_cut(study, kind, pid=os.getpid())
             if isinstance(err, KeyboardInterrupt):
                 raise
             return "stopped"
@@ -246,9 +292,10 @@ def _worker_loop(ctx: _Context, studies: Sequence[tuple[str, str, str]],
             on_trial()
 
 
-def _worker_main(ctx: _Context, studies: Sequence[tuple[str, str, str]]) -> None:
+def _worker_main(ctx: _Context, studies: Sequence[tuple[str, str, str]], driver: int) -> None:
     import signal
 
+    die_with_parent(driver)  # a killed driver leaves no worker running trials
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the driver sets ctx.stop on Ctrl-C
     import torch
 
@@ -280,8 +327,8 @@ def _run_workers(ctx: _Context, studies: Sequence[tuple[str, str, str]], total: 
         mpc = mp.get_context("spawn")
         stop = mpc.Event()
         procs = [mpc.Process(target=_worker_main, daemon=False, args=(_Context(
-            ctx.out, ctx.cfg, ctx.variants, ctx.policies, ctx.deadline, stop, i + 1), studies))
-            for i in range(ctx.cfg.run.jobs)]
+            ctx.out, ctx.cfg, ctx.variants, ctx.policies, ctx.deadline, stop, i + 1), studies,
+            os.getpid())) for i in range(ctx.cfg.run.jobs)]
         for p in procs:
             p.start()
         try:
@@ -336,7 +383,16 @@ def run_optuna_sweep(
     t0 = time.time()
     results = Path(results) if results is not None else Path(out) / "optuna_sweep"
     _check_results(results)  # before any work
-    out = claim_output_dir(out, "sweep")
+    with output_dir(out, "sweep") as d:  # one sweep per folder at a time
+        # Listed before any worker process writes there: the journal Optuna appends to and
+        # the trials' episode stores.
+        note_append(d / JOURNAL_FILE)
+        note_dir(d / "episodes")
+        return _run(d, cfg, results, t0, export_only=export_only)
+
+
+def _run(out: Path, cfg: OptunaSweepConfig, results: Path, t0: float, *,
+         export_only: bool) -> dict[str, Any]:
     variants = {v.settings_key: v for v in sweep_variants(cfg.keys, cfg.run.max_horizon)}
     policies = resolve_policies(sorted({v.task for v in variants.values()}), out,
                                 policy_push=cfg.policy_push, policy_pnp=cfg.policy_pnp)
@@ -347,7 +403,7 @@ def run_optuna_sweep(
     baseline: dict[str, Any] = {}
     stopped = False
     if not export_only:
-        _recover_stale(storage, [n for n, _, _ in studies])
+        _recover_stale(storage, studies)
         if cfg.baseline:
             baseline = _baseline(ctx)
         total = sum(cfg.budget(key, kind) for _, key, kind in studies)

@@ -75,6 +75,12 @@ class OptunaSweepConfig:
     so ``run.seeds`` must be None."""
 
     def __post_init__(self) -> None:
+        for name in ("keys", "kinds", "rungs"):
+            vals = list(getattr(self, name) or ())
+            dup = sorted({v for v in vals if vals.count(v) > 1})
+            if dup:
+                raise ValueError(f"{name} {dup} given more than once (a study would run "
+                                 "twice)")
         bad = [k for k in self.keys if k not in OBJECTIVE]
         if bad or not self.keys:
             raise ValueError(f"scenarios {list(bad) or '(none)'} unknown; known: "
@@ -84,8 +90,9 @@ class OptunaSweepConfig:
             raise ValueError(f"kinds {list(bad) or '(none)'} unknown; known: {','.join(KINDS)}")
         if self.sampler not in ("tpe", "grid"):
             raise ValueError(f"sampler must be 'tpe' or 'grid', got {self.sampler!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not (
+                0 <= self.seed <= 2**32 - 1):
+            raise ValueError(f"seed must be an integer in [0, {2**32 - 1}], got {self.seed!r}")
         for key, n in self.trials.items():
             if key not in OBJECTIVE or not isinstance(n, int) or n < 1:
                 raise ValueError(f"trials[{key!r}] = {n!r}: need a known scenario and N >= 1")

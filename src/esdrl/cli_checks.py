@@ -1,0 +1,109 @@
+"""The ``esdrl`` command line's options, each checked once, at the boundary.
+
+The command functions of :mod:`esdrl.cli` and :mod:`esdrl.experiments.commands` call these
+before any work, so a bad value is one line naming the option and the value (exit 2),
+never a traceback or a silent default:
+
+* **seeds** lie in [0, 2^32 - 1] on every command (:func:`seed`);
+* **lists** (``--families a,b``, ``--controllers``, ``--rungs``, ``--targets``, ...) hold no
+  empty string, no empty item and no duplicate (:func:`names`, :func:`ints`,
+  :func:`floats`): ``--families push-mass,push-mass`` would count one cell twice, and
+  ``--rungs ''`` is not "all" (leave the option out for that);
+* a rollout's **frame** is finite and within what MuJoCo's offscreen framebuffer allows
+  (:func:`frame`, bounds from :mod:`esdrl.experiments.rollout`).
+
+What each value means is the configs' business (they validate their fields too, for
+callers of the Python API); this module only turns the command line's strings into
+checked values.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable
+from typing import TypeVar
+
+__all__ = ["SEED_MAX", "floats", "frame", "ints", "ladder", "names", "rollout", "seed"]
+
+SEED_MAX = 2**32 - 1
+T = TypeVar("T")
+
+
+def seed(option: str, value: int) -> int:
+    """A seed option: an integer in [0, 2^32 - 1]."""
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= SEED_MAX:
+        raise ValueError(f"{option} {value}: must be an integer in [0, {SEED_MAX}]")
+    return value
+
+
+def _items(option: str, raw: str, parse: Callable[[str], T], what: str) -> tuple[T, ...]:
+    if not raw.strip():
+        raise ValueError(f"{option} {raw!r}: empty; name at least one {what} (or leave the "
+                         "option out for the default)")
+    parts = [p.strip() for p in raw.split(",")]
+    if any(not p for p in parts):
+        raise ValueError(f"{option} {raw!r}: an empty item; separate {what}s by single commas")
+    out: list[T] = []
+    for p in parts:
+        try:
+            v = parse(p)
+        except ValueError:
+            raise ValueError(f"{option} {raw!r}: {p!r} is not a {what}") from None
+        if v in out:
+            raise ValueError(f"{option} {raw!r}: {p} is given twice")
+        out.append(v)
+    return tuple(out)
+
+
+def names(option: str, raw: str) -> tuple[str, ...]:
+    """A comma-separated list of names: none empty, none twice."""
+    return _items(option, raw, str, "name")
+
+
+def ints(option: str, raw: str, *, minimum: int = 1) -> tuple[int, ...]:
+    """A comma-separated list of integers >= ``minimum``, none twice."""
+    def parse(p: str) -> int:
+        n = int(p)
+        if n < minimum:
+            raise ValueError(p)
+        return n
+
+    return _items(option, raw, parse, f"integer >= {minimum}")
+
+
+def floats(option: str, raw: str) -> tuple[float, ...]:
+    """A comma-separated list of finite numbers, none twice."""
+    def parse(p: str) -> float:
+        x = float(p)
+        if not math.isfinite(x):
+            raise ValueError(p)
+        return x
+
+    return _items(option, raw, parse, "finite number")
+
+
+def frame(width: int, height: int, fps: float | None) -> None:
+    """``rollout --width/--height/--fps``: sizes MuJoCo can render, a finite frame rate."""
+    from esdrl.experiments.rollout import MAX_FPS, MAX_SIDE, MIN_SIDE
+
+    for opt, v in (("--width", width), ("--height", height)):
+        if not MIN_SIDE <= v <= MAX_SIDE:
+            raise ValueError(f"{opt} {v}: must be in [{MIN_SIDE}, {MAX_SIDE}] pixels (MuJoCo's "
+                             "offscreen framebuffer)")
+    if fps is not None and not (math.isfinite(fps) and 0 < fps <= MAX_FPS):
+        raise ValueError(f"--fps {fps}: must be a finite number in (0, {MAX_FPS:g}]")
+
+
+def rollout(args: argparse.Namespace) -> tuple[str, ...]:
+    """``esdrl rollout``'s options; returns the controllers."""
+    seed("--seed", args.seed)
+    frame(args.width, args.height, args.fps)
+    return names("--controller", args.controller)
+
+
+def ladder(args: argparse.Namespace) -> tuple[float, ...]:
+    """``esdrl ladder``'s options; returns the target successes."""
+    seed("--seed", args.seed)
+    seed("--select-seed", args.select_seed)
+    return floats("--targets", args.targets)
