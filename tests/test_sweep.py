@@ -92,14 +92,17 @@ def test_an_interrupted_sweep_resumes_from_the_journal_keeping_finished_trials(
     cut = run_optuna_sweep(out, _cfg())
     monkeypatch.setattr(sweep_run, "_stopping", real)
     rows = _trials(cut)
-    assert [r["state"] for r in rows] == ["COMPLETE", "COMPLETE", "FAIL", "WAITING"]
-    assert rows[2]["interrupted"] and not cut["studies"]["push/es"]["finished"]
+    # The cut trial and its parameters queued again are one trial, number 2.
+    assert [r["state"] for r in rows] == ["COMPLETE", "COMPLETE", "WAITING"]
+    assert rows[2]["cuts"] == 1 and not cut["studies"]["push/es"]["finished"]
+    cut_params = _params(rows[2])
     lines = _episode_lines(out)
     done = run_optuna_sweep(out, _cfg())  # the same command again
     rows = _trials(done)
     assert [_params(r) for r in rows[:2]] == kept  # finished trials kept as they were
-    retry = next(r for r in rows if r["retry_of"] == 2)
-    assert _params(retry) == _params(rows[2]) and retry["state"] in ("COMPLETE", "PRUNED")
+    retry = rows[2]
+    assert _params(retry) == cut_params and retry["state"] in ("COMPLETE", "PRUNED")
+    assert retry["cuts"] == 1 and [r["number"] for r in rows] == [0, 1, 2, 3]
     assert sum(r["state"] in ("COMPLETE", "PRUNED") for r in rows) == 4
     assert done["studies"]["push/es"]["finished"]
     # The retried trial reused the 2 episodes the interrupted one had finished.

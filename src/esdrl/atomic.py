@@ -287,10 +287,11 @@ def write_synced(path: Path, content: Content, *, check: Check | None = None,
             _fsync(path)
         try:
             (check or (lambda p: check_file(p, shown.suffix)))(path)
-        except OSError:
+        except WriteError:
             raise
-        except Exception as err:
-            raise WriteError(f"{shown}: written but not readable back ({_reason(err)}); "
+        except Exception as err:  # a reader's OSError too (Pillow's "cannot identify")
+            why = _reason(err).replace(str(path), shown.name)
+            raise WriteError(f"{shown}: written but not readable back ({why}); "
                              "the file there is unchanged") from None
         return sha256_file(path)
     except WriteError:

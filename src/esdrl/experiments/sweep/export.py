@@ -74,7 +74,8 @@ def _trial_row(key: str, kind: str, t: Any, number: int, cuts: int) -> dict[str,
     return {
         "scenario": key, "kind": kind, "controller": KINDS[kind].controller,
         "reading": KINDS[kind].reading or "-", "number": number, "state": t.state.name,
-        **{p: t.params.get(p) for p in _PARAMS},
+        # A trial queued again after a cut holds its parameters as fixed ones until it runs.
+        **{p: (t.params or t.system_attrs.get("fixed_params") or {}).get(p) for p in _PARAMS},
         "objective": OBJECTIVE[key],
         "value": _none_if_nan(t.value if t.value is not None else (
             t.intermediate_values[t.last_step] if t.last_step is not None else None)),

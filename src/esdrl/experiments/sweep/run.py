@@ -386,8 +386,11 @@ def run_optuna_sweep(
     with output_dir(out, "sweep") as d:  # one sweep per folder at a time
         # Listed before any worker process writes there: the journal Optuna appends to and
         # the trials' episode stores.
+        # Each is created as soon as it is listed: the marker drops entries of what is gone.
         note_append(d / JOURNAL_FILE)
+        (d / JOURNAL_FILE).touch()
         note_dir(d / "episodes")
+        (d / "episodes").mkdir(exist_ok=True)
         return _run(d, cfg, results, t0, export_only=export_only)
 
 
