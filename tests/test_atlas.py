@@ -322,8 +322,15 @@ def test_cli_prints_the_plan_and_rejects_an_unknown_family(
 ) -> None:
     from esdrl.cli import main
 
+    push = ",".join(f for f in FAMILIES if f.startswith("push-"))
+    ladder = str(_ladder(tmp_path))
+    # A ladder of push rungs only: the pick-and-place families are not run on the shipped
+    # policy in its place, they are refused (issue 23), so the plan names push families.
     assert main(["atlas", "--quick", "--plan", "--out", str(tmp_path / "a"),
-                 "--ladder", str(_ladder(tmp_path))]) == 0
+                 "--ladder", ladder]) == 2
+    assert "no rung.json of task 'pick-and-place'" in capsys.readouterr().err
+    assert main(["atlas", "--quick", "--plan", "--out", str(tmp_path / "a"),
+                 "--ladder", ladder, "--families", push]) == 0
     out = capsys.readouterr().out
     assert "atlas plan:" in out and "env steps" in out and "push-weak, push-top" in out
     assert not (tmp_path / "a").exists()  # --plan writes nothing, so the real run can claim it
