@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 import esdrl
+from esdrl import atomic
 from esdrl.control import controller_spec
 from esdrl.experiments.episode import EnvSpec
 from esdrl.experiments.jobs import EpisodeJob, PolicyRef, policy_digest, read_policy_folder
@@ -154,8 +155,7 @@ def write_run_json(
                      for name, ref in policies.items()],
     }
     path = out / RUN_FILE
-    path.write_text(json.dumps({**dict(info), "provenance": block, "machine": provenance()},
-                               indent=1))
+    atomic.write_json(path, {**dict(info), "provenance": block, "machine": provenance()})
     return path
 
 

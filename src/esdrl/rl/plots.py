@@ -11,18 +11,21 @@ from typing import Any
 
 import numpy as np
 
+from esdrl import atomic
+
 __all__ = ["plot_run_comparison", "plot_training_curve", "smooth"]
 
 
 def _save_png(fig: Any, path: Path) -> None:
-    """Write ``fig`` to a temporary name beside ``path``, then rename it into place (a
-    reader never sees half a PNG), and close it."""
+    """Write ``fig`` to ``path`` through the one atomic writer (a reader never sees half a
+    PNG; it is read back before it replaces anything), and close it."""
     import matplotlib.pyplot as plt
 
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
+
+    try:
+        atomic.write_file(path, lambda p: fig.savefig(p, format="png"))
+    finally:
+        plt.close(fig)
 
 
 def smooth(y: Sequence[float], window: int = 5) -> np.ndarray:

@@ -15,15 +15,16 @@ overwritten (the caller checks, :mod:`esdrl.experiments.sweep.run`).
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
-import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from matplotlib.figure import Figure
 
+from esdrl import atomic
 from esdrl.experiments.families import SPLIT, TuningCell
 from esdrl.experiments.jobs import PolicyRef
 from esdrl.experiments.palette import save_figure
@@ -54,7 +55,8 @@ from esdrl.experiments.sweep.study import (
 )
 from esdrl.outdir import portable_path
 
-__all__ = ["FORMAT", "check_run_json", "choose", "export", "plot_optuna_sweep", "read_results"]
+__all__ = ["FORMAT", "check_run_json", "choose", "export", "numbered_trials",
+           "plot_optuna_sweep", "read_results"]
 
 FORMAT = "esdrl-optuna-sweep/2"
 #: Earlier formats :func:`read_results` still reads: version 1 judged settings on the
@@ -64,15 +66,36 @@ OLD_FORMATS = ("esdrl-optuna-sweep/1",)
 _PARAMS: tuple[str, ...] = tuple(dict.fromkeys(p for sp in SPACES.values() for p in sp))
 
 
-def _trial_row(key: str, kind: str, t: Any) -> dict[str, Any]:
+def numbered_trials(trials: Sequence[Any]) -> list[tuple[int, Any, int]]:
+    """A study's trials as its numbered sequence: (number, trial, times cut short).
+
+    A trial cut short (a kill, ``--max-minutes``) is queued again with its parameters, and
+    the two are one trial here, under the first one's place, in the latest one's state; a
+    trial cut while its parameters were being drawn is none (the next trial draws the same
+    ones). So a sweep killed N times numbers its trials as the uninterrupted sweep does.
+    """
+    first: dict[int, int] = {}  # journal number -> journal number of the first attempt
+    attempts: dict[int, list[Any]] = {}
+    for t in sorted(trials, key=lambda t: t.number):
+        r = t.user_attrs.get("retry_of")
+        head = first.get(r, t.number) if isinstance(r, int) else t.number
+        first[t.number] = head
+        attempts.setdefault(head, []).append(t)
+    kept = [ts for _, ts in sorted(attempts.items())
+            if not (ts[-1].state.name == "FAIL" and ts[-1].user_attrs.get("interrupted"))]
+    return [(n, ts[-1], len(ts) - 1) for n, ts in enumerate(kept)]
+
+
+def _trial_row(key: str, kind: str, t: Any, number: int, cuts: int) -> dict[str, Any]:
     ua = t.user_attrs
     pairs = ua.get("pairs") or []
     value = t.value if t.value is not None else (
         t.intermediate_values[t.last_step] if t.last_step is not None else None)
     return {
         "scenario": key, "kind": kind, "controller": KINDS[kind].controller,
-        "reading": KINDS[kind].reading or "-", "number": t.number, "state": t.state.name,
-        **{p: t.params.get(p) for p in _PARAMS},
+        "reading": KINDS[kind].reading or "-", "number": number, "state": t.state.name,
+        # A trial queued again after a cut holds its parameters as fixed ones until it runs.
+        **{p: (t.params or t.system_attrs.get("fixed_params") or {}).get(p) for p in _PARAMS},
         "objective": OBJECTIVE_NAME,
         "value": _none_if_nan(value),
         "mean": _none_if_nan(value),
@@ -83,8 +106,7 @@ def _trial_row(key: str, kind: str, t: Any) -> dict[str, Any]:
         "seeds": ua.get("seeds") or [],
         "deltas": {c: _none_if_nan(d) for c, d in (ua.get("deltas") or {}).items()},
         "pairs": [[c, s, _none_if_nan(d)] for c, s, d in pairs],
-        "retry_of": ua.get("retry_of"),
-        "interrupted": bool(ua.get("interrupted", False)),
+        "cuts": cuts,
         "committed": ua.get("settings_version") if ua.get("committed") else None,
     }
 
@@ -164,9 +186,9 @@ def export(
             name = study_name(key, kind)
             study = optuna.load_study(study_name=name, storage=journal)
             trials = study.get_trials(deepcopy=False)
-            rs = [_trial_row(key, kind, t) for t in trials]
+            rs = [_trial_row(key, kind, t, n, cuts) for n, t, cuts in numbered_trials(trials)]
             rows += rs
-            states = [t.state.name for t in trials]
+            states = [r["state"] for r in rs]
             budget = cfg.budget(key, kind)
             studies[name] = {
                 "scenario": key, "kind": kind, "budget": budget,
@@ -208,14 +230,13 @@ def export(
         "trials": rows,
     }
     results.parent.mkdir(parents=True, exist_ok=True)
-    tmp = results.parent / f".{results.name}.json.tmp{os.getpid()}"
-    tmp.write_text(json.dumps(summary, indent=1))
-    os.replace(tmp, results.with_suffix(".json"))
     fields = [f for f in rows[0] if f not in ("seeds", "pairs", "deltas")] if rows else []
-    with results.with_suffix(".csv").open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(sorted(rows, key=lambda r: (r["scenario"], r["kind"], r["number"])))
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore")
+    w.writeheader()
+    w.writerows(sorted(rows, key=lambda r: (r["scenario"], r["kind"], r["number"])))
+    atomic.write_files({results.with_suffix(".json"): json.dumps(summary, indent=1),
+                        results.with_suffix(".csv"): buf.getvalue()})
     for key in cfg.keys:
         plot_optuna_sweep([r for r in rows if r["scenario"] == key], summary["best"].get(key, {}),
                           key, results.parent / f"{results.name}_{key}.png")
