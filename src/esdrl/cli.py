@@ -4,8 +4,11 @@
     esdrl train {push,pick-and-place} --preset NAME --out DIR [--seed S] [--resume]
                 [--max-minutes M] [--epochs N] [--tensorboard DIR]
                 [--randomize friction=LO:HI,mass=LO:HI,gain=LO:HI]
+                [--FIELD VALUE ...] [--set FIELD=VALUE ...]   (every TrainConfig field)
     esdrl eval POLICY [--task T] [--episodes N] [--seed S] [--json] [--randomize SPEC]
-    esdrl rollout SCENARIO --controller rl,es-drl [--policy P] [--seed S] --video OUT.gif|.mp4
+                      [--env ID] [--env-kwargs JSON]
+    esdrl rollout SCENARIO|ID --controller rl,es-drl [--policy P] [--seed S] --video OUT.gif
+                  [--env-kwargs JSON] [--task T] | esdrl rollout --list
     esdrl scenarios [--out DIR]
     esdrl reproduce [--quick] [--out DIR] [--jobs N] [--policy-push P] [--policy-pnp P]
                     [--settings FILE] [--backend {local,ray}] [--address HOST:PORT]
@@ -14,7 +17,13 @@
     esdrl atlas [--quick] [--out DIR] [--jobs N] [--backend {local,ray}] [--address HOST:PORT]
 
 A policy P is a folder written by ``esdrl train``, a shipped name (``push``,
-``pick-and-place``) or a Stable-Baselines3 ``.zip`` (see :mod:`esdrl.rl.sb3`).
+``pick-and-place``), a Stable-Baselines3 ``.zip`` (see :mod:`esdrl.rl.sb3`), a
+``module:function`` callable obs -> action, or what a registered loader takes
+(:mod:`esdrl.rl.loaders`). Every command takes ``--plugin MODULE`` (:mod:`esdrl.plugins`).
+
+Building the parser imports nothing heavier than Gymnasium (``esdrl --help`` and every
+``esdrl CMD --help`` answer at once); each command imports what it needs when it runs, after
+the plugins are loaded.
 """
 
 from __future__ import annotations
@@ -26,7 +35,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
-__all__ = ["main"]
+__all__ = ["build_parser", "main"]
 
 Command = Callable[[argparse.Namespace], int]
 
@@ -76,6 +85,25 @@ def _parse_overrides(items: Sequence[str]) -> dict[str, Any]:
     return out
 
 
+#: TrainConfig fields without a generated flag: their own options set them.
+_NO_FLAG = {"task", "preset", "seed", "randomize"}
+_FLAG_PREFIX = "cfg_"
+
+
+def _field_flags(args: argparse.Namespace, from_set: set[str]) -> dict[str, Any]:
+    """The TrainConfig fields given as flags (``--batch-size 512``); a field given both as a
+    flag and with ``--set`` is an error."""
+    out = {k[len(_FLAG_PREFIX):]: v for k, v in vars(args).items()
+           if k.startswith(_FLAG_PREFIX) and v is not None}
+    if getattr(args, "epochs", None) is not None:
+        out["n_epochs"] = args.epochs
+    twice = sorted(set(out) & from_set)
+    if twice:
+        raise ValueError(f"--set {twice[0]}=...: also given as --{twice[0].replace('_', '-')}; "
+                         "give it once")
+    return out
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     from esdrl.rl import CheckpointError, preset, train
 
@@ -83,9 +111,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
         _check_seed(args.seed)
         _check_minutes(args.max_minutes)
         overrides = _parse_overrides(args.set)
+        overrides.update(_field_flags(args, set(overrides)))
         overrides["seed"] = args.seed
-        if args.epochs is not None:
-            overrides["n_epochs"] = args.epochs
         if args.randomize is not None:
             overrides["randomize"] = args.randomize
         cfg = preset(args.preset, args.task, **overrides)
@@ -111,21 +138,51 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _env_kwargs(raw: str | None) -> dict[str, Any]:
+    """``--env-kwargs '{"mu": [0.5, 1, 2]}'``: a JSON object of ``gym.make`` keywords."""
+    if raw is None:
+        return {}
+    try:
+        kw = json.loads(raw)
+    except json.JSONDecodeError as err:
+        raise ValueError(f"--env-kwargs {raw!r}: not JSON ({err.msg})") from None
+    if not isinstance(kw, dict):
+        raise ValueError(f"--env-kwargs {raw!r}: must be a JSON object of gym.make keywords")
+    return kw
+
+
+def _check_env_id(env_id: str) -> None:
+    """A registered Gymnasium id; an unknown one lists the esdrl ids (and says where the
+    rest are)."""
+    import gymnasium as gym
+
+    if env_id not in gym.registry:
+        ours = sorted(i for i in gym.registry if i.startswith("esdrl/"))
+        raise ValueError(f"--env {env_id!r}: not a registered Gymnasium id; esdrl's: "
+                         f"{', '.join(ours)} (all: python -c 'import gymnasium; "
+                         "gymnasium.pprint_registry()')")
+
+
 def _cmd_eval(args: argparse.Namespace) -> int:
     from esdrl.envs import TASKS
     from esdrl.rl import CheckpointError
     from esdrl.rl.evaluate import evaluate_policy
-    from esdrl.rl.pretrained import load_policy_source
+    from esdrl.rl.loaders import load_policy_arg
 
     try:
         _check_seed(args.seed)
-        policy = load_policy_source(args.policy, task=args.task)
-        env_id = policy.env_id or (TASKS[args.task] if args.task else None)
+        kwargs = _env_kwargs(args.env_kwargs)
+        if args.env is not None:
+            _check_env_id(args.env)
+        policy = load_policy_arg(args.policy, task=args.task)
+        env_id = args.env or getattr(policy, "env_id", None) or (
+            TASKS[args.task] if args.task else None)
         if env_id is None:
-            raise ValueError(f"{args.policy}: an SB3 model records no task; pass --task "
-                             f"{{{','.join(sorted(TASKS))}}}")
+            raise ValueError(f"{args.policy}: the policy records no task; pass --task "
+                             f"{{{','.join(sorted(TASKS))}}} or --env ID")
         res = evaluate_policy(policy, episodes=args.episodes, seed=args.seed, env_id=env_id,
-                              progress=not args.json, randomize=args.randomize)
+                              progress=not args.json, randomize=args.randomize,
+                              env_kwargs=kwargs)
     except (ValueError, CheckpointError) as err:
         print(f"esdrl eval: error: {err}", file=sys.stderr)
         return 2
@@ -176,7 +233,15 @@ def _cmd_rollout(args: argparse.Namespace) -> int:
     from esdrl.experiments.rollout import rollout
     from esdrl.rl import CheckpointError
 
+    if args.list:
+        from esdrl.experiments.rollout import describe_targets
+
+        print(describe_targets())
+        return 0
     try:
+        if args.scenario is None or args.video is None:
+            raise ValueError("give SCENARIO and --video OUT (esdrl rollout --list names "
+                             "the scenarios)")
         settings = None
         if args.settings:
             from esdrl.experiments.user_settings import load_settings_file
@@ -185,7 +250,8 @@ def _cmd_rollout(args: argparse.Namespace) -> int:
         ctrls = [c.strip() for c in args.controller.split(",") if c.strip()]
         res = rollout(args.scenario, ctrls, args.video, seed=args.seed, policy=args.policy,
                       settings=settings, quick=args.quick, steps=args.steps, every=args.every,
-                      fps=args.fps, width=args.width, height=args.height, force=args.force)
+                      fps=args.fps, width=args.width, height=args.height, force=args.force,
+                      env_kwargs=_env_kwargs(args.env_kwargs), task=args.task)
     except (ValueError, CheckpointError) as err:
         print(f"esdrl rollout: error: {err}", file=sys.stderr)
         return 2
@@ -208,20 +274,80 @@ def _version() -> str:
         return __version__
 
 
+def _available_cores() -> int:
+    """The cores this process may run on (its CPU affinity), else ``os.cpu_count()``."""
+    import os
+
+    try:
+        return len(os.sched_getaffinity(0)) or 1
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def _plugin_parent() -> argparse.ArgumentParser:
+    """``--plugin MODULE``, taken by every command."""
+    p = argparse.ArgumentParser(add_help=False)
+    p.add_argument("--plugin", action="append", default=[], metavar="MODULE",
+                   help="load a plugin first: a module name or a .py path (repeatable; "
+                   "installed esdrl.plugins entry points load by themselves)")
+    return p
+
+
+def _train_field_options(t: argparse.ArgumentParser) -> None:
+    """One flag per TrainConfig field, its docstring as help (``--set`` stays)."""
+    import dataclasses
+    import typing
+
+    from esdrl.rl.config import PRESETS, TrainConfig
+
+    docs = TrainConfig.field_docs()
+    hints = typing.get_type_hints(TrainConfig)
+    g = t.add_argument_group(
+        "TrainConfig fields", "each overrides the preset's value (as --set FIELD=VALUE does); "
+        "[default, and the presets that change it]")
+    for f in dataclasses.fields(TrainConfig):
+        if f.name in _NO_FLAG:
+            continue
+        default = f.default
+        changed = ", ".join(f"{n}: {v[f.name]}" for n, v in PRESETS.items() if f.name in v)
+        help_ = (f"{docs.get(f.name, '')} [{default}" + (f"; {changed}" if changed else "")
+                 + "]").replace("%", "%%")
+        flags = [f"--{f.name.replace('_', '-')}"]
+        kw: dict[str, Any] = {"default": None, "help": help_}
+        if f.name == "n_epochs":
+            flags.append("--epochs")
+            kw["dest"] = "epochs"
+        else:
+            kw["dest"] = _FLAG_PREFIX + f.name
+        choices = typing.get_args(hints[f.name])
+        if isinstance(default, bool):
+            kw["action"] = argparse.BooleanOptionalAction
+        elif isinstance(default, tuple):
+            kw.update(type=lambda raw: tuple(int(v) for v in raw.split(",")), metavar="N,N")
+        elif typing.get_origin(hints[f.name]) is typing.Literal:
+            kw["choices"] = choices
+        else:
+            kw.update(type=type(default), metavar=type(default).__name__.upper())
+        g.add_argument(*flags, **kw)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    from esdrl.envs import TASKS
+    """The ``esdrl`` parser; building it imports no torch, MuJoCo or matplotlib."""
+    from esdrl.envs.registry import TASKS
     from esdrl.rl.config import PRESETS
 
+    plug = _plugin_parent()
     p = argparse.ArgumentParser(prog="esdrl", description="DRL + bounded extremum seeking.")
+    p.add_argument("--plugin", action="append", default=[], metavar="MODULE", dest="plugin_top",
+                   help="load a plugin first (also accepted after the command)")
     p.add_argument("--version", action="version", version=f"esdrl {_version()}")
     sub = p.add_subparsers(dest="command", required=True)
 
-    t = sub.add_parser("train", help="train a DDPG policy on a Fetch task")
+    t = sub.add_parser("train", help="train a DDPG policy on a Fetch task", parents=[plug])
     t.add_argument("task", choices=sorted(TASKS))
     t.add_argument("--preset", default="fast", choices=sorted(PRESETS))
     t.add_argument("--out", required=True, help="run directory (checkpoints, policy, CSV)")
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--epochs", type=int, default=None, help="override the preset's epochs")
     t.add_argument("--resume", action="store_true", help="continue the run in --out")
     t.add_argument("--max-minutes", type=float, default=None,
                    help="stop cleanly at a checkpoint after this much wall-clock")
@@ -237,13 +363,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="domain randomisation: per-episode block friction, block mass scale and "
                    "actuation gain, each optional, drawn log-uniformly; evaluation during "
                    "training stays on the nominal task")
+    _train_field_options(t)
     t.set_defaults(func=_cmd_train)
 
-    e = sub.add_parser("eval", help="success rate of a trained policy in distribution")
+    e = sub.add_parser("eval", help="success rate of a trained policy in distribution",
+                       parents=[plug])
     e.add_argument("policy", metavar="POLICY",
-                   help="policy folder, shipped name (push, pick-and-place) or SB3 .zip")
+                   help="policy folder, shipped name (push, pick-and-place), SB3 .zip or "
+                   "module:function (any callable obs -> action)")
     e.add_argument("--task", default=None, choices=sorted(TASKS),
-                   help="task of the policy (needed for an SB3 .zip)")
+                   help="task of the policy (needed for an SB3 .zip or a callable)")
+    e.add_argument("--env", default=None, metavar="ID",
+                   help="any registered Gymnasium id to evaluate on (default: the policy's "
+                   "task), e.g. esdrl/FetchPushFrictionPatches-v0")
+    e.add_argument("--env-kwargs", default=None, metavar="JSON",
+                   help="gym.make keywords as a JSON object, e.g. '{\"mu\": [0.5, 1, 2]}'")
     e.add_argument("--episodes", type=int, default=100)
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--json", action="store_true", help="print one JSON object")
@@ -252,21 +386,30 @@ def build_parser() -> argparse.ArgumentParser:
                    "--randomize) instead of the nominal task")
     e.set_defaults(func=_cmd_eval)
 
-    from esdrl.control import CONTROLLERS
-    from esdrl.experiments.rollout import rollout_targets
-
-    targets = rollout_targets()
     r = sub.add_parser(
         "rollout", help="render one seeded episode of an experiment cell to a GIF or MP4",
+        parents=[plug],
         description="Render one episode per controller, side by side, with the mode (RL/ES) "
-        "and d2 on each frame. SCENARIO is one of: " + ", ".join(targets) + ".")
-    r.add_argument("scenario", metavar="SCENARIO", help="experiment cell or scenario name")
+        "and d2 on each frame. SCENARIO is an experiment cell (E0/push, E1, E2, E3, "
+        "E4/pnp-reversed-xy, ...), a scenario name (push-friction-patches, ...) or a "
+        "registered Gymnasium id (esdrl/FetchPushFrictionPatches-v0, a plugin's, or any "
+        "Fetch-like id with --task); esdrl rollout --list prints them.")
+    r.add_argument("scenario", metavar="SCENARIO", nargs="?",
+                   help="experiment cell, scenario name or Gymnasium id")
+    r.add_argument("--list", action="store_true",
+                   help="print the cells, scenarios and esdrl ids, then exit")
     r.add_argument("--controller", default="rl,es-drl",
-                   help=f"comma-separated, side by side; from {', '.join(CONTROLLERS)}")
-    r.add_argument("--video", required=True, metavar="OUT",
+                   help="comma-separated registered controllers, side by side (rl, es, "
+                   "es-drl, es-drl-reacquire, es-goal, es-residual, and plugins')")
+    r.add_argument("--video", default=None, metavar="OUT",
                    help="output file, .gif (Pillow) or .mp4 (pip install 'esdrl[video]')")
     r.add_argument("--policy", default=None, metavar="P",
-                   help="policy for the cell's task (default: the shipped one)")
+                   help="policy for the cell's task (default: the shipped one): folder, "
+                   "shipped name, SB3 .zip or module:function")
+    r.add_argument("--task", default=None, choices=sorted(TASKS),
+                   help="the task of a Gymnasium id esdrl does not know (policy, ES setting)")
+    r.add_argument("--env-kwargs", default=None, metavar="JSON",
+                   help="gym.make keywords as a JSON object (scenario parameters, ...)")
     r.add_argument("--seed", type=int, default=0, help="reset seed (evaluation seeds are 0..)")
     r.add_argument("--settings", default=None, metavar="FILE", help="ES settings JSON")
     r.add_argument("--quick", action="store_true", help="the quick horizons of reproduce")
@@ -279,11 +422,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=_cmd_rollout)
 
     s = sub.add_parser("scenarios", help="write a top-down map (PNG) of each distribution-shift "
-                       "scenario and print its key numbers")
+                       "scenario and print its key numbers", parents=[plug])
     s.add_argument("--out", default="scenario_maps", help="directory for the PNGs")
     s.set_defaults(func=_cmd_scenarios)
 
-    ld = sub.add_parser("ladder", help="policy ladder: snapshots of a run at target successes")
+    ld = sub.add_parser("ladder", help="policy ladder: snapshots of a run at target successes",
+                        parents=[plug])
     ld.add_argument("run_dir", help="a run trained with --snapshot-every")
     ld.add_argument("--out", required=True, help="folder for the rungs (<task>-<NN>/)")
     ld.add_argument("--targets", default="0.3,0.5,0.7,0.9", help="comma-separated successes")
@@ -296,12 +440,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     from esdrl.experiments.commands import add_subcommands
 
-    add_subcommands(sub)  # reproduce, sweep
+    add_subcommands(sub, parents=[plug], cores=_available_cores())  # reproduce, sweep, atlas
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from esdrl.plugins import PluginError, load_plugins
+
+    try:  # entry points, ESDRL_PLUGINS, then --plugin (before or after the command)
+        load_plugins([*args.plugin_top, *args.plugin])
+    except PluginError as err:
+        print(f"esdrl {args.command}: error: {err}", file=sys.stderr)
+        return 2
     import torch
 
     # Every command here runs batch-1 (or small-batch) networks, where torch's intra-op

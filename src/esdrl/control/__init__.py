@@ -17,9 +17,12 @@ module                 what it holds
 Controllers are built by name with :func:`make_controller`; :data:`REGISTRY` is the one
 table that lists them (name -> builder, parameter type, ES-settings kind, and what the
 controller is: whether it runs the policy, uses ES, has a switch, re-acquires contact, is
-the baseline or the paper's method), and :data:`CONTROLLERS` its names in report order.
-Adding a controller is one file here and one entry in :data:`REGISTRY`: reproduce, the
-sweep and the atlas iterate over it and ask its :class:`ControllerSpec`, never its name.
+the baseline or the paper's method, and how reports show it), and
+:func:`controller_names` its names in report order. It is a read-only view; the one door
+in is :func:`register`, which the package's own entries use as a plugin's do
+(:mod:`esdrl.plugins`). Adding a controller is one file and one :func:`register` call:
+reproduce, the sweep and the atlas iterate over the registry and ask its
+:class:`ControllerSpec`, never its name.
 :data:`BASELINE` (RL-only) and :data:`METHOD` (the paper's one-way ES-DRL) are the two
 entries that comparisons are measured against.
 """
@@ -74,9 +77,11 @@ __all__ = [
     "RLController",
     "Supervisor",
     "beta_switch",
+    "controller_names",
     "controller_spec",
     "make_controller",
     "reacquire_switch",
+    "register",
     "switch_signal",
 ]
 
@@ -120,6 +125,10 @@ class ControllerSpec:
     """The paper's method (one-way ES-DRL): the second reference of the report, the arm of
     the atlas's domain-randomisation questions, the controller the paper's claims are about.
     Exactly one entry."""
+    label: str | None = None
+    """Display name in reports and figures (None: the palette's, else the name)."""
+    color: str | None = None
+    """Matplotlib colour in figures (None: the palette's, else a spare one)."""
 
     @property
     def uses_es(self) -> bool:
@@ -143,31 +152,74 @@ def _need(policy: PolicyFn | None, name: str) -> PolicyFn:
     return policy
 
 
-REGISTRY: Mapping[str, ControllerSpec] = MappingProxyType({
-    "rl": ControllerSpec(
+_REGISTRY: dict[str, ControllerSpec] = {}
+#: name -> spec, in report order; read-only (:func:`register` adds to it).
+REGISTRY: Mapping[str, ControllerSpec] = MappingProxyType(_REGISTRY)
+#: Controller names at import, in report order (a snapshot: plugins registered later are
+#: in :func:`controller_names`).
+CONTROLLERS: tuple[str, ...] = ()
+
+
+def register(spec: ControllerSpec, *, replace: bool = False) -> ControllerSpec:
+    """Add a controller to :data:`REGISTRY` (after the registered ones).
+
+    Checked now: the name is new (unless ``replace``), ``build`` is callable, an ES
+    controller's ``settings_kind`` is given, and the registry keeps exactly one baseline
+    and one method (a plugin cannot mark a second one).
+    """
+    global CONTROLLERS
+    if not isinstance(spec, ControllerSpec):
+        raise TypeError(f"register needs a ControllerSpec, got {type(spec).__name__}")
+    if not isinstance(spec.name, str) or not spec.name or "," in spec.name:
+        raise ValueError(f"controller name must be a non-empty string without ',', got "
+                         f"{spec.name!r}")
+    if spec.name in _REGISTRY and not replace:
+        raise ValueError(f"controller {spec.name!r} is already registered (pass "
+                         "replace=True to replace it)")
+    if not callable(spec.build):
+        raise TypeError(f"controller {spec.name!r}: build must be callable (policy, params, "
+                        f"task, reacquire_after) -> controller, got {spec.build!r}")
+    if spec.params_type is not None and spec.settings_kind is None:
+        raise ValueError(f"controller {spec.name!r} takes ES parameters, so it needs a "
+                         "settings_kind (whose ES setting it reads, e.g. 'es-drl')")
+    for role in ("baseline", "method"):
+        taken = [n for n, s in _REGISTRY.items() if getattr(s, role) and n != spec.name]
+        if getattr(spec, role) and taken:
+            raise ValueError(f"controller {spec.name!r}: {role} is already {taken[0]!r} "
+                             "(exactly one controller is)")
+    _REGISTRY[spec.name] = spec
+    CONTROLLERS = tuple(_REGISTRY)
+    return spec
+
+
+def controller_names() -> tuple[str, ...]:
+    """Every registered controller's name, in report order (plugins' included)."""
+    return tuple(_REGISTRY)
+
+
+for _spec in (
+    ControllerSpec(
         "rl", lambda pol, p, task, ra: RLController(_need(pol, "rl")), None, None,
         baseline=True),
-    "es": ControllerSpec(
+    ControllerSpec(
         "es", lambda pol, p, task, ra: ESController(p), "es", ESParams, needs_policy=False),
-    "es-drl": ControllerSpec(
+    ControllerSpec(
         "es-drl", lambda pol, p, task, ra: ESDRLController(_need(pol, "es-drl"), p, task=task),
         "es-drl", ESParams, has_switch=True, method=True),
-    "es-drl-reacquire": ControllerSpec(
+    ControllerSpec(
         "es-drl-reacquire",
         lambda pol, p, task, ra: ESDRLController(
             _need(pol, "es-drl-reacquire"), p, task=task, reacquire_after=ra),
         "es-drl", ESParams, has_switch=True, reacquires=True),
-    "es-goal": ControllerSpec(
+    ControllerSpec(
         "es-goal", lambda pol, p, task, ra: ESGoalController(_need(pol, "es-goal"), p, task=task),
         "es-goal", OffsetESParams),
-    "es-residual": ControllerSpec(
+    ControllerSpec(
         "es-residual",
         lambda pol, p, task, ra: ESResidualController(_need(pol, "es-residual"), p, task=task),
         "es-residual", OffsetESParams),
-})
-
-#: Controller names, in the order reports list them.
-CONTROLLERS: tuple[str, ...] = tuple(REGISTRY)
+):
+    register(_spec)
 
 
 def _the_one(role: str) -> str:
@@ -186,7 +238,7 @@ METHOD: str = _the_one("method")
 def controller_spec(name: str) -> ControllerSpec:
     """The registry entry of ``name``; an unknown name lists the known ones."""
     if name not in REGISTRY:
-        raise ValueError(f"controller must be one of {CONTROLLERS}, got {name!r}")
+        raise ValueError(f"controller must be one of {controller_names()}, got {name!r}")
     return REGISTRY[name]
 
 

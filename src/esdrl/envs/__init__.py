@@ -10,39 +10,43 @@ id                                 what it is
 The paper's distribution-shift scenarios (friction patches, moving goals) are registered
 too, see :mod:`esdrl.envs.scenarios` and :func:`make_scenario`; task-independent shifts are
 wrappers in :mod:`esdrl.envs.wrappers`, and per-episode domain randomisation over them is
-:class:`esdrl.envs.randomize.DomainRandomization`.
+:class:`esdrl.envs.randomize.DomainRandomization`. Your own scenario or wrapper:
+:func:`register_scenario`, :func:`register_wrapper` (:mod:`esdrl.envs.registry`).
+
+Registering imports only Gymnasium: MuJoCo and Gymnasium-Robotics load with the first
+environment built, or the first of the names below that needs them.
 """
 
 from __future__ import annotations
 
-import contextlib
-import io
+from typing import TYPE_CHECKING
 
-import gymnasium as gym
-
-# gymnasium_robotics prints a notice about its Adroit hand tasks to stderr on import; esdrl
-# uses none of them, so keep it off every esdrl command's output.
-with contextlib.redirect_stderr(io.StringIO()):
-    import gymnasium_robotics  # noqa: F401
-
-from esdrl.envs.fetch import (
-    SUCCESS_DISTANCE,
-    FastFetchMixin,
-    FetchPickAndPlaceEnv,
-    FetchPushEnv,
-    paper_reward,
-)
-from esdrl.envs.randomize import DomainRandomization
-from esdrl.envs.scenarios import (
+from esdrl import _lazy
+from esdrl.envs.registry import (
+    EPISODE_STEPS,
     SCENARIOS,
-    FetchPickAndPlaceTrack3DEnv,
-    FetchPushFrictionPatchesEnv,
+    TASKS,
     make_scenario,
-    register_scenarios,
+    register_envs,
+    register_scenario,
+    register_wrapper,
 )
-from esdrl.envs.wrappers import ActuationGain, BlockFriction, MassScale
+
+if TYPE_CHECKING:
+    from esdrl.envs.fetch import (
+        SUCCESS_DISTANCE,
+        FastFetchMixin,
+        FetchPickAndPlaceEnv,
+        FetchPushEnv,
+        paper_reward,
+    )
+    from esdrl.envs.friction_patches import FetchPushFrictionPatchesEnv
+    from esdrl.envs.randomize import DomainRandomization
+    from esdrl.envs.track3d import FetchPickAndPlaceTrack3DEnv
+    from esdrl.envs.wrappers import ActuationGain, BlockFriction, MassScale
 
 __all__ = [
+    "EPISODE_STEPS",
     "SCENARIOS",
     "SUCCESS_DISTANCE",
     "TASKS",
@@ -58,28 +62,20 @@ __all__ = [
     "make_scenario",
     "paper_reward",
     "register_envs",
+    "register_scenario",
+    "register_wrapper",
 ]
 
-#: CLI task name -> registered env id.
-TASKS = {
-    "push": "esdrl/FetchPush-v0",
-    "pick-and-place": "esdrl/FetchPickAndPlace-v0",
-}
-
-#: Stock episode length of the Fetch tasks (steps of 0.04 s).
-EPISODE_STEPS = 50
-
-
-def register_envs() -> None:
-    """Register the esdrl environments with Gymnasium (idempotent)."""
-    specs = {
-        "esdrl/FetchPush-v0": "esdrl.envs.fetch:FetchPushEnv",
-        "esdrl/FetchPickAndPlace-v0": "esdrl.envs.fetch:FetchPickAndPlaceEnv",
-    }
-    for env_id, entry_point in specs.items():
-        if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=entry_point, max_episode_steps=EPISODE_STEPS)
-    register_scenarios()
-
-
-register_envs()
+__getattr__, __dir__ = _lazy.attributes(__name__, {
+    "SUCCESS_DISTANCE": "esdrl.envs.fetch",
+    "FastFetchMixin": "esdrl.envs.fetch",
+    "FetchPickAndPlaceEnv": "esdrl.envs.fetch",
+    "FetchPushEnv": "esdrl.envs.fetch",
+    "paper_reward": "esdrl.envs.fetch",
+    "FetchPushFrictionPatchesEnv": "esdrl.envs.friction_patches",
+    "DomainRandomization": "esdrl.envs.randomize",
+    "FetchPickAndPlaceTrack3DEnv": "esdrl.envs.track3d",
+    "ActuationGain": "esdrl.envs.wrappers",
+    "BlockFriction": "esdrl.envs.wrappers",
+    "MassScale": "esdrl.envs.wrappers",
+})

@@ -96,6 +96,8 @@ This module is not the place for distribution shifts: those are in
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -103,9 +105,14 @@ from typing import Any
 import mujoco
 import numpy as np
 from gymnasium.utils import EzPickle
+from numpy.typing import NDArray
+
+# gymnasium_robotics prints a notice about its Adroit hand tasks to stderr on import; esdrl
+# uses none of them, so keep it off every esdrl command's output.
+with contextlib.redirect_stderr(io.StringIO()):
+    import gymnasium_robotics  # noqa: F401
 from gymnasium_robotics.envs.fetch.pick_and_place import MujocoFetchPickAndPlaceEnv
 from gymnasium_robotics.envs.fetch.push import MujocoFetchPushEnv
-from numpy.typing import NDArray
 
 __all__ = [
     "CONTACT_SENSING",

@@ -36,10 +36,20 @@ module             what it holds
 
 from __future__ import annotations
 
-from esdrl.experiments.metrics import Trajectory, episode_metrics, mean_ci, wilson_interval
-from esdrl.experiments.reproduce import ReproduceConfig, ReproduceResult, reproduce
-from esdrl.experiments.runner import RunOptions
-from esdrl.experiments.specs import EXPERIMENTS, eval_seeds, experiment_variants, sweep_seeds
+from typing import TYPE_CHECKING
+
+from esdrl import _lazy
+
+if TYPE_CHECKING:
+    from esdrl.experiments.metrics import Trajectory, episode_metrics, mean_ci, wilson_interval
+    from esdrl.experiments.reproduce import ReproduceConfig, ReproduceResult, reproduce
+    from esdrl.experiments.runner import RunOptions
+    from esdrl.experiments.specs import (
+        EXPERIMENTS,
+        eval_seeds,
+        experiment_variants,
+        sweep_seeds,
+    )
 
 __all__ = [
     "EXPERIMENTS",
@@ -55,3 +65,20 @@ __all__ = [
     "sweep_seeds",
     "wilson_interval",
 ]
+
+# Handed on when first used, so that importing one submodule (a plugin importing
+# esdrl.experiments.atlas.families, the CLI its commands) loads only what that one needs.
+__getattr__, __dir__ = _lazy.attributes(__name__, {
+    "Trajectory": "esdrl.experiments.metrics",
+    "episode_metrics": "esdrl.experiments.metrics",
+    "mean_ci": "esdrl.experiments.metrics",
+    "wilson_interval": "esdrl.experiments.metrics",
+    "ReproduceConfig": "esdrl.experiments.reproduce",
+    "ReproduceResult": "esdrl.experiments.reproduce",
+    "reproduce": "esdrl.experiments.reproduce",
+    "RunOptions": "esdrl.experiments.runner",
+    "EXPERIMENTS": "esdrl.experiments.specs",
+    "eval_seeds": "esdrl.experiments.specs",
+    "experiment_variants": "esdrl.experiments.specs",
+    "sweep_seeds": "esdrl.experiments.specs",
+})

@@ -58,7 +58,8 @@ def _run_options(args: argparse.Namespace) -> RunOptions:
 
     _check_backend(args)
     return RunOptions(jobs=args.jobs, backend=args.backend, address=args.address,
-                      progress=not args.no_progress, seeds=getattr(args, "seeds", None))
+                      progress=not args.no_progress, seeds=getattr(args, "seeds", None),
+                      max_horizon=getattr(args, "max_horizon", None))
 
 
 def _add_backend(p: argparse.ArgumentParser) -> None:
@@ -233,15 +234,23 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_subcommands(sub: Any) -> None:
-    """Register ``reproduce``, ``sweep`` and ``atlas`` on an argparse subparsers object."""
-    r = sub.add_parser("reproduce", help="run E0-E4 for every controller; write the report")
-    r.add_argument("--quick", action="store_true", help="fewer seeds, shorter horizons (~3 min)")
+def add_subcommands(sub: Any, *, parents: list[argparse.ArgumentParser] | None = None,
+                    cores: int = 1) -> None:
+    """Register ``reproduce``, ``sweep`` and ``atlas`` on an argparse subparsers object;
+    ``parents`` add their options to each (``--plugin``), ``--jobs`` defaults to
+    ``cores``."""
+    parents = parents or []
+    jobs_help = (f"episodes at once (worker processes, or Ray tasks); default: every "
+                 f"available core ({cores} here)")
+    r = sub.add_parser("reproduce", help="run E0-E4 for every controller; write the report",
+                       parents=parents)
+    r.add_argument("--quick", action="store_true", help="fewer seeds, shorter horizons")
     r.add_argument("--out", default="results", help="output folder (resumable)")
-    r.add_argument("--jobs", type=int, default=1,
-                   help="episodes at once (worker processes, or Ray tasks)")
+    r.add_argument("--jobs", type=int, default=cores, help=jobs_help)
     r.add_argument("--seeds", type=int, default=None, help="seeds per cell (30 full, 8 quick)")
     r.add_argument("--experiments", default=None, help="comma-separated subset, e.g. E0,E1")
+    r.add_argument("--max-horizon", type=int, default=None, metavar="N",
+                   help="cut every episode to at most N steps (quick checks; new episodes)")
     r.add_argument("--policy-push", default=None, metavar="P",
                    help="push policy: folder, shipped name or SB3 .zip (default: shipped)")
     r.add_argument("--policy-pnp", default=None, metavar="P",
@@ -259,6 +268,7 @@ def add_subcommands(sub: Any) -> None:
 
     s = sub.add_parser(
         "sweep", help="choose the ES settings with Optuna on sweep seeds; write the results",
+        parents=parents,
         description="One Optuna study per (scenario, kind) in OUT/optuna.journal; rerun the "
         "same command to resume. Several workers (--jobs, or machines sharing OUT) run "
         "trials of the same studies.")
@@ -280,7 +290,9 @@ def add_subcommands(sub: Any) -> None:
                    help="cumulative sweep seeds per rung (x2 for 50-step scenarios); a trial "
                    "not in the best 1/reduction-factor after a rung is pruned")
     s.add_argument("--reduction-factor", type=int, default=3)
-    s.add_argument("--jobs", type=int, default=1, help="worker processes sharing the studies")
+    s.add_argument("--jobs", type=int, default=cores,
+                   help=f"worker processes sharing the studies; default: every available core "
+                   f"({cores} here)")
     s.add_argument("--max-minutes", type=float, default=None,
                    help="stop cleanly after this much wall-clock (resume: same command)")
     s.add_argument("--export-only", action="store_true",
@@ -293,16 +305,19 @@ def add_subcommands(sub: Any) -> None:
     s.set_defaults(func=_cmd_sweep)
 
     a = sub.add_parser("atlas", help="every controller x policy rung x shift x severity; "
-                       "where ES-DRL beats RL")
+                       "where ES-DRL beats RL", parents=parents)
     a.add_argument("--quick", action="store_true",
                    help="3 seeds, 3 rungs per task, shorter horizons (< 5 min on 2 cores)")
     a.add_argument("--out", default="atlas", help="output folder (resumable)")
-    a.add_argument("--jobs", type=int, default=1,
-                   help="episodes at once (worker processes, or Ray tasks)")
+    a.add_argument("--jobs", type=int, default=cores, help=jobs_help)
     a.add_argument("--seeds", type=int, default=None, help="seeds per cell (20 full, 3 quick)")
-    a.add_argument("--families", default=None, help="comma-separated subset of the families")
+    a.add_argument("--max-horizon", type=int, default=None, metavar="N",
+                   help="cut every episode to at most N steps (quick checks; new episodes)")
+    a.add_argument("--families", default=None,
+                   help="comma-separated subset of the registered families (plugins' too)")
     a.add_argument("--controllers", default=None,
-                   help="comma-separated subset of the registered controllers (needs rl)")
+                   help="comma-separated subset of the registered controllers, plugins' too "
+                   "(needs rl)")
     a.add_argument("--ladder", default=None, metavar="DIR",
                    help="folder searched for rung.json (default: the shipped policies)")
     a.add_argument("--rungs", default=None,

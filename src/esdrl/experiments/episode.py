@@ -2,13 +2,13 @@
 
 The env is described by an :class:`EnvSpec` (plain data, so it can be hashed and written
 beside the results). A spec names either a registered gym id or a scenario known to
-:func:`esdrl.envs.make_scenario`, plus the wrappers of :mod:`esdrl.envs.wrappers` to apply
-(one distribution shift each) and the horizon.
+:func:`esdrl.envs.make_scenario`, plus the registered wrappers to apply
+(:func:`esdrl.envs.register_wrapper`: those of :mod:`esdrl.envs.wrappers` and any a plugin
+adds; one distribution shift each) and the horizon.
 """
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -30,7 +30,7 @@ TABLE_TOP_Z = 0.40
 class EnvSpec:
     """An env to build: gym id or scenario name, its kwargs, wrappers and horizon.
 
-    ``wrappers`` is a tuple of ``(class name in esdrl.envs.wrappers, kwargs)``.
+    ``wrappers`` is a tuple of ``(registered wrapper name, kwargs)``, applied in order.
     """
 
     name: str
@@ -53,29 +53,16 @@ class EnvSpec:
 
 def make_env(spec: EnvSpec) -> gym.Env[Any, Any]:
     """Build the env of ``spec``; the time limit is the spec's horizon."""
-    import esdrl.envs as envs
+    from esdrl.envs.registry import make_scenario, wrapper_class
 
     if spec.name in gym.registry:
         env: gym.Env[Any, Any] = gym.make(
             spec.name, max_episode_steps=spec.horizon, **dict(spec.kwargs)
         )
     else:
-        make_scenario = getattr(envs, "make_scenario", None)
-        if make_scenario is None:
-            try:
-                make_scenario = importlib.import_module("esdrl.envs.scenarios").make_scenario
-            except (ImportError, AttributeError) as err:
-                raise ValueError(
-                    f"{spec.name!r} is not a registered gym id and no make_scenario exists"
-                ) from err
         env = make_scenario(spec.name, max_episode_steps=spec.horizon, **dict(spec.kwargs))
-    if spec.wrappers:
-        wrappers = importlib.import_module("esdrl.envs.wrappers")
-        for wname, kw in spec.wrappers:
-            cls = getattr(wrappers, wname, None)
-            if cls is None:
-                raise ValueError(f"esdrl.envs.wrappers has no wrapper {wname!r}")
-            env = cls(env, **dict(kw))
+    for wname, kw in spec.wrappers:
+        env = wrapper_class(wname)(env, **dict(kw))
     return env
 
 

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from esdrl.control import (
-    CONTROLLERS,
+    REGISTRY,
     ControllerParams,
     controller_spec,
     make_controller,
@@ -150,8 +150,8 @@ class EpisodeJob:
     extra: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.controller not in CONTROLLERS:
-            raise ValueError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        if self.controller not in REGISTRY:
+            controller_spec(self.controller)  # the error that lists the known ones
         spec = controller_spec(self.controller)
         if spec.needs_policy and self.policy is None:
             raise ValueError(f"controller {self.controller!r} needs a policy")
@@ -200,12 +200,17 @@ _INITIALISED = False
 
 
 def init_worker() -> None:
-    """Set up a process that runs episodes: one torch thread; in a pool worker, Ctrl-C is
-    ignored (the driver alone handles it and stops with every finished episode kept)."""
+    """Set up a process that runs episodes: the plugins loaded (:mod:`esdrl.plugins`), one
+    torch thread; in a pool worker, Ctrl-C is ignored (the driver alone handles it and
+    stops with every finished episode kept)."""
     global _INITIALISED
     if _INITIALISED:
         return
     import torch
+
+    from esdrl.plugins import load_plugins
+
+    load_plugins()  # the driver's (inherited ESDRL_PLUGINS) and the installed ones
 
     torch.set_num_threads(1)
     if mp.parent_process() is not None:  # a pool worker: Ctrl-C is the driver's to handle

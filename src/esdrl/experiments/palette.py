@@ -2,8 +2,10 @@
 
 One palette for the report, the atlas and the sweep: a controller's display name
 (:func:`label`) and colour (:func:`color`). A controller registered in
-:data:`esdrl.control.CONTROLLERS` without an entry here is shown under its registry name
-and a colour of its own, the same in every figure, so adding one needs no change here.
+:data:`esdrl.control.REGISTRY` (a plugin's too) shows the ``label`` and ``color`` of its
+:class:`~esdrl.control.ControllerSpec` if it gives them, else its entry here, else its
+registry name and a spare colour of its own, the same in every figure, so adding one
+needs no change here.
 :func:`format_pm` is the one way an interval is printed, :func:`save_figure` the one way a
 figure is written (matplotlib's Agg canvas, no pyplot, no global backend switch).
 """
@@ -16,7 +18,7 @@ from pathlib import Path
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from esdrl.control import CONTROLLERS
+from esdrl.control import REGISTRY
 from esdrl.stats import clip_interval
 
 __all__ = ["COLORS", "LABELS", "METRIC_RANGE", "color", "format_metric", "format_pm", "label",
@@ -33,14 +35,20 @@ _SPARE = ("#8c564b", "#e377c2", "#bcbd22", "#17becf")
 
 def label(controller: str) -> str:
     """The display name of a controller (its registry name if it has none)."""
+    spec = REGISTRY.get(controller)
+    if spec is not None and spec.label:
+        return spec.label
     return LABELS.get(controller, controller)
 
 
 def color(controller: str) -> str:
     """A colour per controller, stable across figures of one run."""
+    spec = REGISTRY.get(controller)
+    if spec is not None and spec.color:
+        return spec.color
     if controller in COLORS:
         return COLORS[controller]
-    others = [c for c in CONTROLLERS if c not in COLORS]
+    others = [c for c, s in REGISTRY.items() if c not in COLORS and not s.color]
     i = others.index(controller) if controller in others else len(others)
     return _SPARE[i % len(_SPARE)]
 

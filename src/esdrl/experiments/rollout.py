@@ -34,6 +34,7 @@ from esdrl.experiments.specs import Variant, experiment_variants
 __all__ = [
     "CAMERA",
     "RolloutResult",
+    "describe_targets",
     "resolve_target",
     "rollout",
     "rollout_frames",
@@ -70,11 +71,65 @@ def rollout_targets(*, quick: bool = False) -> dict[str, Variant]:
     return out
 
 
-def resolve_target(name: str, *, quick: bool = False) -> Variant:
+def _esdrl_ids() -> list[str]:
+    import gymnasium as gym
+
+    return sorted(i for i in gym.registry if i.startswith("esdrl/"))
+
+
+def describe_targets() -> str:
+    """What ``esdrl rollout`` can render: the cells, their aliases and the esdrl ids."""
+    targets = rollout_targets()
+    cells = [n for n, v in targets.items() if n.startswith(v.experiment)]
+    aliases = [n for n in targets if n not in cells]
+    return "\n".join([
+        "experiment cells: " + ", ".join(cells),
+        "aliases (scenario and task names): " + ", ".join(aliases),
+        "Gymnasium ids (any registered id with --task): " + ", ".join(_esdrl_ids()),
+    ])
+
+
+def resolve_target(name: str, *, quick: bool = False,
+                   env_kwargs: Mapping[str, Any] | None = None,
+                   task: str | None = None) -> Variant:
+    """The cell ``name`` names: an experiment cell, a scenario or task alias, or any
+    registered Gymnasium id (a scenario's id is that scenario; another id needs ``task``
+    unless it is one of the two tasks). ``env_kwargs`` are added to the env's ``gym.make``
+    keywords. An unknown name lists the known ones."""
+    import gymnasium as gym
+
+    from esdrl.envs.registry import SCENARIOS, TASKS, resolve_scenario
+    from esdrl.experiments.episode import EnvSpec
+    from esdrl.experiments.settings import ES_SETTINGS
+
     targets = rollout_targets(quick=quick)
-    if name not in targets:
-        raise ValueError(f"unknown rollout scenario {name!r}; known: {list(targets)}")
-    return targets[name]
+    by_env = {v.env.name: n for n, v in targets.items() if not v.env.wrappers}
+    scen = next((s for s in SCENARIOS.values() if name in (s.name, s.env_id)), None)
+    key = name if name in targets else by_env.get(scen.name if scen else name)
+    if key is not None:
+        v = targets[key]
+    elif scen is not None or name in gym.registry:
+        tasks = {i: t for t, i in TASKS.items()}
+        t = task or (scen.task if scen else None) or tasks.get(name)
+        if t is None:
+            raise ValueError(f"rollout scenario {name!r}: a Gymnasium id esdrl does not know; "
+                             f"pass --task {{{','.join(sorted(TASKS))}}}")
+        spec = gym.registry[resolve_scenario(name).env_id if scen else name]
+        steps = spec.max_episode_steps or 50
+        settings_key = scen.name if scen and scen.name in ES_SETTINGS else t
+        v = Variant(name, name, "push" if t == "push" else "pick-and-place",
+                    EnvSpec(scen.name if scen else name, horizon=steps), settings_key,
+                    f"{name} (registered id)")
+    else:
+        raise ValueError(f"unknown rollout scenario {name!r}; known: {list(targets)}, or a "
+                         f"registered Gymnasium id: {', '.join(_esdrl_ids())}")
+    if task is not None and task != v.task:
+        raise ValueError(f"--task {task!r}: {name!r} is a {v.task!r} cell")
+    if env_kwargs:
+        v = Variant(v.experiment, v.variant, v.task,
+                    EnvSpec(v.env.name, {**v.env.kwargs, **env_kwargs}, v.env.wrappers,
+                            v.env.horizon), v.settings_key, v.description)
+    return v
 
 
 @dataclass
@@ -143,16 +198,23 @@ def rollout_frames(
     ``steps`` cuts the horizon. ``summary``, if given, is filled per controller with the
     final d2, whether the block left the table, the first ES step and the step count.
     """
-    from esdrl.control import CONTROLLERS, controller_spec, make_controller, switch_signal
+    from esdrl.control import (
+        REGISTRY,
+        controller_names,
+        controller_spec,
+        make_controller,
+        switch_signal,
+    )
     from esdrl.experiments.episode import EnvSpec, make_env, off_table
     from esdrl.experiments.settings import es_params
-    from esdrl.rl.pretrained import load_policy_source, pretrained_policy
+    from esdrl.rl.loaders import load_policy_arg
+    from esdrl.rl.pretrained import pretrained_policy
 
     if not controllers:
         raise ValueError("controllers: give at least one")
-    bad = [c for c in controllers if c not in CONTROLLERS]
+    bad = [c for c in controllers if c not in REGISTRY]
     if bad:
-        raise ValueError(f"unknown controller(s) {bad}; known: {list(CONTROLLERS)}")
+        raise ValueError(f"unknown controller(s) {bad}; known: {list(controller_names())}")
     if every < 1:
         raise ValueError(f"every must be >= 1, got {every!r}")
     if steps is not None and steps < 1:
@@ -163,7 +225,7 @@ def rollout_frames(
     horizon = variant.env.horizon if steps is None else min(steps, variant.env.horizon)
     pi = None
     if any(controller_spec(c).needs_policy for c in controllers):
-        pi = (load_policy_source(policy, task=variant.task) if policy
+        pi = (load_policy_arg(policy, task=variant.task) if policy
               else pretrained_policy(variant.task))
     spec = EnvSpec(variant.env.name,
                    kwargs={**variant.env.kwargs, "render_mode": "rgb_array",
@@ -266,11 +328,15 @@ def rollout(
     width: int = 320,
     height: int = 240,
     force: bool = False,
+    env_kwargs: Mapping[str, Any] | None = None,
+    task: str | None = None,
 ) -> RolloutResult:
     """Render one seeded episode of cell ``name`` for each controller into ``out``.
 
-    ``out`` ends in ``.gif`` or ``.mp4``; its folder must exist; an existing file is an
-    error unless ``force``. ``fps`` defaults to real time (25 / ``every``).
+    ``name`` is a cell, a scenario or any registered Gymnasium id (:func:`resolve_target`;
+    ``env_kwargs`` and ``task`` go there). ``out`` ends in ``.gif`` or ``.mp4``; its folder
+    must exist; an existing file is an error unless ``force``. ``fps`` defaults to real
+    time (25 / ``every``).
     """
     path = Path(out)
     suffix = path.suffix.lower()
@@ -280,7 +346,7 @@ def rollout(
         raise ValueError(f"video {str(out)!r}: folder {str(path.parent)!r} does not exist")
     if path.exists() and not force:
         raise ValueError(f"video {str(out)!r} exists; pass --force to replace it")
-    variant = resolve_target(name, quick=quick)
+    variant = resolve_target(name, quick=quick, env_kwargs=env_kwargs, task=task)
     rate = fps if fps is not None else 1.0 / (ENV_DT * every)
     if rate <= 0:
         raise ValueError(f"fps must be > 0, got {fps!r}")

@@ -4,17 +4,27 @@
 * :func:`ddpg_update` -- the gradient step, next to the paper's equations.
 * :func:`load_policy` -- a shipped or trained policy as a callable obs dict -> action.
 * :func:`policy_from_sb3` -- a Stable-Baselines3 DDPG/TD3/SAC model as such a callable.
+* :func:`register_policy_loader` -- your own kind of policy argument (``--policy``).
+
+The names load on first use (torch with them), so ``from esdrl.rl.config import
+TrainConfig`` and ``esdrl train --help`` do not import torch.
 """
 
 from __future__ import annotations
 
-from esdrl.rl.checkpoint import CheckpointError
-from esdrl.rl.config import PRESETS, TrainConfig, preset
-from esdrl.rl.ddpg import Batch, DDPGAgent, ddpg_update
-from esdrl.rl.policy import Policy, load_policy
-from esdrl.rl.pretrained import pretrained_policy
-from esdrl.rl.sb3 import SB3Policy, policy_from_sb3
-from esdrl.rl.train import Trainer, TrainResult, train
+from typing import TYPE_CHECKING
+
+from esdrl import _lazy
+
+if TYPE_CHECKING:
+    from esdrl.rl.checkpoint import CheckpointError
+    from esdrl.rl.config import PRESETS, TrainConfig, preset
+    from esdrl.rl.ddpg import Batch, DDPGAgent, ddpg_update
+    from esdrl.rl.loaders import register_policy_loader
+    from esdrl.rl.policy import Policy, load_policy
+    from esdrl.rl.pretrained import pretrained_policy
+    from esdrl.rl.sb3 import SB3Policy, policy_from_sb3
+    from esdrl.rl.train import Trainer, TrainResult, train
 
 __all__ = [
     "PRESETS",
@@ -31,5 +41,25 @@ __all__ = [
     "policy_from_sb3",
     "preset",
     "pretrained_policy",
+    "register_policy_loader",
     "train",
 ]
+
+__getattr__, __dir__ = _lazy.attributes(__name__, {
+    "CheckpointError": "esdrl.rl.checkpoint",
+    "PRESETS": "esdrl.rl.config",
+    "TrainConfig": "esdrl.rl.config",
+    "preset": "esdrl.rl.config",
+    "Batch": "esdrl.rl.ddpg",
+    "DDPGAgent": "esdrl.rl.ddpg",
+    "ddpg_update": "esdrl.rl.ddpg",
+    "register_policy_loader": "esdrl.rl.loaders",
+    "Policy": "esdrl.rl.policy",
+    "load_policy": "esdrl.rl.policy",
+    "pretrained_policy": "esdrl.rl.pretrained",
+    "SB3Policy": "esdrl.rl.sb3",
+    "policy_from_sb3": "esdrl.rl.sb3",
+    "Trainer": "esdrl.rl.train",
+    "TrainResult": "esdrl.rl.train",
+    "train": "esdrl.rl.train",
+})

@@ -63,7 +63,9 @@ class TrainConfig:
     gamma: float = 0.99
     """Discount factor."""
     actor_lr: float = 1e-4
+    """Adam learning rate of the actor mu."""
     critic_lr: float = 1e-4
+    """Adam learning rate of the critic Q."""
     tau: float = 0.005
     """Polyak coefficient of the target networks."""
     target_every: Literal["update", "cycle"] = "update"
@@ -79,6 +81,7 @@ class TrainConfig:
     normalize: bool = False
     """Normalise observation and goal by running mean/std, clipped to +-``clip_obs``."""
     clip_obs: float = 5.0
+    """Normalised observations and goals are clipped to +-this (with ``normalize``)."""
     action_l2: float = 0.0
     """Weight of the mean squared action in the actor loss."""
     target_clip: bool = False
@@ -88,6 +91,7 @@ class TrainConfig:
     eval_episodes: int = 10
     """Deterministic test episodes after each epoch (seeds disjoint from training)."""
     hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer widths of the actor and the critic (comma-separated on the CLI)."""
     torch_threads: int = 1
     """Threads for torch; 1 is as fast as 2 at batch 256 here and leaves a core free."""
     randomize: str | None = None
@@ -181,6 +185,22 @@ class TrainConfig:
         if "hidden" in d:
             d["hidden"] = tuple(d["hidden"])
         return cls(**d)
+
+    @classmethod
+    def field_docs(cls) -> dict[str, str]:
+        """Each field's docstring (the string literal under it in this file), one line."""
+        import ast
+        from pathlib import Path
+
+        tree = ast.parse(Path(__file__).read_text())
+        node = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == cls.__name__)
+        docs: dict[str, str] = {}
+        for a, b in zip(node.body, node.body[1:], strict=False):
+            if (isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name)
+                    and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant)
+                    and isinstance(b.value.value, str)):
+                docs[a.target.id] = " ".join(b.value.value.split())
+        return docs
 
     @classmethod
     def field_defaults(cls) -> dict[str, Any]:

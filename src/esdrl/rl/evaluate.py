@@ -12,8 +12,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from esdrl.rl.policy import Policy
-from esdrl.rl.sb3 import SB3Policy
+from esdrl.control.base import PolicyFn
 from esdrl.rl.train import STREAM_EVAL, episode_seed
 from esdrl.stats import wilson_interval
 
@@ -31,26 +30,31 @@ class EvalResult:
     median_final_d2: float
     randomize: str | None = None
     """The randomisation spec the episodes were drawn under (None: the nominal task)."""
+    env_kwargs: dict[str, Any] | None = None
+    """Keyword arguments the env was made with (``gym.make(env_id, **env_kwargs)``)."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
 def evaluate_policy(
-    policy: Policy | SB3Policy, *, episodes: int = 100, seed: int = 0, env_id: str | None = None,
+    policy: PolicyFn, *, episodes: int = 100, seed: int = 0, env_id: str | None = None,
     progress: bool = False, randomize: str | None = None,
+    env_kwargs: dict[str, Any] | None = None,
 ) -> EvalResult:
     """Run ``episodes`` deterministic episodes; success = d2 <= 0.05 m at the last step.
     ``randomize`` (a ``friction=LO:HI,...`` spec, :mod:`esdrl.envs.randomize`) draws each
-    episode's dynamics from those ranges instead of the nominal task."""
+    episode's dynamics from those ranges instead of the nominal task. ``env_id`` is any
+    registered Gymnasium id (default: the one the policy records), made with
+    ``env_kwargs``; ``policy`` is any callable obs -> action."""
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes={episodes!r}: must be an integer >= 1")
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= 2**32 - 1:
         raise ValueError(f"seed={seed!r}: must be an integer in [0, {2**32 - 1}]")
-    env_id = env_id or policy.env_id
+    env_id = env_id or getattr(policy, "env_id", None)
     if env_id is None:
         raise ValueError("evaluate_policy: the policy records no env id; pass env_id")
-    env = gym.make(env_id)
+    env = gym.make(env_id, **(env_kwargs or {}))
     if randomize is not None:
         from esdrl.envs.randomize import DomainRandomization, parse_randomize
 
@@ -80,4 +84,5 @@ def evaluate_policy(
         mean_final_d2=float(final_d2.mean()),
         median_final_d2=float(np.median(final_d2)),
         randomize=None if randomize is None else parse_randomize(randomize).spec(),
+        env_kwargs=dict(env_kwargs) if env_kwargs else None,
     )

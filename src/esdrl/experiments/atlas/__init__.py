@@ -18,11 +18,23 @@ A recipe on the shared layer (jobs, store, runner); it imports no other recipe.
 
 from __future__ import annotations
 
-from esdrl.experiments.atlas.claims import compare_cells
-from esdrl.experiments.atlas.families import FAMILIES, Family, Severity, atlas_families
-from esdrl.experiments.atlas.ladder import policy_rungs
-from esdrl.experiments.atlas.plan import AtlasConfig, plan_atlas
-from esdrl.experiments.atlas.run import AtlasResult, run_atlas
+from typing import TYPE_CHECKING
+
+from esdrl import _lazy
+
+if TYPE_CHECKING:
+    from esdrl.experiments.atlas.claims import compare_cells
+    from esdrl.experiments.atlas.families import (
+        FAMILIES,
+        Family,
+        Severity,
+        atlas_families,
+        family_names,
+        register_family,
+    )
+    from esdrl.experiments.atlas.ladder import policy_rungs
+    from esdrl.experiments.atlas.plan import AtlasConfig, plan_atlas
+    from esdrl.experiments.atlas.run import AtlasResult, run_atlas
 
 __all__ = [
     "FAMILIES",
@@ -32,7 +44,25 @@ __all__ = [
     "Severity",
     "atlas_families",
     "compare_cells",
+    "family_names",
     "plan_atlas",
     "policy_rungs",
+    "register_family",
     "run_atlas",
 ]
+
+# Handed on when first used: a plugin registering a family loads families.py alone.
+__getattr__, __dir__ = _lazy.attributes(__name__, {
+    "compare_cells": "esdrl.experiments.atlas.claims",
+    "FAMILIES": "esdrl.experiments.atlas.families",
+    "Family": "esdrl.experiments.atlas.families",
+    "Severity": "esdrl.experiments.atlas.families",
+    "atlas_families": "esdrl.experiments.atlas.families",
+    "family_names": "esdrl.experiments.atlas.families",
+    "register_family": "esdrl.experiments.atlas.families",
+    "policy_rungs": "esdrl.experiments.atlas.ladder",
+    "AtlasConfig": "esdrl.experiments.atlas.plan",
+    "plan_atlas": "esdrl.experiments.atlas.plan",
+    "AtlasResult": "esdrl.experiments.atlas.run",
+    "run_atlas": "esdrl.experiments.atlas.run",
+})

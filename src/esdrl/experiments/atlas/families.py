@@ -29,6 +29,11 @@ nominal task, so the nominal-task families get twice that; the friction families
 27-30 cm push that slowed or adapting controllers need longer for (E1 uses 400); the moving
 goals get 1.5 circles of the nominal period and one xy period of the track.
 
+Every family is one :func:`register_family` call, the package's own as a plugin's
+(:mod:`esdrl.plugins`): a :class:`Family` with its task, severities, metric, ES settings
+key, horizons (full / quick) and its side of the tuning split. :func:`atlas_families`
+lists them in registration order, sized for the run; an unknown name lists the known ones.
+
 Physics: friction above about mu 3 is soft in MuJoCo's default contacts (the block sinks
 at rest) until the per-band contact settings of issue 8 section 2 land in
 :mod:`esdrl.envs`; the families ask for the severities regardless.
@@ -37,24 +42,35 @@ at rest) until the per-band contact settings of issue 8 section 2 land in
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from esdrl.control.base import Task
-from esdrl.envs.scenarios import scenario_config
+from esdrl.envs.registry import SCENARIOS, TASKS, scenario_config, wrapper_class
 from esdrl.experiments.episode import EnvSpec
 
 __all__ = [
     "FAMILIES",
+    "METRICS",
     "OFFGOAL_EDGES",
     "OFFGOAL_GOAL",
     "OFFGOAL_START",
     "RADIUS_CENTER",
+    "SPLITS",
     "Family",
     "Severity",
     "atlas_families",
+    "family",
+    "family_names",
+    "register_family",
     "select_families",
 ]
+
+#: What a family's comparisons read: final d2 (fixed goal) or mean d2 (moving goal).
+METRICS = ("final_d2", "mean_d2")
+#: The sides of the tuning split: families ES settings may be chosen on, and those kept
+#: out of every choice (reported apart as never tuned on).
+SPLITS = ("tuning", "held-out")
 
 
 @dataclass(frozen=True)
@@ -68,7 +84,11 @@ class Severity:
 
 @dataclass(frozen=True)
 class Family:
-    """A shift at increasing severities (``severities[0]`` is the nominal one)."""
+    """A shift at increasing severities (``severities[0]`` is the nominal one).
+
+    The severities' env specs take their horizon from ``horizons`` when the atlas sizes
+    the family for a run (:meth:`sized`).
+    """
 
     name: str
     task: Task
@@ -80,14 +100,99 @@ class Family:
     metric: str
     """``final_d2`` (fixed goal) or ``mean_d2`` (moving goal): what comparisons use."""
     severities: tuple[Severity, ...]
+    horizons: tuple[int, int] = (100, 60)
+    """Episode length in steps of the full run and of ``--quick``."""
+    split: str = "tuning"
+    """``tuning`` or ``held-out`` (:data:`SPLITS`)."""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name or "," in self.name:
+            raise ValueError(f"family name must be a non-empty string without ',', got "
+                             f"{self.name!r}")
+        if self.task not in TASKS:
+            raise ValueError(f"family {self.name!r}: task {self.task!r} unknown; known: "
+                             f"{sorted(TASKS)}")
+        if self.metric not in METRICS:
+            raise ValueError(f"family {self.name!r}: metric {self.metric!r} must be one of "
+                             f"{METRICS}")
+        if self.split not in SPLITS:
+            raise ValueError(f"family {self.name!r}: split {self.split!r} must be one of "
+                             f"{SPLITS}")
+        h = self.horizons
+        if (len(h) != 2 or any(isinstance(x, bool) or not isinstance(x, int) or x < 1
+                               for x in h)):
+            raise ValueError(f"family {self.name!r}: horizons {h!r} must be two integers "
+                             ">= 1 (full, quick)")
         if len(self.severities) < 4:
             raise ValueError(f"family {self.name!r} needs >= 4 severities, got "
                              f"{len(self.severities)}")
         labels = [s.label for s in self.severities]
         if len(set(labels)) != len(labels):
             raise ValueError(f"family {self.name!r} repeats a severity label: {labels}")
+
+    def sized(self, *, quick: bool = False, max_horizon: int | None = None) -> Family:
+        """This family with every severity's horizon set for a full or quick run (cut to
+        ``max_horizon`` if given)."""
+        h = self.horizons[1] if quick else self.horizons[0]
+        h = h if max_horizon is None else min(h, max_horizon)
+        return replace(self, severities=tuple(
+            replace(s, env=replace(s.env, horizon=h)) for s in self.severities))
+
+
+_FAMILIES: dict[str, Family] = {}
+#: The registered families' names, rebound by :func:`register_family` (a name imported
+#: before a plugin registers one is a snapshot: :func:`family_names` is always current).
+FAMILIES: tuple[str, ...] = ()
+
+
+def _check_env(fam: str, env: EnvSpec) -> None:
+    """An env a family names must exist now, not fail later in a worker."""
+    import gymnasium as gym
+
+    if env.name in SCENARIOS or any(s.env_id == env.name for s in SCENARIOS.values()):
+        scenario_config(env.name, **dict(env.kwargs))
+    elif env.name not in gym.registry:
+        raise ValueError(f"family {fam!r}: env {env.name!r} is neither a registered "
+                         f"Gymnasium id nor a scenario ({sorted(SCENARIOS)})")
+    for w, _ in env.wrappers:
+        wrapper_class(w)
+
+
+def register_family(fam: Family, *, replace: bool = False) -> Family:
+    """Add a shift family to the atlas (after the registered ones).
+
+    Checked now: the settings key is one the ES settings have, every severity's env is a
+    registered id or scenario (scenario parameters validated) and its wrappers are
+    registered. A taken name is an error unless ``replace``.
+    """
+    global FAMILIES
+    from esdrl.experiments.settings import ES_SETTINGS
+
+    if not isinstance(fam, Family):
+        raise TypeError(f"register_family needs a Family, got {type(fam).__name__}")
+    if fam.name in _FAMILIES and not replace:
+        raise ValueError(f"family {fam.name!r} is already registered (pass replace=True to "
+                         "replace it)")
+    if fam.settings_key not in ES_SETTINGS:
+        raise ValueError(f"family {fam.name!r}: settings_key {fam.settings_key!r} unknown; "
+                         f"known: {sorted(ES_SETTINGS)}")
+    for sev in fam.severities:
+        _check_env(fam.name, sev.env)
+    _FAMILIES[fam.name] = fam
+    FAMILIES = tuple(_FAMILIES)
+    return fam
+
+
+def family(name: str) -> Family:
+    """The registered family ``name`` (unsized); an unknown name lists the known ones."""
+    if name not in _FAMILIES:
+        raise ValueError(f"unknown atlas family {name!r}; known: {list(_FAMILIES)}")
+    return _FAMILIES[name]
+
+
+def family_names() -> tuple[str, ...]:
+    """The registered families' names, in the order the atlas lists them."""
+    return tuple(_FAMILIES)
 
 
 #: Geometry of ``push-offgoal-friction``: a near band x 1.05-1.24 at the stock mu 1 and a
@@ -103,23 +208,24 @@ RADIUS_CENTER = (1.30, 0.75)
 
 _NOMINAL_ENV = {"push": "esdrl/FetchPush-v0", "pick-and-place": "esdrl/FetchPickAndPlace-v0"}
 _TAG = {"push": "push", "pick-and-place": "pnp"}
+#: Horizons (full, quick) by kind of family (module docstring).
+_H_FRICTION, _H_NOMINAL, _H_CIRCLE, _H_TRACK = (250, 120), (100, 60), (300, 150), (500, 200)
 
 
 def _g(x: float) -> str:
     return f"{x:g}"
 
 
-def _scenario(name: str, kwargs: Mapping[str, Any], horizon: int) -> EnvSpec:
-    scenario_config(name, **kwargs)  # validate now, not in a worker
-    return EnvSpec(name, kwargs=dict(kwargs), horizon=horizon)
+def _scenario(name: str, kwargs: Mapping[str, Any]) -> EnvSpec:
+    return EnvSpec(name, kwargs=dict(kwargs))
 
 
-def _nominal_task_families(task: Task, h: int) -> list[Family]:
+def _nominal_task_families(task: Task) -> list[Family]:
     env_id, tag = _NOMINAL_ENV[task], _TAG[task]
-    nominal = EnvSpec(env_id, horizon=h)
+    nominal = EnvSpec(env_id)
 
     def wrapped(wrapper: str, kw: Mapping[str, Any]) -> EnvSpec:
-        return EnvSpec(env_id, wrappers=((wrapper, dict(kw)),), horizon=h)
+        return EnvSpec(env_id, wrappers=((wrapper, dict(kw)),))
 
     out = [
         Family(
@@ -128,6 +234,7 @@ def _nominal_task_families(task: Task, h: int) -> list[Family]:
             (Severity("x1", 1.0, nominal),
              *(Severity(f"x{_g(s)}", s, wrapped("MassScale", {"scale": s}))
                for s in (3.0, 10.0, 30.0))),
+            horizons=_H_NOMINAL,
         ),
         Family(
             f"{tag}-gain", task, f"{task}, Cartesian actuation gain on x, y and z",
@@ -135,6 +242,7 @@ def _nominal_task_families(task: Task, h: int) -> list[Family]:
             (Severity("1", 1.0, nominal),
              *(Severity(_g(g), g, wrapped("ActuationGain", {"gains": [g, g, g]}))
                for g in (0.5, 0.25, 0.1))),
+            horizons=_H_NOMINAL,
         ),
     ]
     for axes, gains in (("x", [-1.0, 1.0, 1.0]), ("y", [1.0, -1.0, 1.0]),
@@ -147,26 +255,21 @@ def _nominal_task_families(task: Task, h: int) -> list[Family]:
              *(Severity(f"k={k}", float(k),
                         wrapped("ActuationGain", {"gains": gains, "switch_step": k}))
                for k in (30, 10, 0))),
+            horizons=_H_NOMINAL,
         ))
     return out
 
 
-def atlas_families(*, quick: bool = False, max_horizon: int | None = None) -> list[Family]:
-    """Every family, with the full or quick horizons (cut to ``max_horizon`` if given)."""
-
-    def h(full: int, q: int) -> int:
-        v = q if quick else full
-        return v if max_horizon is None else min(v, max_horizon)
-
-    hf, hn, hc, ht = h(250, 120), h(100, 60), h(300, 150), h(500, 200)
+def _package_families() -> list[Family]:
     fp, fpc = "push-friction-patches", "push-friction-patches-circle"
     push: list[Family] = [
         Family(
             "push-far-friction", "push",
             "push over E1's bands (mu 0.8 / 1.2 / far), fixed goal (1.47, 0.75) on the far band",
             "far band's mu", fp, "final_d2",
-            tuple(Severity(_g(m), m, _scenario(fp, {"mu": (0.8, 1.2, m)}, hf))
+            tuple(Severity(_g(m), m, _scenario(fp, {"mu": (0.8, 1.2, m)}))
                   for m in (1.5, 3.0, 5.0, 10.0)),
+            horizons=_H_FRICTION,
         ),
         Family(
             "push-offgoal-friction", "push",
@@ -175,40 +278,50 @@ def atlas_families(*, quick: bool = False, max_horizon: int | None = None) -> li
             "far band's mu", fp, "final_d2",
             tuple(Severity(_g(m), m, _scenario(fp, {
                 "mu": (1.0, m), "edges": OFFGOAL_EDGES, "goal_xy": OFFGOAL_GOAL,
-                "block_start": OFFGOAL_START}, hf)) for m in (1.0, 3.0, 5.0, 10.0)),
+                "block_start": OFFGOAL_START})) for m in (1.0, 3.0, 5.0, 10.0)),
+            horizons=_H_FRICTION,
         ),
-        *_nominal_task_families("push", hn),
+        *_nominal_task_families("push"),
         Family(
             "push-circle-speed", "push",
             "push over E2's bands, goal circling (1.45, 1.00) at r 0.05 m",
             "circle period (steps)", fpc, "mean_d2",
-            tuple(Severity(_g(p), p, _scenario(fpc, {"circle_period": p}, hc))
+            tuple(Severity(_g(p), p, _scenario(fpc, {"circle_period": p}))
                   for p in (200.0, 100.0, 50.0, 25.0)),
+            horizons=_H_CIRCLE,
         ),
         Family(
             "push-circle-radius", "push",
             f"push over E2's bands, goal circling {RADIUS_CENTER} with period 200 steps",
             "circle radius (m)", fpc, "mean_d2",
             tuple(Severity(_g(r), r, _scenario(fpc, {
-                "circle_center": RADIUS_CENTER, "circle_radius": r}, hc))
+                "circle_center": RADIUS_CENTER, "circle_radius": r}))
                 for r in (0.05, 0.10, 0.15, 0.20)),
+            horizons=_H_CIRCLE,
         ),
     ]
     pnp: list[Family] = [
-        *_nominal_task_families("pick-and-place", hn),
+        *_nominal_task_families("pick-and-place"),
         Family(
             "pnp-track-speed", "pick-and-place",
             "pick-and-place, goal on eq. goalPP (r 0.15 m, A_z 0.2 m, T_z 4000) at faster T_xy",
             "track period T_xy (steps)", "pick-and-place-track3d", "mean_d2",
-            tuple(Severity(_g(t), t, _scenario("pick-and-place-track3d", {"t_xy": t}, ht))
+            tuple(Severity(_g(t), t, _scenario("pick-and-place-track3d", {"t_xy": t}))
                   for t in (500.0, 250.0, 125.0, 62.5)),
+            horizons=_H_TRACK,
         ),
     ]
     return push + pnp
 
 
-#: Family names, in the order the atlas lists them.
-FAMILIES: tuple[str, ...] = tuple(f.name for f in atlas_families())
+for _fam in _package_families():
+    register_family(_fam)
+
+
+def atlas_families(*, quick: bool = False, max_horizon: int | None = None) -> list[Family]:
+    """Every registered family, with the full or quick horizons (cut to ``max_horizon`` if
+    given)."""
+    return [f.sized(quick=quick, max_horizon=max_horizon) for f in _FAMILIES.values()]
 
 
 def select_families(names: Sequence[str] | None, families: Sequence[Family]) -> list[Family]:

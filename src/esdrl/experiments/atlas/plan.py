@@ -20,7 +20,13 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from esdrl.control import BASELINE, CONTROLLERS, DEFAULT_REACQUIRE_AFTER, controller_spec
+from esdrl.control import (
+    BASELINE,
+    DEFAULT_REACQUIRE_AFTER,
+    REGISTRY,
+    controller_names,
+    controller_spec,
+)
 from esdrl.experiments.atlas.families import Family, atlas_families, select_families
 from esdrl.experiments.atlas.ladder import policy_rungs, shipped_rung
 from esdrl.experiments.episode import EnvSpec
@@ -59,8 +65,9 @@ class AtlasConfig:
     quick: bool = False
     """Fewer seeds, rungs (:data:`QUICK_RUNGS`) and shorter horizons."""
     families: tuple[str, ...] | None = None
-    """Families to run (default all, :data:`~esdrl.experiments.atlas.families.FAMILIES`)."""
-    controllers: tuple[str, ...] = CONTROLLERS
+    """Families to run (default all, :func:`~esdrl.experiments.atlas.families.family_names`)."""
+    controllers: tuple[str, ...] = field(default_factory=controller_names)
+    """Default: every registered controller (a plugin's included)."""
     ladder: str | None = None
     """Folder searched for ``rung.json`` (default the package's policies folder)."""
     rungs: tuple[str, ...] | None = None
@@ -74,9 +81,9 @@ class AtlasConfig:
     default 20 full, 3 quick; ``max_horizon``)."""
 
     def __post_init__(self) -> None:
-        bad = [c for c in self.controllers if c not in CONTROLLERS]
+        bad = [c for c in self.controllers if c not in REGISTRY]
         if bad:
-            raise ValueError(f"controllers {bad} unknown; known: {list(CONTROLLERS)}")
+            raise ValueError(f"controllers {bad} unknown; known: {list(controller_names())}")
         if BASELINE not in self.controllers:
             raise ValueError(f"controllers must include {BASELINE!r} (the atlas compares with "
                              f"it), got {list(self.controllers)}")
@@ -198,6 +205,8 @@ def describe_plan(plan: AtlasPlan, cfg: AtlasConfig, done: int = 0) -> str:
         f"atlas plan: {len(plan.families)} families, "
         f"{sum(len(f.severities) for f in plan.families)} severities, "
         f"{len(cfg.controllers)} controllers, {cfg.n_seeds} seeds; rungs {rungs}\n"
+        f"  families: {', '.join(f.name for f in plan.families)}\n"
+        f"  controllers: {', '.join(cfg.controllers)}\n"
         f"  {n_rows} records from {n_jobs} distinct episodes ({done} already done), "
         f"at most {steps:,} env steps: about {core_min:.0f} core-min at "
         f"{STEP_COST_S * 1e3:.1f} ms/step, {core_min / cfg.run.jobs:.0f} min with "

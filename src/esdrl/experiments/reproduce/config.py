@@ -10,7 +10,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from esdrl.control import CONTROLLERS, DEFAULT_REACQUIRE_AFTER
+from esdrl.control import DEFAULT_REACQUIRE_AFTER, REGISTRY, controller_names
 from esdrl.experiments.runner import RunOptions
 from esdrl.experiments.settings import ES_SETTINGS, ES_SETTINGS_VERSION
 from esdrl.experiments.specs import EXPERIMENTS
@@ -27,7 +27,8 @@ class ReproduceConfig:
     quick: bool = False
     """Fewer seeds and shorter horizons (specs' quick column)."""
     experiments: tuple[str, ...] = EXPERIMENTS
-    controllers: tuple[str, ...] = CONTROLLERS
+    controllers: tuple[str, ...] = field(default_factory=controller_names)
+    """Default: every registered controller (a plugin's included)."""
     policy_push: str | None = None
     """Policy for push (folder, shipped name or SB3 ``.zip``); default the shipped one."""
     policy_pnp: str | None = None
@@ -47,9 +48,9 @@ class ReproduceConfig:
     default 30 full, 8 quick; ``max_horizon``)."""
 
     def __post_init__(self) -> None:
-        bad = [c for c in self.controllers if c not in CONTROLLERS]
+        bad = [c for c in self.controllers if c not in REGISTRY]
         if bad:
-            raise ValueError(f"controllers {bad} unknown; known: {list(CONTROLLERS)}")
+            raise ValueError(f"controllers {bad} unknown; known: {list(controller_names())}")
         bad = [e for e in self.experiments if e not in EXPERIMENTS]
         if bad:
             raise ValueError(f"experiments {bad} unknown; known: {list(EXPERIMENTS)}")
