@@ -14,6 +14,7 @@ Not a place where numbers are made or formatted.
 from __future__ import annotations
 
 import html
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -74,15 +75,66 @@ def _figure(src: str, cap: str) -> str:
             f"<figcaption>{_e(cap)}</figcaption></figure>")
 
 
+def _anchors(blocks: Sequence[Block]) -> dict[int, str]:
+    """An id per heading below ``h1`` (block index -> id), unique, from its text."""
+    out: dict[int, str] = {}
+    seen: set[str] = set()
+    for i, b in enumerate(blocks):
+        if b.kind in ("h2", "h3", "h4"):
+            base = re.sub(r"[^a-z0-9]+", "-", str(b.content).lower()).strip("-") or "section"
+            slug, k = base, 2
+            while slug in seen:
+                slug, k = f"{base}-{k}", k + 1
+            seen.add(slug)
+            out[i] = slug
+    return out
+
+
+def _toc(blocks: Sequence[Block], anchors: dict[int, str]) -> str:
+    """The table of contents: every ``h2``, with its ``h3`` nested under it."""
+    items: list[str] = []
+    open_sub = False
+    for i, slug in anchors.items():
+        kind = blocks[i].kind
+        link = f"<a href='#{slug}'>{_e(blocks[i].content)}</a>"
+        if kind == "h2":
+            if open_sub:
+                items.append("</ul></li>")
+                open_sub = False
+            elif items:
+                items.append("</li>")
+            items.append(f"<li>{link}")
+        elif kind == "h3":
+            if not open_sub:
+                items.append("<ul>")
+                open_sub = True
+            items.append(f"<li>{link}</li>")
+    if not items:
+        return ""
+    items.append("</ul></li>" if open_sub else "</li>")
+    return "<nav class='toc'><b>Contents</b><ul>" + "".join(items) + "</ul></nav>"
+
+
 def render_html(blocks: Sequence[Block], *, title: str = "ES-DRL report") -> str:
-    """The blocks as one self-contained HTML page."""
+    """The blocks as one self-contained HTML page, with a table of contents (every ``h2``
+    and ``h3``, linked) after the first ``h1`` (or at the top)."""
     parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>{_e(title)}</title>",
              "<style>body{font-family:sans-serif;max-width:1200px;margin:auto}"
              "table{border-collapse:collapse;font-size:12px}td,th{border:1px solid #aaa;"
-             "padding:2px 6px}img{max-width:100%}</style></head><body>"]
-    for b in blocks:
+             "padding:2px 6px}img{max-width:100%}nav.toc{border:1px solid #ccc;"
+             "padding:4px 12px;margin:8px 0;display:inline-block}nav.toc ul{margin:2px 0}"
+             "</style></head><body>"]
+    anchors = _anchors(blocks)
+    toc = _toc(blocks, anchors)
+    if toc and not any(b.kind == "h1" for b in blocks):
+        parts.append(toc)
+    for i, b in enumerate(blocks):
         if b.kind in _HEADINGS:
-            parts.append(f"<{b.kind}>{_e(b.content)}</{b.kind}>")
+            ident = f" id='{anchors[i]}'" if i in anchors else ""
+            parts.append(f"<{b.kind}{ident}>{_e(b.content)}</{b.kind}>")
+            if b.kind == "h1" and toc:
+                parts.append(toc)
+                toc = ""
         elif b.kind == "p":
             parts.append(f"<p>{_e(b.content)}</p>")
         elif b.kind == "lead":

@@ -77,14 +77,27 @@ def plot_family(
     return save_figure(fig, path, dpi=_DPI)
 
 
+#: Text sizes of the heatmap (points at the saved size): legible when the figure is shown
+#: at 100%; rows are spaced for them.
+_HEAT_PT, _ROW_IN, _COL_IN = 9, 0.2, 0.32
+
+
+def _mark_color(rgba: Sequence[float]) -> str:
+    """Black on light cells, white on dark ones (relative luminance, ITU-R BT.709)."""
+    r, g, b = rgba[:3]
+    return "k" if 0.2126 * r + 0.7152 * g + 0.0722 * b > 0.45 else "w"
+
+
 def plot_heatmap(
     comparisons: Sequence[Comparison], families: Sequence[Family], rungs: Sequence[Rung],
     variants: Sequence[str], path: Path, *, n_tests: int | None = None,
 ) -> Path:
     """Paired difference (variant - RL) of each cell's metric for one task's families:
     rows family x severity, columns the task's rungs (weakest left), one panel per ES-DRL
-    variant. Blue: the variant's d2 is lower (better). ``*``: significant after Holm's
-    correction over ``n_tests`` cells (every cell of every heatmap of the atlas)."""
+    variant, one colour bar for all. Blue: the variant's d2 is lower (better). ``*``:
+    significant after Holm's correction over ``n_tests`` cells (every cell of every heatmap
+    of the atlas), drawn black on light cells and white on dark ones. Labels are
+    :data:`_HEAT_PT` points at the saved size."""
     row_keys = [(f.name, s.label) for f in families for s in f.severities]
     cols = [r.name for r in rungs]
     names = {f.name for f in families}
@@ -92,11 +105,15 @@ def plot_heatmap(
     by = {(c.a, c.where["family"], c.where["severity"], c.where["policy"]): c for c in mine}
     finite = [abs(c.mean) for c in mine if math.isfinite(c.mean)]
     vmax = max(finite) if finite and max(finite) > 0 else 1.0
-    fig = Figure(figsize=(2.4 + (0.45 * len(cols) + 1.3) * len(variants),
-                          1.4 + 0.17 * len(row_keys)))
-    for k, v in enumerate(variants):
-        ax = fig.add_subplot(1, len(variants), k + 1)
+    label_in = 0.075 * max((len(f"{f} {s}") for f, s in row_keys), default=10)
+    width = label_in + (_COL_IN * len(cols) + 0.5) * len(variants) + 1.3
+    height = 2.2 + _ROW_IN * len(row_keys)
+    fig = Figure(figsize=(width, height), layout="constrained")
+    axes = fig.subplots(1, len(variants), squeeze=False, sharey=True)[0]
+    im = None
+    for ax, v in zip(axes, variants, strict=True):
         grid = np.full((len(row_keys), len(cols)), np.nan)
+        marks = []
         for i, (fam, sev) in enumerate(row_keys):
             for j, rung in enumerate(cols):
                 c = by.get((v, fam, sev, rung))
@@ -104,17 +121,23 @@ def plot_heatmap(
                     continue
                 grid[i, j] = c.mean
                 if c.significant:
-                    ax.text(j, i, "*", ha="center", va="center", fontsize=8, color="k")
+                    marks.append((i, j, c.mean))
         im = ax.imshow(grid, cmap="RdBu_r", vmin=-vmax, vmax=vmax, aspect="auto",
                        interpolation="nearest")
-        ax.set_xticks(range(len(cols)), cols, rotation=90, fontsize=6)
-        ax.set_yticks(range(len(row_keys)),
-                      [f"{f} {s}" for f, s in row_keys] if k == 0 else [], fontsize=6)
-        ax.set_title(f"{label(v)} - RL-only", fontsize=8)
-        fig.colorbar(im, ax=ax, fraction=0.08, pad=0.02).set_label(
-            "paired difference of d2 metric (m)", fontsize=6)
+        for i, j, m in marks:
+            ax.text(j, i, "*", ha="center", va="center", fontsize=_HEAT_PT + 3,
+                    fontweight="bold", color=_mark_color(im.cmap(im.norm(m))))
+        ax.set_xticks(range(len(cols)), cols, rotation=90, fontsize=_HEAT_PT)
+        ax.set_yticks(range(len(row_keys)), [f"{f} {s}" for f, s in row_keys],
+                      fontsize=_HEAT_PT)
+        ax.tick_params(axis="y", labelleft=ax is axes[0])
+        ax.set_title(f"{label(v)}\n- RL-only", fontsize=_HEAT_PT)
+    if im is not None:
+        fig.colorbar(im, ax=list(axes), fraction=0.05, pad=0.02, aspect=40).set_label(
+            "paired difference of the family's d2 metric (m); blue: better than RL-only",
+            fontsize=_HEAT_PT)
+        im.colorbar.ax.tick_params(labelsize=_HEAT_PT)  # type: ignore[union-attr]
     n = f" {n_tests}" if n_tests is not None else ""
     fig.suptitle(f"{families[0].task if families else ''}: * significant, paired t, "
-                 f"Holm-corrected over all{n} cells of the atlas (5%)", fontsize=7)
-    fig.tight_layout()
+                 f"Holm-corrected over all{n} cells of the atlas (5%)", fontsize=_HEAT_PT)
     return save_figure(fig, path, dpi=_DPI)
