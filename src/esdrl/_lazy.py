@@ -14,9 +14,26 @@ from __future__ import annotations
 
 import importlib
 import sys
+import types
 from collections.abc import Callable, Mapping
 
 __all__ = ["attributes"]
+
+#: package -> the names it hands on that are also the names of the submodules defining
+#: them (``esdrl.rl.train`` defines ``train``).
+_SHADOWED: dict[str, frozenset[str]] = {}
+
+
+class _Face(types.ModuleType):
+    """A package face whose handed-on names stay what they are when the submodule of the
+    same name is imported (the import system sets ``package.train`` to the submodule; an
+    eager ``from esdrl.rl.train import train`` in ``__init__`` would have replaced it)."""
+
+    def __setattr__(self, name: str, value: object) -> None:
+        if (isinstance(value, types.ModuleType) and name in _SHADOWED.get(self.__name__, ())
+                and value.__name__ == f"{self.__name__}.{name}"):
+            value = getattr(value, name)
+        super().__setattr__(name, value)
 
 
 def attributes(
@@ -36,6 +53,10 @@ def attributes(
             if err.name != f"{package}.{name}":
                 raise
         raise AttributeError(f"module {package!r} has no attribute {name!r}")
+
+    _SHADOWED[package] = frozenset(n for n, m in names.items() if m == f"{package}.{n}")
+    if _SHADOWED[package]:
+        sys.modules[package].__class__ = _Face
 
     def dir_() -> list[str]:
         return sorted(set(vars(sys.modules[package])) | set(names))

@@ -1,0 +1,289 @@
+"""Extension from outside the package: plugins, the registries' public doors, Gymnasium ids
+and callables as policies, and a CLI whose parser loads nothing heavy.
+
+Plugins run in subprocesses (``esdrl --plugin tests/plugins/myplugin.py ...``), as a user
+runs them, so that their registrations never leak into the other tests.
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from esdrl.cli import _NO_FLAG, _field_flags, build_parser, main
+from esdrl.control import ControllerSpec, RLController, controller_spec, register
+from esdrl.envs.registry import (
+    SCENARIOS,
+    Scenario,
+    register_scenario,
+    resolve_scenario,
+    wrapper_class,
+)
+from esdrl.experiments.atlas.families import Family, Severity, family, register_family
+from esdrl.experiments.episode import EnvSpec
+from esdrl.plugins import PluginError, load_plugin
+from esdrl.rl.config import TrainConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+PLUGIN = ROOT / "tests" / "plugins" / "myplugin.py"
+
+
+def _esdrl(*args: str, extra_path: Path | None = None) -> subprocess.CompletedProcess[str]:
+    path = [str(ROOT / "src"), *([str(extra_path)] if extra_path else [])]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(path)}
+    env.pop("ESDRL_PLUGINS", None)
+    return subprocess.run([sys.executable, "-m", "esdrl.cli", *args], env=env, cwd=ROOT,
+                          capture_output=True, text=True, timeout=600)
+
+
+# -- plugins --------------------------------------------------------------------------------
+def test_a_plugin_module_adds_a_controller_and_a_family_to_the_atlas_plan() -> None:
+    """By module name (its folder on PYTHONPATH), after the command: both show up."""
+    r = _esdrl("atlas", "--plugin", "myplugin", "--plan", "--seeds", "2",
+               "--families", "push-mass,push-action-noise",
+               extra_path=PLUGIN.parent)
+    assert r.returncode == 0, r.stderr
+    assert "families: push-mass, push-action-noise" in r.stdout
+    assert "es-drl-half" in r.stdout.split("controllers:")[1].splitlines()[0]
+
+
+def test_a_plugins_controller_and_family_run_in_a_tiny_atlas_with_two_workers(
+        tmp_path: Path) -> None:
+    """By path, before the command; two spawned workers load it too (ESDRL_PLUGINS)."""
+    out = tmp_path / "atlas"
+    r = _esdrl("--plugin", str(PLUGIN), "atlas", "--controllers", "rl,es-drl-half",
+               "--families", "push-action-noise", "--rungs", "push-top", "--seeds", "1",
+               "--max-horizon", "4", "--jobs", "2", "--no-progress", "--no-figures",
+               "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    rows = json.loads((out / "atlas.json").read_text())
+    assert {(x["family"], x["controller"]) for x in rows} == {
+        ("push-action-noise", "rl"), ("push-action-noise", "es-drl-half")}
+    assert len(rows) == 8 and all(x["steps"] <= 4 for x in rows)
+    cells = json.loads((out / "comparisons.json").read_text())
+    assert {c["controller"] for c in cells} == {"es-drl-half"} and len(cells) == 4
+    assert "ES-DRL (alpha / 2)" in (out / "atlas.md").read_text()  # the spec's label
+
+
+def test_a_missing_plugin_is_one_line_naming_it() -> None:
+    r = _esdrl("--plugin", "no_such_plugin_module", "atlas", "--plan")
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        "esdrl atlas: error: plugin 'no_such_plugin_module': no module named "
+        "'no_such_plugin_module'"]
+
+
+def test_a_plugin_that_raises_is_one_line_with_its_file_and_line(tmp_path: Path) -> None:
+    bad = tmp_path / "badplugin.py"
+    bad.write_text("from esdrl.control import REGISTRY, register\n\n"
+                   "register(REGISTRY['rl'])\n")
+    with pytest.raises(PluginError) as err:
+        load_plugin(str(bad))
+    msg = str(err.value)
+    assert "\n" not in msg and str(bad) in msg and "badplugin.py:3" in msg
+    assert "'rl' is already registered" in msg
+    with pytest.raises(PluginError, match="no such file"):
+        load_plugin(str(tmp_path / "missing.py"))
+    with pytest.raises(PluginError, match="has no function 'nope'"):
+        (tmp_path / "okplugin.py").write_text("X = 1\n")
+        load_plugin(f"{tmp_path / 'okplugin.py'}:nope")
+
+
+# -- the registries' doors --------------------------------------------------------------------
+def test_registries_refuse_a_taken_name_and_list_the_known_ones() -> None:
+    with pytest.raises(ValueError, match="already registered"):
+        register(ControllerSpec("rl", lambda pol, p, t, ra: RLController(pol), None, None))
+    with pytest.raises(ValueError, match="baseline is already 'rl'"):
+        register(ControllerSpec("rl2", lambda pol, p, t, ra: RLController(pol), None, None,
+                                baseline=True))
+    with pytest.raises(ValueError, match=r"es-drl.*es-goal"):
+        controller_spec("nope")
+    with pytest.raises(ValueError, match=r"known: .*MassScale"):
+        wrapper_class("NoSuchWrapper")
+    with pytest.raises(ValueError, match="push-friction-patches"):
+        resolve_scenario("nope")
+    with pytest.raises(ValueError, match=r"known: .*push-mass"):
+        family("nope")
+    with pytest.raises(ValueError, match="already scenario"):
+        register_scenario(Scenario("other", "esdrl/FetchPushFrictionPatches-v0", "x:y", "x:y",
+                                   10, (0.0, 0.0)))
+    assert "push-friction-patches" in SCENARIOS
+
+
+def test_a_family_is_checked_when_registered_not_in_a_worker() -> None:
+    sev = [Severity(str(i), float(i), EnvSpec("esdrl/FetchPush-v0")) for i in range(4)]
+    with pytest.raises(ValueError, match="settings_key 'nope' unknown"):
+        register_family(Family("f", "push", "", "", "nope", "final_d2", tuple(sev)))
+    bad = (*sev[:3], Severity("3", 3.0, EnvSpec("esdrl/FetchPush-v0",
+                                                wrappers=(("NoSuchWrapper", {}),))))
+    with pytest.raises(ValueError, match="unknown wrapper 'NoSuchWrapper'"):
+        register_family(Family("f", "push", "", "", "push", "final_d2", bad))
+    with pytest.raises(ValueError, match="neither a registered Gymnasium id"):
+        register_family(Family("f", "push", "", "", "push", "final_d2",
+                               (*sev[:3], Severity("3", 3.0, EnvSpec("esdrl/Nope-v0")))))
+    with pytest.raises(ValueError, match="split 'x'"):
+        Family("f", "push", "", "", "push", "final_d2", tuple(sev), split="x")
+    sized = family("push-mass").sized(quick=True, max_horizon=7)
+    assert {s.env.horizon for s in sized.severities} == {7}
+
+
+def test_the_registry_gripper_starts_are_scenario_bases() -> None:
+    from esdrl.envs.scenario_base import GRIPPER_START_PICK_AND_PLACE, GRIPPER_START_PUSH
+
+    assert SCENARIOS["push-friction-patches"].gripper_start_xy == GRIPPER_START_PUSH
+    assert SCENARIOS["pick-and-place-track3d"].gripper_start_xy == GRIPPER_START_PICK_AND_PLACE
+
+
+# -- policies as callables, Gymnasium ids ------------------------------------------------------
+def test_eval_takes_a_callable_policy_and_any_registered_id(capsys: pytest.CaptureFixture[str],
+                                                            monkeypatch: pytest.MonkeyPatch
+                                                            ) -> None:
+    monkeypatch.syspath_prepend(str(ROOT / "tests"))
+    rc = main(["eval", "plugins.policies:towards_goal", "--task", "push", "--episodes", "2",
+               "--env", "esdrl/FetchPushFrictionPatches-v0", "--env-kwargs",
+               '{"mu": [0.5, 1.0, 2.0]}', "--json"])
+    assert rc == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["env_id"] == "esdrl/FetchPushFrictionPatches-v0" and res["episodes"] == 2
+    assert res["env_kwargs"] == {"mu": [0.5, 1.0, 2.0]}
+    assert main(["eval", "plugins.policies:make_still()", "--task", "push",
+                 "--episodes", "1", "--json"]) == 0
+
+
+def test_an_unknown_id_lists_the_esdrl_ids(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["eval", "push", "--env", "esdrl/Nope-v0"]) == 2
+    err = capsys.readouterr().err
+    assert "esdrl/Nope-v0" in err and "esdrl/FetchPushFrictionPatches-v0" in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_a_policy_no_loader_takes_lists_what_each_takes() -> None:
+    from esdrl.rl.loaders import load_policy_arg
+
+    with pytest.raises(ValueError, match=r"no loader takes it.*esdrl: .*callable: "):
+        load_policy_arg("definitely not a policy")
+
+
+def test_a_callables_identity_follows_its_source(tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """The store must not resume episodes of a policy whose code changed."""
+    from esdrl.rl.loaders import policy_digest_of
+
+    monkeypatch.syspath_prepend(str(tmp_path))
+    (tmp_path / "mypol.py").write_text("def pi(obs):\n    return [0, 0, 0, 0]\n")
+    a = policy_digest_of("mypol:pi")
+    (tmp_path / "mypol.py").write_text("def pi(obs):\n    return [0, 0, 1, 0]\n")
+    assert policy_digest_of("mypol:pi") != a
+
+
+def test_rollout_resolves_a_gymnasium_id_to_its_cell_and_adds_env_kwargs() -> None:
+    from esdrl.experiments.rollout import resolve_target
+
+    assert resolve_target("esdrl/FetchPushFrictionPatches-v0") == resolve_target("E1")
+    assert resolve_target("esdrl/FetchPickAndPlace-v0") == resolve_target("E0/pick-and-place")
+    v = resolve_target("esdrl/FetchPushFrictionPatchesCircle-v0",
+                       env_kwargs={"circle_radius": 0.1})
+    assert v.experiment == "E2" and v.env.kwargs["circle_radius"] == 0.1
+    with pytest.raises(ValueError, match="pass --task"):
+        resolve_target("FetchPush-v4")
+    assert resolve_target("FetchPush-v4", task="push").env.name == "FetchPush-v4"
+    with pytest.raises(ValueError, match=r"registered Gymnasium id: .*esdrl/FetchPush-v0"):
+        resolve_target("esdrl/Nope-v0")
+
+
+def test_esdrl_rollout_renders_a_gymnasium_id(tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    gif = tmp_path / "e1.gif"
+    assert main(["rollout", "esdrl/FetchPushFrictionPatches-v0", "--controller", "rl",
+                 "--steps", "3", "--width", "48", "--height", "32", "--video", str(gif),
+                 "--env-kwargs", '{"mu": [0.5, 1.0, 2.0]}']) == 0
+    from PIL import Image
+
+    with Image.open(gif) as im:
+        assert im.n_frames == 4 and im.size == (48, 32)
+    assert "4 frames (3 steps)" in capsys.readouterr().out
+
+
+# -- the CLI ---------------------------------------------------------------------------------
+def test_train_help_lists_every_trainconfig_field_with_its_docstring() -> None:
+    train = build_parser()._subparsers._group_actions[0].choices["train"]  # type: ignore[union-attr]
+    text = " ".join(train.format_help().split())
+    docs = TrainConfig.field_docs()
+    import dataclasses
+
+    for f in dataclasses.fields(TrainConfig):
+        assert docs.get(f.name), f"TrainConfig.{f.name} has no docstring"
+        if f.name not in _NO_FLAG:
+            assert f"--{f.name.replace('_', '-')}" in text
+            assert " ".join(docs[f.name].split()[:4]) in text, f.name
+
+
+def test_train_flags_set_the_fields_and_refuse_a_field_given_twice() -> None:
+    p = build_parser()
+    a = p.parse_args(["train", "push", "--out", "x", "--batch-size", "512", "--no-normalize",
+                      "--hidden", "64,64", "--lr-schedule", "cosine", "--epochs", "3"])
+    assert _field_flags(a, set()) == {"batch_size": 512, "normalize": False,
+                                      "hidden": (64, 64), "lr_schedule": "cosine",
+                                      "n_epochs": 3}
+    with pytest.raises(ValueError, match="give it once"):
+        _field_flags(a, {"batch_size"})
+
+
+def test_building_the_parser_imports_nothing_heavy() -> None:
+    """Why ``esdrl --help`` answers at once (benchmarks/cli_startup.py times it)."""
+    heavy = ("torch", "mujoco", "matplotlib", "scipy", "gymnasium_robotics", "optuna",
+             "esdrl.experiments.reproduce", "esdrl.experiments.atlas.run", "esdrl.rl.train")
+    code = ("import sys; from esdrl.cli import build_parser; build_parser()"
+            ".parse_args(['atlas', '--plan']); "
+            f"print([m for m in {heavy!r} if m in sys.modules])")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       env={**os.environ, "PYTHONPATH": str(ROOT / "src")}, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]"
+
+
+def test_jobs_default_to_every_available_core() -> None:
+    cores = len(os.sched_getaffinity(0))
+    p = build_parser()
+    for cmd in ("reproduce", "atlas", "sweep"):
+        assert p.parse_args([cmd]).jobs == cores
+
+
+@pytest.mark.parametrize(("env", "expect"), [
+    ({}, "egl"), ({"MUJOCO_GL": "osmesa"}, "osmesa"), ({"DISPLAY": ":0"}, None)])
+def test_mujoco_gl_is_egl_headless_unless_chosen(env: dict[str, str],
+                                                 expect: str | None) -> None:
+    base = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY")}
+    code = "import os, esdrl; print(os.environ.get('MUJOCO_GL'))"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       env={**base, **env, "PYTHONPATH": str(ROOT / "src")}, timeout=120)
+    assert r.stdout.strip() == str(expect)
+
+
+FACES = ("esdrl.envs", "esdrl.rl", "esdrl.experiments", "esdrl.experiments.atlas")
+
+
+@pytest.mark.parametrize("face", FACES)
+def test_a_lazy_face_hands_on_every_name_it_types(face: str) -> None:
+    """The names under ``if TYPE_CHECKING:`` (what mypy sees) are the names handed on at
+    run time, each the object its module defines."""
+    mod = importlib.import_module(face)
+    path = Path(mod.__file__ or "")
+    typed: dict[str, str] = {}
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.If) and ast.unparse(node.test) == "TYPE_CHECKING":
+            for imp in node.body:
+                assert isinstance(imp, ast.ImportFrom) and imp.module
+                typed.update({a.name: imp.module for a in imp.names})
+    for name in mod.__all__:
+        value = getattr(mod, name)
+        if name in typed:
+            assert value is getattr(importlib.import_module(typed[name]), name)
+    assert set(typed) <= set(mod.__all__)
