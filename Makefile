@@ -1,6 +1,8 @@
 # Two entry points, each creating or reusing .venv by itself:
 #   make reproduce   the main job
 #   make test        the default test suite (< 15 min on 2 cores)
+#   make docs        the documentation site (mkdocs) into build/site/, after running its
+#                    examples (tests/test_docs.py)
 #   make media       the README's rollout GIFs (docs/results/media/e{1,2,3}.gif, seed 0, full
 #                    horizons); CONTROLLERS=rl,es-drl,NAME puts NAME beside them (with
 #                    three panels pass MEDIA_W=224 MEDIA_H=168: E2 then measured 1.6 MB)
@@ -16,7 +18,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e '.[dev]'
 	touch $(STAMP)
 
-.PHONY: install reproduce test test-all lint bench media
+.PHONY: install reproduce test test-all lint bench media docs
 install: $(STAMP)
 
 reproduce: $(STAMP)
@@ -33,6 +35,11 @@ test-all: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/pip install -q -e '.[dev,bench]'
 	$(BIN)/python benchmarks/env_step.py
+
+docs: $(STAMP)
+	$(BIN)/pip install -q -e '.[dev,docs]'
+	$(BIN)/pytest -q tests/test_docs.py
+	$(BIN)/mkdocs build --strict
 
 CONTROLLERS ?= rl,es-drl
 MEDIA_W ?= 256

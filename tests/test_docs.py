@@ -1,0 +1,100 @@
+"""The documentation's examples run as written: every ```python block of the docs site
+(``docs/site/``) and of the README, and every ``esdrl ...`` line of their ```bash blocks.
+
+A page's Python blocks run in order in one fresh interpreter (from the repository root,
+so the committed outputs under ``docs/`` are found); its command lines are parsed by the
+real parser (nothing runs). ``make docs`` builds the site (mkdocs, ``--strict``), which
+:func:`test_the_site_builds` does where mkdocs is installed.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from esdrl.cli import build_parser
+
+ROOT = Path(__file__).resolve().parents[1]
+SITE = ROOT / "docs" / "site"
+PAGES = sorted([*SITE.rglob("*.md"), ROOT / "README.md"])
+_BLOCK = re.compile(r"^( *)```(\w+)[^\n]*\n(.*?)^\1```", re.S | re.M)
+
+
+def _blocks(page: Path, lang: str) -> list[str]:
+    out = []
+    for m in _BLOCK.finditer(page.read_text()):
+        if m.group(2) == lang:
+            indent = len(m.group(1))
+            out.append("\n".join(line[indent:] for line in m.group(3).splitlines()))
+    return out
+
+
+def _commands(page: Path) -> list[str]:
+    """The ``esdrl`` command lines of a page's bash blocks (continuations joined)."""
+    cmds = []
+    for block in _blocks(page, "bash"):
+        for line in block.replace("\\\n", " ").splitlines():
+            line = line.strip()
+            if line.startswith(("esdrl ", "RAY_AUTH_MODE=token esdrl ")):
+                cmds.append(line.split("esdrl ", 1)[1])
+    return cmds
+
+
+def _name(p: Path) -> str:
+    return str(p.relative_to(ROOT))
+
+
+PY_PAGES = [p for p in PAGES if _blocks(p, "python")]
+CMD_PAGES = [p for p in PAGES if _commands(p)]
+
+
+def test_every_howto_of_the_issue_has_a_page_with_examples() -> None:
+    for name in ("policy", "shift-family", "controller", "plugins", "ray", "report"):
+        page = SITE / "howto" / f"{name}.md"
+        assert _blocks(page, "python") or _commands(page), name
+
+
+@pytest.mark.parametrize("page", PY_PAGES, ids=_name)
+def test_the_python_blocks_of_a_page_run_in_order(page: Path, tmp_path: Path) -> None:
+    script = "\n\n".join(_blocks(page, "python"))
+    (tmp_path / "page.py").write_text(script)
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "ESDRL_DISABLE_PLUGIN_AUTOLOAD": "1"}
+    r = subprocess.run([sys.executable, str(tmp_path / "page.py")], cwd=ROOT, env=env,
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, f"{_name(page)}:\n{r.stderr[-3000:]}"
+
+
+@pytest.mark.parametrize("page", CMD_PAGES, ids=_name)
+def test_the_command_lines_of_a_page_parse(page: Path) -> None:
+    parser = build_parser()
+    for cmd in _commands(page):
+        args = shlex.split(cmd, comments=True)
+        try:
+            parser.parse_args(args)
+        except SystemExit as e:  # --help, --version: exit 0 is fine
+            assert e.code == 0, f"{_name(page)}: esdrl {cmd}"
+
+
+def test_the_site_navigation_names_every_page_and_only_existing_ones() -> None:
+    nav = re.findall(r":\s*([\w/.-]+\.md)\s*$", (ROOT / "mkdocs.yml").read_text(), re.M)
+    assert sorted(nav) == sorted(str(p.relative_to(SITE)) for p in SITE.rglob("*.md"))
+
+
+@pytest.mark.skipif(shutil.which("mkdocs") is None and not os.environ.get("ESDRL_MKDOCS"),
+                    reason="mkdocs not installed (pip install -e '.[docs]')")
+def test_the_site_builds(tmp_path: Path) -> None:
+    mkdocs = os.environ.get("ESDRL_MKDOCS") or shutil.which("mkdocs") or "mkdocs"
+    r = subprocess.run([mkdocs, "build", "--strict", "--site-dir", str(tmp_path / "site")],
+                       cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    for page in ("index.html", "howto/controller/index.html", "api/control/index.html"):
+        assert (tmp_path / "site" / page).is_file(), page
+    api = (tmp_path / "site" / "api" / "control" / "index.html").read_text()
+    assert "ControllerSpec" in api and "register" in api
