@@ -240,7 +240,8 @@ for _scenario in (
              _PNP_XY, task="pick-and-place"),
 ):
     register_scenario(_scenario)
-for _name in ("MassScale", "ActuationGain", "BlockFriction"):
+for _name in ("MassScale", "ActuationGain", "BlockFriction", "GainDrift", "ActionRotation",
+              "GoalBias", "BlockBias", "WorkspaceGuard"):
     register_wrapper(_name, f"{_M}.wrappers:{_name}")
 register_wrapper("DomainRandomization", f"{_M}.randomize:DomainRandomization")
 

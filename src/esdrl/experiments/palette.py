@@ -27,11 +27,11 @@ __all__ = ["COLORS", "LABELS", "METRIC_RANGE", "color", "format_metric", "format
 
 LABELS = {"rl": "RL-only", "es": "ES-only", "es-drl": "ES-DRL",
           "es-drl-reacquire": "ES-DRL + re-acquire", "es-goal": "ES-goal",
-          "es-residual": "ES-residual"}
+          "es-residual": "ES-residual", "es-rescue": "ES-rescue"}
 COLORS = {"rl": "#1f77b4", "es": "#7f7f7f", "es-drl": "#d62728", "es-drl-reacquire": "#2ca02c",
-          "es-goal": "#9467bd", "es-residual": "#ff7f0e"}
-# For controllers without a colour above: matplotlib's tab10 minus the six used there.
-_SPARE = ("#8c564b", "#e377c2", "#bcbd22", "#17becf")
+          "es-goal": "#9467bd", "es-residual": "#ff7f0e", "es-rescue": "#17becf"}
+# For controllers without a colour above: matplotlib's tab10 minus the seven used there.
+_SPARE = ("#8c564b", "#e377c2", "#bcbd22")
 
 
 def label(controller: str) -> str:
