@@ -120,3 +120,44 @@ def test_the_guard_keeps_every_commanded_position_in_the_box_and_passes_the_rest
     with pytest.raises(ValueError, match="box must have lo < hi"):
         WorkspaceGuard(gym.make("esdrl/FetchPush-v0"),
                        type(WORKSPACE)(lo=(1.0, 1.0, 1.0), hi=(0.0, 2.0, 2.0)))
+
+
+@pytest.mark.parametrize("task", ["push", "pick-and-place"])
+def test_under_every_controller_and_random_es_settings_the_gripper_stays_in_the_box(
+    task: str,
+) -> None:
+    """The guard's promise in real episodes: whatever a controller commands (the shipped
+    settings with their alpha raised to the legal per-step bound and random dithers, and a
+    policy pulled towards a corner of the table), the gripper stays within 1 cm of the box."""
+    from dataclasses import replace as dc_replace
+
+    from esdrl.control import CONTROLLERS, controller_spec, make_controller
+    from esdrl.experiments.episode import EnvSpec, make_env
+    from esdrl.experiments.settings import es_params
+
+    env_id = {"push": "esdrl/FetchPush-v0", "pick-and-place": "esdrl/FetchPickAndPlace-v0"}[task]
+    lo, hi = np.array(WORKSPACE.lo) - 0.01, np.array(WORKSPACE.hi) + 0.01
+    rng = np.random.default_rng(7)
+    corner = np.array([1.0, -1.0, 1.0, 0.0])
+
+    def policy(obs: dict) -> np.ndarray:  # type: ignore[type-arg]
+        # a policy that drives up and out, so the box is where the guard acts
+        return np.clip(corner + rng.normal(0, 0.5, 4), -1, 1)
+
+    for name in CONTROLLERS:
+        spec = controller_spec(name)
+        params = es_params(task, name)
+        if params is not None and hasattr(params, "k"):
+            params = dc_replace(params, k=float(rng.uniform(1, 500)))
+        ctrl = make_controller(name, task=task, policy=policy if spec.needs_policy else None,
+                               params=params)
+        env = make_env(EnvSpec(env_id, horizon=60))
+        obs, info = env.reset(seed=int(rng.integers(1 << 16)))
+        ctrl.reset(obs, info)
+        for _ in range(60):
+            obs, _, term, trunc, info = env.step(ctrl.act(obs, info))
+            g = np.asarray(obs["observation"][:3])
+            assert np.all(g >= lo) and np.all(g <= hi), (name, g)
+            if term or trunc:
+                break
+        env.close()
