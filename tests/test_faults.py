@@ -351,7 +351,7 @@ def test_ctrl_c_during_reproduce_keeps_the_finished_episodes(
 
     monkeypatch.setattr(runner, "run_job", two_then_ctrl_c)
     out = tmp_path / "r"
-    code, err = cli("reproduce", "--quick", "--experiments", "E0", "--seeds", "1",
+    code, err = cli("reproduce", "--quick", "--experiments", "E0", "--seeds", "1", "--jobs", "1",
                     "--no-figures", "--no-progress", "--out", str(out), capsys=capsys)
     assert code == 130 and "interrupted" in one_line(err) and "kept" in err
     assert len(list(read_jsonl(out / EPISODES_FILE))) == 2

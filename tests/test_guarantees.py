@@ -510,7 +510,7 @@ def _sweep_cfg() -> Any:
     from esdrl.experiments.sweep import OptunaSweepConfig
 
     return OptunaSweepConfig(keys=("push",), kinds=("es",), trials={"push": 5}, rungs=(1, 3),
-                             run=RunOptions(max_horizon=4, progress=False), baseline=False,
+                             run=RunOptions(max_horizon=4, progress=False),
                              n_startup_trials=2)
 
 

@@ -440,7 +440,7 @@ def test_cli_train_then_eval_json(tmp_path: pathlib.Path) -> None:
 
 def test_cli_errors_are_one_line_not_tracebacks(tmp_path: pathlib.Path) -> None:
     r = _esdrl("eval", str(tmp_path / "missing"))
-    assert r.returncode == 2 and "policy.json: file not found" in r.stderr
+    assert r.returncode == 2 and "missing': no loader takes it" in r.stderr
     assert "Traceback" not in r.stderr
     r = _esdrl("train", "push", "--out", str(tmp_path / "x"), "--set", "gamma=2")
     assert r.returncode == 2 and "gamma=2.0" in r.stderr and "Traceback" not in r.stderr

@@ -14,7 +14,12 @@ import pytest
 
 from esdrl.cli import main
 from esdrl.experiments.runner import RunOptions
-from esdrl.experiments.settings import ES_SETTINGS_VERSION, settings_sha256
+from esdrl.experiments.settings import (
+    ALT_READING_SETTINGS,
+    ES_SETTINGS,
+    ES_SETTINGS_VERSION,
+    settings_sha256,
+)
 from esdrl.experiments.store import EPISODES_FILE
 from esdrl.experiments.sweep import (
     JOURNAL_FILE,
@@ -254,7 +259,10 @@ def test_export_round_trips_through_json_and_csv(tmp_path: pathlib.Path) -> None
     block = run["provenance"]
     assert run["results"] == "optuna_sweep.json" and block["es_settings_role"] == "chosen"
     assert block["es_settings_version"] is None  # a two-kind push sweep is not the shipped table
-    assert block["es_settings_sha256"] == settings_sha256(data["settings"], data["alt_reading"])
+    # the table the sweep leads to: the shipped one with its choices put in
+    table = {k: {**per, **data["settings"].get(k, {})} for k, per in ES_SETTINGS.items()}
+    assert block["es_settings_sha256"] == settings_sha256(
+        table, {**ALT_READING_SETTINGS, **data["alt_reading"]})
     assert [p["name"] for p in block["policies"]] == ["push"] and "cpu" in run["machine"]
     assert str(tmp_path) not in (out / "run.json").read_text()
     again = run_optuna_sweep(out, _cfg(kinds=("es", "es-goal"), trials={"push": 3}),

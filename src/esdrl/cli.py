@@ -249,7 +249,7 @@ def _cmd_rollout(args: argparse.Namespace) -> int:
             from esdrl.experiments.user_settings import load_settings_file
 
             settings, _ = load_settings_file(args.settings)
-        ctrls = list(cli_checks.rollout(args))
+        ctrls = list(cli_checks.rollout_options(args))
         res = rollout(args.scenario, ctrls, args.video, seed=args.seed, policy=args.policy,
                       settings=settings, quick=args.quick, steps=args.steps, every=args.every,
                       fps=args.fps, width=args.width, height=args.height, force=args.force,
@@ -458,7 +458,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Give a folder esdrl wrote before checksums and listing markers existed "
         "what the current esdrl requires: sha256 on every episode record, weights_sha256 in "
         "every policy.json, checksums in every checkpoint's state.json, and a marker that "
-        "lists the files esdrl wrote. Prints what it did; refuses folders esdrl did not write.")
+        "lists the files esdrl wrote. Prints what it did; refuses folders esdrl did not write.",
+        parents=[plug])
     mg.add_argument("folder", metavar="DIR", help="an output folder or a policy folder")
     mg.set_defaults(func=_cmd_migrate)
 

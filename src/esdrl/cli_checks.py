@@ -24,7 +24,7 @@ import math
 from collections.abc import Callable
 from typing import TypeVar
 
-__all__ = ["SEED_MAX", "floats", "frame", "ints", "ladder", "names", "rollout", "seed"]
+__all__ = ["SEED_MAX", "floats", "frame", "ints", "ladder", "names", "rollout_options", "seed"]
 
 SEED_MAX = 2**32 - 1
 T = TypeVar("T")
@@ -95,7 +95,7 @@ def frame(width: int, height: int, fps: float | None) -> None:
         raise ValueError(f"--fps {fps}: must be a finite number in (0, {MAX_FPS:g}]")
 
 
-def rollout(args: argparse.Namespace) -> tuple[str, ...]:
+def rollout_options(args: argparse.Namespace) -> tuple[str, ...]:
     """``esdrl rollout``'s options; returns the controllers."""
     seed("--seed", args.seed)
     frame(args.width, args.height, args.fps)
