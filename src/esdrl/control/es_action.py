@@ -34,8 +34,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from esdrl.es import DITHERS, BoundedES
 
-__all__ = ["READINGS", "REF_DT", "REF_OMEGAS", "ActionES", "ESParams", "check_es_fields",
-           "params_from_dict"]
+__all__ = ["READINGS", "REF_DT", "REF_OMEGAS", "ActionES", "ESParams", "HeldGripperES",
+           "check_es_fields", "params_from_dict"]
 
 FloatArray = NDArray[np.float64]
 _P = TypeVar("_P")
@@ -202,3 +202,45 @@ class ActionES:
             # a_{t+1} = dt sqrt(a w) cos(w t + k J): the ES update of the gripper position.
             self._a = np.clip(self._es.step(cost) - x_prev, -1.0, 1.0)
         return self._a.copy()
+
+
+class HeldGripperES:
+    """The four-channel action of a handoff to :class:`ActionES`: channels 0-2 from bounded
+    ES, warm-started at the RL action (eq. es_init), and the gripper held at the RL gripper
+    command of the handoff step, so a grasp made by RL is kept. The part ES-DRL and
+    es-rescue share.
+
+    Example:
+        >>> es = HeldGripperES(ESParams(alpha=0.01, k=5.0, reading="increment"))
+        >>> es.handoff(np.array([0.5, -0.2, 0.0, -1.0])).tolist()
+        [0.5, -0.2, 0.0, -1.0]
+        >>> float(es.step(0.3)[3])
+        -1.0
+    """
+
+    def __init__(self, params: ESParams) -> None:
+        self.es = ActionES(params)
+        self.gripper = 0.0
+
+    @property
+    def step_bound(self) -> FloatArray:
+        """Per-channel bound on one ES step (see :class:`ActionES`)."""
+        return self.es.step_bound
+
+    @property
+    def state(self) -> FloatArray:
+        """The ES parameter x (see :attr:`ActionES.state`)."""
+        return self.es.state
+
+    def handoff(self, a_rl: ArrayLike) -> FloatArray:
+        """The action of the handoff step: a^ES_{t_c} = a^RL_{t_c} (eq. es_init), gripper
+        held from here on."""
+        a = np.asarray(a_rl, dtype=np.float64).reshape(-1)
+        if a.size != 4:
+            raise ValueError(f"a_rl must be a 4-channel action, got shape {a.shape}")
+        self.gripper = float(a[3])
+        return np.append(self.es.reset(a[:3]), self.gripper)
+
+    def step(self, cost: float) -> FloatArray:
+        """The next action from the cost J_t (eq. es_update), gripper held."""
+        return np.append(self.es.step(cost), self.gripper)

@@ -80,8 +80,8 @@ from esdrl.control.base import (
 from esdrl.control.es_action import (
     REF_DT,
     REF_OMEGAS,
-    ActionES,
     ESParams,
+    HeldGripperES,
     check_es_fields,
     params_from_dict,
 )
@@ -305,10 +305,9 @@ class ESRescueController:
         check_policy_task(policy, task)
         self.policy, self.params, self.task = policy, params, task
         self.supervisor = RescueSupervisor(params)
-        self._es = ActionES(params.es_params())
+        self._es = HeldGripperES(params.es_params())
         self._goal_es = params.goal_es()
         self._theta = np.zeros(3)
-        self._gripper = 0.0
         self._t = 0
 
     @property
@@ -347,7 +346,5 @@ class ESRescueController:
             seen["desired_goal"] = np.asarray(obs["desired_goal"]) + self._theta  # g + theta
             return as_action(self.policy(seen))
         if prev == 1:  # the handoff: a^ES_{t_h} = a^RL_{t_h} (eq. es_init), gripper held
-            a_rl = as_action(self.policy(obs))
-            self._gripper = float(a_rl[3])
-            return np.append(self._es.reset(a_rl[:3]), self._gripper)
-        return np.append(self._es.step(d2), self._gripper)  # eq. (es_update), direct
+            return self._es.handoff(as_action(self.policy(obs)))
+        return self._es.step(d2)  # eq. (es_update), direct

@@ -13,8 +13,6 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-import numpy as np
-
 from esdrl.control.base import (
     FloatArray,
     Obs,
@@ -26,7 +24,7 @@ from esdrl.control.base import (
     info_value,
     switch_signal,
 )
-from esdrl.control.es_action import ActionES, ESParams
+from esdrl.control.es_action import ESParams, HeldGripperES
 from esdrl.control.supervisor import Supervisor
 
 __all__ = ["ESDRLController"]
@@ -59,8 +57,7 @@ class ESDRLController:
         self.policy, self.params, self.task = policy, params, task
         self.supervisor = Supervisor(reacquire_after=reacquire_after)
         self.name = "es-drl" if reacquire_after is None else "es-drl-reacquire"
-        self._es = ActionES(params)
-        self._gripper = 0.0
+        self._es = HeldGripperES(params)
         self._t = 0
 
     @property
@@ -86,8 +83,6 @@ class ESDRLController:
         self._t += 1
         if beta == 1:
             return as_action(self.policy(obs))
-        if handoff:
-            a_rl = as_action(self.policy(obs))
-            self._gripper = float(a_rl[3])  # held while ES runs
-            return np.append(self._es.reset(a_rl[:3]), self._gripper)  # eq. (es_init)
-        return np.append(self._es.step(info_float(info, "d2")), self._gripper)
+        if handoff:  # eq. (es_init), the gripper held while ES runs
+            return self._es.handoff(as_action(self.policy(obs)))
+        return self._es.step(info_float(info, "d2"))  # eq. (es_update)

@@ -42,10 +42,17 @@ from pathlib import Path
 from typing import Any
 
 from esdrl.experiments.jobs import EpisodeJob, init_worker, run_job
-from esdrl.experiments.specs import EVAL_SEED0
+from esdrl.experiments.specs import EVAL_SEED0, eval_seeds
 from esdrl.experiments.store import appender, read_store
 
-__all__ = ["BACKENDS", "RunOptions", "backend_session", "check_backend", "execute"]
+__all__ = [
+    "BACKENDS",
+    "RunOptions",
+    "backend_session",
+    "check_backend",
+    "execute",
+    "refuse_duplicates",
+]
 
 BACKENDS = ("local", "ray")
 
@@ -63,6 +70,17 @@ def check_backend(backend: str, address: str | None) -> None:
                 sep and host and port.isdigit() and 0 < int(port) < 65536):
             raise ValueError(f"address must be HOST:PORT of a Ray head (e.g. 10.0.0.1:6379), "
                              f"got {address!r}")
+
+
+def refuse_duplicates(config: object, fields: Iterable[str], counted: str) -> None:
+    """Refuse a config whose listed ``fields`` name something twice: one line naming the
+    field and the repeated values, and what would go wrong (``counted``, e.g. "a cell would
+    count twice"). Every recipe's config calls it first in ``__post_init__``."""
+    for name in fields:
+        vals = list(getattr(config, name) or ())
+        dup = sorted({v for v in vals if vals.count(v) > 1})
+        if dup:
+            raise ValueError(f"{name} {dup} given more than once ({counted})")
 
 
 @dataclass(frozen=True)
@@ -102,6 +120,15 @@ class RunOptions:
         if self.max_horizon is not None and self.max_horizon < 1:
             raise ValueError(f"max_horizon must be >= 1, got {self.max_horizon!r}")
         check_backend(self.backend, self.address)
+
+    def n_seeds(self, default: int) -> int:
+        """Seeds per cell: ``seeds`` if given, else the recipe's ``default`` (full or quick)."""
+        return self.seeds if self.seeds is not None else default
+
+    def eval_seeds(self, default: int) -> list[int]:
+        """The evaluation seeds every cell runs: :meth:`n_seeds` of them from ``first_seed``
+        (a range overlapping the sweep's seeds is refused)."""
+        return eval_seeds(self.n_seeds(default), self.first_seed)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)

@@ -31,9 +31,8 @@ from esdrl.experiments.atlas.ladder import policy_rungs, shipped_rung
 from esdrl.experiments.episode import EnvSpec
 from esdrl.experiments.families import Family, atlas_families, select_families
 from esdrl.experiments.jobs import EpisodeJob, PolicyRef, snapshot_policy
-from esdrl.experiments.runner import RunOptions
+from esdrl.experiments.runner import RunOptions, refuse_duplicates
 from esdrl.experiments.settings import ES_SETTINGS_VERSION, es_params
-from esdrl.experiments.specs import eval_seeds
 from esdrl.rl.ladder import Rung
 from esdrl.rl.pretrained import POLICIES_DIR
 
@@ -81,12 +80,7 @@ class AtlasConfig:
     default 20 full, 3 quick, from ``first_seed``, default 0; ``max_horizon``)."""
 
     def __post_init__(self) -> None:
-        for name in ("families", "controllers", "rungs"):
-            vals = list(getattr(self, name) or ())
-            dup = sorted({v for v in vals if vals.count(v) > 1})
-            if dup:
-                raise ValueError(f"{name} {dup} given more than once (a cell would count "
-                                 "twice)")
+        refuse_duplicates(self, ("families", "controllers", "rungs"), "a cell would count twice")
         bad = [c for c in self.controllers if c not in REGISTRY]
         if bad:
             raise ValueError(f"controllers {bad} unknown; known: {list(controller_names())}")
@@ -101,13 +95,11 @@ class AtlasConfig:
 
     def seeds(self) -> list[int]:
         """The evaluation seeds every cell runs."""
-        return eval_seeds(self.n_seeds, self.run.first_seed)
+        return self.run.eval_seeds(self.n_seeds)
 
     @property
     def n_seeds(self) -> int:
-        if self.run.seeds is not None:
-            return self.run.seeds
-        return QUICK_SEEDS if self.quick else FULL_SEEDS
+        return self.run.n_seeds(QUICK_SEEDS if self.quick else FULL_SEEDS)
 
     def to_dict(self) -> dict[str, Any]:
         """The config as ``run.json`` records it: the run options among the other fields

@@ -11,9 +11,9 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from esdrl.control import DEFAULT_REACQUIRE_AFTER, REGISTRY, controller_names
-from esdrl.experiments.runner import RunOptions
+from esdrl.experiments.runner import RunOptions, refuse_duplicates
 from esdrl.experiments.settings import ES_SETTINGS, ES_SETTINGS_VERSION
-from esdrl.experiments.specs import EXPERIMENTS, eval_seeds
+from esdrl.experiments.specs import EXPERIMENTS
 
 __all__ = ["FULL_SEEDS", "QUICK_SEEDS", "ReproduceConfig"]
 
@@ -48,12 +48,7 @@ class ReproduceConfig:
     default 30 full, 8 quick, from ``first_seed``, default 0; ``max_horizon``)."""
 
     def __post_init__(self) -> None:
-        for name in ("experiments", "controllers"):
-            vals = list(getattr(self, name) or ())
-            dup = sorted({v for v in vals if vals.count(v) > 1})
-            if dup:
-                raise ValueError(f"{name} {dup} given more than once (a cell would count "
-                                 "twice)")
+        refuse_duplicates(self, ("experiments", "controllers"), "a cell would count twice")
         bad = [c for c in self.controllers if c not in REGISTRY]
         if bad:
             raise ValueError(f"controllers {bad} unknown; known: {list(controller_names())}")
@@ -69,13 +64,11 @@ class ReproduceConfig:
 
     def seeds(self) -> list[int]:
         """The evaluation seeds every cell runs."""
-        return eval_seeds(self.n_seeds, self.run.first_seed)
+        return self.run.eval_seeds(self.n_seeds)
 
     @property
     def n_seeds(self) -> int:
-        if self.run.seeds is not None:
-            return self.run.seeds
-        return QUICK_SEEDS if self.quick else FULL_SEEDS
+        return self.run.n_seeds(QUICK_SEEDS if self.quick else FULL_SEEDS)
 
     def to_dict(self) -> dict[str, Any]:
         """The config as ``run.json`` records it: the run options among the other fields

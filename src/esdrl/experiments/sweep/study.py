@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from esdrl.experiments.runner import RunOptions
+from esdrl.experiments.runner import RunOptions, refuse_duplicates
 from esdrl.experiments.specs import EVAL_SEED0, SWEEP_SEED0
 from esdrl.experiments.sweep.spaces import (
     DEFAULT_RUNGS,
@@ -78,12 +78,7 @@ class OptunaSweepConfig:
     so ``run.seeds`` must be None and ``run.first_seed`` the default."""
 
     def __post_init__(self) -> None:
-        for name in ("keys", "kinds", "rungs"):
-            vals = list(getattr(self, name) or ())
-            dup = sorted({v for v in vals if vals.count(v) > 1})
-            if dup:
-                raise ValueError(f"{name} {dup} given more than once (a study would run "
-                                 "twice)")
+        refuse_duplicates(self, ("keys", "kinds", "rungs"), "a study would run twice")
         bad = [k for k in self.keys if k not in OBJECTIVE]
         if bad or not self.keys:
             raise ValueError(f"scenarios {list(bad) or '(none)'} unknown; known: "
