@@ -385,3 +385,65 @@ def test_atlas_tables_cut_distance_intervals_at_zero() -> None:
     assert "[0.000, " in _cell(rs, "final_d2").split(";")[1]
     tight = summarize([{"final_d2": v, "success": True} for v in (0.010, 0.011, 0.012)])
     assert _mean(tight, "final_d2") == "0.011 ± 0.002"
+
+
+# -- the wrapper shifts on a Gymnasium id of the user's (issue 21) ---------------------------
+def test_families_on_env_move_the_wrapper_shifts_onto_the_id_and_leave_the_rest_out() -> None:
+    from esdrl.experiments.families import atlas_families, families_on_env
+
+    kw = {"mu": [1.0, 1.0, 2.0]}
+    fams = families_on_env(atlas_families(), "esdrl/FetchPushFrictionPatches-v0", kw)
+    names = [f.name for f in fams]
+    assert "push-mass" in names and "push-reverse-xy" in names
+    assert not any(n.startswith("pnp-") or "friction" in n or "circle" in n for n in names)
+    mass = next(f for f in fams if f.name == "push-mass")
+    stock = next(f for f in atlas_families() if f.name == "push-mass")
+    for new, old in zip(mass.severities, stock.severities, strict=True):
+        assert new.env.name == "esdrl/FetchPushFrictionPatches-v0"
+        assert dict(new.env.kwargs) == kw and new.env.wrappers == old.env.wrappers
+        assert new.env.horizon == old.env.horizon and new.label == old.label
+    assert "on esdrl/FetchPushFrictionPatches-v0" in mass.description
+
+
+def test_families_on_env_refuse_an_unknown_id_a_wrong_task_and_an_unknown_task() -> None:
+    from esdrl.experiments.families import atlas_families, families_on_env
+
+    fams = atlas_families()
+    with pytest.raises(ValueError, match=r"'my/Nope-v0': not a registered Gymnasium id; "
+                                         r"esdrl's: .*esdrl/FetchPush-v0"):
+        families_on_env(fams, "my/Nope-v0")
+    with pytest.raises(ValueError, match="task 'push': env 'esdrl/FetchPickAndPlace-v0' is a "
+                                         "'pick-and-place' env"):
+        families_on_env(fams, "esdrl/FetchPickAndPlace-v0", task="push")
+    with pytest.raises(ValueError, match="does not know its task"):
+        families_on_env(fams, "CartPole-v1")
+    with pytest.raises(ValueError, match="none of the families"):
+        families_on_env([f for f in fams if "friction" in f.name],
+                        "esdrl/FetchPush-v0")
+
+
+def test_atlas_on_an_id_runs_there_says_so_and_the_cli_checks_its_options(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str],
+) -> None:
+    from esdrl.cli import main
+
+    env = "esdrl/FetchPushFrictionPatches-v0"
+    kw = {"mu": [1.0, 1.0, 3.0]}
+    cfg = AtlasConfig(families=("push-mass",), controllers=("rl",),
+                      ladder=str(_ladder(tmp_path)), env=env, env_kwargs=kw,
+                      run=RunOptions(seeds=1, max_horizon=3, progress=False), figures=False)
+    out = tmp_path / "atlas"
+    res = run_atlas(out, cfg, announce=False)
+    envs = {json.dumps(j.env.to_dict(), sort_keys=True) for j in res.plan.jobs}
+    assert all(json.loads(e)["name"] == env and json.loads(e)["kwargs"] == kw for e in envs)
+    assert f"The shifts ran on {env} " in (out / "atlas.md").read_text()
+    run = json.loads((out / "run.json").read_text())
+    assert run["config"]["env"] == env and run["config"]["env_kwargs"] == kw
+    assert main(["atlas", "--plan", "--rungs", "push-top", "--env", env, "--env-kwargs",
+                 json.dumps(kw), "--out", str(tmp_path / "p")]) == 0
+    assert f"on env {env} " in capsys.readouterr().out
+    assert main(["atlas", "--plan", "--env-kwargs", "{}x", "--env", env,
+                 "--out", str(tmp_path / "p")]) == 2
+    assert "--env-kwargs '{}x': not JSON" in capsys.readouterr().err
+    assert main(["atlas", "--plan", "--task", "push", "--out", str(tmp_path / "p")]) == 2
+    assert "given without env" in capsys.readouterr().err

@@ -140,19 +140,6 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _env_kwargs(raw: str | None) -> dict[str, Any]:
-    """``--env-kwargs '{"mu": [0.5, 1, 2]}'``: a JSON object of ``gym.make`` keywords."""
-    if raw is None:
-        return {}
-    try:
-        kw = json.loads(raw)
-    except json.JSONDecodeError as err:
-        raise ValueError(f"--env-kwargs {raw!r}: not JSON ({err.msg})") from None
-    if not isinstance(kw, dict):
-        raise ValueError(f"--env-kwargs {raw!r}: must be a JSON object of gym.make keywords")
-    return kw
-
-
 def _check_env_id(env_id: str) -> None:
     """A registered Gymnasium id; an unknown one lists the esdrl ids (and says where the
     rest are)."""
@@ -173,7 +160,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
     try:
         _check_seed(args.seed)
-        kwargs = _env_kwargs(args.env_kwargs)
+        kwargs = cli_checks.env_kwargs(args.env_kwargs)
         if args.env is not None:
             _check_env_id(args.env)
         policy = load_policy_arg(args.policy, task=args.task)
@@ -253,7 +240,7 @@ def _cmd_rollout(args: argparse.Namespace) -> int:
         res = rollout(args.scenario, ctrls, args.video, seed=args.seed, policy=args.policy,
                       settings=settings, quick=args.quick, steps=args.steps, every=args.every,
                       fps=args.fps, width=args.width, height=args.height, force=args.force,
-                      env_kwargs=_env_kwargs(args.env_kwargs), task=args.task)
+                      env_kwargs=cli_checks.env_kwargs(args.env_kwargs), task=args.task)
     except (ValueError, CheckpointError) as err:
         print(f"esdrl rollout: error: {err}", file=sys.stderr)
         return 2

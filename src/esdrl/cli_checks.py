@@ -9,6 +9,7 @@ never a traceback or a silent default:
   empty string, no empty item and no duplicate (:func:`names`, :func:`ints`,
   :func:`floats`): ``--families push-mass,push-mass`` would count one cell twice, and
   ``--rungs ''`` is not "all" (leave the option out for that);
+* ``--env-kwargs`` is a JSON object (:func:`env_kwargs`);
 * a rollout's **frame** is finite and within what MuJoCo's offscreen framebuffer allows
   (:func:`frame`, bounds from :mod:`esdrl.experiments.rollout`).
 
@@ -20,11 +21,13 @@ checked values.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 from collections.abc import Callable
-from typing import TypeVar
+from typing import Any, TypeVar
 
-__all__ = ["SEED_MAX", "floats", "frame", "ints", "ladder", "names", "rollout_options", "seed"]
+__all__ = ["SEED_MAX", "env_kwargs", "floats", "frame", "ints", "ladder", "names",
+           "rollout_options", "seed"]
 
 SEED_MAX = 2**32 - 1
 T = TypeVar("T")
@@ -35,6 +38,20 @@ def seed(option: str, value: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= SEED_MAX:
         raise ValueError(f"{option} {value}: must be an integer in [0, {SEED_MAX}]")
     return value
+
+
+def env_kwargs(raw: str | None) -> dict[str, Any]:
+    """``--env-kwargs '{"mu": [0.5, 1, 2]}'``: a JSON object of ``gym.make`` keywords (none
+    when the option is left out)."""
+    if raw is None:
+        return {}
+    try:
+        kw = json.loads(raw)
+    except json.JSONDecodeError as err:
+        raise ValueError(f"--env-kwargs {raw!r}: not JSON ({err.msg})") from None
+    if not isinstance(kw, dict):
+        raise ValueError(f"--env-kwargs {raw!r}: must be a JSON object of gym.make keywords")
+    return kw
 
 
 def _items(option: str, raw: str, parse: Callable[[str], T], what: str) -> tuple[T, ...]:

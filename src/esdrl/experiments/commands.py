@@ -10,7 +10,7 @@
                 [--export-only] [--policy-push P] [--policy-pnp P]
     esdrl atlas [--quick] [--out DIR] [--jobs N] [--seeds N] [--first-seed S]
                 [--families F,...] [--controllers C,...] [--ladder DIR] [--rungs R,...]
-                [--plan] [--no-figures]
+                [--env ID [--env-kwargs JSON] [--task T]] [--plan] [--no-figures]
                 [--backend {local,ray}] [--address HOST:PORT]
 
 ``--backend ray`` runs each episode as a Ray task (``pip install 'esdrl[ray]'``): on a
@@ -24,7 +24,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from esdrl.cli_checks import ints, names, seed
+from esdrl.cli_checks import env_kwargs, ints, names, seed
 
 if TYPE_CHECKING:
     from esdrl.experiments.runner import RunOptions
@@ -211,6 +211,7 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
             if args.controllers is not None else base.controllers,
             rungs=names("--rungs", args.rungs) if args.rungs is not None else None,
             figures=not args.no_figures,
+            env=args.env, env_kwargs=env_kwargs(args.env_kwargs), env_task=args.task,
         )
         if args.plan:  # writes nothing: the policy snapshots go to a temporary folder
             import tempfile
@@ -325,6 +326,14 @@ def add_subcommands(sub: Any, *, parents: list[argparse.ArgumentParser] | None =
     a.add_argument("--rungs", default=None,
                    help="comma-separated subset of the rungs, e.g. push-top,push-dr "
                    "(default: every rung found)")
+    a.add_argument("--env", default=None, metavar="ID",
+                   help="a registered Gymnasium id (yours, by --plugin): run the wrapper "
+                   "shifts (mass, gain, reversal, rotation, biases, drift) on it in place of "
+                   "the task's nominal env")
+    a.add_argument("--env-kwargs", default=None, metavar="JSON",
+                   help="gym.make keywords of --env, a JSON object")
+    a.add_argument("--task", default=None, choices=("push", "pick-and-place"),
+                   help="the task of an --env id esdrl does not know")
     a.add_argument("--plan", action="store_true",
                    help="print the plan's size and estimated cost, run nothing")
     a.add_argument("--no-figures", action="store_true")

@@ -59,6 +59,7 @@ at rest) until the per-band contact settings of issue 8 section 2 land in
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from types import MappingProxyType
@@ -81,6 +82,8 @@ __all__ = [
     "Severity",
     "TuningCell",
     "atlas_families",
+    "env_task",
+    "families_on_env",
     "family",
     "family_names",
     "register_family",
@@ -232,7 +235,7 @@ RADIUS_CENTER = (1.30, 0.75)
 #: Steps over which the gain-drift family's gain goes from 1 to its final value.
 GAIN_DRIFT_STEPS = 50
 
-_NOMINAL_ENV = {"push": "esdrl/FetchPush-v0", "pick-and-place": "esdrl/FetchPickAndPlace-v0"}
+_NOMINAL_ENV = TASKS
 _TAG = {"push": "push", "pick-and-place": "pnp"}
 #: Horizons (full, quick) by kind of family (module docstring).
 _H_FRICTION, _H_NOMINAL, _H_CIRCLE, _H_TRACK = (250, 120), (100, 60), (300, 150), (500, 200)
@@ -427,6 +430,63 @@ def atlas_families(*, quick: bool = False, max_horizon: int | None = None) -> li
     """Every registered family, with the full or quick horizons (cut to ``max_horizon`` if
     given)."""
     return [f.sized(quick=quick, max_horizon=max_horizon) for f in _FAMILIES.values()]
+
+
+def env_task(env_id: str, task: str | None = None) -> str:
+    """The task of a registered Gymnasium id: a scenario's id is its scenario's task, the
+    two tasks' ids are theirs; another id needs ``task``. An unknown id lists esdrl's."""
+    import gymnasium as gym
+
+    if env_id not in gym.registry:
+        ours = sorted(i for i in gym.registry if i.startswith("esdrl/"))
+        raise ValueError(f"env {env_id!r}: not a registered Gymnasium id; esdrl's: "
+                         f"{', '.join(ours)} (a plugin may register more)")
+    known: dict[str, str] = {i: t for t, i in TASKS.items()}
+    known.update({s.env_id: s.task for s in SCENARIOS.values() if s.task is not None})
+    found = known.get(env_id)
+    if task is not None and task not in TASKS:
+        raise ValueError(f"task {task!r} unknown; known: {sorted(TASKS)}")
+    if found is not None and task is not None and task != found:
+        raise ValueError(f"task {task!r}: env {env_id!r} is a {found!r} env")
+    if found is None and task is None:
+        raise ValueError(f"env {env_id!r}: esdrl does not know its task; name it "
+                         f"({', '.join(sorted(TASKS))})")
+    return found or str(task)
+
+
+def families_on_env(families: Sequence[Family], env_id: str,
+                    env_kwargs: Mapping[str, Any] | None = None, *,
+                    task: str | None = None) -> list[Family]:
+    """The families as shifts of your env: each family of ``env_id``'s task whose every
+    severity builds the task's nominal env (the wrapper shifts: mass, gain, reversal,
+    rotation, the biases, the drift) gets ``env_id`` with ``env_kwargs`` in its place,
+    the wrappers kept. Families on a scenario's own env (friction bands, moving goals) and
+    the other task's are left out. ``task`` is needed for an id esdrl does not know.
+
+    >>> fams = families_on_env(atlas_families(), "esdrl/FetchPushFrictionPatches-v0",
+    ...                        {"mu": [1.0, 1.0, 2.0]})
+    >>> fams[0].name, fams[0].severities[1].env.name, dict(fams[0].severities[1].env.kwargs)
+    ('push-mass', 'esdrl/FetchPushFrictionPatches-v0', {'mu': [1.0, 1.0, 2.0]})
+    """
+    t = env_task(env_id, task)
+    kw = dict(env_kwargs or {})
+    out = []
+    for f in families:
+        if f.task != t or any(s.env.name != _NOMINAL_ENV[t] or s.env.kwargs
+                              for s in f.severities):
+            continue
+        sevs = tuple(replace(s, env=replace(s.env, name=env_id, kwargs=kw))
+                     for s in f.severities)
+        for s in sevs:
+            _check_env(f.name, s.env)
+        out.append(replace(f, severities=sevs,
+                           description=f"{f.description}, on {env_id}"
+                           + (f" {json.dumps(kw, sort_keys=True)}" if kw else "")))
+    if not out:
+        raise ValueError(f"env {env_id!r}: none of the families "
+                         f"{[f.name for f in families]} is a wrapper shift of the {t} task, "
+                         "so none can run on it")
+    return out
 
 
 def select_families(names: Sequence[str] | None, families: Sequence[Family]) -> list[Family]:

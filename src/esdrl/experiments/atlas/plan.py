@@ -29,7 +29,12 @@ from esdrl.control import (
 )
 from esdrl.experiments.atlas.ladder import policy_rungs, shipped_rung
 from esdrl.experiments.episode import EnvSpec
-from esdrl.experiments.families import Family, atlas_families, select_families
+from esdrl.experiments.families import (
+    Family,
+    atlas_families,
+    families_on_env,
+    select_families,
+)
 from esdrl.experiments.jobs import EpisodeJob, PolicyRef, snapshot_policy
 from esdrl.experiments.runner import RunOptions, refuse_duplicates
 from esdrl.experiments.settings import ES_SETTINGS_VERSION, es_params
@@ -44,6 +49,7 @@ __all__ = [
     "AtlasConfig",
     "AtlasPlan",
     "describe_plan",
+    "on_env_line",
     "plan_atlas",
     "task_rungs",
 ]
@@ -74,6 +80,14 @@ class AtlasConfig:
     whose rungs are all left out keeps none, so its families must be left out too."""
     reacquire_after: int = DEFAULT_REACQUIRE_AFTER
     figures: bool = True
+    env: str | None = None
+    """A registered Gymnasium id to run the wrapper shifts on, in place of the task's
+    nominal env (:func:`~esdrl.experiments.families.families_on_env`); None: the atlas's
+    own envs."""
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    """``gym.make`` keywords of ``env`` (only with ``env``)."""
+    env_task: str | None = None
+    """The task of ``env`` when esdrl does not know it (``push`` or ``pick-and-place``)."""
     extra: Mapping[str, Any] = field(default_factory=dict)
     run: RunOptions = field(default_factory=RunOptions)
     """How the episodes run (jobs, backend, progress) and the run's size (``seeds``:
@@ -91,6 +105,16 @@ class AtlasConfig:
             raise ValueError("ladder '': name a folder (or None for the shipped policies)")
         if self.rungs is not None and not self.rungs:
             raise ValueError("rungs must name at least one rung (or be None for all)")
+        if self.env is None and (self.env_kwargs or self.env_task is not None):
+            raise ValueError(f"env_kwargs {dict(self.env_kwargs)!r} / env_task "
+                             f"{self.env_task!r} given without env: name the Gymnasium id")
+        if not isinstance(self.env_kwargs, Mapping):
+            raise ValueError(f"env_kwargs must be a mapping of gym.make keywords, got "
+                             f"{self.env_kwargs!r}")
+        if self.env is not None:
+            from esdrl.experiments.families import env_task
+
+            env_task(self.env, self.env_task)  # a known id and a task, before any work
         self.seeds()  # a range that overlaps the sweep's seeds is refused here, before any work
 
     def seeds(self) -> list[int]:
@@ -161,6 +185,8 @@ def plan_atlas(cfg: AtlasConfig, out: Path) -> AtlasPlan:
     """Families, rungs (snapshotted into ``out/policies``), jobs and record layout."""
     fams = select_families(cfg.families, atlas_families(quick=cfg.quick,
                                                         max_horizon=cfg.run.max_horizon))
+    if cfg.env is not None:
+        fams = families_on_env(fams, cfg.env, cfg.env_kwargs, task=cfg.env_task)
     tasks: list[str] = sorted({f.task for f in fams})
     rungs: dict[str, list[Rung]] = {t: task_rungs(t, cfg) for t in tasks}
     if cfg.rungs is not None:
@@ -205,6 +231,14 @@ def plan_atlas(cfg: AtlasConfig, out: Path) -> AtlasPlan:
                      rows=rows)
 
 
+def on_env_line(cfg: AtlasConfig) -> str:
+    """``  on env ID {kwargs}`` and a newline when the run's shifts are on ``cfg.env``."""
+    if cfg.env is None:
+        return ""
+    kw = f" {json.dumps(dict(cfg.env_kwargs), sort_keys=True)}" if cfg.env_kwargs else ""
+    return f"  on env {cfg.env}{kw} (in place of the task's nominal env)\n"
+
+
 def describe_plan(plan: AtlasPlan, cfg: AtlasConfig, done: int = 0) -> str:
     """The plan's size and its estimated cost, for printing before the run."""
     n_rows, n_jobs, steps = len(plan.rows), len(plan.jobs), plan.env_steps
@@ -215,6 +249,7 @@ def describe_plan(plan: AtlasPlan, cfg: AtlasConfig, done: int = 0) -> str:
         f"{sum(len(f.severities) for f in plan.families)} severities, "
         f"{len(cfg.controllers)} controllers, {cfg.n_seeds} seeds; rungs {rungs}\n"
         f"  families: {', '.join(f.name for f in plan.families)}\n"
+        f"{on_env_line(cfg)}"
         f"  controllers: {', '.join(cfg.controllers)}\n"
         f"  {n_rows} records from {n_jobs} distinct episodes ({done} already done), "
         f"at most {steps:,} env steps: about {core_min:.0f} core-min at "
