@@ -43,11 +43,10 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 #: All of them: episode configs gained the policy forward pass, run.json its provenance
 #: block, and the off-table rule its held-block exemption (metrics version 3), after they
 #: were computed; sweeps/ also ran with the earlier pick-and-place policy (41ec525...).
-#: docs/results, docs/atlas-rescue, docs/atlas-quick and sweeps/rescue ran on the package as it
-#: is and are checked as current.
+#: docs/results, docs/atlas-dr, docs/atlas-rescue, docs/atlas-quick and sweeps/rescue ran on
+#: the package as it is and are checked as current.
 KNOWN_STALE = (
     "docs/atlas",
-    "docs/atlas-dr",
     "sweeps",
 )
 
