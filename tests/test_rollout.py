@@ -100,3 +100,20 @@ def test_cli_writes_an_mp4_side_by_side(tmp_path: pathlib.Path,
     assert len(frames) == 4 and frames[0].shape == (H, 2 * W, 3)
     assert main(["rollout", "E3", "--steps", "2", "--video", str(out)]) == 2
     assert "exists" in capsys.readouterr().err
+
+
+def test_a_rendered_pick_and_place_episode_is_the_unrendered_one(tmp_path: pathlib.Path) -> None:
+    """Rendering must not touch the episode: Gymnasium-Robotics' render calls mj_forward,
+    which refreshed the positions pick-and-place's next observation reads (E3 seed 0
+    ended at 0.006 m rendered against 0.202 m unrendered before the fix)."""
+    steps = 40
+    res = rollout("E3", ["rl"], tmp_path / "e3.gif", seed=0, steps=steps, every=1, width=W,
+                  height=H)
+    v = rollout_targets()["E3"]
+    env = make_env(EnvSpec(v.env.name, dict(v.env.kwargs), v.env.wrappers, horizon=steps))
+    ctrl = make_controller("rl", task="pick-and-place",
+                           policy=pretrained_policy("pick-and-place"), params=None)
+    tr = run_episode(env, ctrl, seed=0, horizon=steps, signal_key="grasp",
+                     has_switch=False).trajectory
+    assert res.summary["rl"]["final_d2"] == pytest.approx(float(tr.d2[-1]), abs=1e-12)
+    assert res.summary["rl"]["steps"] == len(tr.d2) - 1

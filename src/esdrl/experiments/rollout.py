@@ -212,6 +212,27 @@ def _ensure_headless_gl() -> None:
         os.environ.setdefault("MUJOCO_GL", "egl")
 
 
+def _render_untouched(env: Any) -> NDArray[np.uint8]:
+    """A frame of ``env`` that leaves its episode as it was: Gymnasium-Robotics' render
+    moves the goal site and calls ``mj_forward``, which refreshes the body and site
+    positions that the next observation reads (after ``mj_step`` they lag one substep).
+    On pick-and-place, whose step does no forward pass of its own, that changed the
+    policy's inputs, and E3's RL-only episode of seed 0 ended at d2 0.006 m rendered
+    against 0.202 m unrendered. So the MjData and the site positions are copied before
+    the render and put back after it."""
+    import mujoco
+
+    u = env.unwrapped
+    saved = mujoco.MjData(u.model)
+    mujoco.mj_copyData(saved, u.model, u.data)
+    site_pos = u.model.site_pos.copy()
+    try:
+        return np.asarray(env.render(), dtype=np.uint8)
+    finally:
+        mujoco.mj_copyData(u.data, u.model, saved)
+        u.model.site_pos[:] = site_pos
+
+
 def rollout_frames(
     variant: Variant,
     controllers: Sequence[str],
@@ -283,12 +304,13 @@ def rollout_frames(
             envs.append(env)
             ctrls.append(ctrl)
             state.append({"obs": obs, "info": info, "off": off_table(obs, info), "t_es": None,
-                          "mode": "RL" if ctrl.beta == 1 else "ES"})
+                          "mode": "RL" if ctrl.beta == 1 else "ES", "ended": False,
+                          "steps": 0})
 
         def frame(t: int) -> NDArray[np.uint8]:
             panels = []
             for c, env, s in zip(controllers, envs, state, strict=True):
-                img = np.asarray(env.render(), dtype=np.uint8)
+                img = _render_untouched(env)
                 d2 = float(s["info"]["d2"])
                 panels.append(_overlay(img, [c, f"{s['mode']}  d2 {d2:.3f} m",
                                              f"t {t * ENV_DT:5.2f} s"], s["mode"], s["off"]))
@@ -297,18 +319,22 @@ def rollout_frames(
         yield frame(0)
         for t in range(1, horizon + 1):
             for ctrl, env, s in zip(ctrls, envs, state, strict=True):
+                if s["ended"]:  # the episode ended (block off the table): its panel holds
+                    continue
                 a = ctrl.act(s["obs"], s["info"])
                 s["mode"] = "RL" if ctrl.beta == 1 else "ES"
                 if ctrl.beta == 0 and s["t_es"] is None:
                     s["t_es"] = t - 1
-                s["obs"], _, _, _, s["info"] = env.step(a)
+                s["obs"], _, terminated, truncated, s["info"] = env.step(a)
                 s["off"] = s["off"] or off_table(s["obs"], s["info"])
+                s["ended"] = bool(terminated or truncated)
+                s["steps"] = t
             if t % every == 0 or t == horizon:
                 yield frame(t)
         if summary is not None:
             for c, s in zip(controllers, state, strict=True):
                 summary[c] = {"final_d2": float(s["info"]["d2"]), "off_table": bool(s["off"]),
-                              "first_es_step": s["t_es"], "steps": horizon,
+                              "first_es_step": s["t_es"], "steps": s["steps"],
                               "signal_seen": bool(s["info"][key])}
     finally:
         for env in envs:
