@@ -72,6 +72,21 @@ def test_a_plugins_controller_and_family_run_in_a_tiny_atlas_with_two_workers(
     assert "ES-DRL (alpha / 2)" in (out / "atlas.md").read_text()  # the spec's label
 
 
+def test_a_plugins_controller_runs_in_reproduce_and_its_report_names_it(tmp_path: Path) -> None:
+    """reproduce, like the atlas: the plugin's controller is a column of the report, with
+    its spec's label, and is compared with RL-only."""
+    out = tmp_path / "results"
+    r = _esdrl("--plugin", str(PLUGIN), "reproduce", "--experiments", "E0",
+               "--controllers", "rl,es-drl-half", "--seeds", "2", "--max-horizon", "4",
+               "--jobs", "1", "--no-progress", "--no-figures", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    rows = json.loads((out / "results.json").read_text())
+    assert {x["controller"] for x in rows} == {"rl", "es-drl-half"} and len(rows) == 8
+    report = (out / "report.md").read_text()
+    assert "| ES-DRL (alpha / 2) |" in report  # a column of the headline table
+    assert "ES-DRL (alpha / 2) − RL-only" in report
+
+
 def test_a_missing_plugin_is_one_line_naming_it() -> None:
     r = _esdrl("--plugin", "no_such_plugin_module", "atlas", "--plan")
     assert r.returncode == 2

@@ -2,7 +2,7 @@
 
     esdrl reproduce [--quick] [--out DIR] [--jobs N] [--seeds N] [--first-seed S]
                     [--policy-push P] [--policy-pnp P] [--settings FILE] [--sweep-file FILE]
-                    [--experiments E0,E1,...]
+                    [--experiments E0,E1,...] [--controllers C,...]
                     [--no-figures] [--backend {local,ray}] [--address HOST:PORT]
     esdrl sweep [--out DIR] [--results PREFIX] [--scenarios KEY,...] [--kinds K,...]
                 [--sampler tpe|grid] [--seed S] [--trials N|KEY=N,...] [--rungs 3,10]
@@ -98,6 +98,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             quick=args.quick, policy_push=args.policy_push,
             policy_pnp=args.policy_pnp, figures=not args.no_figures,
             experiments=experiments,
+            controllers=names("--controllers", args.controllers)
+            if args.controllers is not None else base.controllers,
             **settings,
         )
         res = reproduce(args.out, cfg)
@@ -246,6 +248,9 @@ def add_subcommands(sub: Any, *, parents: list[argparse.ArgumentParser] | None =
                    help="evaluation seeds S..S+n-1 (default 0); a range overlapping the "
                    "sweep's seeds (1000000-1999999) is refused")
     r.add_argument("--experiments", default=None, help="comma-separated subset, e.g. E0,E1")
+    r.add_argument("--controllers", default=None,
+                   help="comma-separated subset of the registered controllers, plugins' too "
+                   "(default: all)")
     r.add_argument("--max-horizon", type=int, default=None, metavar="N",
                    help="cut every episode to at most N steps (quick checks; new episodes)")
     r.add_argument("--policy-push", default=None, metavar="P",
