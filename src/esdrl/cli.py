@@ -145,10 +145,11 @@ def _check_env_id(env_id: str) -> None:
     rest are)."""
     import gymnasium as gym
 
+    from esdrl.envs.registry import esdrl_ids
+
     if env_id not in gym.registry:
-        ours = sorted(i for i in gym.registry if i.startswith("esdrl/"))
         raise ValueError(f"--env {env_id!r}: not a registered Gymnasium id; esdrl's: "
-                         f"{', '.join(ours)} (all: python -c 'import gymnasium; "
+                         f"{', '.join(esdrl_ids())} (all: python -c 'import gymnasium; "
                          "gymnasium.pprint_registry()')")
 
 

@@ -33,6 +33,7 @@ __all__ = [
     "TASKS",
     "WRAPPERS",
     "Scenario",
+    "esdrl_ids",
     "load_attr",
     "make_scenario",
     "register_envs",
@@ -244,6 +245,12 @@ for _name in ("MassScale", "ActuationGain", "BlockFriction", "GainDrift", "Actio
               "GoalBias", "BlockBias", "WorkspaceGuard"):
     register_wrapper(_name, f"{_M}.wrappers:{_name}")
 register_wrapper("DomainRandomization", f"{_M}.randomize:DomainRandomization")
+
+
+def esdrl_ids() -> list[str]:
+    """esdrl's registered Gymnasium ids (``esdrl/...``), sorted: what an error about an
+    unknown id lists."""
+    return sorted(i for i in gym.registry if i.startswith("esdrl/"))
 
 
 def register_envs() -> None:

@@ -66,7 +66,7 @@ from types import MappingProxyType
 from typing import Any, Literal
 
 from esdrl.control.base import Task
-from esdrl.envs.registry import SCENARIOS, TASKS, scenario_config, wrapper_class
+from esdrl.envs.registry import SCENARIOS, TASKS, esdrl_ids, scenario_config, wrapper_class
 from esdrl.experiments.episode import EnvSpec
 
 __all__ = [
@@ -235,7 +235,6 @@ RADIUS_CENTER = (1.30, 0.75)
 #: Steps over which the gain-drift family's gain goes from 1 to its final value.
 GAIN_DRIFT_STEPS = 50
 
-_NOMINAL_ENV = TASKS
 _TAG = {"push": "push", "pick-and-place": "pnp"}
 #: Horizons (full, quick) by kind of family (module docstring).
 _H_FRICTION, _H_NOMINAL, _H_CIRCLE, _H_TRACK = (250, 120), (100, 60), (300, 150), (500, 200)
@@ -250,7 +249,7 @@ def _scenario(name: str, kwargs: Mapping[str, Any]) -> EnvSpec:
 
 
 def _nominal_task_families(task: Task) -> list[Family]:
-    env_id, tag = _NOMINAL_ENV[task], _TAG[task]
+    env_id, tag = TASKS[task], _TAG[task]
     nominal = EnvSpec(env_id)
 
     def wrapped(wrapper: str, kw: Mapping[str, Any]) -> EnvSpec:
@@ -438,9 +437,8 @@ def env_task(env_id: str, task: str | None = None) -> str:
     import gymnasium as gym
 
     if env_id not in gym.registry:
-        ours = sorted(i for i in gym.registry if i.startswith("esdrl/"))
         raise ValueError(f"env {env_id!r}: not a registered Gymnasium id; esdrl's: "
-                         f"{', '.join(ours)} (a plugin may register more)")
+                         f"{', '.join(esdrl_ids())} (a plugin may register more)")
     known: dict[str, str] = {i: t for t, i in TASKS.items()}
     known.update({s.env_id: s.task for s in SCENARIOS.values() if s.task is not None})
     found = known.get(env_id)
@@ -472,7 +470,7 @@ def families_on_env(families: Sequence[Family], env_id: str,
     kw = dict(env_kwargs or {})
     out = []
     for f in families:
-        if f.task != t or any(s.env.name != _NOMINAL_ENV[t] or s.env.kwargs
+        if f.task != t or any(s.env.name != TASKS[t] or s.env.kwargs
                               for s in f.severities):
             continue
         sevs = tuple(replace(s, env=replace(s.env, name=env_id, kwargs=kw))

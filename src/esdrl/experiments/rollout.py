@@ -104,21 +104,17 @@ def rollout_targets(*, quick: bool = False) -> dict[str, Variant]:
     return out
 
 
-def _esdrl_ids() -> list[str]:
-    import gymnasium as gym
-
-    return sorted(i for i in gym.registry if i.startswith("esdrl/"))
-
-
 def describe_targets() -> str:
     """What ``esdrl rollout`` can render: the cells, their aliases and the esdrl ids."""
+    from esdrl.envs.registry import esdrl_ids
+
     targets = rollout_targets()
     cells = [n for n, v in targets.items() if n.startswith(v.experiment)]
     aliases = [n for n in targets if n not in cells]
     return "\n".join([
         "experiment cells: " + ", ".join(cells),
         "aliases (scenario and task names): " + ", ".join(aliases),
-        "Gymnasium ids (any registered id with --task): " + ", ".join(_esdrl_ids()),
+        "Gymnasium ids (any registered id with --task): " + ", ".join(esdrl_ids()),
     ])
 
 
@@ -131,7 +127,7 @@ def resolve_target(name: str, *, quick: bool = False,
     keywords. An unknown name lists the known ones."""
     import gymnasium as gym
 
-    from esdrl.envs.registry import SCENARIOS, TASKS, resolve_scenario
+    from esdrl.envs.registry import SCENARIOS, TASKS, esdrl_ids, resolve_scenario
     from esdrl.experiments.episode import EnvSpec
     from esdrl.experiments.settings import ES_SETTINGS
 
@@ -155,7 +151,7 @@ def resolve_target(name: str, *, quick: bool = False,
                     f"{name} (registered id)")
     else:
         raise ValueError(f"unknown rollout scenario {name!r}; known: {list(targets)}, or a "
-                         f"registered Gymnasium id: {', '.join(_esdrl_ids())}")
+                         f"registered Gymnasium id: {', '.join(esdrl_ids())}")
     if task is not None and task != v.task:
         raise ValueError(f"--task {task!r}: {name!r} is a {v.task!r} cell")
     if env_kwargs:

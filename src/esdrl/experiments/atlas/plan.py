@@ -49,7 +49,7 @@ __all__ = [
     "AtlasConfig",
     "AtlasPlan",
     "describe_plan",
-    "on_env_line",
+    "env_label",
     "plan_atlas",
     "task_rungs",
 ]
@@ -105,12 +105,12 @@ class AtlasConfig:
             raise ValueError("ladder '': name a folder (or None for the shipped policies)")
         if self.rungs is not None and not self.rungs:
             raise ValueError("rungs must name at least one rung (or be None for all)")
-        if self.env is None and (self.env_kwargs or self.env_task is not None):
-            raise ValueError(f"env_kwargs {dict(self.env_kwargs)!r} / env_task "
-                             f"{self.env_task!r} given without env: name the Gymnasium id")
         if not isinstance(self.env_kwargs, Mapping):
             raise ValueError(f"env_kwargs must be a mapping of gym.make keywords, got "
                              f"{self.env_kwargs!r}")
+        if self.env is None and (self.env_kwargs or self.env_task is not None):
+            raise ValueError(f"env_kwargs {dict(self.env_kwargs)!r} / env_task "
+                             f"{self.env_task!r} given without env: name the Gymnasium id")
         if self.env is not None:
             from esdrl.experiments.families import env_task
 
@@ -231,12 +231,12 @@ def plan_atlas(cfg: AtlasConfig, out: Path) -> AtlasPlan:
                      rows=rows)
 
 
-def on_env_line(cfg: AtlasConfig) -> str:
-    """``  on env ID {kwargs}`` and a newline when the run's shifts are on ``cfg.env``."""
+def env_label(cfg: AtlasConfig) -> str | None:
+    """``ID {kwargs}``: the env the run's shifts are on, or None for the atlas's own envs."""
     if cfg.env is None:
-        return ""
+        return None
     kw = f" {json.dumps(dict(cfg.env_kwargs), sort_keys=True)}" if cfg.env_kwargs else ""
-    return f"  on env {cfg.env}{kw} (in place of the task's nominal env)\n"
+    return f"{cfg.env}{kw}"
 
 
 def describe_plan(plan: AtlasPlan, cfg: AtlasConfig, done: int = 0) -> str:
@@ -244,12 +244,14 @@ def describe_plan(plan: AtlasPlan, cfg: AtlasConfig, done: int = 0) -> str:
     n_rows, n_jobs, steps = len(plan.rows), len(plan.jobs), plan.env_steps
     core_min = steps * STEP_COST_S / 60.0
     rungs = "; ".join(f"{t}: {', '.join(r.name for r in rs)}" for t, rs in plan.rungs.items())
+    env = env_label(cfg)
+    on_env = f"  on env {env} (in place of the task's nominal env)\n" if env else ""
     return (
         f"atlas plan: {len(plan.families)} families, "
         f"{sum(len(f.severities) for f in plan.families)} severities, "
         f"{len(cfg.controllers)} controllers, {cfg.n_seeds} seeds; rungs {rungs}\n"
         f"  families: {', '.join(f.name for f in plan.families)}\n"
-        f"{on_env_line(cfg)}"
+        f"{on_env}"
         f"  controllers: {', '.join(cfg.controllers)}\n"
         f"  {n_rows} records from {n_jobs} distinct episodes ({done} already done), "
         f"at most {steps:,} env steps: about {core_min:.0f} core-min at "

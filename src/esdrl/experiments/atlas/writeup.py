@@ -34,7 +34,7 @@ from esdrl.experiments.atlas.claims import (
     dr_pairs,
     policy_of,
 )
-from esdrl.experiments.atlas.plan import AtlasConfig, on_env_line
+from esdrl.experiments.atlas.plan import AtlasConfig, env_label
 from esdrl.experiments.compare import ALPHA, Comparison
 from esdrl.experiments.document import Block, render_markdown
 from esdrl.experiments.families import Family
@@ -327,8 +327,7 @@ def atlas_blocks(
               f"computed in this run, {episodes_wall_s / 60:.1f} min with {cfg.run.jobs} "
               f"worker(s){_history(runs)}). A cell is (family, severity, rung); significant "
               f"= Holm-adjusted paired p < {ALPHA:g} over all {n_tests} cells of the heatmap."
-              + (f" The shifts ran on {on_env_line(cfg).strip()[len('on env '):]}."
-                 if cfg.env is not None else "")),
+              + (f" The shifts ran on {env_label(cfg)}." if cfg.env is not None else "")),
         Block("h2", "Scoreboard"),
         *scoreboard_blocks(findings.scoreboard),
         Block("h2", "The answer"),
