@@ -206,8 +206,10 @@ def test_rollout_resolves_a_gymnasium_id_to_its_cell_and_adds_env_kwargs() -> No
     v = resolve_target("esdrl/FetchPushFrictionPatchesCircle-v0",
                        env_kwargs={"circle_radius": 0.1})
     assert v.experiment == "E2" and v.env.kwargs["circle_radius"] == 0.1
-    with pytest.raises(ValueError, match="pass --task"):
+    with pytest.raises(ValueError, match="does not know its task; name it with task= or --task"):
         resolve_target("FetchPush-v4")
+    with pytest.raises(ValueError, match="is a 'push' "):
+        resolve_target("esdrl/FetchPushFrictionPatches-v0", task="pick-and-place")
     assert resolve_target("FetchPush-v4", task="push").env.name == "FetchPush-v4"
     with pytest.raises(ValueError, match=r"registered Gymnasium id: .*esdrl/FetchPush-v0"):
         resolve_target("esdrl/Nope-v0")

@@ -447,8 +447,8 @@ def env_task(env_id: str, task: str | None = None) -> str:
     if found is not None and task is not None and task != found:
         raise ValueError(f"task {task!r}: env {env_id!r} is a {found!r} env")
     if found is None and task is None:
-        raise ValueError(f"env {env_id!r}: esdrl does not know its task; name it "
-                         f"({', '.join(sorted(TASKS))})")
+        raise ValueError(f"env {env_id!r}: esdrl does not know its task; name it with "
+                         f"task= or --task ({', '.join(sorted(TASKS))})")
     return found or str(task)
 
 

@@ -127,8 +127,9 @@ def resolve_target(name: str, *, quick: bool = False,
     keywords. An unknown name lists the known ones."""
     import gymnasium as gym
 
-    from esdrl.envs.registry import SCENARIOS, TASKS, esdrl_ids, resolve_scenario
+    from esdrl.envs.registry import SCENARIOS, esdrl_ids, resolve_scenario
     from esdrl.experiments.episode import EnvSpec
+    from esdrl.experiments.families import env_task
     from esdrl.experiments.settings import ES_SETTINGS
 
     targets = rollout_targets(quick=quick)
@@ -138,12 +139,9 @@ def resolve_target(name: str, *, quick: bool = False,
     if key is not None:
         v = targets[key]
     elif scen is not None or name in gym.registry:
-        tasks = {i: t for t, i in TASKS.items()}
-        t = task or (scen.task if scen else None) or tasks.get(name)
-        if t is None:
-            raise ValueError(f"rollout scenario {name!r}: a Gymnasium id esdrl does not know; "
-                             f"pass --task {{{','.join(sorted(TASKS))}}}")
-        spec = gym.registry[resolve_scenario(name).env_id if scen else name]
+        env_id = resolve_scenario(name).env_id if scen else name
+        t = env_task(env_id, task)  # the one place that knows an id's task
+        spec = gym.registry[env_id]
         steps = spec.max_episode_steps or 50
         settings_key = scen.name if scen and scen.name in ES_SETTINGS else t
         v = Variant(name, name, "push" if t == "push" else "pick-and-place",
