@@ -601,6 +601,50 @@ def test_an_edited_or_damaged_record_is_refused_naming_file_and_line(
     assert execute(jobs, tmp_path, quiet)[1] == 0 and store.read_text() == good
 
 
+def test_migrate_gives_old_keys_the_version_free_form_and_the_episodes_are_reused(
+    tmp_path: pathlib.Path
+) -> None:
+    """Records whose key hashed the settings version (as stores written before keys became
+    version-free): `esdrl migrate` re-keys them (a duplicate dropped), a run then computes
+    nothing, and its records are the ones it would have computed (an independent run)."""
+    import hashlib
+
+    from esdrl.experiments.runner import RunOptions, execute
+    from esdrl.experiments.store import EPISODES_FILE, appender, read_jsonl
+    from esdrl.migrate import migrate
+
+    quiet = RunOptions(progress=False)
+    jobs = _store_jobs(2)
+    fresh, _ = execute(jobs, tmp_path / "fresh", quiet)
+
+    def old_form(rec: dict, version: str) -> dict:  # type: ignore[type-arg]
+        cfg = {k: v for k, v in rec["config"].items() if k != "controller_revision"}
+        cfg["es_settings_version"] = version
+        blob = json.dumps(cfg, sort_keys=True, separators=(",", ":"))
+        h = hashlib.sha256(blob.encode()).hexdigest()[:16]
+        return {**rec, "config": cfg, "config_hash": h,
+                "key": f"F|push|es|{rec['seed']}|{h}"}
+
+    old = tmp_path / "old"
+    old.mkdir()
+    execute(jobs[:0], old, quiet)  # marks the folder as esdrl's
+    with appender(old) as append:
+        for rec in (old_form(fresh[0], "6"), old_form(fresh[1], "6"), old_form(fresh[1], "5")):
+            append(rec)
+    assert not {j.key() for j in jobs} & {r["key"] for r in read_jsonl(old / EPISODES_FILE)}
+    lines = migrate(old)
+    assert f"{EPISODES_FILE}: 3 of 3 records given version-free keys (1 duplicates dropped)" \
+        in lines
+    records, new = execute(jobs, old, quiet)
+    assert new == 0
+    assert [r["key"] for r in read_jsonl(old / EPISODES_FILE)] == [j.key() for j in jobs]
+    strip = ("wall_s", "sha256")
+    assert [{k: v for k, v in r.items() if k not in strip} for r in records] == [
+        {k: v for k, v in r.items() if k not in strip} for r in fresh]
+    assert migrate(old) == [f"{old}: nothing to do (its marker lists its files; every "
+                            "checksum is in place)"]
+
+
 # -- every CLI value: one line naming the parameter and the value ------------------------------
 @pytest.mark.parametrize(("args", "expected"), [
     (["train", "push", "--set", "seed=5"], "--set 'seed=5': seed is not set with --set; use "

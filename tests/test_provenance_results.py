@@ -44,10 +44,17 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 #: block, and the off-table rule its held-block exemption (metrics version 3), after they
 #: were computed; sweeps/ also ran with the earlier pick-and-place policy (41ec525...).
 #: docs/results, docs/atlas-dr, docs/atlas-rescue, docs/atlas-quick and sweeps/rescue ran on
-#: the package as it is and are checked as current.
+#: settings version 6 with keys that hashed the settings version; episode keys are
+#: version-free now (their episode definition changed), so they await a rerun or a
+#: re-export after `esdrl migrate` of their stores.
 KNOWN_STALE = (
     "docs/atlas",
+    "docs/atlas-dr",
+    "docs/atlas-quick",
+    "docs/atlas-rescue",
+    "docs/results",
     "sweeps",
+    "sweeps/rescue",
 )
 
 
@@ -201,23 +208,55 @@ def test_the_episode_definition_does_not_depend_on_the_settings_or_the_registry_
 
 
 # -- a store that mixes evidence is not rendered ---------------------------------------------------
-def _cfg(version: str | None, sha: str = "a" * 64) -> dict[str, Any]:
-    return {"es_settings_version": version, "metrics_version": 3,
+def _cfg(alpha: float | None, sha: str = "a" * 64, variant: str = "push") -> dict[str, Any]:
+    return {"experiment": "E0", "variant": variant, "controller": "es-drl",
+            "es": None if alpha is None else {"alpha": alpha}, "metrics_version": 3,
             "policy": {"sha256": sha}, "policy_forward": "f"}
 
 
 def test_records_mixing_settings_or_one_roles_policies_are_refused_in_one_line() -> None:
-    check_one_evidence_base([("push", _cfg("5")), ("push", _cfg(None)),
-                             ("pnp-30", _cfg("5", "b" * 64))])  # two rungs: two policies
-    with pytest.raises(ValueError, match=r"mix ES settings versions \['4', '5'\]"):
-        check_one_evidence_base([("push", _cfg("5")), ("push", _cfg("4"))])
+    check_one_evidence_base([("push", _cfg(0.1)), ("push", _cfg(None)),
+                             ("push", _cfg(0.2, variant="other")),  # another cell
+                             ("push/other-reading", _cfg(0.3)),  # another role
+                             ("pnp-30", _cfg(0.1, "b" * 64))])  # two rungs: two policies
+    with pytest.raises(ValueError, match=r"mix 2 ES settings of es-drl in E0/push as push"):
+        check_one_evidence_base([("push", _cfg(0.1)), ("push", _cfg(0.2))])
     with pytest.raises(ValueError, match=r"mix policies \['aaaaaaaaaaaa\.\.\.', "
                                          r"'bbbbbbbbbbbb\.\.\.'\] as push") as err:
-        check_one_evidence_base([("push", _cfg("5")), ("push", _cfg("5", "b" * 64))])
+        check_one_evidence_base([("push", _cfg(0.1)), ("push", _cfg(0.1, "b" * 64))])
     assert "\n" not in str(err.value)
 
 
-def test_reproduce_refuses_to_render_records_of_two_settings_versions(
+def test_an_episode_key_hashes_its_setting_not_the_settings_version(
+    monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A new settings version recomputes the episodes whose setting changed, and no others;
+    a controller's revision recomputes its own."""
+    import dataclasses
+
+    from esdrl import control
+    from esdrl.control.es_action import ESParams
+    from esdrl.experiments.jobs import EpisodeJob, PolicyRef
+
+    pol = PolicyRef(task="push", path="", sha256="0" * 64)
+    p = ESParams(alpha=0.1, k=3.0, dt=0.3, reading="direct")
+
+    def job(params: ESParams = p, version: str = "6") -> EpisodeJob:
+        return EpisodeJob(experiment="E0", variant="push", task="push",
+                          env=EnvSpec("push", horizon=5), controller="es-drl", seed=0,
+                          params=params, reacquire_after=None, policy=pol,
+                          settings_version=version)
+
+    assert job().key() == job(version="7").key()
+    assert job().key() != job(params=dataclasses.replace(p, alpha=0.2)).key()
+    spec = control.controller_spec("es-drl")
+    before = job().key()
+    monkeypatch.setitem(control._REGISTRY, "es-drl",
+                        dataclasses.replace(spec, revision=spec.revision + 1))
+    assert job().key() != before
+
+
+def test_reproduce_refuses_to_render_records_of_two_settings_of_one_cell(
     tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     from esdrl.experiments.reproduce import run as reproduce_run
@@ -226,15 +265,15 @@ def test_reproduce_refuses_to_render_records_of_two_settings_versions(
 
     def mixed(jobs: Any, out: Any, *a: Any, **kw: Any) -> tuple[list[dict[str, Any]], int]:
         recs, n = real(jobs, out, *a, **kw)
-        old = {**recs[-1], "config": {**recs[-1]["config"], "es_settings_version": "4"}}
+        es = {**recs[-1]["config"]["es"], "alpha": 123.0}
+        old = {**recs[-1], "config": {**recs[-1]["config"], "es": es}}
         return [*recs[:-1], old], n
 
     monkeypatch.setattr(reproduce_run, "execute", mixed)
-    mix = rf"mix ES settings versions \['4', '{ES_SETTINGS_VERSION}'\]"
-    with pytest.raises(ValueError, match=mix):
+    with pytest.raises(ValueError, match=r"mix 2 ES settings of es-drl in E0/"):
         reproduce(tmp_path, ReproduceConfig(
             experiments=("E0",), controllers=("rl", "es-drl"), compare_readings=False,
-            figures=False, run=RunOptions(seeds=1, max_horizon=2, progress=False)))
+            figures=False, run=RunOptions(seeds=2, max_horizon=2, progress=False)))
     assert not (tmp_path / "report.md").exists()
 
 

@@ -446,7 +446,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Give a folder esdrl wrote before checksums and listing markers existed "
         "what the current esdrl requires: sha256 on every episode record, weights_sha256 in "
         "every policy.json, checksums in every checkpoint's state.json, and a marker that "
-        "lists the files esdrl wrote. Prints what it did; refuses folders esdrl did not write.",
+        "lists the files esdrl wrote; and give episode records whose key hashed the ES "
+        "settings version the version-free key, so later runs reuse them. Prints what it "
+        "did; refuses folders esdrl did not write.",
         parents=[plug])
     mg.add_argument("folder", metavar="DIR", help="an output folder or a policy folder")
     mg.set_defaults(func=_cmd_migrate)

@@ -6,6 +6,9 @@ written before either existed are refused, each refusal naming this command. It 
 * **checksums**: the sha256 of every episode record that has none (``**/episodes.jsonl``,
   rewritten whole), ``weights_sha256`` in every ``policy.json`` without it, and the
   checksums of their files in every checkpoint ``state.json`` without them;
+* **version-free episode keys**: records whose key hashed the ES settings version get the
+  key this esdrl gives the same episode (:func:`esdrl.experiments.jobs.rekeyed`), so a
+  later settings version reuses every episode whose setting it left unchanged;
 * **the marker** ``.esdrl-output.json`` of the current format, listing the files esdrl
   wrote: for a folder marked by an older esdrl, or for one from before markers, which is
   recognised here by its content (a checkpoint, an episode store, a sweep journal, a
@@ -33,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from esdrl import atomic
+from esdrl.experiments.jobs import rekeyed
 from esdrl.experiments.store import EPISODES_FILE, StoreError, add_checksums, read_jsonl
 from esdrl.outdir import (
     APPEND,
@@ -155,7 +159,8 @@ def _lock(d: Path) -> Iterator[None]:
 
 def _check_current(d: Path) -> list[str]:
     """A folder with a current marker was written by an esdrl with checksums: anything
-    without one was edited since, and is not given one here."""
+    without one was edited since, and is not given one here. Its records' keys may still
+    predate version-free keys: those are re-keyed."""
     for store in sorted(d.rglob(EPISODES_FILE)):
         try:
             for _ in read_jsonl(store):
@@ -168,7 +173,21 @@ def _check_current(d: Path) -> list[str]:
         if "weights_sha256" not in read_json(meta):
             raise ValueError(f"{meta}: no weights_sha256 in a folder an esdrl with checksums "
                              "wrote; it was edited since")
-    return [f"{d}: nothing to do (its marker lists its files; every checksum is in place)"]
+    lines: list[str] = []
+    with _lock(d):
+        for store in sorted(d.rglob(EPISODES_FILE)):
+            lines += _rekey_lines(store, d, *add_checksums(store, rekeyed))
+    return lines or [f"{d}: nothing to do (its marker lists its files; every checksum is in "
+                     "place)"]
+
+
+def _rekey_lines(store: Path, d: Path, n: int, added: int, changed: int,
+                 dropped: int) -> list[str]:
+    lines = [f"{_show(store, d)}: sha256 added to {added} of {n} records"] if added else []
+    if changed:
+        lines.append(f"{_show(store, d)}: {changed} of {n} records given version-free keys"
+                     + (f" ({dropped} duplicates dropped)" if dropped else ""))
+    return lines
 
 
 def migrate(folder: str | Path) -> list[str]:
@@ -194,9 +213,7 @@ def migrate(folder: str | Path) -> list[str]:
     with _lock(d):
         try:
             for store in sorted(d.rglob(EPISODES_FILE)):
-                n, added = add_checksums(store)
-                if added:
-                    lines.append(f"{_show(store, d)}: sha256 added to {added} of {n} records")
+                lines += _rekey_lines(store, d, *add_checksums(store, rekeyed))
         except StoreError as err:
             raise ValueError(f"{err}; the stores before it were given their checksums, "
                              "nothing else changed") from None

@@ -138,6 +138,10 @@ class ControllerSpec:
     """Display name in reports and figures (None: the palette's, else the name)."""
     color: str | None = None
     """Matplotlib colour in figures (None: the palette's, else a spare one)."""
+    revision: int = 1
+    """The version of what the controller's code does with its parameters: part of every
+    episode's config, so bumping it after a change that alters its episodes recomputes
+    those episodes, and no other controller's."""
 
     @property
     def uses_es(self) -> bool:

@@ -3,9 +3,11 @@
 An :class:`EpisodeJob` is plain, picklable data: experiment, variant, task, env spec,
 controller, seed, ES parameters, re-acquisition debounce, policy and settings version. Its
 :meth:`~EpisodeJob.config` is everything that can change the episode's outcome or its
-metrics (env spec and horizon, controller, ES parameters and settings version, debounce,
-the metrics' version and the policy's weights), and its key (experiment, variant,
-controller, seed, hash of that config) is what the store resumes by.
+metrics (env spec and horizon, controller and its revision, ES parameters, debounce, the
+metrics' version, the policy's weights and forward pass), and its key (experiment,
+variant, controller, seed, hash of that config) is what the store resumes by. The settings
+version is not in it: an episode is its own setting, so a new settings version recomputes
+exactly the episodes whose setting changed (the version labels the run, in ``run.json``).
 
 A policy enters a job as a :class:`PolicyRef`: a snapshot copied into ``DIR/policies/``
 and named by the sha256 of its files (:func:`snapshot_policy`), so a policy re-exported by
@@ -50,11 +52,14 @@ __all__ = [
     "SB3_ZIP",
     "EpisodeJob",
     "PolicyRef",
+    "episode_key",
     "forget_env",
+    "hash_config",
     "init_worker",
     "policy_digest",
     "policy_files",
     "read_policy_folder",
+    "rekeyed",
     "run_job",
     "snapshot_policy",
 ]
@@ -181,8 +186,10 @@ class EpisodeJob:
             "task": self.task,
             "env": self.env.to_dict(),
             "controller": self.controller,
+            # The setting itself, not the settings table's version: a new version recomputes
+            # the episodes whose setting changed, and no others.
             "es": self.params.to_dict() if uses_es and self.params is not None else None,
-            "es_settings_version": self.settings_version if uses_es else None,
+            "controller_revision": spec.revision,
             "reacquire_after": self.reacquire_after if spec.reacquires else None,
             "switch_signal": switch_signal(self.task),
             "metrics_version": METRICS_VERSION,
@@ -192,13 +199,44 @@ class EpisodeJob:
         }
 
     def config_hash(self) -> str:
-        blob = json.dumps(self.config(), sort_keys=True, separators=(",", ":"))
-        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+        return hash_config(self.config())
 
     def key(self) -> str:
-        return f"{self.experiment}|{self.variant}|{self.controller}|{self.seed}|" + (
-            self.config_hash()
-        )
+        return episode_key(self.experiment, self.variant, self.controller, self.seed,
+                           self.config_hash())
+
+
+def hash_config(config: Mapping[str, Any]) -> str:
+    """The hash of an episode's config that its key ends with (16 hex digits)."""
+    blob = json.dumps(config, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def episode_key(experiment: str, variant: str, controller: str, seed: int,
+                config_hash: str) -> str:
+    """What the store resumes by: experiment, variant, controller, seed and config hash."""
+    return f"{experiment}|{variant}|{controller}|{seed}|{config_hash}"
+
+
+def rekeyed(record: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The record an older esdrl wrote, with the config and key this esdrl gives the same
+    episode; None when it has them already (``esdrl migrate``).
+
+    Keys written before they became version-free hashed ``es_settings_version`` (the
+    settings table's version) and no ``controller_revision``: the episode is the same (the
+    version never entered what an episode computes, its setting is in ``es``), so the
+    version is dropped and the revision every controller had then, 1, added. A later
+    settings version then reuses the record wherever the episode's setting is unchanged.
+    """
+    cfg = record.get("config")
+    if not isinstance(cfg, Mapping) or "es_settings_version" not in cfg:
+        return None
+    new_cfg = {k: v for k, v in cfg.items() if k != "es_settings_version"}
+    new_cfg["controller_revision"] = 1
+    h = hash_config(new_cfg)
+    return {**record, "config": new_cfg, "config_hash": h,
+            "key": episode_key(str(record["experiment"]), str(record["variant"]),
+                               str(record["controller"]), int(record["seed"]), h)}
 
 
 # -- running one job (in whichever process runs it) -----------------------------------------

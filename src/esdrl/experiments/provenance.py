@@ -23,8 +23,10 @@ epochs) and its source, named portably (:func:`esdrl.outdir.portable_path`: pack
 its place in the package, anything else relative to the folder the output is in).
 
 :func:`check_one_evidence_base` is what the recipes call before they render: records that
-mix ES settings versions, metrics versions, policy forward passes, or two policies in one
-role (a task's policy in ``reproduce``, a rung in the atlas) are refused, not rendered.
+mix metrics versions, policy forward passes, two policies in one role (a task's policy in
+``reproduce``, a rung in the atlas), or two ES settings of one controller in one cell are
+refused, not rendered. Records computed under another settings version whose setting is
+unchanged are the same episodes (their keys hash the setting, not the version) and mix.
 
 Not for the episodes themselves (:mod:`esdrl.experiments.store`).
 """
@@ -235,30 +237,35 @@ def stale_fields(run: Mapping[str, Any] | None) -> list[str]:
 
 def check_one_evidence_base(records: Iterable[tuple[str, Mapping[str, Any]]]) -> None:
     """Refuse to render records that are not one evidence base: ``records`` are (role,
-    episode config) pairs, the role naming the policy slot (a task, or a rung). Raises a
-    one-line ValueError when they mix ES settings versions, metrics versions or policy
-    forward passes, or hold two policies in one role."""
-    settings: set[str] = set()
+    episode config) pairs, the role naming the policy slot (a task, or a rung; a caller
+    that runs one controller under two settings on purpose gives each its own role).
+    Raises a one-line ValueError when they mix metrics versions or policy forward passes,
+    hold two policies in one role, or two ES settings of one controller in one cell of one
+    role (records of different settings versions mix freely where the setting is the same:
+    an episode's key is its own setting, :mod:`esdrl.experiments.jobs`)."""
     metrics: set[Any] = set()
     forwards: set[Any] = set()
     by_role: dict[str, set[str]] = {}
+    settings: dict[tuple[str, str, str, str], set[str]] = {}
     for role, cfg in records:
-        if cfg.get("es_settings_version") is not None:
-            settings.add(str(cfg["es_settings_version"]))
         metrics.add(cfg.get("metrics_version"))
         pol = cfg.get("policy")
         if isinstance(pol, Mapping):
             by_role.setdefault(role, set()).add(str(pol.get("sha256")))
             forwards.add(json.dumps(cfg.get("policy_forward"), sort_keys=True))
+        if cfg.get("es") is not None:
+            cell = (role, str(cfg.get("experiment")), str(cfg.get("variant")),
+                    str(cfg.get("controller")))
+            settings.setdefault(cell, set()).add(json.dumps(cfg["es"], sort_keys=True))
     problems = []
-    if len(settings) > 1:
-        problems.append(f"ES settings versions {sorted(settings)}")
     if len(metrics) > 1:
         problems.append(f"metrics versions {sorted(map(str, metrics))}")
     if len(forwards) > 1:
         problems.append(f"{len(forwards)} policy forward passes")
     problems += [f"policies {sorted(_short(s) for s in shas)} as {role}"
                  for role, shas in sorted(by_role.items()) if len(shas) > 1]
+    problems += [f"{len(es)} ES settings of {c} in {e}/{v} as {role}"
+                 for (role, e, v, c), es in sorted(settings.items()) if len(es) > 1]
     if problems:
         raise ValueError("the records to render mix " + "; ".join(problems) + ": refusing "
                          "to write one document from them (run into a new folder)")

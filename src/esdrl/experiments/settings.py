@@ -10,9 +10,11 @@ both ES-DRL controllers, ``"es"`` by ES-only; which kind a controller reads is i
 have bound = rho or Delta and start = t0 or t_c. E4 uses the nominal task's setting
 (chosen without the shift). Versions 3-4 came from the old fixed grids
 (``sweeps/es_sweep.json``, ``sweeps/variants_sweep.json``, kept as history). Bump
-:data:`ES_SETTINGS_VERSION` with any change: it is part of every episode's config hash, so
-``reproduce`` recomputes the affected episodes. :func:`settings_sha256` is the content hash
-that every ``run.json`` records beside the version (:mod:`esdrl.experiments.provenance`).
+:data:`ES_SETTINGS_VERSION` with any change: every ``run.json`` records it. An episode's
+key hashes the episode's own setting, not the version, so a new version recomputes
+exactly the episodes whose setting changed and reuses every other one.
+:func:`settings_sha256` is the content hash that every ``run.json`` records beside the
+version (:mod:`esdrl.experiments.provenance`).
 """
 
 from __future__ import annotations

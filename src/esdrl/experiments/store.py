@@ -167,16 +167,33 @@ def appender(folder: Path, *, repair: bool = True) -> Iterator[Callable[[dict[st
         yield append
 
 
-def add_checksums(path: Path) -> tuple[int, int]:
-    """Give every record of the store ``path`` that has none its checksum (``esdrl
-    migrate``), rewriting the store whole; returns (records, checksums added). Records
-    whose checksum does not match are an error, as on reading."""
+def add_checksums(
+    path: Path, rekey: Callable[[dict[str, Any]], dict[str, Any] | None] | None = None,
+) -> tuple[int, int, int, int]:
+    """Give every record of the store ``path`` that has none its checksum, and, with
+    ``rekey``, every record ``rekey`` returns a new form for that form (``esdrl migrate``:
+    :func:`esdrl.experiments.jobs.rekeyed`), rewriting the store whole; a record whose new
+    key another record has already is dropped (the same episode, twice). Returns (records
+    read, checksums added, records re-keyed, duplicates dropped). Records whose checksum
+    does not match are an error, as on reading, and nothing is written then."""
     pairs = list(_records(path, unchecked=True))
     added = sum(not had for _, had in pairs)
-    if added:
-        atomic.write_file(path, "".join(_line(r) for r, _ in pairs), guarded=False,
-                          check=lambda p: _check_all(p, len(pairs)))
-    return len(pairs), added
+    out: list[dict[str, Any]] = []
+    seen: set[str] = set()
+    changed = dropped = 0
+    for rec, _ in pairs:
+        new = rekey(rec) if rekey is not None else None
+        if new is not None:
+            rec, changed = new, changed + 1
+        if rec["key"] in seen:
+            dropped += 1
+            continue
+        seen.add(rec["key"])
+        out.append(rec)
+    if added or changed or dropped:
+        atomic.write_file(path, "".join(_line(r) for r in out), guarded=False,
+                          check=lambda p: _check_all(p, len(out)))
+    return len(pairs), added, changed, dropped
 
 
 def _check_all(path: Path, n: int) -> None:

@@ -162,7 +162,8 @@ def _reproduce(out: Path, cfg: ReproduceConfig) -> ReproduceResult:
             readings, n_alt = execute(alt, out / "readings", cfg.run, desc="other reading")
             atomic.write_json(out / "readings.json", _slim(readings))
     run_s = time.perf_counter() - t0
-    check_one_evidence_base((r["task"], r["config"]) for r in [*records, *readings])
+    check_one_evidence_base([*((r["task"], r["config"]) for r in records),
+                             *((r["task"] + "/other-reading", r["config"]) for r in readings)])
     findings = report_findings(records, variants, cfg.controllers, readings)
     write_report(out, findings, records, variants=variants, cfg=cfg, policies=policies,
                  episodes_wall_s=run_s, new_episodes=n_new, readings=readings,
