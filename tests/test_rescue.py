@@ -17,7 +17,7 @@ from esdrl.control import (
     RescueSupervisor,
     make_controller,
 )
-from esdrl.control.es_rescue import MAX_STEP_BOUND, SUCCESS_D2
+from esdrl.control.es_rescue import MAX_STEP_BOUND, REACH_NEAR, SUCCESS_D2
 from esdrl.envs.wrappers import ActuationGain
 from esdrl.rl import load_policy
 from esdrl.rl.pretrained import pretrained_dir
@@ -109,17 +109,18 @@ def test_a_lost_contact_returns_the_arm_to_rl() -> None:
 @given(
     alpha=st.floats(0.0, 1.2), k=st.floats(0.1, 300.0), dt=st.floats(0.05, 0.37),
     window=st.integers(1, 25), trust=st.floats(0.01, 0.5),
+    reach=st.sampled_from([0.0, 0.05, 0.5, 1.2]),
     d2=st.lists(st.floats(0.0, 1.5), min_size=5, max_size=120),
     signal=st.lists(st.booleans(), min_size=120, max_size=120),
     seed=st.integers(0, 2**16),
 )
 def test_es_actions_respect_the_step_bound_and_the_trust_region_is_never_exceeded_twice(
-    alpha: float, k: float, dt: float, window: int, trust: float, d2: list[float],
-    signal: list[bool], seed: int,
+    alpha: float, k: float, dt: float, window: int, trust: float, reach: float,
+    d2: list[float], signal: list[bool], seed: int,
 ) -> None:
-    if dt * math.sqrt(alpha * 1.75) > MAX_STEP_BOUND:
-        alpha = (MAX_STEP_BOUND / dt) ** 2 / 1.75 * 0.99
-    p = RescueParams(alpha=alpha, k=k, dt=dt, window=window, trust=trust)
+    cap = (MAX_STEP_BOUND / dt) ** 2 / 1.75 * 0.99
+    alpha, reach = min(alpha, cap), min(reach, cap)
+    p = RescueParams(alpha=alpha, k=k, dt=dt, window=window, trust=trust, reach_alpha=reach)
     rng = np.random.default_rng(seed)
     pol = lambda obs: rng.uniform(-1, 1, 4)  # noqa: E731
     ctrl = ESRescueController(pol, p, task="push")
@@ -127,21 +128,29 @@ def test_es_actions_respect_the_step_bound_and_the_trust_region_is_never_exceede
            "achieved_goal": np.zeros(3)}
     ctrl.reset(obs, {})
     bound = p.es_params().make_es().step_bound
+    reach_bound = p.reach_params().make_es().step_bound if p.reaches else None
     held = None
+    prev_mode = "rl"
     for t, d in enumerate(d2):
-        prev = ctrl.beta
-        a = ctrl.act(obs, {"d2": d, "contact": signal[t]})
+        a = ctrl.act(obs, {"d2": d, "d1": d2[-1 - t % len(d2)], "contact": signal[t]})
+        mode = ctrl.supervisor.mode
         assert a.shape == (4,) and np.all(np.abs(a) <= 1.0)
-        if prev == 0 and ctrl.beta == 0:  # an ES step (not the handoff): bounded by dt*sqrt(a w)
+        if prev_mode == mode == "es":  # an ES step (not the handoff): bounded by dt*sqrt(a w)
             assert np.all(np.abs(a[:3]) <= bound + 1e-12)
             assert a[3] == held  # the gripper command is held
-        if prev == 1 and ctrl.beta == 0:
+        if prev_mode == mode == "reach":  # the approach arm's ES step, within its own bound
+            assert reach_bound is not None and np.all(np.abs(a[:3]) <= reach_bound + 1e-12)
+        if prev_mode != "es" and mode == "es":
             held = a[3]
-    # After a trust-region revert no handoff follows.
+        prev_mode = mode
+    # After a trust-region revert no handoff follows, nor an approach after its own.
     sup = ctrl.supervisor
     if "trust" in sup.reasons:
         i = sup.reasons.index("trust")
         assert sup.reasons[i + 1:] == []
+    if "reach-trust" in sup.reasons:
+        i = sup.reasons.index("reach-trust")
+        assert not [r for r in sup.reasons[i + 1:] if r.startswith("reach-")]
 
 
 def test_rescue_params_refuse_a_bang_bang_step_and_name_the_parameter() -> None:
@@ -246,3 +255,95 @@ def test_the_goal_half_keeps_the_policy_acting_on_a_bounded_goal_offset() -> Non
     offs = np.array(seen[t_h + 1:]) - g
     assert np.all(np.abs(offs) <= rho + 1e-12) and np.abs(offs).max() > 0
     assert set(betas[t_h:]) == {0}  # only the trust region releases the goal half
+
+
+# -- the approach arm (ES on d1 before the first switch signal) ------------------------------
+def _reach_run(sup: RescueSupervisor, d1: list[float], signal: list[bool]) -> list[int]:
+    return [sup.update(t, 0.3, s, None, d) for t, (d, s) in
+            enumerate(zip(d1, signal, strict=True))]
+
+
+def test_the_approach_arm_is_off_by_default_and_its_fields_stay_out_of_the_setting() -> None:
+    off = RescueParams()
+    assert not off.reaches and "reach_alpha" not in off.to_dict()  # keys of before the arm
+    on = RescueParams(reach_alpha=0.5, reach_k=20.0)
+    assert on.reaches and on.to_dict()["reach_alpha"] == 0.5
+    assert RescueParams.from_dict(on.to_dict()) == on
+    with pytest.raises(ValueError, match=r"RescueParams\.reach_alpha"):
+        RescueParams(reach_alpha=-0.1)
+    with pytest.raises(ValueError, match="approach arm's step bound"):
+        RescueParams(reach_alpha=3.0)
+    # Off, it never fires before the first signal, and needs no d1.
+    sup = RescueSupervisor(RescueParams(window=3))
+    assert _run(sup, [0.3] * 10, [False] * 10) == [1] * 10
+
+
+def test_the_approach_arm_takes_over_when_reaching_stalls_and_returns_at_the_signal() -> None:
+    p = RescueParams(window=3, eps=0.005, reach_alpha=0.5)
+    sup = RescueSupervisor(p)
+    betas = _reach_run(sup, [0.2] * 8, [False] * 5 + [True] * 3)
+    assert betas[:3] == [1, 1, 1] and betas[3:5] == [0, 0]  # W RL steps, then the stall
+    assert sup.handoffs == [3] and betas[5:] == [1, 1, 1]  # the first contact: back to RL
+    assert sup.reasons == ["reach-stall", "reached"] and sup.mode == "rl"
+    # Within d1* of the block it never takes over, stall or not.
+    near = RescueSupervisor(p)
+    assert _reach_run(near, [REACH_NEAR - 0.01] * 10, [False] * 10) == [1] * 10
+
+
+def test_the_approach_arms_trust_region_ends_it_for_the_episode() -> None:
+    p = RescueParams(window=3, eps=0.005, trust=0.05, reach_alpha=0.5)
+    sup = RescueSupervisor(p)
+    d1 = [0.2] * 4 + [0.26] + [0.3] * 20  # handoff at 0.2, then 6 cm worse: beyond Delta
+    betas = _reach_run(sup, d1, [False] * len(d1))
+    assert sup.handoffs == [3] and betas[4] == 1 and set(betas[4:]) == {1}
+    assert sup.reasons == ["reach-stall", "reach-trust"]
+
+
+def test_in_the_approach_arm_es_moves_the_arm_within_its_bound_and_the_gripper_is_the_policys(
+) -> None:
+    p = RescueParams(window=2, eps=0.005, reach_alpha=0.4, reach_k=30.0, trust=10.0)
+    grips = iter(np.tile([-1.0, 1.0], 50))
+    pol = lambda obs: np.array([0.9, -0.9, 0.5, next(grips)])  # noqa: E731
+    ctrl = ESRescueController(pol, p, task="push")
+    obs = {"observation": np.zeros(25), "desired_goal": np.zeros(3),
+           "achieved_goal": np.zeros(3)}
+    ctrl.reset(obs, {})
+    bound = p.reach_params().make_es().step_bound
+    modes = []
+    for t in range(40):
+        a = ctrl.act(obs, {"d2": 0.3, "d1": 0.2 + 0.001 * math.sin(t), "contact": False})
+        modes.append(ctrl.supervisor.mode)
+        if t > 0 and modes[-2] == modes[-1] == "reach":
+            assert np.all(np.abs(a[:3]) <= bound + 1e-12)
+        if modes[-1] == "reach":
+            assert a[3] == (-1.0 if t % 2 == 0 else 1.0)  # the policy's gripper, live
+    assert modes[2] == "reach" and "reach" in modes
+
+
+def test_on_pick_and_place_with_a_rotated_frame_the_approach_arm_reaches_a_grasp() -> None:
+    """A 90-degree rotation of the planar command: the policy never grasps the block; with
+    the approach arm, ES brings the gripper to it and the policy closes on it."""
+    from esdrl.envs.wrappers import ActionRotation
+
+    pol = load_policy(pretrained_dir("pick-and-place"), env_id="esdrl/FetchPickAndPlace-v0")
+    env = ActionRotation(gym.make("esdrl/FetchPickAndPlace-v0", max_episode_steps=100), 90.0)
+    rl = make_controller("rl", task="pick-and-place", policy=pol)
+    reach = make_controller("es-rescue", task="pick-and-place", policy=pol, params=RescueParams(
+        alpha=0.3, k=30.0, window=10, trust=0.1, reach_alpha=1.0, reach_k=30.0))
+
+    def grasped(ctrl, seed: int) -> bool:  # type: ignore[no-untyped-def]
+        obs, info = env.reset(seed=seed)
+        ctrl.reset(obs, info)
+        for _ in range(100):
+            obs, _, term, trunc, info = env.step(ctrl.act(obs, info))
+            if info["grasp"]:
+                return True
+            if term or trunc:
+                break
+        return False
+
+    seeds = range(1_000_000, 1_000_006)
+    n_rl = sum(grasped(rl, seed) for seed in seeds)
+    n_reach = sum(grasped(reach, seed) for seed in seeds)
+    assert n_rl == 0 and n_reach >= 4
+    env.close()

@@ -82,6 +82,34 @@ def test_search_spaces_contain_the_old_grids_within_the_legal_limits() -> None:
     assert len(spaces.DTS) > 2  # dt is searched over more than the old grid's two values
 
 
+def test_the_rescue_kinds_suggest_legal_settings_and_each_claims_only_its_own_setting(
+) -> None:
+    """Every trial of the three es-rescue kinds builds (both step bounds <= 0.5 action
+    units); rescue-reach's have the approach arm on, the others off; a committed setting
+    is trial 0 of exactly the kind it is."""
+    import optuna
+
+    from esdrl.control import RescueParams
+    from esdrl.control.es_rescue import MAX_STEP_BOUND
+
+    for kind in ("rescue-action", "rescue-goal", "rescue-reach"):
+        study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
+        for _ in range(40):
+            p = spaces.suggest(study.ask(), kind)
+            assert isinstance(p, RescueParams) and p.reaches == (kind == "rescue-reach")
+            assert p.half == ("goal" if kind == "rescue-goal" else "action")
+            if p.half == "action":
+                assert p.step_bound <= MAX_STEP_BOUND
+            assert p.reach_step_bound <= MAX_STEP_BOUND
+    assert "rescue-reach" in spaces.COMPETING["es-rescue"]
+    from esdrl.experiments.settings import ES_SETTINGS
+
+    for key, per in ES_SETTINGS.items():
+        claimed = [k for k in ("rescue-action", "rescue-goal", "rescue-reach")
+                   if committed_params(key, k) is not None]
+        assert len(claimed) == 1, (key, claimed, per["es-rescue"])
+
+
 def test_an_interrupted_sweep_resumes_from_the_journal_keeping_finished_trials(
     tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

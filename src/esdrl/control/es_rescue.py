@@ -48,12 +48,30 @@ RL steps. The goal
 half is released by the trust region only: its policy is in the loop and may leave the block
 to walk around it.
 
+The approach arm (optional, ``RescueParams.reach_alpha > 0``; off by default). Before the
+first switch signal the trigger above is disarmed, so a policy that never reaches the block
+(a rotated or reversed action frame from the first step) is never rescued. The approach
+arm watches the reaching distance d1_t = |p_ee - p_obj| instead: ES takes the three
+Cartesian channels at step t (beta_t = 0, reason ``reach-stall`` or ``reach-growth``) when
+
+    no switch signal yet,   d1_t > d1*,   n_t > W,   and
+    stall:   d1_{t-W} - d1_t < eps    or    growth: d1_t - min_{t-W <= j <= t} d1_j > delta
+
+with d1* = :data:`REACH_NEAR` (the gripper is at the block), and n_t the RL steps since the
+start or the last return. ES is then eq. (es_update), direct reading, on J_t = d1_t with
+its own alpha and k (``reach_alpha``, ``reach_k``), warm-started at a^RL_t (eq. es_init);
+the gripper channel stays the policy's, which opens and closes as it sees the gripper at
+the block. It returns the arm to the policy at the first switch signal (which arms the
+trigger above), when d1_t > d1_{t_h} + Delta (trust region: no approach arm again this
+episode), or when min d1 has not improved by eps for 2W steps.
+
 Where it helps and where it cannot: it rescues failures that happen after contact or grasp
 (a reversed or weakened actuation, a biased observation the policy acts on) while the block
-can still be moved by moving the gripper or by aiming the policy. It cannot
-rescue a policy that never touches the block (a rotated action frame before contact, a
-block position seen centimetres off): the trigger stays disarmed and the episode is
-RL-only's.
+can still be moved by moving the gripper or by aiming the policy. Without the approach
+arm it cannot rescue a policy that never touches the block (a rotated action frame before
+contact, a block position seen centimetres off): the trigger stays disarmed and the
+episode is RL-only's. The approach arm is for the first of those; a block seen off where
+it is fools d1 as little as it fools the policy, since d1 is measured, not observed.
 """
 
 from __future__ import annotations
@@ -80,6 +98,7 @@ from esdrl.control.base import (
 from esdrl.control.es_action import (
     REF_DT,
     REF_OMEGAS,
+    ActionES,
     ESParams,
     HeldGripperES,
     check_es_fields,
@@ -87,13 +106,25 @@ from esdrl.control.es_action import (
 )
 from esdrl.es import BoundedES
 
-__all__ = ["MAX_STEP_BOUND", "ESRescueController", "RescueParams", "RescueSupervisor"]
+__all__ = [
+    "MAX_STEP_BOUND",
+    "REACH_NEAR",
+    "ESRescueController",
+    "RescueParams",
+    "RescueSupervisor",
+]
 
 #: Largest per-step ES bound dt*sqrt(alpha*max(omega)) accepted, in action units (one unit
 #: commands 5 cm of gripper motion): ES moves the arm gently, never bang-bang.
 MAX_STEP_BOUND = 0.5
 #: d* (m): the task's success distance; no handoff once the block is this close.
 SUCCESS_D2 = 0.05
+#: d1* (m): the gripper this close to the block's centre is at the block; the approach arm
+#: never takes over nearer than this.
+REACH_NEAR = 0.05
+#: The approach arm's fields, left out of :meth:`RescueParams.to_dict` while it is off, so
+#: a setting without it keeps the episode keys it had before the arm existed.
+_REACH_FIELDS = ("reach_alpha", "reach_k")
 Half = Literal["action", "goal"]
 HALVES: tuple[Half, ...] = ("action", "goal")
 
@@ -158,6 +189,11 @@ class RescueParams:
     """Dither frequencies omega_1..3, pairwise distinct."""
     dither: str = "cos"
     """Dither shape, one of :data:`esdrl.es.DITHERS`."""
+    reach_alpha: float = 0.0
+    """alpha of the approach arm's ES on d1 (module docstring); 0 (the default) turns the
+    approach arm off."""
+    reach_k: float = 30.0
+    """k of the approach arm's ES (> 0 minimises d1, metres)."""
 
     def __post_init__(self) -> None:
         om = check_es_fields("RescueParams", self)
@@ -177,16 +213,38 @@ class RescueParams:
             raise ValueError(
                 f"RescueParams: the ES step bound dt*sqrt(alpha*max(omegas)) = "
                 f"{self.step_bound:.4f} must be <= {MAX_STEP_BOUND:g} action units")
+        _check_num("reach_alpha", self.reach_alpha, low=0.0)
+        _check_num("reach_k", self.reach_k, low=0.0, strict=True)
+        if self.reach_step_bound > MAX_STEP_BOUND:
+            raise ValueError(
+                f"RescueParams: the approach arm's step bound dt*sqrt(reach_alpha*max(omegas))"
+                f" = {self.reach_step_bound:.4f} must be <= {MAX_STEP_BOUND:g} action units")
 
     @property
     def step_bound(self) -> float:
         """The largest per-step ES move, dt*sqrt(alpha*max(omega_i)), in action units."""
         return self.dt * math.sqrt(self.alpha * max(self.omegas))
 
+    @property
+    def reach_step_bound(self) -> float:
+        """The approach arm's largest per-step move, dt*sqrt(reach_alpha*max(omega_i))."""
+        return self.dt * math.sqrt(self.reach_alpha * max(self.omegas))
+
+    @property
+    def reaches(self) -> bool:
+        """The approach arm is on (``reach_alpha > 0``)."""
+        return self.reach_alpha > 0.0
+
     def es_params(self) -> ESParams:
         """The action half: bounded ES on channels 0-2 in the ``direct`` reading."""
         return ESParams(alpha=self.alpha, k=self.k, dt=self.dt, omegas=self.omegas,
                         reading="direct", dither=self.dither)
+
+    def reach_params(self) -> ESParams:
+        """The approach arm: bounded ES on channels 0-2, direct reading, J = d1 (needs
+        :attr:`reaches`)."""
+        return ESParams(alpha=self.reach_alpha, k=self.reach_k, dt=self.dt,
+                        omegas=self.omegas, reading="direct", dither=self.dither)
 
     def goal_es(self) -> BoundedES:
         """The goal half: bounded ES on the goal offset theta, clipped to [-rho, rho]."""
@@ -196,6 +254,9 @@ class RescueParams:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["omegas"] = list(self.omegas)
+        if not self.reaches:  # off: the dict (and the episode keys) of before the arm
+            for name in _REACH_FIELDS:
+                del d[name]
         return d
 
     @classmethod
@@ -223,29 +284,48 @@ class RescueSupervisor:
 
     def reset(self) -> None:
         self.beta = 1
+        self.mode: Literal["rl", "es", "reach"] = "rl"
         self.handoffs: list[int] = []
         self.reasons: list[str] = []
         self._d2: list[float] = []
+        self._d1: list[float] = []
         self._goal: list[NDArray[np.float64] | None] = []
         self._last_signal: int | None = None
-        self._rl_steps = 0
+        self._rl_steps = self._reach_steps = 0
         self._disabled = False
-        self._d2_handoff = math.inf
+        self._reach_disabled = False
+        self._at_handoff = math.inf
         self._best = math.inf
         self._best_t = 0
 
     def update(self, t: int, d2: float, signal: bool,
-               goal: NDArray[np.floating[Any]] | None = None) -> int:
+               goal: NDArray[np.floating[Any]] | None = None, d1: float | None = None) -> int:
         """beta_t at step ``t`` (steps come in order from 0) given d2_t, the switch signal
-        and the goal g_t observed at t; a step where beta goes 1 -> 0 is appended to
-        :attr:`handoffs`. ``goal=None`` means a goal that does not move."""
+        and the goal g_t observed at t, and d1_t (needed by the approach arm only); a step
+        where beta goes 1 -> 0 is appended to :attr:`handoffs`. ``goal=None`` means a goal
+        that does not move. :attr:`mode` says which ES holds the arm while beta is 0:
+        ``"es"`` (on d2) or ``"reach"`` (the approach arm, on d1)."""
         p = self.params
         self._d2.append(d2)
+        self._d1.append(math.nan if d1 is None else float(d1))
         self._goal.append(None if goal is None else np.asarray(goal, dtype=np.float64))
         if signal:
             self._last_signal = t
-        if self.beta == 0:
-            if d2 > self._d2_handoff + p.trust:
+        if self.mode == "reach":
+            assert d1 is not None
+            if self._last_signal is not None:
+                self._to_rl("reached")
+            elif d1 > self._at_handoff + p.trust:
+                self._to_rl("reach-trust", reach_off=True)
+            else:
+                if d1 < self._best - p.eps:
+                    self._best, self._best_t = d1, t
+                if t - self._best_t >= 2 * p.window:
+                    self._to_rl("reach-stall")
+            if self.beta == 0:
+                return 0
+        if self.mode == "es":
+            if d2 > self._at_handoff + p.trust:
                 self._to_rl("trust", disable=True)
             elif p.half == "action":  # the goal half keeps the policy in the loop: no release
                 if d2 < self._best - p.eps:
@@ -259,7 +339,7 @@ class RescueSupervisor:
                 return 0
             # Returned to RL at this step: the trigger waits W more RL steps.
         if self._last_signal is None:
-            return 1  # not armed: the approach is the policy's
+            return self._reach_trigger(t, d1)  # not armed: the approach is the policy's
         self._rl_steps += 1
         if self._disabled or d2 <= SUCCESS_D2 or t - self._last_signal > p.recency:
             return 1
@@ -269,21 +349,48 @@ class RescueSupervisor:
         g0, g1 = self._goal[-w - 1], self._goal[-1]
         if g0 is not None and g1 is not None and float(np.linalg.norm(g1 - g0)) >= p.still:
             return 1  # a moving goal: d2 does not measure the policy's progress
-        past = self._d2[-w - 1:]  # d2_{t-W} .. d2_t
-        stall = past[0] - d2 < p.eps
-        growth = d2 - min(past) > p.growth
-        if stall or growth:
-            self.beta = 0
-            self.handoffs.append(t)
-            self.reasons.append("stall" if stall else "growth")
-            self._d2_handoff = self._best = d2
-            self._best_t = t
+        fired = self._fails(self._d2[-w - 1:], d2)  # d2_{t-W} .. d2_t
+        if fired:
+            self._hand_over(t, "es", fired, d2)
         return self.beta
 
-    def _to_rl(self, why: str, *, disable: bool = False) -> None:
-        self.beta = 1
-        self._rl_steps = 0
+    def _fails(self, past: list[float], now: float) -> str | None:
+        """"stall" or "growth" of a distance over the window ``past`` (oldest first,
+        ending with ``now``), else None."""
+        if past[0] - now < self.params.eps:
+            return "stall"
+        if now - min(past) > self.params.growth:
+            return "growth"
+        return None
+
+    def _reach_trigger(self, t: int, d1: float | None) -> int:
+        """The approach arm's trigger, before the first switch signal (module docstring)."""
+        p, w = self.params, self.params.window
+        if not p.reaches or self._reach_disabled:
+            return 1
+        if d1 is None:
+            raise ValueError("es-rescue's approach arm needs d1_t (the gripper-to-block "
+                             "distance, info['d1']) at every step")
+        self._reach_steps += 1
+        if d1 <= REACH_NEAR or self._reach_steps <= w or len(self._d1) <= w:
+            return 1
+        fired = self._fails(self._d1[-w - 1:], d1)
+        if fired:
+            self._hand_over(t, "reach", "reach-" + fired, d1)
+        return self.beta
+
+    def _hand_over(self, t: int, mode: Literal["es", "reach"], why: str, at: float) -> None:
+        self.beta, self.mode = 0, mode
+        self.handoffs.append(t)
+        self.reasons.append(why)
+        self._at_handoff = self._best = at  # the handoff's value of the distance ES is on
+        self._best_t = t
+
+    def _to_rl(self, why: str, *, disable: bool = False, reach_off: bool = False) -> None:
+        self.beta, self.mode = 1, "rl"
+        self._rl_steps = self._reach_steps = 0
         self._disabled = self._disabled or disable
+        self._reach_disabled = self._reach_disabled or reach_off
         self.reasons.append(why)
 
 
@@ -306,6 +413,7 @@ class ESRescueController:
         self.policy, self.params, self.task = policy, params, task
         self.supervisor = RescueSupervisor(params)
         self._es = HeldGripperES(params.es_params())
+        self._reach = ActionES(params.reach_params()) if params.reaches else None
         self._goal_es = params.goal_es()
         self._theta = np.zeros(3)
         self._t = 0
@@ -330,21 +438,31 @@ class ESRescueController:
 
     def act(self, obs: Obs, info: Mapping[str, Any]) -> FloatArray:
         check_obs(obs)
-        prev = self.supervisor.beta
+        prev = self.supervisor.mode
         d2 = info_float(info, "d2")
+        d1 = info_float(info, "d1") if self._reach is not None else None
         beta = self.supervisor.update(self._t, d2, bool(info_value(info, self.signal_key)),
-                                      obs.get("desired_goal"))
+                                      obs.get("desired_goal"), d1)
         self._t += 1
         if beta == 1:
             return as_action(self.policy(obs))
+        if self.supervisor.mode == "reach":  # the approach arm: ES on d1, the policy's gripper
+            assert self._reach is not None and d1 is not None
+            a_rl = as_action(self.policy(obs))
+            if prev != "reach":  # the handoff: a^ES_{t_h} = a^RL_{t_h} (eq. es_init)
+                xyz = self._reach.reset(a_rl[:3])
+            else:  # eq. (es_update), direct reading, on J_t = d1_t
+                xyz = self._reach.step(d1)
+            return np.append(xyz, a_rl[3])
+        prev_beta = 0 if prev == "es" else 1
         if self.params.half == "goal":
-            if prev == 1:  # the handoff: theta_{t_h} = 0, so a_{t_h} = a^RL_{t_h}
+            if prev_beta == 1:  # the handoff: theta_{t_h} = 0, so a_{t_h} = a^RL_{t_h}
                 self._theta = self._goal_es.reset(np.zeros(3))
             else:  # eq. (uESopt) on J_t = d2_t, theta clipped to [-rho, rho] per axis
                 self._theta = self._goal_es.step(d2)
             seen = dict(obs)
             seen["desired_goal"] = np.asarray(obs["desired_goal"]) + self._theta  # g + theta
             return as_action(self.policy(seen))
-        if prev == 1:  # the handoff: a^ES_{t_h} = a^RL_{t_h} (eq. es_init), gripper held
+        if prev_beta == 1:  # the handoff: a^ES_{t_h} = a^RL_{t_h} (eq. es_init), gripper held
             return self._es.handoff(as_action(self.policy(obs)))
         return self._es.step(d2)  # eq. (es_update), direct

@@ -282,7 +282,7 @@ def add_subcommands(sub: Any, *, parents: list[argparse.ArgumentParser] | None =
     s.add_argument("--scenarios", default=None, help="comma-separated settings keys")
     s.add_argument("--kinds", default=None,
                    help="comma-separated from direct,increment,es,es-goal,es-residual,"
-                   "rescue-action,rescue-goal")
+                   "rescue-action,rescue-goal,rescue-reach")
     s.add_argument("--families", default=None,
                    help="comma-separated tuning families to judge settings on (default: "
                    "every tuning family; held-out ones are refused)")

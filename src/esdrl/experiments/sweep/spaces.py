@@ -4,7 +4,8 @@ One Optuna study per (settings key, kind), where the settings keys are
 :data:`esdrl.experiments.settings.SETTINGS_KEYS` and the kinds are :data:`KINDS`: ES-DRL
 under each reading of eq. es_update (``direct`` and ``increment``), ES-only (``es``, direct
 reading), the policy-in-the-loop variants ``es-goal`` and ``es-residual``, and es-rescue
-with each of its ES halves (``rescue-action``, ``rescue-goal``). Kinds that compete for one
+with each of its ES halves (``rescue-action``, ``rescue-goal``) and the action half with the
+approach arm (``rescue-reach``). Kinds that compete for one
 setting (:data:`COMPETING`: the two readings; the two halves) are decided per settings key,
 on the same objective: the better one is the setting, the other reading is kept as the
 alternative the report runs beside it.
@@ -127,13 +128,14 @@ KINDS: Mapping[str, Kind] = {
     "es-residual": Kind("es-residual", None, "es-residual", "es-residual"),
     "rescue-action": Kind("es-rescue", None, "es-rescue", "es-rescue action"),
     "rescue-goal": Kind("es-rescue", None, "es-rescue", "es-rescue goal"),
+    "rescue-reach": Kind("es-rescue", None, "es-rescue", "es-rescue action + approach"),
 }
 #: The two readings of eq. es_update: per settings key the better one is ES-DRL's setting,
 #: the other the alternative the report runs beside it.
 READING_KINDS = ("direct", "increment")
 #: Kinds that compete for one settings kind, decided per settings key by the objective.
 COMPETING: Mapping[str, tuple[str, ...]] = {
-    "es-drl": READING_KINDS, "es-rescue": ("rescue-action", "rescue-goal"),
+    "es-drl": READING_KINDS, "es-rescue": ("rescue-action", "rescue-goal", "rescue-reach"),
 }
 
 #: kind -> param -> ("log", lo, hi) | ("choice", values). Each range contains the old grid
@@ -164,6 +166,15 @@ SPACES: Mapping[str, Mapping[str, tuple[Any, ...]]] = {
                       "growth": ("choice", (0.02, 0.03, 0.05)),
                       "trust": ("choice", (0.03, 0.05, 0.1, 0.2)),
                       "recency": ("choice", (5, 10, 20)), "release": ("choice", (5, 10, 20))},
+    # es-rescue, action half with the approach arm: ES on d1 before the first switch signal,
+    # its own alpha (capped as the action half's) and k.
+    "rescue-reach": {"alpha": ("log", 0.03, 3.0), "k": ("log", 1.0, 1000.0),
+                     "dt": ("choice", DTS), "window": ("choice", (10, 20, 30)),
+                     "eps": ("choice", (0.002, 0.005, 0.01)),
+                     "growth": ("choice", (0.02, 0.03, 0.05)),
+                     "trust": ("choice", (0.03, 0.05, 0.1, 0.2)),
+                     "recency": ("choice", (5, 10, 20)), "release": ("choice", (5, 10, 20)),
+                     "reach_alpha": ("log", 0.03, 3.0), "reach_k": ("log", 1.0, 1000.0)},
     # es-rescue, goal half: es-goal's offset (dither sqrt(alpha/omega) m), rho in m.
     "rescue-goal": {"alpha": ("log", 1e-5, 3e-3), "k": ("log", 1.0, 1000.0),
                     "dt": ("choice", DTS), "bound": ("log", 0.02, 0.15),
@@ -279,7 +290,7 @@ def suggest(trial: optuna.Trial, kind: str) -> Params:
         lo, hi = spec[1], spec[2]
         if name == "alpha" and KINDS[kind].reading == "direct":
             hi = min(hi, _alpha_max_direct(vals["dt"]))
-        if name == "alpha" and kind == "rescue-action":
+        if name in ("alpha", "reach_alpha") and kind in ("rescue-action", "rescue-reach"):
             hi = min(hi, _alpha_max_rescue(vals["dt"]))
         vals[name] = trial.suggest_float(name, lo, hi, log=True)
     return params_of(kind, vals)
@@ -292,7 +303,7 @@ def params_of(kind: str, vals: Mapping[str, Any]) -> Params:
         return ESParams.from_dict({"alpha": vals["alpha"], "k": vals["k"], "dt": vals["dt"],
                                    "reading": reading})
     if KINDS[kind].controller == "es-rescue":
-        half = "action" if kind == "rescue-action" else "goal"
+        half = "goal" if kind == "rescue-goal" else "action"
         return RescueParams.from_dict({"half": half, **{p: vals[p] for p in SPACES[kind]}})
     return OffsetESParams(alpha=vals["alpha"], k=vals["k"], dt=vals["dt"],
                           bound=vals["bound"], start=vals["start"])
@@ -317,8 +328,9 @@ def committed_params(key: str, kind: str) -> dict[str, Any] | None:
         d = ALT_READING_SETTINGS.get(key, {})
     if k.reading is not None and d.get("reading") != k.reading:
         return None
-    if k.controller == "es-rescue" and d.get("half") != ("action" if kind == "rescue-action"
-                                                         else "goal"):
+    if k.controller == "es-rescue" and (
+            d.get("half") != ("goal" if kind == "rescue-goal" else "action")
+            or (float(d.get("reach_alpha", 0.0)) > 0.0) != (kind == "rescue-reach")):
         return None
     if any(p not in d for p in SPACES[kind]):
         return None
