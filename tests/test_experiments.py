@@ -130,7 +130,9 @@ def test_committed_settings_are_the_sweeps_choice() -> None:
     assert set(data["alt_reading"]) == set(ALT_READING_SETTINGS)
     for key, params in ALT_READING_SETTINGS.items():
         assert ESParams.from_dict(params) == ESParams.from_dict(data["alt_reading"][key])
-        assert params["reading"] != data["default_reading"]["es-drl"]
+        # the other reading: not the one the sweep chose for this key (per key, not one for all)
+        assert params["reading"] != data["chosen"][key]["es-drl"] == ES_SETTINGS[key]["es-drl"][
+            "reading"]
 
 
 def test_config_hash_changes_with_what_changes_an_episode() -> None:

@@ -40,33 +40,53 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 #: The committed result folders that predate the package as it is now, to be rerun (and
 #: then struck from this list, which the tests below enforce). The one place that says so.
-#: All of them: episode configs gained the policy forward pass, run.json its provenance
-#: block, and the off-table rule its held-block exemption (metrics version 3), after they
-#: were computed; sweeps/ also ran with the earlier pick-and-place policy (41ec525...).
-#: docs/results, docs/atlas-dr, docs/atlas-rescue, docs/atlas-quick and sweeps/rescue ran on
-#: settings version 6 with keys that hashed the settings version; episode keys are
-#: version-free now (their episode definition changed), so they await a rerun or a
-#: re-export after `esdrl migrate` of their stores.
+#: docs/atlas predates the provenance block itself. docs/results, docs/atlas-dr,
+#: docs/atlas-rescue and docs/atlas-quick ran on settings version 6 with episode keys that
+#: hashed the settings version; settings are version 7 now (the older kinds re-chosen on
+#: the tuning families, sweeps/tuning) and keys are version-free. sweeps/tuning,
+#: sweeps/rescue and docs/atlas-rescue are current (the last two re-exported or re-rendered
+#: after `esdrl migrate` re-keyed their stores; their settings are unchanged in version 7).
 KNOWN_STALE = (
     "docs/atlas",
     "docs/atlas-dr",
     "docs/atlas-quick",
-    "docs/atlas-rescue",
     "docs/results",
-    "sweeps",
-    "sweeps/rescue",
 )
+
+
+#: Folders kept as the record of earlier settings versions (the sweeps that chose versions
+#: 3-5): history by design, never checked as current, never counted as a result folder.
+HISTORY = ("sweeps/history",)
 
 
 def _result_folders() -> list[str]:
     """Every folder under docs/ and sweeps/ that holds results of reproduce, atlas or
-    sweep: an esdrl output marker, a run.json or an Optuna sweep's results."""
+    sweep: an esdrl output marker, a run.json or an Optuna sweep's results (HISTORY aside)."""
     found = set()
     for top in ("docs", "sweeps"):
         for p in (ROOT / top).rglob("*"):
             if p.name in (".esdrl-output.json", "run.json", "optuna_sweep.json"):
                 found.add(p.parent.relative_to(ROOT).as_posix())
-    return sorted(found)
+    return sorted(f for f in found if not any(f == h or f.startswith(h + "/")
+                                               for h in HISTORY))
+
+
+def test_history_folders_hold_only_earlier_versions() -> None:
+    """What HISTORY sets aside really is history: no shipped setting's evidence is there,
+    and each of its sweeps chose something other than what ships now."""
+    from esdrl.experiments.settings import ES_SETTINGS, SWEEP_FILES
+
+    for h in HISTORY:
+        rel = h.removeprefix("sweeps/")
+        assert not [f for f in SWEEP_FILES.values() if f.startswith(rel + "/")], (
+            f"{h}: the evidence of a shipped setting, not history")
+        files = list((ROOT / h).glob("*.json"))
+        assert files, f"{h}: no sweep results"
+        for f in files:
+            chosen = json.loads(f.read_text())["settings"]
+            assert any(dict(ES_SETTINGS.get(key, {}).get(kind, {})) != dict(v)
+                       for key, kinds in chosen.items() for kind, v in kinds.items()
+                       if isinstance(v, dict)), f"{h}/{f.name}: chose what ships now"
 
 
 def _assert_current(folder: pathlib.Path, name: str) -> None:
@@ -78,7 +98,7 @@ def _assert_current(folder: pathlib.Path, name: str) -> None:
 # -- the committed folders --------------------------------------------------------------------
 def test_every_committed_result_folder_matches_what_the_package_ships() -> None:
     folders = _result_folders()
-    assert {"docs/results", "docs/atlas", "sweeps"} <= set(folders)  # the finder finds them
+    assert {"docs/results", "docs/atlas", "sweeps/tuning"} <= set(folders)  # the finder finds them
     for name in folders:
         if name not in KNOWN_STALE:
             _assert_current(ROOT / name, name)

@@ -166,8 +166,8 @@ def test_tpe_with_a_fixed_seed_and_one_worker_repeats_its_trials(
 def test_grid_sampler_runs_exactly_the_documented_old_grid(tmp_path: pathlib.Path) -> None:
     s = run_optuna_sweep(tmp_path, _cfg(sampler="grid", max_horizon=2))
     got = sorted((t["alpha"], t["k"], t["dt"]) for t in _trials(s))
-    # ES-only: the old grid's direct alphas and ks (sweeps/es_sweep.json) at dt = 2 pi / 17.5
-    alphas, ks, _ = json.loads((SWEEPS / "es_sweep.json").read_text())["grid"]["direct"]
+    # ES-only: the old grid's direct alphas and ks (sweeps/history/es_sweep.json), dt 2 pi / 17.5
+    alphas, ks, _ = json.loads((SWEEPS / "history" / "es_sweep.json").read_text())["grid"]["direct"]
     want = sorted(itertools.product(alphas, ks, (2 * math.pi / 17.5,)))
     assert got == want and len(got) == grid_size("es") == 20
     assert grid_size("es-residual") == 162 and grid_size("direct") == 40
@@ -177,10 +177,10 @@ def test_the_old_grids_are_the_ones_the_committed_history_ran() -> None:
     """OLD_GRIDS is data now; the oracle is the evidence the old runners committed: the
     fixed grid in ``es_sweep.json``, every grid point of the successive halving (its rows
     but the edge extensions) in ``variants_sweep.json``."""
-    old = json.loads((SWEEPS / "es_sweep.json").read_text())["grid"]
+    old = json.loads((SWEEPS / "history" / "es_sweep.json").read_text())["grid"]
     for reading in ("direct", "increment"):
         assert [list(OLD_GRIDS[reading][a]) for a in ("alpha", "k", "dt")] == old[reading]
-    rows = json.loads((SWEEPS / "variants_sweep.json").read_text())["rows"]
+    rows = json.loads((SWEEPS / "history" / "variants_sweep.json").read_text())["rows"]
     for name in ("es-goal", "es-residual"):
         first = [r for r in rows if r["controller"] == name and r["round"] != "edge"]
         ran = {a: sorted({r[a] for r in first}) for a in ("alpha", "k", "dt", "bound", "start")}

@@ -48,7 +48,7 @@ def test_cli_reproduce_runs_the_users_settings(tmp_path: pathlib.Path,
     out = tmp_path / "out"
     import esdrl
 
-    shipped = pathlib.Path(esdrl.__file__).parent / "sweeps" / "es_sweep.json"  # package data
+    shipped = pathlib.Path(esdrl.__file__).parent / "sweeps" / "history" / "es_sweep.json"
     sweep = tmp_path / "my_sweep.json"
     sweep.write_bytes(shipped.read_bytes())
     rc = main(["reproduce", "--quick", "--experiments", "E1", "--seeds", "1", "--settings",

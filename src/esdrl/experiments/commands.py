@@ -262,7 +262,7 @@ def add_subcommands(sub: Any, *, parents: list[argparse.ArgumentParser] | None =
                    "ES_SETTINGS; entries left out keep the shipped ones)")
     r.add_argument("--sweep-file", default=None, metavar="FILE",
                    help="sweep results (.json written by esdrl sweep) to summarise in the "
-                   "report (default: the shipped sweeps/optuna_sweep.json)")
+                   "report (default: the shipped sweeps that chose the settings)")
     r.add_argument("--no-figures", action="store_true")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_backend(r)
@@ -277,8 +277,8 @@ def add_subcommands(sub: Any, *, parents: list[argparse.ArgumentParser] | None =
     s.add_argument("--out", default="runs/sweep", help="work folder (journal, episodes)")
     s.add_argument("--results", default=None, metavar="PREFIX",
                    help="results path without suffix (.json, .csv, _<scenario>.png); default "
-                        "OUT/optuna_sweep. Pass sweeps/optuna_sweep to replace the committed "
-                        "evidence")
+                        "OUT/optuna_sweep. Pass sweeps/tuning/optuna_sweep to replace the "
+                        "committed evidence")
     s.add_argument("--scenarios", default=None, help="comma-separated settings keys")
     s.add_argument("--kinds", default=None,
                    help="comma-separated from direct,increment,es,es-goal,es-residual,"

@@ -1,20 +1,23 @@
-"""The ES settings ``esdrl reproduce`` uses: one per scenario and controller kind, versioned.
+"""The ES settings ``esdrl reproduce`` and the atlas use: one per scenario and controller
+kind, versioned.
 
-Chosen by ``esdrl sweep`` (:mod:`esdrl.experiments.sweep`: one Optuna study per
-scenario and kind) on sweep seeds disjoint from the evaluation seeds; the evidence is
-committed in ``sweeps/optuna_sweep.json`` (``.csv``, and a figure per scenario), and
-``tests/test_experiments.py`` checks that the tables below are that file's choice. One
-setting serves every seed of a scenario (never tuned per seed). ``"es-drl"`` is used by
-both ES-DRL controllers, ``"es"`` by ES-only; which kind a controller reads is its
-``settings_kind`` in :data:`esdrl.control.REGISTRY`. ``"es-goal"`` and ``"es-residual"``
-have bound = rho or Delta and start = t0 or t_c. E4 uses the nominal task's setting
-(chosen without the shift). Versions 3-4 came from the old fixed grids
-(``sweeps/es_sweep.json``, ``sweeps/variants_sweep.json``, kept as history). Bump
-:data:`ES_SETTINGS_VERSION` with any change: every ``run.json`` records it. An episode's
-key hashes the episode's own setting, not the version, so a new version recomputes
-exactly the episodes whose setting changed and reuses every other one.
-:func:`settings_sha256` is the content hash that every ``run.json`` records beside the
-version (:mod:`esdrl.experiments.provenance`).
+Chosen by ``esdrl sweep`` (:mod:`esdrl.experiments.sweep`: one Optuna study per scenario
+and kind) on sweep seeds disjoint from the evaluation seeds, each setting judged on every
+severity of its settings key's *tuning* families against RL-only, never on a held-out
+family (:mod:`esdrl.experiments.sweep.spaces`). The evidence is committed in ``sweeps/``:
+``sweeps/tuning/optuna_sweep.json`` for the five older kinds (version 7),
+``sweeps/rescue/rescue_sweep.json`` for es-rescue (:data:`SWEEP_FILES` says which file chose
+which kind), and ``tests/test_experiments.py`` checks that the tables below are those
+files' choices. One setting serves every seed of a scenario (never tuned per seed).
+``"es-drl"`` is used by both ES-DRL controllers, ``"es"`` by ES-only; which kind a
+controller reads is its ``settings_kind`` in :data:`esdrl.control.REGISTRY`. ``"es-goal"``
+and ``"es-residual"`` have bound = rho or Delta and start = t0 or t_c. E4 uses the nominal
+task's setting (chosen without the shift). The sweeps that chose versions 3-6
+(``sweeps/history/``) are kept as history. Bump :data:`ES_SETTINGS_VERSION` with any
+change: every ``run.json`` records it. An episode's key hashes the episode's own setting,
+not the version, so a new version recomputes exactly the episodes whose setting changed
+and reuses every other one. :func:`settings_sha256` is the content hash that every
+``run.json`` records beside the version (:mod:`esdrl.experiments.provenance`).
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from types import MappingProxyType
 from typing import Any
 
 from esdrl.control import ControllerParams, controller_spec
-from esdrl.control.es_action import REF_DT
+from esdrl.control.es_action import REF_DT, REF_OMEGAS
 
 __all__ = [
     "ALT_READING_SETTINGS",
@@ -39,11 +42,17 @@ __all__ = [
 ]
 
 def _p(alpha: float, k: float, dt: float, reading: str) -> Mapping[str, Any]:
-    return MappingProxyType({"alpha": alpha, "k": k, "dt": dt, "reading": reading})
+    """An ES-DRL or ES-only setting (every :class:`~esdrl.control.ESParams` field, so the
+    table's content hash is the sweep's choice's)."""
+    return MappingProxyType({"alpha": alpha, "k": k, "dt": dt, "omegas": REF_OMEGAS,
+                             "reading": reading, "dither": "cos"})
 
 
 def _o(alpha: float, k: float, dt: float, bound: float, start: str) -> Mapping[str, Any]:
-    return MappingProxyType({"alpha": alpha, "k": k, "dt": dt, "bound": bound, "start": start})
+    """An es-goal or es-residual setting (every :class:`~esdrl.control.OffsetESParams`
+    field)."""
+    return MappingProxyType({"alpha": alpha, "k": k, "dt": dt, "bound": bound, "start": start,
+                             "omegas": REF_OMEGAS, "dither": "cos"})
 
 
 def _r(**kw: Any) -> Mapping[str, Any]:
@@ -82,12 +91,11 @@ _RESCUE_PICK_AND_PLACE_TRACK3D = _r(
 
 
 #: settings kind -> the committed sweep results file (in ``sweeps/``) whose choice it is.
-#: The five older kinds were chosen by the version-1 sweep (each key's nominal scenario
-#: only); es-rescue by a version-2 sweep judged on every severity of the key's tuning
-#: families against RL-only (:mod:`esdrl.experiments.sweep.spaces`).
+#: Both sweeps judged every setting on every severity of the key's tuning families against
+#: RL-only (:mod:`esdrl.experiments.sweep.spaces`).
 SWEEP_FILES: Mapping[str, str] = MappingProxyType({
-    "es-drl": "optuna_sweep.json", "es": "optuna_sweep.json",
-    "es-goal": "optuna_sweep.json", "es-residual": "optuna_sweep.json",
+    "es-drl": "tuning/optuna_sweep.json", "es": "tuning/optuna_sweep.json",
+    "es-goal": "tuning/optuna_sweep.json", "es-residual": "tuning/optuna_sweep.json",
     "es-rescue": "rescue/rescue_sweep.json",
 })
 
@@ -97,22 +105,25 @@ SETTINGS_KEYS = (
     "pick-and-place-track3d",
 )
 
-ES_SETTINGS_VERSION = "6"
+ES_SETTINGS_VERSION = "7"
 
 ES_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
     "push": {
         "es-drl": _p(0.19810196189828097, 26.707906128481273, REF_DT, "increment"),
-        "es": _p(0.27445162880480983, 942.2120045736993, 2 * REF_DT, "direct"),
+        "es": _p(0.41796216620854915, 1.2806934530035434, 2 * REF_DT, "direct"),
         "es-goal": _o(
-            0.0020838864124612753, 463.92920051490273, 4 * REF_DT, 0.006417102540954275, "t0"),
-        "es-residual": _o(0.01, 100.0, 2 * REF_DT, 0.05, "t0"),
+            8.103653893098864e-05, 4.815744393813202, 2 * REF_DT, 0.02211481242647902, "t0"),
+        "es-residual": _o(
+            0.01, 100.0, 2 * REF_DT, 0.05, "t0"),
         "es-rescue": _RESCUE_PUSH,
     },
     "pick-and-place": {
-        "es-drl": _p(0.9941500758065795, 2.3289565285376717, 4 * REF_DT, "increment"),
-        "es": _p(3.0, 100.0, REF_DT, "direct"),
-        "es-goal": _o(0.0001, 100.0, REF_DT, 0.015, "t0"),
-        "es-residual": _o(0.03, 100.0, 2 * REF_DT, 1.0, "t_c"),
+        "es-drl": _p(0.31837297273275067, 67.3292994875695, 2 * REF_DT, "direct"),
+        "es": _p(0.07668322343760564, 1.305554326990823, REF_DT, "direct"),
+        "es-goal": _o(
+            0.00019348460123937053, 154.1158039221248, REF_DT / 2, 0.0073877739329479665, "t_c"),
+        "es-residual": _o(
+            0.0029479256926785496, 5.76988399177199, REF_DT, 0.0959946040038823, "t_c"),
         "es-rescue": _RESCUE_PICK_AND_PLACE,
     },
     "push-friction-patches": {
@@ -121,7 +132,7 @@ ES_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
         "es-goal": _o(
             0.0014711690869678, 1.0245958987705899, 2 * REF_DT, 0.012449303631593883, "t_c"),
         "es-residual": _o(
-            0.09494205439734306, 904.4315467749908, REF_DT, 0.1557821121358465, "t_c"),
+            0.04916854818288374, 1.3448020850907734, 4 * REF_DT, 0.026729109041091985, "t0"),
         "es-rescue": _RESCUE_PUSH_FRICTION_PATCHES,
     },
     "push-friction-patches-circle": {
@@ -130,30 +141,29 @@ ES_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
         "es-goal": _o(
             0.0014706932846897912, 3.08137202857961, REF_DT, 0.010457695115406484, "t_c"),
         "es-residual": _o(
-            0.06006941897809394, 8.2512176348277, 4 * REF_DT, 0.16471011168859806, "t0"),
+            0.004224944734251951, 111.04879400503573, REF_DT / 2, 0.07530025295077959, "t_c"),
         "es-rescue": _RESCUE_PUSH_FRICTION_PATCHES_CIRCLE,
     },
     "pick-and-place-track3d": {
-        "es-drl": _p(0.03385914889904972, 202.09800176839448, REF_DT, "increment"),
-        "es": _p(0.1, 300.0, REF_DT, "direct"),
+        "es-drl": _p(0.1997501487092767, 201.5844025341112, REF_DT, "direct"),
+        "es": _p(0.051018661681220726, 362.07251349382705, REF_DT / 2, "direct"),
         "es-goal": _o(
-            7.038266467711558e-05, 67.35867060870069, 2 * REF_DT, 0.034112989120986675, "t0"),
+            0.0005774081627933362, 49.367899719306344, REF_DT / 4, 0.0061827420057041695, "t_c"),
         "es-residual": _o(
-            0.001875441042183899, 207.53027235376416, REF_DT / 4, 0.17924444690243366, "t0"),
+            0.0009924891747556217, 44.467032949148546, REF_DT / 2, 0.6504781229634612, "t_c"),
         "es-rescue": _RESCUE_PICK_AND_PLACE_TRACK3D,
     },
 })
 
 #: The best ES-DRL setting of the *other* reading of eq. es_update per scenario (the same
-#: sweep's ``increment`` studies), run beside the default on the evaluation seeds so the
-#: report compares both readings.
+#: sweep's study of the reading that lost there), run beside the default on the evaluation
+#: seeds so the report compares both readings.
 ALT_READING_SETTINGS: Mapping[str, Mapping[str, Any]] = MappingProxyType({
-    "push": _p(9.585934571008336, 5.5803516289953485, REF_DT / 4, "direct"),
-    "pick-and-place": _p(0.31837297273275067, 67.3292994875695, 2 * REF_DT, "direct"),
+    "push": _p(4.669414281879769, 95.38743452538769, REF_DT / 4, "direct"),
+    "pick-and-place": _p(0.9941500758065795, 2.3289565285376717, 4 * REF_DT, "increment"),
     "push-friction-patches": _p(6.546579755868357, 77.57568123143982, REF_DT / 4, "direct"),
-    "push-friction-patches-circle": _p(
-            7.340969147542464, 4.283763730784549, REF_DT / 2, "direct"),
-    "pick-and-place-track3d": _p(0.1997501487092767, 201.5844025341112, REF_DT, "direct"),
+    "push-friction-patches-circle": _p(7.340969147542464, 4.283763730784549, REF_DT / 2, "direct"),
+    "pick-and-place-track3d": _p(0.03296570909263788, 88.18754473805382, 4 * REF_DT, "increment"),
 })
 
 

@@ -41,7 +41,8 @@ class ReproduceConfig:
     compare_readings: bool = True
     """Also run ES-DRL with the other reading's best setting on E0-E3 (``readings.json``)."""
     sweep_file: str | None = None
-    """Sweep results to summarise in the report (default ``sweeps/optuna_sweep.json``)."""
+    """Sweep results to summarise in the report (default: the committed sweeps that chose the
+    shipped settings, :data:`esdrl.experiments.settings.SWEEP_FILES`)."""
     extra: Mapping[str, Any] = field(default_factory=dict)
     run: RunOptions = field(default_factory=RunOptions)
     """How the episodes run (jobs, backend, progress) and the run's size (``seeds``:

@@ -10,8 +10,10 @@ module         what it holds
 =============  ===============================================================
 
 A recipe on the shared layer (jobs, store, runner, policies); it imports no other recipe.
-The committed evidence is ``sweeps/optuna_sweep.json``; the settings it chose are
-:data:`esdrl.experiments.settings.ES_SETTINGS`.
+The committed evidence is ``sweeps/tuning/optuna_sweep.json`` (the older kinds) and
+``sweeps/rescue/rescue_sweep.json`` (es-rescue); the settings they chose are
+:data:`esdrl.experiments.settings.ES_SETTINGS` (which file chose which kind:
+:data:`esdrl.experiments.settings.SWEEP_FILES`).
 """
 
 from __future__ import annotations

@@ -60,7 +60,7 @@ __all__ = ["FORMAT", "check_run_json", "choose", "export", "numbered_trials",
 
 FORMAT = "esdrl-optuna-sweep/2"
 #: Earlier formats :func:`read_results` still reads: version 1 judged settings on the
-#: nominal cells against a fixed reference (``sweeps/optuna_sweep.json``, settings v5).
+#: nominal cells against a fixed reference (``sweeps/history/optuna_sweep.json``, settings v5).
 OLD_FORMATS = ("esdrl-optuna-sweep/1",)
 #: Every parameter any kind searches, in a fixed order (the CSV's columns).
 _PARAMS: tuple[str, ...] = tuple(dict.fromkeys(p for sp in SPACES.values() for p in sp))

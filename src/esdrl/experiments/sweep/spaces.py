@@ -32,8 +32,8 @@ alternative the report runs beside it.
   dt*sqrt(alpha*max(omega)) <= 1 and es-rescue's action half <= 0.5 (alpha's upper end
   shrinks with dt), Delta <= 1, dt*max(omega) < pi.
 * **Old grids** (:data:`OLD_GRIDS`, ``--sampler grid``): the fixed grids that chose settings
-  versions 3-4, kept as data (their evidence: ``sweeps/es_sweep.json`` and
-  ``sweeps/variants_sweep.json``).
+  versions 3-4, kept as data (their evidence: ``sweeps/history/es_sweep.json`` and
+  ``sweeps/history/variants_sweep.json``).
 * **Seeds** come in rungs (:data:`DEFAULT_RUNGS`), each rung every cell of the key.
 
 Not for running the studies (:mod:`esdrl.experiments.sweep.run`) or writing their results
@@ -187,8 +187,8 @@ SPACES: Mapping[str, Mapping[str, tuple[Any, ...]]] = {
 
 _KS = (3.0, 10.0, 30.0, 100.0, 300.0)
 #: The documented old grids (``--sampler grid``), as they were run: ES-DRL per reading
-#: (``sweeps/es_sweep.json``'s ``grid``), ES-only with the direct alphas and ks at one dt,
-#: es-goal and es-residual (the first round of ``sweeps/variants_sweep.json``). Three
+#: (``sweeps/history/es_sweep.json``'s ``grid``), ES-only with the direct alphas and ks at one dt,
+#: es-goal and es-residual (the first round of ``sweeps/history/variants_sweep.json``). Three
 #: values per numeric axis of the variants, so an interior optimum exists; es-goal alpha:
 #: dither amplitude sqrt(alpha/omega) of 1, 1.7, 3.2 cm on the goal; es-residual alpha:
 #: 0.03-0.1 action units (1.6-5 mm per step of commanded motion).
