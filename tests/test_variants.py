@@ -271,8 +271,11 @@ def test_offset_params_errors_name_the_parameter_and_value() -> None:
 
 
 def test_committed_variant_settings_are_the_sweeps_choice() -> None:
-    sweep = pathlib.Path(__file__).resolve().parents[1] / "sweeps" / "optuna_sweep.json"
-    data = json.loads(sweep.read_text())
+    from esdrl.experiments.settings import SWEEP_FILES
+
+    sweeps = pathlib.Path(__file__).resolve().parents[1] / "sweeps"
+    assert SWEEP_FILES["es-goal"] == SWEEP_FILES["es-residual"]
+    data = json.loads((sweeps / SWEEP_FILES["es-goal"]).read_text())
     for key, per in data["settings"].items():
         for name in ("es-goal", "es-residual"):
             assert OffsetESParams.from_dict(ES_SETTINGS[key][name]) == OffsetESParams.from_dict(
