@@ -338,6 +338,24 @@ def test_cli_prints_the_plan_and_rejects_an_unknown_family(
     assert "unknown atlas family ['push-nope']" in capsys.readouterr().err
 
 
+def test_cli_plan_counts_what_the_out_folders_store_already_holds(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str],
+) -> None:
+    from esdrl.cli import main
+
+    args = ["atlas", "--families", "push-mass", "--controllers", "rl", "--rungs", "push-top",
+            "--seeds", "1", "--max-horizon", "2", "--no-figures", "--no-progress",
+            "--out", str(tmp_path / "a")]
+    assert main([*args, "--plan"]) == 0
+    assert "(0 already done)" in capsys.readouterr().out
+    assert main(args) == 0
+    capsys.readouterr()
+    before = (tmp_path / "a" / "episodes.jsonl").read_bytes()
+    assert main([*args, "--plan"]) == 0
+    assert "4 distinct episodes (4 already done)" in capsys.readouterr().out
+    assert (tmp_path / "a" / "episodes.jsonl").read_bytes() == before  # read only
+
+
 def test_rungs_selects_a_subset_and_an_unknown_name_is_an_error(
     tmp_path: Path, capsys: pytest.CaptureFixture[str],
 ) -> None:

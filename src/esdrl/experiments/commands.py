@@ -218,8 +218,15 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
         if args.plan:  # writes nothing: the policy snapshots go to a temporary folder
             import tempfile
 
+            from esdrl.experiments.store import EPISODES_FILE, read_store
+
             with tempfile.TemporaryDirectory() as tmp:
-                print(describe_plan(plan_atlas(cfg, Path(tmp)), cfg))
+                plan = plan_atlas(cfg, Path(tmp))
+                # A store already in --out: count what it holds (keys hash the policies'
+                # content, not where they were snapshotted), read only.
+                store = Path(args.out) / EPISODES_FILE
+                have = read_store(Path(args.out)) if store.is_file() else {}
+                print(describe_plan(plan, cfg, sum(1 for j in plan.jobs if j.key() in have)))
             return 0
         res = run_atlas(args.out, cfg)
     except (ValueError, FileNotFoundError, CheckpointError) as err:
