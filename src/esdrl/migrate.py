@@ -37,7 +37,7 @@ from typing import Any
 
 from esdrl import atomic
 from esdrl.experiments.jobs import rekeyed
-from esdrl.experiments.store import EPISODES_FILE, StoreError, add_checksums, read_jsonl
+from esdrl.experiments.store import EPISODES_FILE, StoreError, read_jsonl, upgrade_store
 from esdrl.outdir import (
     APPEND,
     DIR,
@@ -176,7 +176,7 @@ def _check_current(d: Path) -> list[str]:
     lines: list[str] = []
     with _lock(d):
         for store in sorted(d.rglob(EPISODES_FILE)):
-            lines += _rekey_lines(store, d, *add_checksums(store, rekeyed))
+            lines += _rekey_lines(store, d, *upgrade_store(store, rekeyed))
     return lines or [f"{d}: nothing to do (its marker lists its files; every checksum is in "
                      "place)"]
 
@@ -213,7 +213,7 @@ def migrate(folder: str | Path) -> list[str]:
     with _lock(d):
         try:
             for store in sorted(d.rglob(EPISODES_FILE)):
-                lines += _rekey_lines(store, d, *add_checksums(store, rekeyed))
+                lines += _rekey_lines(store, d, *upgrade_store(store, rekeyed))
         except StoreError as err:
             raise ValueError(f"{err}; the stores before it were given their checksums, "
                              "nothing else changed") from None

@@ -48,7 +48,8 @@ RL steps. The goal
 half is released by the trust region only: its policy is in the loop and may leave the block
 to walk around it.
 
-The approach arm (optional, ``RescueParams.reach_alpha > 0``; off by default). Before the
+The approach arm (optional, ``RescueParams.reach_alpha > 0``; off by default, on in the
+shipped pick-and-place setting since settings version 8). Before the
 first switch signal the trigger above is disarmed, so a policy that never reaches the block
 (a rotated or reversed action frame from the first step) is never rescued. The approach
 arm watches the reaching distance d1_t = |p_ee - p_obj| instead: ES takes the three

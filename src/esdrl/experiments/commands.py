@@ -199,7 +199,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_atlas(args: argparse.Namespace) -> int:
-    from esdrl.experiments.atlas.plan import AtlasConfig, describe_plan, plan_atlas
+    from esdrl.experiments.atlas.plan import AtlasConfig, count_done, describe_plan, plan_atlas
     from esdrl.experiments.atlas.run import run_atlas
     from esdrl.rl import CheckpointError
 
@@ -218,15 +218,9 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
         if args.plan:  # writes nothing: the policy snapshots go to a temporary folder
             import tempfile
 
-            from esdrl.experiments.store import EPISODES_FILE, read_store
-
             with tempfile.TemporaryDirectory() as tmp:
                 plan = plan_atlas(cfg, Path(tmp))
-                # A store already in --out: count what it holds (keys hash the policies'
-                # content, not where they were snapshotted), read only.
-                store = Path(args.out) / EPISODES_FILE
-                have = read_store(Path(args.out)) if store.is_file() else {}
-                print(describe_plan(plan, cfg, sum(1 for j in plan.jobs if j.key() in have)))
+                print(describe_plan(plan, cfg, count_done(plan, Path(args.out))))
             return 0
         res = run_atlas(args.out, cfg)
     except (ValueError, FileNotFoundError, CheckpointError) as err:

@@ -6,7 +6,8 @@ and kind) on sweep seeds disjoint from the evaluation seeds, each setting judged
 severity of its settings key's *tuning* families against RL-only, never on a held-out
 family (:mod:`esdrl.experiments.sweep.spaces`). The evidence is committed in ``sweeps/``:
 ``sweeps/tuning/optuna_sweep.json`` for the five older kinds (version 7),
-``sweeps/rescue/rescue_sweep.json`` for es-rescue (:data:`SWEEP_FILES` says which file chose
+``sweeps/rescue/rescue_sweep.json`` for es-rescue (version 8 adds its approach arm on
+pick-and-place, kind ``rescue-reach``) (:data:`SWEEP_FILES` says which file chose
 which kind), and ``tests/test_experiments.py`` checks that the tables below are those
 files' choices. One setting serves every seed of a scenario (never tuned per seed).
 ``"es-drl"`` is used by both ES-DRL controllers, ``"es"`` by ES-only; which kind a
@@ -60,7 +61,8 @@ def _r(**kw: Any) -> Mapping[str, Any]:
     return MappingProxyType(kw)
 
 
-# es-rescue: the choice of sweeps/rescue/rescue_sweep.json (tuning families, vs RL-only).
+# es-rescue: the choice of sweeps/rescue/rescue_sweep.json (tuning families, vs RL-only);
+# on pick-and-place the approach arm (ES on d1 before contact) won there (version 8).
 _RESCUE_PUSH = _r(
     alpha=1.3390688941145993e-05, k=5.457024548259818, dt=0.35903916041026207, window=30,
     eps=0.005, growth=0.05, recency=5, release=10, trust=0.05, still=0.01, half="goal",
@@ -68,9 +70,10 @@ _RESCUE_PUSH = _r(
     omegas=(1.0, 1.375, 1.75), dither="cos",
 )
 _RESCUE_PICK_AND_PLACE = _r(
-    alpha=0.031052455561138805, k=74.54808713517654, dt=1.4361566416410483, window=30, eps=0.01,
-    growth=0.03, recency=10, release=5, trust=0.2, still=0.01, half="action", bound=0.1,
-    omegas=(1.0, 1.375, 1.75), dither="cos",
+    alpha=0.036089493703971555, k=323.565651706897, dt=0.7180783208205241, window=10,
+    eps=0.005, growth=0.03, recency=10, release=10, trust=0.1, still=0.01, half="action",
+    bound=0.1, omegas=(1.0, 1.375, 1.75), dither="cos",
+    reach_alpha=0.153702188471403, reach_k=27.96005107655641,
 )
 _RESCUE_PUSH_FRICTION_PATCHES = _r(
     alpha=2.2929376727007286e-05, k=477.3905932713817, dt=0.7180783208205241, window=20,
@@ -105,7 +108,7 @@ SETTINGS_KEYS = (
     "pick-and-place-track3d",
 )
 
-ES_SETTINGS_VERSION = "7"
+ES_SETTINGS_VERSION = "8"
 
 ES_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
     "push": {

@@ -9,7 +9,7 @@ Each record carries ``sha256``, the checksum of the rest of the record; reading 
 checks it, so an edited or damaged record raises :class:`StoreError` naming the file and
 line instead of being used. Checksums are not optional: a record without one (written
 before they existed, or with it deleted) is refused too, naming ``esdrl migrate DIR``,
-which adds them to old stores (:func:`add_checksums`). A torn last line (a write cut short
+which adds them to old stores (:func:`upgrade_store`). A torn last line (a write cut short
 by a kill or a full disk) is dropped before the next record is appended (:func:`appender`),
 so it cannot swallow that record; an append the disk refuses is an
 :class:`esdrl.atomic.WriteError` naming the store.
@@ -35,8 +35,15 @@ from typing import Any
 from esdrl import atomic
 from esdrl.outdir import find_output_root, note_append
 
-__all__ = ["EPISODES_FILE", "StoreError", "add_checksums", "appender", "read_jsonl",
-           "read_store", "record_sha256"]
+__all__ = [
+    "EPISODES_FILE",
+    "StoreError",
+    "appender",
+    "read_jsonl",
+    "read_store",
+    "record_sha256",
+    "upgrade_store",
+]
 
 EPISODES_FILE = "episodes.jsonl"
 
@@ -167,7 +174,7 @@ def appender(folder: Path, *, repair: bool = True) -> Iterator[Callable[[dict[st
         yield append
 
 
-def add_checksums(
+def upgrade_store(
     path: Path, rekey: Callable[[dict[str, Any]], dict[str, Any] | None] | None = None,
 ) -> tuple[int, int, int, int]:
     """Give every record of the store ``path`` that has none its checksum, and, with

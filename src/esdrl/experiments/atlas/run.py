@@ -37,13 +37,18 @@ from typing import Any
 from esdrl import atomic
 from esdrl.experiments.atlas.claims import ScoreRow, atlas_findings
 from esdrl.experiments.atlas.figures import plot_family, plot_heatmap
-from esdrl.experiments.atlas.plan import AtlasConfig, AtlasPlan, describe_plan, plan_atlas
+from esdrl.experiments.atlas.plan import (
+    AtlasConfig,
+    AtlasPlan,
+    count_done,
+    describe_plan,
+    plan_atlas,
+)
 from esdrl.experiments.atlas.writeup import write_atlas_md
 from esdrl.experiments.compare import Comparison
 from esdrl.experiments.provenance import check_one_evidence_base, read_run_json, write_run_json
 from esdrl.experiments.runner import execute
 from esdrl.experiments.settings import ES_SETTINGS_VERSION, settings_sha256
-from esdrl.experiments.store import read_store
 from esdrl.outdir import output_dir, portable_path
 
 __all__ = ["CSV_FIELDS", "AtlasResult", "join_records", "run_atlas"]
@@ -149,9 +154,7 @@ def _run_atlas(out: Path, cfg: AtlasConfig, *, announce: bool) -> AtlasResult:
     t0 = time.perf_counter()
     plan = plan_atlas(cfg, out)
     if announce:
-        have = read_store(out)
-        print(describe_plan(plan, cfg, sum(1 for j in plan.jobs if j.key() in have)),
-              flush=True)
+        print(describe_plan(plan, cfg, count_done(plan, out)), flush=True)
     episodes, n_new = execute(plan.jobs, out, cfg.run,
                               desc="atlas " + ("quick" if cfg.quick else "full"))
     run_s = time.perf_counter() - t0
