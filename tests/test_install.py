@@ -23,8 +23,8 @@ import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 
-# In the default suite (CI proves the installed package): ~70 s on 2 loaded cores,
-# a wheel build plus a one-seed quick reproduce.
+# In the default suite (CI proves the installed package): a wheel build, two evals and a
+# one-seed quick reproduce cut to 10-step episodes.
 
 
 def _run(cmd: list[str], cwd: pathlib.Path, env: dict[str, str],
@@ -93,8 +93,11 @@ def test_shipped_policies_evaluate_by_name_from_any_folder(installed: dict[str, 
 
 @pytest.fixture(scope="module")
 def report(installed: dict[str, Any]) -> str:
-    _esdrl(installed, "reproduce", "--quick", "--seeds", "1", "--no-progress",
-           "--out", "results")
+    # Two experiments, every controller, one seed, episodes cut to 10 steps: the report's
+    # sweep section and its paths come from the installed package's files, not from how
+    # many cells or steps ran (tests/test_reproduce.py runs every experiment in-tree).
+    _esdrl(installed, "reproduce", "--quick", "--seeds", "1", "--max-horizon", "10",
+           "--experiments", "E0,E1", "--no-progress", "--out", "results")
     return (installed["work"] / "results" / "report.md").read_text()
 
 
