@@ -1,6 +1,10 @@
 """Training-curve figures: one run in the style of the paper's Fig. ``fetch_sr`` (raw
 per-epoch success rate dotted grey, its smoothed trend solid black), and several runs side
 by side (success and the critic's mean Q against env steps, for ablations).
+
+Drawn with matplotlib's Agg canvas (``matplotlib.figure.Figure``: no pyplot, no global
+backend switch, so a user's notebook backend is left alone and pyplot's import, about a
+second, is not paid at the end of every training run).
 """
 
 from __future__ import annotations
@@ -18,14 +22,8 @@ __all__ = ["plot_run_comparison", "plot_training_curve", "smooth"]
 
 def _save_png(fig: Any, path: Path) -> None:
     """Write ``fig`` to ``path`` through the one atomic writer (a reader never sees half a
-    PNG; it is read back before it replaces anything), and close it."""
-    import matplotlib.pyplot as plt
-
-
-    try:
-        atomic.write_file(path, lambda p: fig.savefig(p, format="png"))
-    finally:
-        plt.close(fig)
+    PNG; it is read back before it replaces anything)."""
+    atomic.write_file(path, lambda p: fig.savefig(p, format="png"))
 
 
 def smooth(y: Sequence[float], window: int = 5) -> np.ndarray:
@@ -43,16 +41,14 @@ def plot_training_curve(
     metrics: Sequence[dict[str, Any]], path: Path, *, title: str = "", window: int = 5
 ) -> None:
     """Write ``path`` (PNG): training success (and evaluation success) per epoch."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     if not metrics:
         return
     epochs = [int(m["epoch"]) for m in metrics]
     sr = [float(m["success_rate"]) for m in metrics]
-    fig, ax = plt.subplots(figsize=(5, 3.2), dpi=120)
+    fig = Figure(figsize=(5, 3.2), dpi=120)
+    ax = fig.add_subplot()
     ax.plot(epochs, sr, ":", color="0.55", label="success rate (raw)")
     ax.plot(epochs, smooth(sr, window), "-", color="black", label="smoothed")
     ev = [float(m.get("eval_success_rate", np.nan)) for m in metrics]
@@ -75,12 +71,10 @@ def plot_run_comparison(
 ) -> None:
     """Write ``path`` (PNG): per run, the smoothed training success and the mean Q of the
     critic's minibatch estimates against env steps (``metrics.csv`` rows of each run)."""
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (a_sr, a_q) = plt.subplots(1, 2, figsize=(9, 3.4), dpi=120)
+    fig = Figure(figsize=(9, 3.4), dpi=120)
+    a_sr, a_q = fig.subplots(1, 2)
     for name, metrics in runs.items():
         rows = [m for m in metrics if max_steps is None or float(m["env_steps"]) <= max_steps]
         if not rows:
