@@ -474,8 +474,6 @@ def test_a_sigkilled_ray_driver_leaves_no_ray_process_and_no_session_folder(
     script.write_text(_DRIVER.replace("RunOptions(jobs=2, progress=False)",
                                       "RunOptions(jobs=2, progress=False, backend='ray')"))
     out = tmp_path / "out"
-    before = {p.name for p in ray_temp_dir().glob("session_2*")} if ray_temp_dir().is_dir() \
-        else set()
     driver = subprocess.Popen([sys.executable, str(script), str(out)],
                               env={**os.environ, "PYTHONPATH": str(ROOT / "src")})
     deadline = time.monotonic() + 180
@@ -486,14 +484,20 @@ def test_a_sigkilled_ray_driver_leaves_no_ray_process_and_no_session_folder(
         time.sleep(0.5)
     ray_procs = [p for p in pathlib.Path("/proc").glob("[0-9]*") if _has_tag(p, f"{driver.pid}-")]
     assert len(ray_procs) >= 2  # Ray's processes carry the run's tag
+
+    def sessions() -> list[str]:
+        """The driver's own session folders (Ray names a session after the pid that
+        started it), not those of a test running beside this one (pytest -n)."""
+        return [p.name for p in ray_temp_dir().glob(f"session_2*_{driver.pid}")]
+
+    assert sessions()  # the check after the kill is not vacuous
     driver.send_signal(signal.SIGKILL)
     driver.wait()
     time.sleep(10)
     left = [p.name for p in pathlib.Path("/proc").glob("[0-9]*")
             if _has_tag(p, f"{driver.pid}-") and _alive(int(p.name))]
     assert left == [], left
-    after = {p.name for p in ray_temp_dir().glob("session_2*")}
-    assert after <= before, after - before
+    assert sessions() == []
 
 
 def _has_tag(proc: pathlib.Path, prefix: str) -> bool:
