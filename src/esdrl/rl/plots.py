@@ -3,8 +3,9 @@ per-epoch success rate dotted grey, its smoothed trend solid black), and several
 by side (success and the critic's mean Q against env steps, for ablations).
 
 Drawn with matplotlib's Agg canvas (``matplotlib.figure.Figure``: no pyplot, no global
-backend switch, so a user's notebook backend is left alone and pyplot's import, about a
-second, is not paid at the end of every training run).
+backend switch, so a user's notebook backend is left alone, and pyplot's import is not
+paid at the end of every training run: 2.6 s of a tiny run's 18.8 s in one profile on a
+loaded machine).
 """
 
 from __future__ import annotations
