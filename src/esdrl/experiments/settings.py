@@ -6,9 +6,9 @@ and kind) on sweep seeds disjoint from the evaluation seeds, each setting judged
 severity of its settings key's *tuning* families against RL-only, never on a held-out
 family (:mod:`esdrl.experiments.sweep.spaces`). The evidence is committed in ``sweeps/``:
 ``sweeps/tuning/optuna_sweep.json`` for the five older kinds (version 7),
-``sweeps/rescue/rescue_sweep.json`` for es-rescue (version 8 adds its approach arm on
-pick-and-place, kind ``rescue-reach``) (:data:`SWEEP_FILES` says which file chose
-which kind), and ``tests/test_experiments.py`` checks that the tables below are those
+``sweeps/rescue/rescue_sweep.json`` for es-rescue, whose approach arm (kind
+``rescue-reach``) version 8 adds on pick-and-place; :data:`SWEEP_FILES` says which file
+chose which kind, and ``tests/test_experiments.py`` checks that the tables below are those
 files' choices. One setting serves every seed of a scenario (never tuned per seed).
 ``"es-drl"`` is used by both ES-DRL controllers, ``"es"`` by ES-only; which kind a
 controller reads is its ``settings_kind`` in :data:`esdrl.control.REGISTRY`. ``"es-goal"``
