@@ -40,11 +40,12 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 #: The committed result folders that predate the package as it is now, to be rerun (and
 #: then struck from this list, which the tests below enforce). The one place that says so.
-#: docs/atlas predates the provenance block itself. Settings are version 7 (the older kinds
-#: re-chosen on the tuning families, sweeps/tuning) and episode keys are version-free;
-#: docs/results, docs/atlas-dr and docs/atlas-quick were rerun on version 7 after `esdrl
-#: migrate` (only the episodes whose setting changed were computed), and sweeps/tuning,
-#: sweeps/rescue and docs/atlas-rescue are current.
+#: docs/atlas predates the provenance block itself. Settings are version 8 (the older kinds
+#: re-chosen on the tuning families, sweeps/tuning; es-rescue's approach arm on
+#: pick-and-place, sweeps/rescue) and episode keys are version-free; docs/results,
+#: docs/atlas-dr, docs/atlas-quick and docs/atlas-rescue were rerun on version 8 (only the
+#: episodes whose setting changed were computed), and sweeps/tuning and sweeps/rescue are
+#: current.
 KNOWN_STALE = (
     "docs/atlas",
 )

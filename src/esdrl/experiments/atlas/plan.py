@@ -38,7 +38,7 @@ from esdrl.experiments.families import (
 from esdrl.experiments.jobs import EpisodeJob, PolicyRef, snapshot_policy
 from esdrl.experiments.runner import RunOptions, refuse_duplicates
 from esdrl.experiments.settings import ES_SETTINGS_VERSION, es_params
-from esdrl.experiments.store import EPISODES_FILE, read_store
+from esdrl.experiments.store import read_store
 from esdrl.rl.ladder import Rung
 from esdrl.rl.pretrained import POLICIES_DIR
 
@@ -245,8 +245,6 @@ def count_done(plan: AtlasPlan, folder: Path) -> int:
     """How many of the plan's distinct episodes ``folder``'s store already holds (read only;
     0 without a store). Keys hash the policies' content, not where they were snapshotted,
     so a plan made in another folder counts the same."""
-    if not (folder / EPISODES_FILE).is_file():
-        return 0
     have = read_store(folder)
     return sum(1 for j in plan.jobs if j.key() in have)
 
