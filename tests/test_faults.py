@@ -303,7 +303,12 @@ def _wait_for(cond: Callable[[], bool], proc: subprocess.Popen[str], timeout: fl
         time.sleep(0.2)
 
 
-def test_ctrl_c_in_the_cli_gives_one_line_and_keeps_the_work(tmp_path: pathlib.Path) -> None:
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_ctrl_c_in_the_cli_gives_one_line_and_keeps_the_work(
+    tmp_path: pathlib.Path, sig: signal.Signals
+) -> None:
+    """Ctrl-C, and a plain ``kill`` (SIGTERM takes the same path), stop training at a
+    checkpoint with one line on stderr."""
     run = tmp_path / "run"
     sets = ["--set", "episodes_per_epoch=2", "--set", "updates_per_cycle=2", "--set",
             "batch_size=16", "--set", "buffer_episodes=20", "--set", "eval_episodes=1",
@@ -314,12 +319,35 @@ def test_ctrl_c_in_the_cli_gives_one_line_and_keeps_the_work(tmp_path: pathlib.P
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     _wait_for(lambda: (run / "metrics.csv").is_file(), proc, 120)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert "interrupted" in err and "--resume" in err
     assert saved_epoch(run) >= 1 and leftovers(run) == []
+
+
+@pytest.mark.usefixtures("default_sigint")
+def test_sigterm_takes_the_ctrl_c_path() -> None:
+    from esdrl.cli import _sigterm_as_ctrl_c
+
+    with pytest.raises(KeyboardInterrupt):  # no SIGINT handler of the command's own
+        _sigterm_as_ctrl_c(signal.SIGTERM, None)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a background job's inherited SIGINT
+    with pytest.raises(KeyboardInterrupt):
+        _sigterm_as_ctrl_c(signal.SIGTERM, None)
+    seen: list[int] = []
+    signal.signal(signal.SIGINT, lambda signum, frame: seen.append(signum))  # training's
+    _sigterm_as_ctrl_c(signal.SIGTERM, None)
+    assert seen == [signal.SIGINT]
+
+
+def test_the_cli_leaves_no_sigterm_handler_behind(capsys: pytest.CaptureFixture[str]) -> None:
+    from esdrl.cli import main
+
+    before = signal.getsignal(signal.SIGTERM)
+    assert main(["eval", "/nonexistent/policy"]) != 0
+    assert signal.getsignal(signal.SIGTERM) is before
 
 
 @pytest.mark.usefixtures("default_sigint")

@@ -31,7 +31,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
 import sys
+import threading
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -459,6 +461,20 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _sigterm_as_ctrl_c(signum: int, frame: Any) -> None:
+    """SIGTERM (``kill``, a scheduler's stop, the end of a time slot) takes Ctrl-C's path:
+    the SIGINT handler in force runs (training's asks for a stop at the next cycle and
+    checkpoints), or, where SIGINT has none or is ignored (a job started in the background
+    of a shell), KeyboardInterrupt is raised. Either way the command stops cleanly, says so
+    in one line, and what it finished is kept, instead of dying mid-write with a traceback
+    or multiprocessing's leaked-semaphore warnings."""
+    handler = signal.getsignal(signal.SIGINT)
+    if callable(handler) and handler is not signal.default_int_handler:
+        handler(signal.SIGINT, frame)
+        return
+    raise KeyboardInterrupt
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from esdrl.plugins import PluginError, load_plugins
@@ -475,6 +491,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     # load). Training sets its own count from TrainConfig.torch_threads.
     torch.set_num_threads(1)
     func: Command = args.func
+    on_main = threading.current_thread() is threading.main_thread()
+    before = signal.signal(signal.SIGTERM, _sigterm_as_ctrl_c) if on_main else None
     # Last resort, so that no fault ends in a traceback: each command handles its own
     # bad values; what reaches here is an interrupt or the operating system refusing.
     try:
@@ -486,6 +504,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as err:  # full disk, permissions, ...
         print(f"esdrl {args.command}: error: {err}", file=sys.stderr)
         return 1
+    finally:
+        if on_main:  # main() called in-process (tests, notebooks) leaves no handler behind
+            signal.signal(signal.SIGTERM, before)
 
 
 if __name__ == "__main__":
