@@ -349,11 +349,13 @@ def test_cli_plan_counts_what_the_out_folders_store_already_holds(
     assert main([*args, "--plan"]) == 0
     assert "(0 already done)" in capsys.readouterr().out
     assert main(args) == 0
-    capsys.readouterr()
+    assert "(0 already done)" in capsys.readouterr().out  # the run's own announcement
     before = (tmp_path / "a" / "episodes.jsonl").read_bytes()
     assert main([*args, "--plan"]) == 0
     assert "4 distinct episodes (4 already done)" in capsys.readouterr().out
     assert (tmp_path / "a" / "episodes.jsonl").read_bytes() == before  # read only
+    assert main(args) == 0  # a resumed run counts from the store it reads once
+    assert "4 distinct episodes (4 already done)" in capsys.readouterr().out
 
 
 def test_rungs_selects_a_subset_and_an_unknown_name_is_an_error(

@@ -164,8 +164,12 @@ def execute(
     *,
     desc: str = "episodes",
     on_record: Callable[[dict[str, Any]], None] | None = None,
+    on_start: Callable[[int], None] | None = None,
 ) -> tuple[list[dict[str, Any]], int]:
     """Run the jobs not yet in ``out_dir/episodes.jsonl``; return (records of all jobs, new).
+
+    ``on_start``, if given, is called once with the number of jobs the store already holds,
+    before any job runs (a recipe's announcement, without a second read of the store).
 
     Records come back in the order of ``jobs``; the longest episodes are started first.
     ``options.jobs`` episodes run at once: spawned worker processes on ``backend="local"``,
@@ -185,6 +189,8 @@ def execute(
         raise ValueError("duplicate episode jobs (same experiment/variant/controller/seed)")
     todo = sorted((j for j, k in zip(jobs, keys, strict=True) if k not in done),
                   key=lambda j: -j.env.horizon)
+    if on_start is not None:
+        on_start(len(jobs) - len(todo))
     bar = _progress(len(todo), options.progress, desc)
     with appender(out_dir, repair=bool(todo)) as append:
 

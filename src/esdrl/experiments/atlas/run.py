@@ -40,7 +40,6 @@ from esdrl.experiments.atlas.figures import plot_family, plot_heatmap
 from esdrl.experiments.atlas.plan import (
     AtlasConfig,
     AtlasPlan,
-    count_done,
     describe_plan,
     plan_atlas,
 )
@@ -153,10 +152,13 @@ def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
 def _run_atlas(out: Path, cfg: AtlasConfig, *, announce: bool) -> AtlasResult:
     t0 = time.perf_counter()
     plan = plan_atlas(cfg, out)
-    if announce:
-        print(describe_plan(plan, cfg, count_done(plan, out)), flush=True)
+
+    def say(done: int) -> None:
+        print(describe_plan(plan, cfg, done), flush=True)
+
     episodes, n_new = execute(plan.jobs, out, cfg.run,
-                              desc="atlas " + ("quick" if cfg.quick else "full"))
+                              desc="atlas " + ("quick" if cfg.quick else "full"),
+                              on_start=say if announce else None)
     run_s = time.perf_counter() - t0
     by_key = {e["key"]: e for e in episodes}
     check_one_evidence_base((f"{row['task']}/{row['policy']}", by_key[row["key"]]["config"])
