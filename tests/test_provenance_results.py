@@ -40,15 +40,10 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 #: The committed result folders that predate the package as it is now, to be rerun (and
 #: then struck from this list, which the tests below enforce). The one place that says so.
-#: docs/atlas predates the provenance block itself. Settings are version 8 (the older kinds
-#: re-chosen on the tuning families, sweeps/tuning; es-rescue's approach arm on
-#: pick-and-place, sweeps/rescue) and episode keys are version-free; docs/results,
-#: docs/atlas-dr, docs/atlas-quick and docs/atlas-rescue were rerun on version 8 (only the
-#: episodes whose setting changed were computed), and sweeps/tuning and sweeps/rescue are
-#: current.
-KNOWN_STALE = (
-    "docs/atlas",
-)
+#: Empty since the full atlas (docs/atlas) was rerun on ES settings version 8: every
+#: committed result folder is current, and a change to the settings, the policies or the
+#: episode definition fails the test below until the folders are rerun or listed here.
+KNOWN_STALE: tuple[str, ...] = ()
 
 
 #: Folders kept as the record of earlier settings versions (the sweeps that chose versions
