@@ -469,10 +469,10 @@ def _sigterm_as_ctrl_c(signum: int, frame: Any) -> None:
     in one line, and what it finished is kept, instead of dying mid-write with a traceback
     or multiprocessing's leaked-semaphore warnings."""
     handler = signal.getsignal(signal.SIGINT)
-    if callable(handler) and handler is not signal.default_int_handler:
+    if callable(handler):  # Python's default_int_handler raises KeyboardInterrupt itself
         handler(signal.SIGINT, frame)
         return
-    raise KeyboardInterrupt
+    raise KeyboardInterrupt  # SIG_IGN or SIG_DFL
 
 
 def main(argv: Sequence[str] | None = None) -> int:
