@@ -17,6 +17,11 @@ can import it without a cycle.
   [0, 1], a distance to >= 0, a time to [0, horizon]).
 
 Not for per-episode metrics (:mod:`esdrl.experiments.metrics`) or formatting.
+
+``scipy.stats`` is imported on first use (:func:`_scipy_stats`), not with this module: the
+atlas and reproduce workers import this module through the per-episode metrics but never
+compute a statistic, and ``scipy.stats`` costs 1.3-1.9 s of a worker's 2.4 s start here
+(``python -X importtime -c "import esdrl.experiments.jobs"``).
 """
 
 from __future__ import annotations
@@ -24,9 +29,9 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
-from scipy import stats as _st
 
 __all__ = [
     "PairedTest",
@@ -41,6 +46,13 @@ __all__ = [
 ]
 
 
+def _scipy_stats() -> Any:
+    """``scipy.stats``, imported on first call (see the module docstring)."""
+    from scipy import stats
+
+    return stats
+
+
 def t_quantile(p: float, df: float) -> float:
     """The p-quantile of Student's t with ``df`` degrees of freedom.
 
@@ -51,7 +63,7 @@ def t_quantile(p: float, df: float) -> float:
         raise ValueError(f"p must be in (0, 1), got {p!r}")
     if not df > 0:
         raise ValueError(f"df must be > 0, got {df!r}")
-    return float(_st.t.ppf(p, df))
+    return float(_scipy_stats().t.ppf(p, df))
 
 
 def student_t_975(df: int) -> float:
@@ -159,7 +171,7 @@ def paired_test(a: Sequence[float], b: Sequence[float], level: float = 0.95) -> 
         # Zero variance: ttest_rel returns NaN; the answer is certain either way.
         p = 1.0 if (xa - xb)[0] == 0 else 0.0
     else:
-        p = float(_st.ttest_rel(xa, xb).pvalue)
+        p = float(_scipy_stats().ttest_rel(xa, xb).pvalue)
     return PairedTest(mean=mean, half=half, n=n, p=p)
 
 
@@ -175,8 +187,8 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
         return (math.nan, math.nan)
     if not z > 0:
         raise ValueError(f"z must be > 0, got {z!r}")
-    level = 2.0 * float(_st.norm.cdf(z)) - 1.0
-    ci = _st.binomtest(int(successes), int(n)).proportion_ci(
+    level = 2.0 * float(_scipy_stats().norm.cdf(z)) - 1.0
+    ci = _scipy_stats().binomtest(int(successes), int(n)).proportion_ci(
         confidence_level=level, method="wilson")
     return (max(0.0, float(ci.low)), min(1.0, float(ci.high)))
 

@@ -28,9 +28,10 @@ generator state after ``E_k``; ``--resume`` restarts the collectors there and re
 ``E_{k+1}`` exactly.
 
 **Processes.** Collectors start by multiprocessing's *spawn* method (a fresh interpreter:
-no fork of a process holding torch's threads), so a script that trains with collectors
-guards its entry point with ``if __name__ == "__main__":``, as any spawn-based code must;
-``esdrl train`` does.
+no fork of a process holding torch's threads; this module and what a collector runs do
+not import torch, so a collector's start does not pay for it), so a script that trains
+with collectors guards its entry point with ``if __name__ == "__main__":``, as any
+spawn-based code must; ``esdrl train`` does.
 
 **Shutdown.** :meth:`CollectorPool.close` (called by the trainer on return, exception,
 Ctrl-C and time budget alike) closes the pipes, waits briefly, then terminates and, if
@@ -47,19 +48,20 @@ import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
-import torch
 from numpy.typing import NDArray
-from torch.nn.utils import parameters_to_vector
 
 from esdrl.envs import EPISODE_STEPS
 from esdrl.rl.config import TrainConfig
-from esdrl.rl.networks import Actor, NumpyActor
 from esdrl.rl.normalizer import IdentityNormalizer, RunningNormalizer
+from esdrl.rl.numpy_actor import NumpyActor
 from esdrl.rl.seeding import STREAM_TRAIN, episode_seed
+
+if TYPE_CHECKING:
+    from esdrl.rl.networks import Actor
 
 __all__ = [
     "CollectorError", "CollectorPool", "PolicyVector", "explore", "run_episodes",
@@ -156,6 +158,9 @@ class PolicyVector:
     @classmethod
     def of(cls, actor: Actor, o_norm: RunningNormalizer, g_norm: RunningNormalizer
            ) -> PolicyVector:
+        import torch  # the learner's side; a collector never calls this
+        from torch.nn.utils import parameters_to_vector
+
         with torch.no_grad():
             vec = parameters_to_vector(actor.parameters()).numpy().astype(np.float32)
         norm = np.concatenate([o_norm.mean, o_norm.std, g_norm.mean, g_norm.std])
