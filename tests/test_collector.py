@@ -182,10 +182,8 @@ def test_sigkill_of_the_learner_leaves_no_collector_and_resume_is_exact(
     proc = subprocess.run(cli(run, 4), env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == -signal.SIGKILL, proc.stderr
     wait_until(lambda: not marked(marker), 30, "the orphaned collector to exit")
-    env.pop("ESDRL_FAULT_KILL_AT")
-    proc = subprocess.run(cli(run, 4, "--resume"), env=env, capture_output=True, text=True,
-                          timeout=300)
-    assert proc.returncode == 0, proc.stderr
+    # the resume runs here (the CLI's own resume after a kill: tests/test_faults.py)
+    assert train(tiny(n_epochs=4), run, resume=True, progress=False).finished
     assert same_weights(load_policy(run).actor, load_policy(straight).actor)
     assert rows(run) == rows(straight)
 
@@ -215,7 +213,8 @@ def test_a_time_budget_and_an_exception_both_stop_the_collectors(
     tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch, pool_pids: list[int]
 ) -> None:
     t = Trainer(tiny(n_epochs=100_000), tmp_path / "budget")
-    result = t.run(progress=False, max_minutes=0.1)
+    # the budget is checked before each cycle, so the first cycle (an epoch) always runs
+    result = t.run(progress=False, max_minutes=0.01)
     assert not result.finished and result.epochs > 0
     assert len(pool_pids) == 1 and not alive(pool_pids[0]) and t.pool is None
 
@@ -265,3 +264,27 @@ def test_an_error_inside_a_collector_reaches_the_learner_with_its_traceback(
         pool.start(0, 0, p, p, t.collector_rng)
         with pytest.raises(CollectorError, match=r"(?s)collector 0: Traceback.*no-such-task"):
             pool.receive()
+
+
+def test_a_collector_process_does_not_import_torch() -> None:
+    """What a collector imports and runs (this module, the environments, the numpy actor)
+    leaves torch out, so that each collector's start does not pay for torch's import."""
+    code = (
+        "import sys\n"
+        "import numpy as np\n"
+        "from esdrl.rl import preset\n"
+        "from esdrl.rl.collector import run_episodes, space_dims, training_envs, explore\n"
+        "from esdrl.rl.numpy_actor import NumpyActor\n"
+        "cfg = preset('fast', 'push', randomize='friction=0.5:5')\n"
+        "envs = training_envs(cfg, 1)\n"
+        "o, g, a = space_dims(envs[0])\n"
+        "actor = NumpyActor(o + g, a, (8, 8))\n"
+        "rng = np.random.default_rng(0)\n"
+        "run_episodes(envs, [0], lambda o_, g_: explore(\n"
+        "    actor(np.concatenate([o_, g_], -1)), 0.1, 0.1, rng), o, g, a)\n"
+        "print(sorted(m for m in sys.modules if m == 'torch' or m.startswith('torch.')))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]"

@@ -1,20 +1,26 @@
 """The documentation's examples run as written: every ```python block of the docs site
 (``docs/site/``) and of the README, and every ``esdrl ...`` line of their ```bash blocks.
 
-A page's Python blocks run in order in one fresh interpreter (from the repository root,
-so the committed outputs under ``docs/`` are found); its command lines are parsed by the
-real parser (nothing runs). ``make docs`` builds the site (mkdocs, ``--strict``), which
-:func:`test_the_site_builds` does where mkdocs is installed.
+A page's Python blocks run in order in one fresh process (from the repository root, so the
+committed outputs under ``docs/`` are found); its command lines are parsed by the real
+parser (nothing runs). The processes are forked from one interpreter that has imported
+the third-party libraries only (numpy, torch with the optimiser's ``torch._dynamo``, MuJoCo,
+Gymnasium, matplotlib, SciPy), never esdrl: a page still has to import everything it
+names (its namespace is fresh, and ``import esdrl`` is what registers the esdrl ids), but
+it does not pay the 3-5 s of those imports again. ``make docs`` builds the site (mkdocs,
+``--strict``), which :func:`test_the_site_builds` does where mkdocs is installed.
 """
 
 from __future__ import annotations
 
 import os
 import re
+import select
 import shlex
 import shutil
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -61,14 +67,61 @@ def test_every_howto_of_the_issue_has_a_page_with_examples() -> None:
         assert _blocks(page, "python") or _commands(page), name
 
 
+_ZYGOTE = r"""
+import os, runpy, sys, traceback
+import gymnasium, matplotlib.figure, mujoco, numpy, scipy.stats, torch, torch._dynamo
+assert not any(m == "esdrl" or m.startswith("esdrl.") for m in sys.modules)
+print("ready", flush=True)
+for line in sys.stdin:
+    script, log = line.rstrip("\n").split("\t")
+    pid = os.fork()
+    if pid == 0:  # the page, as `python script` would run it
+        fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        os.dup2(fd, 1)
+        os.dup2(fd, 2)
+        sys.argv = [script]
+        sys.path[0] = os.path.dirname(script)
+        code = 0
+        try:
+            runpy.run_path(script, run_name="__main__")
+        except SystemExit as e:
+            code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+        except BaseException:
+            traceback.print_exc()
+            code = 1
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    _, status = os.waitpid(pid, 0)
+    print(os.waitstatus_to_exitcode(status), flush=True)
+"""
+
+
+@pytest.fixture(scope="module")
+def zygote() -> Iterator[subprocess.Popen[str]]:
+    """The interpreter the pages' processes are forked from (see the module docstring)."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "ESDRL_DISABLE_PLUGIN_AUTOLOAD": "1"}
+    proc = subprocess.Popen([sys.executable, "-c", _ZYGOTE], cwd=ROOT, env=env,
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+    yield proc
+    proc.kill()
+    proc.wait()
+
+
 @pytest.mark.parametrize("page", PY_PAGES, ids=_name)
-def test_the_python_blocks_of_a_page_run_in_order(page: Path, tmp_path: Path) -> None:
+def test_the_python_blocks_of_a_page_run_in_order(page: Path, tmp_path: Path,
+                                                  zygote: subprocess.Popen[str]) -> None:
     script = "\n\n".join(_blocks(page, "python"))
     (tmp_path / "page.py").write_text(script)
-    env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "ESDRL_DISABLE_PLUGIN_AUTOLOAD": "1"}
-    r = subprocess.run([sys.executable, str(tmp_path / "page.py")], cwd=ROOT, env=env,
-                       capture_output=True, text=True, timeout=900)
-    assert r.returncode == 0, f"{_name(page)}:\n{r.stderr[-3000:]}"
+    log = tmp_path / "page.log"
+    assert zygote.stdin is not None and zygote.stdout is not None
+    zygote.stdin.write(f"{tmp_path / 'page.py'}\t{log}\n")
+    zygote.stdin.flush()
+    ready, _, _ = select.select([zygote.stdout], [], [], 900)
+    assert ready, f"{_name(page)}: no answer in 900 s"
+    code = int(zygote.stdout.readline())
+    assert code == 0, f"{_name(page)}:\n{log.read_text()[-3000:]}"
 
 
 @pytest.mark.parametrize("page", CMD_PAGES, ids=_name)

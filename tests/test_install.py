@@ -81,13 +81,23 @@ def test_the_installed_package_is_the_wheel_not_the_source_tree(
 def test_shipped_policies_evaluate_by_name_from_any_folder(installed: dict[str, Any]) -> None:
     import json
 
-    for name, env_id in (("push", "esdrl/FetchPush-v0"),
-                         ("pick-and-place", "esdrl/FetchPickAndPlace-v0")):
-        res = json.loads(_esdrl(installed, "eval", name, "--episodes", "2", "--json")
-                         .stdout.strip().splitlines()[-1])
-        assert res["env_id"] == env_id and res["episodes"] == 2
+    # The three commands run in one interpreter of the venv (``esdrl.cli.main``, what the
+    # console script calls; the script itself: the test above), which pays torch's import
+    # once instead of three times.
     maps = installed["work"] / "maps"
-    out = _esdrl(installed, "scenarios", "--out", str(maps)).stdout
+    script = (
+        "from esdrl.cli import main\n"
+        "for args in (['eval', 'push', '--episodes', '2', '--json'],\n"
+        "             ['eval', 'pick-and-place', '--episodes', '2', '--json'],\n"
+        f"             ['scenarios', '--out', {str(maps)!r}]):\n"
+        "    code = main(args)\n"
+        "    assert code == 0, (args, code)\n"
+    )
+    out = _run([str(installed["py"]), "-c", script], installed["work"],
+               installed["env"]).stdout
+    results = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
+    assert [(r["env_id"], r["episodes"]) for r in results] == [
+        ("esdrl/FetchPush-v0", 2), ("esdrl/FetchPickAndPlace-v0", 2)]
     assert "push-friction-patches" in out and len(list(maps.glob("*.png"))) >= 3
 
 
@@ -95,9 +105,10 @@ def test_shipped_policies_evaluate_by_name_from_any_folder(installed: dict[str, 
 def report(installed: dict[str, Any]) -> str:
     # Two experiments, every controller, one seed, episodes cut to 10 steps: the report's
     # sweep section and its paths come from the installed package's files, not from how
-    # many cells or steps ran (tests/test_reproduce.py runs every experiment in-tree).
+    # many cells or steps ran (tests/test_reproduce.py runs every experiment in-tree, and
+    # with worker processes). One process (--jobs 1): no worker imports torch again.
     _esdrl(installed, "reproduce", "--quick", "--seeds", "1", "--max-horizon", "10",
-           "--experiments", "E0,E1", "--no-progress", "--out", "results")
+           "--experiments", "E0,E1", "--jobs", "1", "--no-progress", "--out", "results")
     return (installed["work"] / "results" / "report.md").read_text()
 
 

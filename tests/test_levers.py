@@ -89,13 +89,13 @@ def test_learning_rate_follows_its_schedule(
     for opt, lr in ((tr.agent.actor_opt, 1e-3), (tr.agent.critic_opt, 1e-3)):
         assert opt.param_groups[0]["lr"] == pytest.approx(lr * factor, rel=1e-12)
     tr.close()
-    done = train(tiny(n_epochs=4, lr_schedule=schedule), tmp_path / schedule, resume=True,
-                 progress=False)
-    assert done.finished
+    # resumed from that checkpoint, the schedule goes on to its end
+    tr2 = Trainer(tiny(n_epochs=4, lr_schedule=schedule), tmp_path / schedule)
+    tr2.load()
+    assert tr2.run(progress=False).finished
     final = 1.0 if schedule == "constant" else 0.1  # the last cycle's updates run at lr_final
-    tr2 = Trainer(tiny(n_epochs=4, lr_schedule=schedule), tmp_path / f"{schedule}-full")
-    tr2.run(progress=False)
-    assert tr2.agent.actor_opt.param_groups[0]["lr"] == pytest.approx(1e-3 * final, rel=1e-12)
+    for opt in (tr2.agent.actor_opt, tr2.agent.critic_opt):
+        assert opt.param_groups[0]["lr"] == pytest.approx(1e-3 * final, rel=1e-12)
 
 
 def test_resume_is_exact_with_n_step_and_a_schedule(tmp_path: pathlib.Path) -> None:

@@ -419,31 +419,45 @@ def test_config_validation_names_parameter_and_value() -> None:
 
 
 # -- CLI ----------------------------------------------------------------------------------
-def _esdrl(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "esdrl.cli", *args], capture_output=True,
-                          text=True, timeout=300)
+def _esdrl(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    """``esdrl ARGS`` in this process (the entry point as a process: tests/test_install.py,
+    tests/test_faults.py): the exit code, stdout and stderr. An exception escaping
+    ``main`` fails the test, so "no traceback" is what it checks."""
+    from esdrl.cli import main
+
+    capsys.readouterr()
+    try:
+        code = main(list(args))
+    except SystemExit as e:  # argparse's own errors
+        code = int(e.code or 0)
+    out, err = capsys.readouterr()
+    return code, out, err
 
 
-def test_cli_train_then_eval_json(tmp_path: pathlib.Path) -> None:
+def test_cli_train_then_eval_json(tmp_path: pathlib.Path,
+                                  capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "run"
     sets = ["--set", "episodes_per_epoch=2", "--set", "updates_per_cycle=2", "--set",
             "batch_size=16", "--set", "buffer_episodes=20", "--set", "eval_episodes=1"]
-    r = _esdrl("train", "push", "--preset", "fast", "--out", str(out), "--epochs", "1",
-               "--no-progress", *sets)
-    assert r.returncode == 0, r.stderr
-    r = _esdrl("eval", str(out), "--episodes", "3", "--json")
-    assert r.returncode == 0, r.stderr
-    res = json.loads(r.stdout.strip().splitlines()[-1])
+    code, _, err = _esdrl(capsys, "train", "push", "--preset", "fast", "--out", str(out),
+                          "--epochs", "1", "--no-progress", *sets)
+    assert code == 0, err
+    code, stdout, err = _esdrl(capsys, "eval", str(out), "--episodes", "3", "--json")
+    assert code == 0, err
+    res = json.loads(stdout.strip().splitlines()[-1])
     assert res["episodes"] == 3 and 0.0 <= res["success_rate"] <= 1.0
     assert "mean_final_d2" in res
 
 
-def test_cli_errors_are_one_line_not_tracebacks(tmp_path: pathlib.Path) -> None:
-    r = _esdrl("eval", str(tmp_path / "missing"))
-    assert r.returncode == 2 and "missing': no loader takes it" in r.stderr
-    assert "Traceback" not in r.stderr
-    r = _esdrl("train", "push", "--out", str(tmp_path / "x"), "--set", "gamma=2")
-    assert r.returncode == 2 and "gamma=2.0" in r.stderr and "Traceback" not in r.stderr
+def test_cli_errors_are_one_line_not_tracebacks(tmp_path: pathlib.Path,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    code, _, err = _esdrl(capsys, "eval", str(tmp_path / "missing"))
+    assert code == 2 and "missing': no loader takes it" in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    code, _, err = _esdrl(capsys, "train", "push", "--out", str(tmp_path / "x"), "--set",
+                          "gamma=2")
+    assert code == 2 and "gamma=2.0" in err and "Traceback" not in err
+    assert not (tmp_path / "x").exists()  # refused before anything is written
 
 
 def test_policy_acts_like_the_float32_torch_actor(policy_dir: pathlib.Path) -> None:
