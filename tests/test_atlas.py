@@ -308,7 +308,7 @@ def test_tiny_atlas_writes_records_answer_and_figures_and_a_rerun_computes_nothi
     assert {c["outcome"] for c in comps} <= {"win", "loss", "none"}
     assert (out / "figures" / "push-mass.png").is_file()
     assert (out / "figures" / "heatmap-push.png").is_file()
-    again = run_atlas(out, cfg, announce=False)
+    again = run_atlas(out, replace(cfg, figures=False), announce=False)  # drawn above
     assert again.new_episodes == 0
     assert [r["final_d2"] for r in again.records] == [r["final_d2"] for r in res.records]
     # the re-render keeps the wall-clock of the run that computed the episodes
@@ -345,7 +345,7 @@ def test_cli_plan_counts_what_the_out_folders_store_already_holds(
 
     args = ["atlas", "--families", "push-mass", "--controllers", "rl", "--rungs", "push-top",
             "--seeds", "1", "--max-horizon", "2", "--no-figures", "--no-progress",
-            "--out", str(tmp_path / "a")]
+            "--jobs", "1", "--out", str(tmp_path / "a")]  # counting needs no worker processes
     assert main([*args, "--plan"]) == 0
     assert "(0 already done)" in capsys.readouterr().out
     assert main(args) == 0

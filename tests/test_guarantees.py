@@ -513,9 +513,25 @@ def _sweep_cfg() -> Any:
     from esdrl.experiments.runner import RunOptions
     from esdrl.experiments.sweep import OptunaSweepConfig
 
+    # One family (4 cells, 4 to 12 episodes a trial): the four kills below cut more than
+    # one trial (trial 0 three times, trial 1 once), between episodes inside each.
     return OptunaSweepConfig(keys=("push",), kinds=("es",), trials={"push": 5}, rungs=(1, 3),
                              run=RunOptions(max_horizon=4, progress=False),
-                             n_startup_trials=2)
+                             n_startup_trials=2, families=("push-mass",))
+
+
+@pytest.fixture
+def no_sweep_figure(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The sweep's exports without their figure (~2 s each; tests/test_sweep.py draws it):
+    what is compared here is the trials. Forked drivers inherit the patch."""
+    import importlib
+
+    export = importlib.import_module("esdrl.experiments.sweep.export")
+
+    def undrawn(rows: Any, best: Any, scenario: str, path: pathlib.Path) -> pathlib.Path:
+        return path
+
+    monkeypatch.setattr(export, "plot_optuna_sweep", undrawn)
 
 
 def _killed_at(out: pathlib.Path, k: int) -> int:
@@ -545,7 +561,7 @@ def _killed_at(out: pathlib.Path, k: int) -> int:
 
 
 def test_a_sweep_killed_four_times_runs_the_trials_of_an_uninterrupted_one(
-    tmp_path: pathlib.Path,
+    tmp_path: pathlib.Path, no_sweep_figure: None,
 ) -> None:
     from esdrl.experiments.sweep import run_optuna_sweep
 

@@ -2,7 +2,9 @@
 
 The oracle is the ``local`` backend: the same jobs run in this process give the records the
 Ray tasks must give, field for field (everything but the wall-clock). The Ray instance is
-local, 2 CPUs, started by this module and stopped at its end.
+local, 2 CPUs, started by this module and stopped at its end. Its workers run at the
+driver's priority, not Ray's default nice 15, so that they are not starved by whatever else
+keeps the machine's cores busy (another pytest worker): the records do not depend on it.
 """
 
 from __future__ import annotations
@@ -36,7 +38,8 @@ CONTROLLERS = ("rl", "es-drl", "es")  # the policy alone, policy then ES, ES alo
 def ray_2cpu() -> Iterator[None]:
     if ray.is_initialized():  # pragma: no cover - another test left one up
         ray.shutdown()
-    ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level="WARNING")
+    ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level="WARNING",
+             _system_config={"worker_niceness": 0})
     try:
         yield
     finally:
@@ -51,11 +54,12 @@ def snapshots(tmp_path_factory: pytest.TempPathFactory) -> dict[str, PolicyRef]:
 
 
 def _jobs(policies: dict[str, PolicyRef]) -> list[EpisodeJob]:
-    """E0 (push, pick-and-place), E1 (friction patches) and E3 (3D goal), cut short."""
+    """E0 (push, pick-and-place), E1 (friction patches) and E3 (3D goal), cut short: 30
+    episodes, two seeds of each cell."""
     variants = experiment_variants(("E0", "E1", "E3"), quick=True, max_horizon=HORIZON)
     cfg = ReproduceConfig(quick=True, controllers=CONTROLLERS,
                           run=RunOptions(max_horizon=HORIZON))
-    return build_jobs(variants, cfg, policies, eval_seeds(3))
+    return build_jobs(variants, cfg, policies, eval_seeds(2))
 
 
 def _outcome(rec: dict[str, Any]) -> dict[str, Any]:

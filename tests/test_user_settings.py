@@ -51,9 +51,12 @@ def test_cli_reproduce_runs_the_users_settings(tmp_path: pathlib.Path,
     shipped = pathlib.Path(esdrl.__file__).parent / "sweeps" / "history" / "es_sweep.json"
     sweep = tmp_path / "my_sweep.json"
     sweep.write_bytes(shipped.read_bytes())
+    # In this process and cut short: the settings reach the episodes through their jobs
+    # (the config each record carries), whatever the horizon; that worker processes give
+    # the same records as one process is test_reproduce's.
     rc = main(["reproduce", "--quick", "--experiments", "E1", "--seeds", "1", "--settings",
                str(f), "--sweep-file", str(sweep), "--no-figures", "--no-progress",
-               "--out", str(out)])
+               "--jobs", "1", "--max-horizon", "10", "--out", str(out)])
     assert rc == 0, capsys.readouterr().err
     recs = json.loads((out / "results.json").read_text())
     esdrl = [r for r in recs if r["controller"] == "es-drl"]
