@@ -17,8 +17,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-if TYPE_CHECKING:
-    from esdrl.rl.networks import Actor
+if TYPE_CHECKING:  # an esdrl.rl.networks.Actor (not imported: networks imports this module)
+    from torch import nn
 
 __all__ = ["NumpyActor"]
 
@@ -54,14 +54,15 @@ class NumpyActor:
         self.load(np.zeros(self.size, np.float32))
 
     @classmethod
-    def of(cls, actor: Actor) -> NumpyActor:
+    def of(cls, actor: nn.Module) -> NumpyActor:
         """A numpy copy of ``actor`` (later changes to ``actor`` do not reach it)."""
         import torch
         from torch import nn
         from torch.nn.utils import parameters_to_vector
 
-        linear = [m for m in actor.net if isinstance(m, nn.Linear)]
-        norms = [m for m in actor.net if isinstance(m, nn.LayerNorm)]
+        layers = list(actor.modules())
+        linear = [m for m in layers if isinstance(m, nn.Linear)]
+        norms = [m for m in layers if isinstance(m, nn.LayerNorm)]
         out = cls(linear[0].in_features, linear[-1].out_features,
                   [m.out_features for m in linear[:-1]],
                   eps=norms[0].eps if norms else 1e-5)
