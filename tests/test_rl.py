@@ -241,14 +241,19 @@ def test_snapshots_are_loadable_policies_and_leave_training_unchanged(
         Trainer(tiny(), tmp_path / "bad", snapshot_every=0)
 
 
+@pytest.fixture(scope="module")
+def straight_3(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
+    """``tiny(n_epochs=3, n_envs=1)`` run without interruption (the kills' oracle)."""
+    d = tmp_path_factory.mktemp("straight") / "straight"
+    Trainer(tiny(n_epochs=3, n_envs=1), d).run(progress=False)
+    return d
+
+
 @pytest.mark.parametrize("kill_after_cycles", [1, 2, 3])
 def test_resume_after_a_kill_loses_and_repeats_nothing(
-    tmp_path: pathlib.Path, kill_after_cycles: int
+    tmp_path: pathlib.Path, kill_after_cycles: int, straight_3: pathlib.Path
 ) -> None:
     cfg = tiny(n_epochs=3, n_envs=1)
-    straight = Trainer(cfg, tmp_path / "straight")
-    straight.run(progress=False)
-
     first = Trainer(cfg, tmp_path / "killed")
     first.run(progress=False, stop_after_cycles=kill_after_cycles)
     assert first.epoch < 3
@@ -256,15 +261,15 @@ def test_resume_after_a_kill_loses_and_repeats_nothing(
     assert result.finished
     assert [m["epoch"] for m in result.metrics] == [1, 2, 3]
     final = load_policy(tmp_path / "killed")
-    ref = load_policy(tmp_path / "straight")
+    ref = load_policy(straight_3)
     for k, v in ref.actor.state_dict().items():
         torch.testing.assert_close(final.actor.state_dict()[k], v, rtol=0, atol=0)
 
-    def rows(run: str) -> list[dict[str, str]]:
-        with open(tmp_path / run / "metrics.csv") as f:
+    def rows(run: pathlib.Path) -> list[dict[str, str]]:
+        with open(run / "metrics.csv") as f:
             return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(f)]
 
-    assert rows("killed") == rows("straight")  # every epoch once, same numbers
+    assert rows(tmp_path / "killed") == rows(straight_3)  # every epoch once, same numbers
 
 
 def test_a_checkpoint_with_foreach_adam_resumes_bit_exact_with_its_own_optimizer(
