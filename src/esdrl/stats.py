@@ -20,8 +20,8 @@ Not for per-episode metrics (:mod:`esdrl.experiments.metrics`) or formatting.
 
 ``scipy.stats`` is imported on first use (:func:`_scipy_stats`), not with this module: the
 atlas and reproduce workers import this module through the per-episode metrics but never
-compute a statistic, and ``scipy.stats`` costs 1.3-1.9 s of a worker's 2.4 s start here
-(``python -X importtime -c "import esdrl.experiments.jobs"``).
+compute a statistic. ``python -X importtime -c "import esdrl.experiments.jobs"`` (what a
+worker imports) took 2.65-2.69 s with it and 0.72-0.76 s without, on the project machine.
 """
 
 from __future__ import annotations

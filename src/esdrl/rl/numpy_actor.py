@@ -3,8 +3,9 @@
 Training episodes act with it, in the trainer's process and in the collector processes
 (:mod:`esdrl.rl.collector`). It is kept apart from :mod:`esdrl.rl.networks` so that a
 collector, a fresh interpreter started by multiprocessing's spawn method, imports numpy,
-MuJoCo and the environments but not torch: torch's import is 1.9-2.7 s of a collector's
-start on the project machine (``python -X importtime``), paid at every start and resume.
+MuJoCo and the environments but not torch, at every start and resume:
+``python -X importtime -c "import esdrl.rl.collector"`` took 2.35-2.38 s with torch and
+0.28-0.47 s without, on the project machine.
 """
 
 from __future__ import annotations
