@@ -182,8 +182,9 @@ def test_sigkill_of_the_learner_leaves_no_collector_and_resume_is_exact(
     proc = subprocess.run(cli(run, 4), env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == -signal.SIGKILL, proc.stderr
     wait_until(lambda: not marked(marker), 30, "the orphaned collector to exit")
-    # the resume runs here (the CLI's own resume after a kill: tests/test_faults.py)
-    assert train(tiny(n_epochs=4), run, resume=True, progress=False).finished
+    from esdrl.cli import main  # the CLI's --resume, in this process
+
+    assert main(cli(run, 4, "--resume")[3:]) == 0
     assert same_weights(load_policy(run).actor, load_policy(straight).actor)
     assert rows(run) == rows(straight)
 

@@ -520,20 +520,6 @@ def _sweep_cfg() -> Any:
                              n_startup_trials=2, families=("push-mass",))
 
 
-@pytest.fixture
-def no_sweep_figure(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The sweep's exports without their figure (~2 s each; tests/test_sweep.py draws it):
-    what is compared here is the trials. Forked drivers inherit the patch."""
-    import importlib
-
-    export = importlib.import_module("esdrl.experiments.sweep.export")
-
-    def undrawn(rows: Any, best: Any, scenario: str, path: pathlib.Path) -> pathlib.Path:
-        return path
-
-    monkeypatch.setattr(export, "plot_optuna_sweep", undrawn)
-
-
 def _killed_at(out: pathlib.Path, k: int) -> int:
     """Run the sweep in a forked child that SIGKILLs itself at its k-th stop check (inside a
     trial, between episodes); return how it ended."""

@@ -4,7 +4,6 @@ pruning, export round trip, CLI errors. Tiny horizons (a few steps), shipped pol
 
 from __future__ import annotations
 
-import importlib
 import itertools
 import json
 import math
@@ -39,8 +38,6 @@ from esdrl.experiments.sweep import run as sweep_run
 from esdrl.experiments.sweep.study import open_journal
 
 SWEEPS = pathlib.Path(__file__).resolve().parents[1] / "sweeps"
-# The module (the package's name ``export`` is its function).
-EXPORT = importlib.import_module("esdrl.experiments.sweep.export")
 
 
 #: One tuning family of "push": its 4 severities are the cells.
@@ -54,17 +51,6 @@ def _cfg(**kw: Any) -> OptunaSweepConfig:
                                 rungs=(1, 3), run=run, n_startup_trials=2, families=FAMS)
     base.update(kw)
     return OptunaSweepConfig(**base)
-
-
-def _undrawn(rows: Any, best: Any, scenario: str, path: pathlib.Path) -> pathlib.Path:
-    return path
-
-
-@pytest.fixture
-def no_figure(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Every export but its figure (matplotlib's layout of it is ~2 s an export), for the
-    tests of trials and resumption; the figure is drawn in the export and pruning tests."""
-    monkeypatch.setattr(EXPORT, "plot_optuna_sweep", _undrawn)
 
 
 def _trials(summary: dict[str, Any], kind: str = "es") -> list[dict[str, Any]]:
@@ -125,7 +111,7 @@ def test_the_rescue_kinds_suggest_legal_settings_and_each_claims_only_its_own_se
 
 
 def test_an_interrupted_sweep_resumes_from_the_journal_keeping_finished_trials(
-    tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch, no_figure: None
+    tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch, no_sweep_figure: None
 ) -> None:
     out = tmp_path / "run"
     first = run_optuna_sweep(out, _cfg(trials={"push": 2}))
@@ -166,7 +152,7 @@ def test_an_interrupted_sweep_resumes_from_the_journal_keeping_finished_trials(
 
 
 def test_tpe_with_a_fixed_seed_and_one_worker_repeats_its_trials(
-    tmp_path: pathlib.Path, no_figure: None
+    tmp_path: pathlib.Path, no_sweep_figure: None
 ) -> None:
     cfg = _cfg(trials={"push": 4})
     a = _trials(run_optuna_sweep(tmp_path / "a", cfg))
@@ -178,7 +164,7 @@ def test_tpe_with_a_fixed_seed_and_one_worker_repeats_its_trials(
 
 
 def test_grid_sampler_runs_exactly_the_documented_old_grid(
-    tmp_path: pathlib.Path, no_figure: None
+    tmp_path: pathlib.Path, no_sweep_figure: None
 ) -> None:
     s = run_optuna_sweep(tmp_path, _cfg(sampler="grid", max_horizon=2))
     got = sorted((t["alpha"], t["k"], t["dt"]) for t in _trials(s))
@@ -276,7 +262,7 @@ def test_a_held_out_family_is_never_a_sweep_cell() -> None:
 
 
 def test_export_round_trips_through_json_and_csv(
-    tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: pathlib.Path, request: pytest.FixtureRequest
 ) -> None:
     import csv
 
@@ -311,7 +297,7 @@ def test_export_round_trips_through_json_and_csv(
         table, {**ALT_READING_SETTINGS, **data["alt_reading"]})
     assert [p["name"] for p in block["policies"]] == ["push"] and "cpu" in run["machine"]
     assert str(tmp_path) not in (out / "run.json").read_text()
-    monkeypatch.setattr(EXPORT, "plot_optuna_sweep", _undrawn)  # the figure was checked above
+    request.getfixturevalue("no_sweep_figure")  # from here on; the figure was checked above
     again = run_optuna_sweep(out, _cfg(kinds=("es", "es-goal"), trials={"push": 3}),
                              export_only=True)
     assert again["trials"] == s["trials"] and again["settings"] == s["settings"]
