@@ -190,24 +190,8 @@ def test_sigkill_of_the_learner_leaves_no_collector_and_resume_is_exact(
 
 
 # -- shutdown ------------------------------------------------------------------------------------
-def test_ctrl_c_stops_learner_and_collector_cleanly(tmp_path: pathlib.Path) -> None:
-    run, marker = tmp_path / "run", uuid.uuid4().hex
-    proc = subprocess.Popen(cli(run, 100_000), env={**os.environ, "ESDRL_TEST_MARKER": marker},
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
-    try:
-        # Ctrl-C goes to the whole process group, as from a terminal, once training runs
-        wait_until(lambda: (run / "metrics.csv").is_file() or proc.poll() is not None, 120,
-                   "the first epoch")
-        assert len(marked(marker)) >= 2  # learner and collector (and mp's tracker)
-        os.killpg(proc.pid, signal.SIGINT)
-        _, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 130, err
-    assert "Traceback" not in err and "interrupted" in err
-    wait_until(lambda: not marked(marker), 30, "every process of the run to exit")
+# Ctrl-C of the whole process group while a collector runs: tests/test_faults.py
+# (test_ctrl_c_in_the_cli_gives_one_line_and_keeps_the_work[ctrl-c]).
 
 
 def test_a_time_budget_and_an_exception_both_stop_the_collectors(

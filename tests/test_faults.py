@@ -21,6 +21,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import uuid
 import warnings
 from collections.abc import Callable, Iterator
 
@@ -308,23 +309,39 @@ def test_ctrl_c_in_the_cli_gives_one_line_and_keeps_the_work(
     tmp_path: pathlib.Path, sig: signal.Signals
 ) -> None:
     """Ctrl-C, and a plain ``kill`` (SIGTERM takes the same path), stop training at a
-    checkpoint with one line on stderr."""
-    run = tmp_path / "run"
-    sets = ["--set", "episodes_per_epoch=2", "--set", "updates_per_cycle=2", "--set",
-            "batch_size=16", "--set", "buffer_episodes=20", "--set", "eval_episodes=1",
-            "--set", "hidden=32,32"]
+    checkpoint with one line on stderr.
+
+    Ctrl-C goes to the whole process group, as from a terminal, while a collector runs:
+    the learner and the collector (and multiprocessing's tracker) all exit. The plain
+    ``kill`` reaches the learner alone, which trains in its own process here."""
+    from test_collector import marked, wait_until  # tests/ is on sys.path
+
+    run, marker = tmp_path / "run", uuid.uuid4().hex
+    sets = ["episodes_per_epoch=2", "updates_per_cycle=2", "batch_size=16",
+            "buffer_episodes=20", "eval_episodes=1", "hidden=32,32",
+            f"collectors={1 if sig == signal.SIGINT else 0}"]
     proc = subprocess.Popen(
         [sys.executable, "-m", "esdrl.cli", "train", "push", "--out", str(run), "--epochs",
-         "100000", "--no-progress", *sets],
+         "100000", "--no-progress", *[x for s in sets for x in ("--set", s)]],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "ESDRL_TEST_MARKER": marker}, start_new_session=True,
     )
-    _wait_for(lambda: (run / "metrics.csv").is_file(), proc, 120)
-    proc.send_signal(sig)
-    _, err = proc.communicate(timeout=120)
+    try:
+        _wait_for(lambda: (run / "metrics.csv").is_file(), proc, 120)
+        if sig == signal.SIGINT:
+            assert len(marked(marker)) >= 2  # learner and collector (and mp's tracker)
+            os.killpg(proc.pid, sig)
+        else:
+            proc.send_signal(sig)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
     assert proc.returncode == 130, err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert "interrupted" in err and "--resume" in err
     assert saved_epoch(run) >= 1 and leftovers(run) == []
+    wait_until(lambda: not marked(marker), 30, "every process of the run to exit")
 
 
 @pytest.mark.usefixtures("default_sigint")

@@ -521,6 +521,57 @@ def test_batched_calls_return_the_bits_of_single_calls(policy_dir: pathlib.Path)
     assert pi(grid).reshape(36, 4).tobytes() == single[:36].tobytes()
 
 
+@pytest.mark.parametrize("hidden", [(256, 256), (7,), (5, 9, 3)])
+def test_actor_shapes_are_the_torch_actors_state_dict(hidden: tuple[int, ...]) -> None:
+    from esdrl.rl.policy import actor_shapes
+
+    sd = Actor(28, 4, hidden).state_dict()
+    assert actor_shapes(28, 4, hidden) == {k: tuple(v.shape) for k, v in sd.items()}
+
+
+@pytest.mark.parametrize("which", ["trained here", "shipped pick-and-place"])
+def test_loading_without_torch_gives_the_bits_of_the_torch_loaded_actor(
+    policy_dir: pathlib.Path, which: str,
+) -> None:
+    """load_policy reads numpy arrays; the oracle reads the same file into a torch Actor
+    (safetensors.torch) and builds the fixed-order network from its parameters."""
+    from esdrl.rl.checkpoint import load_tensors
+    from esdrl.rl.policy import FixedOrderMLP
+    from esdrl.rl.pretrained import pretrained_dir
+
+    d = policy_dir if which == "trained here" else pretrained_dir("pick-and-place")
+    pi = load_policy(d)
+    actor = Actor(pi.obs_dim + pi.goal_dim, pi.act_dim, tuple(pi.meta["hidden"]))
+    actor.load_state_dict(load_tensors(d / "policy.safetensors"), strict=True)
+    oracle = FixedOrderMLP.from_actor(actor)
+    s = pi.state(_rollout_obs(pi, 40))
+    assert pi.mlp(s).tobytes() == oracle(s).tobytes()
+    for k, v in actor.state_dict().items():  # the lazily built module has the same weights
+        assert torch.equal(pi.actor.state_dict()[k], v)
+
+
+def test_loading_a_policy_and_running_an_episode_job_leaves_torch_out() -> None:
+    """What an atlas or reproduce worker does (load a shipped policy, run an ES-DRL episode)
+    does not import torch, so each worker's start does not pay for it."""
+    code = (
+        "import sys\n"
+        "from esdrl.control import ESParams\n"
+        "from esdrl.experiments.episode import EnvSpec\n"
+        "from esdrl.experiments.jobs import EpisodeJob, PolicyRef, run_job\n"
+        "from esdrl.rl.pretrained import pretrained_dir\n"
+        "ref = PolicyRef(task='push', path=str(pretrained_dir('push')), sha256='x')\n"
+        "job = EpisodeJob(experiment='T', variant='push', task='push',\n"
+        "    env=EnvSpec('esdrl/FetchPush-v0', horizon=20), controller='es-drl', seed=0,\n"
+        "    params=ESParams(), reacquire_after=None, policy=ref, settings_version='t')\n"
+        "assert run_job(job)['final_d2'] >= 0\n"
+        "print(sorted(m for m in sys.modules if m == 'torch' or m.startswith('torch.')))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]"
+
+
 def test_fixed_tanh_is_within_4_ulps_of_libm_and_exact_at_the_ends() -> None:
     import math
 

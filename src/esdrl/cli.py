@@ -484,12 +484,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except PluginError as err:
         print(f"esdrl {args.command}: error: {err}", file=sys.stderr)
         return 2
-    import torch
-
-    # Every command here runs batch-1 (or small-batch) networks, where torch's intra-op
-    # threads only contend (measured: 0.26 ms vs 15 ms a policy call with 2 threads under
-    # load). Training sets its own count from TrainConfig.torch_threads.
-    torch.set_num_threads(1)
+    if "torch" in sys.modules:  # imported by a plugin: torch is not needed to get here
+        # A plugin's batch-1 networks would only contend across torch's intra-op threads
+        # (measured: 0.26 ms vs 15 ms a policy call with 2 threads under load). Policies
+        # load and act in numpy (esdrl.rl.policy) and training sets its own count from
+        # TrainConfig.torch_threads, so no command imports torch just for this.
+        sys.modules["torch"].set_num_threads(1)
     func: Command = args.func
     on_main = threading.current_thread() is threading.main_thread()
     before = signal.signal(signal.SIGTERM, _sigterm_as_ctrl_c) if on_main else None

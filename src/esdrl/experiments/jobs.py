@@ -27,6 +27,7 @@ import json
 import math
 import multiprocessing as mp
 import signal
+import sys
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -247,7 +248,8 @@ _INITIALISED = False
 
 def init_worker(driver: int | None = None) -> None:
     """Set up a process that runs episodes: the plugins loaded (:mod:`esdrl.plugins`), one
-    torch thread; in a pool worker (``driver``: the pid of the process that started it),
+    torch thread if torch is loaded (policies load and act in numpy, so episodes do not
+    import it); in a pool worker (``driver``: the pid of the process that started it),
     Ctrl-C is ignored (the driver alone handles it and stops with every finished episode
     kept) and the worker ends when the driver does, a SIGKILL included
     (:func:`esdrl.lifetime.die_with_parent`)."""
@@ -256,13 +258,12 @@ def init_worker(driver: int | None = None) -> None:
         die_with_parent(driver)
     if _INITIALISED:
         return
-    import torch
-
     from esdrl.plugins import load_plugins
 
     load_plugins()  # the driver's (inherited ESDRL_PLUGINS) and the installed ones
 
-    torch.set_num_threads(1)
+    if "torch" in sys.modules:  # imported by a plugin or by the process that runs us
+        sys.modules["torch"].set_num_threads(1)
     if mp.parent_process() is not None:  # a pool worker: Ctrl-C is the driver's to handle
         signal.signal(signal.SIGINT, signal.SIG_IGN)
     _INITIALISED = True

@@ -27,6 +27,10 @@ Loading reads tensors with safetensors and metadata with ``json``: neither can e
 code from the file. Malformed files raise :class:`CheckpointError` with the path and what
 was wrong.
 
+torch is imported by the functions that read or write torch tensors, not with this module:
+:func:`esdrl.rl.load_policy` reads a policy through :func:`load_arrays` (numpy), so an
+atlas or reproduce worker that only loads and runs policies never pays torch's import.
+
 Fault injection (tests only, ``tests/test_faults.py``): every filesystem operation of a
 save (write, rename, unlink, rmdir, mkdir) calls :func:`esdrl.atomic.fault_point` (see
 there: ``ESDRL_FAULT_KILL_AT``, ``ESDRL_FAULT_ENOSPC_AT``, ``ESDRL_FAULT_LOG``).
@@ -40,18 +44,19 @@ import re
 import warnings
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 from numpy.typing import NDArray
 from safetensors import SafetensorError
 from safetensors.numpy import load_file as np_load_file
-from safetensors.torch import load_file, save_file
 
 from esdrl import atomic
 from esdrl.atomic import fault_point, reset_fault_counter, sha256_file
 from esdrl.outdir import note_dir
+
+if TYPE_CHECKING:
+    import torch
 
 __all__ = [
     "CHECKPOINT_FORMAT",
@@ -87,6 +92,7 @@ def package_versions() -> dict[str, str]:
     import gymnasium
     import gymnasium_robotics
     import mujoco
+    import torch
 
     import esdrl
 
@@ -118,6 +124,8 @@ def _tensors_cpu(tensors: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
 
 def save_tensors(path: Path, tensors: dict[str, torch.Tensor]) -> str:
     """Write torch tensors to ``path`` atomically; return the file's sha256."""
+    from safetensors.torch import save_file
+
     cpu = _tensors_cpu(tensors)
     return atomic.write_file(path, lambda p: save_file(cpu, str(p)), io_errors=(SafetensorError,))
 
@@ -133,6 +141,8 @@ def _read_safetensors(path: Path, loader: Any) -> Any:
 
 def load_tensors(path: Path, sha256: str | None = None) -> dict[str, torch.Tensor]:
     """Tensors of a safetensors file; with ``sha256``, the file must have that checksum."""
+    from safetensors.torch import load_file
+
     if sha256 is not None:
         verify_sha256(path, sha256)
     tensors: dict[str, torch.Tensor] = _read_safetensors(path, load_file)
@@ -140,6 +150,8 @@ def load_tensors(path: Path, sha256: str | None = None) -> dict[str, torch.Tenso
 
 
 def load_arrays(path: Path, sha256: str | None = None) -> dict[str, NDArray[Any]]:
+    """Arrays of a safetensors file, as numpy (no torch); with ``sha256``, the file must
+    have that checksum."""
     if sha256 is not None:
         verify_sha256(path, sha256)
     arrays: dict[str, NDArray[Any]] = _read_safetensors(path, np_load_file)

@@ -13,6 +13,16 @@ a different episode (E1 seed 0 under RL-only: final d2 0.03707 m with OpenBLAS's
 kernels, 0.03637 m with its SkylakeX ones). Training is not affected: the learner keeps
 torch and the training episodes act with :class:`esdrl.rl.networks.NumpyActor` (float32
 through numpy's BLAS, for speed), so a training run's bits may depend on the CPU's kernels.
+
+Loading does not import torch: the weights are read as numpy arrays
+(:func:`esdrl.rl.checkpoint.load_arrays`), their names and shapes checked against the
+actor's layout (:func:`actor_shapes`), and :class:`FixedOrderMLP` built from them. An atlas
+or reproduce worker that loads policies and runs episodes so starts without torch's
+import; :attr:`Policy.actor`, the torch module, is built on first access. Measured side by
+side with ``benchmarks/cli_startup.py --work`` (5 interleaved runs, load average 2.7 on 2
+cores), medians before / after: a fresh process that loads the shipped push policy and
+runs one 20-step ES-DRL episode, 5.9 s / 1.9 s; ``esdrl eval fetch-push --episodes 1``,
+11.5 s / 6.6 s.
 """
 
 from __future__ import annotations
@@ -22,25 +32,27 @@ import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 from numpy.typing import NDArray
 
 from esdrl import atomic
 from esdrl.rl.checkpoint import (
     CheckpointError,
-    load_tensors,
+    load_arrays,
     package_versions,
     read_json,
     verify_sha256,
 )
-from esdrl.rl.networks import Actor
 from esdrl.rl.normalizer import IdentityNormalizer, RunningNormalizer
 
+if TYPE_CHECKING:
+    from esdrl.rl.networks import Actor
+
 __all__ = ["MAX_DIM", "POLICY_FORMAT", "POLICY_FORWARD", "FixedOrderMLP", "Policy",
-           "fixed_tanh", "load_policy", "policy_file_contents", "save_policy"]
+           "actor_shapes", "fixed_tanh", "load_policy", "policy_file_contents",
+           "save_policy"]
 
 POLICY_FORMAT = "esdrl-policy/1"
 WEIGHTS, META = "policy.safetensors", "policy.json"
@@ -141,19 +153,36 @@ class FixedOrderMLP:
     @classmethod
     def from_actor(cls, actor: Actor) -> FixedOrderMLP:
         """The layers of esdrl's :class:`~esdrl.rl.networks.Actor`."""
+        from torch import nn
+
         layers: list[Layer] = []
         eps = 1e-5
         for m in actor.net:
-            if isinstance(m, torch.nn.Linear):
+            if isinstance(m, nn.Linear):
                 layers.append(("linear", m.weight.detach().numpy().T, m.bias.detach().numpy()))
-            elif isinstance(m, torch.nn.LayerNorm):
+            elif isinstance(m, nn.LayerNorm):
                 eps = float(m.eps)
                 layers.append(("layernorm", m.weight.detach().numpy(), m.bias.detach().numpy()))
-            elif isinstance(m, torch.nn.ReLU):
+            elif isinstance(m, nn.ReLU):
                 layers.append(("relu", np.zeros(0), np.zeros(0)))
             else:  # pragma: no cover - Actor only builds the three kinds
                 raise TypeError(f"unsupported layer {m!r}")
         return cls(layers, ln_eps=eps)
+
+    @classmethod
+    def from_weights(cls, weights: dict[str, NDArray[Any]], hidden: Sequence[int],
+                     *, ln_eps: float = 1e-5) -> FixedOrderMLP:
+        """The layers of an :class:`~esdrl.rl.networks.Actor` with these hidden widths,
+        from its ``state_dict`` as numpy arrays (names as :func:`actor_shapes` lists)."""
+        layers: list[Layer] = []
+        for i in range(len(hidden)):  # net.{3i}: Linear, net.{3i+1}: LayerNorm, then ReLU
+            lin, ln = f"net.{3 * i}", f"net.{3 * i + 1}"
+            layers += [("linear", weights[f"{lin}.weight"].T, weights[f"{lin}.bias"]),
+                       ("layernorm", weights[f"{ln}.weight"], weights[f"{ln}.bias"]),
+                       ("relu", np.zeros(0), np.zeros(0))]
+        out = f"net.{3 * len(hidden)}"
+        layers.append(("linear", weights[f"{out}.weight"].T, weights[f"{out}.bias"]))
+        return cls(layers, ln_eps=ln_eps)
 
     def _pre_tanh(self, s: NDArray[np.float64]) -> NDArray[np.float64]:
         """The last linear layer's output for states s of shape (rows, n_in), as
@@ -183,24 +212,45 @@ class FixedOrderMLP:
         return out.astype(np.float32).reshape(*x.shape[:-1], self.out_dim)
 
 
+def actor_shapes(n_in: int, n_out: int, hidden: Sequence[int]) -> dict[str, tuple[int, ...]]:
+    """The ``state_dict`` names and shapes of ``Actor(n_in, n_out, hidden)``
+    (:func:`esdrl.rl.networks.mlp`: Linear, LayerNorm, ReLU per hidden layer, then Linear),
+    without building it (nor importing torch)."""
+    shapes: dict[str, tuple[int, ...]] = {}
+    for i, width in enumerate(hidden):
+        shapes[f"net.{3 * i}.weight"], shapes[f"net.{3 * i}.bias"] = (width, n_in), (width,)
+        shapes[f"net.{3 * i + 1}.weight"] = shapes[f"net.{3 * i + 1}.bias"] = (width,)
+        n_in = width
+    k = 3 * len(hidden)
+    shapes[f"net.{k}.weight"], shapes[f"net.{k}.bias"] = (n_out, n_in), (n_out,)
+    return shapes
+
+
 class Policy:
     """The frozen actor mu_theta with its input normalisation; no exploration noise.
 
     Calls, single or batched, run the actor in :class:`FixedOrderMLP` (``mlp``, from
     weights copied at construction): an action is the same bits on every x86-64 CPU, and a
-    batched call returns the rows of single calls. ``actor`` is the torch module they were
-    copied from; ``benchmarks/policy_forward.py`` times the two.
+    batched call returns the rows of single calls. ``actor`` may be the torch module or its
+    ``state_dict`` as numpy arrays (what :func:`load_policy` passes, so loading needs no
+    torch); :attr:`actor` is the torch module either way, built on first access from a
+    ``state_dict``. ``benchmarks/policy_forward.py`` times the two forward passes.
     """
 
     def __init__(
         self,
-        actor: Actor,
+        actor: Actor | dict[str, NDArray[Any]],
         o_norm: RunningNormalizer,
         g_norm: RunningNormalizer,
         meta: dict[str, Any],
     ) -> None:
-        self.actor = actor  # not modified here, nor used by __call__
-        self.mlp = FixedOrderMLP.from_actor(actor)
+        if isinstance(actor, dict):
+            self._actor: Actor | None = None
+            self._weights = actor
+            self.mlp = FixedOrderMLP.from_weights(actor, meta["hidden"])
+        else:
+            self._actor = actor  # not modified here, nor used by __call__
+            self.mlp = FixedOrderMLP.from_actor(actor)
         identity = isinstance(o_norm, IdentityNormalizer)
         self._mean = np.concatenate([o_norm.mean, g_norm.mean]) * (not identity)
         self._std = np.where(identity, 1.0, np.concatenate([o_norm.std, g_norm.std]))
@@ -211,6 +261,22 @@ class Policy:
         self.obs_dim: int = int(meta["obs_dim"])
         self.goal_dim: int = int(meta["goal_dim"])
         self.act_dim: int = int(meta["act_dim"])
+
+    @property
+    def actor(self) -> Actor:
+        """The actor as a torch module (frozen); built, and torch imported, on first use
+        when the policy was loaded from a file."""
+        if self._actor is None:
+            import torch
+
+            from esdrl.rl.networks import Actor
+
+            actor = Actor(self.obs_dim + self.goal_dim, self.act_dim,
+                          tuple(self.meta["hidden"]))
+            actor.load_state_dict({k: torch.from_numpy(np.array(v))
+                                   for k, v in self._weights.items()}, strict=True)
+            self._actor = actor.requires_grad_(False)
+        return self._actor
 
     def state(self, obs: dict[str, NDArray[Any]]) -> NDArray[np.float32]:
         """s = [o; g] (normalised as in training), batched over leading axes; a missing,
@@ -330,10 +396,8 @@ def load_policy(path: str | Path, *, env_id: str | None = None) -> Policy:
         raise CheckpointError(f"{meta_path}: no weights_sha256 (written by an esdrl from "
                               f"before checksums); run `esdrl migrate {path}` once")
     verify_sha256(path / WEIGHTS, meta["weights_sha256"])
-    tensors = load_tensors(path / WEIGHTS)
-    with torch.device("meta"):  # the shapes the sizes imply, without allocating them
-        shapes = Actor(obs_dim + goal_dim, act_dim, hidden).state_dict()
-    expected = {k: tuple(v.shape) for k, v in shapes.items()}
+    tensors = load_arrays(path / WEIGHTS)
+    expected = actor_shapes(obs_dim + goal_dim, act_dim, hidden)
     got = {k: tuple(v.shape) for k, v in tensors.items()}
     if expected != got:
         diff = sorted(set(expected.items()) ^ set(got.items()))[:4]
@@ -341,16 +405,15 @@ def load_policy(path: str | Path, *, env_id: str | None = None) -> Policy:
             f"{path / WEIGHTS}: weights do not match an actor for obs {obs_dim} + goal "
             f"{goal_dim} -> action {act_dim}, hidden {hidden}; differing entries: {diff}"
         )
-    bad = [k for k, v in tensors.items() if not v.dtype.is_floating_point]
+    bad = [k for k, v in tensors.items() if v.dtype.kind != "f"]
     if bad:
         raise CheckpointError(f"{path / WEIGHTS}: weights {bad[:4]} are not real floats "
                               f"({tensors[bad[0]].dtype})")
-    bad = [k for k, v in tensors.items() if not torch.isfinite(v).all()]
+    bad = [k for k, v in tensors.items() if not np.isfinite(v).all()]
     if bad:
         raise CheckpointError(f"{path / WEIGHTS}: weights {bad[:4]} are not finite")
-    actor = Actor(obs_dim + goal_dim, act_dim, hidden)
-    actor.load_state_dict(tensors, strict=True)
-    actor.requires_grad_(False)
+    # The actor's parameters are float32, as a torch module's load_state_dict makes them.
+    weights = {k: v.astype(np.float32) for k, v in tensors.items()}
     if meta.get("normalize", False):
         o_norm = RunningNormalizer(obs_dim, clip=clip)
         g_norm = RunningNormalizer(goal_dim, clip=clip)
@@ -361,4 +424,4 @@ def load_policy(path: str | Path, *, env_id: str | None = None) -> Policy:
             raise CheckpointError(f"{meta_path}: bad normaliser statistics ({err})") from None
     else:
         o_norm, g_norm = IdentityNormalizer(obs_dim), IdentityNormalizer(goal_dim)
-    return Policy(actor, o_norm, g_norm, meta)
+    return Policy(weights, o_norm, g_norm, meta)
