@@ -13,7 +13,8 @@ are the same on every backend, and so is each episode's record (same seeds, same
 
 * ``local`` (the default, no extra dependency): the driver itself with ``jobs=1``, else a
   pool of ``jobs`` spawned worker processes. Workers load each policy and build each env
-  once, run with ``torch.set_num_threads(1)`` and ignore SIGINT: Ctrl-C reaches the driver
+  once, start without torch (policies load and act in numpy; one torch thread if a
+  plugin imports it) and ignore SIGINT: Ctrl-C reaches the driver
   alone, which stops with every finished episode kept. A worker ends with its driver, a
   SIGKILL of the driver included (:func:`esdrl.lifetime.die_with_parent`).
 * ``ray`` (``pip install 'esdrl[ray]'``; :mod:`esdrl.experiments.ray_backend`): each
