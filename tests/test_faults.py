@@ -404,11 +404,11 @@ def test_ctrl_c_during_reproduce_keeps_the_finished_episodes(
 
 # -- output folders ----------------------------------------------------------------------------
 def cli(*args: str, capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
-    """Run the CLI in-process; return (exit code, stderr)."""
-    from esdrl.cli import main
+    """Run the CLI in-process (tests/test_rl.py's ``_esdrl``); return (exit code, stderr)."""
+    from test_rl import _esdrl  # tests/ is on sys.path
 
-    code = main(list(args))
-    return code, capsys.readouterr().err
+    code, _, err = _esdrl(capsys, *args)
+    return code, err
 
 
 def one_line(err: str) -> str:
