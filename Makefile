@@ -1,7 +1,8 @@
 # Two entry points, each creating or reusing .venv by itself:
 #   make reproduce   the main job
 #   make test        the default test suite, on every core (pytest-xdist, a module per
-#                    worker; < 15 min on 2 cores)
+#                    worker, handed out heaviest first: tests/conftest.py's HEAVY_FIRST;
+#                    < 15 min on 2 cores)
 #   make docs        the documentation site (mkdocs) into build/site/, after running its
 #                    examples (tests/test_docs.py)
 #   make media       the README's rollout GIFs (docs/results/media/e{1,2,3}.gif, seed 0, full
@@ -28,10 +29,10 @@ reproduce: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/mypy src
-	$(BIN)/pytest -q -n auto --dist loadscope
+	$(BIN)/pytest -q -n auto --dist loadscope --no-loadscope-reorder
 
 test-all: $(STAMP)
-	$(BIN)/pytest -q -n auto --dist loadscope -m ''
+	$(BIN)/pytest -q -n auto --dist loadscope --no-loadscope-reorder -m ''
 
 bench: $(STAMP)
 	$(BIN)/pip install -q -e '.[dev,bench]'
