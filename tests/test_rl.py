@@ -370,6 +370,24 @@ def test_truncated_weights_fail_with_a_clear_error(policy_dir: pathlib.Path,
         load_policy(d)
 
 
+def test_bfloat16_weights_are_refused_naming_the_file(policy_dir: pathlib.Path,
+                                                       tmp_path: pathlib.Path) -> None:
+    """A policy is read as numpy arrays, and numpy has no bfloat16: a clear error, not a
+    traceback, even with a matching checksum."""
+    import hashlib
+
+    from safetensors.torch import load_file, save_file
+
+    d = _copy(policy_dir, tmp_path / "p")
+    w = d / "policy.safetensors"
+    save_file({k: v.to(torch.bfloat16) for k, v in load_file(str(w)).items()}, str(w))
+    meta = json.loads((d / "policy.json").read_text())
+    meta["weights_sha256"] = hashlib.sha256(w.read_bytes()).hexdigest()
+    (d / "policy.json").write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match=r"policy\.safetensors: not a readable.*bfloat16"):
+        load_policy(d)
+
+
 def test_corrupt_json_fails_with_a_clear_error(policy_dir: pathlib.Path,
                                                tmp_path: pathlib.Path) -> None:
     d = _copy(policy_dir, tmp_path / "p")

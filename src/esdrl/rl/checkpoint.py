@@ -135,7 +135,8 @@ def _read_safetensors(path: Path, loader: Any) -> Any:
         raise CheckpointError(f"{path}: file not found")
     try:
         return loader(str(path))
-    except (SafetensorError, OSError, ValueError, RuntimeError) as err:
+    # TypeError: a dtype numpy has no type for (bfloat16), read through safetensors.numpy
+    except (SafetensorError, OSError, ValueError, RuntimeError, TypeError) as err:
         raise CheckpointError(f"{path}: not a readable safetensors file ({err})") from None
 
 
