@@ -5,6 +5,7 @@ SIGKILLed."""
 
 from __future__ import annotations
 
+import ast
 import copy
 import csv
 import os
@@ -251,11 +252,21 @@ def test_an_error_inside_a_collector_reaches_the_learner_with_its_traceback(
             pool.receive()
 
 
+def torch_modules_after(code: str) -> list[str]:
+    """The torch modules a fresh interpreter holds after running ``code`` (which must
+    succeed)."""
+    probe = "import sys\nprint(sorted(m for m in sys.modules if m.split('.')[0] == 'torch'))\n"
+    r = subprocess.run([sys.executable, "-c", code + probe], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    mods: list[str] = ast.literal_eval(r.stdout.strip().splitlines()[-1])
+    return mods
+
+
 def test_a_collector_process_does_not_import_torch() -> None:
     """What a collector imports and runs (this module, the environments, the numpy actor)
     leaves torch out, so that each collector's start does not pay for torch's import."""
     code = (
-        "import sys\n"
         "import numpy as np\n"
         "from esdrl.rl import preset\n"
         "from esdrl.rl.collector import run_episodes, space_dims, training_envs, explore\n"
@@ -267,9 +278,5 @@ def test_a_collector_process_does_not_import_torch() -> None:
         "rng = np.random.default_rng(0)\n"
         "run_episodes(envs, [0], lambda o_, g_: explore(\n"
         "    actor(np.concatenate([o_, g_], -1)), 0.1, 0.1, rng), o, g, a)\n"
-        "print(sorted(m for m in sys.modules if m == 'torch' or m.startswith('torch.')))\n"
     )
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                       timeout=120)
-    assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "[]"
+    assert torch_modules_after(code) == []

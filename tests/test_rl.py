@@ -571,8 +571,9 @@ def test_loading_without_torch_gives_the_bits_of_the_torch_loaded_actor(
 def test_loading_a_policy_and_running_an_episode_job_leaves_torch_out() -> None:
     """What an atlas or reproduce worker does (load a shipped policy, run an ES-DRL episode)
     does not import torch, so each worker's start does not pay for it."""
+    from test_collector import torch_modules_after  # tests/ is on sys.path
+
     code = (
-        "import sys\n"
         "from esdrl.control import ESParams\n"
         "from esdrl.experiments.episode import EnvSpec\n"
         "from esdrl.experiments.jobs import EpisodeJob, PolicyRef, run_job\n"
@@ -582,12 +583,8 @@ def test_loading_a_policy_and_running_an_episode_job_leaves_torch_out() -> None:
         "    env=EnvSpec('esdrl/FetchPush-v0', horizon=20), controller='es-drl', seed=0,\n"
         "    params=ESParams(), reacquire_after=None, policy=ref, settings_version='t')\n"
         "assert run_job(job)['final_d2'] >= 0\n"
-        "print(sorted(m for m in sys.modules if m == 'torch' or m.startswith('torch.')))\n"
     )
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                       timeout=120)
-    assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "[]"
+    assert torch_modules_after(code) == []
 
 
 def test_fixed_tanh_is_within_4_ulps_of_libm_and_exact_at_the_ends() -> None:

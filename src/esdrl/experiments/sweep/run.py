@@ -315,12 +315,8 @@ def _worker_main(ctx: _Context, studies: Sequence[tuple[str, str, str]], driver:
 
     die_with_parent(driver)  # a killed driver leaves no worker running trials
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the driver sets ctx.stop on Ctrl-C
-    import sys
-
-    # Trials run episodes, whose policies load and act in numpy: torch is not imported
-    # here (its import is seconds per worker); if a plugin imported it, one thread.
-    if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(1)
+    # Torch's thread count: the trials' episodes run through esdrl.experiments.jobs.run_job,
+    # whose init_worker sets it (without importing torch, which the episodes do not use).
     _worker_loop(ctx, studies)
 
 
