@@ -265,6 +265,7 @@ def test_a_checkpoint_written_before_the_field_existed_still_resumes(
     state_path = ckpt / "state.json"
     state = json.loads(state_path.read_text())
     del state["config"]["randomize"]  # as written before TrainConfig.randomize
+    del state["config"]["randomize_ramp"]  # and before its curriculum
     state_path.write_text(json.dumps(state))
     result = train(_tiny(n_epochs=2), tmp_path, resume=True, progress=False)
     assert result.finished and result.epochs == 2
@@ -285,3 +286,73 @@ def test_eval_under_randomisation_reports_its_spec_and_nominal_ranges_change_not
     assert {**nominal.to_dict(), "randomize": None} == plain.to_dict()
     slow = evaluate_policy(pol, episodes=3, seed=5, randomize="gain=0.1:0.1")
     assert slow.mean_final_d2 != plain.mean_final_d2
+
+
+# -- the curriculum (randomize_ramp) -------------------------------------------------------------
+def test_a_width_scales_the_log_draw_and_leaves_the_episode_start_and_generator_alone() -> None:
+    """Width 1 is the draw without a curriculum bit for bit, width 0 the nominal values, and
+    width w the full-width value to the power w; the generator is consumed alike, so the
+    episode's start is the same at every width."""
+    def sample(width: float | None, seed: int) -> tuple[dict[str, float], np.ndarray]:
+        env = DomainRandomization(gym.make(PUSH), SPEC)
+        if width is not None:
+            env.set_width(width)
+        obs, info = env.reset(seed=seed)
+        env.close()
+        return info["randomization"], obs["observation"]
+
+    for seed in (1, 2, 3):
+        full, o_full = sample(None, seed)
+        assert sample(1.0, seed) == (full, pytest.approx(o_full, abs=0))
+        nominal, o_nom = sample(0.0, seed)
+        assert nominal == {"friction": 1.0, "mass": 1.0, "gain": 1.0}
+        np.testing.assert_array_equal(o_nom, o_full)
+        half, _ = sample(0.5, seed)
+        for k, v in full.items():
+            assert half[k] == pytest.approx(math.sqrt(v), rel=1e-12)
+    env = DomainRandomization(gym.make(PUSH), SPEC)
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="randomize width"):
+            env.set_width(bad)
+    env.close()
+
+
+def test_the_ramp_widens_linearly_and_needs_ranges() -> None:
+    cfg = _tiny(randomize="gain=0.1:1", randomize_ramp=4)
+    assert [cfg.randomize_width(e) for e in range(6)] == [0.0, 0.25, 0.5, 0.75, 1.0, 1.0]
+    assert _tiny(randomize="gain=0.1:1").randomize_width(0) == 1.0
+    with pytest.raises(ValueError, match=r"TrainConfig.randomize_ramp=3: needs randomize"):
+        _tiny(randomize_ramp=3)
+    with pytest.raises(ValueError, match=r"TrainConfig.randomize_ramp=-1"):
+        _tiny(randomize="gain=0.1:1", randomize_ramp=-1)
+
+
+@pytest.mark.parametrize("collectors", [0, 1], ids=["in-process", "collector"])
+def test_each_training_episode_ran_at_its_ramp_width(
+    tmp_path: pathlib.Path, collectors: int,
+) -> None:
+    """Oracle: replaying a stored episode's actions in a fresh env at the ramp width of the
+    episode's index reproduces its stored observations bit for bit; at another width it
+    does not (gain scales every gripper move, so a wrong width shows from the first step)."""
+    from esdrl.rl.seeding import STREAM_TRAIN, episode_seed
+
+    cfg = _tiny(randomize="gain=0.1:1", randomize_ramp=3, n_envs=2, n_epochs=3,
+                collectors=collectors)
+    with Trainer(cfg, tmp_path / "run") as t:
+        t.run(progress=False)
+        o, a = t.replay.o[:6].copy(), t.replay.a[:6].copy()
+
+    def replay(e: int, width: float) -> np.ndarray:
+        env = DomainRandomization(gym.make(PUSH), cfg.randomize)  # type: ignore[arg-type]
+        env.set_width(width)
+        obs, _ = env.reset(seed=episode_seed(cfg.seed, STREAM_TRAIN, e))
+        out = [obs["observation"]]
+        for act in a[e]:
+            obs = env.step(act)[0]
+            out.append(obs["observation"])
+        env.close()
+        return np.asarray(out, np.float32)
+
+    for e in range(6):
+        np.testing.assert_array_equal(replay(e, cfg.randomize_width(e)), o[e])
+    assert not np.array_equal(replay(1, 1.0), o[1])  # episode 1 ran at width 1/3

@@ -23,6 +23,13 @@ only degenerate nominal ranges *is* the plain env, bit for bit.
 The sampled values are in ``info["randomization"]`` (a dict, friction/mass/gain) at reset
 and at every step.
 
+**Curriculum.** :meth:`DomainRandomization.set_width` narrows the ranges, in log space, about
+the nominal value 1: with width w in [0, 1] a value is ``exp(w * U(ln LO, ln HI))``, the same
+draw as at full width raised to the power w, so w = 0 is the nominal task, w = 1 the full
+ranges (bit for bit the draw without a curriculum) and the generator is consumed the same
+way at every width. The trainer's ``randomize_ramp`` widens it episode by episode
+(:meth:`esdrl.rl.config.TrainConfig.randomize_width`).
+
 Ranges: friction within the validated :data:`~esdrl.envs.friction_patches.MU_RANGE`
 (0.1-10; the contact is stiffened above mu = 1 like a friction patch's), mass and gain
 finite and > 0. :func:`parse_randomize` reads the CLI's ``friction=LO:HI,mass=LO:HI,
@@ -163,6 +170,7 @@ class DomainRandomization(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConst
         self.ranges = ranges
         self.active = ranges.active()
         self.values: dict[str, float] = {}
+        self.width = 1.0
         inner = env
         self._mass: MassScale | None = None
         self._friction: BlockFriction | None = None
@@ -177,11 +185,25 @@ class DomainRandomization(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConst
             inner = ActuationGain(inner, lambda _t: (self._gain,) * 3)
         super().__init__(inner)
 
+    def set_width(self, width: float) -> None:
+        """Narrow the ranges to ``width`` of their log width about 1 from the next reset on
+        (module docstring, *Curriculum*); 1 is the full ranges."""
+        w = _finite("randomize width", width, width)
+        if not 0.0 <= w <= 1.0:
+            raise ValueError(f"randomize width={width!r}: must lie in [0, 1]")
+        self.width = w
+
     def _sample(self) -> None:
         rng = self.np_random
+        w = self.width
         for name, (lo, hi) in self.active.items():
-            # log-uniform on [lo, hi]: exp(U(ln lo, ln hi)); lo == hi gives lo exactly
-            v = lo if lo == hi else float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
+            # log-uniform on [lo, hi]: exp(U(ln lo, ln hi)); lo == hi gives lo exactly.
+            # Width w < 1 (a curriculum) scales the exponent: exp(w * U(ln lo, ln hi)).
+            if lo == hi:
+                v = lo if w == 1.0 else float(math.exp(w * math.log(lo)))
+            else:
+                u = rng.uniform(math.log(lo), math.log(hi))
+                v = float(math.exp(u if w == 1.0 else w * u))
             self.values[name] = v
         if self._friction is not None:
             self._friction.set_mu(self.values["friction"])

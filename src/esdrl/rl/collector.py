@@ -102,6 +102,21 @@ def training_envs(cfg: TrainConfig, n: int) -> list[gym.Env[Any, Any]]:
     return envs
 
 
+def set_randomize_widths(cfg: TrainConfig, envs: Sequence[gym.Env[Any, Any]],
+                         first: int) -> None:
+    """Before training episodes ``first, first + 1, ...`` in ``envs``: each env's
+    randomisation width for its episode (``cfg.randomize_ramp``'s curriculum); no-op without
+    a ramp."""
+    if not cfg.randomize_ramp:
+        return
+    from esdrl.envs.randomize import DomainRandomization
+
+    for i, env in enumerate(envs):
+        if not isinstance(env, DomainRandomization):
+            raise TypeError(f"training env {i} is not wrapped in DomainRandomization")
+        env.set_width(cfg.randomize_width(first + i))
+
+
 def space_dims(env: gym.Env[Any, Any]) -> tuple[int, int, int]:
     """Sizes of a Fetch task's observation, goal and action."""
     space = env.observation_space
@@ -220,6 +235,7 @@ def _collector_main(
                          actor, o_norm, g_norm)
             seeds = [episode_seed(cfg.seed, STREAM_TRAIN, first + env_offset + i)
                      for i in range(n_envs)]
+            set_randomize_widths(cfg, envs, first + env_offset)
             ep, outcome = run_episodes(envs, seeds, act, obs_dim, goal_dim, act_dim)
             conn.send(("ep", ep, outcome, rng.bit_generator.state))
     except (EOFError, BrokenPipeError, ConnectionResetError):

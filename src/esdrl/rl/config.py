@@ -98,6 +98,11 @@ class TrainConfig:
     """Domain randomisation of the training episodes, ``friction=LO:HI,mass=LO:HI,gain=LO:HI``
     (any subset; :mod:`esdrl.envs.randomize`), stored in canonical form; None: none. The
     in-training evaluation always runs on the nominal task."""
+    randomize_ramp: int = 0
+    """A curriculum for ``randomize``: training episode e draws its values with the ranges
+    narrowed in log space to ``w = min(1, e / randomize_ramp)`` of their width about the
+    nominal value 1 (``exp(w * U(ln LO, ln HI))``: episode 0 is the nominal task, episode
+    ``randomize_ramp`` on the full ranges); 0: the full ranges from the first episode."""
     n_step: int = 1
     """TD targets over n-step returns, truncated at the time limit and uncorrected for the
     behaviour policy (:meth:`esdrl.rl.buffer.EpisodeReplay.sample`); 1: the one-step
@@ -124,7 +129,8 @@ class TrainConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise bad(name, "must be an integer >= 1")
-        for name in ("updates_per_cycle", "eval_episodes", "seed", "collectors"):
+        for name in ("updates_per_cycle", "eval_episodes", "seed", "collectors",
+                     "randomize_ramp"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise bad(name, "must be an integer >= 0")
@@ -165,6 +171,15 @@ class TrainConfig:
             except ValueError as err:
                 raise bad("randomize", str(err)) from None
             object.__setattr__(self, "randomize", spec)
+        elif self.randomize_ramp:
+            raise bad("randomize_ramp", "needs randomize (there are no ranges to widen)")
+
+    def randomize_width(self, episode: int) -> float:
+        """The width of the randomisation ranges for training episode ``episode`` (0-based):
+        ``min(1, episode / randomize_ramp)``, 1 without a ramp (``randomize_ramp``)."""
+        if not self.randomize_ramp:
+            return 1.0
+        return min(1.0, episode / self.randomize_ramp)
 
     @property
     def env_id(self) -> str:

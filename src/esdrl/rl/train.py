@@ -63,6 +63,7 @@ from esdrl.rl.collector import (
     PolicyVector,
     explore,
     run_episodes,
+    set_randomize_widths,
     space_dims,
     training_envs,
 )
@@ -322,6 +323,7 @@ class Trainer:
                 episode_seed(cfg.seed, STREAM_TRAIN, self.episodes + i)
                 for i in range(cfg.n_envs)
             ]
+            set_randomize_widths(cfg, self.envs, self.episodes)
             ep, outcome = self._rollout(seeds, exploring=True)
         self.replay.add(ep)
         self.o_norm.update(ep["o"])
