@@ -317,6 +317,100 @@ def test_tiny_atlas_writes_records_answer_and_figures_and_a_rerun_computes_nothi
     assert f"all computed by 1 run(s): {len(res.plan.jobs)} in " in (out / "atlas.md").read_text()
 
 
+def test_a_rerun_reusing_a_published_csv_computes_only_the_changed_rungs_episodes(
+    tmp_path: Path,
+) -> None:
+    """Oracle: the first run's own records. After one rung's policy changes, a run into a
+    new folder with ``reuse=`` the first run's atlas.csv computes exactly that rung's
+    episodes; every other row is the first run's, column for column."""
+    ladder = _ladder(tmp_path)
+    cfg = AtlasConfig(families=("push-mass",), ladder=str(ladder), figures=False,
+                      run=RunOptions(seeds=2, max_horizon=3, progress=False))
+    run_atlas(tmp_path / "a", cfg, announce=False)
+    weak = ladder / "push-weak" / "policy.json"
+    weak.write_text(weak.read_text() + "  ")  # a new sha256: new episode definitions
+    second = run_atlas(tmp_path / "b", cfg, announce=False, reuse=tmp_path / "a" / "atlas.csv")
+    changed = {r["key"] for r in second.plan.rows if r["policy"] == "push-weak"}
+    assert 0 < len(changed) < len(second.plan.jobs)
+    assert second.new_episodes == len(changed)
+
+    def rows(folder: str) -> list[dict[str, str]]:
+        with (tmp_path / folder / "atlas.csv").open() as f:
+            return list(csv.DictReader(f))
+
+    a, b = rows("a"), rows("b")
+    assert len(a) == len(b)
+    kept = [(x, y) for x, y in zip(a, b, strict=True) if x["policy"] != "push-weak"]
+    assert kept and all(x == y for x, y in kept)
+    assert all(x["config_hash"] != y["config_hash"] for x, y in zip(a, b, strict=True)
+               if x["policy"] == "push-weak")
+    run = json.loads((tmp_path / "b" / "run.json").read_text())["runs"][-1]
+    assert run["reused_episodes"] == len(second.plan.jobs) - len(changed)
+    assert run["reused_from"] == "../a/atlas.csv"
+    assert "taken from ../a/atlas.csv" in (tmp_path / "b" / "atlas.md").read_text()
+    # a rerun of the new folder reuses nothing more and computes nothing
+    again = run_atlas(tmp_path / "b", cfg, announce=False, reuse=tmp_path / "a" / "atlas.csv")
+    assert again.new_episodes == 0
+    assert json.loads((tmp_path / "b" / "run.json").read_text())["runs"][-1][
+        "reused_episodes"] == 0
+
+
+_CSV_ROW = {"family": "push-mass", "task": "push", "severity": "x1", "severity_rank": "0",
+            "severity_value": "1.0", "policy": "push-top", "policy_success": "0.95",
+            "policy_env_steps": "1000", "controller": "rl", "seed": "0", "metric": "final_d2",
+            "final_d2": "0.25", "mean_d2": "0.2", "min_d2": "0.1", "success": "False",
+            "off_table": "False", "unstable": "False", "time_to_goal": "", "t_c": "",
+            "n_handoffs": "0", "steps": "3", "horizon": "3",
+            "config_hash": "0123456789abcdef", "wall_s": "0.5"}
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    ({"success": None}, r"not an atlas.csv \(no column success\)"),
+    ({"success": "maybe"}, r"line 2, success: 'maybe' is not True or False"),
+    ({"steps": "1.5"}, r"line 2, steps: '1.5' is not an integer"),
+    ({"final_d2": "nan"}, r"line 2, final_d2: 'nan' is not finite"),
+    ({"config_hash": "0123"}, r"line 2, config_hash: '0123' is not 16 hex digits"),
+    ({"again": {"final_d2": "0.3"}}, r"line 3: the episode of line 2 .* with other values"),
+])
+def test_a_bad_csv_to_reuse_is_one_error_naming_file_line_and_column_and_nothing_is_stored(
+    tmp_path: Path, change: dict[str, Any], message: str,
+) -> None:
+    from esdrl.experiments.atlas.reuse import read_atlas_csv
+
+    row = dict(_CSV_ROW)
+    second = dict(row, **change.pop("again", {})) if "again" in change else None
+    for k, v in change.items():
+        if v is None:
+            del row[k]
+        else:
+            row[k] = v
+    path = tmp_path / "atlas.csv"
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(row))
+        w.writeheader()
+        w.writerow(row)
+        if second is not None:
+            w.writerow(second)
+    with pytest.raises(ValueError, match=re.escape(str(path)) + ".*" + message):
+        read_atlas_csv(path)
+    # same row twice with the same values is one episode in two cells: fine
+    ok = tmp_path / "ok.csv"
+    with ok.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(_CSV_ROW))
+        w.writeheader()
+        w.writerows([_CSV_ROW, dict(_CSV_ROW, family="push-gain", wall_s="0.7")])
+    got = read_atlas_csv(ok)
+    assert got == {("0123456789abcdef", "rl", 0): {
+        "final_d2": 0.25, "mean_d2": 0.2, "min_d2": 0.1, "success": False,
+        "off_table": False, "unstable": False, "time_to_goal": None, "t_c": None,
+        "n_handoffs": 0, "steps": 3, "wall_s": 0.5}}
+    cfg = AtlasConfig(families=("push-mass",), ladder=str(_ladder(tmp_path)), figures=False,
+                      run=RunOptions(seeds=1, max_horizon=3, progress=False))
+    with pytest.raises(ValueError, match=message):
+        run_atlas(tmp_path / "out", cfg, announce=False, reuse=path)
+    assert not (tmp_path / "out" / "episodes.jsonl").exists()
+
+
 def test_cli_prints_the_plan_and_rejects_an_unknown_family(
     tmp_path: Path, capsys: pytest.CaptureFixture[str],
 ) -> None:

@@ -10,8 +10,8 @@
                 [--export-only] [--policy-push P] [--policy-pnp P]
     esdrl atlas [--quick] [--out DIR] [--jobs N] [--seeds N] [--first-seed S]
                 [--families F,...] [--controllers C,...] [--ladder DIR] [--rungs R,...]
-                [--env ID [--env-kwargs JSON] [--task T]] [--plan] [--no-figures]
-                [--backend {local,ray}] [--address HOST:PORT]
+                [--env ID [--env-kwargs JSON] [--task T]] [--reuse CSV] [--plan]
+                [--no-figures] [--backend {local,ray}] [--address HOST:PORT]
 
 ``--backend ray`` runs each episode as a Ray task (``pip install 'esdrl[ray]'``): on a
 local Ray instance with ``--jobs`` CPUs, or on the cluster whose head is ``--address``.
@@ -221,8 +221,14 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
             with tempfile.TemporaryDirectory() as tmp:
                 plan = plan_atlas(cfg, Path(tmp))
                 print(describe_plan(plan, cfg, count_done(plan, Path(args.out))))
+                if args.reuse is not None:
+                    from esdrl.experiments.atlas.reuse import count_reusable
+
+                    n = count_reusable(args.reuse, plan.jobs, Path(args.out))
+                    print(f"--reuse {args.reuse}: {n} of the episodes to run are in it "
+                          "(taken, not run)")
             return 0
-        res = run_atlas(args.out, cfg)
+        res = run_atlas(args.out, cfg, reuse=args.reuse)
     except (ValueError, FileNotFoundError, CheckpointError) as err:
         print(f"esdrl atlas: error: {err}", file=sys.stderr)
         return 2
@@ -340,6 +346,10 @@ def add_subcommands(sub: Any, *, parents: list[argparse.ArgumentParser] | None =
                    help="gym.make keywords of --env, a JSON object")
     a.add_argument("--task", default=None, choices=("push", "pick-and-place"),
                    help="the task of an --env id esdrl does not know")
+    a.add_argument("--reuse", default=None, metavar="CSV",
+                   help="a published atlas.csv (e.g. docs/atlas/atlas.csv): its episodes whose "
+                   "definition is the plan's (same config hash) are taken, not run, so a rerun "
+                   "after a policy change computes only that rung's episodes")
     a.add_argument("--plan", action="store_true",
                    help="print the plan's size and estimated cost, run nothing")
     a.add_argument("--no-figures", action="store_true")

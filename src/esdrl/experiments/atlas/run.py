@@ -43,6 +43,7 @@ from esdrl.experiments.atlas.plan import (
     describe_plan,
     plan_atlas,
 )
+from esdrl.experiments.atlas.reuse import reuse_csv
 from esdrl.experiments.atlas.writeup import write_atlas_md
 from esdrl.experiments.compare import Comparison
 from esdrl.experiments.provenance import check_one_evidence_base, read_run_json, write_run_json
@@ -142,16 +143,26 @@ def _score_json(r: ScoreRow) -> dict[str, Any]:
 
 
 def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
-              announce: bool = True) -> AtlasResult:
-    """Run (or resume) the atlas and write records, comparisons, atlas.md and figures."""
+              announce: bool = True, reuse: str | Path | None = None) -> AtlasResult:
+    """Run (or resume) the atlas and write records, comparisons, atlas.md and figures.
+
+    ``reuse``: a published ``atlas.csv`` whose episodes are taken instead of run where
+    their definition is the plan's (same config hash; :mod:`esdrl.experiments.atlas.reuse`).
+    """
     cfg = cfg or AtlasConfig()
+    if reuse is not None:
+        reuse = Path(reuse).resolve()
+        if not reuse.is_file():
+            raise FileNotFoundError(f"reuse {reuse.name}: no such file ({reuse.parent})")
     with output_dir(out, "atlas") as d:  # before any work; refuses folders not ours
-        return _run_atlas(d, cfg, announce=announce)
+        return _run_atlas(d, cfg, announce=announce, reuse=reuse)
 
 
-def _run_atlas(out: Path, cfg: AtlasConfig, *, announce: bool) -> AtlasResult:
+def _run_atlas(out: Path, cfg: AtlasConfig, *, announce: bool,
+               reuse: Path | None = None) -> AtlasResult:
     t0 = time.perf_counter()
     plan = plan_atlas(cfg, out)
+    n_reused = reuse_csv(reuse, plan.jobs, out) if reuse is not None else 0
 
     def say(done: int) -> None:
         print(describe_plan(plan, cfg, done), flush=True)
@@ -185,9 +196,12 @@ def _run_atlas(out: Path, cfg: AtlasConfig, *, announce: bool) -> AtlasResult:
                                             out / "figures" / f"heatmap-{task}.png",
                                             n_tests=n_tests))
     runs = _run_history(out)
-    runs.append({"new_episodes": n_new, "episodes_wall_s": round(run_s, 2),
-                 "jobs": cfg.run.jobs,
-                 "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+    run_entry: dict[str, Any] = {"new_episodes": n_new, "episodes_wall_s": round(run_s, 2),
+                                 "jobs": cfg.run.jobs}
+    if reuse is not None:
+        run_entry.update(reused_episodes=n_reused, reused_from=portable_path(reuse, out))
+    run_entry["finished"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    runs.append(run_entry)
     write_atlas_md(out / "atlas.md", findings, families=plan.families, rungs=plan.rungs,
                    cfg=cfg, figures=[p.relative_to(out) for p in figures],
                    n_records=len(records), n_episodes=len(plan.jobs), episodes_wall_s=run_s,

@@ -289,13 +289,17 @@ def dr_blocks(findings: AtlasFindings, families: Sequence[Family],
 
 # -- the document ---------------------------------------------------------------------------
 def _history(runs: Sequence[Mapping[str, Any]]) -> str:
-    """The runs that computed the episodes (``run.json`` ``runs``), when there were others."""
+    """The runs that computed the episodes (``run.json`` ``runs``), when there were others,
+    and the episodes taken from a published atlas.csv (``--reuse``)."""
+    reused = "".join(f"; {r['reused_episodes']} taken from {r['reused_from']} (the same "
+                     "episode definitions, by config hash)"
+                     for r in runs if r.get("reused_episodes"))
     done = [r for r in runs if r.get("new_episodes")]
     if not done or (len(done) == 1 and done[0] is runs[-1]):
-        return ""
+        return reused
     parts = ", ".join(f"{r['new_episodes']} in {float(r['episodes_wall_s']) / 60:.1f} min with "
                       f"{r.get('jobs', '?')} worker(s)" for r in done)
-    return f"; all computed by {len(done)} run(s): {parts}"
+    return f"; all computed by {len(done)} run(s): {parts}{reused}"
 
 
 def atlas_blocks(
