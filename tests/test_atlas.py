@@ -408,7 +408,7 @@ def test_a_bad_csv_to_reuse_is_one_error_naming_file_line_and_column_and_nothing
                       run=RunOptions(seeds=1, max_horizon=3, progress=False))
     with pytest.raises(ValueError, match=message):
         run_atlas(tmp_path / "out", cfg, announce=False, reuse=path)
-    assert not (tmp_path / "out" / "episodes.jsonl").exists()
+    assert not (tmp_path / "out").exists()  # refused before the folder was made
 
 
 def test_cli_prints_the_plan_and_rejects_an_unknown_family(

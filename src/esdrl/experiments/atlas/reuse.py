@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -103,8 +103,9 @@ def read_atlas_csv(path: Path) -> dict[Key, dict[str, Any]]:
     return out
 
 
-def _reusable(path: Path, jobs: Sequence[EpisodeJob], out: Path) -> list[dict[str, Any]]:
-    rows = read_atlas_csv(path)
+def _reusable(path: Path, jobs: Sequence[EpisodeJob], out: Path,
+              rows: Mapping[Key, dict[str, Any]] | None = None) -> list[dict[str, Any]]:
+    rows = read_atlas_csv(path) if rows is None else rows
     done = read_store(out)
     source = portable_path(path, out)
     todo = []
@@ -130,10 +131,12 @@ def count_reusable(path: str | Path, jobs: Sequence[EpisodeJob], out: Path) -> i
     return len(_reusable(Path(path), jobs, out))
 
 
-def reuse_csv(path: str | Path, jobs: Sequence[EpisodeJob], out: Path) -> int:
+def reuse_csv(path: str | Path, jobs: Sequence[EpisodeJob], out: Path, *,
+              rows: Mapping[Key, dict[str, Any]] | None = None) -> int:
     """Append to ``out``'s store the episodes of ``jobs`` that it lacks and the atlas CSV
-    at ``path`` gives (module docstring); returns how many."""
-    todo = _reusable(Path(path), jobs, out)
+    at ``path`` gives (module docstring); returns how many. ``rows``: the CSV as
+    :func:`read_atlas_csv` read it already (it is read here otherwise)."""
+    todo = _reusable(Path(path), jobs, out, rows)
     if todo:
         with appender(out) as append:
             for rec in todo:

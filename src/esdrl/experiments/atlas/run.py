@@ -43,7 +43,7 @@ from esdrl.experiments.atlas.plan import (
     describe_plan,
     plan_atlas,
 )
-from esdrl.experiments.atlas.reuse import reuse_csv
+from esdrl.experiments.atlas.reuse import read_atlas_csv, reuse_csv
 from esdrl.experiments.atlas.writeup import write_atlas_md
 from esdrl.experiments.compare import Comparison
 from esdrl.experiments.provenance import check_one_evidence_base, read_run_json, write_run_json
@@ -150,19 +150,21 @@ def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
     their definition is the plan's (same config hash; :mod:`esdrl.experiments.atlas.reuse`).
     """
     cfg = cfg or AtlasConfig()
-    if reuse is not None:
-        reuse = Path(reuse).resolve()
-        if not reuse.is_file():
-            raise FileNotFoundError(f"reuse {reuse.name}: no such file ({reuse.parent})")
+    reused: tuple[Path, dict[Any, Any]] | None = None
+    if reuse is not None:  # read before the output folder is touched: a bad file costs nothing
+        path = Path(reuse).resolve()
+        if not path.is_file():
+            raise FileNotFoundError(f"reuse {path.name}: no such file ({path.parent})")
+        reused = (path, read_atlas_csv(path))
     with output_dir(out, "atlas") as d:  # before any work; refuses folders not ours
-        return _run_atlas(d, cfg, announce=announce, reuse=reuse)
+        return _run_atlas(d, cfg, announce=announce, reuse=reused)
 
 
 def _run_atlas(out: Path, cfg: AtlasConfig, *, announce: bool,
-               reuse: Path | None = None) -> AtlasResult:
+               reuse: tuple[Path, dict[Any, Any]] | None = None) -> AtlasResult:
     t0 = time.perf_counter()
     plan = plan_atlas(cfg, out)
-    n_reused = reuse_csv(reuse, plan.jobs, out) if reuse is not None else 0
+    n_reused = reuse_csv(reuse[0], plan.jobs, out, rows=reuse[1]) if reuse is not None else 0
 
     def say(done: int) -> None:
         print(describe_plan(plan, cfg, done), flush=True)
@@ -199,7 +201,7 @@ def _run_atlas(out: Path, cfg: AtlasConfig, *, announce: bool,
     run_entry: dict[str, Any] = {"new_episodes": n_new, "episodes_wall_s": round(run_s, 2),
                                  "jobs": cfg.run.jobs}
     if reuse is not None:
-        run_entry.update(reused_episodes=n_reused, reused_from=portable_path(reuse, out))
+        run_entry.update(reused_episodes=n_reused, reused_from=portable_path(reuse[0], out))
     run_entry["finished"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     runs.append(run_entry)
     write_atlas_md(out / "atlas.md", findings, families=plan.families, rungs=plan.rungs,
