@@ -412,3 +412,29 @@ def test_the_report_says_what_share_of_each_e3_track_is_beyond_the_table() -> No
     # the inset is a sensitivity check, never a cell the sweep judges a setting on
     assert not any("inset" in c.name for c in sweep_cells(("pick-and-place-track3d",))[
         "pick-and-place-track3d"])
+
+
+def _marked_folders() -> list[str]:
+    return sorted(str(p.parent.relative_to(ROOT)) for top in ("docs", "sweeps")
+                  for p in (ROOT / top).rglob(".esdrl-output.json"))
+
+
+def test_there_are_marked_result_folders() -> None:
+    assert {"docs/atlas", "docs/atlas-dr", "docs/atlas-quick", "docs/results"} <= set(
+        _marked_folders())
+
+
+@pytest.mark.parametrize("folder", _marked_folders())
+def test_a_committed_output_folder_can_be_rerun_in_place(folder: str) -> None:
+    """Its marker (current format) lists every file at a name its kind writes with the
+    digest the file has, so ``esdrl atlas --out docs/atlas --reuse docs/atlas/atlas.csv``
+    (or ``reproduce --out docs/results``) resumes the folder instead of refusing it as
+    another's. Files re-rendered elsewhere and copied in without their marker, or edited by
+    hand, fail here (``esdrl migrate`` after removing the marker re-lists a folder that is
+    esdrl's)."""
+    from esdrl.outdir import _foreign, read_marker
+
+    d = ROOT / folder
+    marker = read_marker(d)
+    assert marker is not None and marker.get("format") == "esdrl-output/2", marker
+    assert _foreign(d, marker["files"], marker["kind"]) == []
