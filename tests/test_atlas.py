@@ -318,7 +318,7 @@ def test_tiny_atlas_writes_records_answer_and_figures_and_a_rerun_computes_nothi
 
 
 def test_a_rerun_reusing_a_published_csv_computes_only_the_changed_rungs_episodes(
-    tmp_path: Path,
+    tmp_path: Path, capsys: pytest.CaptureFixture[str],
 ) -> None:
     """Oracle: the first run's own records. After one rung's policy changes, a run into a
     new folder with ``reuse=`` the first run's atlas.csv computes exactly that rung's
@@ -329,10 +329,18 @@ def test_a_rerun_reusing_a_published_csv_computes_only_the_changed_rungs_episode
     run_atlas(tmp_path / "a", cfg, announce=False)
     weak = ladder / "push-weak" / "policy.json"
     weak.write_text(weak.read_text() + "  ")  # a new sha256: new episode definitions
+    from esdrl.cli import main
+
+    assert main(["atlas", "--plan", "--families", "push-mass", "--ladder", str(ladder),
+                 "--seeds", "2", "--max-horizon", "3", "--out", str(tmp_path / "b"),
+                 "--reuse", str(tmp_path / "a" / "atlas.csv")]) == 0
+    planned = capsys.readouterr().out
     second = run_atlas(tmp_path / "b", cfg, announce=False, reuse=tmp_path / "a" / "atlas.csv")
     changed = {r["key"] for r in second.plan.rows if r["policy"] == "push-weak"}
     assert 0 < len(changed) < len(second.plan.jobs)
     assert second.new_episodes == len(changed)
+    n_reused = len(second.plan.jobs) - len(changed)
+    assert f"{n_reused} of the episodes to run are in it (taken, not run)" in planned
 
     def rows(folder: str) -> list[dict[str, str]]:
         with (tmp_path / folder / "atlas.csv").open() as f:
