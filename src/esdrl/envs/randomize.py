@@ -202,8 +202,7 @@ class DomainRandomization(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConst
             if lo == hi:
                 v = lo if w == 1.0 else float(math.exp(w * math.log(lo)))
             else:
-                u = rng.uniform(math.log(lo), math.log(hi))
-                v = float(math.exp(u if w == 1.0 else w * u))
+                v = float(math.exp(w * rng.uniform(math.log(lo), math.log(hi))))  # 1.0 * u == u
             self.values[name] = v
         if self._friction is not None:
             self._friction.set_mu(self.values["friction"])

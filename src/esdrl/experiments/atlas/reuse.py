@@ -28,7 +28,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from esdrl.experiments.jobs import EpisodeJob
+from esdrl.experiments.jobs import EpisodeJob, episode_key
 from esdrl.experiments.store import appender, read_store
 from esdrl.outdir import portable_path
 
@@ -36,7 +36,7 @@ __all__ = ["REUSED_COLUMNS", "count_reusable", "read_atlas_csv", "reuse_csv"]
 
 #: The columns a reused record takes from its row, with their types.
 REUSED_COLUMNS: dict[str, str] = {
-    "final_d2": "float", "mean_d2": "float", "min_d2": "float", "success": "bool",
+    "final_d2": "float?", "mean_d2": "float?", "min_d2": "float?", "success": "bool",
     "off_table": "bool", "unstable": "bool", "time_to_goal": "int?", "t_c": "int?",
     "n_handoffs": "int?", "steps": "int", "wall_s": "float?",
 }
@@ -47,7 +47,7 @@ Key = tuple[str, str, int]  # config_hash, controller, seed
 
 def _value(kind: str, text: str, where: str) -> Any:
     if text == "":
-        if kind.endswith("?") or kind == "float":  # the atlas writes a None float as ""
+        if kind.endswith("?"):  # the atlas writes None (a non-finite float) as ""
             return None
         raise ValueError(f"{where}: empty, expected {kind}")
     base = kind.rstrip("?")
@@ -110,10 +110,10 @@ def _reusable(path: Path, jobs: Sequence[EpisodeJob], out: Path,
     source = portable_path(path, out)
     todo = []
     for job in jobs:
-        key = job.key()
+        h = job.config_hash()  # hashed once: the key ends with it
+        key = episode_key(job.experiment, job.variant, job.controller, job.seed, h)
         if key in done:
             continue
-        h = job.config_hash()
         vals = rows.get((h, job.controller, job.seed))
         if vals is None:
             continue
