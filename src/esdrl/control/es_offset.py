@@ -82,7 +82,8 @@ class OffsetESParams:
     @property
     def step_bound(self) -> FloatArray:
         """Per-axis bound on one update, dt*sqrt(alpha*omega_i)."""
-        return self.dt * np.sqrt(self.alpha * np.asarray(self.omegas))
+        bound: FloatArray = self.dt * np.sqrt(self.alpha * np.asarray(self.omegas))
+        return bound
 
     @property
     def frozen(self) -> bool:
