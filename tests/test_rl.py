@@ -323,6 +323,99 @@ def test_resume_with_a_different_config_names_the_difference(tmp_path: pathlib.P
         train(tiny(n_epochs=2, batch_size=16), tmp_path, resume=True, progress=False)
 
 
+# -- starting a run from another run's networks (fine-tuning) ----------------------------
+@pytest.fixture(scope="module")
+def source_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[pathlib.Path, Trainer]:
+    """A finished ``tiny(n_epochs=2)`` run and its trainer (the oracle of what it holds)."""
+    d = tmp_path_factory.mktemp("source") / "source"
+    t = Trainer(tiny(n_epochs=2), d)
+    t.run(progress=False)
+    return d, t
+
+
+def test_init_takes_the_networks_moments_and_normaliser_but_nothing_else(
+    tmp_path: pathlib.Path, source_run: tuple[pathlib.Path, Trainer]
+) -> None:
+    src_dir, src = source_run
+    cfg = tiny(n_epochs=1, seed=7, actor_lr=5e-4, randomize="mass=1:3", collectors=1)
+    t = Trainer(cfg, tmp_path / "ft")
+    t.init_from(src_dir)
+    for name, module in t.agent.modules().items():
+        for k, v in src.agent.modules()[name].state_dict().items():
+            torch.testing.assert_close(module.state_dict()[k], v, rtol=0, atol=0)
+    for name, opt in t.agent.optimizers().items():
+        theirs = src.agent.optimizers()[name].state_dict()["state"]
+        mine = opt.state_dict()["state"]
+        assert mine.keys() == theirs.keys()
+        for idx in mine:
+            for k in ("exp_avg", "exp_avg_sq", "step"):
+                torch.testing.assert_close(mine[idx][k], theirs[idx][k], rtol=0, atol=0)
+    assert t.agent.actor_opt.param_groups[0]["lr"] == 5e-4  # this run's learning rate
+    for norm, theirs_n in ((t.o_norm, src.o_norm), (t.g_norm, src.g_norm)):
+        for k, v in theirs_n.state().items():
+            np.testing.assert_array_equal(norm.state()[k], v)
+    # The first episodes the collectors run act with the loaded policy.
+    from esdrl.rl.collector import PolicyVector
+
+    loaded = PolicyVector.of(src.agent.actor, src.o_norm, src.g_norm)
+    np.testing.assert_array_equal(t.lagged_policy.actor, loaded.actor)
+    np.testing.assert_array_equal(t.lagged_policy.norm, loaded.norm)
+    assert (t.epoch, t.episodes, t.env_steps, t.updates, t.cycles) == (0, 0, 0, 0, 0)
+    assert t.replay.state_meta()["size"] == 0
+    sha = json.loads(next(src_dir.glob("checkpoint-*/state.json")).read_text())["files"]
+    assert t.init == {"run": "source", "checkpoint": t.init["checkpoint"],
+                      "model_sha256": sha["model.safetensors"], "epochs": 2,
+                      "env_steps": src.env_steps, "updates": src.updates, "randomize": None}
+    with pytest.raises(ValueError, match="already begun"):
+        t.cycles = 1
+        t.init_from(src_dir)
+
+
+def test_a_run_started_from_another_records_it_and_resumes_exactly(
+    tmp_path: pathlib.Path, source_run: tuple[pathlib.Path, Trainer]
+) -> None:
+    src_dir, _ = source_run
+    cfg = tiny(n_epochs=3, n_envs=1, randomize="mass=1:3")
+    straight = train(cfg, tmp_path / "straight", init=src_dir, progress=False)
+    assert straight.finished
+    fresh = Trainer(cfg, tmp_path / "fresh")
+    fresh.run(progress=False)
+    final = load_policy(tmp_path / "straight")
+    assert final.meta["init"]["run"] == "source"
+    assert any(not torch.equal(v, final.actor.state_dict()[k])
+               for k, v in fresh.agent.actor.state_dict().items())  # the start mattered
+    killed = Trainer(cfg, tmp_path / "killed")
+    killed.init_from(src_dir)
+    killed.run(progress=False, stop_after_cycles=2)
+    resumed = train(cfg, tmp_path / "killed", resume=True, progress=False)
+    assert resumed.finished
+    again = load_policy(tmp_path / "killed")
+    assert again.meta["init"] == final.meta["init"]
+    for k, v in final.actor.state_dict().items():
+        torch.testing.assert_close(again.actor.state_dict()[k], v, rtol=0, atol=0)
+    assert str(tmp_path) not in (tmp_path / "straight" / "policy.json").read_text()
+
+
+def test_init_refuses_what_it_cannot_start_from(
+    tmp_path: pathlib.Path, source_run: tuple[pathlib.Path, Trainer],
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    src_dir, _ = source_run
+    with pytest.raises(CheckpointError, match=r"hidden.*\(32, 32\).*\(64, 64\)|hidden"):
+        Trainer(tiny(hidden=(64, 64)), tmp_path / "a").init_from(src_dir)
+    with pytest.raises(CheckpointError, match="task"):
+        Trainer(tiny("pick-and-place"), tmp_path / "b").init_from(src_dir)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(CheckpointError, match="no complete checkpoint to start from"):
+        Trainer(tiny(), tmp_path / "c").init_from(tmp_path / "empty")
+    with pytest.raises(ValueError, match="only a new run"):
+        train(tiny(), src_dir, resume=True, init=src_dir, progress=False)
+    code, _, err = _esdrl(capsys, "train", "push", "--out", str(tmp_path / "d"), "--init",
+                          str(tmp_path / "nowhere"), "--set", "hidden=32,32")
+    assert code == 2 and "no complete checkpoint to start from" in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
 def test_checkpoint_swap_leaves_a_complete_checkpoint(tmp_path: pathlib.Path) -> None:
     train(tiny(n_epochs=1), tmp_path, progress=False)
     names = {p.name for p in tmp_path.iterdir()}

@@ -1,7 +1,7 @@
 """The ``esdrl`` command line: train, eval, rollout videos, scenario maps, reproduce, sweep.
 
     esdrl --version
-    esdrl train {push,pick-and-place} --preset NAME --out DIR [--seed S] [--resume]
+    esdrl train {push,pick-and-place} --preset NAME --out DIR [--seed S] [--resume | --init RUN]
                 [--max-minutes M] [--epochs N] [--tensorboard DIR]
                 [--randomize friction=LO:HI,mass=LO:HI,gain=LO:HI]
                 [--FIELD VALUE ...] [--set FIELD=VALUE ...]   (every TrainConfig field)
@@ -122,7 +122,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         cfg = preset(args.preset, args.task, **overrides)
         result = train(cfg, args.out, resume=args.resume, max_minutes=args.max_minutes,
                        progress=not args.no_progress, snapshot_every=args.snapshot_every,
-                       tensorboard=args.tensorboard)
+                       tensorboard=args.tensorboard, init=args.init)
     except (ValueError, CheckpointError) as err:
         print(f"esdrl train: error: {err}", file=sys.stderr)
         return 2
@@ -353,6 +353,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--out", required=True, help="run directory (checkpoints, policy, CSV)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--resume", action="store_true", help="continue the run in --out")
+    t.add_argument("--init", default=None, metavar="RUN",
+                   help="start a new run from the networks, Adam moments and normaliser of run "
+                   "folder RUN's last checkpoint (fine-tuning, e.g. with --randomize); replay "
+                   "buffer, counters and random streams start afresh")
     t.add_argument("--max-minutes", type=float, default=None,
                    help="stop cleanly at a checkpoint after this much wall-clock")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")

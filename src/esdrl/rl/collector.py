@@ -93,12 +93,18 @@ def explore(
 
 def training_envs(cfg: TrainConfig, n: int) -> list[gym.Env[Any, Any]]:
     """The ``n`` environments a run's training episodes act in: ``cfg``'s task, each
-    wrapped in ``cfg.randomize``'s domain randomisation if it has one."""
+    wrapped in ``cfg.randomize``'s domain randomisation if it has one, then in
+    ``cfg.grasp_start``'s grasped starts if it has them (outside, so that the grasp settles
+    with the episode's drawn block mass)."""
     envs: list[gym.Env[Any, Any]] = [gym.make(cfg.env_id) for _ in range(n)]
     if cfg.randomize is not None:
         from esdrl.envs.randomize import DomainRandomization
 
         envs = [DomainRandomization(env, cfg.randomize) for env in envs]
+    if cfg.grasp_start:
+        from esdrl.envs.grasp_start import GraspedStart
+
+        envs = [GraspedStart(env, cfg.grasp_start) for env in envs]
     return envs
 
 
@@ -112,9 +118,12 @@ def set_randomize_widths(cfg: TrainConfig, envs: Sequence[gym.Env[Any, Any]],
     from esdrl.envs.randomize import DomainRandomization
 
     for i, env in enumerate(envs):
-        if not isinstance(env, DomainRandomization):
+        dr: Any = env
+        while not isinstance(dr, DomainRandomization) and isinstance(dr, gym.Wrapper):
+            dr = dr.env
+        if not isinstance(dr, DomainRandomization):
             raise TypeError(f"training env {i} is not wrapped in DomainRandomization")
-        env.set_width(cfg.randomize_width(first + i))
+        dr.set_width(cfg.randomize_width(first + i))
 
 
 def space_dims(env: gym.Env[Any, Any]) -> tuple[int, int, int]:

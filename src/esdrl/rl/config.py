@@ -103,6 +103,10 @@ class TrainConfig:
     narrowed in log space to ``w = min(1, e / randomize_ramp)`` of their width about the
     nominal value 1 (``exp(w * U(ln LO, ln HI))``: episode 0 is the nominal task, episode
     ``randomize_ramp`` on the full ranges); 0: the full ranges from the first episode."""
+    grasp_start: float = 0.0
+    """Fraction of the training episodes (pick-and-place only) that start with the block
+    held in the closed gripper (:class:`esdrl.envs.grasp_start.GraspedStart`); evaluation
+    always starts as stock. 0: every episode starts as stock."""
     n_step: int = 1
     """TD targets over n-step returns, truncated at the time limit and uncorrected for the
     behaviour policy (:meth:`esdrl.rl.buffer.EpisodeReplay.sample`); 1: the one-step
@@ -173,6 +177,13 @@ class TrainConfig:
             object.__setattr__(self, "randomize", spec)
         elif self.randomize_ramp:
             raise bad("randomize_ramp", "needs randomize (there are no ranges to widen)")
+        g = self.grasp_start
+        if isinstance(g, bool) or not isinstance(g, int | float) or not (
+            math.isfinite(g) and 0.0 <= g <= 1.0
+        ):
+            raise bad("grasp_start", "must be a number in [0, 1]")
+        if g and self.task != "pick-and-place":
+            raise bad("grasp_start", f"only pick-and-place has a grasp (task={self.task!r})")
 
     def randomize_width(self, episode: int) -> float:
         """The width of the randomisation ranges for training episode ``episode`` (0-based):

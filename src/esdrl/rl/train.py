@@ -150,6 +150,32 @@ def _sigint_requests_stop(trainer: Trainer) -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
+def init_source(source: Path, cfg: TrainConfig) -> tuple[Path, dict[str, Any]]:
+    """The last complete checkpoint of run folder ``source`` and its state, checked as a
+    start for a run of ``cfg`` (:meth:`Trainer.init_from`): same task, widths and
+    normalisation. Reads, never writes."""
+    ckpt = latest_checkpoint_dir(source)
+    if ckpt is None:
+        found = "; ".join(f"{d.name}: {checkpoint_problem(d)}"
+                          for d in checkpoint_candidates(source))
+        raise CheckpointError(f"{source}: no complete checkpoint to start from"
+                              + (f" ({found})" if found else ""))
+    state_path = ckpt / STATE
+    state = read_json(state_path)
+    saved = state.get("config")
+    if not isinstance(saved, dict):
+        raise CheckpointError(f"{state_path}: config must be an object, got {saved!r}")
+    default = TrainConfig.field_defaults()
+    mine = cfg.to_dict()
+    diff = {k: (saved.get(k, default.get(k)), mine[k])
+            for k in ("task", "hidden", "normalize", "clip_obs")
+            if saved.get(k, default.get(k)) != mine[k]}
+    if diff:
+        raise CheckpointError(f"{state_path}: cannot start from a run with another "
+                              f"{', '.join(diff)} (source, this run): {diff}")
+    return ckpt, state
+
+
 class Trainer:
     """Holds one run's state; :meth:`run` trains until done or out of time.
 
@@ -177,16 +203,16 @@ class Trainer:
         self.snapshot_every = snapshot_every
         torch.set_num_threads(cfg.torch_threads)
         torch.manual_seed(cfg.seed)
-        # In-training evaluation runs on the nominal task; with domain randomisation the
-        # training envs are wrapped and the evaluation gets envs of its own. With
-        # collectors the training envs live in the collectors; these only evaluate.
+        # In-training evaluation runs on the nominal task; with domain randomisation or
+        # grasped starts the training envs are wrapped and the evaluation gets envs of its
+        # own. With collectors the training envs live in the collectors; these only evaluate.
         self.envs: list[gym.Env[Any, Any]]
         if cfg.collectors:
             self.envs = [gym.make(cfg.env_id) for _ in range(cfg.n_envs)]
             self.eval_envs = self.envs
         else:
             self.envs = training_envs(cfg, cfg.n_envs)
-            self.eval_envs = (self.envs if cfg.randomize is None
+            self.eval_envs = (self.envs if cfg.randomize is None and not cfg.grasp_start
                               else [gym.make(cfg.env_id) for _ in range(cfg.n_envs)])
         self.obs_dim, self.goal_dim, self.act_dim = space_dims(self.envs[0])
         self.reward_fn = self.envs[0].unwrapped.compute_reward  # type: ignore[attr-defined]
@@ -222,6 +248,8 @@ class Trainer:
         self.pool: CollectorPool | None = None
         self.lagged_policy = self._published = self.published_policy()
         self.collector_rng = collector_rng_states(cfg.seed, cfg.collectors)
+        # Where the networks started from (:meth:`init_from`); None: a fresh init.
+        self.init: dict[str, Any] | None = None
 
     # -- acting ---------------------------------------------------------------------------
     def _rollout(
@@ -390,6 +418,7 @@ class Trainer:
             "env_steps": self.env_steps,
             "updates": self.updates,
             "wall_s": round(self.wall_s, 2),
+            **({"init": self.init} if self.init is not None else {}),
         }
 
     def policy(self) -> Policy:
@@ -450,6 +479,8 @@ class Trainer:
         }
         if self.cfg.collectors:
             state["collector_rng"] = self.collector_rng
+        if self.init is not None:
+            state["init"] = self.init
         write_checkpoint(self.run_dir, {
             "model.safetensors": lambda p: torch_save_file(tensors, str(p)),
             "replay.safetensors": lambda p: np_save_file(arrays, str(p)),
@@ -466,6 +497,26 @@ class Trainer:
         save_policy(tmp, self.agent.actor, self.o_norm, self.g_norm, self.policy_meta())
         replace_dir(tmp, out)
         return out
+
+    def _load_networks(self, tensors: dict[str, torch.Tensor],
+                       opt_groups: dict[str, Any] | None) -> None:
+        """The four networks and both optimisers' state from checkpoint tensors; the
+        optimisers' parameter groups from ``opt_groups``, or this run's own if None."""
+        for name, module in self.agent.modules().items():
+            prefix = f"{name}."
+            module.load_state_dict(
+                {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
+            )
+        for name, opt in self.agent.optimizers().items():
+            st: dict[int, dict[str, torch.Tensor]] = {}
+            prefix = f"{name}."
+            for k, v in tensors.items():
+                if k.startswith(prefix):
+                    idx, key = k[len(prefix):].split(".", 1)
+                    st.setdefault(int(idx), {})[key] = v
+            groups = (opt.state_dict()["param_groups"] if opt_groups is None
+                      else opt_groups[name])
+            opt.load_state_dict({"state": st, "param_groups": groups})
 
     def load(self) -> None:
         """Restore the last complete checkpoint of ``run_dir`` (``--resume``)."""
@@ -495,21 +546,9 @@ class Trainer:
         tensors = load_tensors(ckpt / "model.safetensors", files.get("model.safetensors"))
         counters = _counters(state, state_path)
         try:
-            for name, module in self.agent.modules().items():
-                prefix = f"{name}."
-                module.load_state_dict(
-                    {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
-                )
-            for name, opt in self.agent.optimizers().items():
-                st: dict[int, dict[str, torch.Tensor]] = {}
-                prefix = f"{name}."
-                for k, v in tensors.items():
-                    if k.startswith(prefix):
-                        idx, key = k[len(prefix):].split(".", 1)
-                        st.setdefault(int(idx), {})[key] = v
-                # The groups come from the checkpoint, foreach/fused included: a run
-                # begun with foreach Adam (esdrl before fused) goes on with it, exactly.
-                opt.load_state_dict({"state": st, "param_groups": state["opt_groups"][name]})
+            # The groups come from the checkpoint, foreach/fused included: a run begun with
+            # foreach Adam (esdrl before fused) goes on with it, exactly.
+            self._load_networks(tensors, state["opt_groups"])
             torch.set_rng_state(tensors["torch_rng"])
             self.replay.load_state(
                 load_arrays(ckpt / "replay.safetensors", files.get("replay.safetensors")),
@@ -524,6 +563,10 @@ class Trainer:
             self.epoch_stats = [UpdateStats(*s) for s in state["epoch_stats"]]
             self.metrics = list(state["metrics"])
             self.rng.bit_generator.state = state["rng"]
+            init = state.get("init")
+            if init is not None and not isinstance(init, dict):
+                raise ValueError(f"init must be an object, got {init!r}")
+            self.init = init
             if self.cfg.collectors:
                 self.lagged_policy = PolicyVector(
                     tensors["lagged_policy.actor"].numpy().astype(np.float32),
@@ -544,6 +587,46 @@ class Trainer:
             raise CheckpointError(
                 f"{state_path}: checkpoint is incomplete or corrupt ({err})"
             ) from None
+
+    def init_from(self, source: str | Path) -> None:
+        """Start this (new) run from the networks of another run's last checkpoint: fine-
+        tuning, e.g. with domain randomisation on a nominally trained run.
+
+        Taken: actor, critic, both target networks, both optimisers' Adam moments (this
+        run's learning rates and Adam flags kept) and the normaliser statistics. Not
+        taken: the replay buffer, the counters and the random streams, which start afresh
+        from this run's seed. The source must have this run's task, widths and
+        normalisation. The policy and checkpoints record the source by its folder name and
+        the sha256 of its weights (``"init"``), never by a machine's path.
+        """
+        src = Path(source)
+        if self.cycles or self.episodes:
+            raise ValueError(f"init_from({str(source)!r}): this run has already begun")
+        ckpt, state = init_source(src, self.cfg)
+        state_path = ckpt / STATE
+        saved = state["config"]
+        files = state.get("files") or {}
+        tensors = load_tensors(ckpt / "model.safetensors", files.get("model.safetensors"))
+        counters = _counters(state, state_path)
+        try:
+            self._load_networks(tensors, None)  # this run's learning rates and Adam flags
+            self.o_norm.load_state({k: np.asarray(v) for k, v in state["o_norm"].items()})
+            self.g_norm.load_state({k: np.asarray(v) for k, v in state["g_norm"].items()})
+        except (KeyError, ValueError, RuntimeError, TypeError, AttributeError) as err:
+            raise CheckpointError(
+                f"{state_path}: checkpoint is incomplete or corrupt ({err})"
+            ) from None
+        # The collectors' first episodes act with the loaded policy, not the fresh init.
+        self.lagged_policy = self._published = self.published_policy()
+        self.init = {
+            "run": src.resolve().name,
+            "checkpoint": ckpt.name,
+            "model_sha256": files.get("model.safetensors"),
+            "epochs": counters["epoch"],
+            "env_steps": counters["env_steps"],
+            "updates": counters["updates"],
+            "randomize": saved.get("randomize"),
+        }
 
     # -- driver ---------------------------------------------------------------------------
     def run(
@@ -629,26 +712,34 @@ def train(
     progress: bool = True,
     snapshot_every: int | None = None,
     tensorboard: str | Path | None = None,
+    init: str | Path | None = None,
 ) -> TrainResult:
     """Train (or resume) a run in ``run_dir``; see :class:`Trainer`. ``snapshot_every=N``
     also keeps the policy of every N-th epoch under ``run_dir/snapshots/epoch-NNNN/``;
-    ``tensorboard=DIR`` also logs each epoch row to TensorBoard (:mod:`esdrl.rl.tblog`)."""
+    ``tensorboard=DIR`` also logs each epoch row to TensorBoard (:mod:`esdrl.rl.tblog`);
+    ``init=RUN`` starts a new run from the networks of run folder RUN
+    (:meth:`Trainer.init_from`; a resumed run keeps the start it had)."""
+    if init is not None and resume:
+        raise ValueError(f"init={str(init)!r}: only a new run starts from another run's "
+                         "networks; a resumed run continues from its own checkpoint")
     if max_minutes is not None and not (
         not isinstance(max_minutes, bool) and isinstance(max_minutes, int | float)
         and math.isfinite(max_minutes) and max_minutes > 0
     ):
         raise ValueError(f"max_minutes={max_minutes!r}: must be a finite number > 0")
+    if init is not None:  # a bad source is refused before the output folder is made
+        init_source(Path(init), cfg)
     run_dir = claim_output_dir(run_dir, "train")
     try:
         return _train(cfg, run_dir, resume=resume, max_minutes=max_minutes, progress=progress,
-                      snapshot_every=snapshot_every, tensorboard=tensorboard)
+                      snapshot_every=snapshot_every, tensorboard=tensorboard, init=init)
     finally:
         release_output_dir(run_dir)
 
 
 def _train(cfg: TrainConfig, run_dir: Path, *, resume: bool, max_minutes: float | None,
            progress: bool, snapshot_every: int | None,
-           tensorboard: str | Path | None) -> TrainResult:
+           tensorboard: str | Path | None, init: str | Path | None) -> TrainResult:
     if not resume and checkpoint_candidates(run_dir):
         raise CheckpointError(
             f"{run_dir} already holds a run; pass resume=True (--resume) or a new directory"
@@ -657,6 +748,8 @@ def _train(cfg: TrainConfig, run_dir: Path, *, resume: bool, max_minutes: float 
     if resume:
         trainer.load()
         trainer.export()  # heals a policy/metrics pair a kill left half-written
+    elif init is not None:
+        trainer.init_from(init)
     if tensorboard is not None:
         from esdrl.rl.tblog import TensorBoardLogger
 
