@@ -124,3 +124,18 @@ def test_training_episodes_start_grasped_and_evaluation_starts_stock(
     with Trainer(plain, tmp_path / "plain") as t:
         t.run(progress=False)
         assert np.allclose(t.replay.ag[:2, 0, 2], TABLE_BLOCK_Z, atol=0.002)
+
+
+def test_a_randomisation_ramp_reaches_the_dr_inside_the_grasped_starts() -> None:
+    """training_envs wraps the DR inside GraspedStart; the curriculum still finds it."""
+    from esdrl.rl.collector import set_randomize_widths, training_envs
+
+    cfg = preset("fast", "pick-and-place", randomize="mass=1:30", randomize_ramp=10,
+                 grasp_start=0.5, n_envs=2)
+    envs = training_envs(cfg, 2)
+    assert all(isinstance(e, GraspedStart) and isinstance(e.env, DomainRandomization)
+               for e in envs)
+    set_randomize_widths(cfg, envs, 4)
+    assert [e.env.width for e in envs] == [0.4, 0.5]  # type: ignore[attr-defined]
+    for e in envs:
+        e.close()
