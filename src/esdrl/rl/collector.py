@@ -115,15 +115,12 @@ def set_randomize_widths(cfg: TrainConfig, envs: Sequence[gym.Env[Any, Any]],
     a ramp."""
     if not cfg.randomize_ramp:
         return
-    from esdrl.envs.randomize import DomainRandomization
-
     for i, env in enumerate(envs):
-        dr: Any = env
-        while not isinstance(dr, DomainRandomization) and isinstance(dr, gym.Wrapper):
-            dr = dr.env
-        if not isinstance(dr, DomainRandomization):
-            raise TypeError(f"training env {i} is not wrapped in DomainRandomization")
-        dr.set_width(cfg.randomize_width(first + i))
+        try:  # DomainRandomization's, wherever it sits in the wrapper chain
+            set_width = env.get_wrapper_attr("set_width")
+        except AttributeError:
+            raise TypeError(f"training env {i} is not wrapped in DomainRandomization") from None
+        set_width(cfg.randomize_width(first + i))
 
 
 def space_dims(env: gym.Env[Any, Any]) -> tuple[int, int, int]:

@@ -27,7 +27,7 @@ import signal
 import threading
 import time
 import weakref
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -150,26 +150,39 @@ def _sigint_requests_stop(trainer: Trainer) -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
+def _latest_checkpoint(run_dir: Path, purpose: str) -> Path:
+    """The newest complete checkpoint of ``run_dir``, or an error naming why each
+    candidate is not one (``purpose``: what the caller wanted it for)."""
+    ckpt = latest_checkpoint_dir(run_dir)
+    if ckpt is None:
+        found = "; ".join(f"{d.name}: {checkpoint_problem(d)}"
+                          for d in checkpoint_candidates(run_dir))
+        raise CheckpointError(f"{run_dir}: no complete checkpoint to {purpose}"
+                              + (f" ({found})" if found else ""))
+    return ckpt
+
+
+def _config_diff(saved: dict[str, Any], cfg: TrainConfig,
+                 keys: Iterable[str]) -> dict[str, tuple[Any, Any]]:
+    """``keys`` on which a checkpoint's config differs from ``cfg``, as (saved, cfg). A
+    field newer than the checkpoint counts as its default (what that run used)."""
+    default = TrainConfig.field_defaults()
+    mine = cfg.to_dict()
+    return {k: (saved.get(k, default.get(k)), mine[k]) for k in keys
+            if saved.get(k, default.get(k)) != mine[k]}
+
+
 def init_source(source: Path, cfg: TrainConfig) -> tuple[Path, dict[str, Any]]:
     """The last complete checkpoint of run folder ``source`` and its state, checked as a
     start for a run of ``cfg`` (:meth:`Trainer.init_from`): same task, widths and
     normalisation. Reads, never writes."""
-    ckpt = latest_checkpoint_dir(source)
-    if ckpt is None:
-        found = "; ".join(f"{d.name}: {checkpoint_problem(d)}"
-                          for d in checkpoint_candidates(source))
-        raise CheckpointError(f"{source}: no complete checkpoint to start from"
-                              + (f" ({found})" if found else ""))
+    ckpt = _latest_checkpoint(source, "start from")
     state_path = ckpt / STATE
     state = read_json(state_path)
     saved = state.get("config")
     if not isinstance(saved, dict):
         raise CheckpointError(f"{state_path}: config must be an object, got {saved!r}")
-    default = TrainConfig.field_defaults()
-    mine = cfg.to_dict()
-    diff = {k: (saved.get(k, default.get(k)), mine[k])
-            for k in ("task", "hidden", "normalize", "clip_obs")
-            if saved.get(k, default.get(k)) != mine[k]}
+    diff = _config_diff(saved, cfg, ("task", "hidden", "normalize", "clip_obs"))
     if diff:
         raise CheckpointError(f"{state_path}: cannot start from a run with another "
                               f"{', '.join(diff)} (source, this run): {diff}")
@@ -498,10 +511,13 @@ class Trainer:
         replace_dir(tmp, out)
         return out
 
-    def _load_networks(self, tensors: dict[str, torch.Tensor],
-                       opt_groups: dict[str, Any] | None) -> None:
-        """The four networks and both optimisers' state from checkpoint tensors; the
-        optimisers' parameter groups from ``opt_groups``, or this run's own if None."""
+    def _load_learner(self, tensors: dict[str, torch.Tensor], state: dict[str, Any],
+                      opt_groups: dict[str, Any] | None) -> None:
+        """The four networks and both optimisers' state from checkpoint tensors, the
+        normalisers from its state; the optimisers' parameter groups from ``opt_groups``,
+        or this run's own if None."""
+        self.o_norm.load_state({k: np.asarray(v) for k, v in state["o_norm"].items()})
+        self.g_norm.load_state({k: np.asarray(v) for k, v in state["g_norm"].items()})
         for name, module in self.agent.modules().items():
             prefix = f"{name}."
             module.load_state_dict(
@@ -520,25 +536,14 @@ class Trainer:
 
     def load(self) -> None:
         """Restore the last complete checkpoint of ``run_dir`` (``--resume``)."""
-        ckpt = latest_checkpoint_dir(self.run_dir)
-        if ckpt is None:
-            found = "; ".join(f"{d.name}: {checkpoint_problem(d)}"
-                              for d in checkpoint_candidates(self.run_dir))
-            raise CheckpointError(f"{self.run_dir}: no complete checkpoint to resume from"
-                                  + (f" ({found})" if found else ""))
+        ckpt = _latest_checkpoint(self.run_dir, "resume from")
         state_path = ckpt / STATE
         state = read_json(state_path)
         files = state.get("files") or {}
         saved = state.get("config", {})
-        mine = self.cfg.to_dict()
         # n_epochs may grow between sittings (train longer); everything else must match.
-        # A field newer than the checkpoint counts as its default (what that run used).
-        default = TrainConfig.field_defaults()
-        diff = {
-            k: (saved.get(k, default.get(k)), v)
-            for k, v in mine.items()
-            if saved.get(k, default.get(k)) != v and k != "n_epochs"
-        }
+        diff = _config_diff(saved, self.cfg,
+                            [k for k in self.cfg.to_dict() if k != "n_epochs"])
         if diff:
             raise CheckpointError(
                 f"{ckpt}: checkpoint config differs from this run's (saved, given): {diff}"
@@ -548,14 +553,12 @@ class Trainer:
         try:
             # The groups come from the checkpoint, foreach/fused included: a run begun with
             # foreach Adam (esdrl before fused) goes on with it, exactly.
-            self._load_networks(tensors, state["opt_groups"])
+            self._load_learner(tensors, state, state["opt_groups"])
             torch.set_rng_state(tensors["torch_rng"])
             self.replay.load_state(
                 load_arrays(ckpt / "replay.safetensors", files.get("replay.safetensors")),
                 state["replay"],
             )
-            self.o_norm.load_state({k: np.asarray(v) for k, v in state["o_norm"].items()})
-            self.g_norm.load_state({k: np.asarray(v) for k, v in state["g_norm"].items()})
             c = counters
             self.epoch, self.episodes, self.env_steps = c["epoch"], c["episodes"], c["env_steps"]
             self.updates, self.cycles, self.wall_s = c["updates"], c["cycles"], c["wall_s"]
@@ -609,9 +612,7 @@ class Trainer:
         tensors = load_tensors(ckpt / "model.safetensors", files.get("model.safetensors"))
         counters = _counters(state, state_path)
         try:
-            self._load_networks(tensors, None)  # this run's learning rates and Adam flags
-            self.o_norm.load_state({k: np.asarray(v) for k, v in state["o_norm"].items()})
-            self.g_norm.load_state({k: np.asarray(v) for k, v in state["g_norm"].items()})
+            self._load_learner(tensors, state, None)  # this run's learning rates, Adam flags
         except (KeyError, ValueError, RuntimeError, TypeError, AttributeError) as err:
             raise CheckpointError(
                 f"{state_path}: checkpoint is incomplete or corrupt ({err})"
