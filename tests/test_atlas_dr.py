@@ -186,6 +186,14 @@ def test_write_rung_record_marks_a_randomised_policy_as_dr(tmp_path: Path) -> No
     write_rung_record(tmp_path, "push-dr", episodes=2, command="test")
     r = read_rung(tmp_path / "rung.json")
     assert r.kind == "dr" and r.randomize == {"friction": (0.5, 5.0), "mass": (1.0, 10.0)}
+    assert r.selection is not None and r.selection["snapshot"] == "final"
+    sel = {"target": None, "snapshot": "epoch-0001", "episodes": 2, "seed": 1, "success": 0.5}
+    write_rung_record(tmp_path, "push-dr", episodes=2, command="test", selection=sel)
+    assert read_rung(tmp_path / "rung.json").selection == sel
+    with pytest.raises(ValueError, match="equals eval_seed"):
+        write_rung_record(tmp_path, "push-dr", episodes=2, selection={**sel, "seed": 0})
+    with pytest.raises(ValueError, match="missing"):
+        write_rung_record(tmp_path, "push-dr", episodes=2, selection={"seed": 1})
 
 
 def test_a_tiny_atlas_with_a_dr_rung_writes_the_dr_screen(tmp_path: Path) -> None:

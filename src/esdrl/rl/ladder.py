@@ -289,12 +289,28 @@ def _make_ladder(
 
 def write_rung_record(
     policy_dir: str | Path, name: str, *, episodes: int = 200, eval_seed: int = 0,
-    command: str = "",
+    command: str = "", selection: dict[str, Any] | None = None,
 ) -> Rung:
     """Measure a finished policy (e.g. a shipped one) and write its ``rung.json``; a policy
     trained with ``--randomize`` gets ``"kind": "dr"`` and its ranges. The success is on
-    the nominal task (``esdrl eval``), whatever the training distribution."""
+    the nominal task (``esdrl eval``), whatever the training distribution.
+
+    ``selection`` says how a snapshot was chosen when it is not the final policy, with the
+    keys of :attr:`Rung.selection` (``target`` may be None: chosen by the best success on
+    ``episodes`` episodes of eval seed ``seed``, e.g. under the training ranges); its
+    ``seed`` must differ from ``eval_seed``, so the recorded success is on other episodes.
+    """
     policy_dir = Path(policy_dir)
+    if selection is None:
+        selection = {"target": None, "snapshot": "final", "episodes": 0, "seed": None,
+                     "success": None}
+    else:
+        missing = {"target", "snapshot", "episodes", "seed", "success"} - set(selection)
+        if missing:
+            raise ValueError(f"selection={selection!r}: missing {sorted(missing)}")
+        if selection["seed"] == eval_seed:
+            raise ValueError(f"selection seed {selection['seed']!r} equals eval_seed "
+                             f"{eval_seed!r}: the recorded success must be on other episodes")
     pol = load_policy(policy_dir)
     res = evaluate_policy(pol, episodes=episodes, seed=eval_seed)
     spec = pol.meta.get("config", {}).get("randomize")
@@ -302,9 +318,8 @@ def write_rung_record(
         task=str(pol.meta["task"]), name=name, success=res.success_rate,
         success_ci95=res.success_ci95, episodes=episodes, eval_seed=eval_seed,
         env_steps=int(pol.meta["env_steps"]), epochs=int(pol.meta["epochs"]),
-        selection={"target": None, "snapshot": "final", "episodes": 0, "seed": None,
-                   "success": None},
-        command=command, path=policy_dir, kind="nominal" if spec is None else "dr",
+        selection=dict(selection), command=command, path=policy_dir,
+        kind="nominal" if spec is None else "dr",
         randomize=None if spec is None else {
             k: (float(v[0]), float(v[1])) for k, v in parse_randomize(spec).to_dict().items()},
     )
