@@ -3,8 +3,7 @@ import sys, json
 import gymnasium as gym, numpy as np
 from scipy.stats import binomtest
 import esdrl  # noqa
-from esdrl.rl import load_policy
-from esdrl.rl.pretrained import pretrained_dir
+from esdrl.rl.pretrained import load_policy_source
 from esdrl.rl.seeding import STREAM_EVAL, episode_seed
 from esdrl.envs.randomize import DomainRandomization
 
@@ -22,8 +21,8 @@ def outcomes(pol, n, seed, spec):
 
 a_dir, b_dir, spec, n, seed = sys.argv[1], sys.argv[2], sys.argv[3] or None, int(sys.argv[4]), int(sys.argv[5])
 res = {}
-A = outcomes(load_policy(a_dir if "/" in a_dir else pretrained_dir(a_dir)), n, seed, spec)
-B = outcomes(load_policy(b_dir if "/" in b_dir else pretrained_dir(b_dir)), n, seed, spec)
+A = outcomes(load_policy_source(a_dir), n, seed, spec)
+B = outcomes(load_policy_source(b_dir), n, seed, spec)
 b10, b01 = int((A & ~B).sum()), int((~A & B).sum())
 p = binomtest(b10, b10 + b01, 0.5).pvalue if b10 + b01 else 1.0
 print(json.dumps({"a": a_dir, "b": b_dir, "spec": spec, "episodes": n, "seed": seed,
