@@ -193,7 +193,7 @@ def first_at(curve: list[tuple[float, int, float, int]], level: float
 def parse_learner(spec: str, default_minutes: float) -> tuple[str, dict[str, Any], float]:
     """``NAME[,KEY=VALUE...][@MINUTES]``: an esdrl preset with TrainConfig overrides (typed
     as ``esdrl train --set`` types them) or ``sb3``, and its wall-clock cap."""
-    from esdrl.cli import _parse_overrides
+    from esdrl.cli.app import _parse_overrides
     from esdrl.rl import PRESETS
 
     body, _, cap = spec.partition("@")

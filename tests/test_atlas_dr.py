@@ -15,8 +15,8 @@ from scipy import stats
 
 from esdrl.experiments.atlas import AtlasConfig, atlas_families
 from esdrl.experiments.atlas.claims import atlas_findings, dr_comparisons
-from esdrl.experiments.atlas.ladder import top_nominal
 from esdrl.experiments.atlas.plan import task_rungs
+from esdrl.experiments.atlas.rungs import top_nominal
 from esdrl.experiments.atlas.writeup import dr_blocks, dr_sentence, write_atlas_md
 from esdrl.experiments.document import render_markdown
 from esdrl.experiments.runner import RunOptions

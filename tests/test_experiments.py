@@ -23,7 +23,7 @@ from esdrl.experiments.specs import (
     experiment_variants,
     sweep_seeds,
 )
-from esdrl.outdir import portable_path
+from esdrl.storage.outdir import portable_path
 
 
 def _traj(d2: list[float], signal: list[bool], beta: list[int], *, switch: bool,

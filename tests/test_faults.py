@@ -30,9 +30,9 @@ import pytest
 import torch
 
 import esdrl.rl.checkpoint as ckpt
-from esdrl.outdir import MARKER, OutputDirError, claim_output_dir, output_kind
 from esdrl.rl import CheckpointError, Trainer, load_policy, preset, train
 from esdrl.rl.checkpoint import checkpoint_candidates, latest_checkpoint_dir
+from esdrl.storage.outdir import MARKER, OutputDirError, claim_output_dir, output_kind
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "src" / "esdrl" / "policies"
@@ -227,7 +227,7 @@ def test_a_write_the_kernel_refuses_gives_one_line_naming_the_file(
             resource.setrlimit(resource.RLIMIT_FSIZE, (limit, hard))
             try:
                 save_as(t, d, 2)()
-            except OSError as err:  # esdrl.atomic.WriteError
+            except OSError as err:  # esdrl.storage.atomic.WriteError
                 resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
                 msg.write_text(str(err))
                 raise
@@ -346,7 +346,7 @@ def test_ctrl_c_in_the_cli_gives_one_line_and_keeps_the_work(
 
 @pytest.mark.usefixtures("default_sigint")
 def test_sigterm_takes_the_ctrl_c_path() -> None:
-    from esdrl.cli import _sigterm_as_ctrl_c
+    from esdrl.cli.app import _sigterm_as_ctrl_c
 
     with pytest.raises(KeyboardInterrupt):  # no SIGINT handler of the command's own
         _sigterm_as_ctrl_c(signal.SIGTERM, None)
@@ -489,7 +489,7 @@ def test_a_run_from_before_the_marker_and_generations_still_resumes(
     """The layout of esdrl <= 0.1 (checkpoint/ + checkpoint.old/, no marker, no
     checksums), as the runs now in progress have: refused until `esdrl migrate` lists its
     files, then resumed bit-exact."""
-    from esdrl.migrate import migrate
+    from esdrl.cli.migrate import migrate
 
     cfg = tiny(n_epochs=2)
     straight = Trainer(cfg, tmp_path / "straight")
@@ -636,7 +636,7 @@ def test_an_edited_or_damaged_record_is_refused_naming_file_and_line(
     store.write_text("not json\n" + good)
     with pytest.raises(StoreError, match=rf"{EPISODES_FILE}:1: not a JSON record"):
         execute(jobs, tmp_path, quiet)
-    from esdrl.migrate import migrate
+    from esdrl.cli.migrate import migrate
 
     legacy = [{k: v for k, v in json.loads(x).items() if k != "sha256"} for x in lines]
     store.write_text("".join(json.dumps(r) + "\n" for r in legacy))  # before checksums
@@ -654,9 +654,9 @@ def test_migrate_gives_old_keys_the_version_free_form_and_the_episodes_are_reuse
     nothing, and its records are the ones it would have computed (an independent run)."""
     import hashlib
 
+    from esdrl.cli.migrate import migrate
     from esdrl.experiments.runner import RunOptions, execute
     from esdrl.experiments.store import EPISODES_FILE, appender, read_jsonl
-    from esdrl.migrate import migrate
 
     quiet = RunOptions(progress=False)
     jobs = _store_jobs(2)

@@ -27,13 +27,13 @@ import numpy as np
 import pytest
 import torch
 
-from esdrl import atomic
 from esdrl.cli import main
+from esdrl.cli.migrate import migrate
 from esdrl.experiments.store import EPISODES_FILE, StoreError, read_store
-from esdrl.migrate import migrate
-from esdrl.outdir import MARKER, OutputDirError, claim_output_dir, release_output_dir
 from esdrl.rl import CheckpointError, load_policy
 from esdrl.rl.sb3 import policy_from_sb3
+from esdrl.storage import atomic
+from esdrl.storage.outdir import MARKER, OutputDirError, claim_output_dir, release_output_dir
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "src" / "esdrl" / "policies"

@@ -196,7 +196,7 @@ def test_the_shared_layer_imports_no_recipe() -> None:
     """Below the recipes nothing of experiments reaches up into one (commands, the CLI's
     wiring, and the package faces that hand the recipes' names on are above them)."""
     graph = import_graph()
-    above = {"esdrl.experiments", "esdrl.experiments.commands", "esdrl.cli"}
+    above = {"esdrl.experiments", "esdrl.cli.recipes", "esdrl.cli"}
     up = [f"{m} imports {t} (line {line})" for m, ts in graph.items() for t, line in ts.items()
           if _recipe(t) and not _recipe(m) and m not in above]
     assert not up, "; ".join(up)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from esdrl.cli import _NO_FLAG, _field_flags, build_parser, main
+from esdrl.cli.app import _NO_FLAG, _field_flags, build_parser, main
 from esdrl.control import ControllerSpec, RLController, controller_spec, register
 from esdrl.envs.registry import (
     SCENARIOS,

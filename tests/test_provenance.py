@@ -1,4 +1,4 @@
-"""esdrl.provenance: the machine and library record for run.json, checked against each
+"""esdrl.experiments.machine: the machine and library record for run.json, checked against each
 library's own report of itself, and free of paths and host names."""
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import scipy
 import torch
 
 import esdrl
-from esdrl.provenance import DISPATCH_ENV, numpy_blas, provenance
+from esdrl.experiments.machine import DISPATCH_ENV, numpy_blas, provenance
 
 
 def _strings(x: Any) -> Iterator[str]:
@@ -113,7 +113,7 @@ def test_openblas_core_is_the_one_the_library_chose_at_load_time() -> None:
         pytest.skip("numpy's BLAS is not an OpenBLAS that reports its core")
     if platform.machine().lower() not in ("x86_64", "amd64"):
         pytest.skip("the forced cores are x86's")
-    code = "from esdrl.provenance import numpy_blas; print(numpy_blas()['openblas_core'])"
+    code = "from esdrl.experiments.machine import numpy_blas; print(numpy_blas()['openblas_core'])"
     flags = provenance()["cpu"]["flags"]
     # Only cores this CPU can run: Nehalem needs SSE4.2 (numpy's own x86 baseline).
     for core in ("Haswell", "Nehalem") if flags["avx2"] and flags["fma"] else ("Nehalem",):

@@ -432,7 +432,7 @@ def test_a_committed_output_folder_can_be_rerun_in_place(folder: str) -> None:
     another's. Files re-rendered elsewhere and copied in without their marker, or edited by
     hand, fail here (``esdrl migrate`` after removing the marker re-lists a folder that is
     esdrl's)."""
-    from esdrl.outdir import _foreign, read_marker
+    from esdrl.storage.outdir import _foreign, read_marker
 
     d = ROOT / folder
     marker = read_marker(d)

@@ -740,7 +740,7 @@ def test_actions_are_the_same_bits_under_every_emulated_cpu(tmp_path: pathlib.Pa
     the forcing takes effect."""
     import platform
 
-    from esdrl.provenance import DISPATCH_ENV, cpu_info, numpy_blas
+    from esdrl.experiments.machine import DISPATCH_ENV, cpu_info, numpy_blas
     from esdrl.rl import pretrained_policy
 
     if platform.machine().lower() not in ("x86_64", "amd64"):

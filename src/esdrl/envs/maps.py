@@ -22,7 +22,6 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
-from esdrl import atomic
 from esdrl.envs.fetch import SUCCESS_DISTANCE
 from esdrl.envs.scenarios import (
     BLOCK_HALF_SIZE,
@@ -36,6 +35,7 @@ from esdrl.envs.scenarios import (
     resolve_scenario,
     scenario_config,
 )
+from esdrl.storage import atomic
 
 __all__ = ["plot_scenario_map"]
 

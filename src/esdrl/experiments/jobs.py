@@ -36,7 +36,6 @@ from typing import Any
 
 import numpy as np
 
-from esdrl import atomic
 from esdrl.control import (
     REGISTRY,
     ControllerParams,
@@ -47,7 +46,8 @@ from esdrl.control import (
 from esdrl.control.base import PolicyFn
 from esdrl.experiments.episode import EnvSpec, make_env, run_episode
 from esdrl.experiments.metrics import METRICS_VERSION, episode_metrics
-from esdrl.lifetime import die_with_parent
+from esdrl.storage import atomic
+from esdrl.storage.lifetime import die_with_parent
 
 __all__ = [
     "SB3_ZIP",
@@ -252,7 +252,7 @@ def init_worker(driver: int | None = None) -> None:
     import it); in a pool worker (``driver``: the pid of the process that started it),
     Ctrl-C is ignored (the driver alone handles it and stops with every finished episode
     kept) and the worker ends when the driver does, a SIGKILL included
-    (:func:`esdrl.lifetime.die_with_parent`)."""
+    (:func:`esdrl.storage.lifetime.die_with_parent`)."""
     global _INITIALISED
     if driver is not None:
         die_with_parent(driver)

@@ -18,9 +18,9 @@ from pathlib import Path
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from esdrl import atomic
 from esdrl.control import REGISTRY
 from esdrl.stats import clip_interval
+from esdrl.storage import atomic
 
 __all__ = ["COLORS", "LABELS", "METRIC_RANGE", "color", "format_metric", "format_pm", "label",
            "save_figure"]
@@ -97,7 +97,7 @@ def format_metric(metric: str, mhn: tuple[float, float, int], nd: int = 3,
 
 def save_figure(fig: Figure, path: Path, *, dpi: int = 110) -> Path:
     """Write ``fig`` to ``path`` (its folder made if needed) on an Agg canvas, through
-    :func:`esdrl.atomic.write_file` (whole and re-read, or not at all); returns ``path``."""
+    :func:`esdrl.storage.atomic.write_file` (whole and re-read, or not at all); returns ``path``."""
     path.parent.mkdir(parents=True, exist_ok=True)
     FigureCanvasAgg(fig)
     atomic.write_file(path, lambda p: fig.savefig(p, dpi=dpi))

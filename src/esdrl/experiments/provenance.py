@@ -16,10 +16,10 @@ fields every run carries are added:
     when the keys of the episodes (what the store resumes by) change their meaning;
   - ``policies``: every policy the run used: name, task, sha256, epochs and source (a
     shipped one as ``esdrl:policies/...``).
-* ``machine``: :func:`esdrl.provenance.provenance` (CPU, BLAS, library versions, OS).
+* ``machine``: :func:`esdrl.experiments.machine.provenance` (CPU, BLAS, library versions, OS).
 
 :func:`policy_record` is how any output names a policy snapshot: its content (task, sha256,
-epochs) and its source, named portably (:func:`esdrl.outdir.portable_path`: package data by
+epochs) and its source, named portably (:func:`esdrl.storage.outdir.portable_path`: package data by
 its place in the package, anything else relative to the folder the output is in).
 
 :func:`check_one_evidence_base` is what the recipes call before they render: records that
@@ -41,13 +41,13 @@ from pathlib import Path
 from typing import Any
 
 import esdrl
-from esdrl import atomic
 from esdrl.control import controller_spec
 from esdrl.experiments.episode import EnvSpec
 from esdrl.experiments.jobs import EpisodeJob, PolicyRef, policy_digest, read_policy_folder
 from esdrl.experiments.metrics import METRICS_VERSION
 from esdrl.experiments.settings import ES_SETTINGS_VERSION, settings_sha256
-from esdrl.outdir import portable_path
+from esdrl.storage import atomic
+from esdrl.storage.outdir import portable_path
 
 __all__ = [
     "EPISODE_FORMAT",
@@ -143,7 +143,7 @@ def write_run_json(
     and ``settings_hash``: the ES settings it used (``settings_role="chosen"``: the table
     a sweep chose; its version is None unless it is the shipped table).
     """
-    from esdrl.provenance import provenance
+    from esdrl.experiments.machine import provenance
 
     if settings_role not in ("used", "chosen"):
         raise ValueError(f"settings_role must be 'used' or 'chosen', got {settings_role!r}")

@@ -16,7 +16,7 @@ set if unset. GIFs are written with Pillow (a matplotlib dependency); MP4 needs
 This module writes exactly one file, the one named, and never replaces an existing file
 unless ``force`` is set. The video is encoded into a temporary file beside it, reopened
 and its frames counted (Pillow for a GIF, ffmpeg for an MP4) before it takes its name
-(:func:`esdrl.atomic.write_file`): a full disk, or an encoder that wrote a broken file
+(:func:`esdrl.storage.atomic.write_file`): a full disk, or an encoder that wrote a broken file
 without saying so, leaves the old file as it was and is one error naming the file.
 """
 
@@ -33,9 +33,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from esdrl import atomic
-from esdrl.atomic import check_video
 from esdrl.experiments.specs import Variant, experiment_variants
+from esdrl.rl.seeding import check_seed
+from esdrl.storage import atomic
+from esdrl.storage.atomic import check_video
 
 __all__ = [
     "CAMERA",
@@ -61,7 +62,6 @@ MAX_SIDE = 4096
 MIN_SIDE = 16
 #: Largest frame rate: far above real time (25 frames/s); GIFs cap at 50 (20 ms delays).
 MAX_FPS = 240.0
-SEED_MAX = 2**32 - 1
 
 
 def _check_int(name: str, v: object, lo: int, hi: int) -> int:
@@ -268,7 +268,7 @@ def rollout_frames(
     if steps is not None and steps < 1:
         raise ValueError(f"steps must be >= 1, got {steps!r}")
     check_frame(width, height)
-    _check_int("seed", seed, 0, SEED_MAX)
+    check_seed("seed", seed)
     _ensure_headless_gl()
     horizon = variant.env.horizon if steps is None else min(steps, variant.env.horizon)
     pi = None
@@ -400,7 +400,7 @@ def rollout(
     if path.exists() and not force:
         raise ValueError(f"video {str(out)!r} exists; pass --force to replace it")
     check_frame(width, height, fps)
-    _check_int("seed", seed, 0, SEED_MAX)
+    check_seed("seed", seed)
     _check_int("every", every, 1, 1 << 20)
     variant = resolve_target(name, quick=quick, env_kwargs=env_kwargs, task=task)
     rate = fps if fps is not None else 1.0 / (ENV_DT * every)

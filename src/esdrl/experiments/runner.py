@@ -16,7 +16,7 @@ are the same on every backend, and so is each episode's record (same seeds, same
   once, start without torch (policies load and act in numpy; one torch thread if a
   plugin imports it) and ignore SIGINT: Ctrl-C reaches the driver
   alone, which stops with every finished episode kept. A worker ends with its driver, a
-  SIGKILL of the driver included (:func:`esdrl.lifetime.die_with_parent`).
+  SIGKILL of the driver included (:func:`esdrl.storage.lifetime.die_with_parent`).
 * ``ray`` (``pip install 'esdrl[ray]'``; :mod:`esdrl.experiments.ray_backend`): each
   episode is a Ray task (``num_cpus=1``), at most ``jobs`` in flight, each record
   written to the store as its task finishes (``ray.wait``). Without ``address`` a private

@@ -12,11 +12,11 @@ before they existed, or with it deleted) is refused too, naming ``esdrl migrate 
 which adds them to old stores (:func:`upgrade_store`). A torn last line (a write cut short
 by a kill or a full disk) is dropped before the next record is appended (:func:`appender`),
 so it cannot swallow that record; an append the disk refuses is an
-:class:`esdrl.atomic.WriteError` naming the store.
+:class:`esdrl.storage.atomic.WriteError` naming the store.
 
 The store is the one file esdrl appends to rather than writes whole (each record is its
 own checksummed unit); a new store is listed in its output folder's marker as append-only
-before it is created (:func:`esdrl.outdir.note_append`).
+before it is created (:func:`esdrl.storage.outdir.note_append`).
 
 Not for running episodes (:mod:`esdrl.experiments.runner`) or for what a record holds
 (:func:`esdrl.experiments.jobs.run_job`).
@@ -32,8 +32,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from esdrl import atomic
-from esdrl.outdir import find_output_root, note_append
+from esdrl.storage import atomic
+from esdrl.storage.outdir import find_output_root, note_append
 
 __all__ = [
     "EPISODES_FILE",
@@ -148,7 +148,7 @@ def _line(rec: dict[str, Any]) -> str:
 def appender(folder: Path, *, repair: bool = True) -> Iterator[Callable[[dict[str, Any]], None]]:
     """A function that appends one record (with its checksum) to ``folder``'s store and
     flushes it; ``repair`` first cuts a torn last line. A refused write is a
-    :class:`~esdrl.atomic.WriteError` naming the store."""
+    :class:`~esdrl.storage.atomic.WriteError` naming the store."""
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / EPISODES_FILE
     if not path.exists():

@@ -17,9 +17,9 @@ half-removed folder never looks like a checkpoint). So a complete generation exi
 every instant, and :func:`latest_checkpoint_dir` returns the newest one whose files match
 their checksums; leftovers (``*.tmp``, ``*.del``, ``.NAME.tmpPID``) are removed by the next
 save (:func:`remove_leftovers`). Single files are written to a temporary name, fsynced and
-renamed (:mod:`esdrl.atomic`, which also reads each file back before it takes its name).
+renamed (:mod:`esdrl.storage.atomic`, which also reads each file back before it takes its name).
 A write that fails (full disk) removes its temporary file and raises
-:class:`esdrl.atomic.WriteError` (an ``OSError``) naming the path, leaving the previous
+:class:`esdrl.storage.atomic.WriteError` (an ``OSError``) naming the path, leaving the previous
 files intact. Checksums are not optional: a ``state.json`` without them (written before
 they existed) is refused with a message naming ``esdrl migrate DIR``.
 
@@ -32,7 +32,7 @@ torch is imported by the functions that read or write torch tensors, not with th
 atlas or reproduce worker that only loads and runs policies never pays torch's import.
 
 Fault injection (tests only, ``tests/test_faults.py``): every filesystem operation of a
-save (write, rename, unlink, rmdir, mkdir) calls :func:`esdrl.atomic.fault_point` (see
+save (write, rename, unlink, rmdir, mkdir) calls :func:`esdrl.storage.atomic.fault_point` (see
 there: ``ESDRL_FAULT_KILL_AT``, ``ESDRL_FAULT_ENOSPC_AT``, ``ESDRL_FAULT_LOG``).
 """
 
@@ -51,9 +51,9 @@ from numpy.typing import NDArray
 from safetensors import SafetensorError
 from safetensors.numpy import load_file as np_load_file
 
-from esdrl import atomic
-from esdrl.atomic import fault_point, reset_fault_counter, sha256_file
-from esdrl.outdir import note_dir
+from esdrl.storage import atomic
+from esdrl.storage.atomic import fault_point, reset_fault_counter, sha256_file
+from esdrl.storage.outdir import note_dir
 
 if TYPE_CHECKING:
     import torch
@@ -108,8 +108,8 @@ def package_versions() -> dict[str, str]:
 
 def _write_new(path: Path, write: Callable[[Path], object]) -> str:
     """Write ``path`` (a fresh name inside a folder renamed into place later) with
-    ``write``, fsync and read it back; return its sha256 (:func:`esdrl.atomic.write_synced`:
-    a failure removes the partial file and raises :class:`~esdrl.atomic.WriteError`)."""
+    ``write``, fsync and read it back; return its sha256 (:func:`esdrl.storage.atomic.write_synced`:
+    a failure removes the partial file and raises :class:`~esdrl.storage.atomic.WriteError`)."""
     return atomic.write_synced(path, write, io_errors=(SafetensorError,))
 
 
@@ -209,7 +209,7 @@ def remove_dir(d: Path) -> None:
 
 def replace_dir(tmp: Path, final: Path) -> None:
     """Put the complete folder ``tmp`` at ``final``, retiring what was there (listed in the
-    output folder's marker first, :func:`esdrl.outdir.note_dir`)."""
+    output folder's marker first, :func:`esdrl.storage.outdir.note_dir`)."""
     note_dir(final)
     if final.exists():
         remove_dir(final)
@@ -218,7 +218,7 @@ def replace_dir(tmp: Path, final: Path) -> None:
 
 
 # Names only an interrupted save makes: checkpoint-N.tmp, X.del, .epoch-N.tmp, .NAME.tmpPID
-# (+ the name's suffix: esdrl.atomic.temp_name).
+# (+ the name's suffix: esdrl.storage.atomic.temp_name).
 _LEFTOVER = re.compile(
     r"^(checkpoint-\d{6,}\.tmp|(checkpoint(-\d{6,}|\.old|\.tmp)?|epoch-\d{4,})\.del"
     r"|\.epoch-\d{4,}\.tmp|\..+\.tmp\d+(\.[^.]+)?)$"

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from esdrl.envs import TASKS
+from esdrl.rl.seeding import SEED_MAX
 
 __all__ = ["PRESETS", "TrainConfig", "preset"]
 
@@ -138,8 +139,8 @@ class TrainConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise bad(name, "must be an integer >= 0")
-        if self.seed > 2**32 - 1:
-            raise bad("seed", f"must be an integer in [0, {2**32 - 1}]")
+        if self.seed > SEED_MAX:
+            raise bad("seed", f"must be an integer in [0, {SEED_MAX}]")
         if self.collectors and self.n_envs % self.collectors:
             raise bad("collectors", f"must divide n_envs={self.n_envs}")
         if self.episodes_per_epoch % self.n_envs:

@@ -13,7 +13,7 @@ import gymnasium as gym
 import numpy as np
 
 from esdrl.control.base import PolicyFn
-from esdrl.rl.seeding import STREAM_EVAL, episode_seed
+from esdrl.rl.seeding import STREAM_EVAL, check_seed, episode_seed
 from esdrl.stats import wilson_interval
 
 __all__ = ["EvalResult", "evaluate_policy"]
@@ -49,8 +49,7 @@ def evaluate_policy(
     ``env_kwargs``; ``policy`` is any callable obs -> action."""
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes={episodes!r}: must be an integer >= 1")
-    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= 2**32 - 1:
-        raise ValueError(f"seed={seed!r}: must be an integer in [0, {2**32 - 1}]")
+    check_seed("seed", seed)
     env_id = env_id or getattr(policy, "env_id", None)
     if env_id is None:
         raise ValueError("evaluate_policy: the policy records no env id; pass env_id")

@@ -16,7 +16,7 @@ A rung folder is a normal policy folder (``policy.json``, ``policy.safetensors``
 ``rung.json`` and ``README.md``; :func:`write_rung_record` also marks a shipped policy as
 the top rung. The format of ``rung.json`` lives here alone: :class:`Rung` is what is
 written and what :func:`read_rung` reads back (the robustness atlas reads rungs through it,
-:mod:`esdrl.experiments.atlas.ladder`)::
+:mod:`esdrl.experiments.atlas.rungs`)::
 
     {"task": "push", "name": "push-30", "success": 0.305, "success_ci95": [0.245, 0.372],
      "episodes": 200, "eval_seed": 0, "env_steps": 60000, "command": "esdrl train ...",
@@ -36,12 +36,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from esdrl import atomic
 from esdrl.envs.randomize import RandomizeRanges, parse_randomize
-from esdrl.outdir import claim_output_dir, release_output_dir
 from esdrl.rl.evaluate import EvalResult, evaluate_policy
 from esdrl.rl.policy import load_policy
 from esdrl.rl.pretrained import PRETRAINED
+from esdrl.storage import atomic
+from esdrl.storage.outdir import claim_output_dir, release_output_dir
 
 __all__ = ["KINDS", "RUNG_FILE", "Rung", "make_ladder", "read_rung", "score_snapshots",
            "write_rung_record"]

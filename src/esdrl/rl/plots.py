@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from esdrl import atomic
+from esdrl.storage import atomic
 
 __all__ = ["plot_run_comparison", "plot_training_curve", "smooth"]
 

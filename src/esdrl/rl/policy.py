@@ -37,7 +37,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from esdrl import atomic
 from esdrl.rl.checkpoint import (
     CheckpointError,
     load_arrays,
@@ -46,6 +45,7 @@ from esdrl.rl.checkpoint import (
     verify_sha256,
 )
 from esdrl.rl.normalizer import IdentityNormalizer, RunningNormalizer
+from esdrl.storage import atomic
 
 if TYPE_CHECKING:
     from esdrl.rl.networks import Actor
@@ -337,7 +337,7 @@ def save_policy(
     meta: dict[str, Any],
 ) -> None:
     """Write ``policy.safetensors`` and ``policy.json`` (with the weights' sha256), both
-    checked before either takes its name (:func:`esdrl.atomic.write_files`)."""
+    checked before either takes its name (:func:`esdrl.storage.atomic.write_files`)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     files = policy_file_contents(actor, o_norm, g_norm, meta)
     atomic.write_files({run_dir / name: blob for name, blob in files.items()})

@@ -21,15 +21,30 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "SEED_MAX",
     "STREAM_COLLECTOR",
     "STREAM_EVAL",
     "STREAM_EVAL_IN_TRAINING",
     "STREAM_LEARNER",
     "STREAM_TRAIN",
+    "check_seed",
     "collector_rng_states",
     "episode_seed",
     "learner_rng",
 ]
+
+#: The largest seed anywhere in esdrl (``SeedSequence`` takes more, Gymnasium's ``reset``
+#: and NumPy's legacy seeding do not): every seed option is checked against it here.
+SEED_MAX = 2**32 - 1
+
+
+def check_seed(name: str, value: object) -> int:
+    """A seed: an integer in [0, :data:`SEED_MAX`]; else a ValueError naming ``name`` (an
+    option such as ``--seed``, or a field) and the value."""
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= SEED_MAX:
+        raise ValueError(f"{name} {value!r}: must be an integer in [0, {SEED_MAX}]")
+    return value
+
 
 STREAM_TRAIN, STREAM_EVAL_IN_TRAINING, STREAM_EVAL = 0, 1, 2
 #: Collector j's exploration generator is ``SeedSequence([seed, STREAM_COLLECTOR, j])``.

@@ -40,9 +40,7 @@ from numpy.typing import NDArray
 from safetensors.numpy import save_file as np_save_file
 from safetensors.torch import save_file as torch_save_file
 
-from esdrl import atomic
 from esdrl.envs import EPISODE_STEPS
-from esdrl.outdir import claim_output_dir, release_output_dir
 from esdrl.rl.buffer import EpisodeReplay
 from esdrl.rl.checkpoint import (
     STATE,
@@ -80,6 +78,8 @@ from esdrl.rl.seeding import (
     episode_seed,
     learner_rng,
 )
+from esdrl.storage import atomic
+from esdrl.storage.outdir import claim_output_dir, release_output_dir
 
 # STREAM_EVAL and episode_seed stay importable from here for code written before
 # esdrl.rl.seeding existed (their home now).
@@ -439,7 +439,7 @@ class Trainer:
 
     def export(self) -> None:
         """Policy export and metrics CSV: all three checked before the first is renamed
-        into place (:func:`esdrl.atomic.write_files`)."""
+        into place (:func:`esdrl.storage.atomic.write_files`)."""
         files: dict[Path, atomic.Content] = {
             self.run_dir / name: blob for name, blob in policy_file_contents(
                 self.agent.actor, self.o_norm, self.g_norm, self.policy_meta()).items()}

@@ -24,9 +24,9 @@ from esdrl import _lazy
 
 if TYPE_CHECKING:
     from esdrl.experiments.atlas.claims import compare_cells
-    from esdrl.experiments.atlas.ladder import policy_rungs
     from esdrl.experiments.atlas.plan import AtlasConfig, plan_atlas
     from esdrl.experiments.atlas.run import AtlasResult, run_atlas
+    from esdrl.experiments.atlas.rungs import policy_rungs
     from esdrl.experiments.families import (
         FAMILIES,
         Family,
@@ -60,7 +60,7 @@ __getattr__, __dir__ = _lazy.attributes(__name__, {
     "atlas_families": "esdrl.experiments.families",
     "family_names": "esdrl.experiments.families",
     "register_family": "esdrl.experiments.families",
-    "policy_rungs": "esdrl.experiments.atlas.ladder",
+    "policy_rungs": "esdrl.experiments.atlas.rungs",
     "AtlasConfig": "esdrl.experiments.atlas.plan",
     "plan_atlas": "esdrl.experiments.atlas.plan",
     "AtlasResult": "esdrl.experiments.atlas.run",

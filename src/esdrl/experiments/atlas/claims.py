@@ -53,7 +53,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from esdrl.control import BASELINE, METHOD, controller_spec
-from esdrl.experiments.atlas.ladder import top_nominal
+from esdrl.experiments.atlas.rungs import top_nominal
 from esdrl.experiments.compare import Comparison, holm_adjust, paired
 from esdrl.experiments.families import SPLITS, Family
 from esdrl.experiments.metrics import Summary, summarize

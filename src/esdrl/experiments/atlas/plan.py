@@ -27,7 +27,7 @@ from esdrl.control import (
     controller_names,
     controller_spec,
 )
-from esdrl.experiments.atlas.ladder import policy_rungs, shipped_rung
+from esdrl.experiments.atlas.rungs import policy_rungs, shipped_rung
 from esdrl.experiments.episode import EnvSpec
 from esdrl.experiments.families import (
     Family,

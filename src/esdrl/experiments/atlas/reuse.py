@@ -30,7 +30,7 @@ from typing import Any
 
 from esdrl.experiments.jobs import EpisodeJob, episode_key
 from esdrl.experiments.store import appender, read_store
-from esdrl.outdir import portable_path
+from esdrl.storage.outdir import portable_path
 
 __all__ = ["REUSED_COLUMNS", "count_reusable", "read_atlas_csv", "reuse_csv"]
 

@@ -34,7 +34,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from esdrl import atomic
 from esdrl.experiments.atlas.claims import ScoreRow, atlas_findings
 from esdrl.experiments.atlas.figures import plot_family, plot_heatmap
 from esdrl.experiments.atlas.plan import (
@@ -49,7 +48,8 @@ from esdrl.experiments.compare import Comparison
 from esdrl.experiments.provenance import check_one_evidence_base, read_run_json, write_run_json
 from esdrl.experiments.runner import execute
 from esdrl.experiments.settings import ES_SETTINGS_VERSION, settings_sha256
-from esdrl.outdir import output_dir, portable_path
+from esdrl.storage import atomic
+from esdrl.storage.outdir import output_dir, portable_path
 
 __all__ = ["CSV_FIELDS", "AtlasResult", "join_records", "run_atlas"]
 

@@ -22,7 +22,6 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from esdrl import atomic
 from esdrl.control import METHOD
 from esdrl.experiments.atlas.claims import (
     ARMS,
@@ -41,6 +40,7 @@ from esdrl.experiments.families import Family
 from esdrl.experiments.metrics import Summary
 from esdrl.experiments.palette import format_pm, label
 from esdrl.rl.ladder import Rung
+from esdrl.storage import atomic
 
 __all__ = ["atlas_blocks", "dr_blocks", "dr_sentence", "outcome_sentence",
            "rl_breaks_sentence", "scoreboard_blocks", "write_atlas_md"]

@@ -22,7 +22,6 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from esdrl import atomic
 from esdrl.control import BASELINE, METHOD
 from esdrl.envs import SUCCESS_DISTANCE
 from esdrl.experiments.compare import ALPHA, Comparison
@@ -42,7 +41,8 @@ from esdrl.experiments.reproduce.claims import (
 from esdrl.experiments.reproduce.config import ReproduceConfig
 from esdrl.experiments.settings import ES_SETTINGS, ES_SETTINGS_VERSION
 from esdrl.experiments.specs import Variant
-from esdrl.outdir import portable_path
+from esdrl.storage import atomic
+from esdrl.storage.outdir import portable_path
 
 __all__ = ["PAPER", "QUESTION", "build_blocks", "write_report"]
 

@@ -30,7 +30,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from esdrl import atomic
 from esdrl.control import METHOD, controller_spec
 from esdrl.control.es_action import ESParams
 from esdrl.experiments.jobs import EpisodeJob, PolicyRef
@@ -46,7 +45,8 @@ from esdrl.experiments.reproduce.report import write_report
 from esdrl.experiments.runner import backend_session, execute
 from esdrl.experiments.settings import ALT_READING_SETTINGS, es_params, settings_sha256
 from esdrl.experiments.specs import Variant, experiment_variants
-from esdrl.outdir import output_dir, portable_path
+from esdrl.storage import atomic
+from esdrl.storage.outdir import output_dir, portable_path
 
 __all__ = [
     "CSV_FIELDS",

@@ -24,7 +24,6 @@ from typing import Any
 
 from matplotlib.figure import Figure
 
-from esdrl import atomic
 from esdrl.experiments.families import SPLIT, TuningCell
 from esdrl.experiments.jobs import PolicyRef
 from esdrl.experiments.palette import save_figure
@@ -53,7 +52,8 @@ from esdrl.experiments.sweep.study import (
     finished_trials,
     open_journal,
 )
-from esdrl.outdir import portable_path
+from esdrl.storage import atomic
+from esdrl.storage.outdir import portable_path
 
 __all__ = ["FORMAT", "check_run_json", "choose", "export", "numbered_trials",
            "plot_optuna_sweep", "read_results"]

@@ -59,8 +59,8 @@ from esdrl.experiments.sweep.study import (
     make_sampler,
     open_journal,
 )
-from esdrl.lifetime import die_with_parent
-from esdrl.outdir import note_append, note_dir, output_dir
+from esdrl.storage.lifetime import die_with_parent
+from esdrl.storage.outdir import note_append, note_dir, output_dir
 
 __all__ = ["run_optuna_sweep"]
 

@@ -34,6 +34,7 @@ from esdrl.experiments.sweep.spaces import (
     grid_size,
     study_name,
 )
+from esdrl.rl.seeding import check_seed
 
 __all__ = ["JOURNAL_FILE", "OptunaSweepConfig", "create_studies", "finished_trials", "make_sampler",
            "open_journal"]
@@ -101,9 +102,7 @@ class OptunaSweepConfig:
             raise ValueError(f"sampler must be 'tpe' or 'grid', got {self.sampler!r}")
         if self.sampler == "grid" and (nogrid := [k for k in self.kinds if k not in OLD_GRIDS]):
             raise ValueError(f"sampler 'grid' runs the old grids; kinds {nogrid} never had one")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not (
-                0 <= self.seed <= 2**32 - 1):
-            raise ValueError(f"seed must be an integer in [0, {2**32 - 1}], got {self.seed!r}")
+        check_seed("seed", self.seed)
         for key, n in self.trials.items():
             if key not in OBJECTIVE or not isinstance(n, int) or n < 1:
                 raise ValueError(f"trials[{key!r}] = {n!r}: need a known scenario and N >= 1")

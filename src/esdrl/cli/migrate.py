@@ -14,7 +14,7 @@ written before either existed are refused, each refusal naming this command. It 
   recognised here by its content (a checkpoint, an episode store, a sweep journal, a
   ladder of rungs). This is the one place where content makes a folder esdrl's, and only
   because the user asked. Of the files there, those at names its kind of run writes
-  (:data:`esdrl.outdir.OUTPUTS`) are listed; any other file is left unlisted, so esdrl
+  (:data:`esdrl.storage.outdir.OUTPUTS`) are listed; any other file is left unlisted, so esdrl
   never replaces it.
 
 A folder holding only a policy (``policy.json`` + ``policy.safetensors``) gets its checksum
@@ -35,10 +35,11 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from esdrl import atomic
 from esdrl.experiments.jobs import rekeyed
 from esdrl.experiments.store import EPISODES_FILE, StoreError, read_jsonl, upgrade_store
-from esdrl.outdir import (
+from esdrl.rl.checkpoint import STATE, CheckpointError, checkpoint_candidates, read_json
+from esdrl.storage import atomic
+from esdrl.storage.outdir import (
     APPEND,
     DIR,
     LOCK,
@@ -49,7 +50,6 @@ from esdrl.outdir import (
     read_marker,
     write_marker,
 )
-from esdrl.rl.checkpoint import STATE, CheckpointError, checkpoint_candidates, read_json
 
 __all__ = ["migrate"]
 

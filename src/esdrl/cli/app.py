@@ -37,20 +37,14 @@ import threading
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from esdrl import cli_checks
+from esdrl.cli import checks as cli_checks
 
 __all__ = ["build_parser", "main"]
 
 Command = Callable[[argparse.Namespace], int]
 
-SEED_MAX = 2**32 - 1
 # TrainConfig fields that have their own option (or argument): --set would shadow it.
 _OWN_OPTION = {"seed": "--seed", "task": "the TASK argument", "preset": "--preset"}
-
-
-def _check_seed(seed: int) -> None:
-    if not 0 <= seed <= SEED_MAX:
-        raise ValueError(f"--seed {seed}: must be an integer in [0, {SEED_MAX}]")
 
 
 def _check_minutes(minutes: float | None) -> None:
@@ -112,7 +106,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from esdrl.rl import CheckpointError, preset, train
 
     try:
-        _check_seed(args.seed)
+        cli_checks.seed("--seed", args.seed)
         _check_minutes(args.max_minutes)
         overrides = _parse_overrides(args.set)
         overrides.update(_field_flags(args, set(overrides)))
@@ -162,7 +156,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     from esdrl.rl.loaders import load_policy_arg
 
     try:
-        _check_seed(args.seed)
+        cli_checks.seed("--seed", args.seed)
         kwargs = cli_checks.env_kwargs(args.env_kwargs)
         if args.env is not None:
             _check_env_id(args.env)
@@ -192,7 +186,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 def _cmd_scenarios(args: argparse.Namespace) -> int:
     from esdrl.envs.maps import plot_scenario_map
     from esdrl.envs.scenarios import SCENARIOS, describe_scenario
-    from esdrl.outdir import claim_output_dir
+    from esdrl.storage.outdir import claim_output_dir
 
     try:
         out = claim_output_dir(args.out, "scenarios")
@@ -256,7 +250,7 @@ def _cmd_rollout(args: argparse.Namespace) -> int:
 
 
 def _cmd_migrate(args: argparse.Namespace) -> int:
-    from esdrl.migrate import migrate
+    from esdrl.cli.migrate import migrate
 
     try:
         for line in migrate(args.folder):
@@ -459,7 +453,7 @@ def build_parser() -> argparse.ArgumentParser:
     mg.add_argument("folder", metavar="DIR", help="an output folder or a policy folder")
     mg.set_defaults(func=_cmd_migrate)
 
-    from esdrl.experiments.commands import add_subcommands
+    from esdrl.cli.recipes import add_subcommands
 
     add_subcommands(sub, parents=[plug], cores=_available_cores())  # reproduce, sweep, atlas
     return p
@@ -511,7 +505,3 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if on_main:  # main() called in-process (tests, notebooks) leaves no handler behind
             signal.signal(signal.SIGTERM, before)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -24,7 +24,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from esdrl.cli_checks import env_kwargs, ints, names, seed
+from esdrl.cli.checks import env_kwargs, ints, names, seed
 
 if TYPE_CHECKING:
     from esdrl.experiments.runner import RunOptions

@@ -16,7 +16,7 @@ Every command that writes a folder of results (``train --out``, ``reproduce --ou
 **The marker lists the files esdrl wrote there** (``"files"``: path relative to the folder
 -> the sha256 digests it may have, ``"append"`` for a store esdrl appends checksummed
 records to, or ``"dir"`` for a folder esdrl writes as a whole: a checkpoint generation, a
-sweep's episode stores). Every file esdrl writes goes through :mod:`esdrl.atomic`, and the
+sweep's episode stores). Every file esdrl writes goes through :mod:`esdrl.storage.atomic`, and the
 guard this module installs there lets a write replace a file only if the folder's marker
 lists it with the digest it has now; the new digest is listed *before* the new file takes
 its name, so a kill between the two never leaves esdrl's own file unlisted. So a user's
@@ -48,7 +48,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from esdrl import atomic
+from esdrl.storage import atomic
 
 __all__ = [
     "APPEND",
@@ -75,7 +75,7 @@ LOCK = ".esdrl-lock"
 _FORMAT = "esdrl-output/2"
 _OLD_FORMATS = ("esdrl-output/1",)
 APPEND, DIR = "append", "dir"
-_PACKAGE = Path(__file__).resolve().parent  # this module sits at the package's root
+_PACKAGE = Path(__file__).resolve().parents[1]  # esdrl/, this module sits in esdrl/storage/
 
 #: What each kind of run writes, as patterns relative to its folder (``x/``: everything
 #: under the folder ``x``). A file at one of these names that the marker does not list
@@ -221,7 +221,7 @@ def _locked(root: Path) -> Iterator[None]:
         os.close(fd)
 
 
-# -- the guard of esdrl.atomic: which files a write may replace ----------------------------------
+# -- the guard of esdrl.storage.atomic: which files a write may replace -------------------------
 def _roots(paths: list[Path]) -> dict[Path, list[Path]]:
     out: dict[Path, list[Path]] = {}
     for p in paths:
@@ -367,7 +367,7 @@ def claim_output_dir(
     >>> claim_output_dir(d, "reproduce")                   # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    esdrl.outdir.OutputDirError: --out '...run': holds esdrl train output, not reproduce output; ...
+    esdrl.storage.outdir.OutputDirError: --out '...run': holds esdrl train output, not ...
     >>> release_output_dir(d)
     """
     if not isinstance(kind, str) or not kind:

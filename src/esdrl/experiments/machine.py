@@ -1,6 +1,6 @@
 """Which machine and which libraries computed a result: a JSON-safe record for ``run.json``.
 
->>> from esdrl.provenance import provenance
+>>> from esdrl.experiments.machine import provenance
 >>> info = provenance()
 >>> sorted(info)
 ['cpu', 'dispatch_env', 'numpy', 'os', 'policy_forward', 'torch', 'versions']
@@ -235,7 +235,7 @@ def provenance() -> dict[str, Any]:
     return out
 
 
-if __name__ == "__main__":  # pragma: no cover - `python -m esdrl.provenance`
+if __name__ == "__main__":  # pragma: no cover - `python -m esdrl.experiments.machine`
     import json
 
     json.dump(provenance(), sys.stdout, indent=1)

@@ -1,6 +1,6 @@
 """The ``esdrl`` command line's options, each checked once, at the boundary.
 
-The command functions of :mod:`esdrl.cli` and :mod:`esdrl.experiments.commands` call these
+The command functions of :mod:`esdrl.cli` and :mod:`esdrl.cli.recipes` call these
 before any work, so a bad value is one line naming the option and the value (exit 2),
 never a traceback or a silent default:
 
@@ -26,18 +26,17 @@ import math
 from collections.abc import Callable
 from typing import Any, TypeVar
 
-__all__ = ["SEED_MAX", "env_kwargs", "floats", "frame", "ints", "ladder", "names",
+from esdrl.rl.seeding import check_seed
+
+__all__ = ["env_kwargs", "floats", "frame", "ints", "ladder", "names",
            "rollout_options", "seed"]
 
-SEED_MAX = 2**32 - 1
 T = TypeVar("T")
 
 
 def seed(option: str, value: int) -> int:
-    """A seed option: an integer in [0, 2^32 - 1]."""
-    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= SEED_MAX:
-        raise ValueError(f"{option} {value}: must be an integer in [0, {SEED_MAX}]")
-    return value
+    """A seed option: an integer in [0, 2^32 - 1] (:func:`esdrl.rl.seeding.check_seed`)."""
+    return check_seed(option, value)
 
 
 def env_kwargs(raw: str | None) -> dict[str, Any]:

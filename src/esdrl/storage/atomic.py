@@ -19,7 +19,7 @@ and raises :class:`WriteError`: an :class:`OSError` whose message is one line na
 file (the CLI prints it and exits 1).
 
 Who may replace a file in an output folder is not decided here but by a *guard*
-(:func:`set_guard`; :mod:`esdrl.outdir` installs the one that reads the folder's marker):
+(:func:`set_guard`; :mod:`esdrl.storage.outdir` installs the one that reads the folder's marker):
 it is asked before anything is written, and told the new files' sha256 before they take
 their names (so a marker can list them first). Writers of named single files the user
 asked for (``esdrl rollout --video``) pass ``guarded=False``.
@@ -90,7 +90,7 @@ _GUARD: Guard | None = None
 
 
 def set_guard(guard: Guard | None) -> None:
-    """Install the guard every guarded write asks (:mod:`esdrl.outdir` installs its own)."""
+    """Install the guard every guarded write asks (:mod:`esdrl.storage.outdir` installs its own)."""
     global _GUARD
     _GUARD = guard
 
@@ -356,7 +356,7 @@ def write_file(path: str | os.PathLike[str], content: Content, *, check: Check |
     >>> write_file(p, '{"a": ')                                  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    esdrl.atomic.WriteError: ...a.json: written but not readable back (...); the file ...
+    esdrl.storage.atomic.WriteError: ...a.json: written but not readable back (...); the file ...
     >>> p.read_text(), sorted(q.name for q in p.parent.iterdir())
     ('{"a": 1}', ['a.json'])
     """

@@ -1,0 +1,5 @@
+"""``python -m esdrl.cli``: the ``esdrl`` command."""
+
+from esdrl.cli.app import main
+
+raise SystemExit(main())
