@@ -51,7 +51,6 @@ from esdrl.envs.registry import (
     SCENARIOS,
     Scenario,
     make_scenario,
-    register_envs,
     register_scenario,
     resolve_scenario,
     scenario_config,
@@ -104,17 +103,11 @@ __all__ = [
     "make_scenario",
     "patch_solimp",
     "register_scenario",
-    "register_scenarios",
     "resolve_scenario",
     "scenario_config",
 ]
 
 ScenarioConfig = FrictionPatchesConfig | Track3DConfig
-
-
-def register_scenarios() -> None:
-    """Register every scenario with Gymnasium (idempotent; ``import esdrl`` already has)."""
-    register_envs()
 
 
 def describe_scenario(name: str, max_episode_steps: int | None = None, **overrides: Any) -> str:
