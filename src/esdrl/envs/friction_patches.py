@@ -57,7 +57,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import mujoco
-from gymnasium.utils import EzPickle
 
 from esdrl.envs.fetch import FetchPushEnv
 from esdrl.envs.scenario_base import (
@@ -73,7 +72,6 @@ from esdrl.envs.scenario_base import (
     _fmt,
     _number,
     _period,
-    _split_kwargs,
 )
 
 __all__ = [
@@ -366,14 +364,8 @@ class FetchPushFrictionPatchesEnv(ScenarioMixin, FetchPushEnv):
     ``info["t"]``.
     """
 
+    config_class = FrictionPatchesConfig
     scenario: FrictionPatchesConfig
-
-    def __init__(self, **kwargs: Any) -> None:
-        ours, base = _split_kwargs(FrictionPatchesConfig, kwargs)
-        self.scenario = FrictionPatchesConfig(**ours)
-        super().__init__(**base)
-        self._init_scenario()
-        EzPickle.__init__(self, **kwargs)
 
     def _edit_spec(self, spec: mujoco.MjSpec) -> None:
         self.patch_geoms = add_friction_patches(spec, self.scenario.mu, self.scenario.edges)

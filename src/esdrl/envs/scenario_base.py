@@ -47,10 +47,11 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, fields
-from typing import Any, Protocol
+from typing import Any, ClassVar, Protocol
 
 import mujoco
 import numpy as np
+from gymnasium.utils import EzPickle
 from numpy.typing import NDArray
 
 __all__ = [
@@ -185,14 +186,6 @@ def _check_on_table(name: str, value: Any, lo: Sequence[float], hi: Sequence[flo
         )
 
 
-def _split_kwargs(
-    config: Any, kwargs: dict[str, Any]
-) -> tuple[dict[str, Any], dict[str, Any]]:
-    names = {f.name for f in fields(config)}
-    ours = {k: v for k, v in kwargs.items() if k in names}
-    return ours, {k: v for k, v in kwargs.items() if k not in names}
-
-
 # -- environments ---------------------------------------------------------------------------
 class _Scenario(Protocol):
     @property
@@ -207,10 +200,13 @@ class _Scenario(Protocol):
 class ScenarioMixin:
     """Step index t, a goal path, a seeded block start and off-table termination.
 
-    Mixed in before an esdrl Fetch task; the subclass sets ``self.scenario`` before the
-    base constructor runs and calls :meth:`_init_scenario` after it.
+    Mixed in before an esdrl Fetch task; the subclass names its parameters' dataclass,
+    :attr:`config_class`.
     """
 
+    #: The scenario's parameters, validated at construction: the constructor's keyword
+    #: arguments that are its fields build ``self.scenario``, the rest go to the task.
+    config_class: ClassVar[type[Any]]
     scenario: _Scenario
     model: mujoco.MjModel
     data: mujoco.MjData
@@ -219,7 +215,11 @@ class ScenarioMixin:
     block_gripper: bool
     np_random: np.random.Generator
 
-    def _init_scenario(self) -> None:
+    def __init__(self, **kwargs: Any) -> None:
+        names = {f.name for f in fields(self.config_class)}
+        # Set before the task is built: its model edit and settling read the scenario.
+        self.scenario = self.config_class(**{k: v for k, v in kwargs.items() if k in names})
+        super().__init__(**{k: v for k, v in kwargs.items() if k not in names})
         m = self.model
         joint = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "object0:joint")
         self._block_qpos = int(m.jnt_qposadr[joint])
@@ -227,6 +227,7 @@ class ScenarioMixin:
         self._rest_z = float(self.height_offset)
         self._moving = self.scenario.moving
         self._t = 0
+        EzPickle.__init__(self, **kwargs)  # type: ignore[arg-type]  # the task is an EzPickle
 
     @property
     def t(self) -> int:

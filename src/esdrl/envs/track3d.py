@@ -15,9 +15,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
-
-from gymnasium.utils import EzPickle
 
 from esdrl.envs.fetch import FetchPickAndPlaceEnv
 from esdrl.envs.scenario_base import (
@@ -31,7 +28,6 @@ from esdrl.envs.scenario_base import (
     _fmt,
     _number,
     _period,
-    _split_kwargs,
 )
 
 __all__ = ["FetchPickAndPlaceTrack3DEnv", "Track3DConfig", "goal_pp"]
@@ -196,11 +192,5 @@ class FetchPickAndPlaceTrack3DEnv(ScenarioMixin, FetchPickAndPlaceEnv):
     plus ``info["off_table"]`` and ``info["t"]``.
     """
 
+    config_class = Track3DConfig
     scenario: Track3DConfig
-
-    def __init__(self, **kwargs: Any) -> None:
-        ours, base = _split_kwargs(Track3DConfig, kwargs)
-        self.scenario = Track3DConfig(**ours)
-        super().__init__(**base)
-        self._init_scenario()
-        EzPickle.__init__(self, **kwargs)
