@@ -139,14 +139,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
 def _check_env_id(env_id: str) -> None:
     """A registered Gymnasium id; an unknown one lists the esdrl ids (and says where the
     rest are)."""
-    import gymnasium as gym
+    from esdrl.envs.registry import check_env_id
 
-    from esdrl.envs.registry import esdrl_ids
-
-    if env_id not in gym.registry:
-        raise ValueError(f"--env {env_id!r}: not a registered Gymnasium id; esdrl's: "
-                         f"{', '.join(esdrl_ids())} (all: python -c 'import gymnasium; "
-                         "gymnasium.pprint_registry()')")
+    check_env_id(env_id, "--env", "all: python -c 'import gymnasium; gymnasium.pprint_registry()'")
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:

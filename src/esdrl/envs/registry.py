@@ -9,6 +9,7 @@ the way Gymnasium's own ``entry_point`` does.
   (its validated parameters) and a horizon; :func:`make_scenario` builds it by name or id.
 * :func:`register_wrapper` -- a wrapper an :class:`~esdrl.experiments.episode.EnvSpec` may
   name (``("MassScale", {"scale": 3.0})``); :func:`wrapper_class` resolves the name.
+* :func:`env_task` -- the task of a Gymnasium id, the one map from ids to tasks.
 
 The package's own entries go through the same two functions as a plugin's
 (:mod:`esdrl.plugins`). An unknown name is an error that lists the known ones.
@@ -23,9 +24,12 @@ import importlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, is_dataclass
 from types import MappingProxyType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
+
+if TYPE_CHECKING:
+    from esdrl.control.base import Task
 
 __all__ = [
     "EPISODE_STEPS",
@@ -33,6 +37,8 @@ __all__ = [
     "TASKS",
     "WRAPPERS",
     "Scenario",
+    "check_env_id",
+    "env_task",
     "esdrl_ids",
     "load_attr",
     "make_scenario",
@@ -251,6 +257,36 @@ def esdrl_ids() -> list[str]:
     """esdrl's registered Gymnasium ids (``esdrl/...``), sorted: what an error about an
     unknown id lists."""
     return sorted(i for i in gym.registry if i.startswith("esdrl/"))
+
+
+def check_env_id(env_id: str, what: str = "env", hint: str = "a plugin may register more") -> None:
+    """A ``ValueError`` unless ``env_id`` is a registered Gymnasium id: it names the id as
+    ``what``, lists esdrl's ids and ends with ``hint`` (where to find the others)."""
+    if env_id not in gym.registry:
+        raise ValueError(f"{what} {env_id!r}: not a registered Gymnasium id; esdrl's: "
+                         f"{', '.join(esdrl_ids())} ({hint})")
+
+
+def env_task(env_id: str, task: str | None = None) -> Task:
+    """The task of a registered Gymnasium id, the one map from ids to tasks: the two tasks'
+    ids are theirs (:data:`TASKS`), a scenario's is its :attr:`Scenario.task`; another id
+    needs ``task``, and a ``task`` given must agree. An unknown id lists esdrl's.
+
+    >>> env_task("esdrl/FetchPushFrictionPatches-v0"), env_task("CartPole-v1", "push")
+    ('push', 'push')
+    """
+    check_env_id(env_id)
+    known: dict[str, str] = {i: t for t, i in TASKS.items()}
+    known.update({s.env_id: s.task for s in _SCENARIOS.values() if s.task is not None})
+    found = known.get(env_id)
+    if task is not None and task not in TASKS:
+        raise ValueError(f"task {task!r} unknown; known: {sorted(TASKS)}")
+    if found is not None and task is not None and task != found:
+        raise ValueError(f"task {task!r}: env {env_id!r} is a {found!r} env")
+    if found is None and task is None:
+        raise ValueError(f"env {env_id!r}: esdrl does not know its task; name it with "
+                         f"task= or --task ({', '.join(sorted(TASKS))})")
+    return "push" if (found or task) == "push" else "pick-and-place"
 
 
 def register_envs() -> None:

@@ -66,7 +66,7 @@ from types import MappingProxyType
 from typing import Any, Literal
 
 from esdrl.control.base import Task
-from esdrl.envs.registry import SCENARIOS, TASKS, esdrl_ids, scenario_config, wrapper_class
+from esdrl.envs.registry import SCENARIOS, TASKS, env_task, scenario_config, wrapper_class
 from esdrl.experiments.episode import EnvSpec
 
 __all__ = [
@@ -82,7 +82,6 @@ __all__ = [
     "Severity",
     "TuningCell",
     "atlas_families",
-    "env_task",
     "families_on_env",
     "family",
     "family_names",
@@ -429,27 +428,6 @@ def atlas_families(*, quick: bool = False, max_horizon: int | None = None) -> li
     """Every registered family, with the full or quick horizons (cut to ``max_horizon`` if
     given)."""
     return [f.sized(quick=quick, max_horizon=max_horizon) for f in _FAMILIES.values()]
-
-
-def env_task(env_id: str, task: str | None = None) -> str:
-    """The task of a registered Gymnasium id: a scenario's id is its scenario's task, the
-    two tasks' ids are theirs; another id needs ``task``. An unknown id lists esdrl's."""
-    import gymnasium as gym
-
-    if env_id not in gym.registry:
-        raise ValueError(f"env {env_id!r}: not a registered Gymnasium id; esdrl's: "
-                         f"{', '.join(esdrl_ids())} (a plugin may register more)")
-    known: dict[str, str] = {i: t for t, i in TASKS.items()}
-    known.update({s.env_id: s.task for s in SCENARIOS.values() if s.task is not None})
-    found = known.get(env_id)
-    if task is not None and task not in TASKS:
-        raise ValueError(f"task {task!r} unknown; known: {sorted(TASKS)}")
-    if found is not None and task is not None and task != found:
-        raise ValueError(f"task {task!r}: env {env_id!r} is a {found!r} env")
-    if found is None and task is None:
-        raise ValueError(f"env {env_id!r}: esdrl does not know its task; name it with "
-                         f"task= or --task ({', '.join(sorted(TASKS))})")
-    return found or str(task)
 
 
 def families_on_env(families: Sequence[Family], env_id: str,

@@ -127,9 +127,8 @@ def resolve_target(name: str, *, quick: bool = False,
     keywords. An unknown name lists the known ones."""
     import gymnasium as gym
 
-    from esdrl.envs.registry import SCENARIOS, esdrl_ids, resolve_scenario
+    from esdrl.envs.registry import SCENARIOS, env_task, esdrl_ids, resolve_scenario
     from esdrl.experiments.episode import EnvSpec
-    from esdrl.experiments.families import env_task
     from esdrl.experiments.settings import ES_SETTINGS
 
     targets = rollout_targets(quick=quick)
@@ -144,9 +143,8 @@ def resolve_target(name: str, *, quick: bool = False,
         spec = gym.registry[env_id]
         steps = spec.max_episode_steps or 50
         settings_key = scen.name if scen and scen.name in ES_SETTINGS else t
-        v = Variant(name, name, "push" if t == "push" else "pick-and-place",
-                    EnvSpec(scen.name if scen else name, horizon=steps), settings_key,
-                    f"{name} (registered id)")
+        v = Variant(name, name, t, EnvSpec(scen.name if scen else name, horizon=steps),
+                    settings_key, f"{name} (registered id)")
     else:
         raise ValueError(f"unknown rollout scenario {name!r}; known: {list(targets)}, or a "
                          f"registered Gymnasium id: {', '.join(esdrl_ids())}")

@@ -35,6 +35,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 from esdrl.control.base import Task
+from esdrl.envs.registry import env_task
 from esdrl.experiments.episode import EnvSpec
 
 __all__ = [
@@ -184,7 +185,7 @@ def experiment_variants(
         hh = h(100, 60)
         for task, env_id, tag in (("push", "esdrl/FetchPush-v0", "push"),
                                   ("pick-and-place", "esdrl/FetchPickAndPlace-v0", "pnp")):
-            t: Task = "push" if task == "push" else "pick-and-place"
+            t = env_task(env_id)
             out += [
                 Variant("E4", f"{tag}-mass-x3", t,
                         EnvSpec(env_id, wrappers=(("MassScale", {"scale": 3.0}),), horizon=hh),

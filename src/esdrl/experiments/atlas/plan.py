@@ -114,7 +114,7 @@ class AtlasConfig:
             raise ValueError(f"env_kwargs {dict(self.env_kwargs)!r} / env_task "
                              f"{self.env_task!r} given without env: name the Gymnasium id")
         if self.env is not None:
-            from esdrl.experiments.families import env_task
+            from esdrl.envs.registry import env_task
 
             env_task(self.env, self.env_task)  # a known id and a task, before any work
         self.seeds()  # a range that overlaps the sweep's seeds is refused here, before any work
