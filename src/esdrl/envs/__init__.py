@@ -7,6 +7,8 @@ id                                 what it is
 ``esdrl/FetchPickAndPlace-v0``     ``FetchPickAndPlace-v4`` + eq. (reward), grasp sensing
 =================================  ==================================================
 
+The tasks are :mod:`esdrl.envs.fetch`; their reward, contact sensing and observation are
+:mod:`esdrl.envs.reward`, :mod:`esdrl.envs.contact` and :mod:`esdrl.envs.observation`.
 The paper's distribution-shift scenarios (friction patches, moving goals) are registered
 too, see :mod:`esdrl.envs.scenarios` and :func:`make_scenario`; task-independent shifts are
 wrappers in :mod:`esdrl.envs.wrappers`, and per-episode domain randomisation over them is
@@ -33,15 +35,10 @@ from esdrl.envs.registry import (
 )
 
 if TYPE_CHECKING:
-    from esdrl.envs.fetch import (
-        SUCCESS_DISTANCE,
-        FastFetchMixin,
-        FetchPickAndPlaceEnv,
-        FetchPushEnv,
-        paper_reward,
-    )
+    from esdrl.envs.fetch import FastFetchMixin, FetchPickAndPlaceEnv, FetchPushEnv
     from esdrl.envs.friction_patches import FetchPushFrictionPatchesEnv
     from esdrl.envs.randomize import DomainRandomization
+    from esdrl.envs.reward import SUCCESS_DISTANCE, paper_reward
     from esdrl.envs.track3d import FetchPickAndPlaceTrack3DEnv
     from esdrl.envs.wrappers import ActuationGain, BlockFriction, MassScale
 
@@ -67,11 +64,11 @@ __all__ = [
 ]
 
 __getattr__, __dir__ = _lazy.attributes(__name__, {
-    "SUCCESS_DISTANCE": "esdrl.envs.fetch",
+    "SUCCESS_DISTANCE": "esdrl.envs.reward",
+    "paper_reward": "esdrl.envs.reward",
     "FastFetchMixin": "esdrl.envs.fetch",
     "FetchPickAndPlaceEnv": "esdrl.envs.fetch",
     "FetchPushEnv": "esdrl.envs.fetch",
-    "paper_reward": "esdrl.envs.fetch",
     "FetchPushFrictionPatchesEnv": "esdrl.envs.friction_patches",
     "DomainRandomization": "esdrl.envs.randomize",
     "FetchPickAndPlaceTrack3DEnv": "esdrl.envs.track3d",

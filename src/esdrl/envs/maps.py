@@ -22,7 +22,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
-from esdrl.envs.fetch import SUCCESS_DISTANCE
+from esdrl.envs.reward import SUCCESS_DISTANCE
 from esdrl.envs.scenarios import (
     BLOCK_HALF_SIZE,
     PATCH_RGBA,

@@ -198,7 +198,7 @@ class BlockFriction(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructor
     are stock (measured: a gripper dragged along the table ends where it does in the plain
     env), and so are its contacts with the block. The simulation state is carried over and
     the env's cached addresses and renderer are rebuilt (an esdrl task's contact sensors,
-    :func:`esdrl.envs.fetch.add_contact_sensors`, are added to the rebuilt model too); the
+    :func:`esdrl.envs.contact.add_contact_sensors`, are added to the rebuilt model too); the
     original model is not changed.
     :meth:`set_mu` sets the patch between episodes. With mu = 1 the task is the stock one to
     1e-9 (the patch tests of ``tests/test_scenarios.py``), not bit for bit.
@@ -214,7 +214,7 @@ class BlockFriction(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructor
     """
 
     def __init__(self, env: gym.Env[Any, Any], mu: float) -> None:
-        from esdrl.envs.fetch import _contact_sensor_ids, add_contact_sensors
+        from esdrl.envs.contact import _contact_sensor_ids, add_contact_sensors
         from esdrl.envs.friction_patches import add_friction_patches
         from esdrl.envs.scenario_base import TABLE_X
 
