@@ -2,7 +2,7 @@
 
 Faults are injected for real: a forked child process runs a checkpoint save and SIGKILLs
 itself at the N-th filesystem operation (write, rename, unlink, rmdir, mkdir; the hook is
-``esdrl.rl.checkpoint.fault_point``), or gets ENOSPC there, or runs under an
+``esdrl.storage.failpoints.fault_point``), or gets ENOSPC there, or runs under an
 ``RLIMIT_FSIZE`` so the kernel refuses the write. The parent then checks what is on disk
 with the same code ``--resume`` uses, and, end to end, that the resumed run is bit-exact.
 Bad inputs are tried through the public API and the CLI; each must fail with one line that
@@ -32,6 +32,7 @@ import torch
 import esdrl.rl.checkpoint as ckpt
 from esdrl.rl import CheckpointError, Trainer, load_policy, preset, train
 from esdrl.rl.checkpoint import checkpoint_candidates, latest_checkpoint_dir
+from esdrl.storage.failpoints import reset_fault_counter
 from esdrl.storage.outdir import MARKER, OutputDirError, claim_output_dir, output_kind
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -56,7 +57,7 @@ def in_child(fn: Callable[[], None], **env: str) -> int:
         code = 1
         try:
             os.environ.update(env)
-            ckpt.reset_fault_counter()
+            reset_fault_counter()
             warnings.simplefilter("ignore")
             fn()
             code = 0

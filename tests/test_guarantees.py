@@ -32,7 +32,7 @@ from esdrl.cli.migrate import migrate
 from esdrl.experiments.store import EPISODES_FILE, StoreError, read_store
 from esdrl.rl import CheckpointError, load_policy
 from esdrl.rl.sb3 import policy_from_sb3
-from esdrl.storage import atomic
+from esdrl.storage import atomic, failpoints
 from esdrl.storage.outdir import MARKER, OutputDirError, claim_output_dir, release_output_dir
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -145,7 +145,7 @@ def test_a_full_disk_in_train_exits_1_naming_the_file(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
     monkeypatch.setenv("ESDRL_FAULT_ENOSPC_AT", "write:policy.json")
-    atomic.reset_fault_counter()
+    failpoints.reset_fault_counter()
     args = ["train", "push", "--preset", "fast", "--out", str(tmp_path / "t"), "--no-progress",
             "--epochs", "1"]
     for kv in ("episodes_per_epoch=2", "updates_per_cycle=3", "batch_size=32",

@@ -32,8 +32,8 @@ torch is imported by the functions that read or write torch tensors, not with th
 atlas or reproduce worker that only loads and runs policies never pays torch's import.
 
 Fault injection (tests only, ``tests/test_faults.py``): every filesystem operation of a
-save (write, rename, unlink, rmdir, mkdir) calls :func:`esdrl.storage.atomic.fault_point` (see
-there: ``ESDRL_FAULT_KILL_AT``, ``ESDRL_FAULT_ENOSPC_AT``, ``ESDRL_FAULT_LOG``).
+save (write, rename, unlink, rmdir, mkdir) is a failpoint (:mod:`esdrl.storage.failpoints`:
+``ESDRL_FAULT_KILL_AT``, ``ESDRL_FAULT_ENOSPC_AT``, ``ESDRL_FAULT_LOG``).
 """
 
 from __future__ import annotations
@@ -52,7 +52,8 @@ from safetensors import SafetensorError
 from safetensors.numpy import load_file as np_load_file
 
 from esdrl.storage import atomic
-from esdrl.storage.atomic import fault_point, reset_fault_counter, sha256_file
+from esdrl.storage.atomic import sha256_file
+from esdrl.storage.failpoints import fault_point
 from esdrl.storage.outdir import note_dir
 
 if TYPE_CHECKING:
@@ -63,12 +64,10 @@ __all__ = [
     "CheckpointError",
     "atomic_write_text",
     "checkpoint_candidates",
-    "fault_point",
     "latest_checkpoint_dir",
     "load_tensors",
     "package_versions",
     "read_json",
-    "reset_fault_counter",
     "save_tensors",
     "sha256_file",
     "write_checkpoint",

@@ -28,33 +28,26 @@ Append-only files are not written here: the episode store appends checksummed re
 (:mod:`esdrl.experiments.store`), Optuna appends to its journal, TensorBoard to its event
 files; the lock file is written in place. Those are the only exceptions.
 
-Fault injection (tests only, ``tests/test_faults.py``): each write and rename calls
-:func:`fault_point`. With ``ESDRL_FAULT_KILL_AT=N`` the process SIGKILLs itself at the
-N-th operation (counted from process start or :func:`reset_fault_counter`), with
-``ESDRL_FAULT_KILL_AT=OP:PART[:K]`` at the K-th ``OP`` on a name containing ``PART``;
-``ESDRL_FAULT_ENOSPC_AT`` (same syntax) raises ``OSError(ENOSPC)`` there;
-``ESDRL_FAULT_LOG=PATH`` appends one line per operation.
+Each temporary file's write and each rename is a failpoint (:mod:`esdrl.storage.failpoints`).
 """
 
 from __future__ import annotations
 
-import errno
 import hashlib
 import json
 import os
-import signal
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Protocol
+
+from esdrl.storage.failpoints import fault_point
 
 __all__ = [
     "Content",
     "WriteError",
     "check_file",
     "check_video",
-    "fault_point",
     "fsync_dir",
-    "reset_fault_counter",
     "set_guard",
     "sha256_file",
     "temp_name",
@@ -93,50 +86,6 @@ def set_guard(guard: Guard | None) -> None:
     """Install the guard every guarded write asks (:mod:`esdrl.storage.outdir` installs its own)."""
     global _GUARD
     _GUARD = guard
-
-
-# -- fault injection (test hook, see the module docstring) -------------------------------------
-_FAULT_OPS = 0
-_FAULT_MATCHES: dict[str, int] = {}
-
-
-def reset_fault_counter() -> None:
-    global _FAULT_OPS
-    _FAULT_OPS = 0
-    _FAULT_MATCHES.clear()
-
-
-def _fault_hit(spec: str | None, op: str, name: str) -> bool:
-    """``N``: the N-th operation; ``OP:PART[:K]``: the K-th (default 1st) ``OP`` on a name
-    containing ``PART``."""
-    if not spec:
-        return False
-    if spec.isdigit():
-        return int(spec) == _FAULT_OPS
-    want_op, _, rest = spec.partition(":")
-    part, _, k = rest.partition(":")
-    if op != want_op or part not in name:
-        return False
-    _FAULT_MATCHES[spec] = _FAULT_MATCHES.get(spec, 0) + 1
-    return _FAULT_MATCHES[spec] == int(k or 1)
-
-
-def fault_point(op: str, path: Path) -> None:
-    """Mark one filesystem operation (``op`` on ``path``) as a fault site."""
-    global _FAULT_OPS
-    env = os.environ
-    if not ("ESDRL_FAULT_KILL_AT" in env or "ESDRL_FAULT_ENOSPC_AT" in env
-            or "ESDRL_FAULT_LOG" in env):
-        return
-    _FAULT_OPS += 1
-    log = env.get("ESDRL_FAULT_LOG")
-    if log:
-        with open(log, "a") as f:
-            f.write(f"{_FAULT_OPS} {op} {path.name}\n")
-    if _fault_hit(env.get("ESDRL_FAULT_KILL_AT"), op, path.name):
-        os.kill(os.getpid(), signal.SIGKILL)
-    if _fault_hit(env.get("ESDRL_FAULT_ENOSPC_AT"), op, path.name):
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
 
 
 # -- checks: read the bytes back ---------------------------------------------------------------
