@@ -166,10 +166,11 @@ def test_shipped_files_are_named_by_package_and_others_relative_to_the_output() 
 
 
 def test_an_unknown_controller_gets_a_label_and_its_own_colour() -> None:
-    from esdrl.experiments.palette import COLORS, color, label
+    from esdrl.control import REGISTRY
+    from esdrl.experiments.palette import color, label
 
     assert label("es-new") == "es-new" and label("rl") == "RL-only"
-    assert color("es-new") not in COLORS.values()
+    assert color("es-new") not in {s.color for s in REGISTRY.values()}
 
 
 

@@ -135,9 +135,9 @@ class ControllerSpec:
     the atlas's domain-randomisation questions, the controller the paper's claims are about.
     Exactly one entry."""
     label: str | None = None
-    """Display name in reports and figures (None: the palette's, else the name)."""
+    """Display name in reports and figures (None: the name)."""
     color: str | None = None
-    """Matplotlib colour in figures (None: the palette's, else a spare one)."""
+    """Matplotlib colour in figures (None: a spare one of its own)."""
     revision: int = 1
     """The version of what the controller's code does with its parameters: part of every
     episode's config, so bumping it after a change that alters its episodes recomputes
@@ -213,28 +213,31 @@ def controller_names() -> tuple[str, ...]:
 for _spec in (
     ControllerSpec(
         "rl", lambda pol, p, task, ra: RLController(_need(pol, "rl")), None, None,
-        baseline=True),
+        baseline=True, label="RL-only", color="#1f77b4"),
     ControllerSpec(
-        "es", lambda pol, p, task, ra: ESController(p), "es", ESParams, needs_policy=False),
+        "es", lambda pol, p, task, ra: ESController(p), "es", ESParams, needs_policy=False,
+        label="ES-only", color="#7f7f7f"),
     ControllerSpec(
         "es-drl", lambda pol, p, task, ra: ESDRLController(_need(pol, "es-drl"), p, task=task),
-        "es-drl", ESParams, has_switch=True, method=True),
+        "es-drl", ESParams, has_switch=True, method=True, label="ES-DRL", color="#d62728"),
     ControllerSpec(
         "es-drl-reacquire",
         lambda pol, p, task, ra: ESDRLController(
             _need(pol, "es-drl-reacquire"), p, task=task, reacquire_after=ra),
-        "es-drl", ESParams, has_switch=True, reacquires=True),
+        "es-drl", ESParams, has_switch=True, reacquires=True, label="ES-DRL + re-acquire",
+        color="#2ca02c"),
     ControllerSpec(
         "es-goal", lambda pol, p, task, ra: ESGoalController(_need(pol, "es-goal"), p, task=task),
-        "es-goal", OffsetESParams),
+        "es-goal", OffsetESParams, label="ES-goal", color="#9467bd"),
     ControllerSpec(
         "es-residual",
         lambda pol, p, task, ra: ESResidualController(_need(pol, "es-residual"), p, task=task),
-        "es-residual", OffsetESParams),
+        "es-residual", OffsetESParams, label="ES-residual", color="#ff7f0e"),
     ControllerSpec(
         "es-rescue",
         lambda pol, p, task, ra: ESRescueController(_need(pol, "es-rescue"), p, task=task),
-        "es-rescue", RescueParams, has_switch=True, hands_over_on="failure"),
+        "es-rescue", RescueParams, has_switch=True, hands_over_on="failure", label="ES-rescue",
+        color="#17becf"),
 ):
     register(_spec)
 

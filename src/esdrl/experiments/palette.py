@@ -1,11 +1,10 @@
 """What every figure and table of the experiments shares: names, colours, intervals, saving.
 
 One palette for the report, the atlas and the sweep: a controller's display name
-(:func:`label`) and colour (:func:`color`). A controller registered in
-:data:`esdrl.control.REGISTRY` (a plugin's too) shows the ``label`` and ``color`` of its
-:class:`~esdrl.control.ControllerSpec` if it gives them, else its entry here, else its
-registry name and a spare colour of its own, the same in every figure, so adding one
-needs no change here.
+(:func:`label`) and colour (:func:`color`), the ``label`` and ``color`` of its
+:class:`~esdrl.control.ControllerSpec` in :data:`esdrl.control.REGISTRY`. A controller
+whose spec gives none (a plugin's) shows its registry name and a spare colour of its own,
+the same in every figure, so adding one needs no change here.
 :func:`format_pm` is the one way an interval is printed, :func:`save_figure` the one way a
 figure is written (matplotlib's Agg canvas, no pyplot, no global backend switch).
 """
@@ -22,24 +21,16 @@ from esdrl.control import REGISTRY
 from esdrl.stats import clip_interval
 from esdrl.storage import atomic
 
-__all__ = ["COLORS", "LABELS", "METRIC_RANGE", "color", "format_metric", "format_pm", "label",
-           "save_figure"]
+__all__ = ["METRIC_RANGE", "color", "format_metric", "format_pm", "label", "save_figure"]
 
-LABELS = {"rl": "RL-only", "es": "ES-only", "es-drl": "ES-DRL",
-          "es-drl-reacquire": "ES-DRL + re-acquire", "es-goal": "ES-goal",
-          "es-residual": "ES-residual", "es-rescue": "ES-rescue"}
-COLORS = {"rl": "#1f77b4", "es": "#7f7f7f", "es-drl": "#d62728", "es-drl-reacquire": "#2ca02c",
-          "es-goal": "#9467bd", "es-residual": "#ff7f0e", "es-rescue": "#17becf"}
-# For controllers without a colour above: matplotlib's tab10 minus the seven used there.
+# For controllers without a colour: matplotlib's tab10 minus the seven the package's use.
 _SPARE = ("#8c564b", "#e377c2", "#bcbd22")
 
 
 def label(controller: str) -> str:
     """The display name of a controller (its registry name if it has none)."""
     spec = REGISTRY.get(controller)
-    if spec is not None and spec.label:
-        return spec.label
-    return LABELS.get(controller, controller)
+    return spec.label if spec is not None and spec.label else controller
 
 
 def color(controller: str) -> str:
@@ -47,9 +38,7 @@ def color(controller: str) -> str:
     spec = REGISTRY.get(controller)
     if spec is not None and spec.color:
         return spec.color
-    if controller in COLORS:
-        return COLORS[controller]
-    others = [c for c, s in REGISTRY.items() if c not in COLORS and not s.color]
+    others = [c for c, s in REGISTRY.items() if not s.color]
     i = others.index(controller) if controller in others else len(others)
     return _SPARE[i % len(_SPARE)]
 
