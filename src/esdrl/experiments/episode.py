@@ -12,7 +12,7 @@ workspace, whatever a shift does to its commands.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -108,38 +108,46 @@ def run_episode(
     signal_key: str,
     has_switch: bool,
     keep_paths: bool = False,
+    on_step: Callable[[int, Mapping[str, Any], Mapping[str, Any]], None] | None = None,
 ) -> EpisodeTrace:
-    """Run one episode of at most ``horizon`` steps from ``env.reset(seed=seed)``."""
-    obs, info = env.reset(seed=seed)
-    controller.reset(obs, info)
-    d2 = [float(info["d2"])]
-    sig = [bool(info[signal_key])]
+    """Run one episode of at most ``horizon`` steps from ``env.reset(seed=seed)``.
+
+    ``on_step(t, obs, info)`` is called after the reset (t = 0) and each step t (the
+    rollout's renderer); it must leave the env's state as it found it."""
+    d2: list[float] = []
+    sig: list[bool] = []
     beta: list[int] = []
-    off = off_table(obs, info)
-    unstable = bool(info.get("unstable", False))
+    off: list[bool] = []
+    unstable: list[bool] = []
     paths: list[NDArray[np.float64]] = []
-    if keep_paths:
-        paths.append(np.concatenate([obs["achieved_goal"], obs["desired_goal"],
-                                     obs["observation"][:3]]))
-    for _ in range(horizon):
-        action = controller.act(obs, info)
-        beta.append(controller.beta)
-        obs, _, terminated, truncated, info = env.step(action)
+
+    def record(t: int, obs: Mapping[str, Any], info: Mapping[str, Any]) -> None:
         d2.append(float(info["d2"]))
         sig.append(bool(info[signal_key]))
-        off = off or off_table(obs, info)
-        unstable = unstable or bool(info.get("unstable", False))
+        off.append(off_table(obs, info))
+        unstable.append(bool(info.get("unstable", False)))
         if keep_paths:
             paths.append(np.concatenate([obs["achieved_goal"], obs["desired_goal"],
                                          obs["observation"][:3]]))
+        if on_step is not None:
+            on_step(t, obs, info)
+
+    obs, info = env.reset(seed=seed)
+    controller.reset(obs, info)
+    record(0, obs, info)
+    for t in range(1, horizon + 1):
+        action = controller.act(obs, info)
+        beta.append(controller.beta)
+        obs, _, terminated, truncated, info = env.step(action)
+        record(t, obs, info)
         if terminated or truncated:
             break
     traj = Trajectory(
         d2=np.asarray(d2), signal=np.asarray(sig), beta=np.asarray(beta, dtype=np.int8),
-        off_table=off, horizon=horizon, has_switch=has_switch,
+        off_table=any(off), horizon=horizon, has_switch=has_switch,
     )
     if not keep_paths:
-        return EpisodeTrace(traj, unstable=unstable)
+        return EpisodeTrace(traj, unstable=any(unstable))
     p = np.asarray(paths)
     return EpisodeTrace(traj, block=p[:, 0:3], goal=p[:, 3:6], gripper=p[:, 6:9],
-                        beta=traj.beta, unstable=unstable)
+                        beta=traj.beta, unstable=any(unstable))

@@ -4,8 +4,9 @@
 >>> rollout("E1", ["rl", "es-drl"], "e1.gif", seed=0, every=4)          # doctest: +SKIP
 
 Each controller runs the same episode as ``esdrl reproduce`` runs for that cell and seed
-(same env, horizon, ES setting and policy; rendering does not touch the physics), in
-lockstep with the others, and its frames are put side by side. Every panel shows the arm,
+(same env, horizon, ES setting and policy, and the same loop,
+:func:`esdrl.experiments.episode.run_episode`, whose step hook renders it without touching
+the physics), and the controllers' frames are put side by side. Every panel shows the arm,
 the block and the goal marker (the red sphere, moved with the goal), and an overlay with
 the controller, the mode of the action just applied (RL when beta_t = 1, ES when 0; eq.
 hybrid_action), d2 = ||p_block - p_goal|| and an OFF TABLE flag once the block has fallen.
@@ -28,7 +29,7 @@ import sys
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,7 +37,9 @@ from numpy.typing import NDArray
 from esdrl.experiments.specs import Variant, experiment_variants
 from esdrl.rl.seeding import check_seed
 from esdrl.storage import atomic
-from esdrl.storage.atomic import check_video
+
+if TYPE_CHECKING:
+    from esdrl.control.base import Controller
 
 __all__ = [
     "CAMERA",
@@ -57,7 +60,7 @@ ENV_DT = 0.04  # s per env step (20 substeps of 2 ms): real time is 25 frames/s
 _MODE_RGB = {"RL": (40, 110, 220), "ES": (235, 140, 20)}
 #: Largest panel side (pixels): MuJoCo's offscreen framebuffer is bounded by the GL
 #: implementation's renderbuffer size (commonly 8192-16384 on EGL/OSMesa), and every frame
-#: of every panel is held in memory for a GIF.
+#: of every panel is held in memory before the video is encoded.
 MAX_SIDE = 4096
 MIN_SIDE = 16
 #: Largest frame rate: far above real time (25 frames/s); GIFs cap at 50 (20 ms delays).
@@ -189,15 +192,12 @@ def _overlay(frame: NDArray[np.uint8], lines: Sequence[str], mode: str,
     font = _font(size)
     draw.rectangle((0, 0, img.width, max(3, h // 60)), fill=_MODE_RGB[mode])
     y = max(4, h // 40)
-    for line in lines:
+    for line in [*lines, "OFF TABLE"] if off_table else lines:
         box = draw.textbbox((6, y), line, font=font)
-        draw.rectangle((box[0] - 3, box[1] - 2, box[2] + 3, box[3] + 2), fill=(0, 0, 0))
+        draw.rectangle((box[0] - 3, box[1] - 2, box[2] + 3, box[3] + 2),
+                       fill=(200, 0, 0) if line == "OFF TABLE" else (0, 0, 0))
         draw.text((6, y), line, fill=(255, 255, 255), font=font)
         y = int(box[3]) + 5
-    if off_table:
-        box = draw.textbbox((6, y), "OFF TABLE", font=font)
-        draw.rectangle((box[0] - 3, box[1] - 2, box[2] + 3, box[3] + 2), fill=(200, 0, 0))
-        draw.text((6, y), "OFF TABLE", fill=(255, 255, 255), font=font)
     return np.asarray(img)
 
 
@@ -227,6 +227,44 @@ def _render_untouched(env: Any) -> NDArray[np.uint8]:
         u.model.site_pos[:] = site_pos
 
 
+def _episode_panels(name: str, env: Any, ctrl: Controller, *, seed: int, horizon: int,
+                    every: int, signal_key: str, has_switch: bool,
+                    ) -> tuple[list[NDArray[np.uint8]], dict[str, Any]]:
+    """Controller ``name``'s episode (:func:`esdrl.experiments.episode.run_episode`, which
+    renders it through its step hook): its panels at step 0, every ``every``-th step and
+    the last (one that ended early holds its final state), and its summary."""
+    from esdrl.experiments.episode import off_table, run_episode
+
+    panels: list[NDArray[np.uint8]] = []
+    off = False
+
+    def panel(t: int, d2: float) -> NDArray[np.uint8]:
+        mode = "RL" if ctrl.beta == 1 else "ES"
+        return _overlay(_render_untouched(env), [name, f"{mode}  d2 {d2:.3f} m",
+                                                 f"t {t * ENV_DT:5.2f} s"], mode, off)
+
+    def render(t: int, obs: Mapping[str, Any], info: Mapping[str, Any]) -> None:
+        nonlocal off
+        if t == 0:  # one fixed camera per episode, centred on the gripper, block and goal
+            xy = np.mean([obs["observation"][:2], obs["achieved_goal"][:2],
+                          obs["desired_goal"][:2]], axis=0)
+            env.unwrapped.mujoco_renderer.default_cam_config = {
+                **CAMERA, "lookat": [float(xy[0]), float(xy[1]), LOOKAT_Z]}
+        off = off or off_table(obs, info)
+        if t % every == 0 or t == horizon:
+            panels.append(panel(t, float(info["d2"])))
+
+    traj = run_episode(env, ctrl, seed=seed, horizon=horizon, signal_key=signal_key,
+                       has_switch=has_switch, on_step=render).trajectory
+    steps = len(traj.beta)
+    panels += [panel(t, float(traj.d2[-1])) for t in range(steps + 1, horizon + 1)
+               if t % every == 0 or t == horizon]
+    es = np.flatnonzero(traj.beta == 0)
+    return panels, {"final_d2": float(traj.d2[-1]), "off_table": bool(traj.off_table),
+                    "first_es_step": int(es[0]) if es.size else None, "steps": steps,
+                    "signal_seen": bool(traj.signal[-1])}
+
+
 def rollout_frames(
     variant: Variant,
     controllers: Sequence[str],
@@ -240,27 +278,21 @@ def rollout_frames(
     height: int = 240,
     summary: dict[str, dict[str, Any]] | None = None,
 ) -> Iterator[NDArray[np.uint8]]:
-    """Frames (H, W * len(controllers), 3) of one episode per controller, in lockstep.
+    """Frames (H, W * len(controllers), 3) of one episode per controller, side by side.
 
     ``every`` keeps every n-th step's frame (the first and the last are always kept);
     ``steps`` cuts the horizon. ``summary``, if given, is filled per controller with the
     final d2, whether the block left the table, the first ES step and the step count.
     """
-    from esdrl.control import (
-        REGISTRY,
-        controller_names,
-        controller_spec,
-        make_controller,
-        switch_signal,
-    )
-    from esdrl.experiments.episode import EnvSpec, make_env, off_table
+    from esdrl.control import controller_names, controller_spec, make_controller, switch_signal
+    from esdrl.experiments.episode import EnvSpec, make_env
     from esdrl.experiments.settings import es_params
     from esdrl.rl.loaders import load_policy_arg
     from esdrl.rl.pretrained import pretrained_policy
 
     if not controllers:
         raise ValueError("controllers: give at least one")
-    bad = [c for c in controllers if c not in REGISTRY]
+    bad = [c for c in controllers if c not in controller_names()]
     if bad:
         raise ValueError(f"unknown controller(s) {bad}; known: {list(controller_names())}")
     if every < 1:
@@ -279,60 +311,19 @@ def rollout_frames(
                    kwargs={**variant.env.kwargs, "render_mode": "rgb_array",
                            "width": width, "height": height},
                    wrappers=variant.env.wrappers, horizon=horizon, guard=variant.env.guard)
-    key = switch_signal(variant.task)
-    envs, ctrls, state = [], [], []
-    try:
-        for c in controllers:
-            env = make_env(spec)
-            ctrl = make_controller(
-                c, task=variant.task, policy=pi,
-                params=es_params(variant.settings_key, c, settings))
-            obs, info = env.reset(seed=seed)
-            ctrl.reset(obs, info)
-            # One fixed camera per episode, centred on the gripper, block and goal at reset
-            # (same seed, so the same for every panel).
-            xy = np.mean([obs["observation"][:2], obs["achieved_goal"][:2],
-                          obs["desired_goal"][:2]], axis=0)
-            cam = {**CAMERA, "lookat": [float(xy[0]), float(xy[1]), LOOKAT_Z]}
-            env.unwrapped.mujoco_renderer.default_cam_config = cam  # type: ignore[attr-defined]
-            envs.append(env)
-            ctrls.append(ctrl)
-            state.append({"obs": obs, "info": info, "off": off_table(obs, info), "t_es": None,
-                          "mode": "RL" if ctrl.beta == 1 else "ES", "ended": False,
-                          "steps": 0})
-
-        def frame(t: int) -> NDArray[np.uint8]:
-            panels = []
-            for c, env, s in zip(controllers, envs, state, strict=True):
-                img = _render_untouched(env)
-                d2 = float(s["info"]["d2"])
-                panels.append(_overlay(img, [c, f"{s['mode']}  d2 {d2:.3f} m",
-                                             f"t {t * ENV_DT:5.2f} s"], s["mode"], s["off"]))
-            return np.concatenate(panels, axis=1)
-
-        yield frame(0)
-        for t in range(1, horizon + 1):
-            for ctrl, env, s in zip(ctrls, envs, state, strict=True):
-                if s["ended"]:  # the episode ended (block off the table): its panel holds
-                    continue
-                a = ctrl.act(s["obs"], s["info"])
-                s["mode"] = "RL" if ctrl.beta == 1 else "ES"
-                if ctrl.beta == 0 and s["t_es"] is None:
-                    s["t_es"] = t - 1
-                s["obs"], _, terminated, truncated, s["info"] = env.step(a)
-                s["off"] = s["off"] or off_table(s["obs"], s["info"])
-                s["ended"] = bool(terminated or truncated)
-                s["steps"] = t
-            if t % every == 0 or t == horizon:
-                yield frame(t)
-        if summary is not None:
-            for c, s in zip(controllers, state, strict=True):
-                summary[c] = {"final_d2": float(s["info"]["d2"]), "off_table": bool(s["off"]),
-                              "first_es_step": s["t_es"], "steps": s["steps"],
-                              "signal_seen": bool(s["info"][key])}
-    finally:
-        for env in envs:
-            env.close()
+    ctrls = [make_controller(c, task=variant.task, policy=pi,
+                             params=es_params(variant.settings_key, c, settings))
+             for c in controllers]
+    summary = {} if summary is None else summary
+    panels = []
+    for c, ctrl in zip(controllers, ctrls, strict=True):
+        with make_env(spec) as env:
+            shown, summary[c] = _episode_panels(
+                c, env, ctrl, seed=seed, horizon=horizon, every=every,
+                signal_key=switch_signal(variant.task), has_switch=controller_spec(c).has_switch)
+        panels.append(shown)
+    for row in zip(*panels, strict=True):
+        yield np.concatenate(row, axis=1)
 
 
 def _write_gif(frames: Iterator[NDArray[np.uint8]], path: Path, fps: float) -> int:
@@ -415,5 +406,5 @@ def rollout(
 
     # The user named this one file (and --force to replace it): no output folder's guard.
     atomic.write_file(path, encode, guarded=False,
-                      check=lambda p: check_video(p, frames=written["frames"]))
+                      check=lambda p: atomic.check_video(p, frames=written["frames"]))
     return RolloutResult(path=path, frames=written["frames"], summary=summary)
