@@ -11,8 +11,8 @@ the block and the goal marker (the red sphere, moved with the goal), and an over
 the controller, the mode of the action just applied (RL when beta_t = 1, ES when 0; eq.
 hybrid_action), d2 = ||p_block - p_goal|| and an OFF TABLE flag once the block has fallen.
 
-Rendering is offscreen through MuJoCo; on Linux without a display ``MUJOCO_GL=egl`` is
-set if unset. GIFs are written with Pillow (a matplotlib dependency); MP4 needs
+Rendering is offscreen through MuJoCo; on Linux without a display ``import esdrl`` sets
+``MUJOCO_GL=egl`` if unset. GIFs are written with Pillow (a matplotlib dependency); MP4 needs
 ``pip install 'esdrl[video]'`` (imageio + imageio-ffmpeg, which ships its own ffmpeg).
 This module writes exactly one file, the one named, and never replaces an existing file
 unless ``force`` is set. The video is encoded into a temporary file beside it, reopened
@@ -24,8 +24,6 @@ without saying so, leaves the old file as it was and is one error naming the fil
 from __future__ import annotations
 
 import math
-import os
-import sys
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -201,11 +199,6 @@ def _overlay(frame: NDArray[np.uint8], lines: Sequence[str], mode: str,
     return np.asarray(img)
 
 
-def _ensure_headless_gl() -> None:
-    if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
-        os.environ.setdefault("MUJOCO_GL", "egl")
-
-
 def _render_untouched(env: Any) -> NDArray[np.uint8]:
     """A frame of ``env`` that leaves its episode as it was: Gymnasium-Robotics' render
     moves the goal site and calls ``mj_forward``, which refreshes the body and site
@@ -301,7 +294,6 @@ def rollout_frames(
         raise ValueError(f"steps must be >= 1, got {steps!r}")
     check_frame(width, height)
     check_seed("seed", seed)
-    _ensure_headless_gl()
     horizon = variant.env.horizon if steps is None else min(steps, variant.env.horizon)
     pi = None
     if any(controller_spec(c).needs_policy for c in controllers):
