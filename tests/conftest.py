@@ -1,11 +1,22 @@
+"""Fixtures the test files share, and the order in which xdist hands the files out (helper
+functions they share: tests/_helpers.py)."""
+
 import importlib
 import os
+import pathlib
+import shutil
+import signal
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+#: The policies the package ships (tests/_helpers.py's SHIPPED; not imported from there, so
+#: that this file loads nothing of esdrl before MUJOCO_GL is set).
+SHIPPED = Path(__file__).resolve().parents[1] / "src" / "esdrl" / "policies"
 
 
 @pytest.fixture
@@ -21,20 +32,40 @@ def no_sweep_figure(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(export, "plot_optuna_sweep", undrawn)
 
 
+@pytest.fixture
+def default_sigint() -> Iterator[None]:
+    """Python's own SIGINT handler for the test, whatever the shell gave pytest (a job
+    started in the background of a non-interactive shell inherits SIGINT ignored)."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
+@pytest.fixture
+def policy_copy(tmp_path: pathlib.Path) -> pathlib.Path:
+    d = tmp_path / "pol"
+    shutil.copytree(SHIPPED / "fetch-push", d)
+    return d
+
+
 # -- the order in which xdist hands out modules ------------------------------------------------
 #: Test modules, heaviest first: the sum of their tests' durations in one idle run of the
-#: suite on 2 workers (2026-12-18; `pytest --durations=0`), in seconds: faults 61, rl 51,
-#: collector 51, docs 35, plugins 32, install 31, ray_backend 30, reproduce 27, sweep 27,
-#: envs 22, levers 20, scenarios 16; the rest 12 or less. `make test` runs
+#: suite on 2 workers (2026-12-18; `pytest --durations=0`), in seconds, regrouped by the
+#: component tested (issue 38: test_faults' 61 s went mostly to test_checkpoint, test_rl's
+#: 51 s to test_train and test_policy, test_levers' 20 s to test_train): collector 51,
+#: checkpoint ~45, train ~45, docs 35, install 31, ray_backend 30, sweep ~30, plugins ~28,
+#: reproduce 27, envs 22, policy ~18; the rest 16 or less. `make test` runs
 #: `--dist loadscope --no-loadscope-reorder`, so xdist gives each free worker the next
 #: module of the collection order, and this order is longest processing time first: the
 #: workers finish within a few seconds of each other instead of one waiting for the other
 #: (xdist's own reorder, by number of tests, left 20-25 s of imbalance). Modules not listed
 #: keep their collection order, after these. Order within a module is unchanged.
-HEAVY_FIRST = ("test_faults", "test_rl", "test_collector", "test_docs", "test_plugins",
-               "test_install", "test_ray_backend", "test_reproduce", "test_sweep",
-               "test_envs", "test_levers", "test_scenarios", "test_rollout", "test_rescue",
-               "test_sb3", "test_es", "test_randomize", "test_guarantees", "test_atlas")
+HEAVY_FIRST = ("test_collector", "test_checkpoint", "test_train", "test_docs", "test_install",
+               "test_ray_backend", "test_sweep", "test_plugins", "test_reproduce", "test_envs",
+               "test_policy", "test_cli", "test_scenarios", "test_rollout", "test_es_rescue",
+               "test_sb3", "test_es", "test_randomize", "test_atlas")
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

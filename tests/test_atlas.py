@@ -1,26 +1,27 @@
-"""Tests of the robustness atlas (`esdrl.experiments.atlas`): Holm against the sequential
-procedure, the paired p against SciPy's paired t-test, rung discovery on folders made here,
-the families' geometry against the training goal box, the plan's sharing of episodes, the
-`unstable` flag, the generated sentences, and a tiny end-to-end run that resumes."""
+"""Tests of the robustness atlas (`esdrl.experiments.atlas`): the paired p against SciPy's
+paired t-test, rung discovery on folders made here, the plan's sharing of episodes and its
+seeds, the generated sentences, the heatmap's marks, the CLI's plan and refusals, and a tiny
+end-to-end run that resumes. The families themselves: tests/test_families.py."""
 
 from __future__ import annotations
 
 import csv
 import json
 import math
+import pathlib
 import re
 import shutil
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
+import matplotlib
 import numpy as np
 import pytest
+from _helpers import cli, one_line
 from scipy import stats
 
 from esdrl.control import BASELINE, CONTROLLERS
-from esdrl.envs.scenarios import scenario_config
 from esdrl.experiments.atlas import (
     FAMILIES,
     AtlasConfig,
@@ -31,49 +32,16 @@ from esdrl.experiments.atlas import (
     run_atlas,
 )
 from esdrl.experiments.atlas.claims import es_drl_variants
+from esdrl.experiments.atlas.figures import _mark_color
 from esdrl.experiments.atlas.writeup import outcome_sentence
 from esdrl.experiments.compare import Comparison
-from esdrl.experiments.episode import EnvSpec, make_env, run_episode
-from esdrl.experiments.families import OFFGOAL_GOAL
+from esdrl.experiments.episode import make_env
 from esdrl.experiments.runner import RunOptions
 from esdrl.rl.ladder import read_rung
 from esdrl.rl.pretrained import pretrained_dir
-from esdrl.stats import PairedTest, holm
-
-#: FetchPush's training goals (measured, /work/shared/FACTS.md): x and y ranges.
-TRAIN_GOAL_X, TRAIN_GOAL_Y = (1.213, 1.513), (0.599, 0.899)
-
+from esdrl.stats import PairedTest
 
 # -- statistics -----------------------------------------------------------------------------
-def _holm_rejections(p: list[float], alpha: float) -> set[int]:
-    """Holm (1979) as first stated: test sorted p_(i) against alpha / (m - i + 1), stop at
-    the first that fails."""
-    order = sorted(range(len(p)), key=lambda i: p[i])
-    out: set[int] = set()
-    for rank, i in enumerate(order):
-        if p[i] > alpha / (len(p) - rank):
-            break
-        out.add(i)
-    return out
-
-
-@pytest.mark.parametrize("seed", range(20))
-def test_holm_adjusted_p_rejects_exactly_what_the_sequential_procedure_rejects(
-    seed: int,
-) -> None:
-    rng = np.random.default_rng(seed)
-    p = list(np.concatenate([rng.uniform(0, 0.02, 4), rng.uniform(0, 1, 8)]))
-    adj = holm(p)
-    for alpha in (0.01, 0.05, 0.1):
-        assert {i for i, a in enumerate(adj) if a <= alpha} == _holm_rejections(p, alpha)
-    assert all(a >= q for a, q in zip(adj, p, strict=True))
-
-
-def test_holm_matches_rs_p_adjust_example_and_skips_nan() -> None:
-    # R: p.adjust(c(0.01, 0.02, 0.03, 0.04, 0.05), "holm") = 0.05 0.08 0.09 0.09 0.09
-    assert holm([0.01, 0.02, 0.03, 0.04, 0.05]) == pytest.approx([0.05, 0.08, 0.09, 0.09, 0.09])
-    out = holm([0.01, math.nan, 0.04])
-    assert out[0] == pytest.approx(0.02) and math.isnan(out[1]) and out[2] == pytest.approx(0.04)
 
 
 def test_atlas_p_values_are_scipys_paired_t_test() -> None:
@@ -188,65 +156,6 @@ def test_two_rungs_of_one_name_are_an_error(tmp_path: Path) -> None:
     _rung(tmp_path / "b", "push", "push-30", 0.4)
     with pytest.raises(ValueError, match="two push rungs are named 'push-30'"):
         policy_rungs("push", tmp_path)
-
-
-# -- families -------------------------------------------------------------------------------
-def test_every_family_has_four_severities_nominal_first_and_a_known_setting() -> None:
-    from esdrl.experiments.settings import ES_SETTINGS
-
-    fams = atlas_families()
-    assert len(fams) == len(FAMILIES) >= 10
-    for f in fams:
-        assert len(f.severities) >= 4 and f.settings_key in ES_SETTINGS
-        assert f.metric in ("final_d2", "mean_d2")
-    nominal = {f.name: f.severities[0] for f in fams}
-    for name in ("push-mass", "push-gain", "push-reverse-x", "pnp-reverse-xy"):
-        assert not nominal[name].env.wrappers  # the nominal task, unshifted
-    far = next(f for f in fams if f.name == "push-far-friction")
-    assert [s.env.kwargs["mu"][-1] for s in far.severities] == [1.5, 3.0, 5.0, 10.0]
-    assert max(s.value or 0 for s in far.severities) >= 10.0
-    speed = next(f for f in fams if f.name == "push-circle-speed")
-    assert [s.value for s in speed.severities] == [200.0, 100.0, 50.0, 25.0]
-
-
-def test_offgoal_family_puts_two_thirds_of_the_path_on_the_far_band_and_the_goal_outside(
-) -> None:
-    fam = next(f for f in atlas_families() if f.name == "push-offgoal-friction")
-    gx, gy = OFFGOAL_GOAL
-    inside_x = TRAIN_GOAL_X[0] <= gx <= TRAIN_GOAL_X[1]
-    assert not (inside_x and TRAIN_GOAL_Y[0] <= gy <= TRAIN_GOAL_Y[1])
-    for sev in fam.severities:
-        cfg: Any = scenario_config(sev.env.name, **sev.env.kwargs)
-        far_lo, far_mu = cfg.edges[-2], cfg.mu[-1]
-        assert far_mu == sev.value and cfg.goal_xy == OFFGOAL_GOAL
-        for dx in (-cfg.start_noise, 0.0, cfg.start_noise):  # worst and best start offsets
-            x0 = cfg.start_xy[0] + dx
-            assert (gx - far_lo) / (gx - x0) >= 2 / 3
-            assert cfg.patch_at(gx) == far_mu
-
-
-def test_unstable_is_read_from_info_and_kept_in_the_trace() -> None:
-    class FlagStep3(gym.Wrapper[Any, Any, Any, Any]):
-        """Says the simulation went unstable at the third step, and only then."""
-
-        def reset(self, **kw: Any) -> Any:
-            self.n = 0
-            return self.env.reset(**kw)
-
-        def step(self, action: Any) -> Any:
-            obs, r, term, trunc, info = self.env.step(action)
-            self.n += 1
-            info["unstable"] = self.n == 3
-            return obs, r, term, trunc, info
-
-    from esdrl.control import make_controller
-    from esdrl.control.es_action import ESParams
-
-    env = make_env(EnvSpec("push-friction-patches", horizon=5))
-    ctrl = make_controller("es", task="push", policy=None, params=ESParams())
-    kw = {"seed": 0, "horizon": 5, "signal_key": "contact", "has_switch": False}
-    assert not run_episode(env, ctrl, **kw).unstable
-    assert run_episode(FlagStep3(env), ctrl, **kw).unstable
 
 
 # -- the plan and a tiny run ----------------------------------------------------------------
@@ -510,38 +419,6 @@ def test_atlas_tables_cut_distance_intervals_at_zero() -> None:
 
 
 # -- the wrapper shifts on a Gymnasium id of the user's (issue 21) ---------------------------
-def test_families_on_env_move_the_wrapper_shifts_onto_the_id_and_leave_the_rest_out() -> None:
-    from esdrl.experiments.families import atlas_families, families_on_env
-
-    kw = {"mu": [1.0, 1.0, 2.0]}
-    fams = families_on_env(atlas_families(), "esdrl/FetchPushFrictionPatches-v0", kw)
-    names = [f.name for f in fams]
-    assert "push-mass" in names and "push-reverse-xy" in names
-    assert not any(n.startswith("pnp-") or "friction" in n or "circle" in n for n in names)
-    mass = next(f for f in fams if f.name == "push-mass")
-    stock = next(f for f in atlas_families() if f.name == "push-mass")
-    for new, old in zip(mass.severities, stock.severities, strict=True):
-        assert new.env.name == "esdrl/FetchPushFrictionPatches-v0"
-        assert dict(new.env.kwargs) == kw and new.env.wrappers == old.env.wrappers
-        assert new.env.horizon == old.env.horizon and new.label == old.label
-    assert "on esdrl/FetchPushFrictionPatches-v0" in mass.description
-
-
-def test_families_on_env_refuse_an_unknown_id_a_wrong_task_and_an_unknown_task() -> None:
-    from esdrl.experiments.families import atlas_families, families_on_env
-
-    fams = atlas_families()
-    with pytest.raises(ValueError, match=r"'my/Nope-v0': not a registered Gymnasium id; "
-                                         r"esdrl's: .*esdrl/FetchPush-v0"):
-        families_on_env(fams, "my/Nope-v0")
-    with pytest.raises(ValueError, match="task 'push': env 'esdrl/FetchPickAndPlace-v0' is a "
-                                         "'pick-and-place' env"):
-        families_on_env(fams, "esdrl/FetchPickAndPlace-v0", task="push")
-    with pytest.raises(ValueError, match="does not know its task"):
-        families_on_env(fams, "CartPole-v1")
-    with pytest.raises(ValueError, match="none of the families"):
-        families_on_env([f for f in fams if "friction" in f.name],
-                        "esdrl/FetchPush-v0")
 
 
 def test_atlas_on_an_id_runs_there_says_so_and_the_cli_checks_its_options(
@@ -569,3 +446,40 @@ def test_atlas_on_an_id_runs_there_says_so_and_the_cli_checks_its_options(
     assert "--env-kwargs '{}x': not JSON" in capsys.readouterr().err
     assert main(["atlas", "--plan", "--task", "push", "--out", str(tmp_path / "p")]) == 2
     assert "given without env" in capsys.readouterr().err
+
+
+# -- refusals, first seeds, figures ---------------------------------------------------------
+def test_an_atlas_ladder_without_rungs_is_refused_not_replaced_by_the_shipped_policy(
+    tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str],
+) -> None:
+    (tmp_path / "empty").mkdir()
+    code, err = cli("atlas", "--plan", "--quick", "--ladder", str(tmp_path / "empty"),
+                    capsys=capsys)
+    assert code == 2 and "no rung.json" in one_line(err)
+
+
+def test_the_atlas_plans_its_episodes_on_the_first_seed_s_range(tmp_path: pathlib.Path) -> None:
+    from esdrl.experiments.atlas import AtlasConfig
+    from esdrl.experiments.atlas.plan import plan_atlas
+
+    plan = plan_atlas(AtlasConfig(families=("push-mass",), controllers=("rl",),
+                                  rungs=("push-top",),
+                                  run=RunOptions(seeds=2, first_seed=3_000_000)), tmp_path)
+    assert {j.seed for j in plan.jobs} == {r["seed"] for r in plan.rows} == {3_000_000,
+                                                                            3_000_001}
+
+
+def test_significance_marks_contrast_with_the_cell_they_are_on() -> None:
+    """WCAG contrast of the mark against the cell, for cells across the heatmap's colour map
+    (the luminance formula of WCAG 2.x is the oracle, not the threshold we chose)."""
+    cmap = matplotlib.colormaps["RdBu_r"]
+
+    def lum(rgb: tuple[float, ...]) -> float:
+        lin = [c / 12.92 if c <= 0.04045 else ((c + 0.055) / 1.055) ** 2.4 for c in rgb[:3]]
+        return 0.2126 * lin[0] + 0.7152 * lin[1] + 0.0722 * lin[2]
+
+    for x in [i / 20 for i in range(21)]:
+        cell = cmap(x)
+        mark = (0.0, 0.0, 0.0) if _mark_color(cell) == "k" else (1.0, 1.0, 1.0)
+        hi, lo = sorted((lum(cell), lum(mark)), reverse=True)
+        assert (hi + 0.05) / (lo + 0.05) >= 3.0, (x, _mark_color(cell))

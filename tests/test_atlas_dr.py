@@ -1,16 +1,17 @@
 """The atlas's domain-randomisation screen (esdrl.experiments.atlas.claims) on synthetic records,
-and the DR marker of rung.json. Oracles: SciPy's paired t-test and Holm's rule written out
-for the smallest p; the generated sentences are checked word for word on known cells."""
+and DR rungs in a quick and a tiny atlas (rung.json's DR marker: tests/test_ladder.py).
+Oracles: SciPy's paired t-test and Holm's rule written out for the smallest p; the generated
+sentences are checked word for word on known cells."""
 
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from _helpers import _rung_dir
 from scipy import stats
 
 from esdrl.experiments.atlas import AtlasConfig, atlas_families
@@ -20,8 +21,7 @@ from esdrl.experiments.atlas.rungs import top_nominal
 from esdrl.experiments.atlas.writeup import dr_blocks, dr_sentence, write_atlas_md
 from esdrl.experiments.document import render_markdown
 from esdrl.experiments.runner import RunOptions
-from esdrl.rl.ladder import Rung, read_rung
-from esdrl.rl.pretrained import pretrained_dir
+from esdrl.rl.ladder import Rung
 
 N = 20
 FAMS = [f for f in atlas_families() if f.name == "push-mass"]
@@ -133,67 +133,13 @@ def test_atlas_md_first_screen_has_the_dr_comparison(tmp_path: Path) -> None:
     assert "| push | push-dr | dr: friction 0.5-5, mass 1-10, gain 0.25-1 |" in md
 
 
-# -- rung.json ------------------------------------------------------------------------------
-def _rung_dir(folder: Path, name: str, success: float, **extra: Any) -> Path:
-    folder.mkdir(parents=True)
-    src = pretrained_dir("push")
-    shutil.copy(src / "policy.safetensors", folder)
-    # trailing whitespace: another snapshot (sha) of the same valid policy per rung
-    pad = " " * (sum(map(ord, name)) % 97 + 1)
-    (folder / "policy.json").write_text((src / "policy.json").read_text() + pad)
-    (folder / "rung.json").write_text(json.dumps({
-        "task": "push", "name": name, "success": success,
-        "success_ci95": [success - 0.05, success + 0.05], "episodes": 200, **extra}))
-    return folder / "rung.json"
-
-
-def test_rung_json_kind_and_ranges_are_read_and_optional(tmp_path: Path) -> None:
-    old = read_rung(_rung_dir(tmp_path / "old", "push-old", 0.5))
-    assert old.kind == "nominal" and old.randomize is None
-    dr = read_rung(_rung_dir(tmp_path / "dr", "push-dr", 0.5, kind="dr",
-                             randomize={"friction": [0.5, 5], "gain": [0.25, 1]}))
-    assert dr.kind == "dr" and dr.randomize == {"friction": (0.5, 5.0), "gain": (0.25, 1.0)}
-    assert dr.to_dict()["randomize"] == {"friction": [0.5, 5.0], "gain": [0.25, 1.0]}
-    for i, (extra, word) in enumerate((
-        ({"kind": "dream"}, "kind must be one of"),
-        ({"kind": "dr"}, "must state its randomize ranges"),
-        ({"kind": "dr", "randomize": {"mass": [3, 1]}}, "mass=3:1"),
-        ({"kind": "dr", "randomize": {"speed": [1, 2]}}, "randomize="),
-        ({"kind": "dr", "randomize": [0.5, 5]}, "randomize must be an object"),
-    )):
-        f = _rung_dir(tmp_path / f"bad{i}", f"push-bad{i}", 0.5, **extra)
-        with pytest.raises(ValueError, match=word) as err:
-            read_rung(f)
-        assert str(f) in str(err.value) and "\n" not in str(err.value)
-
-
+# -- DR rungs in an atlas run ---------------------------------------------------------------
 def test_quick_atlas_keeps_every_dr_rung_beside_three_nominal_ones(tmp_path: Path) -> None:
     for i, s in enumerate((0.3, 0.5, 0.7, 0.9)):
         _rung_dir(tmp_path / f"n{i}", f"push-{i}", s)
     _rung_dir(tmp_path / "dr", "push-dr", 0.4, kind="dr", randomize={"mass": [1, 10]})
     names = [r.name for r in task_rungs("push", AtlasConfig(quick=True, ladder=str(tmp_path)))]
     assert names == ["push-0", "push-dr", "push-2", "push-3"]
-
-
-def test_write_rung_record_marks_a_randomised_policy_as_dr(tmp_path: Path) -> None:
-    from esdrl.rl import preset, train
-    from esdrl.rl.ladder import write_rung_record
-
-    cfg = preset("fast", "push", n_epochs=1, episodes_per_epoch=2, updates_per_cycle=1,
-                 batch_size=16, buffer_episodes=10, eval_episodes=0, hidden=(16, 16),
-                 randomize="mass=1:10,friction=0.5:5")
-    train(cfg, tmp_path, progress=False)
-    write_rung_record(tmp_path, "push-dr", episodes=2, command="test")
-    r = read_rung(tmp_path / "rung.json")
-    assert r.kind == "dr" and r.randomize == {"friction": (0.5, 5.0), "mass": (1.0, 10.0)}
-    assert r.selection is not None and r.selection["snapshot"] == "final"
-    sel = {"target": None, "snapshot": "epoch-0001", "episodes": 2, "seed": 1, "success": 0.5}
-    write_rung_record(tmp_path, "push-dr", episodes=2, command="test", selection=sel)
-    assert read_rung(tmp_path / "rung.json").selection == sel
-    with pytest.raises(ValueError, match="equals eval_seed"):
-        write_rung_record(tmp_path, "push-dr", episodes=2, selection={**sel, "seed": 0})
-    with pytest.raises(ValueError, match="missing"):
-        write_rung_record(tmp_path, "push-dr", episodes=2, selection={"seed": 1})
 
 
 def test_a_tiny_atlas_with_a_dr_rung_writes_the_dr_screen(tmp_path: Path) -> None:

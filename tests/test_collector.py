@@ -27,7 +27,7 @@ from esdrl.rl.collector import CollectorError, CollectorPool
 
 
 def tiny(**kw: object) -> TrainConfig:
-    """The 1-second config of tests/test_rl.py, with one collector process."""
+    """The 1-second config of tests/_helpers.py's ``tiny``, with one collector process."""
     base = dict(n_epochs=2, episodes_per_epoch=2, updates_per_cycle=3, batch_size=32,
                 buffer_episodes=50, eval_episodes=1, hidden=(32, 32), collectors=1)
     base.update(kw)
@@ -191,7 +191,7 @@ def test_sigkill_of_the_learner_leaves_no_collector_and_resume_is_exact(
 
 
 # -- shutdown ------------------------------------------------------------------------------------
-# Ctrl-C of the whole process group while a collector runs: tests/test_faults.py
+# Ctrl-C of the whole process group while a collector runs: tests/test_cli.py
 # (test_ctrl_c_in_the_cli_gives_one_line_and_keeps_the_work[ctrl-c]).
 
 

@@ -1,14 +1,17 @@
 """Tests of the controllers in `esdrl.control`: the switch, warm start, held gripper, bounds,
-re-acquisition, on scripted info sequences and on one real env episode."""
+re-acquisition, on scripted info sequences and on one real env episode; and the bad
+observations, costs and policies they refuse, named."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from _helpers import SHIPPED
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
@@ -25,6 +28,7 @@ from esdrl.control import (
     beta_switch,
     make_controller,
 )
+from esdrl.rl import load_policy
 
 FloatArray = NDArray[np.float64]
 
@@ -333,3 +337,64 @@ def test_real_push_episode_switches_at_the_first_contact_with_the_rl_action(
     np.testing.assert_allclose(states[0], np.clip(calls[first][:3], -1, 1))
     if reacquire is None:
         assert betas[first:] == [0] * (80 - first)
+
+
+# -- bad observations, costs and policies: named --------------------------------------------
+@pytest.fixture(scope="module")
+def push_policy():  # type: ignore[no-untyped-def]
+    return load_policy(SHIPPED / "fetch-push")
+
+
+def _fetch_obs() -> dict[str, np.ndarray]:
+    import gymnasium as gym
+
+    obs, _ = gym.make("esdrl/FetchPush-v0").reset(seed=0)
+    return obs  # type: ignore[no-any-return]
+
+
+@pytest.mark.parametrize("name", ["rl", "es-drl", "es-drl-reacquire"])
+def test_controllers_name_a_nan_observation_a_missing_goal_or_contact(
+    push_policy, name: str  # type: ignore[no-untyped-def]
+) -> None:
+    from esdrl.control import ESParams, make_controller
+
+    obs = _fetch_obs()
+    info = {"contact": False, "grasp": False, "d1": 0.1, "d2": 0.1}
+    ctrl = make_controller(name, task="push", policy=push_policy, params=ESParams())
+    ctrl.reset(obs, info)
+    assert np.all(np.isfinite(ctrl.act(obs, info)))
+    bad = {**obs, "observation": obs["observation"].copy()}
+    bad["observation"][4] = np.nan
+    with pytest.raises(ValueError, match=r"obs\['observation'\] is not finite at entries \[4\]"):
+        ctrl.act(bad, info)
+    bad = {**obs, "desired_goal": obs["desired_goal"] * np.inf}
+    with pytest.raises(ValueError, match=r"obs\['desired_goal'\] is not finite"):
+        ctrl.act(bad, info)
+    with pytest.raises(ValueError, match="obs has no 'desired_goal'"):
+        ctrl.act({k: v for k, v in obs.items() if k != "desired_goal"}, info)
+    if name != "rl":
+        with pytest.raises(ValueError, match="info has no 'contact'"):
+            ctrl.act(obs, {"d1": 0.1, "d2": 0.1})
+
+
+def test_es_controllers_name_a_missing_or_nan_cost() -> None:
+    from esdrl.control import ESParams, make_controller
+
+    obs = _fetch_obs()
+    es = make_controller("es", task="push", policy=None, params=ESParams())
+    es.reset(obs, {})
+    with pytest.raises(ValueError, match="info has no 'd1'"):
+        es.act(obs, {"d2": 0.1})
+    with pytest.raises(ValueError, match=r"info\['d2'\] must be finite, got nan"):
+        es.act(obs, {"d1": 0.1, "d2": math.nan})
+
+
+def test_a_policy_of_the_other_task_is_refused(push_policy) -> None:  # type: ignore[no-untyped-def]
+    from esdrl.control import ESParams, make_controller
+
+    pnp = load_policy(SHIPPED / "fetch-pick-and-place")
+    for name in ("rl", "es-drl"):
+        with pytest.raises(ValueError, match="trained on task 'pick-and-place', not on task='pu"):
+            make_controller(name, task="push", policy=pnp, params=ESParams())
+    plain = lambda obs: push_policy(obs)  # noqa: E731 - a callable without meta
+    assert make_controller("rl", task="pick-and-place", policy=plain, params=ESParams())

@@ -402,6 +402,28 @@ def test_reset_clips_x0_and_state_accessors_return_copies() -> None:
     assert np.all(es.step_bound < 1.0)
 
 
+@pytest.mark.parametrize("cost", [None, np.array([0.1, 0.2]), 1j, "0.5", [0.1]])
+def test_bounded_es_step_names_cost(cost: object) -> None:
+    from esdrl.es import BoundedES
+
+    es = BoundedES(alpha=0.5, k=1.0, omegas=[1.0, 1.5], dt=0.1)
+    es.reset([0.0, 0.0])
+    with pytest.raises(ValueError, match=r"^cost must be a real number"):
+        es.step(cost)  # type: ignore[arg-type]
+    np.testing.assert_array_equal(es.x, [0.0, 0.0])  # untouched
+
+
+def test_bounded_es_construction_names_the_bad_value() -> None:
+    from esdrl.es import BoundedES
+
+    with pytest.raises(ValueError, match=r"oscillation_size=1e\+308"):
+        BoundedES.reference(3, k=1.0, oscillation_size=1e308)
+    for k in ("1", True, 1j):
+        with pytest.raises(ValueError, match=r"^k must be a real number"):
+            BoundedES(alpha=0.5, k=k, omegas=[1.0], dt=0.1)  # type: ignore[arg-type]
+    assert BoundedES(alpha=0.5, k=np.float32(2.0), omegas=[1.0], dt=0.1).k == 2.0
+
+
 # --- g. reference values and dither gains ------------------------------------------------------
 
 

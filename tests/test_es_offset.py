@@ -10,9 +10,7 @@ registry puts every controller in every scenario's settings.
 
 from __future__ import annotations
 
-import json
 import math
-import pathlib
 from collections.abc import Mapping
 from typing import Any
 
@@ -33,7 +31,7 @@ from esdrl.control import (
     OffsetESParams,
     make_controller,
 )
-from esdrl.experiments.settings import ES_SETTINGS, SETTINGS_KEYS, es_params
+from esdrl.experiments.settings import SETTINGS_KEYS, es_params
 
 FloatArray = NDArray[np.float64]
 VARIANTS = ("es-goal", "es-residual")
@@ -268,15 +266,3 @@ def test_offset_params_errors_name_the_parameter_and_value() -> None:
         ESResidualController(_scripted_push, OffsetESParams(bound=1.5), task="push")
     p = OffsetESParams(alpha=2e-4, bound=0.1, start="t_c")
     assert OffsetESParams.from_dict(p.to_dict()) == p
-
-
-def test_committed_variant_settings_are_the_sweeps_choice() -> None:
-    from esdrl.experiments.settings import SWEEP_FILES
-
-    sweeps = pathlib.Path(__file__).resolve().parents[1] / "sweeps"
-    assert SWEEP_FILES["es-goal"] == SWEEP_FILES["es-residual"]
-    data = json.loads((sweeps / SWEEP_FILES["es-goal"]).read_text())
-    for key, per in data["settings"].items():
-        for name in ("es-goal", "es-residual"):
-            assert OffsetESParams.from_dict(ES_SETTINGS[key][name]) == OffsetESParams.from_dict(
-                per[name])

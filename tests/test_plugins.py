@@ -1,5 +1,5 @@
-"""Extension from outside the package: plugins, the registries' public doors, Gymnasium ids
-and callables as policies, and a CLI whose parser loads nothing heavy.
+"""Extension from outside the package (esdrl.plugins): plugins, the registries' public doors,
+Gymnasium ids and callables as policies.
 
 Plugins run in subprocesses (``esdrl --plugin tests/plugins/myplugin.py ...``), as a user
 runs them, so that their registrations never leak into the other tests.
@@ -7,8 +7,6 @@ runs them, so that their registrations never leak into the other tests.
 
 from __future__ import annotations
 
-import ast
-import importlib
 import json
 import os
 import subprocess
@@ -17,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from esdrl.cli.app import _NO_FLAG, _field_flags, build_parser, main
+from esdrl.cli.app import main
 from esdrl.control import ControllerSpec, RLController, controller_spec, register
 from esdrl.envs.registry import (
     SCENARIOS,
@@ -29,7 +27,6 @@ from esdrl.envs.registry import (
 from esdrl.experiments.episode import EnvSpec
 from esdrl.experiments.families import Family, Severity, family, register_family
 from esdrl.plugins import PluginError, load_plugin
-from esdrl.rl.config import TrainConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 PLUGIN = ROOT / "tests" / "plugins" / "myplugin.py"
@@ -227,80 +224,3 @@ def test_esdrl_rollout_renders_a_gymnasium_id(tmp_path: Path,
         assert im.n_frames == 4 and im.size == (48, 32)
     assert "4 frames (3 steps)" in capsys.readouterr().out
 
-
-# -- the CLI ---------------------------------------------------------------------------------
-def test_train_help_lists_every_trainconfig_field_with_its_docstring() -> None:
-    train = build_parser()._subparsers._group_actions[0].choices["train"]  # type: ignore[union-attr]
-    text = " ".join(train.format_help().split())
-    docs = TrainConfig.field_docs()
-    import dataclasses
-
-    for f in dataclasses.fields(TrainConfig):
-        assert docs.get(f.name), f"TrainConfig.{f.name} has no docstring"
-        if f.name not in _NO_FLAG:
-            assert f"--{f.name.replace('_', '-')}" in text
-            assert " ".join(docs[f.name].split()[:4]) in text, f.name
-
-
-def test_train_flags_set_the_fields_and_refuse_a_field_given_twice() -> None:
-    p = build_parser()
-    a = p.parse_args(["train", "push", "--out", "x", "--batch-size", "512", "--no-normalize",
-                      "--hidden", "64,64", "--lr-schedule", "cosine", "--epochs", "3"])
-    assert _field_flags(a, set()) == {"batch_size": 512, "normalize": False,
-                                      "hidden": (64, 64), "lr_schedule": "cosine",
-                                      "n_epochs": 3}
-    with pytest.raises(ValueError, match="give it once"):
-        _field_flags(a, {"batch_size"})
-
-
-def test_building_the_parser_imports_nothing_heavy() -> None:
-    """Why ``esdrl --help`` answers at once (benchmarks/cli_startup.py times it)."""
-    heavy = ("torch", "mujoco", "matplotlib", "scipy", "gymnasium_robotics", "optuna",
-             "esdrl.experiments.reproduce", "esdrl.experiments.atlas.run", "esdrl.rl.train")
-    code = ("import sys; from esdrl.cli import build_parser; build_parser()"
-            ".parse_args(['atlas', '--plan']); "
-            f"print([m for m in {heavy!r} if m in sys.modules])")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                       env={**os.environ, "PYTHONPATH": str(ROOT / "src")}, timeout=120)
-    assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "[]"
-
-
-def test_jobs_default_to_every_available_core() -> None:
-    cores = len(os.sched_getaffinity(0))
-    p = build_parser()
-    for cmd in ("reproduce", "atlas", "sweep"):
-        assert p.parse_args([cmd]).jobs == cores
-
-
-@pytest.mark.parametrize(("env", "expect"), [
-    ({}, "egl"), ({"MUJOCO_GL": "osmesa"}, "osmesa"), ({"DISPLAY": ":0"}, None)])
-def test_mujoco_gl_is_egl_headless_unless_chosen(env: dict[str, str],
-                                                 expect: str | None) -> None:
-    base = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY")}
-    code = "import os, esdrl; print(os.environ.get('MUJOCO_GL'))"
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                       env={**base, **env, "PYTHONPATH": str(ROOT / "src")}, timeout=120)
-    assert r.stdout.strip() == str(expect)
-
-
-FACES = ("esdrl.envs", "esdrl.rl", "esdrl.experiments", "esdrl.experiments.atlas")
-
-
-@pytest.mark.parametrize("face", FACES)
-def test_a_lazy_face_hands_on_every_name_it_types(face: str) -> None:
-    """The names under ``if TYPE_CHECKING:`` (what mypy sees) are the names handed on at
-    run time, each the object its module defines."""
-    mod = importlib.import_module(face)
-    path = Path(mod.__file__ or "")
-    typed: dict[str, str] = {}
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.If) and ast.unparse(node.test) == "TYPE_CHECKING":
-            for imp in node.body:
-                assert isinstance(imp, ast.ImportFrom) and imp.module
-                typed.update({a.name: imp.module for a in imp.names})
-    for name in mod.__all__:
-        value = getattr(mod, name)
-        if name in typed:
-            assert value is getattr(importlib.import_module(typed[name]), name)
-    assert set(typed) <= set(mod.__all__)

@@ -1,6 +1,7 @@
 """Tests of ``esdrl reproduce`` (`esdrl.experiments.reproduce`): a tiny end-to-end run that
 writes every file and skips finished episodes on a rerun; the report's comparisons, answer,
-headline and verdicts on synthetic records with known outcomes."""
+headline and verdicts on synthetic records with known outcomes, and its note of how much of
+each E3 track lies beyond the table."""
 
 from __future__ import annotations
 
@@ -280,3 +281,18 @@ def test_the_report_shows_the_rollout_gifs_of_its_folder_by_relative_path(
     md = render_markdown(_media_blocks(tmp_path))
     assert md.index("](media/e1.gif)") < md.index("](media/e2.gif)")
     assert str(tmp_path) not in md
+
+
+# -- E3's tracks in the report --------------------------------------------------------------
+def test_the_report_says_what_share_of_each_e3_track_is_beyond_the_table() -> None:
+    from esdrl.experiments.reproduce.claims import track_note
+    from esdrl.experiments.sweep.spaces import sweep_cells
+
+    e3, e3i = experiment_variants(("E3",))
+    assert "460 of the 2000 steps (23.0%), all of them beyond its near edge" in str(
+        track_note(e3))
+    assert "stays over the table top" in str(track_note(e3i))
+    assert track_note(experiment_variants(("E1",))[0]) is None
+    # the inset is a sensitivity check, never a cell the sweep judges a setting on
+    assert not any("inset" in c.name for c in sweep_cells(("pick-and-place-track3d",))[
+        "pick-and-place-track3d"])

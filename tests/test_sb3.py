@@ -1,6 +1,7 @@
 """Stable-Baselines3 policies as esdrl's RL half: same actions as SB3's own ``predict``,
-loaded without unpickling, usable by every controller and by ``reproduce``, and the env's
-error for SB3's default HerReplayBuffer names the fix."""
+loaded without unpickling, usable by every controller and by ``reproduce``, the env's
+error for SB3's default HerReplayBuffer names the fix, and a malformed zip is refused on
+load naming what is wrong."""
 
 from __future__ import annotations
 
@@ -238,3 +239,48 @@ def test_reproduce_runs_an_sb3_zip_as_the_push_policy(
                      has_switch=False).trajectory
     rl = next(r for r in res.records if r["controller"] == "rl")
     assert rl["final_d2"] == pytest.approx(float(tr.d2[-1]), abs=1e-9)
+
+
+# -- malformed zips, refused on load --------------------------------------------------------
+def _td3(**override: Any) -> dict[str, Any]:
+    g = torch.Generator().manual_seed(0)
+    sd: dict[str, Any] = {
+        "actor.mu.0.weight": torch.randn(16, 31, generator=g), "actor.mu.0.bias": torch.zeros(16),
+        "actor.mu.2.weight": torch.randn(4, 16, generator=g), "actor.mu.2.bias": torch.zeros(4)}
+    for k, v in override.items():
+        key = "actor." + k.replace("__", ".")
+        if v is None:
+            del sd[key]
+        else:
+            sd[key] = v
+    return sd
+
+
+def _zip(path: pathlib.Path, sd: dict[str, Any], data: Any = None) -> pathlib.Path:
+    import io
+
+    buf = io.BytesIO()
+    torch.save(sd, buf)
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("data", json.dumps({"policy_kwargs": {}} if data is None else data))
+        z.writestr("policy.pth", buf.getvalue())
+    return path
+
+
+@pytest.mark.parametrize(("sd", "data", "expected"), [
+    (_td3(), [1, 2], "'data' holds a JSON list"),
+    (_td3(mu__2__bias=None), None, r"actor\.mu\.2\.bias is missing"),
+    ({"actor.latent_pi.0.weight": torch.zeros(16, 31), "actor.latent_pi.0.bias": torch.zeros(16)},
+     None, r"actor\.mu\.weight is missing"),
+    (_td3(mu__0__weight=torch.zeros(16)), None, r"mu\.0\.weight has shape \(16,\)"),
+    (_td3(mu__0__weight=torch.zeros(16, 31, dtype=torch.complex64)), None, "real floats"),
+    (_td3(mu__0__weight=torch.zeros(16, 31, dtype=torch.int32)), None, "real floats"),
+    (_td3(mu__2__weight=torch.full((4, 16), float("nan"))), None, "not finite"),
+    (_td3(mu__2__weight=torch.zeros(4, 15)), None, "layer 1 takes 15 inputs"),
+])
+def test_a_malformed_sb3_zip_is_refused_on_load_naming_it(
+    tmp_path: pathlib.Path, sd: dict[str, Any], data: Any, expected: str,
+) -> None:
+    assert policy_from_sb3(_zip(tmp_path / "ok.zip", _td3())).act_dim == 4
+    with pytest.raises(ValueError, match=rf"bad\.zip.*{expected}"):
+        policy_from_sb3(_zip(tmp_path / "bad.zip", sd, data))

@@ -1,4 +1,5 @@
-"""The distribution-shift scenarios and wrappers: what each shift is, physically and in time."""
+"""The distribution-shift scenarios (esdrl.envs.scenarios, friction_patches, track3d, maps):
+what each shift is, physically and in time (the wrappers: tests/test_wrappers.py)."""
 
 from __future__ import annotations
 
@@ -9,35 +10,22 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
+from _helpers import _block_dof, _block_qpos, _place_block
 
 import esdrl  # noqa: F401  (registers the envs)
 from esdrl.cli import main as cli_main
-from esdrl.envs import SCENARIOS, ActuationGain, MassScale, make_scenario
-from esdrl.envs.scenario_base import TABLE_X
+from esdrl.envs import SCENARIOS, make_scenario
+from esdrl.envs.scenario_base import BLOCK_HALF_SIZE, TABLE_X
 from esdrl.envs.scenarios import (
     REACH,
     FrictionPatchesConfig,
     Track3DConfig,
     scenario_config,
 )
+from esdrl.experiments.specs import E3_INSET_X_SHIFT, experiment_variants
 
 BASE_INFO_KEYS = {"d1", "d2", "is_success", "contact", "grasp"}
 G = 9.81
-
-
-def _block_qpos(env: Any) -> int:
-    return int(env.model.jnt_qposadr[env.model.joint("object0:joint").id])
-
-
-def _block_dof(env: Any) -> int:
-    return int(env.model.jnt_dofadr[env.model.joint("object0:joint").id])
-
-
-def _place_block(env: Any, x: float, y: float, z: float | None = None, vx: float = 0.0) -> None:
-    a, v = _block_qpos(env), _block_dof(env)
-    env.data.qpos[a : a + 7] = [x, y, env.height_offset if z is None else z, 1, 0, 0, 0]
-    env.data.qvel[v : v + 6] = [vx, 0, 0, 0, 0, 0]
-    mujoco.mj_forward(env.model, env.data)
 
 
 def _move_gripper(env: Any, target: np.ndarray, steps: int = 100) -> np.ndarray:
@@ -122,6 +110,28 @@ def test_track3d_goal_follows_eq_goalpp() -> None:
     for t, want in {1000: (xc, yc + 0.15, 0.65), 2000: (xc, yc + 0.15, 0.45),
                     375: (xc - 0.15, yc, 0.45 + 0.2 * math.sin(2 * math.pi * 375 / 4000))}.items():
         np.testing.assert_allclose(cfg.goal_at(t), want, atol=1e-12)
+
+
+def test_the_paper_track_is_beyond_the_near_edge_for_the_steps_its_sine_says() -> None:
+    """x(t) = x_c + r sin(2 pi t / T_xy) < 1.05 exactly where sin < (1.05 - x_c) / r: in each
+    period, t from T_xy (pi + asin(s)) / 2 pi to T_xy (2 pi - asin(s)) / 2 pi."""
+    cfg = Track3DConfig()
+    a = math.asin((cfg.x_c - TABLE_X[0]) / cfg.r)
+    lo, hi = cfg.t_xy * (math.pi + a) / (2 * math.pi), cfg.t_xy * (2 * math.pi - a) / (2 * math.pi)
+    per_period = [t for t in range(1, 501) if lo < t < hi]
+    assert cfg.steps_beyond_table(2000) == [k * 500 + t for k in range(4) for t in per_period]
+    assert len(per_period) == 115 and per_period[0] == 318  # 23% of the steps
+
+
+def test_the_inset_track_keeps_a_held_block_over_the_table_and_in_reach() -> None:
+    inset = Track3DConfig(x_shift=E3_INSET_X_SHIFT)
+    assert E3_INSET_X_SHIFT == pytest.approx(Track3DConfig().inset_shift(), abs=1e-12)
+    assert inset.steps_beyond_table(2000, margin=BLOCK_HALF_SIZE) == []
+    assert inset.x_c + inset.r <= REACH.hi[0] and inset.start_xy[0] == inset.x_c
+    (e3, e3i) = [v for v in experiment_variants(("E3",))]
+    assert (e3.variant, e3i.variant, e3i.sensitivity_of) == ("track3d", "inset", "track3d")
+    assert e3i.env.name == e3.env.name and e3i.settings_key == e3.settings_key
+    assert dict(e3i.env.kwargs) == {"x_shift": E3_INSET_X_SHIFT}
 
 
 # -- friction patches -----------------------------------------------------------------------
@@ -501,102 +511,6 @@ def test_bogus_render_mode_is_rejected_by_name() -> None:
         make_scenario("push-friction-patches", render_mode="bogus")
     with pytest.raises(ValueError, match=r"render_mode .*'bogus'"):
         gym.make("esdrl/FetchPickAndPlace-v0", render_mode="bogus")
-
-
-# -- wrappers -------------------------------------------------------------------------------
-@pytest.mark.parametrize("env_id", ["esdrl/FetchPush-v0", "esdrl/FetchPickAndPlaceTrack3D-v0"])
-def test_mass_scale_changes_the_block_mass_and_close_restores_it(env_id: str) -> None:
-    env = gym.make(env_id)
-    model = env.unwrapped.model
-    b = model.body("object0").id
-    m0, i0, sub0 = model.body_mass[b], model.body_inertia[b].copy(), model.body_subtreemass[0]
-    wrapped = MassScale(env, 3.0)
-    assert model.body_mass[b] == pytest.approx(3 * m0) and m0 == pytest.approx(2.0)
-    np.testing.assert_allclose(model.body_inertia[b], 3 * i0)
-    assert model.body_subtreemass[0] == pytest.approx(sub0 + 2 * m0)  # constants recomputed
-    wrapped.reset(seed=0)
-    wrapped.step(np.zeros(4))
-    wrapped.close()
-    assert model.body_mass[b] == m0 and np.array_equal(model.body_inertia[b], i0)
-
-
-def test_heavier_block_slides_the_same_distance_but_presses_harder() -> None:
-    """Coulomb: the slide distance is mass-independent; the normal force scales with mass."""
-    slid, normal = [], []
-    for scale in (1.0, 4.0):
-        env = MassScale(make_scenario("push-friction-patches", mu=(0.4, 0.6, 0.8)), scale)
-        u = env.unwrapped
-        env.reset(seed=0)
-        _place_block(u, 1.10, 0.55, vx=0.5)
-        env.step(np.zeros(4))
-        force = np.zeros(6)
-        forces = []
-        for i in range(u.data.ncon):
-            if u._obj_geom in u.data.contact[i].geom:
-                mujoco.mj_contactForce(u.model, u.data, i, force)
-                forces.append(force[0])
-        normal.append(sum(forces))
-        for _ in range(15):
-            env.step(np.zeros(4))
-        slid.append(u.data.qpos[_block_qpos(u)] - 1.10)
-        env.close()
-    assert slid[1] == pytest.approx(slid[0], rel=0.05)
-    assert normal[1] == pytest.approx(4 * normal[0], rel=0.05)
-
-
-@pytest.mark.parametrize("scale", [0.0, -1.0, float("inf"), float("nan"), "2"])
-def test_mass_scale_rejects_non_positive_or_non_finite_scales(scale: Any) -> None:
-    with pytest.raises(ValueError, match="scale"):
-        MassScale(gym.make("esdrl/FetchPush-v0"), scale)
-
-
-def _gripper_dx(env: gym.Env[Any, Any], action: np.ndarray, steps: int) -> list[float]:
-    dxs = []
-    for _ in range(steps):
-        x0 = env.unwrapped.data.site_xpos[env.unwrapped._grip_site][0]  # type: ignore[attr-defined]
-        env.step(action)
-        dxs.append(env.unwrapped.data.site_xpos[env.unwrapped._grip_site][0] - x0)  # type: ignore[attr-defined]
-    return dxs
-
-
-def test_negative_gain_reverses_the_gripper_motion_direction() -> None:
-    lift = np.array([0.0, 0.0, 1.0, 0.0])
-    forward = np.array([0.6, 0.0, 0.0, 0.0])
-    moved = {}
-    for gain in (1.0, -1.0):
-        env = ActuationGain(gym.make("esdrl/FetchPickAndPlace-v0"), (gain, 1.0, 1.0))
-        env.reset(seed=0)
-        _gripper_dx(env, lift, 3)  # clear of the table
-        moved[gain] = sum(_gripper_dx(env, forward, 8))
-    assert moved[1.0] > 0.1 and moved[-1.0] < -0.1
-    assert moved[-1.0] == pytest.approx(-moved[1.0], rel=0.1)
-
-
-def test_gains_apply_from_switch_step_of_each_episode() -> None:
-    env = ActuationGain(gym.make("esdrl/FetchPickAndPlace-v0"), (-1.0, 1.0, 1.0), switch_step=6)
-    forward = np.array([0.5, 0.0, 0.0, 0.0])
-    for _ in range(2):  # the switch re-arms at every reset
-        env.reset(seed=0)
-        dxs = _gripper_dx(env, forward, 14)
-        assert all(d > 0 for d in dxs[1:6]) and all(d < 0 for d in dxs[8:])
-    assert np.array_equal(env.action(forward), forward * [-1, 1, 1, 1])  # t = 14 >= 6
-
-
-def test_callable_gains_are_evaluated_at_each_step_and_validated() -> None:
-    env = ActuationGain(gym.make("esdrl/FetchPush-v0"), lambda t: (1.0, 0.1 * t, -1.0))
-    env.reset(seed=0)
-    a = np.array([0.5, 0.5, 0.5, 0.3])
-    assert env.action(a).tolist() == [0.5, 0.0, -0.5, 0.3]
-    assert env.action(a).tolist() == pytest.approx([0.5, 0.05, -0.5, 0.3])
-    assert a.tolist() == [0.5, 0.5, 0.5, 0.3]  # the caller's action is not modified
-    with pytest.raises(ValueError, match=r"gains\(0\)"):
-        bad = ActuationGain(gym.make("esdrl/FetchPush-v0"), lambda t: (1.0, float("nan"), 1.0))
-        bad.reset(seed=0)
-        bad.step(a)
-    with pytest.raises(ValueError, match="gains must be three finite numbers"):
-        ActuationGain(gym.make("esdrl/FetchPush-v0"), (1.0, 2.0))
-    with pytest.raises(ValueError, match="switch_step must be an integer >= 0 or None, got -1"):
-        ActuationGain(gym.make("esdrl/FetchPush-v0"), (1.0, 1.0, 1.0), switch_step=-1)
 
 
 # -- maps -----------------------------------------------------------------------------------

@@ -120,6 +120,37 @@ def test_holm_is_never_below_the_raw_p_and_never_above_bonferroni() -> None:
     assert np.all(np.diff(adj[order]) >= -1e-15)
 
 
+def _holm_rejections(p: list[float], alpha: float) -> set[int]:
+    """Holm (1979) as first stated: test sorted p_(i) against alpha / (m - i + 1), stop at
+    the first that fails."""
+    order = sorted(range(len(p)), key=lambda i: p[i])
+    out: set[int] = set()
+    for rank, i in enumerate(order):
+        if p[i] > alpha / (len(p) - rank):
+            break
+        out.add(i)
+    return out
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_holm_adjusted_p_rejects_exactly_what_the_sequential_procedure_rejects(
+    seed: int,
+) -> None:
+    rng = np.random.default_rng(seed)
+    p = list(np.concatenate([rng.uniform(0, 0.02, 4), rng.uniform(0, 1, 8)]))
+    adj = holm(p)
+    for alpha in (0.01, 0.05, 0.1):
+        assert {i for i, a in enumerate(adj) if a <= alpha} == _holm_rejections(p, alpha)
+    assert all(a >= q for a, q in zip(adj, p, strict=True))
+
+
+def test_holm_matches_rs_p_adjust_example_and_skips_nan() -> None:
+    # R: p.adjust(c(0.01, 0.02, 0.03, 0.04, 0.05), "holm") = 0.05 0.08 0.09 0.09 0.09
+    assert holm([0.01, 0.02, 0.03, 0.04, 0.05]) == pytest.approx([0.05, 0.08, 0.09, 0.09, 0.09])
+    out = holm([0.01, math.nan, 0.04])
+    assert out[0] == pytest.approx(0.02) and math.isnan(out[1]) and out[2] == pytest.approx(0.04)
+
+
 def test_clip_interval_cuts_to_the_metric_range() -> None:
     assert clip_interval(-0.5, 0.3, 0.0) == (0.0, 0.3)
     assert clip_interval(-427.3, 500.3, 0.0, 100.0) == (0.0, 100.0)

@@ -7,7 +7,9 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import os
 import pathlib
+import signal
 from typing import Any
 
 import pytest
@@ -335,3 +337,60 @@ def test_an_unknown_sampler_is_an_argparse_error(capsys: pytest.CaptureFixture[s
     with pytest.raises(SystemExit) as e:
         main(["sweep", "--sampler", "random"])
     assert e.value.code == 2 and "--sampler" in capsys.readouterr().err
+
+
+# -- a sweep killed N times runs the trials of an uninterrupted one -------------------------
+def _sweep_cfg() -> Any:
+    from esdrl.experiments.runner import RunOptions
+    from esdrl.experiments.sweep import OptunaSweepConfig
+
+    # One family (4 cells, 4 to 12 episodes a trial): the four kills below cut more than
+    # one trial (trial 0 three times, trial 1 once), between episodes inside each.
+    return OptunaSweepConfig(keys=("push",), kinds=("es",), trials={"push": 5}, rungs=(1, 3),
+                             run=RunOptions(max_horizon=4, progress=False),
+                             n_startup_trials=2, families=("push-mass",))
+
+
+def _killed_at(out: pathlib.Path, k: int) -> int:
+    """Run the sweep in a forked child that SIGKILLs itself at its k-th stop check (inside a
+    trial, between episodes); return how it ended."""
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the killed driver
+        from esdrl.experiments.sweep import run as sweep_run
+        from esdrl.experiments.sweep import run_optuna_sweep
+
+        calls = {"n": 0}
+        real = sweep_run._stopping
+
+        def kill_at_k(ctx: Any) -> bool:
+            calls["n"] += 1
+            if calls["n"] == k:
+                os.kill(os.getpid(), signal.SIGKILL)
+            return bool(real(ctx))
+
+        sweep_run._stopping = kill_at_k  # type: ignore[assignment]
+        try:
+            run_optuna_sweep(out, _sweep_cfg())
+        finally:
+            os._exit(0)
+    _, status = os.waitpid(pid, 0)
+    return -os.WTERMSIG(status) if os.WIFSIGNALED(status) else os.WEXITSTATUS(status)
+
+
+def test_a_sweep_killed_four_times_runs_the_trials_of_an_uninterrupted_one(
+    tmp_path: pathlib.Path, no_sweep_figure: None,
+) -> None:
+    from esdrl.experiments.sweep import run_optuna_sweep
+
+    def params(summary: dict[str, Any]) -> list[tuple[Any, ...]]:
+        rows = sorted(summary["trials"], key=lambda t: t["number"])
+        return [(t["number"], t["state"], *(t[p] for p in ("alpha", "k", "dt", "bound",
+                                                           "start"))) for t in rows]
+
+    straight = params(run_optuna_sweep(tmp_path / "straight", _sweep_cfg()))
+    out = tmp_path / "killed"
+    kills = [k for k in (3, 5, 4, 6) if _killed_at(out, k) == -signal.SIGKILL]
+    assert len(kills) == 4
+    summary = run_optuna_sweep(out, _sweep_cfg())
+    assert params(summary) == straight
+    assert sum(t["cuts"] for t in summary["trials"]) >= 1  # some trial really was cut

@@ -1,18 +1,22 @@
-"""The shift wrappers the atlas's newer families use, and the workspace guard every experiment
-runs under: each checked against what it claims (an analytic rotation, the unwrapped env's
-own reward and distances, the box), plus the module's examples."""
+"""The shift wrappers (esdrl.envs.wrappers): the single shifts (mass, actuation gain), those
+the atlas's newer families use, and the workspace guard every experiment runs under: each
+checked against what it claims (Coulomb's law, an analytic rotation, the unwrapped env's own
+reward and distances, the box), plus the module's examples."""
 
 from __future__ import annotations
 
 import doctest
 import math
+from typing import Any
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
+from _helpers import _block_qpos, _place_block
 
 import esdrl  # noqa: F401  (registers the esdrl/ ids)
-from esdrl.envs import wrappers
+from esdrl.envs import MassScale, make_scenario, wrappers
 from esdrl.envs.wrappers import (
     ACTION_SCALE,
     WORKSPACE,
@@ -161,3 +165,99 @@ def test_under_every_controller_and_random_es_settings_the_gripper_stays_in_the_
             if term or trunc:
                 break
         env.close()
+
+
+# -- the single-shift wrappers: MassScale and ActuationGain ---------------------------------
+@pytest.mark.parametrize("env_id", ["esdrl/FetchPush-v0", "esdrl/FetchPickAndPlaceTrack3D-v0"])
+def test_mass_scale_changes_the_block_mass_and_close_restores_it(env_id: str) -> None:
+    env = gym.make(env_id)
+    model = env.unwrapped.model
+    b = model.body("object0").id
+    m0, i0, sub0 = model.body_mass[b], model.body_inertia[b].copy(), model.body_subtreemass[0]
+    wrapped = MassScale(env, 3.0)
+    assert model.body_mass[b] == pytest.approx(3 * m0) and m0 == pytest.approx(2.0)
+    np.testing.assert_allclose(model.body_inertia[b], 3 * i0)
+    assert model.body_subtreemass[0] == pytest.approx(sub0 + 2 * m0)  # constants recomputed
+    wrapped.reset(seed=0)
+    wrapped.step(np.zeros(4))
+    wrapped.close()
+    assert model.body_mass[b] == m0 and np.array_equal(model.body_inertia[b], i0)
+
+
+def test_heavier_block_slides_the_same_distance_but_presses_harder() -> None:
+    """Coulomb: the slide distance is mass-independent; the normal force scales with mass."""
+    slid, normal = [], []
+    for scale in (1.0, 4.0):
+        env = MassScale(make_scenario("push-friction-patches", mu=(0.4, 0.6, 0.8)), scale)
+        u = env.unwrapped
+        env.reset(seed=0)
+        _place_block(u, 1.10, 0.55, vx=0.5)
+        env.step(np.zeros(4))
+        force = np.zeros(6)
+        forces = []
+        for i in range(u.data.ncon):
+            if u._obj_geom in u.data.contact[i].geom:
+                mujoco.mj_contactForce(u.model, u.data, i, force)
+                forces.append(force[0])
+        normal.append(sum(forces))
+        for _ in range(15):
+            env.step(np.zeros(4))
+        slid.append(u.data.qpos[_block_qpos(u)] - 1.10)
+        env.close()
+    assert slid[1] == pytest.approx(slid[0], rel=0.05)
+    assert normal[1] == pytest.approx(4 * normal[0], rel=0.05)
+
+
+@pytest.mark.parametrize("scale", [0.0, -1.0, float("inf"), float("nan"), "2"])
+def test_mass_scale_rejects_non_positive_or_non_finite_scales(scale: Any) -> None:
+    with pytest.raises(ValueError, match="scale"):
+        MassScale(gym.make("esdrl/FetchPush-v0"), scale)
+
+
+def _gripper_dx(env: gym.Env[Any, Any], action: np.ndarray, steps: int) -> list[float]:
+    dxs = []
+    for _ in range(steps):
+        x0 = env.unwrapped.data.site_xpos[env.unwrapped._grip_site][0]  # type: ignore[attr-defined]
+        env.step(action)
+        dxs.append(env.unwrapped.data.site_xpos[env.unwrapped._grip_site][0] - x0)  # type: ignore[attr-defined]
+    return dxs
+
+
+def test_negative_gain_reverses_the_gripper_motion_direction() -> None:
+    lift = np.array([0.0, 0.0, 1.0, 0.0])
+    forward = np.array([0.6, 0.0, 0.0, 0.0])
+    moved = {}
+    for gain in (1.0, -1.0):
+        env = ActuationGain(gym.make("esdrl/FetchPickAndPlace-v0"), (gain, 1.0, 1.0))
+        env.reset(seed=0)
+        _gripper_dx(env, lift, 3)  # clear of the table
+        moved[gain] = sum(_gripper_dx(env, forward, 8))
+    assert moved[1.0] > 0.1 and moved[-1.0] < -0.1
+    assert moved[-1.0] == pytest.approx(-moved[1.0], rel=0.1)
+
+
+def test_gains_apply_from_switch_step_of_each_episode() -> None:
+    env = ActuationGain(gym.make("esdrl/FetchPickAndPlace-v0"), (-1.0, 1.0, 1.0), switch_step=6)
+    forward = np.array([0.5, 0.0, 0.0, 0.0])
+    for _ in range(2):  # the switch re-arms at every reset
+        env.reset(seed=0)
+        dxs = _gripper_dx(env, forward, 14)
+        assert all(d > 0 for d in dxs[1:6]) and all(d < 0 for d in dxs[8:])
+    assert np.array_equal(env.action(forward), forward * [-1, 1, 1, 1])  # t = 14 >= 6
+
+
+def test_callable_gains_are_evaluated_at_each_step_and_validated() -> None:
+    env = ActuationGain(gym.make("esdrl/FetchPush-v0"), lambda t: (1.0, 0.1 * t, -1.0))
+    env.reset(seed=0)
+    a = np.array([0.5, 0.5, 0.5, 0.3])
+    assert env.action(a).tolist() == [0.5, 0.0, -0.5, 0.3]
+    assert env.action(a).tolist() == pytest.approx([0.5, 0.05, -0.5, 0.3])
+    assert a.tolist() == [0.5, 0.5, 0.5, 0.3]  # the caller's action is not modified
+    with pytest.raises(ValueError, match=r"gains\(0\)"):
+        bad = ActuationGain(gym.make("esdrl/FetchPush-v0"), lambda t: (1.0, float("nan"), 1.0))
+        bad.reset(seed=0)
+        bad.step(a)
+    with pytest.raises(ValueError, match="gains must be three finite numbers"):
+        ActuationGain(gym.make("esdrl/FetchPush-v0"), (1.0, 2.0))
+    with pytest.raises(ValueError, match="switch_step must be an integer >= 0 or None, got -1"):
+        ActuationGain(gym.make("esdrl/FetchPush-v0"), (1.0, 1.0, 1.0), switch_step=-1)

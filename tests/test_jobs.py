@@ -1,0 +1,102 @@
+"""What an episode is (esdrl.experiments.jobs, esdrl.experiments.episode): the job's config
+hash and key change with what changes the episode and nothing else, the episode keeps the
+env's ``unstable`` flag, and pool workers leave Ctrl-C to their driver."""
+
+from __future__ import annotations
+
+import signal
+from typing import Any
+
+import gymnasium as gym
+import pytest
+
+from esdrl.control import ESParams
+from esdrl.experiments.episode import EnvSpec, make_env, run_episode
+from esdrl.experiments.jobs import EpisodeJob, PolicyRef
+from esdrl.experiments.settings import ES_SETTINGS_VERSION
+from esdrl.experiments.specs import experiment_variants
+
+
+def test_config_hash_changes_with_what_changes_an_episode() -> None:
+    v = experiment_variants(("E0",))[0]
+    pol = PolicyRef("push", "/nowhere", "a" * 64)
+
+    def job(**kw: object) -> EpisodeJob:
+        args: dict[str, object] = dict(
+            experiment="E0", variant=v.variant, task="push", env=v.env, controller="es-drl",
+            seed=0, params=ESParams(), reacquire_after=None, policy=pol,
+            settings_version=ES_SETTINGS_VERSION)
+        args.update(kw)
+        return EpisodeJob(**args)  # type: ignore[arg-type]
+
+    base = job().config_hash()
+    assert job(seed=5).config_hash() == base  # the seed is its own part of the key
+    assert job(params=ESParams(alpha=0.02)).config_hash() != base
+    assert job(policy=PolicyRef("push", "/nowhere", "b" * 64)).config_hash() != base
+    rl = job(controller="rl").config_hash()
+    assert job(controller="rl", params=ESParams(alpha=0.02)).config_hash() == rl
+
+
+def test_an_episode_key_hashes_its_setting_not_the_settings_version(
+    monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A new settings version recomputes the episodes whose setting changed, and no others;
+    a controller's revision recomputes its own."""
+    import dataclasses
+
+    from esdrl import control
+    from esdrl.control.es_action import ESParams
+    from esdrl.experiments.jobs import EpisodeJob, PolicyRef
+
+    pol = PolicyRef(task="push", path="", sha256="0" * 64)
+    p = ESParams(alpha=0.1, k=3.0, dt=0.3, reading="direct")
+
+    def job(params: ESParams = p, version: str = "6") -> EpisodeJob:
+        return EpisodeJob(experiment="E0", variant="push", task="push",
+                          env=EnvSpec("push", horizon=5), controller="es-drl", seed=0,
+                          params=params, reacquire_after=None, policy=pol,
+                          settings_version=version)
+
+    assert job().key() == job(version="7").key()
+    assert job().key() != job(params=dataclasses.replace(p, alpha=0.2)).key()
+    spec = control.controller_spec("es-drl")
+    before = job().key()
+    monkeypatch.setitem(control._REGISTRY, "es-drl",
+                        dataclasses.replace(spec, revision=spec.revision + 1))
+    assert job().key() != before
+
+
+def test_unstable_is_read_from_info_and_kept_in_the_trace() -> None:
+    class FlagStep3(gym.Wrapper[Any, Any, Any, Any]):
+        """Says the simulation went unstable at the third step, and only then."""
+
+        def reset(self, **kw: Any) -> Any:
+            self.n = 0
+            return self.env.reset(**kw)
+
+        def step(self, action: Any) -> Any:
+            obs, r, term, trunc, info = self.env.step(action)
+            self.n += 1
+            info["unstable"] = self.n == 3
+            return obs, r, term, trunc, info
+
+    from esdrl.control import make_controller
+    from esdrl.control.es_action import ESParams
+
+    env = make_env(EnvSpec("push-friction-patches", horizon=5))
+    ctrl = make_controller("es", task="push", policy=None, params=ESParams())
+    kw = {"seed": 0, "horizon": 5, "signal_key": "contact", "has_switch": False}
+    assert not run_episode(env, ctrl, **kw).unstable
+    assert run_episode(FlagStep3(env), ctrl, **kw).unstable
+
+
+@pytest.mark.usefixtures("default_sigint")
+def test_reproduce_workers_ignore_ctrl_c_so_the_driver_alone_stops() -> None:
+    """SIGINT reaches the whole process group; pool workers must not print tracebacks."""
+    import multiprocessing as mp
+
+    from esdrl.experiments.jobs import init_worker
+
+    with mp.get_context("spawn").Pool(1, initializer=init_worker) as pool:
+        assert pool.apply(signal.getsignal, (signal.SIGINT,)) == signal.SIG_IGN
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # driver unchanged

@@ -1,0 +1,50 @@
+"""The committed ES settings (esdrl.experiments.settings): every controller's, in every
+settings key, is the choice of the committed sweep named for its kind."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+import esdrl  # noqa: F401  (registers the envs)
+from esdrl.control import ESParams, OffsetESParams
+from esdrl.experiments.settings import ALT_READING_SETTINGS, ES_SETTINGS
+
+
+def test_committed_settings_are_the_sweeps_choice() -> None:
+    """Every controller's committed setting, and the other ES-DRL reading's, is the choice
+    of the committed sweep named for its kind in ``SWEEP_FILES`` (the old grid files are
+    history)."""
+    from esdrl.control import REGISTRY
+    from esdrl.experiments.settings import SWEEP_FILES
+    from esdrl.experiments.sweep import read_results
+
+    sweeps = pathlib.Path(__file__).resolve().parents[1] / "sweeps"
+    kinds = {s.settings_kind: s for s in REGISTRY.values() if s.settings_kind is not None}
+    assert set(SWEEP_FILES) == set(kinds)
+    files = {f: read_results(sweeps / f) for f in set(SWEEP_FILES.values())}
+    for key, per in ES_SETTINGS.items():
+        assert set(per) == set(kinds), key
+        for kind, params in per.items():
+            spec = kinds[kind]
+            chosen = files[SWEEP_FILES[kind]]["settings"][key][kind]
+            assert spec.params_from_dict(params) == spec.params_from_dict(chosen), (key, kind)
+    data = files[SWEEP_FILES["es-drl"]]
+    assert set(data["alt_reading"]) == set(ALT_READING_SETTINGS)
+    for key, params in ALT_READING_SETTINGS.items():
+        assert ESParams.from_dict(params) == ESParams.from_dict(data["alt_reading"][key])
+        # the other reading: not the one the sweep chose for this key (per key, not one for all)
+        assert params["reading"] != data["chosen"][key]["es-drl"] == ES_SETTINGS[key]["es-drl"][
+            "reading"]
+
+
+def test_committed_variant_settings_are_the_sweeps_choice() -> None:
+    from esdrl.experiments.settings import SWEEP_FILES
+
+    sweeps = pathlib.Path(__file__).resolve().parents[1] / "sweeps"
+    assert SWEEP_FILES["es-goal"] == SWEEP_FILES["es-residual"]
+    data = json.loads((sweeps / SWEEP_FILES["es-goal"]).read_text())
+    for key, per in data["settings"].items():
+        for name in ("es-goal", "es-residual"):
+            assert OffsetESParams.from_dict(ES_SETTINGS[key][name]) == OffsetESParams.from_dict(
+                per[name])
