@@ -7,7 +7,7 @@ holds each name; :func:`attributes` returns the module's ``__getattr__`` and ``_
     __getattr__, __dir__ = attributes(__name__, {"train": "esdrl.rl.train"})
 
 For type checkers the face imports the same names under ``if TYPE_CHECKING:``
-(``tests/test_plugins.py`` checks the two lists agree and every name resolves).
+(``tests/test_lazy.py`` checks the two lists agree and every name resolves).
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ family (:mod:`esdrl.experiments.sweep.spaces`). The evidence is committed in ``s
 ``sweeps/tuning/optuna_sweep.json`` for the five older kinds (version 7),
 ``sweeps/rescue/rescue_sweep.json`` for es-rescue, whose approach arm (kind
 ``rescue-reach``) version 8 adds on pick-and-place; :data:`SWEEP_FILES` says which file
-chose which kind, and ``tests/test_experiments.py`` checks that the tables below are those
+chose which kind, and ``tests/test_settings.py`` checks that the tables below are those
 files' choices. One setting serves every seed of a scenario (never tuned per seed).
 ``"es-drl"`` is used by both ES-DRL controllers, ``"es"`` by ES-only; which kind a
 controller reads is its ``settings_kind`` in :data:`esdrl.control.REGISTRY`. ``"es-goal"``

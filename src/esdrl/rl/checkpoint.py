@@ -31,7 +31,7 @@ torch is imported by the functions that read or write torch tensors, not with th
 :func:`esdrl.rl.load_policy` reads a policy through :func:`load_arrays` (numpy), so an
 atlas or reproduce worker that only loads and runs policies never pays torch's import.
 
-Fault injection (tests only, ``tests/test_faults.py``): every filesystem operation of a
+Fault injection (tests only, ``tests/test_checkpoint.py``): every filesystem operation of a
 save (write, rename, unlink, rmdir, mkdir) calls :func:`esdrl.storage.atomic.fault_point` (see
 there: ``ESDRL_FAULT_KILL_AT``, ``ESDRL_FAULT_ENOSPC_AT``, ``ESDRL_FAULT_LOG``).
 """

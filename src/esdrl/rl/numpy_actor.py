@@ -32,7 +32,7 @@ class NumpyActor:
     arithmetic (``benchmarks/actor_cost.py``). The layers of :func:`mlp` in float32:
     Linear, then LayerNorm (biased variance, ``eps`` inside the square root), then ReLU per
     hidden layer, a linear output and tanh. Equal to :meth:`Actor.forward` to float32
-    rounding, not bit for bit (``tests/test_rl.py``); like torch's, its matmuls go through
+    rounding, not bit for bit (``tests/test_ddpg.py``); like torch's, its matmuls go through
     a BLAS whose kernel depends on the CPU. Loaded policies use
     :class:`esdrl.rl.policy.FixedOrderMLP` instead (the same bits on every x86-64 CPU).
     """

@@ -28,7 +28,7 @@ Append-only files are not written here: the episode store appends checksummed re
 (:mod:`esdrl.experiments.store`), Optuna appends to its journal, TensorBoard to its event
 files; the lock file is written in place. Those are the only exceptions.
 
-Fault injection (tests only, ``tests/test_faults.py``): each write and rename calls
+Fault injection (tests only, ``tests/test_checkpoint.py``): each write and rename calls
 :func:`fault_point`. With ``ESDRL_FAULT_KILL_AT=N`` the process SIGKILLs itself at the
 N-th operation (counted from process start or :func:`reset_fault_counter`), with
 ``ESDRL_FAULT_KILL_AT=OP:PART[:K]`` at the K-th ``OP`` on a name containing ``PART``;
