@@ -195,9 +195,21 @@ def test_headless_rgb_render() -> None:
 
 
 def test_tasks_table_matches_registry() -> None:
-    assert esdrl.envs.TASKS is TASKS
-    for env_id in TASKS.values():
-        assert env_id in gym.registry
+    """The face hands out the registry's own table (not a copy), and the table names exactly
+    the tasks registered under esdrl/: every other esdrl id is a scenario, and each task's id
+    builds that task's env class with the stock episode length."""
+    from esdrl.envs import registry
+
+    assert esdrl.envs.TASKS is registry.TASKS
+    scenarios = {s.env_id for s in registry.SCENARIOS.values()}
+    assert set(TASKS.values()) == set(registry.esdrl_ids()) - scenarios
+    assert not set(TASKS.values()) & scenarios
+    classes = {"push": esdrl.envs.FetchPushEnv, "pick-and-place": esdrl.envs.FetchPickAndPlaceEnv}
+    assert set(TASKS) == set(classes)
+    for task, env_id in TASKS.items():
+        spec = gym.spec(env_id)
+        assert registry.load_attr(spec.entry_point, env_id) is classes[task], task
+        assert spec.max_episode_steps == registry.EPISODE_STEPS
 
 
 # -- contact over the whole control step ---------------------------------------------------
