@@ -7,8 +7,9 @@ parser (nothing runs). The processes are forked from one interpreter that has im
 the third-party libraries only (numpy, torch with the optimiser's ``torch._dynamo``, MuJoCo,
 Gymnasium, matplotlib, SciPy), never esdrl: a page still has to import everything it
 names (its namespace is fresh, and ``import esdrl`` is what registers the esdrl ids), but
-it does not pay the 3-5 s of those imports again. ``make docs`` builds the site (mkdocs,
-``--strict``), which :func:`test_the_site_builds` does where mkdocs is installed.
+it does not pay the 3-5 s of those imports again. :func:`test_the_site_builds` builds the
+site as ``make docs`` does (mkdocs, ``--strict``), into a temporary folder: mkdocs and its
+plugins come with the dev extra, so the default run builds it (about 5 s).
 """
 
 from __future__ import annotations
@@ -17,7 +18,6 @@ import os
 import re
 import select
 import shlex
-import shutil
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -140,11 +140,13 @@ def test_the_site_navigation_names_every_page_and_only_existing_ones() -> None:
     assert sorted(nav) == sorted(str(p.relative_to(SITE)) for p in SITE.rglob("*.md"))
 
 
-@pytest.mark.skipif(shutil.which("mkdocs") is None and not os.environ.get("ESDRL_MKDOCS"),
-                    reason="mkdocs not installed (pip install -e '.[docs]')")
 def test_the_site_builds(tmp_path: Path) -> None:
-    mkdocs = os.environ.get("ESDRL_MKDOCS") or shutil.which("mkdocs") or "mkdocs"
-    r = subprocess.run([mkdocs, "build", "--strict", "--site-dir", str(tmp_path / "site")],
+    """Not skipped where mkdocs is missing: the dev extra installs it, and a skip here left
+    the default run without a site build (``make test`` runs ``.venv/bin/pytest`` with no
+    ``mkdocs`` on PATH). ``ESDRL_MKDOCS`` names another mkdocs executable."""
+    mkdocs = [os.environ["ESDRL_MKDOCS"]] if os.environ.get("ESDRL_MKDOCS") else [
+        sys.executable, "-m", "mkdocs"]
+    r = subprocess.run([*mkdocs, "build", "--strict", "--site-dir", str(tmp_path / "site")],
                        cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
     for page in ("index.html", "howto/controller/index.html", "api/control/index.html"):
