@@ -25,8 +25,10 @@ SRC = pathlib.Path(__file__).resolve().parents[1] / "src"
 PKG = SRC / "esdrl"
 #: The recipes of esdrl.experiments: each hands the runner jobs and reads records back.
 RECIPES = ("esdrl.experiments.reproduce", "esdrl.experiments.atlas", "esdrl.experiments.sweep")
-#: At most this many comparisons with a controller-name string are left in experiments/.
-MAX_NAME_COMPARISONS = 3
+#: Exactly this many comparisons with a controller-name string are left in experiments/
+#: (sweep/spaces.py's two of ``"es-rescue"``): a new one fails, and so does one removed
+#: (then lower the number).
+NAME_COMPARISONS = 2
 #: Circles known and being removed elsewhere, each as the set of its modules (none left:
 #: the last, rl/collector <-> rl/train, went when episode_seed and the streams moved to
 #: rl/seeding.py). A circle listed here that is gone fails the test too.
@@ -258,7 +260,9 @@ def name_comparisons(root: pathlib.Path, names: set[str]) -> list[str]:
 
 def test_experiments_ask_the_registry_instead_of_comparing_controller_names() -> None:
     found = name_comparisons(PKG / "experiments", _names())
-    assert len(found) <= MAX_NAME_COMPARISONS, "\n".join(found)
+    assert len(found) == NAME_COMPARISONS, (
+        f"{len(found)} comparisons, NAME_COMPARISONS is {NAME_COMPARISONS} (ask the registry "
+        "instead; one removed: lower the number):\n" + "\n".join(found))
 
 
 def test_the_name_comparison_counter_sees_every_form(tmp_path: pathlib.Path) -> None:
