@@ -1,6 +1,7 @@
 """The package's layers, read from its code: no import circle anywhere in ``src/esdrl``, no
-recipe of ``esdrl.experiments`` that imports another, and the registry asked instead of
-controller names.
+import running up the layers (:data:`LAYERS`), no recipe of ``esdrl.experiments`` that
+imports another, the registry asked instead of controller names, and no module name used for
+two concepts (:data:`SHARED_BASENAMES`).
 
 The import graph is built with :mod:`ast` from every ``import`` and ``from ... import``
 in every module, at module level, inside functions and under ``if TYPE_CHECKING:`` alike
@@ -11,7 +12,7 @@ imports: ``from a.b import c`` is an arrow to ``a.b.c`` when that is a module, e
 checks.
 
 ``python tests/test_layers.py`` prints the graph floor by floor (a module stands above
-everything it imports).
+everything it imports), with each module's layer.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from __future__ import annotations
 import ast
 import itertools
 import pathlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 SRC = pathlib.Path(__file__).resolve().parents[1] / "src"
 PKG = SRC / "esdrl"
@@ -29,6 +30,39 @@ RECIPES = ("esdrl.experiments.reproduce", "esdrl.experiments.atlas", "esdrl.expe
 #: (sweep/spaces.py's two of ``"es-rescue"``): a new one fails, and so does one removed
 #: (then lower the number).
 NAME_COMPARISONS = 2
+#: The package's layers, bottom to top, as the import graph stands (``python
+#: tests/test_layers.py``): a module imports only from its own layer and the ones below
+#: it, a type-only import included. Every module of the package is in exactly one layer.
+LAYERS: tuple[frozenset[str], ...] = (
+    frozenset({"esdrl.storage", "esdrl.es", "esdrl.stats", "esdrl._lazy", "esdrl.plugins"}),
+    frozenset({"esdrl.envs", "esdrl.control"}),
+    frozenset({"esdrl.rl"}),
+    frozenset({"esdrl.experiments"}),
+    frozenset({"esdrl.cli"}),
+)
+#: The top face, ``esdrl/__init__.py``, the one exception: it is in no layer. It imports
+#: what it imports today (the envs, which ``import esdrl`` registers) and nothing more, and
+#: whoever imports it (for ``__version__``) imports the envs with it, so it counts as the
+#: envs' layer to them.
+FACE, FACE_IMPORTS = "esdrl", frozenset({"esdrl.envs"})
+FACE_LAYER = next(i for i, layer in enumerate(LAYERS) if "esdrl.envs" in layer)
+#: Module basenames that occur more than once under src/esdrl, each naming one concept
+#: wherever it occurs: basename -> (the concept, the packages that have such a module; None:
+#: every package). Any other repeated basename fails, and so does an entry whose places
+#: changed or whose name occurs once now.
+SHARED_BASENAMES: dict[str, tuple[str, frozenset[str] | None]] = {
+    "__init__": ("a package's face, which hands on the names of its modules", None),
+    "run": ("a recipe's runner: what its command does, from config to written outputs",
+            frozenset({"esdrl.experiments.atlas", "esdrl.experiments.reproduce",
+                       "esdrl.experiments.sweep"})),
+    "claims": ("what a recipe's write-up states, computed from the records before rendering",
+               frozenset({"esdrl.experiments.atlas", "esdrl.experiments.reproduce"})),
+    "figures": ("a recipe's figures, drawn from its findings",
+                frozenset({"esdrl.experiments.atlas", "esdrl.experiments.reproduce"})),
+    "config": ("what one run is: its config dataclass, validated at construction "
+               "(TrainConfig, ReproduceConfig)",
+               frozenset({"esdrl.rl", "esdrl.experiments.reproduce"})),
+}
 #: Circles known and being removed elsewhere, each as the set of its modules (none left:
 #: the last, rl/collector <-> rl/train, went when episode_seed and the streams moved to
 #: rl/seeding.py). A circle listed here that is gone fails the test too.
@@ -273,8 +307,85 @@ def test_the_name_comparison_counter_sees_every_form(tmp_path: pathlib.Path) -> 
     assert [f.split(":")[1] for f in found] == ["1", "2", "3", "4", "7"]
 
 
+# -- layers ---------------------------------------------------------------------------------
+def layer_of(module: str) -> int | None:
+    """The index in :data:`LAYERS` of the layer ``module`` is in (the face: the envs'); None
+    where it is in none, or in more than one."""
+    if module == FACE:
+        return FACE_LAYER
+    hits = [i for i, layer in enumerate(LAYERS) for top in layer
+            if module == top or module.startswith(top + ".")]
+    return hits[0] if len(hits) == 1 else None
+
+
+def upward(graph: dict[str, dict[str, int]], layer: Callable[[str], int | None]) -> list[str]:
+    """Every arrow from a module to one in a higher layer, as ``a (layer) imports b (layer)
+    (line n)``; arrows out of the face are checked apart (the face imports what it did)."""
+    return [f"{m} (layer {layer(m)}) imports {t} (layer {layer(t)}, line {line})"
+            for m, ts in sorted(graph.items()) if m != FACE for t, line in sorted(ts.items())
+            if (layer(m) or 0) < (layer(t) or 0)]
+
+
+def test_every_module_is_in_one_layer() -> None:
+    graph = import_graph()
+    unplaced = sorted(m for m in graph if layer_of(m) is None)
+    assert not unplaced, f"in no layer of LAYERS, or in two: {unplaced}"
+    assert all(any(m == top or m.startswith(top + ".") for m in graph)
+               for layer in LAYERS for top in layer)  # every listed package exists
+
+
+def test_no_import_runs_up_the_layers() -> None:
+    up = upward(import_graph(), layer_of)
+    assert not up, "imports up the layers (LAYERS):\n" + "\n".join(up)
+
+
+def test_the_face_imports_what_it_did() -> None:
+    """The exception, kept as it is: ``esdrl/__init__.py`` imports the envs and nothing else."""
+    assert set(import_graph()[FACE]) == FACE_IMPORTS
+
+
+def test_the_layer_check_catches_an_arrow_up() -> None:
+    """The oracle for the test above: an arrow up is caught, in a module's body or under
+    ``if TYPE_CHECKING:`` (a type-only import counts), and arrows down or within a layer are
+    not."""
+    layer = {"low": 0, "low2": 0, "high": 1}.get
+    g = {"low": {"low2": 1, "high": 7}, "low2": {}, "high": {"low": 2}}
+    assert upward(g, layer) == ["low (layer 0) imports high (layer 1, line 7)"]
+    assert upward({"low": {"low2": 1}, "low2": {}, "high": {"low": 2}}, layer) == []
+
+
+def test_the_import_reader_sees_type_only_and_function_level_imports(
+    tmp_path: pathlib.Path,
+) -> None:
+    path = tmp_path / "m.py"
+    path.write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import esdrl.rl\n"
+                    "def f():\n    from esdrl.cli import app\n")
+    known = {"esdrl.rl", "esdrl.cli", "esdrl.cli.app"}
+    assert sorted(_imports("esdrl.es", path, known)) == [("esdrl.cli.app", 5), ("esdrl.rl", 3)]
+
+
+# -- module names ---------------------------------------------------------------------------
+def test_no_module_name_is_used_for_two_concepts() -> None:
+    where: dict[str, set[str]] = {}
+    for name, path in _modules().items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        where.setdefault(path.stem, set()).add(package)
+    repeated = {base: places for base, places in where.items() if len(places) > 1}
+    unlisted = {base: sorted(places) for base, places in repeated.items()
+                if base not in SHARED_BASENAMES}
+    assert not unlisted, (f"module names in more than one place: {unlisted}; rename one, or "
+                          "add it to SHARED_BASENAMES with the one concept it names in each")
+    for base, (concept, places) in SHARED_BASENAMES.items():
+        assert base in repeated, f"{base!r} occurs once now: delete it from SHARED_BASENAMES"
+        if places is not None:
+            assert repeated[base] == places, (
+                f"{base!r} ({concept}) is in {sorted(repeated[base])}, SHARED_BASENAMES says "
+                f"{sorted(places)}")
+
+
 if __name__ == "__main__":
     g = import_graph()
     for name, fl in sorted(floors(g).items(), key=lambda kv: (-kv[1], kv[0])):
-        print(f"floor {fl:2d}  {name}  ->  {', '.join(sorted(g[name])) or '-'}")
+        print(f"floor {fl:2d}  layer {layer_of(name)}  {name}  ->  "
+              f"{', '.join(sorted(g[name])) or '-'}")
     print(f"{len(g)} modules, {sum(len(v) for v in g.values())} arrows, circles: {cycles(g)}")
