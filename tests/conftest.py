@@ -51,21 +51,21 @@ def policy_copy(tmp_path: pathlib.Path) -> pathlib.Path:
 
 
 # -- the order in which xdist hands out modules ------------------------------------------------
-#: Test modules, heaviest first: the sum of their tests' durations in one idle run of the
-#: suite on 2 workers (2026-12-18; `pytest --durations=0`), in seconds, regrouped by the
-#: component tested (issue 38: test_faults' 61 s went mostly to test_checkpoint, test_rl's
-#: 51 s to test_train and test_policy, test_levers' 20 s to test_train): collector 51,
-#: checkpoint ~45, train ~45, docs 35, install 31, ray_backend 30, sweep ~30, plugins ~28,
-#: reproduce 27, envs 22, policy ~18; the rest 16 or less. `make test` runs
-#: `--dist loadscope --no-loadscope-reorder`, so xdist gives each free worker the next
+#: Test modules, heaviest first: the sum of their tests' durations (setup, call, teardown)
+#: in one run of the whole suite on 2 workers (issue 38; `pytest --durations=0`), on a
+#: machine shared with other jobs, so about three times the idle figures (test_collector
+#: 157 s here, 51 s idle on 2026-12-18), in seconds: train 196, docs 173 (the site build
+#: 45 of them), collector 157, install 130, checkpoint 112, ray_backend 92, sweep 83,
+#: plugins 67, reproduce 45, cli 40, envs 36, policy 24; the rest 21 or less. `make test`
+#: runs `--dist loadscope --no-loadscope-reorder`, so xdist gives each free worker the next
 #: module of the collection order, and this order is longest processing time first: the
 #: workers finish within a few seconds of each other instead of one waiting for the other
 #: (xdist's own reorder, by number of tests, left 20-25 s of imbalance). Modules not listed
 #: keep their collection order, after these. Order within a module is unchanged.
-HEAVY_FIRST = ("test_collector", "test_checkpoint", "test_train", "test_docs", "test_install",
-               "test_ray_backend", "test_sweep", "test_plugins", "test_reproduce", "test_envs",
-               "test_policy", "test_cli", "test_scenarios", "test_rollout", "test_es_rescue",
-               "test_sb3", "test_es", "test_randomize", "test_atlas")
+HEAVY_FIRST = ("test_train", "test_docs", "test_collector", "test_install", "test_checkpoint",
+               "test_ray_backend", "test_sweep", "test_plugins", "test_reproduce", "test_cli",
+               "test_envs", "test_policy", "test_randomize", "test_grasp_start",
+               "test_scenarios", "test_atlas", "test_es", "test_layers", "test_ladder")
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
