@@ -3,7 +3,8 @@
 A failpoint is a call of :func:`fault_point` just before a filesystem operation: each
 temporary file's write and each rename of :mod:`esdrl.storage.atomic`, and each write,
 rename, unlink, rmdir and mkdir of a checkpoint save (:mod:`esdrl.rl.checkpoint`).
-``tests/test_faults.py`` drives them through the environment, in a forked child:
+``tests/test_checkpoint.py`` and ``tests/test_atomic.py`` drive them through the environment, in
+a forked child:
 
 * ``ESDRL_FAULT_KILL_AT=N``: SIGKILL at the N-th operation (counted from process start or
   :func:`reset_fault_counter`); ``=OP:PART[:K]``: at the K-th (default 1st) ``OP`` on a
