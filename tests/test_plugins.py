@@ -186,16 +186,19 @@ def test_a_policy_no_loader_takes_lists_what_each_takes() -> None:
         load_policy_arg("definitely not a policy")
 
 
-def test_a_callables_identity_follows_its_source(tmp_path: Path,
-                                                 monkeypatch: pytest.MonkeyPatch) -> None:
-    """The store must not resume episodes of a policy whose code changed."""
-    from esdrl.rl.loaders import policy_digest_of
+def test_a_callable_policy_is_the_function_its_module_defines(tmp_path: Path,
+                                                              monkeypatch: pytest.MonkeyPatch
+                                                              ) -> None:
+    """``module:function`` imports the module and acts with that function (the episode
+    store takes policy folders and SB3 zips, identified by their bytes: jobs.policy_digest)."""
+    from esdrl.rl.loaders import load_policy_arg
 
     monkeypatch.syspath_prepend(str(tmp_path))
-    (tmp_path / "mypol.py").write_text("def pi(obs):\n    return [0, 0, 0, 0]\n")
-    a = policy_digest_of("mypol:pi")
     (tmp_path / "mypol.py").write_text("def pi(obs):\n    return [0, 0, 1, 0]\n")
-    assert policy_digest_of("mypol:pi") != a
+    try:
+        assert load_policy_arg("mypol:pi")({}) == [0, 0, 1, 0]
+    finally:
+        sys.modules.pop("mypol", None)
 
 
 def test_rollout_resolves_a_gymnasium_id_to_its_cell_and_adds_env_kwargs() -> None:

@@ -49,10 +49,6 @@ class EpisodeReplay:
         self.next = 0  # slot the next episode goes to
         self.episodes_added = 0
 
-    @property
-    def transitions(self) -> int:
-        return self.size * self.horizon
-
     def add(self, episode: dict[str, NDArray[Any]]) -> None:
         """Store episodes: arrays with a leading batch axis (n_episodes, ...)."""
         k = episode["a"].shape[0]

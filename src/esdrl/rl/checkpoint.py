@@ -61,7 +61,6 @@ if TYPE_CHECKING:
 __all__ = [
     "CHECKPOINT_FORMAT",
     "CheckpointError",
-    "atomic_write_text",
     "checkpoint_candidates",
     "fault_point",
     "latest_checkpoint_dir",
@@ -69,7 +68,6 @@ __all__ = [
     "package_versions",
     "read_json",
     "reset_fault_counter",
-    "save_tensors",
     "sha256_file",
     "write_checkpoint",
 ]
@@ -111,23 +109,6 @@ def _write_new(path: Path, write: Callable[[Path], object]) -> str:
     ``write``, fsync and read it back; return its sha256 (:func:`esdrl.storage.atomic.write_synced`:
     a failure removes the partial file and raises :class:`~esdrl.storage.atomic.WriteError`)."""
     return atomic.write_synced(path, write, io_errors=(SafetensorError,))
-
-
-def atomic_write_text(path: Path, text: str) -> str:
-    """Write ``text`` to ``path`` via a fsynced, checked temporary file; return its sha256."""
-    return atomic.write_file(path, text)
-
-
-def _tensors_cpu(tensors: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    return {k: v.detach().contiguous().cpu() for k, v in tensors.items()}
-
-
-def save_tensors(path: Path, tensors: dict[str, torch.Tensor]) -> str:
-    """Write torch tensors to ``path`` atomically; return the file's sha256."""
-    from safetensors.torch import save_file
-
-    cpu = _tensors_cpu(tensors)
-    return atomic.write_file(path, lambda p: save_file(cpu, str(p)), io_errors=(SafetensorError,))
 
 
 def _read_safetensors(path: Path, loader: Any) -> Any:

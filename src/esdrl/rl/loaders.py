@@ -16,9 +16,7 @@ loader        argument
 ============  ==============================================================================
 
 Your own kind of policy (an ONNX file, a policy server) is one :func:`register_policy_loader`
-call, usually in a plugin (:mod:`esdrl.plugins`). ``digest`` names the policy's content for
-the episode store (a changed policy must not resume old episodes): the ``callable`` loader
-hashes the module's source file; a loader without one is identified by its argument alone.
+call, usually in a plugin (:mod:`esdrl.plugins`).
 
 Loading a *file* never runs code from it (the ``esdrl`` loader parses JSON, safetensors
 and SB3 zips); ``module:function`` imports that module, as ``--plugin`` does: it is code
@@ -27,9 +25,7 @@ you name, on purpose.
 
 from __future__ import annotations
 
-import hashlib
 import importlib
-import importlib.util
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,7 +38,6 @@ __all__ = [
     "PolicyLoader",
     "find_loader",
     "load_policy_arg",
-    "policy_digest_of",
     "register_policy_loader",
 ]
 
@@ -56,8 +51,6 @@ class PolicyLoader:
     """Whether this loader takes the argument (cheap: no loading)."""
     load: Callable[[str, str | None], PolicyFn]
     """(argument, task or None) -> the policy; a bad argument is a ValueError."""
-    digest: Callable[[str], str] | None = None
-    """The policy's content as a hex digest (None: the argument names it)."""
     description: str = ""
 
 
@@ -92,13 +85,6 @@ def load_policy_arg(spec: str | Path, *, task: str | None = None) -> PolicyFn:
     """The policy ``spec`` names, for ``task`` (checked where the policy says its task)."""
     s = str(spec)
     return find_loader(s).load(s, task)
-
-
-def policy_digest_of(spec: str) -> str:
-    """What identifies the policy ``spec`` names (its loader's digest, or the argument)."""
-    loader = find_loader(spec)
-    content = loader.digest(spec) if loader.digest is not None else spec
-    return hashlib.sha256(f"{loader.name}:{content}".encode()).hexdigest()
 
 
 # -- the package's loaders ----------------------------------------------------------------
@@ -150,18 +136,10 @@ def _callable_load(spec: str, task: str | None) -> PolicyFn:
     return policy
 
 
-def _callable_digest(spec: str) -> str:
-    module, attr, call = _split_callable(spec)
-    found = importlib.util.find_spec(module)
-    origin = found.origin if found is not None else None
-    source = Path(origin).read_bytes() if origin and Path(origin).is_file() else b""
-    return hashlib.sha256(source + f"|{attr}|{call}".encode()).hexdigest()
-
-
 register_policy_loader(PolicyLoader(
     "esdrl", _esdrl_accepts, _esdrl_load,
     description="a policy folder, an SB3 .zip or a shipped name (push, pick-and-place)"))
 register_policy_loader(PolicyLoader(
-    "callable", _callable_accepts, _callable_load, digest=_callable_digest,
+    "callable", _callable_accepts, _callable_load,
     description="module:function, any callable obs -> action (module:factory() to call a "
     "factory first)"))
