@@ -244,9 +244,9 @@ def test_an_error_inside_a_collector_reaches_the_learner_with_its_traceback(
 ) -> None:
     t = Trainer(tiny(), tmp_path / "run")
     p = t.published_policy()
-    bad = {**t.cfg.to_dict(), "task": "no-such-task"}  # fails in the child only
-    with CollectorPool(bad, collectors=1, n_envs=2, n_actor=p.actor.size,
-                       n_norm=p.norm.size) as pool:
+    bad = t.cfg.replace()
+    object.__setattr__(bad, "task", "no-such-task")  # fails in the child only
+    with CollectorPool(bad, n_actor=p.actor.size, n_norm=p.norm.size) as pool:
         pool.start(0, 0, p, p, t.collector_rng)
         with pytest.raises(CollectorError, match=r"(?s)collector 0: Traceback.*no-such-task"):
             pool.receive()

@@ -236,7 +236,7 @@ def _tiny(**kw: Any) -> TrainConfig:
 def test_train_config_stores_the_canonical_spec() -> None:
     cfg = _tiny(randomize=" mass=1:10 , friction=0.5:5")
     assert cfg.randomize == "friction=0.5:5,mass=1:10"
-    assert TrainConfig.from_dict(cfg.to_dict()) == cfg
+    assert cfg.replace() == cfg  # rebuilt from its own fields: the same spec
     with pytest.raises(ValueError, match=r"TrainConfig.randomize='mass=2:1'"):
         _tiny(randomize="mass=2:1")
 

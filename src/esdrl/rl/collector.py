@@ -213,7 +213,7 @@ class _Slots:
 
 # -- the collector process -----------------------------------------------------------------------
 def _collector_main(
-    index: int, cfg_dict: dict[str, Any], env_offset: int, n_envs: int,
+    index: int, cfg: TrainConfig, env_offset: int, n_envs: int,
     conn: Connection, slots: _Slots, rng_state: dict[str, Any],
 ) -> None:
     """A collector: for each ``("go", first_episode, slot)`` message, run one episode in
@@ -221,7 +221,6 @@ def _collector_main(
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the learner handles Ctrl-C
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     try:
-        cfg = TrainConfig.from_dict(cfg_dict)
         envs = training_envs(cfg, n_envs)
         obs_dim, goal_dim, act_dim = space_dims(envs[0])
         actor = NumpyActor(obs_dim + goal_dim, act_dim, cfg.hidden)
@@ -262,12 +261,10 @@ class CollectorPool:
     the policy for the cycle after next. Use as a context manager or call :meth:`close`.
     """
 
-    def __init__(self, cfg_dict: dict[str, Any], *, collectors: int, n_envs: int,
-                 n_actor: int, n_norm: int) -> None:
-        if collectors < 1 or n_envs % collectors:
-            raise ValueError(f"collectors={collectors!r}: must be >= 1 and divide "
-                             f"n_envs={n_envs}")
-        self.cfg_dict, self.collectors, self.n_envs = cfg_dict, collectors, n_envs
+    def __init__(self, cfg: TrainConfig, *, n_actor: int, n_norm: int) -> None:
+        if cfg.collectors < 1:  # (TrainConfig saw that they divide n_envs)
+            raise ValueError(f"collectors={cfg.collectors!r}: must be >= 1")
+        self.cfg, self.collectors, self.n_envs = cfg, cfg.collectors, cfg.n_envs
         self.ctx = mp.get_context("spawn")  # no fork of a process holding torch threads
         self.slots = _Slots(self.ctx, n_actor, n_norm)
         self.procs: list[Any] = []
@@ -298,7 +295,7 @@ class CollectorPool:
                 mine, theirs = self.ctx.Pipe(duplex=True)
                 proc = self.ctx.Process(
                     target=_collector_main, name=f"esdrl-collector-{j}", daemon=True,
-                    args=(j, self.cfg_dict, j * per, per, theirs, self.slots, rng_states[j]),
+                    args=(j, self.cfg, j * per, per, theirs, self.slots, rng_states[j]),
                 )
                 proc.start()
                 theirs.close()

@@ -330,11 +330,8 @@ class Trainer:
         return PolicyVector.of(self.agent.actor, self.o_norm, self.g_norm)
 
     def _start_collectors(self) -> CollectorPool:
-        cfg = self.cfg
-        n_norm = 2 * (self.obs_dim + self.goal_dim)
         cur = self.published_policy()
-        pool = CollectorPool(cfg.to_dict(), collectors=cfg.collectors, n_envs=cfg.n_envs,
-                             n_actor=cur.actor.size, n_norm=n_norm)
+        pool = CollectorPool(self.cfg, n_actor=cur.actor.size, n_norm=cur.norm.size)
         self.pool, self._published = pool, cur
         # P_{k-1} runs E_{k+1}, P_k runs E_{k+2} (k = cycles done; P_{-1} = P_0)
         pool.start(self.cycles, self.episodes, self.lagged_policy, cur, self.collector_rng)
