@@ -67,6 +67,7 @@ __all__ = [
     "load_tensors",
     "package_versions",
     "read_json",
+    "require_checkpoint",
     "reset_fault_counter",
     "sha256_file",
     "write_checkpoint",
@@ -276,6 +277,18 @@ def latest_checkpoint_dir(run_dir: Path) -> Path | None:
             return d
         warnings.warn(f"skipping checkpoint {d}: {problem}", stacklevel=2)
     return None
+
+
+def require_checkpoint(run_dir: Path, purpose: str) -> Path:
+    """The newest complete checkpoint of ``run_dir``, or a :class:`CheckpointError` naming
+    why each candidate is not one (``purpose``: what the caller wants it for)."""
+    ckpt = latest_checkpoint_dir(run_dir)
+    if ckpt is None:
+        found = "; ".join(f"{d.name}: {checkpoint_problem(d)}"
+                          for d in checkpoint_candidates(run_dir))
+        raise CheckpointError(f"{run_dir}: no complete checkpoint to {purpose}"
+                              + (f" ({found})" if found else ""))
+    return ckpt
 
 
 def write_checkpoint(

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -218,11 +219,13 @@ class TrainConfig:
                 docs[a.target.id] = " ".join(b.value.value.split())
         return docs
 
-    @classmethod
-    def field_defaults(cls) -> dict[str, Any]:
-        """Each field's default, as :meth:`to_dict` writes it (what a config written before
-        a field existed meant by its absence)."""
-        return cls().to_dict()
+    def diff(self, saved: dict[str, Any], keys: Iterable[str]) -> dict[str, tuple[Any, Any]]:
+        """``keys`` on which ``saved`` (a config as :meth:`to_dict` wrote it: a checkpoint's)
+        differs from this one, as (saved, this). A field newer than ``saved`` counts as its
+        default (what that run used)."""
+        default, mine = TrainConfig().to_dict(), self.to_dict()
+        return {k: (saved.get(k, default.get(k)), mine[k]) for k in keys
+                if saved.get(k, default.get(k)) != mine[k]}
 
     def replace(self, **changes: Any) -> TrainConfig:
         return dataclasses.replace(self, **changes)

@@ -4,7 +4,8 @@ One loop serves every preset (:mod:`esdrl.rl.config`). A *cycle* runs one episod
 of ``n_envs`` lockstep environments, stores them, then makes ``updates_per_cycle``
 gradient steps (:func:`esdrl.rl.ddpg.ddpg_cycle`). An *epoch* is ``episodes_per_epoch``
 episodes; after each one the trainer evaluates the deterministic policy, appends a row to
-``metrics.csv``, exports the policy and writes a checkpoint.
+``metrics.csv``, exports the policy and writes a checkpoint (what a checkpoint holds, and
+how ``--resume`` and ``--init`` read it: :mod:`esdrl.rl.train_state`).
 
 With ``cfg.collectors = C >= 1`` the episodes run in C collector processes one cycle ahead
 of the learner (:mod:`esdrl.rl.collector`): cycle k's episodes act with the policy
@@ -27,7 +28,7 @@ import signal
 import threading
 import time
 import weakref
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,28 +38,17 @@ import gymnasium as gym
 import numpy as np
 import torch
 from numpy.typing import NDArray
-from safetensors.numpy import save_file as np_save_file
-from safetensors.torch import save_file as torch_save_file
 
 from esdrl.envs import EPISODE_STEPS
 from esdrl.rl.buffer import EpisodeReplay
 from esdrl.rl.checkpoint import (
-    STATE,
     CheckpointError,
     checkpoint_candidates,
-    checkpoint_problem,
-    latest_checkpoint_dir,
-    load_arrays,
-    load_tensors,
-    package_versions,
-    read_json,
     remove_leftovers,
     replace_dir,
-    write_checkpoint,
 )
 from esdrl.rl.collector import (
     CollectorPool,
-    PolicyVector,
     explore,
     run_episodes,
     set_randomize_widths,
@@ -66,25 +56,22 @@ from esdrl.rl.collector import (
     training_envs,
 )
 from esdrl.rl.config import TrainConfig
-from esdrl.rl.ddpg import Batch, DDPGAgent, UpdateStats, ddpg_cycle
+from esdrl.rl.ddpg import Batch, DDPGAgent, ddpg_cycle
 from esdrl.rl.networks import NumpyActor
 from esdrl.rl.normalizer import IdentityNormalizer, RunningNormalizer
 from esdrl.rl.policy import Policy, policy_file_contents, save_policy
 from esdrl.rl.seeding import (
-    STREAM_EVAL,
     STREAM_EVAL_IN_TRAINING,
     STREAM_TRAIN,
     collector_rng_states,
     episode_seed,
     learner_rng,
 )
+from esdrl.rl.train_state import RunState, init_source
 from esdrl.storage import atomic
 from esdrl.storage.outdir import claim_output_dir, release_output_dir
 
-# STREAM_EVAL and episode_seed stay importable from here for code written before
-# esdrl.rl.seeding existed (their home now).
-__all__ = ["STREAM_EVAL", "STREAM_EVAL_IN_TRAINING", "TrainResult", "Trainer", "episode_seed",
-           "train"]
+__all__ = ["TrainResult", "Trainer", "train"]
 
 METRICS = "metrics.csv"
 SNAPSHOTS = "snapshots"
@@ -109,27 +96,6 @@ class TrainResult:
     """Stopped by SIGINT (Ctrl-C) at a cycle boundary, after writing a checkpoint."""
 
 
-_COUNTERS = {"epoch": int, "episodes": int, "env_steps": int, "updates": int,
-             "cycles": int, "wall_s": float}
-
-
-def _counters(state: dict[str, Any], path: Path) -> dict[str, Any]:
-    """The checkpoint's counters, each checked: integers >= 0 (wall_s a finite float)."""
-    c = state.get("counters")
-    if not isinstance(c, dict):
-        raise CheckpointError(f"{path}: counters must be an object, got {c!r}")
-    out: dict[str, Any] = {}
-    for key, kind in _COUNTERS.items():
-        v = c.get(key)
-        ok = (not isinstance(v, bool) and isinstance(v, int | float) and math.isfinite(v)
-              and v >= 0 and (kind is float or isinstance(v, int)))
-        if not ok:
-            what = "an integer >= 0" if kind is int else "a finite number >= 0"
-            raise CheckpointError(f"{path}: counters.{key}={v!r}: expected {what}")
-        out[key] = kind(v)
-    return out
-
-
 @contextmanager
 def _sigint_requests_stop(trainer: Trainer) -> Iterator[None]:
     """While training, the first Ctrl-C asks for a stop at the next cycle boundary (the
@@ -150,47 +116,9 @@ def _sigint_requests_stop(trainer: Trainer) -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
-def _latest_checkpoint(run_dir: Path, purpose: str) -> Path:
-    """The newest complete checkpoint of ``run_dir``, or an error naming why each
-    candidate is not one (``purpose``: what the caller wanted it for)."""
-    ckpt = latest_checkpoint_dir(run_dir)
-    if ckpt is None:
-        found = "; ".join(f"{d.name}: {checkpoint_problem(d)}"
-                          for d in checkpoint_candidates(run_dir))
-        raise CheckpointError(f"{run_dir}: no complete checkpoint to {purpose}"
-                              + (f" ({found})" if found else ""))
-    return ckpt
-
-
-def _config_diff(saved: dict[str, Any], cfg: TrainConfig,
-                 keys: Iterable[str]) -> dict[str, tuple[Any, Any]]:
-    """``keys`` on which a checkpoint's config differs from ``cfg``, as (saved, cfg). A
-    field newer than the checkpoint counts as its default (what that run used)."""
-    default = TrainConfig.field_defaults()
-    mine = cfg.to_dict()
-    return {k: (saved.get(k, default.get(k)), mine[k]) for k in keys
-            if saved.get(k, default.get(k)) != mine[k]}
-
-
-def init_source(source: Path, cfg: TrainConfig) -> tuple[Path, dict[str, Any]]:
-    """The last complete checkpoint of run folder ``source`` and its state, checked as a
-    start for a run of ``cfg`` (:meth:`Trainer.init_from`): same task, widths and
-    normalisation. Reads, never writes."""
-    ckpt = _latest_checkpoint(source, "start from")
-    state_path = ckpt / STATE
-    state = read_json(state_path)
-    saved = state.get("config")
-    if not isinstance(saved, dict):
-        raise CheckpointError(f"{state_path}: config must be an object, got {saved!r}")
-    diff = _config_diff(saved, cfg, ("task", "hidden", "normalize", "clip_obs"))
-    if diff:
-        raise CheckpointError(f"{state_path}: cannot start from a run with another "
-                              f"{', '.join(diff)} (source, this run): {diff}")
-    return ckpt, state
-
-
-class Trainer:
-    """Holds one run's state; :meth:`run` trains until done or out of time.
+class Trainer(RunState):
+    """Holds one run's state; :meth:`run` trains until done or out of time. What a checkpoint
+    holds of it, with :meth:`load` and :meth:`init_from`: :class:`.train_state.RunState`.
 
     With ``cfg.collectors >= 1`` the first :meth:`cycle` starts the collector processes;
     :meth:`run` stops them whenever it returns or raises; who calls :meth:`cycle` directly
@@ -251,9 +179,9 @@ class Trainer:
         self.updates = 0
         self.cycles = 0
         self.wall_s = 0.0
-        self.epoch_successes: list[float] = []
-        self.epoch_stats: list[UpdateStats] = []
-        self.metrics: list[dict[str, float]] = []
+        self.epoch_successes = []
+        self.epoch_stats = []
+        self.metrics = []
         self.tblog: Any = None  # an esdrl.rl.tblog.TensorBoardLogger when asked for
         # Overlapped collection (cfg.collectors >= 1; restored on resume): P_{k-1}, the
         # policy the in-flight episodes act with, and each collector's exploration
@@ -261,8 +189,7 @@ class Trainer:
         self.pool: CollectorPool | None = None
         self.lagged_policy = self._published = self.published_policy()
         self.collector_rng = collector_rng_states(cfg.seed, cfg.collectors)
-        # Where the networks started from (:meth:`init_from`); None: a fresh init.
-        self.init: dict[str, Any] | None = None
+        self.init = None  # where the networks started from (init_from); None: a fresh init
 
     # -- acting ---------------------------------------------------------------------------
     def _rollout(
@@ -324,10 +251,6 @@ class Trainer:
         )
         self.epoch_stats.extend(stats)
         self.updates += len(stats)
-
-    def published_policy(self) -> PolicyVector:
-        """The policy the learner holds now, as the collectors receive it."""
-        return PolicyVector.of(self.agent.actor, self.o_norm, self.g_norm)
 
     def _start_collectors(self) -> CollectorPool:
         cur = self.published_policy()
@@ -453,178 +376,16 @@ class Trainer:
         remove_leftovers(self.run_dir)
         remove_leftovers(self.run_dir / SNAPSHOTS)
         self.export()
-        tensors: dict[str, torch.Tensor] = {}
-        for name, module in self.agent.modules().items():
-            for k, v in module.state_dict().items():
-                tensors[f"{name}.{k}"] = v
-        opt_groups = {}
-        for name, opt in self.agent.optimizers().items():
-            sd = opt.state_dict()
-            for idx, st in sd["state"].items():
-                for k, v in st.items():
-                    tensors[f"{name}.{idx}.{k}"] = torch.as_tensor(v)
-            opt_groups[name] = sd["param_groups"]
-        tensors["torch_rng"] = torch.get_rng_state()
-        if self.cfg.collectors:  # P_{k-1}: what the in-flight episodes act with
-            tensors["lagged_policy.actor"] = torch.from_numpy(self.lagged_policy.actor)
-            tensors["lagged_policy.norm"] = torch.from_numpy(self.lagged_policy.norm)
-        tensors = {k: v.detach().contiguous().cpu() for k, v in tensors.items()}
-        arrays = {k: np.ascontiguousarray(v) for k, v in self.replay.state_arrays().items()}
-        state = {
-            "config": self.cfg.to_dict(),
-            "env_id": self.cfg.env_id,
-            "counters": {
-                "epoch": self.epoch, "episodes": self.episodes, "env_steps": self.env_steps,
-                "updates": self.updates, "cycles": self.cycles, "wall_s": self.wall_s,
-            },
-            "epoch_successes": self.epoch_successes,
-            "epoch_stats": [list(s) for s in self.epoch_stats],
-            "metrics": self.metrics,
-            "rng": self.rng.bit_generator.state,
-            "replay": self.replay.state_meta(),
-            "o_norm": {k: v.tolist() for k, v in self.o_norm.state().items()},
-            "g_norm": {k: v.tolist() for k, v in self.g_norm.state().items()},
-            "opt_groups": opt_groups,
-            "versions": package_versions(),
-        }
-        if self.cfg.collectors:
-            state["collector_rng"] = self.collector_rng
-        if self.init is not None:
-            state["init"] = self.init
-        write_checkpoint(self.run_dir, {
-            "model.safetensors": lambda p: torch_save_file(tensors, str(p)),
-            "replay.safetensors": lambda p: np_save_file(arrays, str(p)),
-        }, state)
-
-    def snapshot_dir(self, epoch: int) -> Path:
-        return self.run_dir / SNAPSHOTS / f"epoch-{epoch:04d}"
+        self.save_checkpoint()
 
     def save_snapshot(self) -> Path:
         """The current policy as ``snapshots/epoch-NNNN/`` (a loadable policy folder)."""
-        out = self.snapshot_dir(self.epoch)
+        out = self.run_dir / SNAPSHOTS / f"epoch-{self.epoch:04d}"
         tmp = out.with_name(f".{out.name}.tmp")  # complete before it takes the final name
         remove_leftovers(out.parent)
         save_policy(tmp, self.agent.actor, self.o_norm, self.g_norm, self.policy_meta())
         replace_dir(tmp, out)
         return out
-
-    def _load_learner(self, tensors: dict[str, torch.Tensor], state: dict[str, Any],
-                      opt_groups: dict[str, Any] | None) -> None:
-        """The four networks and both optimisers' state from checkpoint tensors, the
-        normalisers from its state; the optimisers' parameter groups from ``opt_groups``,
-        or this run's own if None."""
-        self.o_norm.load_state({k: np.asarray(v) for k, v in state["o_norm"].items()})
-        self.g_norm.load_state({k: np.asarray(v) for k, v in state["g_norm"].items()})
-        for name, module in self.agent.modules().items():
-            prefix = f"{name}."
-            module.load_state_dict(
-                {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
-            )
-        for name, opt in self.agent.optimizers().items():
-            st: dict[int, dict[str, torch.Tensor]] = {}
-            prefix = f"{name}."
-            for k, v in tensors.items():
-                if k.startswith(prefix):
-                    idx, key = k[len(prefix):].split(".", 1)
-                    st.setdefault(int(idx), {})[key] = v
-            groups = (opt.state_dict()["param_groups"] if opt_groups is None
-                      else opt_groups[name])
-            opt.load_state_dict({"state": st, "param_groups": groups})
-
-    def load(self) -> None:
-        """Restore the last complete checkpoint of ``run_dir`` (``--resume``)."""
-        ckpt = _latest_checkpoint(self.run_dir, "resume from")
-        state_path = ckpt / STATE
-        state = read_json(state_path)
-        files = state.get("files") or {}
-        saved = state.get("config", {})
-        # n_epochs may grow between sittings (train longer); everything else must match.
-        diff = _config_diff(saved, self.cfg,
-                            [k for k in self.cfg.to_dict() if k != "n_epochs"])
-        if diff:
-            raise CheckpointError(
-                f"{ckpt}: checkpoint config differs from this run's (saved, given): {diff}"
-            )
-        tensors = load_tensors(ckpt / "model.safetensors", files.get("model.safetensors"))
-        counters = _counters(state, state_path)
-        try:
-            # The groups come from the checkpoint, foreach/fused included: a run begun with
-            # foreach Adam (esdrl before fused) goes on with it, exactly.
-            self._load_learner(tensors, state, state["opt_groups"])
-            torch.set_rng_state(tensors["torch_rng"])
-            self.replay.load_state(
-                load_arrays(ckpt / "replay.safetensors", files.get("replay.safetensors")),
-                state["replay"],
-            )
-            c = counters
-            self.epoch, self.episodes, self.env_steps = c["epoch"], c["episodes"], c["env_steps"]
-            self.updates, self.cycles, self.wall_s = c["updates"], c["cycles"], c["wall_s"]
-            self.epoch_successes = list(state["epoch_successes"])
-            self.epoch_stats = [UpdateStats(*s) for s in state["epoch_stats"]]
-            self.metrics = list(state["metrics"])
-            self.rng.bit_generator.state = state["rng"]
-            init = state.get("init")
-            if init is not None and not isinstance(init, dict):
-                raise ValueError(f"init must be an object, got {init!r}")
-            self.init = init
-            if self.cfg.collectors:
-                self.lagged_policy = PolicyVector(
-                    tensors["lagged_policy.actor"].numpy().astype(np.float32),
-                    tensors["lagged_policy.norm"].numpy().astype(np.float64),
-                )
-                expected = self._published.actor.shape, self._published.norm.shape
-                got = self.lagged_policy.actor.shape, self.lagged_policy.norm.shape
-                if got != expected:
-                    raise ValueError(f"lagged policy has shapes {got}, expected {expected}")
-                rng_states = list(state["collector_rng"])
-                if len(rng_states) != self.cfg.collectors:
-                    raise ValueError(f"{len(rng_states)} collector generator states for "
-                                     f"collectors={self.cfg.collectors}")
-                for rs in rng_states:  # a generator refuses a malformed state here
-                    np.random.default_rng().bit_generator.state = rs
-                self.collector_rng = rng_states
-        except (KeyError, ValueError, RuntimeError, TypeError) as err:
-            raise CheckpointError(
-                f"{state_path}: checkpoint is incomplete or corrupt ({err})"
-            ) from None
-
-    def init_from(self, source: str | Path) -> None:
-        """Start this (new) run from the networks of another run's last checkpoint: fine-
-        tuning, e.g. with domain randomisation on a nominally trained run.
-
-        Taken: actor, critic, both target networks, both optimisers' Adam moments (this
-        run's learning rates and Adam flags kept) and the normaliser statistics. Not
-        taken: the replay buffer, the counters and the random streams, which start afresh
-        from this run's seed. The source must have this run's task, widths and
-        normalisation. The policy and checkpoints record the source by its folder name and
-        the sha256 of its weights (``"init"``), never by a machine's path.
-        """
-        src = Path(source)
-        if self.cycles or self.episodes:
-            raise ValueError(f"init_from({str(source)!r}): this run has already begun")
-        ckpt, state = init_source(src, self.cfg)
-        state_path = ckpt / STATE
-        saved = state["config"]
-        files = state.get("files") or {}
-        tensors = load_tensors(ckpt / "model.safetensors", files.get("model.safetensors"))
-        counters = _counters(state, state_path)
-        try:
-            self._load_learner(tensors, state, None)  # this run's learning rates, Adam flags
-        except (KeyError, ValueError, RuntimeError, TypeError, AttributeError) as err:
-            raise CheckpointError(
-                f"{state_path}: checkpoint is incomplete or corrupt ({err})"
-            ) from None
-        # The collectors' first episodes act with the loaded policy, not the fresh init.
-        self.lagged_policy = self._published = self.published_policy()
-        self.init = {
-            "run": src.resolve().name,
-            "checkpoint": ckpt.name,
-            "model_sha256": files.get("model.safetensors"),
-            "epochs": counters["epoch"],
-            "env_steps": counters["env_steps"],
-            "updates": counters["updates"],
-            "randomize": saved.get("randomize"),
-        }
 
     # -- driver ---------------------------------------------------------------------------
     def run(
@@ -725,36 +486,27 @@ def train(
         and math.isfinite(max_minutes) and max_minutes > 0
     ):
         raise ValueError(f"max_minutes={max_minutes!r}: must be a finite number > 0")
-    if init is not None:  # a bad source is refused before the output folder is made
-        init_source(Path(init), cfg)
+    # A bad source is refused before the output folder is made; it is read once.
+    start = None if init is None else init_source(Path(init), cfg)
     run_dir = claim_output_dir(run_dir, "train")
     try:
-        return _train(cfg, run_dir, resume=resume, max_minutes=max_minutes, progress=progress,
-                      snapshot_every=snapshot_every, tensorboard=tensorboard, init=init)
+        if not resume and checkpoint_candidates(run_dir):
+            raise CheckpointError(f"{run_dir} already holds a run; pass resume=True (--resume) "
+                                  "or a new directory")
+        trainer = Trainer(cfg, run_dir, snapshot_every=snapshot_every)
+        if resume:
+            trainer.load()
+            trainer.export()  # heals a policy/metrics pair a kill left half-written
+        elif init is not None:
+            trainer.init_from(init, start)
+        if tensorboard is not None:
+            from esdrl.rl.tblog import TensorBoardLogger
+
+            trainer.tblog = TensorBoardLogger(tensorboard, config=cfg.to_dict())
+        try:
+            return trainer.run(max_minutes=max_minutes, progress=progress)
+        finally:
+            if trainer.tblog is not None:
+                trainer.tblog.close()
     finally:
         release_output_dir(run_dir)
-
-
-def _train(cfg: TrainConfig, run_dir: Path, *, resume: bool, max_minutes: float | None,
-           progress: bool, snapshot_every: int | None,
-           tensorboard: str | Path | None, init: str | Path | None) -> TrainResult:
-    if not resume and checkpoint_candidates(run_dir):
-        raise CheckpointError(
-            f"{run_dir} already holds a run; pass resume=True (--resume) or a new directory"
-        )
-    trainer = Trainer(cfg, run_dir, snapshot_every=snapshot_every)
-    if resume:
-        trainer.load()
-        trainer.export()  # heals a policy/metrics pair a kill left half-written
-    elif init is not None:
-        trainer.init_from(init)
-    if tensorboard is not None:
-        from esdrl.rl.tblog import TensorBoardLogger
-
-        trainer.tblog = TensorBoardLogger(tensorboard, config=cfg.to_dict())
-    try:
-        return trainer.run(max_minutes=max_minutes, progress=progress)
-    finally:
-        if trainer.tblog is not None:
-            trainer.tblog.close()
-
