@@ -311,7 +311,7 @@ def test_a_ladder_of_a_missing_run_leaves_no_marked_folder(
     (["rollout", "E1", "--video", "x.gif", "--width", "100000"], "--width 100000"),
     (["rollout", "E1", "--video", "x.gif", "--controller", "rl,rl"], "--controller 'rl,rl'"),
     (["eval", "push", "--seed", str(2**32)], f"--seed {2**32}"),
-    (["train", "push", "--out", "o", "--seed", "-1"], "--seed -1"),
+    (["train", "push", "--out", "o", "--seed", "-1"], "seed=-1"),
     (["ladder", "r", "--out", "o", "--select-seed", "-1"], "--select-seed -1"),
     (["ladder", "r", "--out", "o", "--targets", "0.5,0.5"], "--targets '0.5,0.5'"),
 ])

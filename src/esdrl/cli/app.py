@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import signal
 import sys
 import threading
@@ -45,11 +44,6 @@ Command = Callable[[argparse.Namespace], int]
 
 # TrainConfig fields that have their own option (or argument): --set would shadow it.
 _OWN_OPTION = {"seed": "--seed", "task": "the TASK argument", "preset": "--preset"}
-
-
-def _check_minutes(minutes: float | None) -> None:
-    if minutes is not None and not (math.isfinite(minutes) and minutes > 0):
-        raise ValueError(f"--max-minutes {minutes}: must be a finite number > 0")
 
 
 def _parse_overrides(items: Sequence[str]) -> dict[str, Any]:
@@ -105,12 +99,9 @@ def _field_flags(args: argparse.Namespace, from_set: set[str]) -> dict[str, Any]
 def _cmd_train(args: argparse.Namespace) -> int:
     from esdrl.rl import CheckpointError, preset, train
 
-    try:
-        cli_checks.seed("--seed", args.seed)
-        _check_minutes(args.max_minutes)
+    try:  # each value checked once, where it goes: TrainConfig checks its fields, train() the rest
         overrides = _parse_overrides(args.set)
-        overrides.update(_field_flags(args, set(overrides)))
-        overrides["seed"] = args.seed
+        overrides.update(_field_flags(args, set(overrides)), seed=args.seed)
         if args.randomize is not None:
             overrides["randomize"] = args.randomize
         cfg = preset(args.preset, args.task, **overrides)

@@ -122,12 +122,12 @@ class Trainer(RunState):
 
     With ``cfg.collectors >= 1`` the first :meth:`cycle` starts the collector processes;
     :meth:`run` stops them whenever it returns or raises; who calls :meth:`cycle` directly
-    calls :meth:`close` (or uses the trainer as a context manager).
+    calls :meth:`close` (or uses the trainer as a context manager). ``new_run=True``
+    refuses a ``run_dir`` that already holds a run (:func:`train` without ``resume``).
     """
 
-    def __init__(
-        self, cfg: TrainConfig, run_dir: str | Path, *, snapshot_every: int | None = None
-    ) -> None:
+    def __init__(self, cfg: TrainConfig, run_dir: str | Path, *,
+                 snapshot_every: int | None = None, new_run: bool = False) -> None:
         if snapshot_every is not None and (
             isinstance(snapshot_every, bool) or not isinstance(snapshot_every, int)
             or snapshot_every < 1
@@ -137,7 +137,11 @@ class Trainer(RunState):
         # Before any work: refuse a file, "" or a folder esdrl did not write; then hold the
         # folder (one run at a time) until this trainer is gone.
         self.run_dir = claim_output_dir(run_dir, "train")
-        weakref.finalize(self, release_output_dir, self.run_dir)
+        release = weakref.finalize(self, release_output_dir, self.run_dir)
+        if new_run and checkpoint_candidates(self.run_dir):
+            release()
+            raise CheckpointError(f"{self.run_dir} already holds a run; pass resume=True "
+                                  "(--resume) or a new directory")
         self.stop_requested = False
         # Export the policy to snapshots/epoch-NNNN/ every N epochs (the policy ladder).
         # Not part of the config: snapshots read the state, they never change training.
@@ -488,25 +492,18 @@ def train(
         raise ValueError(f"max_minutes={max_minutes!r}: must be a finite number > 0")
     # A bad source is refused before the output folder is made; it is read once.
     start = None if init is None else init_source(Path(init), cfg)
-    run_dir = claim_output_dir(run_dir, "train")
-    try:
-        if not resume and checkpoint_candidates(run_dir):
-            raise CheckpointError(f"{run_dir} already holds a run; pass resume=True (--resume) "
-                                  "or a new directory")
-        trainer = Trainer(cfg, run_dir, snapshot_every=snapshot_every)
-        if resume:
-            trainer.load()
-            trainer.export()  # heals a policy/metrics pair a kill left half-written
-        elif init is not None:
-            trainer.init_from(init, start)
-        if tensorboard is not None:
-            from esdrl.rl.tblog import TensorBoardLogger
+    trainer = Trainer(cfg, run_dir, snapshot_every=snapshot_every, new_run=not resume)
+    if resume:
+        trainer.load()
+        trainer.export()  # heals a policy/metrics pair a kill left half-written
+    elif init is not None:
+        trainer.init_from(init, start)
+    if tensorboard is not None:
+        from esdrl.rl.tblog import TensorBoardLogger
 
-            trainer.tblog = TensorBoardLogger(tensorboard, config=cfg.to_dict())
-        try:
-            return trainer.run(max_minutes=max_minutes, progress=progress)
-        finally:
-            if trainer.tblog is not None:
-                trainer.tblog.close()
+        trainer.tblog = TensorBoardLogger(tensorboard, config=cfg.to_dict())
+    try:
+        return trainer.run(max_minutes=max_minutes, progress=progress)
     finally:
-        release_output_dir(run_dir)
+        if trainer.tblog is not None:
+            trainer.tblog.close()
