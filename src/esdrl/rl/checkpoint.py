@@ -62,13 +62,12 @@ if TYPE_CHECKING:
 __all__ = [
     "CHECKPOINT_FORMAT",
     "CheckpointError",
-    "atomic_write_text",
     "checkpoint_candidates",
     "latest_checkpoint_dir",
     "load_tensors",
     "package_versions",
     "read_json",
-    "save_tensors",
+    "require_checkpoint",
     "sha256_file",
     "write_checkpoint",
 ]
@@ -110,23 +109,6 @@ def _write_new(path: Path, write: Callable[[Path], object]) -> str:
     ``write``, fsync and read it back; return its sha256 (:func:`esdrl.storage.atomic.write_synced`:
     a failure removes the partial file and raises :class:`~esdrl.storage.atomic.WriteError`)."""
     return atomic.write_synced(path, write, io_errors=(SafetensorError,))
-
-
-def atomic_write_text(path: Path, text: str) -> str:
-    """Write ``text`` to ``path`` via a fsynced, checked temporary file; return its sha256."""
-    return atomic.write_file(path, text)
-
-
-def _tensors_cpu(tensors: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    return {k: v.detach().contiguous().cpu() for k, v in tensors.items()}
-
-
-def save_tensors(path: Path, tensors: dict[str, torch.Tensor]) -> str:
-    """Write torch tensors to ``path`` atomically; return the file's sha256."""
-    from safetensors.torch import save_file
-
-    cpu = _tensors_cpu(tensors)
-    return atomic.write_file(path, lambda p: save_file(cpu, str(p)), io_errors=(SafetensorError,))
 
 
 def _read_safetensors(path: Path, loader: Any) -> Any:
@@ -294,6 +276,18 @@ def latest_checkpoint_dir(run_dir: Path) -> Path | None:
             return d
         warnings.warn(f"skipping checkpoint {d}: {problem}", stacklevel=2)
     return None
+
+
+def require_checkpoint(run_dir: Path, purpose: str) -> Path:
+    """The newest complete checkpoint of ``run_dir``, or a :class:`CheckpointError` naming
+    why each candidate is not one (``purpose``: what the caller wants it for)."""
+    ckpt = latest_checkpoint_dir(run_dir)
+    if ckpt is None:
+        found = "; ".join(f"{d.name}: {checkpoint_problem(d)}"
+                          for d in checkpoint_candidates(run_dir))
+        raise CheckpointError(f"{run_dir}: no complete checkpoint to {purpose}"
+                              + (f" ({found})" if found else ""))
+    return ckpt
 
 
 def write_checkpoint(
