@@ -262,7 +262,7 @@ def test_plan_runs_es_only_once_per_cell_and_the_shared_nominal_task_once(
 ) -> None:
     fams = ("push-mass", "push-gain", "push-reverse-x")
     cfg = AtlasConfig(families=fams, ladder=str(_ladder(tmp_path)),
-                      run=RunOptions(seeds=2, max_horizon=5))
+                      seeds=2, max_horizon=5)
     plan = plan_atlas(cfg, tmp_path / "out")
     n_pol = len([c for c in CONTROLLERS if c != "es"])
     n_sev = 4 * len(fams)
@@ -278,7 +278,7 @@ def test_tiny_atlas_writes_records_answer_and_figures_and_a_rerun_computes_nothi
     tmp_path: Path,
 ) -> None:
     cfg = AtlasConfig(families=("push-mass",), ladder=str(_ladder(tmp_path)),
-                      run=RunOptions(seeds=2, max_horizon=3, progress=False))
+                      seeds=2, max_horizon=3, run=RunOptions(progress=False))
     out = tmp_path / "atlas"
     res = run_atlas(out, cfg, announce=False)
     n_pol = len([c for c in CONTROLLERS if c != "es"])
@@ -325,7 +325,7 @@ def test_a_rerun_reusing_a_published_csv_computes_only_the_changed_rungs_episode
     episodes; every other row is the first run's, column for column."""
     ladder = _ladder(tmp_path)
     cfg = AtlasConfig(families=("push-mass",), ladder=str(ladder), figures=False,
-                      run=RunOptions(seeds=2, max_horizon=3, progress=False))
+                      seeds=2, max_horizon=3, run=RunOptions(progress=False))
     run_atlas(tmp_path / "a", cfg, announce=False)
     weak = ladder / "push-weak" / "policy.json"
     weak.write_text(weak.read_text() + "  ")  # a new sha256: new episode definitions
@@ -413,7 +413,7 @@ def test_a_bad_csv_to_reuse_is_one_error_naming_file_line_and_column_and_nothing
         "off_table": False, "unstable": False, "time_to_goal": None, "t_c": None,
         "n_handoffs": 0, "steps": 3, "wall_s": 0.5}}
     cfg = AtlasConfig(families=("push-mass",), ladder=str(_ladder(tmp_path)), figures=False,
-                      run=RunOptions(seeds=1, max_horizon=3, progress=False))
+                      seeds=1, max_horizon=3, run=RunOptions(progress=False))
     with pytest.raises(ValueError, match=message):
         run_atlas(tmp_path / "out", cfg, announce=False, reuse=path)
     assert not (tmp_path / "out").exists()  # refused before the folder was made
@@ -467,7 +467,7 @@ def test_rungs_selects_a_subset_and_an_unknown_name_is_an_error(
 
     ladder = str(_ladder(tmp_path))
     cfg = AtlasConfig(families=("push-mass",), ladder=ladder, rungs=("push-top",),
-                      run=RunOptions(seeds=2, max_horizon=5))
+                      seeds=2, max_horizon=5)
     plan = plan_atlas(cfg, tmp_path / "out")
     assert [r.name for r in plan.rungs["push"]] == ["push-top"]
     assert {row["policy"] for row in plan.rows} == {"push-top", "none"}
@@ -553,7 +553,7 @@ def test_atlas_on_an_id_runs_there_says_so_and_the_cli_checks_its_options(
     kw = {"mu": [1.0, 1.0, 3.0]}
     cfg = AtlasConfig(families=("push-mass",), controllers=("rl",),
                       ladder=str(_ladder(tmp_path)), env=env, env_kwargs=kw,
-                      run=RunOptions(seeds=1, max_horizon=3, progress=False), figures=False)
+                      seeds=1, max_horizon=3, run=RunOptions(progress=False), figures=False)
     out = tmp_path / "atlas"
     res = run_atlas(out, cfg, announce=False)
     envs = {json.dumps(j.env.to_dict(), sort_keys=True) for j in res.plan.jobs}

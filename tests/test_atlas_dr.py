@@ -121,7 +121,7 @@ def test_no_dr_rung_means_no_dr_screen() -> None:
 def test_atlas_md_first_screen_has_the_dr_comparison(tmp_path: Path) -> None:
     recs, _ = _records()
     cfg = AtlasConfig(families=("push-mass",), controllers=("rl", "es-drl"),
-                      run=RunOptions(seeds=N))
+                      seeds=N)
     findings = atlas_findings(recs, FAMS, RUNGS, cfg.controllers)
     md = write_atlas_md(tmp_path / "atlas.md", findings, families=FAMS, rungs=RUNGS, cfg=cfg,
                         figures=[], n_records=len(recs), n_episodes=0, episodes_wall_s=0.0,
@@ -204,7 +204,7 @@ def test_a_tiny_atlas_with_a_dr_rung_writes_the_dr_screen(tmp_path: Path) -> Non
     _rung_dir(ladder / "dr", "push-dr", 0.9, kind="dr", randomize={"mass": [1, 10]})
     cfg = AtlasConfig(families=("push-mass",), controllers=("rl", "es-drl"),
                       ladder=str(ladder), figures=False,
-                      run=RunOptions(seeds=2, max_horizon=3, progress=False))
+                      seeds=2, max_horizon=3, run=RunOptions(progress=False))
     out = tmp_path / "atlas"
     run_atlas(out, cfg, announce=False)
     dr = json.loads((out / "dr_comparisons.json").read_text())

@@ -176,8 +176,6 @@ def test_an_unknown_controller_gets_a_label_and_its_own_colour() -> None:
 # -- the options every recipe shares ---------------------------------------------------------
 @pytest.mark.parametrize(("kw", "message"), [
     ({"jobs": 0}, r"jobs must be >= 1, got 0"),
-    ({"seeds": 0}, r"seeds must be >= 1, got 0"),
-    ({"max_horizon": 0}, r"max_horizon must be >= 1, got 0"),
     ({"backend": "dask"}, r"backend must be one of \('local', 'ray'\), got 'dask'"),
     ({"address": "head:6379"}, r"address 'head:6379' .* needs backend 'ray'"),
     ({"backend": "ray", "address": "head:port"}, r"address must be HOST:PORT .* 'head:port'"),
@@ -196,8 +194,9 @@ def test_every_recipe_config_records_its_run_options_flat_and_without_the_addres
     from esdrl.experiments.atlas import AtlasConfig
     from esdrl.experiments.runner import RunOptions
 
-    run = RunOptions(jobs=3, backend="ray", address="10.0.0.1:6379", seeds=4, max_horizon=9)
-    for cfg in (ReproduceConfig(run=run), AtlasConfig(run=run)):
+    run = RunOptions(jobs=3, backend="ray", address="10.0.0.1:6379")
+    for cfg in (ReproduceConfig(run=run, seeds=4, max_horizon=9),
+                AtlasConfig(run=run, seeds=4, max_horizon=9)):
         d = cfg.to_dict()
         assert {k: d[k] for k in ("jobs", "backend", "seeds", "max_horizon", "progress")} == {
             "jobs": 3, "backend": "ray", "seeds": 4, "max_horizon": 9, "progress": True}

@@ -516,7 +516,7 @@ def _sweep_cfg() -> Any:
     # One family (4 cells, 4 to 12 episodes a trial): the four kills below cut more than
     # one trial (trial 0 three times, trial 1 once), between episodes inside each.
     return OptunaSweepConfig(keys=("push",), kinds=("es",), trials={"push": 5}, rungs=(1, 3),
-                             run=RunOptions(max_horizon=4, progress=False),
+                             max_horizon=4, run=RunOptions(progress=False),
                              n_startup_trials=2, families=("push-mass",))
 
 

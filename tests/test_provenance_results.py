@@ -112,8 +112,8 @@ def fresh(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
     out = tmp_path_factory.mktemp("fresh")
     reproduce(out, ReproduceConfig(
         experiments=("E0",), controllers=("rl", "es-drl"), compare_readings=False,
-        figures=False, run=RunOptions(seeds=2, first_seed=5_000_000, max_horizon=3,
-                                      progress=False)))
+        figures=False, seeds=2, first_seed=5_000_000, max_horizon=3,
+        run=RunOptions(progress=False)))
     return out
 
 
@@ -285,7 +285,7 @@ def test_reproduce_refuses_to_render_records_of_two_settings_of_one_cell(
     with pytest.raises(ValueError, match=r"mix 2 ES settings of es-drl in E0/"):
         reproduce(tmp_path, ReproduceConfig(
             experiments=("E0",), controllers=("rl", "es-drl"), compare_readings=False,
-            figures=False, run=RunOptions(seeds=2, max_horizon=2, progress=False)))
+            figures=False, seeds=2, max_horizon=2, run=RunOptions(progress=False)))
     assert not (tmp_path / "report.md").exists()
 
 
@@ -308,7 +308,7 @@ def test_the_atlas_refuses_to_render_a_rung_whose_episodes_ran_two_policies(
     with pytest.raises(ValueError, match=r"mix policies .* as push/push-top"):
         run_atlas(tmp_path, AtlasConfig(
             families=("push-mass",), controllers=("rl",), rungs=("push-top",), figures=False,
-            run=RunOptions(seeds=1, max_horizon=2, progress=False)), announce=False)
+            seeds=1, max_horizon=2, run=RunOptions(progress=False)), announce=False)
     assert not (tmp_path / "atlas.md").exists()
 
 
@@ -326,7 +326,7 @@ def test_first_seed_gives_that_seed_range_and_a_range_into_the_sweeps_is_refused
     with pytest.raises(ValueError, match="first_seed must be >= 0"):
         eval_seeds(3, -1)
     with pytest.raises(ValueError, match="overlap the sweep's seeds"):
-        ReproduceConfig(run=RunOptions(seeds=5, first_seed=SWEEP_SEED0 - 2)).seeds()
+        ReproduceConfig(seeds=5, first_seed=SWEEP_SEED0 - 2).eval_seeds()
 
 
 @pytest.mark.parametrize("argv", [
@@ -356,7 +356,7 @@ def test_an_atlas_on_fresh_seeds_records_them_and_the_shipped_provenance(
 
     run_atlas(tmp_path, AtlasConfig(
         families=("push-mass",), controllers=("rl",), rungs=("push-top",), figures=False,
-        run=RunOptions(seeds=1, first_seed=5_000_000, max_horizon=2, progress=False)),
+        seeds=1, first_seed=5_000_000, max_horizon=2, run=RunOptions(progress=False)),
         announce=False)
     run = read_run_json(tmp_path)
     assert stale_fields(run) == [] and run is not None
@@ -372,7 +372,7 @@ def test_the_atlas_plans_its_episodes_on_the_first_seed_s_range(tmp_path: pathli
 
     plan = plan_atlas(AtlasConfig(families=("push-mass",), controllers=("rl",),
                                   rungs=("push-top",),
-                                  run=RunOptions(seeds=2, first_seed=3_000_000)), tmp_path)
+                                  seeds=2, first_seed=3_000_000), tmp_path)
     assert {j.seed for j in plan.jobs} == {r["seed"] for r in plan.rows} == {3_000_000,
                                                                             3_000_001}
 

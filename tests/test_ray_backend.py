@@ -58,7 +58,7 @@ def _jobs(policies: dict[str, PolicyRef]) -> list[EpisodeJob]:
     episodes, two seeds of each cell."""
     variants = experiment_variants(("E0", "E1", "E3"), quick=True, max_horizon=HORIZON)
     cfg = ReproduceConfig(quick=True, controllers=CONTROLLERS,
-                          run=RunOptions(max_horizon=HORIZON))
+                          max_horizon=HORIZON)
     return build_jobs(variants, cfg, policies, eval_seeds(2))
 
 

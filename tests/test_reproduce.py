@@ -48,7 +48,7 @@ def test_tiny_reproduce_writes_every_file_and_a_rerun_computes_nothing(
 ) -> None:
     cfg = ReproduceConfig(quick=True, experiments=("E0", "E1", "E3"),
                           policy_push=policies[0], policy_pnp=policies[1],
-                          run=RunOptions(seeds=2, max_horizon=12, progress=False))
+                          seeds=2, max_horizon=12, run=RunOptions(progress=False))
     res = reproduce(tmp_path, cfg)
     n = (2 + 1 + 2) * len(CONTROLLERS) * 2  # variants (E3: track3d, inset) x controllers x seeds
     n_alt = (2 + 1 + 2) * 2  # ES-DRL with the other reading, per variant and seed
@@ -127,10 +127,10 @@ def test_the_absolute_path_check_catches_one(tmp_path: pathlib.Path) -> None:
 def test_worker_processes_give_the_same_episodes_as_one_process(
     tmp_path: pathlib.Path, policies: tuple[str, str]
 ) -> None:
-    run = RunOptions(seeds=2, max_horizon=8, progress=False)
+    run = RunOptions(progress=False)
     cfg = ReproduceConfig(experiments=("E0",), controllers=("rl", "es-drl"),
                           policy_push=policies[0], policy_pnp=policies[1], figures=False,
-                          run=run)
+                          seeds=2, max_horizon=8, run=run)
     one = reproduce(tmp_path / "one", cfg)
     two = reproduce(tmp_path / "two", dataclasses.replace(
         cfg, run=dataclasses.replace(run, jobs=2)))

@@ -225,7 +225,7 @@ def test_reproduce_runs_an_sb3_zip_as_the_push_policy(
 
     cfg = ReproduceConfig(experiments=("E1",), controllers=("rl", "es-drl"),
                           policy_push=str(ddpg_zip[0]), figures=False, compare_readings=False,
-                          run=RunOptions(seeds=1, max_horizon=6, progress=False))
+                          seeds=1, max_horizon=6, run=RunOptions(progress=False))
     res = reproduce(tmp_path, cfg)
     assert len(res.records) == 2 and res.new_episodes == 2
     snap = pathlib.Path(res.policies["push"].path)

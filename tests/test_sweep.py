@@ -46,9 +46,9 @@ N_CELLS = 4
 
 
 def _cfg(**kw: Any) -> OptunaSweepConfig:
-    run = RunOptions(max_horizon=kw.pop("max_horizon", 6), progress=False)
     base: dict[str, Any] = dict(keys=("push",), kinds=("es",), trials={"push": 4},
-                                rungs=(1, 3), run=run, n_startup_trials=2, families=FAMS)
+                                rungs=(1, 3), run=RunOptions(progress=False), max_horizon=6,
+                                n_startup_trials=2, families=FAMS)
     base.update(kw)
     return OptunaSweepConfig(**base)
 

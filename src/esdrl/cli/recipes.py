@@ -1,4 +1,4 @@
-"""The ``reproduce`` and ``sweep`` subcommands of ``esdrl`` (added by :mod:`esdrl.cli`).
+"""The ``reproduce``, ``sweep`` and ``atlas`` subcommands of ``esdrl`` (added by :mod:`esdrl.cli`).
 
     esdrl reproduce [--quick] [--out DIR] [--jobs N] [--seeds N] [--first-seed S]
                     [--policy-push P] [--policy-pnp P] [--settings FILE] [--sweep-file FILE]
@@ -20,11 +20,14 @@ local Ray instance with ``--jobs`` CPUs, or on the cluster whose head is ``--add
 from __future__ import annotations
 
 import argparse
+import re
 import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from esdrl.cli.checks import env_kwargs, ints, names, seed
+from esdrl.cli.checks import env_kwargs, ints, names
 
 if TYPE_CHECKING:
     from esdrl.experiments.runner import RunOptions
@@ -32,36 +35,54 @@ if TYPE_CHECKING:
 __all__ = ["add_subcommands"]
 
 
-def _check_backend(args: argparse.Namespace) -> None:
-    """``--backend`` and ``--address``: an address needs ``--backend ray``, and Ray must be
-    installed when asked for."""
-    from esdrl.experiments.runner import check_backend
+#: Fields an error names, and the options that set them (each checked once, by the config).
+_FLAGS = {"jobs": "--jobs", "address": "--address", "number of seeds": "--seeds",
+          "first_seed": "--first-seed", "max_horizon": "--max-horizon"}
 
-    if args.address is not None and args.backend != "ray":
-        raise ValueError(f"--address {args.address!r} joins a Ray cluster: it needs "
-                         f"--backend ray (got --backend {args.backend})")
+
+def _flagged(err: ValueError) -> ValueError:
+    """``err`` in the command line's words: each field it names as the option that sets it
+    (``backend 'ray'`` as ``--backend ray``)."""
+    msg = re.sub(r"\bbackend '(\w+)'", r"--backend \1", str(err))
+    for name, flag in _FLAGS.items():
+        msg = re.sub(rf"(?<![\w-]){name}\b", flag, msg)
+    return ValueError(msg)
+
+
+@contextmanager
+def _in_flags(say: Callable[[ValueError], ValueError] = _flagged) -> Iterator[None]:
+    """A ValueError raised in the block, in the command line's words (``say``)."""
     try:
-        check_backend(args.backend, args.address)
+        yield
     except ValueError as err:
-        raise ValueError(f"--{err}") from None  # "--address must be HOST:PORT ..."
-    if args.backend == "ray":
-        from esdrl.experiments.ray_backend import require_ray
-
-        require_ray()  # the missing extra, before any work
+        raise say(err) from None
 
 
 def _run_options(args: argparse.Namespace) -> RunOptions:
-    """The options every recipe shares (``--jobs``, ``--backend``, ``--address``,
-    ``--no-progress``, ``--seeds``, ``--first-seed``) as one
-    :class:`~esdrl.experiments.runner.RunOptions`."""
+    """``--jobs``, ``--backend``, ``--address`` and ``--no-progress`` as one
+    :class:`~esdrl.experiments.runner.RunOptions`; with ``--backend ray``, Ray installed."""
     from esdrl.experiments.runner import RunOptions
 
-    _check_backend(args)
-    first = getattr(args, "first_seed", None)
-    return RunOptions(jobs=args.jobs, backend=args.backend, address=args.address,
-                      progress=not args.no_progress, seeds=getattr(args, "seeds", None),
-                      max_horizon=getattr(args, "max_horizon", None),
-                      **({"first_seed": first} if first is not None else {}))
+    with _in_flags():
+        run = RunOptions(jobs=args.jobs, backend=args.backend, address=args.address,
+                         progress=not args.no_progress)
+    if run.backend == "ray":
+        from esdrl.experiments.ray_backend import require_ray
+
+        require_ray()  # the missing extra, before any work
+    return run
+
+
+def _size(args: argparse.Namespace) -> dict[str, Any]:
+    """``--seeds``, ``--first-seed`` and ``--max-horizon`` as given (else the config's)."""
+    given = {k: getattr(args, k) for k in ("seeds", "first_seed", "max_horizon")}
+    return {k: v for k, v in given.items() if v is not None}
+
+
+def _listed(args: argparse.Namespace, **flags: str) -> dict[str, Any]:
+    """The comma-separated options given (``field="--option"``), as the config's fields."""
+    raw = {field: getattr(args, flag[2:].replace("-", "_")) for field, flag in flags.items()}
+    return {field: names(flags[field], r) for field, r in raw.items() if r is not None}
 
 
 def _add_backend(p: argparse.ArgumentParser) -> None:
@@ -78,9 +99,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from esdrl.rl import CheckpointError
 
     try:
-        base = ReproduceConfig()
-        experiments = (names("--experiments", args.experiments)
-                       if args.experiments is not None else base.experiments)
+        picked = _listed(args, experiments="--experiments", controllers="--controllers")
         settings: dict[str, Any] = {}
         if args.settings:
             from esdrl.experiments.user_settings import load_settings_file
@@ -88,20 +107,15 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             table, version = load_settings_file(args.settings)
             settings = {"es_settings": table, "settings_version": version}
         if args.sweep_file:
-            from pathlib import Path
-
             if not Path(args.sweep_file).is_file():
                 raise ValueError(f"--sweep-file {args.sweep_file!r}: file not found")
             settings["sweep_file"] = args.sweep_file
-        cfg = ReproduceConfig(
-            run=_run_options(args),
-            quick=args.quick, policy_push=args.policy_push,
-            policy_pnp=args.policy_pnp, figures=not args.no_figures,
-            experiments=experiments,
-            controllers=names("--controllers", args.controllers)
-            if args.controllers is not None else base.controllers,
-            **settings,
-        )
+        run = _run_options(args)
+        with _in_flags():
+            cfg = ReproduceConfig(
+                run=run, quick=args.quick, policy_push=args.policy_push,
+                policy_pnp=args.policy_pnp, figures=not args.no_figures, **_size(args),
+                **picked, **settings)
         res = reproduce(args.out, cfg)
     except (ValueError, FileNotFoundError, CheckpointError) as err:
         print(f"esdrl reproduce: error: {err}", file=sys.stderr)
@@ -119,19 +133,21 @@ def _f(x: float | None, digits: int = 4) -> str:
 #: OptunaSweepConfig's fields and the ``esdrl sweep`` options that set them.
 _SWEEP_FLAGS = {"scenarios": "--scenarios", "kinds": "--kinds", "seed": "--seed",
                 "trials": "--trials", "reduction_factor": "--reduction-factor",
-                "rungs": "--rungs", "jobs": "--jobs", "max_minutes": "--max-minutes",
-                "families": "--families"}
+                "rungs": "--rungs", "max_minutes": "--max-minutes", "families": "--families"}
+
+
+def _sweep_flagged(err: ValueError, args: argparse.Namespace) -> ValueError:
+    """An OptunaSweepConfig error as the option that set the field it names, and its value."""
+    field = str(err).split(" ", 1)[0].split("[", 1)[0]
+    if (flag := _SWEEP_FLAGS.get(field)) is None:
+        return ValueError(f"invalid sweep options: {err}")
+    value = getattr(args, flag[2:].replace("-", "_"))
+    return ValueError(f"{flag} {value!r}: {str(err).removeprefix(f'{field} {value!r}: ')}")
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
 
-    from esdrl.experiments.sweep import (
-        KINDS,
-        OBJECTIVE,
-        OptunaSweepConfig,
-        parse_trials,
-        run_optuna_sweep,
-    )
+    from esdrl.experiments.sweep import OptunaSweepConfig, parse_trials, run_optuna_sweep
     from esdrl.rl import CheckpointError
 
     try:
@@ -141,31 +157,18 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         return 1
 
     try:
-        # The values are checked once, by OptunaSweepConfig; an error names its field, which
-        # is reported as the option that set it.
-        keys = names("--scenarios", args.scenarios) if args.scenarios is not None \
-            else tuple(OBJECTIVE)
-        kinds = names("--kinds", args.kinds) if args.kinds is not None else tuple(KINDS)
+        # The values are checked once, by RunOptions and OptunaSweepConfig; an error names
+        # its field, which is reported as the option that set it.
+        picked = _listed(args, keys="--scenarios", kinds="--kinds", families="--families")
         rungs = ints("--rungs", args.rungs)
-        seed("--seed", args.seed)
-        _check_backend(args)  # validated, Ray present if asked for
-        extra: dict[str, Any] = {}
+        run = _run_options(args)
         if args.trials is not None:
-            extra["trials"] = parse_trials(args.trials)
-        try:
-            run = _run_options(args)
+            picked["trials"] = parse_trials(args.trials)
+        with _in_flags(lambda err: _sweep_flagged(err, args)):
             cfg = OptunaSweepConfig(
-                keys=keys, kinds=kinds, sampler=args.sampler, seed=args.seed,
-                rungs=rungs, reduction_factor=args.reduction_factor,
-                max_minutes=args.max_minutes, run=run,
-                policy_push=args.policy_push, policy_pnp=args.policy_pnp,
-                families=names("--families", args.families) if args.families is not None
-                else None, **extra)
-        except ValueError as err:
-            field = str(err).split(" ", 1)[0].split("[", 1)[0]
-            flag = _SWEEP_FLAGS.get(field)
-            raise ValueError(f"{flag} {getattr(args, flag[2:].replace('-', '_'))!r}: {err}"
-                             if flag else f"invalid sweep options: {err}") from None
+                sampler=args.sampler, seed=args.seed, rungs=rungs,
+                reduction_factor=args.reduction_factor, max_minutes=args.max_minutes, run=run,
+                policy_push=args.policy_push, policy_pnp=args.policy_pnp, **picked)
         summary = run_optuna_sweep(args.out, cfg, args.results, export_only=args.export_only)
     except (ValueError, FileNotFoundError, CheckpointError) as err:
         print(f"esdrl sweep: error: {err}", file=sys.stderr)
@@ -204,17 +207,14 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
     from esdrl.rl import CheckpointError
 
     try:
-        base = AtlasConfig()
-        cfg = AtlasConfig(
-            run=_run_options(args),
-            quick=args.quick, ladder=args.ladder,
-            families=names("--families", args.families) if args.families is not None else None,
-            controllers=names("--controllers", args.controllers)
-            if args.controllers is not None else base.controllers,
-            rungs=names("--rungs", args.rungs) if args.rungs is not None else None,
-            figures=not args.no_figures,
-            env=args.env, env_kwargs=env_kwargs(args.env_kwargs), env_task=args.task,
-        )
+        picked = _listed(args, families="--families", controllers="--controllers",
+                         rungs="--rungs")
+        run = _run_options(args)
+        with _in_flags():
+            cfg = AtlasConfig(
+                run=run, quick=args.quick, ladder=args.ladder, figures=not args.no_figures,
+                env=args.env, env_kwargs=env_kwargs(args.env_kwargs), env_task=args.task,
+                **_size(args), **picked)
         if args.plan:  # writes nothing: the policy snapshots go to a temporary folder
             import tempfile
 

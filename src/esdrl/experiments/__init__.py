@@ -17,6 +17,7 @@ module             what it holds
 ``jobs``           :class:`EpisodeJob`, policy snapshots, running one job
 ``store``          the checksummed, resumable episode store (``episodes.jsonl``)
 ``runner``         :class:`RunOptions`, :func:`execute` and the backends
+``recipe``         :class:`RecipeConfig`: what every recipe's config shares
 ``ray_backend``    the ``ray`` backend: episodes as Ray tasks
 ``policies``       resolving ``--policy-push`` / ``--policy-pnp`` to snapshots
 ``provenance``     ``run.json``: what every run records about itself

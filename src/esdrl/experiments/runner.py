@@ -4,8 +4,9 @@
 :mod:`esdrl.experiments.store`: a rerun with the same jobs resumes, losing at most the
 episodes in flight), longest first, and returns every job's record in the jobs' order. How
 it runs them is one :class:`RunOptions`, which every recipe's config embeds (``reproduce``,
-``atlas``, ``sweep``): how many episodes at once, on which backend, with a progress bar or
-not, and the run's size (seeds per cell and the first seed, a horizon cap).
+``atlas``, ``sweep``; :class:`~esdrl.experiments.recipe.RecipeConfig`): how many episodes at
+once, on which backend, with a progress bar or not. What a run is (its seeds, its horizons)
+is the recipe's, in the jobs it hands over.
 
 The *backend* (``RunOptions.backend`` and ``address``; the CLI's ``--backend`` and
 ``--address``) decides where the episodes run; the store, the resume and the progress bar
@@ -43,54 +44,25 @@ from pathlib import Path
 from typing import Any
 
 from esdrl.experiments.jobs import EpisodeJob, init_worker, run_job
-from esdrl.experiments.specs import EVAL_SEED0, eval_seeds
 from esdrl.experiments.store import appender, read_store
 
 __all__ = [
     "BACKENDS",
     "RunOptions",
     "backend_session",
-    "check_backend",
     "execute",
-    "refuse_duplicates",
 ]
 
 BACKENDS = ("local", "ray")
 
 
-def check_backend(backend: str, address: str | None) -> None:
-    """The backend options (``--backend``, ``--address``), validated once."""
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    if address is not None:
-        if backend != "ray":
-            raise ValueError(f"address {address!r} is a Ray cluster's; it needs backend "
-                             f"'ray', got backend {backend!r}")
-        host, sep, port = address.rpartition(":")
-        if address != "auto" and "://" not in address and not (
-                sep and host and port.isdigit() and 0 < int(port) < 65536):
-            raise ValueError(f"address must be HOST:PORT of a Ray head (e.g. 10.0.0.1:6379), "
-                             f"got {address!r}")
-
-
-def refuse_duplicates(config: object, fields: Iterable[str], counted: str) -> None:
-    """Refuse a config whose listed ``fields`` name something twice: one line naming the
-    field and the repeated values, and what would go wrong (``counted``, e.g. "a cell would
-    count twice"). Every recipe's config calls it first in ``__post_init__``."""
-    for name in fields:
-        vals = list(getattr(config, name) or ())
-        dup = sorted({v for v in vals if vals.count(v) > 1})
-        if dup:
-            raise ValueError(f"{name} {dup} given more than once ({counted})")
-
-
 @dataclass(frozen=True)
 class RunOptions:
-    """How a recipe's episodes run, and the run's size: the options every recipe shares.
+    """How a recipe's episodes run: the options every recipe shares.
 
-    Validated at construction (an error names the field and the value). ``address`` is a
-    machine's, like an absolute path: :meth:`to_dict` (what ``run.json`` records) leaves
-    it out.
+    Validated at construction, the one place the backend is checked (an error names the
+    field and the value). ``address`` is a machine's, like an absolute path: :meth:`to_dict`
+    (what ``run.json`` records) leaves it out.
     """
 
     jobs: int = 1
@@ -102,34 +74,22 @@ class RunOptions:
     """Ray cluster to join (``HOST:PORT``; backend ``ray`` only)."""
     progress: bool = True
     """Show a progress bar."""
-    seeds: int | None = None
-    """Seeds per cell; None: the recipe's default (full or quick)."""
-    first_seed: int = EVAL_SEED0
-    """The first evaluation seed: a cell runs seeds first_seed .. first_seed + seeds - 1
-    (:func:`esdrl.experiments.specs.eval_seeds`, which refuses the sweep's range)."""
-    max_horizon: int | None = None
-    """Cut every horizon to this (tests)."""
 
     def __post_init__(self) -> None:
         if isinstance(self.jobs, bool) or not isinstance(self.jobs, int) or self.jobs < 1:
             raise ValueError(f"jobs must be >= 1, got {self.jobs!r}")
-        if self.seeds is not None and self.seeds < 1:
-            raise ValueError(f"seeds must be >= 1, got {self.seeds!r}")
-        if (isinstance(self.first_seed, bool) or not isinstance(self.first_seed, int)
-                or self.first_seed < 0):
-            raise ValueError(f"first_seed must be an integer >= 0, got {self.first_seed!r}")
-        if self.max_horizon is not None and self.max_horizon < 1:
-            raise ValueError(f"max_horizon must be >= 1, got {self.max_horizon!r}")
-        check_backend(self.backend, self.address)
-
-    def n_seeds(self, default: int) -> int:
-        """Seeds per cell: ``seeds`` if given, else the recipe's ``default`` (full or quick)."""
-        return self.seeds if self.seeds is not None else default
-
-    def eval_seeds(self, default: int) -> list[int]:
-        """The evaluation seeds every cell runs: :meth:`n_seeds` of them from ``first_seed``
-        (a range overlapping the sweep's seeds is refused)."""
-        return eval_seeds(self.n_seeds(default), self.first_seed)
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        if (address := self.address) is None:
+            return
+        if self.backend != "ray":
+            raise ValueError(f"address {address!r} joins a Ray cluster: it needs backend 'ray' "
+                             f"(got backend {self.backend!r})")
+        host, sep, port = address.rpartition(":")
+        if address != "auto" and "://" not in address and not (
+                sep and host and port.isdigit() and 0 < int(port) < 65536):
+            raise ValueError(f"address must be HOST:PORT of a Ray head (e.g. 10.0.0.1:6379), "
+                             f"got {address!r}")
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -138,12 +98,11 @@ class RunOptions:
 
 
 @contextmanager
-def backend_session(backend: str) -> Iterator[None]:
-    """Keep a backend up across several :func:`execute` calls: on ``ray``, the Ray that the
-    first call with work starts (or joins) stays up until the block ends, instead of one
-    start per call. Nothing on ``local``."""
-    check_backend(backend, None)
-    if backend != "ray":
+def backend_session(options: RunOptions) -> Iterator[None]:
+    """Keep the options' backend up across several :func:`execute` calls: on ``ray``, the
+    Ray that the first call with work starts (or joins) stays up until the block ends,
+    instead of one start per call. Nothing on ``local``."""
+    if options.backend != "ray":
         yield
         return
     from esdrl.experiments.ray_backend import ray_session
@@ -175,8 +134,7 @@ def execute(
     Records come back in the order of ``jobs``; the longest episodes are started first.
     ``options.jobs`` episodes run at once: spawned worker processes on ``backend="local"``,
     Ray tasks on ``backend="ray"`` (a Ray cluster at ``address``, else a local Ray instance
-    with ``jobs`` CPUs; see the module docstring); default ``RunOptions()``. ``seeds`` and
-    ``max_horizon`` are the recipe's to apply when it makes the jobs.
+    with ``jobs`` CPUs; see the module docstring); default ``RunOptions()``.
     """
     options = options or RunOptions()
     n_jobs, backend = options.jobs, options.backend

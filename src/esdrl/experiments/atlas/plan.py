@@ -16,7 +16,7 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +36,7 @@ from esdrl.experiments.families import (
     select_families,
 )
 from esdrl.experiments.jobs import EpisodeJob, PolicyRef, snapshot_policy
-from esdrl.experiments.runner import RunOptions, refuse_duplicates
+from esdrl.experiments.recipe import RecipeConfig, refuse_duplicates
 from esdrl.experiments.settings import ES_SETTINGS_VERSION, es_params
 from esdrl.experiments.store import read_store
 from esdrl.rl.ladder import Rung
@@ -66,8 +66,9 @@ STEP_COST_S = 0.9e-3
 
 
 @dataclass(frozen=True)
-class AtlasConfig:
-    """Settings of one ``atlas`` run (written to ``run.json``)."""
+class AtlasConfig(RecipeConfig):
+    """Settings of one ``atlas`` run (written to ``run.json``); ``seeds`` per cell default to
+    20 full, 3 quick."""
 
     quick: bool = False
     """Fewer seeds, rungs (:data:`QUICK_RUNGS`) and shorter horizons."""
@@ -91,9 +92,6 @@ class AtlasConfig:
     env_task: str | None = None
     """The task of ``env`` when esdrl does not know it (``push`` or ``pick-and-place``)."""
     extra: Mapping[str, Any] = field(default_factory=dict)
-    run: RunOptions = field(default_factory=RunOptions)
-    """How the episodes run (jobs, backend, progress) and the run's size (``seeds``:
-    default 20 full, 3 quick, from ``first_seed``, default 0; ``max_horizon``)."""
 
     def __post_init__(self) -> None:
         refuse_duplicates(self, ("families", "controllers", "rungs"), "a cell would count twice")
@@ -117,23 +115,10 @@ class AtlasConfig:
             from esdrl.experiments.families import env_task
 
             env_task(self.env, self.env_task)  # a known id and a task, before any work
-        self.seeds()  # a range that overlaps the sweep's seeds is refused here, before any work
+        super().__post_init__()  # the size, before any work
 
-    def seeds(self) -> list[int]:
-        """The evaluation seeds every cell runs."""
-        return self.run.eval_seeds(self.n_seeds)
-
-    @property
-    def n_seeds(self) -> int:
-        return self.run.n_seeds(QUICK_SEEDS if self.quick else FULL_SEEDS)
-
-    def to_dict(self) -> dict[str, Any]:
-        """The config as ``run.json`` records it: the run options among the other fields
-        (without the Ray address)."""
-        d = asdict(self)
-        d.update(self.run.to_dict())
-        del d["run"]
-        return d
+    def default_seeds(self) -> int:
+        return QUICK_SEEDS if self.quick else FULL_SEEDS
 
 
 def _spec_id(env: EnvSpec) -> str:
@@ -186,7 +171,7 @@ def _all(cfg: AtlasConfig) -> AtlasConfig:
 def plan_atlas(cfg: AtlasConfig, out: Path) -> AtlasPlan:
     """Families, rungs (snapshotted into ``out/policies``), jobs and record layout."""
     fams = select_families(cfg.families, atlas_families(quick=cfg.quick,
-                                                        max_horizon=cfg.run.max_horizon))
+                                                        max_horizon=cfg.max_horizon))
     if cfg.env is not None:
         fams = families_on_env(fams, cfg.env, cfg.env_kwargs, task=cfg.env_task)
     tasks: list[str] = sorted({f.task for f in fams})
@@ -200,7 +185,7 @@ def plan_atlas(cfg: AtlasConfig, out: Path) -> AtlasPlan:
     refs: dict[tuple[str, str], PolicyRef] = {
         (t, r.name): snapshot_policy(t, r.path, out / "policies") for t in tasks for r in rungs[t]
     }
-    seeds = cfg.seeds()
+    seeds = cfg.eval_seeds()
     jobs: dict[str, EpisodeJob] = {}
     rows: list[dict[str, Any]] = []
     for fam in fams:

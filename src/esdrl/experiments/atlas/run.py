@@ -223,7 +223,7 @@ def _run_atlas(out: Path, cfg: AtlasConfig, *, announce: bool,
                       "severities": [{"label": s.label, "value": s.value,
                                       "env": s.env.to_dict()} for s in f.severities]}
                      for f in plan.families],
-        "seeds": cfg.seeds(),
+        "seeds": cfg.eval_seeds(),
         "records": len(records),
         "episodes": len(plan.jobs),
         "new_episodes": n_new,

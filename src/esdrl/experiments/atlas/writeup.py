@@ -310,7 +310,7 @@ def atlas_blocks(
 ) -> list[Block]:
     """The atlas's blocks: answer first, then method, rungs, tables and figures."""
     names = {t: [r.name for r in rs] for t, rs in rungs.items()}
-    seeds = cfg.seeds()
+    seeds = cfg.eval_seeds()
     n_tests = sum(1 for c in findings.comparisons if math.isfinite(c.p))
     answer = [outcome_sentence(r.controller, findings.comparisons, names, families)
               for r in findings.scoreboard] or [

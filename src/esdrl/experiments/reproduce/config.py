@@ -7,11 +7,11 @@ Read by the run (:mod:`esdrl.experiments.reproduce.run`) and the report
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any
 
 from esdrl.control import DEFAULT_REACQUIRE_AFTER, REGISTRY, controller_names
-from esdrl.experiments.runner import RunOptions, refuse_duplicates
+from esdrl.experiments.recipe import RecipeConfig, refuse_duplicates
 from esdrl.experiments.settings import ES_SETTINGS, ES_SETTINGS_VERSION
 from esdrl.experiments.specs import EXPERIMENTS
 
@@ -21,8 +21,9 @@ FULL_SEEDS, QUICK_SEEDS = 30, 8
 
 
 @dataclass(frozen=True)
-class ReproduceConfig:
-    """Settings of one ``reproduce`` run (written to ``run.json``)."""
+class ReproduceConfig(RecipeConfig):
+    """Settings of one ``reproduce`` run (written to ``run.json``); ``seeds`` per cell
+    default to 30 full, 8 quick."""
 
     quick: bool = False
     """Fewer seeds and shorter horizons (specs' quick column)."""
@@ -44,9 +45,6 @@ class ReproduceConfig:
     """Sweep results to summarise in the report (default: the committed sweeps that chose the
     shipped settings, :data:`esdrl.experiments.settings.SWEEP_FILES`)."""
     extra: Mapping[str, Any] = field(default_factory=dict)
-    run: RunOptions = field(default_factory=RunOptions)
-    """How the episodes run (jobs, backend, progress) and the run's size (``seeds``:
-    default 30 full, 8 quick, from ``first_seed``, default 0; ``max_horizon``)."""
 
     def __post_init__(self) -> None:
         refuse_duplicates(self, ("experiments", "controllers"), "a cell would count twice")
@@ -61,22 +59,14 @@ class ReproduceConfig:
                 f"experiments={tuple(self.experiments)!r}, controllers="
                 f"{tuple(self.controllers)!r}: name at least one of each"
             )
-        self.seeds()  # a range that overlaps the sweep's seeds is refused here, before any work
+        super().__post_init__()  # the size, before any work
 
-    def seeds(self) -> list[int]:
-        """The evaluation seeds every cell runs."""
-        return self.run.eval_seeds(self.n_seeds)
-
-    @property
-    def n_seeds(self) -> int:
-        return self.run.n_seeds(QUICK_SEEDS if self.quick else FULL_SEEDS)
+    def default_seeds(self) -> int:
+        return QUICK_SEEDS if self.quick else FULL_SEEDS
 
     def to_dict(self) -> dict[str, Any]:
-        """The config as ``run.json`` records it: the run options among the other fields
-        (without the Ray address), the ES settings table written out."""
-        d = asdict(self)
-        d.update(self.run.to_dict())
-        del d["run"]
+        """The config as ``run.json`` records it, the ES settings table written out."""
+        d = super().to_dict()
         d["es_settings"] = _plain(self.es_settings if self.es_settings else ES_SETTINGS)
         return d
 

@@ -144,8 +144,8 @@ def reproduce(out: str | Path, cfg: ReproduceConfig | None = None) -> ReproduceR
 def _reproduce(out: Path, cfg: ReproduceConfig) -> ReproduceResult:
     t0 = time.perf_counter()
     variants = experiment_variants(cfg.experiments, quick=cfg.quick,
-                                   max_horizon=cfg.run.max_horizon)
-    seeds = cfg.seeds()
+                                   max_horizon=cfg.max_horizon)
+    seeds = cfg.eval_seeds()
     needs_policy = ([v.task for v in variants]
                     if any(controller_spec(c).needs_policy for c in cfg.controllers) else [])
     policies = resolve_policies(needs_policy, out, policy_push=cfg.policy_push,
@@ -153,7 +153,7 @@ def _reproduce(out: Path, cfg: ReproduceConfig) -> ReproduceResult:
     jobs = build_jobs(variants, cfg, policies, seeds)
     readings: list[dict[str, Any]] = []
     n_alt = 0
-    with backend_session(cfg.run.backend):  # on Ray: one start for both stores
+    with backend_session(cfg.run):  # on Ray: one start for both stores
         records, n_new = execute(jobs, out, cfg.run,
                                  desc="reproduce " + ("quick" if cfg.quick else "full"))
         _write_results(out, records)

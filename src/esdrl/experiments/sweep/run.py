@@ -415,7 +415,7 @@ def run_optuna_sweep(
 
 def _run(out: Path, cfg: OptunaSweepConfig, results: Path, t0: float, *,
          export_only: bool) -> dict[str, Any]:
-    cells = sweep_cells(cfg.keys, cfg.run.max_horizon, cfg.families)
+    cells = sweep_cells(cfg.keys, cfg.max_horizon, cfg.families)
     policies = resolve_policies(sorted({c.task for cs in cells.values() for c in cs}), out,
                                 policy_push=cfg.policy_push, policy_pnp=cfg.policy_pnp)
     storage = open_journal(out)

@@ -18,11 +18,11 @@ import itertools
 import math
 import zlib
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from esdrl.experiments.runner import RunOptions, refuse_duplicates
+from esdrl.experiments.recipe import RecipeConfig, refuse_duplicates
 from esdrl.experiments.specs import EVAL_SEED0, SWEEP_SEED0
 from esdrl.experiments.sweep.spaces import (
     DEFAULT_RUNGS,
@@ -45,8 +45,11 @@ OBJECTIVE_NAME = "tuning-cells-delta-vs-rl"
 
 
 @dataclass(frozen=True)
-class OptunaSweepConfig:
-    """What ``esdrl sweep`` runs (validated at construction)."""
+class OptunaSweepConfig(RecipeConfig):
+    """What ``esdrl sweep`` runs (validated at construction). Its ``run`` options: ``jobs``
+    worker processes share the studies, each running its trials' episodes on ``backend``.
+    It runs no evaluation seeds (the sweep seeds come from ``rungs``): ``seeds`` stays None
+    and ``first_seed`` the default."""
 
     keys: tuple[str, ...] = tuple(OBJECTIVE)
     kinds: tuple[str, ...] = tuple(KINDS)
@@ -73,10 +76,6 @@ class OptunaSweepConfig:
     reading's from ``ALT_READING_SETTINGS``) is each new study's first trial, so the new
     choice and the old one are compared on the same seeds (``vs_committed`` in the results;
     the first trial is never pruned)."""
-    run: RunOptions = field(default_factory=RunOptions)
-    """How trials run: ``jobs`` worker processes share the studies (each runs its trials'
-    episodes on ``backend``), ``progress``, ``max_horizon``; the seeds come from ``rungs``,
-    so ``run.seeds`` must be None and ``run.first_seed`` the default."""
 
     def __post_init__(self) -> None:
         refuse_duplicates(self, ("keys", "kinds", "rungs"), "a study would run twice")
@@ -121,20 +120,13 @@ class OptunaSweepConfig:
         m = self.max_minutes
         if m is not None and not (math.isfinite(m) and m > 0):
             raise ValueError(f"max_minutes must be a finite number > 0, got {m!r}")
-        if self.run.seeds is not None:
-            raise ValueError(f"seeds come from rungs in a sweep; run.seeds must be None, got "
-                             f"{self.run.seeds!r}")
-        if self.run.first_seed != EVAL_SEED0:
-            raise ValueError(f"a sweep runs the sweep seeds from {SWEEP_SEED0}; run.first_seed "
-                             f"is for evaluation seeds, got {self.run.first_seed!r}")
-
-    def to_dict(self) -> dict[str, Any]:
-        """The config as ``run.json`` records it: the run options among the other fields
-        (without the Ray address)."""
-        d = asdict(self)
-        d.update(self.run.to_dict())
-        del d["run"]
-        return d
+        if self.seeds is not None:
+            raise ValueError(f"seeds come from rungs in a sweep; seeds must be None, got "
+                             f"{self.seeds!r}")
+        if self.first_seed != EVAL_SEED0:
+            raise ValueError(f"a sweep runs the sweep seeds from {SWEEP_SEED0}; first_seed "
+                             f"is for evaluation seeds, got {self.first_seed!r}")
+        super().__post_init__()
 
     def budget(self, key: str, kind: str) -> int:
         if self.sampler == "grid":
