@@ -15,7 +15,7 @@ from scipy import stats
 
 from esdrl.experiments.atlas import AtlasConfig, atlas_families
 from esdrl.experiments.atlas.claims import atlas_findings, dr_comparisons
-from esdrl.experiments.atlas.plan import task_rungs
+from esdrl.experiments.atlas.plan import AtlasPlan, task_rungs
 from esdrl.experiments.atlas.rungs import top_nominal
 from esdrl.experiments.atlas.writeup import dr_blocks, dr_sentence, write_atlas_md
 from esdrl.experiments.document import render_markdown
@@ -120,12 +120,13 @@ def test_no_dr_rung_means_no_dr_screen() -> None:
 
 def test_atlas_md_first_screen_has_the_dr_comparison(tmp_path: Path) -> None:
     recs, _ = _records()
-    cfg = AtlasConfig(families=("push-mass",), controllers=("rl", "es-drl"),
-                      seeds=N)
+    cfg = AtlasConfig(families=("push-mass",), controllers=("rl", "es-drl"), seeds=N)
     findings = atlas_findings(recs, FAMS, RUNGS, cfg.controllers)
-    md = write_atlas_md(tmp_path / "atlas.md", findings, families=FAMS, rungs=RUNGS, cfg=cfg,
-                        figures=[], n_records=len(recs), n_episodes=0, episodes_wall_s=0.0,
-                        new_episodes=0).read_text()
+    plan = AtlasPlan(families=FAMS, rungs=RUNGS, refs={}, jobs=[], rows=[],
+                     controllers=cfg.controllers, seeds=cfg.eval_seeds(), quick=cfg.quick,
+                     env=None)
+    md = write_atlas_md(tmp_path / "atlas.md", findings, plan, jobs=cfg.run.jobs, figures=[],
+                        n_records=len(recs), episodes_wall_s=0.0, new_episodes=0).read_text()
     head = md.split("## Method")[0]
     assert "### Domain randomisation against ES-DRL" in head
     assert "**ES-DRL on push-dr** vs **RL-only on push-dr** (push)" in head

@@ -220,7 +220,7 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
 
             with tempfile.TemporaryDirectory() as tmp:
                 plan = plan_atlas(cfg, Path(tmp))
-                print(describe_plan(plan, cfg, count_done(plan, Path(args.out))))
+                print(describe_plan(plan, cfg.run.jobs, count_done(plan, Path(args.out))))
                 if args.reuse is not None:
                     from esdrl.experiments.atlas.reuse import count_reusable
 

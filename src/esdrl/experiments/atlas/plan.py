@@ -51,7 +51,6 @@ __all__ = [
     "AtlasPlan",
     "count_done",
     "describe_plan",
-    "env_label",
     "plan_atlas",
     "task_rungs",
 ]
@@ -150,7 +149,7 @@ def task_rungs(task: str, cfg: AtlasConfig) -> list[Rung]:
 
 @dataclass
 class AtlasPlan:
-    """The jobs to run and, for each record of the atlas, which job gives it."""
+    """The run as its config makes it: its jobs, each record's job, controllers, seeds, env."""
 
     families: list[Family]
     rungs: dict[str, list[Rung]]
@@ -158,6 +157,11 @@ class AtlasPlan:
     jobs: list[EpisodeJob]
     rows: list[dict[str, Any]]
     """Per atlas record: family, severity, policy, controller, seed, ... and ``key``."""
+    controllers: tuple[str, ...]
+    seeds: list[int]
+    quick: bool
+    env: str | None
+    """``ID {kwargs}``: the env the shifts are on, or None for the atlas's own envs."""
 
     @property
     def env_steps(self) -> int:
@@ -214,16 +218,10 @@ def plan_atlas(cfg: AtlasConfig, out: Path) -> AtlasPlan:
                             "controller": c, "seed": s, "metric": fam.metric,
                             "horizon": sev.env.horizon, "key": key,
                         })
-    return AtlasPlan(families=fams, rungs=rungs, refs=refs, jobs=list(jobs.values()),
-                     rows=rows)
-
-
-def env_label(cfg: AtlasConfig) -> str | None:
-    """``ID {kwargs}``: the env the run's shifts are on, or None for the atlas's own envs."""
-    if cfg.env is None:
-        return None
     kw = f" {json.dumps(dict(cfg.env_kwargs), sort_keys=True)}" if cfg.env_kwargs else ""
-    return f"{cfg.env}{kw}"
+    return AtlasPlan(families=fams, rungs=rungs, refs=refs, jobs=list(jobs.values()),
+                     rows=rows, controllers=tuple(cfg.controllers), seeds=seeds,
+                     quick=cfg.quick, env=None if cfg.env is None else f"{cfg.env}{kw}")
 
 
 def count_done(plan: AtlasPlan, folder: Path) -> int:
@@ -234,24 +232,23 @@ def count_done(plan: AtlasPlan, folder: Path) -> int:
     return sum(1 for j in plan.jobs if j.key() in have)
 
 
-def describe_plan(plan: AtlasPlan, cfg: AtlasConfig, done: int = 0) -> str:
-    """The plan's size and its estimated cost, for printing before the run."""
+def describe_plan(plan: AtlasPlan, workers: int, done: int = 0) -> str:
+    """The plan's size and its estimated cost on ``workers`` processes, printed before the run."""
     n_rows, n_jobs, steps = len(plan.rows), len(plan.jobs), plan.env_steps
     core_min = steps * STEP_COST_S / 60.0
     rungs = "; ".join(f"{t}: {', '.join(r.name for r in rs)}" for t, rs in plan.rungs.items())
-    env = env_label(cfg)
-    on_env = f"  on env {env} (in place of the task's nominal env)\n" if env else ""
+    on_env = f"  on env {plan.env} (in place of the task's nominal env)\n" if plan.env else ""
     return (
         f"atlas plan: {len(plan.families)} families, "
         f"{sum(len(f.severities) for f in plan.families)} severities, "
-        f"{len(cfg.controllers)} controllers, {cfg.n_seeds} seeds; rungs {rungs}\n"
+        f"{len(plan.controllers)} controllers, {len(plan.seeds)} seeds; rungs {rungs}\n"
         f"  families: {', '.join(f.name for f in plan.families)}\n"
         f"{on_env}"
-        f"  controllers: {', '.join(cfg.controllers)}\n"
+        f"  controllers: {', '.join(plan.controllers)}\n"
         f"  {n_rows} records from {n_jobs} distinct episodes ({done} already done), "
         f"at most {steps:,} env steps: about {core_min:.0f} core-min at "
-        f"{STEP_COST_S * 1e3:.1f} ms/step, {core_min / cfg.run.jobs:.0f} min with "
-        f"{cfg.run.jobs} worker(s) on idle cores (less if blocks leave the table early)"
+        f"{STEP_COST_S * 1e3:.1f} ms/step, {core_min / workers:.0f} min with "
+        f"{workers} worker(s) on idle cores (less if blocks leave the table early)"
     )
 
 

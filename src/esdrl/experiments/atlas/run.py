@@ -4,9 +4,9 @@
 >>> from esdrl.experiments.runner import RunOptions                         # doctest: +SKIP
 >>> res = run_atlas("atlas", AtlasConfig(quick=True, run=RunOptions(jobs=2)))  # +SKIP
 
-A thin recipe on the shared layer: it hands the runner the plan's jobs
-(:func:`~esdrl.experiments.atlas.plan.plan_atlas`: one per distinct episode), joins the
-records back into the atlas's cells, finds what they say
+A thin recipe on the shared layer: it reads the config once, into the plan the rest is given
+(:func:`~esdrl.experiments.atlas.plan.plan_atlas`: one job per distinct episode), hands the
+runner its jobs, joins the records back into the atlas's cells, finds what they say
 (:mod:`esdrl.experiments.atlas.claims`) and writes it up (:mod:`~esdrl.experiments.atlas.writeup`,
 :mod:`~esdrl.experiments.atlas.figures`). It imports no other recipe.
 
@@ -46,7 +46,7 @@ from esdrl.experiments.atlas.reuse import read_atlas_csv, reuse_csv
 from esdrl.experiments.atlas.writeup import write_atlas_md
 from esdrl.experiments.compare import Comparison
 from esdrl.experiments.provenance import check_one_evidence_base, read_run_json, write_run_json
-from esdrl.experiments.runner import execute
+from esdrl.experiments.runner import RunOptions, execute
 from esdrl.experiments.settings import ES_SETTINGS_VERSION, settings_sha256
 from esdrl.storage import atomic
 from esdrl.storage.outdir import output_dir, portable_path
@@ -157,20 +157,26 @@ def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
             raise FileNotFoundError(f"reuse {path.name}: no such file ({path.parent})")
         reused = (path, read_atlas_csv(path))
     with output_dir(out, "atlas") as d:  # before any work; refuses folders not ours
-        return _run_atlas(d, cfg, announce=announce, reuse=reused)
+        t0 = time.perf_counter()
+        plan = plan_atlas(cfg, d)
+        config = cfg.to_dict()
+        if config.get("ladder"):
+            config["ladder"] = portable_path(config["ladder"], d)
+        return _run_atlas(d, plan, cfg.run, config, figures=cfg.figures, t0=t0,
+                          announce=announce, reuse=reused)
 
 
-def _run_atlas(out: Path, cfg: AtlasConfig, *, announce: bool,
+def _run_atlas(out: Path, plan: AtlasPlan, run: RunOptions, config: dict[str, Any], *,
+               figures: bool, t0: float, announce: bool,
                reuse: tuple[Path, dict[Any, Any]] | None = None) -> AtlasResult:
-    t0 = time.perf_counter()
-    plan = plan_atlas(cfg, out)
+    """Run the plan's episodes (as ``run`` says) and write them up; ``config``: for run.json."""
     n_reused = reuse_csv(reuse[0], plan.jobs, out, rows=reuse[1]) if reuse is not None else 0
 
     def say(done: int) -> None:
-        print(describe_plan(plan, cfg, done), flush=True)
+        print(describe_plan(plan, run.jobs, done), flush=True)
 
-    episodes, n_new = execute(plan.jobs, out, cfg.run,
-                              desc="atlas " + ("quick" if cfg.quick else "full"),
+    episodes, n_new = execute(plan.jobs, out, run,
+                              desc="atlas " + ("quick" if plan.quick else "full"),
                               on_start=say if announce else None)
     run_s = time.perf_counter() - t0
     by_key = {e["key"]: e for e in episodes}
@@ -178,40 +184,36 @@ def _run_atlas(out: Path, cfg: AtlasConfig, *, announce: bool,
                             for row in plan.rows)
     records = join_records(plan, episodes)
     _write_records(out, records)
-    findings = atlas_findings(records, plan.families, plan.rungs, cfg.controllers)
+    findings = atlas_findings(records, plan.families, plan.rungs, plan.controllers)
     atomic.write_json(out / "comparisons.json",
                       [_comparison_json(c) for c in findings.comparisons])
     if findings.dr:
         atomic.write_json(out / "dr_comparisons.json", [_dr_json(c) for c in findings.dr])
     atomic.write_json(out / "scoreboard.json", [_score_json(r) for r in findings.scoreboard])
-    figures: list[Path] = []
-    if cfg.figures:
+    pngs: list[Path] = []
+    if figures:
         for fam in plan.families:
-            figures.append(plot_family(findings.cells, fam, plan.rungs[fam.task],
-                                       cfg.controllers, out / "figures" / f"{fam.name}.png"))
+            pngs.append(plot_family(findings.cells, fam, plan.rungs[fam.task],
+                                    plan.controllers, out / "figures" / f"{fam.name}.png"))
         n_tests = sum(1 for c in findings.comparisons if math.isfinite(c.p))
         for task, rungs in plan.rungs.items():
             fams = [f for f in plan.families if f.task == task]
             if findings.variants and fams:
-                figures.append(plot_heatmap(findings.comparisons, fams, rungs,
-                                            findings.variants,
-                                            out / "figures" / f"heatmap-{task}.png",
-                                            n_tests=n_tests))
+                pngs.append(plot_heatmap(findings.comparisons, fams, rungs,
+                                         findings.variants,
+                                         out / "figures" / f"heatmap-{task}.png",
+                                         n_tests=n_tests))
     runs = _run_history(out)
     run_entry: dict[str, Any] = {"new_episodes": n_new, "episodes_wall_s": round(run_s, 2),
-                                 "jobs": cfg.run.jobs}
+                                 "jobs": run.jobs}
     if reuse is not None:
         run_entry.update(reused_episodes=n_reused, reused_from=portable_path(reuse[0], out))
     run_entry["finished"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     runs.append(run_entry)
-    write_atlas_md(out / "atlas.md", findings, families=plan.families, rungs=plan.rungs,
-                   cfg=cfg, figures=[p.relative_to(out) for p in figures],
-                   n_records=len(records), n_episodes=len(plan.jobs), episodes_wall_s=run_s,
-                   new_episodes=n_new, runs=runs)
+    write_atlas_md(out / "atlas.md", findings, plan, jobs=run.jobs,
+                   figures=[p.relative_to(out) for p in pngs], n_records=len(records),
+                   episodes_wall_s=run_s, new_episodes=n_new, runs=runs)
     wall = time.perf_counter() - t0
-    config = cfg.to_dict()
-    if config.get("ladder"):
-        config["ladder"] = portable_path(config["ladder"], out)
     info = {
         "config": config,
         "rungs": {t: [{**r.to_dict(), "source": portable_path(r.path, out),
@@ -223,7 +225,7 @@ def _run_atlas(out: Path, cfg: AtlasConfig, *, announce: bool,
                       "severities": [{"label": s.label, "value": s.value,
                                       "env": s.env.to_dict()} for s in f.severities]}
                      for f in plan.families],
-        "seeds": cfg.eval_seeds(),
+        "seeds": plan.seeds,
         "records": len(records),
         "episodes": len(plan.jobs),
         "new_episodes": n_new,

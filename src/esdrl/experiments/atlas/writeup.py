@@ -33,7 +33,7 @@ from esdrl.experiments.atlas.claims import (
     dr_pairs,
     policy_of,
 )
-from esdrl.experiments.atlas.plan import AtlasConfig, env_label
+from esdrl.experiments.atlas.plan import AtlasPlan
 from esdrl.experiments.compare import ALPHA, Comparison
 from esdrl.experiments.document import Block, render_markdown
 from esdrl.experiments.families import Family
@@ -303,35 +303,35 @@ def _history(runs: Sequence[Mapping[str, Any]]) -> str:
 
 
 def atlas_blocks(
-    findings: AtlasFindings, *, families: Sequence[Family],
-    rungs: Mapping[str, Sequence[Rung]], cfg: AtlasConfig, figures: Sequence[Path],
-    n_records: int, n_episodes: int, episodes_wall_s: float, new_episodes: int,
+    findings: AtlasFindings, plan: AtlasPlan, *, jobs: int, figures: Sequence[Path],
+    n_records: int, episodes_wall_s: float, new_episodes: int,
     runs: Sequence[Mapping[str, Any]] = (),
 ) -> list[Block]:
-    """The atlas's blocks: answer first, then method, rungs, tables and figures."""
+    """The atlas's blocks: answer first, then method, rungs, tables and figures (``jobs``:
+    the worker processes of this run)."""
+    families, rungs, seeds = plan.families, plan.rungs, plan.seeds
     names = {t: [r.name for r in rs] for t, rs in rungs.items()}
-    seeds = cfg.eval_seeds()
     n_tests = sum(1 for c in findings.comparisons if math.isfinite(c.p))
     answer = [outcome_sentence(r.controller, findings.comparisons, names, families)
               for r in findings.scoreboard] or [
         "No controller but RL-only was run."]
     answer += [rl_breaks_sentence(b) for b in findings.breaks]
     dr = dr_blocks(findings, families, rungs) if findings.dr else []
-    note = ([f"With {cfg.n_seeds} seeds per cell hardly any difference can survive Holm's "
+    note = ([f"With {len(seeds)} seeds per cell hardly any difference can survive Holm's "
              "correction: this run checks the machinery; the full run's 20 seeds give the "
-             "answer."] if cfg.n_seeds < 5 else [])
+             "answer."] if len(seeds) < 5 else [])
     blocks = [
         Block("h1", "Robustness atlas: where does ES help the policy, and where does it hurt?"),
         Block("p",
-              f"{'Quick' if cfg.quick else 'Full'} run: {len(families)} shift families x "
+              f"{'Quick' if plan.quick else 'Full'} run: {len(families)} shift families x "
               f"{sum(len(f.severities) for f in families)} severities x "
-              f"{len(cfg.controllers)} controllers x policy rungs x {cfg.n_seeds} seeds "
+              f"{len(plan.controllers)} controllers x policy rungs x {len(seeds)} seeds "
               f"({seeds[0]}..{seeds[-1]}) = "
-              f"{n_records} records from {n_episodes} distinct episodes ({new_episodes} "
-              f"computed in this run, {episodes_wall_s / 60:.1f} min with {cfg.run.jobs} "
+              f"{n_records} records from {len(plan.jobs)} distinct episodes ({new_episodes} "
+              f"computed in this run, {episodes_wall_s / 60:.1f} min with {jobs} "
               f"worker(s){_history(runs)}). A cell is (family, severity, rung); significant "
               f"= Holm-adjusted paired p < {ALPHA:g} over all {n_tests} cells of the heatmap."
-              + (f" The shifts ran on {env_label(cfg)}." if cfg.env is not None else "")),
+              + (f" The shifts ran on {plan.env}." if plan.env is not None else "")),
         Block("h2", "Scoreboard"),
         *scoreboard_blocks(findings.scoreboard),
         Block("h2", "The answer"),
@@ -381,14 +381,15 @@ def atlas_blocks(
                                    "training env steps"], rows)))
     blocks.append(Block("h2", "Families"))
     for fam in families:
-        blocks += _family_table(fam, findings, rungs[fam.task], cfg.controllers)
+        blocks += _family_table(fam, findings, rungs[fam.task], plan.controllers)
     if figures:
         blocks += [Block("h2", "Figures"),
                    Block("imgs", [(p.as_posix(), p.stem) for p in figures])]
     return blocks
 
 
-def write_atlas_md(path: Path, findings: AtlasFindings, **layout: Any) -> Path:
-    """Write ``atlas.md`` from the findings (``layout``: :func:`atlas_blocks`'s keywords)."""
-    atomic.write_file(path, render_markdown(atlas_blocks(findings, **layout)))
+def write_atlas_md(path: Path, findings: AtlasFindings, plan: AtlasPlan, **layout: Any) -> Path:
+    """Write ``atlas.md`` from the findings and the plan (``layout``: :func:`atlas_blocks`'s
+    keywords)."""
+    atomic.write_file(path, render_markdown(atlas_blocks(findings, plan, **layout)))
     return path
