@@ -18,7 +18,6 @@ from esdrl.experiments.metrics import mean_ci, student_t_975, summarize, wilson_
 from esdrl.experiments.settings import ALT_READING_SETTINGS, ES_SETTINGS, ES_SETTINGS_VERSION
 from esdrl.experiments.specs import (
     EXPERIMENTS,
-    check_disjoint,
     eval_seeds,
     experiment_variants,
     sweep_seeds,
@@ -94,9 +93,9 @@ def test_summary_averages_time_to_goal_over_episodes_that_reached_it() -> None:
 
 # -- experiment definitions ------------------------------------------------------------------
 def test_sweep_seeds_are_disjoint_from_evaluation_seeds() -> None:
-    check_disjoint(eval_seeds(1000), sweep_seeds(100))
+    assert not set(eval_seeds(1000)) & set(sweep_seeds(100))
     with pytest.raises(ValueError, match="overlap"):
-        check_disjoint([1, 2, 3], [3, 4])
+        eval_seeds(3, sweep_seeds(1)[0] - 1)
 
 
 def test_every_experiment_has_variants_with_a_committed_es_setting() -> None:

@@ -80,7 +80,6 @@ __all__ = [
     "SPLITS",
     "Family",
     "Severity",
-    "TuningCell",
     "atlas_families",
     "env_task",
     "families_on_env",
@@ -88,7 +87,6 @@ __all__ = [
     "family_names",
     "register_family",
     "select_families",
-    "tuning_cells",
 ]
 
 #: What a family's comparisons read: final d2 (fixed goal) or mean d2 (moving goal).
@@ -392,33 +390,6 @@ SPLIT: Mapping[str, Split] = MappingProxyType({
     "pnp-rotation": "tuning", "pnp-goal-bias": "tuning",
     "pnp-block-bias": "held-out", "pnp-gain-drift": "held-out",
 })
-
-
-@dataclass(frozen=True)
-class TuningCell:
-    """One distinct env of the tuning families: what the sweep evaluates a setting on."""
-
-    name: str
-    """``family/severity`` of its first family (the nominal env is shared by several)."""
-    task: Task
-    env: EnvSpec
-    metric: str
-
-
-def tuning_cells(settings_key: str, *, quick: bool = False, max_horizon: int | None = None,
-                 families: Sequence[str] | None = None) -> list[TuningCell]:
-    """The distinct envs, every severity, of the tuning families using ``settings_key``
-    (only those named in ``families``, if given)."""
-    cells: dict[str, TuningCell] = {}
-    for f in atlas_families(quick=quick, max_horizon=max_horizon):
-        if f.split != "tuning" or f.settings_key != settings_key:
-            continue
-        if families is not None and f.name not in families:
-            continue
-        for sev in f.severities:
-            ident = repr(sorted(sev.env.to_dict().items()))
-            cells.setdefault(ident, TuningCell(f"{f.name}/{sev.label}", f.task, sev.env, f.metric))
-    return list(cells.values())
 
 
 for _fam in _package_families():

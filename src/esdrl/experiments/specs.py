@@ -26,12 +26,12 @@ It uses E3's ES setting (chosen on the paper's geometry), and the sweep never ru
 Evaluation seeds are ``first_seed .. first_seed + n - 1`` (default from :data:`EVAL_SEED0`;
 ``--first-seed`` checks a result on seeds no run has used); the sweep's are
 :data:`SWEEP_SEED0` .. :data:`SWEEP_SEED_END` - 1, and an evaluation range that overlaps them
-is refused (:func:`eval_seeds`, :func:`check_disjoint`).
+is refused (:func:`eval_seeds`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from esdrl.control.base import Task
@@ -44,7 +44,6 @@ __all__ = [
     "SWEEP_SEED0",
     "SWEEP_SEED_END",
     "Variant",
-    "check_disjoint",
     "eval_seeds",
     "experiment_variants",
     "sweep_seeds",
@@ -115,13 +114,6 @@ def sweep_seeds(n: int) -> list[int]:
         raise ValueError(f"number of sweep seeds must be in [1, {SWEEP_SEED_END - SWEEP_SEED0}]"
                          f", got {n!r}")
     return list(range(SWEEP_SEED0, SWEEP_SEED0 + n))
-
-
-def check_disjoint(evaluation: Iterable[int], sweep: Iterable[int]) -> None:
-    """Raise if a sweep seed is also an evaluation seed."""
-    common = sorted(set(evaluation) & set(sweep))
-    if common:
-        raise ValueError(f"sweep and evaluation seeds overlap: {common[:5]}")
 
 
 def _h(full: int, quick: int, is_quick: bool, max_horizon: int | None) -> int:

@@ -24,7 +24,7 @@ from typing import Any
 
 from matplotlib.figure import Figure
 
-from esdrl.experiments.families import SPLIT, TuningCell
+from esdrl.experiments.families import SPLIT
 from esdrl.experiments.jobs import PolicyRef
 from esdrl.experiments.palette import save_figure
 from esdrl.experiments.provenance import policy_record, read_run_json, write_run_json
@@ -42,6 +42,7 @@ from esdrl.experiments.sweep.spaces import (
     OLD_GRIDS,
     READING_KINDS,
     SPACES,
+    TuningCell,
     grid_size,
     params_of,
     study_name,

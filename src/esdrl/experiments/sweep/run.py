@@ -35,7 +35,6 @@ from pathlib import Path
 from typing import Any
 
 from esdrl.control import BASELINE, controller_spec
-from esdrl.experiments.families import TuningCell
 from esdrl.experiments.jobs import EpisodeJob, PolicyRef
 from esdrl.experiments.metrics import mean_ci
 from esdrl.experiments.policies import resolve_policies
@@ -46,6 +45,7 @@ from esdrl.experiments.sweep.export import FORMAT, check_run_json, export
 from esdrl.experiments.sweep.spaces import (
     KINDS,
     SPACES,
+    TuningCell,
     objective_value,
     params_hash,
     suggest,

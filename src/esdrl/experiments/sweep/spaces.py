@@ -1,4 +1,4 @@
-"""What ``esdrl sweep`` searches: the studies' kinds, search spaces, old grids and objective.
+"""What ``esdrl sweep`` searches, and where: kinds, search spaces, old grids, objective, cells.
 
 One Optuna study per (settings key, kind), where the settings keys are
 :data:`esdrl.experiments.settings.SETTINGS_KEYS` and the kinds are :data:`KINDS`: ES-DRL
@@ -12,7 +12,7 @@ alternative the report runs beside it.
 
 * **Where a setting is judged** (:func:`sweep_cells`): on every severity, the nominal one
   and the shifted ones, of the *tuning* families that use the settings key
-  (:func:`esdrl.experiments.families.tuning_cells`; the split is
+  (:class:`TuningCell`: one per distinct env; the split is
   :data:`esdrl.experiments.families.SPLIT`), never on a held-out family and never on an
   evaluation seed. A setting chosen on the nominal task alone is tuned for the regime
   where ES is not needed.
@@ -50,9 +50,11 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from esdrl.control import OffsetESParams, RescueParams
+from esdrl.control.base import Task
 from esdrl.control.es_action import REF_DT, REF_OMEGAS, ESParams
 from esdrl.control.es_rescue import MAX_STEP_BOUND
-from esdrl.experiments.families import TuningCell, tuning_cells
+from esdrl.experiments.episode import EnvSpec
+from esdrl.experiments.families import atlas_families
 
 if TYPE_CHECKING:
     import optuna
@@ -69,6 +71,7 @@ __all__ = [
     "READING_KINDS",
     "SPACES",
     "Kind",
+    "TuningCell",
     "committed_params",
     "grid_size",
     "objective_value",
@@ -248,18 +251,36 @@ def parse_trials(spec: str) -> dict[str, int]:
     return out
 
 
+@dataclass(frozen=True)
+class TuningCell:
+    """One distinct env of the tuning families: what the sweep evaluates a setting on."""
+
+    name: str
+    """``family/severity`` of its first family (the nominal env is shared by several)."""
+    task: Task
+    env: EnvSpec
+    metric: str
+
+
 def sweep_cells(keys: Sequence[str], max_horizon: int | None = None,
                 families: Sequence[str] | None = None) -> dict[str, list[TuningCell]]:
-    """The cells each settings key is judged on: every severity of its tuning families
-    (only those of ``families``, if given)."""
+    """The cells each settings key is judged on: the distinct envs, every severity, of its
+    tuning families (only those of ``families``, if given)."""
+    tuning = [f for f in atlas_families(max_horizon=max_horizon)
+              if f.split == "tuning" and (families is None or f.name in families)]
     out = {}
     for key in keys:
-        cells = tuning_cells(key, max_horizon=max_horizon, families=families)
+        cells: dict[str, TuningCell] = {}
+        for f in (f for f in tuning if f.settings_key == key):
+            for sev in f.severities:
+                ident = repr(sorted(sev.env.to_dict().items()))
+                cells.setdefault(ident, TuningCell(f"{f.name}/{sev.label}", f.task, sev.env,
+                                                   f.metric))
         if not cells:
             raise ValueError(f"settings key {key!r} has no tuning family "
                              + ("among families " + ",".join(families) if families else
                                 "(esdrl.experiments.families.SPLIT)"))
-        out[key] = cells
+        out[key] = list(cells.values())
     return out
 
 
