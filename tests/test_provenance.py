@@ -102,8 +102,8 @@ def fresh(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
     out = tmp_path_factory.mktemp("fresh")
     reproduce(out, ReproduceConfig(
         experiments=("E0",), controllers=("rl", "es-drl"), compare_readings=False,
-        figures=False, run=RunOptions(seeds=2, first_seed=5_000_000, max_horizon=3,
-                                      progress=False)))
+        figures=False, seeds=2, first_seed=5_000_000, max_horizon=3,
+        run=RunOptions(progress=False)))
     return out
 
 
@@ -246,7 +246,7 @@ def test_reproduce_refuses_to_render_records_of_two_settings_of_one_cell(
     with pytest.raises(ValueError, match=r"mix 2 ES settings of es-drl in E0/"):
         reproduce(tmp_path, ReproduceConfig(
             experiments=("E0",), controllers=("rl", "es-drl"), compare_readings=False,
-            figures=False, run=RunOptions(seeds=2, max_horizon=2, progress=False)))
+            figures=False, seeds=2, max_horizon=2, run=RunOptions(progress=False)))
     assert not (tmp_path / "report.md").exists()
 
 
@@ -269,7 +269,7 @@ def test_the_atlas_refuses_to_render_a_rung_whose_episodes_ran_two_policies(
     with pytest.raises(ValueError, match=r"mix policies .* as push/push-top"):
         run_atlas(tmp_path, AtlasConfig(
             families=("push-mass",), controllers=("rl",), rungs=("push-top",), figures=False,
-            run=RunOptions(seeds=1, max_horizon=2, progress=False)), announce=False)
+            seeds=1, max_horizon=2, run=RunOptions(progress=False)), announce=False)
     assert not (tmp_path / "atlas.md").exists()
 
 
@@ -287,7 +287,7 @@ def test_an_atlas_on_fresh_seeds_records_them_and_the_shipped_provenance(
 
     run_atlas(tmp_path, AtlasConfig(
         families=("push-mass",), controllers=("rl",), rungs=("push-top",), figures=False,
-        run=RunOptions(seeds=1, first_seed=5_000_000, max_horizon=2, progress=False)),
+        seeds=1, first_seed=5_000_000, max_horizon=2, run=RunOptions(progress=False)),
         announce=False)
     run = read_run_json(tmp_path)
     assert stale_fields(run) == [] and run is not None

@@ -6,13 +6,12 @@ from __future__ import annotations
 import pytest
 
 from esdrl.control import ESParams
-from esdrl.experiments import ReproduceConfig, RunOptions
+from esdrl.experiments import ReproduceConfig
 from esdrl.experiments.settings import ES_SETTINGS
 from esdrl.experiments.specs import (
     EXPERIMENTS,
     SWEEP_SEED0,
     SWEEP_SEED_END,
-    check_disjoint,
     eval_seeds,
     experiment_variants,
     sweep_seeds,
@@ -20,9 +19,9 @@ from esdrl.experiments.specs import (
 
 
 def test_sweep_seeds_are_disjoint_from_evaluation_seeds() -> None:
-    check_disjoint(eval_seeds(1000), sweep_seeds(100))
+    assert not set(eval_seeds(1000)) & set(sweep_seeds(100))
     with pytest.raises(ValueError, match="overlap"):
-        check_disjoint([1, 2, 3], [3, 4])
+        eval_seeds(3, sweep_seeds(1)[0] - 1)
 
 
 def test_first_seed_gives_that_seed_range_and_a_range_into_the_sweeps_is_refused() -> None:
@@ -38,7 +37,7 @@ def test_first_seed_gives_that_seed_range_and_a_range_into_the_sweeps_is_refused
     with pytest.raises(ValueError, match="first_seed must be >= 0"):
         eval_seeds(3, -1)
     with pytest.raises(ValueError, match="overlap the sweep's seeds"):
-        ReproduceConfig(run=RunOptions(seeds=5, first_seed=SWEEP_SEED0 - 2)).seeds()
+        ReproduceConfig(seeds=5, first_seed=SWEEP_SEED0 - 2).eval_seeds()
 
 
 def test_every_experiment_has_variants_with_a_committed_es_setting() -> None:

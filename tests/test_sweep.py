@@ -48,9 +48,9 @@ N_CELLS = 4
 
 
 def _cfg(**kw: Any) -> OptunaSweepConfig:
-    run = RunOptions(max_horizon=kw.pop("max_horizon", 6), progress=False)
     base: dict[str, Any] = dict(keys=("push",), kinds=("es",), trials={"push": 4},
-                                rungs=(1, 3), run=run, n_startup_trials=2, families=FAMS)
+                                rungs=(1, 3), run=RunOptions(progress=False), max_horizon=6,
+                                n_startup_trials=2, families=FAMS)
     base.update(kw)
     return OptunaSweepConfig(**base)
 
@@ -347,7 +347,7 @@ def _sweep_cfg() -> Any:
     # One family (4 cells, 4 to 12 episodes a trial): the four kills below cut more than
     # one trial (trial 0 three times, trial 1 once), between episodes inside each.
     return OptunaSweepConfig(keys=("push",), kinds=("es",), trials={"push": 5}, rungs=(1, 3),
-                             run=RunOptions(max_horizon=4, progress=False),
+                             max_horizon=4, run=RunOptions(progress=False),
                              n_startup_trials=2, families=("push-mass",))
 
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +36,7 @@ from esdrl.experiments.families import (
     select_families,
 )
 from esdrl.experiments.jobs import EpisodeJob, PolicyRef, snapshot_policy
-from esdrl.experiments.runner import RunOptions, refuse_duplicates
+from esdrl.experiments.recipe import RecipeConfig, refuse_duplicates
 from esdrl.experiments.settings import ES_SETTINGS_VERSION, es_params
 from esdrl.experiments.store import read_store
 from esdrl.rl.ladder import Rung
@@ -51,7 +51,6 @@ __all__ = [
     "AtlasPlan",
     "count_done",
     "describe_plan",
-    "env_label",
     "plan_atlas",
     "task_rungs",
 ]
@@ -66,8 +65,9 @@ STEP_COST_S = 0.9e-3
 
 
 @dataclass(frozen=True)
-class AtlasConfig:
-    """Settings of one ``atlas`` run (written to ``run.json``)."""
+class AtlasConfig(RecipeConfig):
+    """Settings of one ``atlas`` run (written to ``run.json``); ``seeds`` per cell default to
+    20 full, 3 quick."""
 
     quick: bool = False
     """Fewer seeds, rungs (:data:`QUICK_RUNGS`) and shorter horizons."""
@@ -91,9 +91,6 @@ class AtlasConfig:
     env_task: str | None = None
     """The task of ``env`` when esdrl does not know it (``push`` or ``pick-and-place``)."""
     extra: Mapping[str, Any] = field(default_factory=dict)
-    run: RunOptions = field(default_factory=RunOptions)
-    """How the episodes run (jobs, backend, progress) and the run's size (``seeds``:
-    default 20 full, 3 quick, from ``first_seed``, default 0; ``max_horizon``)."""
 
     def __post_init__(self) -> None:
         refuse_duplicates(self, ("families", "controllers", "rungs"), "a cell would count twice")
@@ -117,23 +114,10 @@ class AtlasConfig:
             from esdrl.envs.registry import env_task
 
             env_task(self.env, self.env_task)  # a known id and a task, before any work
-        self.seeds()  # a range that overlaps the sweep's seeds is refused here, before any work
+        super().__post_init__()  # the size, before any work
 
-    def seeds(self) -> list[int]:
-        """The evaluation seeds every cell runs."""
-        return self.run.eval_seeds(self.n_seeds)
-
-    @property
-    def n_seeds(self) -> int:
-        return self.run.n_seeds(QUICK_SEEDS if self.quick else FULL_SEEDS)
-
-    def to_dict(self) -> dict[str, Any]:
-        """The config as ``run.json`` records it: the run options among the other fields
-        (without the Ray address)."""
-        d = asdict(self)
-        d.update(self.run.to_dict())
-        del d["run"]
-        return d
+    def default_seeds(self) -> int:
+        return QUICK_SEEDS if self.quick else FULL_SEEDS
 
 
 def _spec_id(env: EnvSpec) -> str:
@@ -165,7 +149,7 @@ def task_rungs(task: str, cfg: AtlasConfig) -> list[Rung]:
 
 @dataclass
 class AtlasPlan:
-    """The jobs to run and, for each record of the atlas, which job gives it."""
+    """The run as its config makes it: its jobs, each record's job, controllers, seeds, env."""
 
     families: list[Family]
     rungs: dict[str, list[Rung]]
@@ -173,6 +157,11 @@ class AtlasPlan:
     jobs: list[EpisodeJob]
     rows: list[dict[str, Any]]
     """Per atlas record: family, severity, policy, controller, seed, ... and ``key``."""
+    controllers: tuple[str, ...]
+    seeds: list[int]
+    quick: bool
+    env: str | None
+    """``ID {kwargs}``: the env the shifts are on, or None for the atlas's own envs."""
 
     @property
     def env_steps(self) -> int:
@@ -186,7 +175,7 @@ def _all(cfg: AtlasConfig) -> AtlasConfig:
 def plan_atlas(cfg: AtlasConfig, out: Path) -> AtlasPlan:
     """Families, rungs (snapshotted into ``out/policies``), jobs and record layout."""
     fams = select_families(cfg.families, atlas_families(quick=cfg.quick,
-                                                        max_horizon=cfg.run.max_horizon))
+                                                        max_horizon=cfg.max_horizon))
     if cfg.env is not None:
         fams = families_on_env(fams, cfg.env, cfg.env_kwargs, task=cfg.env_task)
     tasks: list[str] = sorted({f.task for f in fams})
@@ -200,7 +189,7 @@ def plan_atlas(cfg: AtlasConfig, out: Path) -> AtlasPlan:
     refs: dict[tuple[str, str], PolicyRef] = {
         (t, r.name): snapshot_policy(t, r.path, out / "policies") for t in tasks for r in rungs[t]
     }
-    seeds = cfg.seeds()
+    seeds = cfg.eval_seeds()
     jobs: dict[str, EpisodeJob] = {}
     rows: list[dict[str, Any]] = []
     for fam in fams:
@@ -229,16 +218,10 @@ def plan_atlas(cfg: AtlasConfig, out: Path) -> AtlasPlan:
                             "controller": c, "seed": s, "metric": fam.metric,
                             "horizon": sev.env.horizon, "key": key,
                         })
-    return AtlasPlan(families=fams, rungs=rungs, refs=refs, jobs=list(jobs.values()),
-                     rows=rows)
-
-
-def env_label(cfg: AtlasConfig) -> str | None:
-    """``ID {kwargs}``: the env the run's shifts are on, or None for the atlas's own envs."""
-    if cfg.env is None:
-        return None
     kw = f" {json.dumps(dict(cfg.env_kwargs), sort_keys=True)}" if cfg.env_kwargs else ""
-    return f"{cfg.env}{kw}"
+    return AtlasPlan(families=fams, rungs=rungs, refs=refs, jobs=list(jobs.values()),
+                     rows=rows, controllers=tuple(cfg.controllers), seeds=seeds,
+                     quick=cfg.quick, env=None if cfg.env is None else f"{cfg.env}{kw}")
 
 
 def count_done(plan: AtlasPlan, folder: Path) -> int:
@@ -249,24 +232,23 @@ def count_done(plan: AtlasPlan, folder: Path) -> int:
     return sum(1 for j in plan.jobs if j.key() in have)
 
 
-def describe_plan(plan: AtlasPlan, cfg: AtlasConfig, done: int = 0) -> str:
-    """The plan's size and its estimated cost, for printing before the run."""
+def describe_plan(plan: AtlasPlan, workers: int, done: int = 0) -> str:
+    """The plan's size and its estimated cost on ``workers`` processes, printed before the run."""
     n_rows, n_jobs, steps = len(plan.rows), len(plan.jobs), plan.env_steps
     core_min = steps * STEP_COST_S / 60.0
     rungs = "; ".join(f"{t}: {', '.join(r.name for r in rs)}" for t, rs in plan.rungs.items())
-    env = env_label(cfg)
-    on_env = f"  on env {env} (in place of the task's nominal env)\n" if env else ""
+    on_env = f"  on env {plan.env} (in place of the task's nominal env)\n" if plan.env else ""
     return (
         f"atlas plan: {len(plan.families)} families, "
         f"{sum(len(f.severities) for f in plan.families)} severities, "
-        f"{len(cfg.controllers)} controllers, {cfg.n_seeds} seeds; rungs {rungs}\n"
+        f"{len(plan.controllers)} controllers, {len(plan.seeds)} seeds; rungs {rungs}\n"
         f"  families: {', '.join(f.name for f in plan.families)}\n"
         f"{on_env}"
-        f"  controllers: {', '.join(cfg.controllers)}\n"
+        f"  controllers: {', '.join(plan.controllers)}\n"
         f"  {n_rows} records from {n_jobs} distinct episodes ({done} already done), "
         f"at most {steps:,} env steps: about {core_min:.0f} core-min at "
-        f"{STEP_COST_S * 1e3:.1f} ms/step, {core_min / cfg.run.jobs:.0f} min with "
-        f"{cfg.run.jobs} worker(s) on idle cores (less if blocks leave the table early)"
+        f"{STEP_COST_S * 1e3:.1f} ms/step, {core_min / workers:.0f} min with "
+        f"{workers} worker(s) on idle cores (less if blocks leave the table early)"
     )
 
 

@@ -35,7 +35,6 @@ from pathlib import Path
 from typing import Any
 
 from esdrl.control import BASELINE, controller_spec
-from esdrl.experiments.families import TuningCell
 from esdrl.experiments.jobs import EpisodeJob, PolicyRef
 from esdrl.experiments.metrics import mean_ci
 from esdrl.experiments.policies import resolve_policies
@@ -46,6 +45,7 @@ from esdrl.experiments.sweep.export import FORMAT, check_run_json, export
 from esdrl.experiments.sweep.spaces import (
     KINDS,
     SPACES,
+    TuningCell,
     objective_value,
     params_hash,
     suggest,
@@ -415,7 +415,7 @@ def run_optuna_sweep(
 
 def _run(out: Path, cfg: OptunaSweepConfig, results: Path, t0: float, *,
          export_only: bool) -> dict[str, Any]:
-    cells = sweep_cells(cfg.keys, cfg.run.max_horizon, cfg.families)
+    cells = sweep_cells(cfg.keys, cfg.max_horizon, cfg.families)
     policies = resolve_policies(sorted({c.task for cs in cells.values() for c in cs}), out,
                                 policy_push=cfg.policy_push, policy_pnp=cfg.policy_pnp)
     storage = open_journal(out)
