@@ -4,7 +4,9 @@ The command functions of :mod:`esdrl.cli` and :mod:`esdrl.cli.recipes` call thes
 before any work, so a bad value is one line naming the option and the value (exit 2),
 never a traceback or a silent default:
 
-* **seeds** lie in [0, 2^32 - 1] on every command (:func:`seed`);
+* **seeds** lie in [0, 2^32 - 1] (:func:`seed`, the one bound
+  :data:`esdrl.rl.seeding.SEED_MAX`); ``esdrl train`` hands its options to
+  :class:`~esdrl.rl.TrainConfig` and :func:`~esdrl.rl.train`, which check them there, once;
 * **lists** (``--families a,b``, ``--controllers``, ``--rungs``, ``--targets``, ...) hold no
   empty string, no empty item and no duplicate (:func:`names`, :func:`ints`,
   :func:`floats`): ``--families push-mass,push-mass`` would count one cell twice, and
@@ -13,9 +15,9 @@ never a traceback or a silent default:
 * a rollout's **frame** is finite and within what MuJoCo's offscreen framebuffer allows
   (:func:`frame`, bounds from :mod:`esdrl.experiments.rollout`).
 
-What each value means is the configs' business (they validate their fields too, for
-callers of the Python API); this module only turns the command line's strings into
-checked values.
+What each value means is the configs' business: a value a config checks (a recipe's seeds,
+jobs, backend) is checked there alone, and the CLI names its flag in the config's error;
+this module only turns the command line's strings into checked values.
 """
 
 from __future__ import annotations

@@ -21,17 +21,17 @@ module             what it holds
 ``ray_backend``    the ``ray`` backend: episodes as Ray tasks
 ``policies``       resolving ``--policy-push`` / ``--policy-pnp`` to snapshots
 ``provenance``     ``run.json``: what every run records about itself
+``machine``        the machine and libraries behind a result, inside ``run.json``
 *comparing and writing up*
 ``compare``        one paired comparison, Holm's correction, one outcome vocabulary
 ``document``       one document model (blocks) and its Markdown and HTML renderers
-``palette``        one palette: display names, colours, intervals, the figure saver
+``palette``        one palette: names and colours (from the controller registry),
+                   intervals, the figure saver
 *recipes*
 ``reproduce``      ``esdrl reproduce``: E0-E4, claims, report and figures
 ``atlas``          ``esdrl atlas``: controllers x policy rungs x shifts x severities
 ``sweep``          ``esdrl sweep``: Optuna studies that choose the ES settings
-*on top*
 ``rollout``        ``esdrl rollout``: one rendered episode per controller
-``commands``       the ``reproduce``, ``sweep`` and ``atlas`` subcommands of ``esdrl``
 =================  =============================================================
 """
 
@@ -68,7 +68,7 @@ __all__ = [
 ]
 
 # Handed on when first used, so that importing one submodule (a plugin importing
-# esdrl.experiments.families, the CLI its commands) loads only what that one needs.
+# esdrl.experiments.families, esdrl.cli its commands) loads only what that one needs.
 __getattr__, __dir__ = _lazy.attributes(__name__, {
     "Trajectory": "esdrl.experiments.metrics",
     "episode_metrics": "esdrl.experiments.metrics",
