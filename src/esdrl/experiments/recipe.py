@@ -17,6 +17,7 @@ from esdrl.experiments.specs import EVAL_SEED0, eval_seeds
 
 __all__ = ["RecipeConfig", "refuse_duplicates"]
 
+
 def refuse_duplicates(config: object, fields: Iterable[str], counted: str) -> None:
     """Refuse a config whose listed ``fields`` name something twice: one line naming the
     field and the repeated values, and what would go wrong (``counted``, e.g. "a cell would
