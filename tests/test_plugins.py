@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from _helpers import cli, one_line
 
 from esdrl.cli.app import main
 from esdrl.control import ControllerSpec, RLController, controller_spec, register
@@ -181,6 +183,43 @@ def test_a_policy_no_loader_takes_lists_what_each_takes() -> None:
 
     with pytest.raises(ValueError, match=r"no loader takes it.*esdrl: .*callable: "):
         load_policy_arg("definitely not a policy")
+
+
+@pytest.mark.parametrize(("source", "spec", "expected"), [
+    ("def pi(:\n", "p_syntax:pi",
+     r"module 'p_syntax' has a syntax error: .*p_syntax\.py:1: "),
+    ("raise RuntimeError('no GPU\\nhere')\n", "p_raises:pi",
+     r"importing module 'p_raises' failed: RuntimeError: no GPU here$"),
+    ("import sys\nsys.exit(3)\n", "p_exits:pi",
+     r"importing module 'p_exits' failed: SystemExit: 3$"),
+    ("import not_a_module_anywhere\n", "p_imports:pi",
+     r"importing module 'p_imports' failed: ModuleNotFoundError: No module named "
+     r"'not_a_module_anywhere'"),
+    ("def pi(obs):\n    return obs\n", "p_nofunc:act", r"module 'p_nofunc' has no 'act'"),
+    ("pi = 3\n", "p_notcallable:pi",
+     r"p_notcallable\.pi is of type int, not a callable obs -> action"),
+    ("def make():\n    raise OSError('no file')\n", "p_factory:make()",
+     r"the factory p_factory\.make\(\) failed: OSError: no file"),
+    ("", "p_absent_here:pi", r"no module named 'p_absent_here' \(the current folder"),
+])
+def test_a_users_module_that_fails_is_one_line_naming_module_and_exception(
+    source: str, spec: str, expected: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """Before: a traceback (a syntax error, a module that raises on import), no message (a
+    module calling sys.exit), or the exception's text alone."""
+    module = spec.partition(":")[0]
+    if source:
+        (tmp_path / f"{module}.py").write_text(source)
+    monkeypatch.chdir(tmp_path)  # the current folder is importable, as with python -m
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if p not in ("", os.getcwd())])
+    try:
+        code, err = cli("eval", spec, "--task", "push", "--episodes", "1", capsys=capsys)
+    finally:
+        sys.modules.pop(module, None)
+    line = one_line(err)
+    assert code == 2 and line.startswith(f"esdrl eval: error: policy {spec!r}: "), line
+    assert re.search(expected, line), line
 
 
 def test_a_callable_policy_is_the_function_its_module_defines(tmp_path: Path,

@@ -19,9 +19,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from _helpers import _edit_meta, cli, one_line, tiny
+from _helpers import _edit_meta, _esdrl, cli, one_line, tiny
 
-import esdrl  # noqa: F401
+import esdrl
 from esdrl.rl import CheckpointError, load_policy, train
 from esdrl.rl.networks import Actor
 
@@ -125,6 +125,65 @@ def test_policy_sizes_are_checked_before_anything_is_allocated(
         load_policy(policy_copy)
     code, err = cli("eval", str(policy_copy), "--episodes", "1", capsys=capsys)
     assert code == 2 and "policy.json" in one_line(err)
+
+
+@pytest.mark.parametrize(("changes", "expected"), [
+    ({"task": "juggle"}, r"policy\.json: task must be one of \['pick-and-place', 'push'\], "
+                         r"got 'juggle'"),
+    ({"clip_obs": -1}, r"policy\.json: clip_obs must be a finite number > 0, got -1"),
+    ({"clip_obs": "5"}, r"policy\.json: clip_obs must be a finite number > 0, got '5'"),
+    ({"normalize": "yes"}, r"policy\.json: normalize must be true or false, got 'yes'"),
+])
+def test_policy_fields_that_would_act_wrongly_are_refused_naming_file_and_field(
+    policy_copy: pathlib.Path, changes: dict[str, Any], expected: str,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """A task esdrl has no env for, or a clip that is not a positive number, was accepted
+    and ran at success 0.0."""
+    _edit_meta(policy_copy, **changes)
+    with pytest.raises(CheckpointError, match=expected):
+        load_policy(policy_copy)
+    code, err = cli("eval", str(policy_copy), "--episodes", "1", capsys=capsys)
+    assert code == 2 and re.search(expected, one_line(err))
+
+
+@pytest.mark.parametrize(("name", "folder", "task"), [
+    ("push-30", "ladder/push-30", "push"), ("pick-and-place-70", "ladder/pick-and-place-70",
+                                            "pick-and-place"),
+    ("push-dr", "dr/push", "push"), ("dr/push", "dr/push", "push"),
+    ("dr/pick-and-place", "dr/pick-and-place", "pick-and-place"),
+    ("fetch-push", "fetch-push", "push"), ("push-top", "fetch-push", "push"),
+    ("pick-and-place", "fetch-pick-and-place", "pick-and-place"),
+])
+def test_every_shipped_policy_loads_by_its_rung_name_and_its_folder(
+    name: str, folder: str, task: str, tmp_path: pathlib.Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The names ``esdrl ladder`` prints and the atlas records, and the folders, through the
+    loader registry and ``pretrained_policy`` alike (before: tasks and top folders only)."""
+    from esdrl.envs import TASKS
+    from esdrl.rl.loaders import load_policy_arg
+    from esdrl.rl.pretrained import POLICIES_DIR, pretrained_dir, pretrained_policy
+
+    monkeypatch.chdir(tmp_path)  # from any folder
+    assert pretrained_dir(name) == POLICIES_DIR / folder
+    for pi in (load_policy_arg(name), load_policy_arg(name, task=task), pretrained_policy(name)):
+        assert isinstance(pi, esdrl.rl.Policy) and pi.env_id == TASKS[task]
+        assert pi.meta["weights_sha256"] == json.loads(
+            (POLICIES_DIR / folder / "policy.json").read_text())["weights_sha256"]
+    other = next(t for t in TASKS if t != task)
+    with pytest.raises(ValueError, match=f"is the shipped '{task}' policy, not one for"):
+        load_policy_arg(name, task=other)
+
+
+def test_esdrl_eval_runs_a_ladder_rung_and_a_dr_policy_by_name(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    for name in ("push-30", "dr/push"):
+        code, out, err = _esdrl(capsys, "eval", name, "--episodes", "1", "--json")
+        assert code == 0, err
+        res = json.loads(out)
+        assert res["env_id"] == "esdrl/FetchPush-v0" and res["episodes"] == 1
 
 
 def test_no_pickle_in_any_load_path() -> None:

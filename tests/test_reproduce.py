@@ -141,6 +141,55 @@ def test_worker_processes_give_the_same_episodes_as_one_process(
     assert a == b
 
 
+def test_reproduce_takes_a_callable_and_a_plugin_loaders_policy(
+    tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """``--policy-push`` goes through the loader registry like ``esdrl eval``'s POLICY
+    (before: "neither an SB3 .zip nor a shipped policy name"). A callable's episodes are
+    keyed by its module's source, so editing the function computes them again."""
+    import sys
+
+    from esdrl.cli.app import main
+    from esdrl.experiments.jobs import LOADER_FILE
+    from esdrl.rl import loaders
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "path", list(sys.path))
+    monkeypatch.setitem(loaders._LOADERS, "const", loaders.PolicyLoader(
+        "const", lambda s: s == "const-policy",
+        lambda s, task: lambda obs: np.full(4, 0.5, dtype=np.float32)))
+    act = "def pi(obs):\n    return [0.0, 0.0, {}, 0.0]\n"
+    (tmp_path / "mypol.py").write_text(act.format(1.0))
+    args = ["reproduce", "--quick", "--experiments", "E1", "--controllers", "rl", "--seeds",
+            "1", "--max-horizon", "4", "--no-figures", "--no-progress"]
+
+    def run(policy: str, out: str) -> dict[str, object]:
+        capsys.readouterr()
+        code = main([*args, "--policy-push", policy, "--out", out])
+        captured = capsys.readouterr()
+        assert code == 0, captured.err
+        assert "1 computed now" in captured.out, captured.out
+        return json.loads((tmp_path / out / "run.json").read_text())["policies"]["push"]
+
+    try:
+        first = run("mypol:pi", "a")
+        sys.modules.pop("mypol")
+        (tmp_path / "mypol.py").write_text(act.format(-1.0))  # another function
+        second = run("mypol:pi", "a")  # same folder, new episode
+        plugin = run("const-policy", "b")
+    finally:
+        sys.modules.pop("mypol", None)
+    assert first["source"] == second["source"] == "mypol:pi"
+    assert first["sha256"] != second["sha256"] and plugin["source"] == "const-policy"
+    record = json.loads(next((tmp_path / "b" / "policies").glob(f"*/{LOADER_FILE}"))
+                        .read_text())
+    assert record["loader"] == "const" and record["argument"] == "const-policy"
+    d2 = {r["config"]["policy"]["sha256"]: r["final_d2"]
+          for r in read_jsonl(tmp_path / "a" / EPISODES_FILE)}
+    assert len(d2) == 2  # both functions' episodes, each under its own key
+
+
 def test_a_missing_shipped_policy_names_the_override_flag(
     tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

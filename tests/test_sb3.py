@@ -203,7 +203,7 @@ def test_policy_arguments_resolve_folders_zips_and_shipped_names(
     assert resolve_policy_source(pretrained_dir("push") / "policy.json")[0] == \
         pretrained_dir("push")
     with pytest.raises(ValueError, match=r"not found, and 'pusj' is neither .* \(shipped: "
-                       r"\['fetch-pick-and-place'"):
+                       r"pick-and-place, pick-and-place-30, .* push-dr, push-top, or a folder"):
         resolve_policy_source("pusj")
     with pytest.raises(ValueError, match="not one for 'pick-and-place'"):
         load_policy_source("push", task="pick-and-place")

@@ -16,10 +16,12 @@
                 [--backend {local,ray}] [--address HOST:PORT]
     esdrl atlas [--quick] [--out DIR] [--jobs N] [--backend {local,ray}] [--address HOST:PORT]
 
-A policy P is a folder written by ``esdrl train``, a shipped name (``push``,
-``pick-and-place``), a Stable-Baselines3 ``.zip`` (see :mod:`esdrl.rl.sb3`), a
-``module:function`` callable obs -> action, or what a registered loader takes
-(:mod:`esdrl.rl.loaders`). Every command takes ``--plugin MODULE`` (:mod:`esdrl.plugins`).
+A policy P, wherever a command takes one, is a folder written by ``esdrl train``, a shipped
+name (``push``, ``pick-and-place``, a rung such as ``push-30`` or ``push-dr``, a folder such
+as ``dr/push``), a Stable-Baselines3 ``.zip`` (see :mod:`esdrl.rl.sb3`), a
+``module:function`` callable obs -> action (the current folder importable), or what a
+registered loader takes: all through the one registry, :mod:`esdrl.rl.loaders`. Every
+command takes ``--plugin MODULE`` (:mod:`esdrl.plugins`).
 
 Building the parser imports nothing heavier than Gymnasium (``esdrl --help`` and every
 ``esdrl CMD --help`` answer at once); each command imports what it needs when it runs, after
@@ -357,8 +359,7 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("eval", help="success rate of a trained policy in distribution",
                        parents=[plug])
     e.add_argument("policy", metavar="POLICY",
-                   help="policy folder, shipped name (push, pick-and-place), SB3 .zip or "
-                   "module:function (any callable obs -> action)")
+                   help=cli_checks.POLICY_HELP)
     e.add_argument("--task", default=None, choices=sorted(TASKS),
                    help="task of the policy (needed for an SB3 .zip or a callable)")
     e.add_argument("--env", default=None, metavar="ID",
@@ -392,8 +393,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--video", default=None, metavar="OUT",
                    help="output file, .gif (Pillow) or .mp4 (pip install 'esdrl[video]')")
     r.add_argument("--policy", default=None, metavar="P",
-                   help="policy for the cell's task (default: the shipped one): folder, "
-                   "shipped name, SB3 .zip or module:function")
+                   help="policy for the cell's task (default: the shipped one): "
+                   + cli_checks.POLICY_HELP)
     r.add_argument("--task", default=None, choices=sorted(TASKS),
                    help="the task of a Gymnasium id esdrl does not know (policy, ES setting)")
     r.add_argument("--env-kwargs", default=None, metavar="JSON",

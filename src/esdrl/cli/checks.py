@@ -10,6 +10,9 @@ never a traceback or a silent default:
   :func:`floats`): ``--families push-mass,push-mass`` would count one cell twice, and
   ``--rungs ''`` is not "all" (leave the option out for that);
 * ``--env-kwargs`` is a JSON object (:func:`env_kwargs`);
+* a **policy** argument (``esdrl eval POLICY``, every ``--policy*``) is whatever the loader
+  registry takes (:data:`POLICY_HELP` says what, for the help of each), checked by the
+  loader that takes it (:mod:`esdrl.rl.loaders`);
 * a rollout's **frame** is finite and within what MuJoCo's offscreen framebuffer allows
   (:func:`frame`, bounds from :mod:`esdrl.experiments.rollout`).
 
@@ -27,6 +30,11 @@ from collections.abc import Callable
 from typing import Any, TypeVar
 
 from esdrl.rl.seeding import check_seed
+
+#: What every policy argument takes (:mod:`esdrl.rl.loaders`), for the options' help.
+POLICY_HELP = ("policy folder, shipped name (push, pick-and-place, push-30, push-dr, dr/push, "
+               "...), SB3 .zip, module:function (any callable obs -> action) or a plugin "
+               "loader's argument")
 
 __all__ = ["env_kwargs", "floats", "frame", "ints", "ladder", "names",
            "rollout_options", "seed"]

@@ -27,7 +27,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from esdrl.cli.checks import env_kwargs, ints, names
+from esdrl.cli.checks import POLICY_HELP, env_kwargs, ints, names
 
 if TYPE_CHECKING:
     from esdrl.experiments.runner import RunOptions
@@ -261,9 +261,9 @@ def add_subcommands(sub: Any, *, parents: list[argparse.ArgumentParser] | None =
     r.add_argument("--max-horizon", type=int, default=None, metavar="N",
                    help="cut every episode to at most N steps (quick checks; new episodes)")
     r.add_argument("--policy-push", default=None, metavar="P",
-                   help="push policy: folder, shipped name or SB3 .zip (default: shipped)")
+                   help="push policy (default: the shipped one): " + POLICY_HELP)
     r.add_argument("--policy-pnp", default=None, metavar="P",
-                   help="pick-and-place policy: folder, shipped name or SB3 .zip")
+                   help="pick-and-place policy (default: the shipped one): " + POLICY_HELP)
     r.add_argument("--settings", default=None, metavar="FILE",
                    help="your ES settings (JSON shaped like esdrl.experiments.settings."
                    "ES_SETTINGS; entries left out keep the shipped ones)")
@@ -310,8 +310,10 @@ def add_subcommands(sub: Any, *, parents: list[argparse.ArgumentParser] | None =
                    help="stop cleanly after this much wall-clock (resume: same command)")
     s.add_argument("--export-only", action="store_true",
                    help="run nothing; write the results from the journal in OUT")
-    s.add_argument("--policy-push", default=None, metavar="P")
-    s.add_argument("--policy-pnp", default=None, metavar="P")
+    s.add_argument("--policy-push", default=None, metavar="P",
+                   help="push policy (default: the shipped one): " + POLICY_HELP)
+    s.add_argument("--policy-pnp", default=None, metavar="P",
+                   help="pick-and-place policy (default: the shipped one): " + POLICY_HELP)
     s.add_argument("--no-progress", action="store_true")
     _add_backend(s)
     s.set_defaults(func=_cmd_sweep)

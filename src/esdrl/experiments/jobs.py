@@ -50,6 +50,7 @@ from esdrl.storage import atomic
 from esdrl.storage.lifetime import die_with_parent
 
 __all__ = [
+    "LOADER_FILE",
     "SB3_ZIP",
     "EpisodeJob",
     "PolicyRef",
@@ -85,20 +86,27 @@ class PolicyRef:
 
 
 SB3_ZIP = "sb3.zip"  # a Stable-Baselines3 model inside a snapshot (esdrl.rl.sb3)
+#: A policy a registered loader makes from its argument (``module:function``, a plugin's):
+#: JSON naming the loader, the argument and digests of the code and file behind it
+#: (:func:`esdrl.experiments.policies.snapshot_policy_arg`).
+LOADER_FILE = "policy-loader.json"
 _WEIGHTS, _META = "policy.safetensors", "policy.json"
 
 
 def policy_digest(files: Mapping[str, bytes]) -> str:
-    """A snapshot's identity: sha256 of the SB3 zip, or of the weights then the metadata."""
-    if SB3_ZIP in files:
-        return hashlib.sha256(files[SB3_ZIP]).hexdigest()
+    """A snapshot's identity: sha256 of the SB3 zip, of the loader record, or of the
+    weights then the metadata."""
+    for single in (SB3_ZIP, LOADER_FILE):
+        if single in files:
+            return hashlib.sha256(files[single]).hexdigest()
     return hashlib.sha256(files[_WEIGHTS] + files[_META]).hexdigest()
 
 
 def read_policy_folder(folder: Path) -> dict[str, bytes]:
     """The files that identify the policy in ``folder`` (a policy folder, or a snapshot
-    holding an SB3 zip), by name: what :func:`policy_digest` hashes."""
-    names = [SB3_ZIP] if (folder / SB3_ZIP).is_file() else [_WEIGHTS, _META]
+    holding an SB3 zip or a loader record), by name: what :func:`policy_digest` hashes."""
+    names = next(([n] for n in (SB3_ZIP, LOADER_FILE) if (folder / n).is_file()),
+                 [_WEIGHTS, _META])
     return {n: (folder / n).read_bytes() for n in names}
 
 
@@ -274,10 +282,29 @@ def _policy(ref: PolicyRef) -> PolicyFn:
         from esdrl.envs import TASKS
         from esdrl.rl import load_policy, policy_from_sb3
 
-        zip_path = Path(ref.path) / SB3_ZIP
-        _POLICIES[ref.path] = (policy_from_sb3(zip_path, task=ref.task) if zip_path.is_file()
-                               else load_policy(ref.path, env_id=TASKS[ref.task]))
+        folder = Path(ref.path)
+        if (folder / LOADER_FILE).is_file():
+            _POLICIES[ref.path] = _loader_policy(ref)
+        elif (folder / SB3_ZIP).is_file():
+            _POLICIES[ref.path] = policy_from_sb3(folder / SB3_ZIP, task=ref.task)
+        else:
+            _POLICIES[ref.path] = load_policy(folder, env_id=TASKS[ref.task])
     return _POLICIES[ref.path]
+
+
+def _loader_policy(ref: PolicyRef) -> PolicyFn:
+    """The policy a loader record names, made by that loader (registered in this process
+    too: the plugins are loaded by :func:`init_worker`)."""
+    from esdrl.rl.loaders import LOADERS
+
+    files = policy_files(ref)  # the record the driver wrote, unchanged
+    record = json.loads(files[LOADER_FILE])
+    name, argument = record["loader"], record["argument"]
+    if name not in LOADERS:
+        raise ValueError(f"policy {argument!r}: loader {name!r} is not registered in this "
+                         "worker (load the plugin that registers it: --plugin or "
+                         "ESDRL_PLUGINS)")
+    return LOADERS[name].load(argument, ref.task)
 
 
 def _env(spec: EnvSpec) -> Any:

@@ -56,6 +56,7 @@ __all__ = [
     "check_one_evidence_base",
     "episode_definition_sha256",
     "policy_record",
+    "portable_source",
     "read_run_json",
     "shipped_provenance",
     "stale_fields",
@@ -117,8 +118,16 @@ def episode_definition_sha256() -> str:
 
 def policy_record(ref: PolicyRef, relative_to: Path) -> dict[str, Any]:
     """A policy snapshot as outputs in ``relative_to`` name it."""
-    return {**ref.to_dict(),
-            "source": portable_path(ref.source, relative_to) if ref.source else ""}
+    return {**ref.to_dict(), "source": portable_source(ref.source, relative_to)}
+
+
+def portable_source(source: str, relative_to: Path) -> str:
+    """A policy argument as outputs in ``relative_to`` name it: a path portably
+    (:func:`~esdrl.storage.outdir.portable_path`), anything else (a shipped name,
+    ``module:function``, a plugin loader's argument) as given."""
+    if not source or not Path(source).exists():
+        return source
+    return portable_path(source, relative_to)
 
 
 def shipped_provenance() -> dict[str, Any]:

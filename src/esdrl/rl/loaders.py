@@ -8,15 +8,23 @@ A loader says which arguments it takes (``accepts``) and how to load one for a t
 loader        argument
 ============  ==============================================================================
 ``esdrl``     a policy folder (``policy.json``), a Stable-Baselines3 ``.zip`` or a shipped
-              name (``push``, ``pick-and-place``): :mod:`esdrl.rl.pretrained`
+              name (``push``, ``push-30``, ``push-dr``, ``dr/push``, ...):
+              :mod:`esdrl.rl.pretrained`
 ``callable``  ``module:function``: any importable callable taking the observation dict
               (``observation``, ``achieved_goal``, ``desired_goal``) and returning the
               4 actions in [-1, 1]; ``module:factory()`` calls a zero-argument factory
-              first and uses what it returns
+              first and uses what it returns. The current folder is importable, as with
+              ``python -m``
 ============  ==============================================================================
 
 Your own kind of policy (an ONNX file, a policy server) is one :func:`register_policy_loader`
-call, usually in a plugin (:mod:`esdrl.plugins`).
+call, usually in a plugin (:mod:`esdrl.plugins`). This registry is the one door: ``esdrl
+eval POLICY``, every ``--policy*`` option of every command (``rollout``, ``atlas``,
+``reproduce``, ``sweep``), :func:`esdrl.rl.pretrained_policy` for shipped names and
+:func:`load_policy_arg` in Python all resolve a policy here. A run whose episodes run in
+workers snapshots a policy a loader of its own makes by its argument
+(:func:`esdrl.experiments.jobs.snapshot_policy`); the workers load it through the same
+loader.
 
 Loading a *file* never runs code from it (the ``esdrl`` loader parses JSON, safetensors
 and SB3 zips); ``module:function`` imports that module, as ``--plugin`` does: it is code
@@ -26,6 +34,8 @@ you name, on purpose.
 from __future__ import annotations
 
 import importlib
+import os
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -117,28 +127,64 @@ def _callable_accepts(spec: str) -> bool:
     return all(p.isidentifier() for p in (*module.split("."), *attr.split(".")))
 
 
+def _import_user_module(module: str) -> Any:
+    """Import ``module`` with the current folder importable (appended to ``sys.path``,
+    like ``python -m``; worker processes inherit it). What the module's import raises is
+    the caller's to word."""
+    cwd = os.getcwd()
+    if cwd not in sys.path and "" not in sys.path:
+        sys.path.append(cwd)
+    importlib.invalidate_caches()
+    return importlib.import_module(module)
+
+
 def _callable_load(spec: str, task: str | None) -> PolicyFn:
     module, attr, call = _split_callable(spec)
     try:
-        obj: Any = importlib.import_module(module)
-    except ImportError as err:
-        raise ValueError(f"policy {spec!r}: cannot import module {module!r} ({err})") from None
+        obj: Any = _import_user_module(module)
+    except ModuleNotFoundError as err:
+        if err.name is not None and module.startswith(err.name) and (
+                module == err.name or module[len(err.name)] == "."):
+            raise ValueError(f"policy {spec!r}: no module named {err.name!r} (the current "
+                             "folder and the installed packages were searched)") from None
+        raise ValueError(f"policy {spec!r}: importing module {module!r} failed: "
+                         f"{_one_line(err)}") from None
+    except SyntaxError as err:
+        raise ValueError(f"policy {spec!r}: module {module!r} has a syntax error: "
+                         f"{err.filename}:{err.lineno}: {err.msg}") from None
+    except (Exception, SystemExit, KeyboardInterrupt) as err:
+        raise ValueError(f"policy {spec!r}: importing module {module!r} failed: "
+                         f"{_one_line(err)}") from None
     for part in attr.split("."):
         if not hasattr(obj, part):
             raise ValueError(f"policy {spec!r}: module {module!r} has no {attr!r}")
         obj = getattr(obj, part)
     if call:
-        obj = obj()
+        if not callable(obj):
+            raise ValueError(f"policy {spec!r}: {module}.{attr} is of type "
+                             f"{type(obj).__name__}, not a factory to call")
+        try:
+            obj = obj()
+        except (Exception, SystemExit, KeyboardInterrupt) as err:
+            raise ValueError(f"policy {spec!r}: the factory {module}.{attr}() failed: "
+                             f"{_one_line(err)}") from None
     if not callable(obj):
-        raise ValueError(f"policy {spec!r}: {type(obj).__name__} is not callable "
-                         "(obs -> action)")
+        raise ValueError(f"policy {spec!r}: {module}.{attr}{'()' if call else ''} is of type "
+                         f"{type(obj).__name__}, not a callable obs -> action")
     policy: PolicyFn = obj
     return policy
 
 
+def _one_line(err: BaseException) -> str:
+    """``Type: message`` on one line."""
+    msg = " ".join(str(err).split())
+    return f"{type(err).__name__}: {msg}" if msg else type(err).__name__
+
+
 register_policy_loader(PolicyLoader(
     "esdrl", _esdrl_accepts, _esdrl_load,
-    description="a policy folder, an SB3 .zip or a shipped name (push, pick-and-place)"))
+    description="a policy folder, an SB3 .zip or a shipped name (push, push-30, push-dr, "
+    "dr/push, ...)"))
 register_policy_loader(PolicyLoader(
     "callable", _callable_accepts, _callable_load,
     description="module:function, any callable obs -> action (module:factory() to call a "

@@ -387,10 +387,22 @@ def load_policy(path: str | Path, *, env_id: str | None = None) -> Policy:
         raise CheckpointError(f"{meta_path}: hidden must be a list of 1 to {MAX_LAYERS} layer "
                               f"widths, got {raw_hidden!r}")
     hidden = tuple(_size({"hidden": h}, "hidden", meta_path) for h in raw_hidden)
-    try:
-        clip = float(meta.get("clip_obs", 5.0))
-    except (TypeError, ValueError) as err:
-        raise CheckpointError(f"{meta_path}: malformed clip_obs ({err})") from None
+    task = meta.get("task")
+    if task is not None:
+        from esdrl.envs import TASKS
+
+        if task not in TASKS:
+            raise CheckpointError(f"{meta_path}: task must be one of {sorted(TASKS)}, got "
+                                  f"{task!r}")
+    clip = meta.get("clip_obs", 5.0)
+    if isinstance(clip, bool) or not isinstance(clip, int | float) or not (
+            math.isfinite(clip) and clip > 0):
+        raise CheckpointError(f"{meta_path}: clip_obs must be a finite number > 0, got "
+                              f"{clip!r}")
+    clip = float(clip)
+    if not isinstance(meta.get("normalize", False), bool):
+        raise CheckpointError(f"{meta_path}: normalize must be true or false, got "
+                              f"{meta['normalize']!r}")
     # Checksums are not optional: a policy without one is not evaluated unchecked.
     if "weights_sha256" not in meta:
         raise CheckpointError(f"{meta_path}: no weights_sha256 (written by an esdrl from "

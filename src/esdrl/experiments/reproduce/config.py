@@ -31,7 +31,8 @@ class ReproduceConfig(RecipeConfig):
     controllers: tuple[str, ...] = field(default_factory=controller_names)
     """Default: every registered controller (a plugin's included)."""
     policy_push: str | None = None
-    """Policy for push (folder, shipped name or SB3 ``.zip``); default the shipped one."""
+    """Policy for push, any policy argument (:mod:`esdrl.rl.loaders`); default the shipped
+    one."""
     policy_pnp: str | None = None
     """Policy for pick-and-place; default the shipped one."""
     reacquire_after: int = DEFAULT_REACQUIRE_AFTER

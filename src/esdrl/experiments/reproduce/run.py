@@ -37,6 +37,7 @@ from esdrl.experiments.policies import resolve_policies
 from esdrl.experiments.provenance import (
     check_one_evidence_base,
     policy_record,
+    portable_source,
     write_run_json,
 )
 from esdrl.experiments.reproduce.claims import report_findings
@@ -46,7 +47,7 @@ from esdrl.experiments.runner import backend_session, execute
 from esdrl.experiments.settings import ALT_READING_SETTINGS, es_params, settings_sha256
 from esdrl.experiments.specs import Variant, experiment_variants
 from esdrl.storage import atomic
-from esdrl.storage.outdir import output_dir, portable_path
+from esdrl.storage.outdir import output_dir
 
 __all__ = [
     "CSV_FIELDS",
@@ -172,7 +173,7 @@ def _reproduce(out: Path, cfg: ReproduceConfig) -> ReproduceResult:
     config = cfg.to_dict()
     for k in ("policy_push", "policy_pnp", "sweep_file"):
         if config.get(k):
-            config[k] = portable_path(config[k], out)
+            config[k] = portable_source(config[k], out)
     info = {
         "config": config,
         "policies": {k: policy_record(v, out) for k, v in policies.items()},

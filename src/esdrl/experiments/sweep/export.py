@@ -27,7 +27,12 @@ from matplotlib.figure import Figure
 from esdrl.experiments.families import SPLIT
 from esdrl.experiments.jobs import PolicyRef
 from esdrl.experiments.palette import save_figure
-from esdrl.experiments.provenance import policy_record, read_run_json, write_run_json
+from esdrl.experiments.provenance import (
+    policy_record,
+    portable_source,
+    read_run_json,
+    write_run_json,
+)
 from esdrl.experiments.settings import (
     ALT_READING_SETTINGS,
     ES_SETTINGS,
@@ -54,7 +59,6 @@ from esdrl.experiments.sweep.study import (
     open_journal,
 )
 from esdrl.storage import atomic
-from esdrl.storage.outdir import portable_path
 
 __all__ = ["FORMAT", "check_run_json", "choose", "export", "numbered_trials",
            "plot_optuna_sweep", "read_results"]
@@ -258,7 +262,7 @@ def _write_run_json(results: Path, cfg: OptunaSweepConfig, summary: Mapping[str,
     config = cfg.to_dict()
     for k in ("policy_push", "policy_pnp"):
         if config.get(k):
-            config[k] = portable_path(config[k], results.parent)
+            config[k] = portable_source(config[k], results.parent)
     write_run_json(results.parent, {
         "results": results.with_suffix(".json").name, "config": config,
         "seeds": summary["seeds"], "run": summary["run"],
