@@ -162,8 +162,8 @@ def test_every_shipped_policy_loads_by_its_rung_name_and_its_folder(
     """The names ``esdrl ladder`` prints and the atlas records, and the folders, through the
     loader registry and ``pretrained_policy`` alike (before: tasks and top folders only)."""
     from esdrl.envs import TASKS
-    from esdrl.rl.loaders import load_policy_arg
-    from esdrl.rl.pretrained import POLICIES_DIR, pretrained_dir, pretrained_policy
+    from esdrl.rl import load_policy_arg, pretrained_policy
+    from esdrl.rl.pretrained import POLICIES_DIR, pretrained_dir
 
     monkeypatch.chdir(tmp_path)  # from any folder
     assert pretrained_dir(name) == POLICIES_DIR / folder

@@ -4,6 +4,9 @@
 * :func:`ddpg_update` -- the gradient step, next to the paper's equations.
 * :func:`load_policy` -- a shipped or trained policy as a callable obs dict -> action.
 * :func:`policy_from_sb3` -- a Stable-Baselines3 DDPG/TD3/SAC model as such a callable.
+* :func:`load_policy_arg` -- any policy argument (a folder, a shipped name such as
+  ``push-30``, an SB3 zip, ``module:function``, a plugin loader's) as such a callable: the
+  one door every command's policy options go through (:mod:`esdrl.rl.loaders`).
 * :func:`register_policy_loader` -- your own kind of policy argument (``--policy``).
 
 The names load on first use (torch with them), so ``from esdrl.rl.config import
@@ -20,7 +23,7 @@ if TYPE_CHECKING:
     from esdrl.rl.checkpoint import CheckpointError
     from esdrl.rl.config import PRESETS, TrainConfig, preset
     from esdrl.rl.ddpg import Batch, DDPGAgent, ddpg_update
-    from esdrl.rl.loaders import register_policy_loader
+    from esdrl.rl.loaders import load_policy_arg, register_policy_loader
     from esdrl.rl.policy import Policy, load_policy
     from esdrl.rl.pretrained import pretrained_policy
     from esdrl.rl.sb3 import SB3Policy, policy_from_sb3
@@ -38,6 +41,7 @@ __all__ = [
     "Trainer",
     "ddpg_update",
     "load_policy",
+    "load_policy_arg",
     "policy_from_sb3",
     "preset",
     "pretrained_policy",
@@ -53,6 +57,7 @@ __getattr__, __dir__ = _lazy.attributes(__name__, {
     "Batch": "esdrl.rl.ddpg",
     "DDPGAgent": "esdrl.rl.ddpg",
     "ddpg_update": "esdrl.rl.ddpg",
+    "load_policy_arg": "esdrl.rl.loaders",
     "register_policy_loader": "esdrl.rl.loaders",
     "Policy": "esdrl.rl.policy",
     "load_policy": "esdrl.rl.policy",
