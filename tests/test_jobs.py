@@ -100,3 +100,32 @@ def test_reproduce_workers_ignore_ctrl_c_so_the_driver_alone_stops() -> None:
     with mp.get_context("spawn").Pool(1, initializer=init_worker) as pool:
         assert pool.apply(signal.getsignal, (signal.SIGINT,)) == signal.SIG_IGN
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # driver unchanged
+
+
+def test_a_shipped_policy_snapshots_alike_by_every_name_and_a_loaders_by_its_record(
+    tmp_path: Any, monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """By task, rung name or folder, a shipped policy is the same snapshot as the default
+    (so the episode keys of shipped policies do not depend on the name); a loader's policy
+    is a record the worker loads with that loader, refused once edited."""
+    import json
+
+    import numpy as np
+
+    from esdrl.experiments import jobs
+    from esdrl.experiments.policies import resolve_policies, snapshot_policy_arg
+    from esdrl.rl import loaders
+
+    default = resolve_policies(["push"], tmp_path)["push"]
+    for name in ("push", "push-top", "fetch-push"):
+        assert snapshot_policy_arg("push", name, tmp_path / "policies").sha256 == default.sha256
+    monkeypatch.setitem(loaders._LOADERS, "half", loaders.PolicyLoader(
+        "half", lambda s: s == "half", lambda s, task: lambda obs: np.full(4, 0.5)))
+    ref = snapshot_policy_arg("push", "half", tmp_path / "policies")
+    record = tmp_path / "policies" / f"push-{ref.sha256[:12]}" / jobs.LOADER_FILE
+    assert json.loads(record.read_text())["loader"] == "half"
+    assert list(jobs._policy(ref)({})) == [0.5] * 4
+    jobs._POLICIES.pop(ref.path)
+    record.write_text(record.read_text().replace('"half"', '"other"'))
+    with pytest.raises(ValueError, match="do not match sha256"):
+        jobs._policy(ref)
