@@ -263,3 +263,37 @@ def test_jobs_default_to_every_available_core() -> None:
     p = build_parser()
     for cmd in ("reproduce", "atlas", "sweep"):
         assert p.parse_args([cmd]).jobs == cores
+
+
+def test_check_env_says_what_a_stock_fetch_id_supports(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, err = _esdrl(capsys, "check-env", "FetchPush-v4")
+    assert code == 0, err
+    assert "FetchPush-v4 (task push): a goal env" in out
+    lines = {ln.split()[0]: ln for ln in out.splitlines()[1:] if ln.startswith("  ")}
+    assert "derived" in lines["d1"] and "derived" in lines["contact"]
+    assert lines["es-rescue"].endswith("yes") and lines["push-mass"].endswith("yes")
+    assert "not a wrapper shift" in lines["push-far-friction"]
+
+
+def test_check_env_refuses_contact_controllers_on_a_goal_env_without_contact(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from test_goal_env import POINT_ID
+
+    code, out, err = _esdrl(capsys, "check-env", POINT_ID, "--task", "push")
+    assert code == 0, err
+    lines = {ln.split()[0]: ln for ln in out.splitlines()[1:] if ln.startswith("  ")}
+    assert lines["rl"].endswith("yes") and lines["es"].endswith("yes")
+    assert "no: needs info['contact']" in lines["es-drl"] and "no MuJoCo" in lines["es-drl"]
+    assert "no: needs info['contact']" in lines["es-rescue"]
+    assert "missing" in lines["d1"]
+
+
+def test_check_env_of_no_goal_env_exits_1_and_bad_input_2(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = _esdrl(capsys, "check-env", "CartPole-v1", "--task", "push")
+    assert code == 1 and "is not a goal env" in out and len(out.strip().splitlines()) == 1
+    code, err = cli("check-env", "Nope-v0", capsys=capsys)
+    assert code == 2 and "'Nope-v0': not a registered Gymnasium id" in one_line(err)
+    code, err = cli("check-env", "FetchPush-v4", "--env-kwargs", "[1]", capsys=capsys)
+    assert code == 2 and "--env-kwargs" in one_line(err)

@@ -9,6 +9,7 @@
                       [--env ID] [--env-kwargs JSON]
     esdrl rollout SCENARIO|ID --controller rl,es-drl [--policy P] [--seed S] --video OUT.gif
                   [--env-kwargs JSON] [--task T] | esdrl rollout --list
+    esdrl check-env ID [--task T] [--env-kwargs JSON]
     esdrl scenarios [--out DIR]
     esdrl reproduce [--quick] [--out DIR] [--jobs N] [--policy-push P] [--policy-pnp P]
                     [--settings FILE] [--backend {local,ray}] [--address HOST:PORT]
@@ -167,6 +168,20 @@ def _cmd_eval(args: argparse.Namespace) -> int:
               f"{res.episodes} episodes; final d2 mean {res.mean_final_d2:.4f} m, median "
               f"{res.median_final_d2:.4f} m")
     return 0
+
+
+def _cmd_check_env(args: argparse.Namespace) -> int:
+    from esdrl.experiments.envcheck import check_goal_env
+
+    try:
+        kwargs = cli_checks.env_kwargs(args.env_kwargs)
+        _check_env_id(args.env)
+        report = check_goal_env(args.env, kwargs, task=args.task)
+    except ValueError as err:
+        print(f"esdrl check-env: error: {err}", file=sys.stderr)
+        return 2
+    print("\n".join(report.lines()))
+    return 0 if report.ok else 1
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
@@ -408,6 +423,22 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--height", type=int, default=240, help="panel height (pixels)")
     r.add_argument("--force", action="store_true", help="replace OUT if it exists")
     r.set_defaults(func=_cmd_rollout)
+
+    ce = sub.add_parser(
+        "check-env", help="which controllers and shift families an env supports, and why",
+        parents=[plug],
+        description="Build the env as the experiments do, reset it once and say what its "
+        "info gives each key esdrl reads (reported, derived and how, or missing and why), "
+        "which registered controllers can run on it and which shift families can shift it. "
+        "Any goal env (observation dict with observation, achieved_goal, desired_goal) "
+        "works; exit 0, or 1 if esdrl cannot run it.")
+    ce.add_argument("env", metavar="ID", help="a registered Gymnasium id, e.g. FetchPush-v4")
+    ce.add_argument("--task", default=None, choices=sorted(TASKS),
+                    help="the task of an id esdrl does not know (its controllers' switch "
+                    "signal, its families)")
+    ce.add_argument("--env-kwargs", default=None, metavar="JSON",
+                    help="gym.make keywords as a JSON object")
+    ce.set_defaults(func=_cmd_check_env)
 
     s = sub.add_parser("scenarios", help="write a top-down map (PNG) of each distribution-shift "
                        "scenario and print its key numbers", parents=[plug])

@@ -85,6 +85,7 @@ __all__ = [
     "beta_switch",
     "controller_names",
     "controller_spec",
+    "info_needs",
     "make_controller",
     "reacquire_switch",
     "register",
@@ -138,6 +139,10 @@ class ControllerSpec:
     """Display name in reports and figures (None: the name)."""
     color: str | None = None
     """Matplotlib colour in figures (None: a spare one of its own)."""
+    needs: tuple[str, ...] = ("switch",)
+    """The ``info`` keys it reads besides ``d2`` (``"switch"``: the task's switch signal,
+    contact or grasp; ``"d1"``: the gripper-to-block distance). An env without one is
+    refused in one line (:func:`info_needs`, ``esdrl check-env``)."""
     revision: int = 1
     """The version of what the controller's code does with its parameters: part of every
     episode's config, so bumping it after a change that alters its episodes recomputes
@@ -213,10 +218,10 @@ def controller_names() -> tuple[str, ...]:
 for _spec in (
     ControllerSpec(
         "rl", lambda pol, p, task, ra: RLController(_need(pol, "rl")), None, None,
-        baseline=True, label="RL-only", color="#1f77b4"),
+        needs=(), baseline=True, label="RL-only", color="#1f77b4"),
     ControllerSpec(
         "es", lambda pol, p, task, ra: ESController(p), "es", ESParams, needs_policy=False,
-        label="ES-only", color="#7f7f7f"),
+        needs=(), label="ES-only", color="#7f7f7f"),
     ControllerSpec(
         "es-drl", lambda pol, p, task, ra: ESDRLController(_need(pol, "es-drl"), p, task=task),
         "es-drl", ESParams, has_switch=True, method=True, label="ES-DRL", color="#d62728"),
@@ -236,7 +241,8 @@ for _spec in (
     ControllerSpec(
         "es-rescue",
         lambda pol, p, task, ra: ESRescueController(_need(pol, "es-rescue"), p, task=task),
-        "es-rescue", RescueParams, has_switch=True, hands_over_on="failure", label="ES-rescue",
+        "es-rescue", RescueParams, has_switch=True, hands_over_on="failure",
+        needs=("switch", "d1"), label="ES-rescue",
         color="#17becf"),
 ):
     register(_spec)
@@ -260,6 +266,17 @@ def controller_spec(name: str) -> ControllerSpec:
     if name not in REGISTRY:
         raise ValueError(f"controller must be one of {controller_names()}, got {name!r}")
     return REGISTRY[name]
+
+
+def info_needs(name: str, task: str) -> tuple[str, ...]:
+    """The ``info`` keys controller ``name`` reads on ``task`` besides ``d2``
+    (:attr:`ControllerSpec.needs`, the switch signal named).
+
+    >>> info_needs("es-rescue", "pick-and-place")
+    ('grasp', 'd1')
+    """
+    signal = switch_signal(task)
+    return tuple(signal if k == "switch" else k for k in controller_spec(name).needs)
 
 
 def make_controller(

@@ -45,8 +45,10 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
+from numpy.typing import NDArray
 
-__all__ = ["CONTACT_SENSING", "CONTACT_SENSORS", "ContactSensing", "add_contact_sensors"]
+__all__ = ["CONTACT_SENSING", "CONTACT_SENSORS", "ContactSensing", "add_contact_sensors",
+           "subtree_geoms", "touching"]
 
 _GRIPPER_BODY = "robot0:gripper_link"
 _FINGER_GEOMS = ("robot0:l_gripper_finger_link", "robot0:r_gripper_finger_link")
@@ -100,6 +102,37 @@ def _contact_sensor_ids(model: mujoco.MjModel) -> list[int] | None:
     return ids
 
 
+def subtree_geoms(model: mujoco.MjModel, root: int) -> NDArray[np.int64]:
+    """Ids of the geoms on body ``root``'s kinematic subtree (the gripper: palm, fingers)."""
+    in_subtree = np.zeros(model.nbody, dtype=bool)
+    for b in range(model.nbody):
+        a = b
+        while a > 0 and a != root:
+            a = model.body_parentid[a]
+        in_subtree[b] = a == root
+    return np.flatnonzero(in_subtree[model.geom_bodyid])
+
+
+def touching(data: mujoco.MjData, obj_geom: int, gripper: set[int],
+             fingers: set[int]) -> tuple[bool, bool]:
+    """(contact, grasp) in ``data``'s active contact list: some geom of ``gripper`` touches
+    geom ``obj_geom``; every geom of ``fingers`` does."""
+    contact = False
+    seen: set[int] = set()
+    # A Python loop over ~15 pairs beats a dozen numpy calls on arrays this small.
+    for g1, g2 in data.contact.geom.tolist():
+        if g1 == obj_geom:
+            other = g2
+        elif g2 == obj_geom:
+            other = g1
+        else:
+            continue
+        if other in gripper:
+            contact = True
+            seen.add(other)
+    return contact, fingers <= seen
+
+
 class ContactSensing:
     """The step's substeps, and whether the gripper touched and grasped the block in them.
     Mixed into :class:`~esdrl.envs.fetch.FastFetchMixin`, which calls :meth:`_cache_contact`;
@@ -120,13 +153,7 @@ class ContactSensing:
         )
         # Every geom on the gripper's kinematic subtree (palm, fingers) counts as gripper.
         root = mujoco.mj_name2id(m, obj.mjOBJ_BODY, _GRIPPER_BODY)
-        in_subtree = np.zeros(m.nbody, dtype=bool)
-        for b in range(m.nbody):
-            a = b
-            while a > 0 and a != root:
-                a = m.body_parentid[a]
-            in_subtree[b] = a == root
-        gripper_geoms = np.flatnonzero(in_subtree[m.geom_bodyid])
+        gripper_geoms = subtree_geoms(m, root)
         self._gripper_geom_set = {int(g) for g in gripper_geoms}
         # Contact gates (cheap tests that skip the contact-list scan at a substep where no
         # gripper geom can touch the block). Coarse: the gripper body is farther from the
@@ -176,21 +203,7 @@ class ContactSensing:
         Read from MuJoCo's active contact list (``data.contact[:ncon]``); a contact within
         the geoms' margin is active and counts.
         """
-        obj_geom, gripper, fingers = self._obj_geom, self._gripper_geom_set, self._finger_set
-        contact = False
-        touching: set[int] = set()
-        # A Python loop over ~15 pairs beats a dozen numpy calls on arrays this small.
-        for g1, g2 in self.data.contact.geom.tolist():
-            if g1 == obj_geom:
-                other = g2
-            elif g2 == obj_geom:
-                other = g1
-            else:
-                continue
-            if other in gripper:
-                contact = True
-                touching.add(other)
-        return contact, fingers <= touching
+        return touching(self.data, self._obj_geom, self._gripper_geom_set, self._finger_set)
 
     def _contact_end(self) -> tuple[bool, bool]:
         """(contact, grasp) in the state the step ended in."""

@@ -34,12 +34,14 @@ if TYPE_CHECKING:
 __all__ = [
     "EPISODE_STEPS",
     "SCENARIOS",
+    "STOCK_TASKS",
     "TASKS",
     "WRAPPERS",
     "Scenario",
     "check_env_id",
     "env_task",
     "esdrl_ids",
+    "is_registered",
     "load_attr",
     "make_scenario",
     "register_envs",
@@ -259,17 +261,46 @@ def esdrl_ids() -> list[str]:
     return sorted(i for i in gym.registry if i.startswith("esdrl/"))
 
 
+def is_registered(env_id: str) -> bool:
+    """Whether ``env_id`` is a registered Gymnasium id, Gymnasium-Robotics' own included:
+    an id not registered yet registers them first (``gym.register_envs``, once; only then is
+    Gymnasium-Robotics imported), so ``FetchPush-v4`` is known wherever esdrl takes an id."""
+    if env_id in gym.registry:
+        return True
+    _register_robotics()
+    return env_id in gym.registry
+
+
+def _register_robotics() -> None:
+    import contextlib
+    import io
+
+    # Gymnasium-Robotics prints a notice about its Adroit tasks on import (esdrl.envs.fetch).
+    with contextlib.redirect_stderr(io.StringIO()):
+        import gymnasium_robotics
+    gym.register_envs(gymnasium_robotics)
+
+
 def check_env_id(env_id: str, what: str = "env", hint: str = "a plugin may register more") -> None:
-    """A ``ValueError`` unless ``env_id`` is a registered Gymnasium id: it names the id as
-    ``what``, lists esdrl's ids and ends with ``hint`` (where to find the others)."""
-    if env_id not in gym.registry:
+    """A ``ValueError`` unless ``env_id`` is a registered Gymnasium id
+    (:func:`is_registered`): it names the id as ``what``, lists esdrl's ids and ends with
+    ``hint`` (where to find the others)."""
+    if not is_registered(env_id):
         raise ValueError(f"{what} {env_id!r}: not a registered Gymnasium id; esdrl's: "
                          f"{', '.join(esdrl_ids())} ({hint})")
 
 
+#: Gymnasium-Robotics' ids of the two tasks esdrl's are built from (stock reward and info).
+STOCK_TASKS: Mapping[str, str] = MappingProxyType({
+    "FetchPush-v4": "push",
+    "FetchPickAndPlace-v4": "pick-and-place",
+})
+
+
 def env_task(env_id: str, task: str | None = None) -> Task:
     """The task of a registered Gymnasium id, the one map from ids to tasks: the two tasks'
-    ids are theirs (:data:`TASKS`), a scenario's is its :attr:`Scenario.task`; another id
+    ids are theirs (:data:`TASKS`, and Gymnasium-Robotics' :data:`STOCK_TASKS`), a
+    scenario's is its :attr:`Scenario.task`; another id
     needs ``task``, and a ``task`` given must agree. An unknown id lists esdrl's.
 
     >>> env_task("esdrl/FetchPushFrictionPatches-v0"), env_task("CartPole-v1", "push")
@@ -277,6 +308,7 @@ def env_task(env_id: str, task: str | None = None) -> Task:
     """
     check_env_id(env_id)
     known: dict[str, str] = {i: t for t, i in TASKS.items()}
+    known.update(STOCK_TASKS)
     known.update({s.env_id: s.task for s in _SCENARIOS.values() if s.task is not None})
     found = known.get(env_id)
     if task is not None and task not in TASKS:

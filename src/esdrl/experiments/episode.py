@@ -58,21 +58,41 @@ class EnvSpec:
 
 
 def make_env(spec: EnvSpec) -> gym.Env[Any, Any]:
-    """Build the env of ``spec``; the time limit is the spec's horizon."""
-    from esdrl.envs.registry import make_scenario, wrapper_class
+    """Build the env of ``spec``; the time limit is the spec's horizon. Any goal env runs
+    under :class:`~esdrl.envs.goal.GoalInfo` (innermost), which adds to its info what the
+    episode loop and the controllers read and the env does not report (nothing on esdrl's
+    own tasks, which report it all); the guard applies to envs in the Fetch workspace
+    (:attr:`~esdrl.envs.goal.GoalInfo.fetch_layout`) only."""
+    from esdrl.envs.goal import GoalInfo
+    from esdrl.envs.registry import is_registered, make_scenario, wrapper_class
     from esdrl.envs.wrappers import WorkspaceGuard
 
-    if spec.name in gym.registry:
+    if is_registered(spec.name):
         env: gym.Env[Any, Any] = gym.make(
             spec.name, max_episode_steps=spec.horizon, **dict(spec.kwargs)
         )
     else:
         env = make_scenario(spec.name, max_episode_steps=spec.horizon, **dict(spec.kwargs))
-    if spec.guard:
+    env = goal = GoalInfo(env)
+    if spec.guard and goal.fetch_layout:
         env = WorkspaceGuard(env)
     for wname, kw in spec.wrappers:
         env = wrapper_class(wname)(env, **dict(kw))
     return env
+
+
+def _require(env: gym.Env[Any, Any], keys: tuple[str, ...], who: str,
+             info: Mapping[str, Any]) -> None:
+    from esdrl.envs.goal import GoalInfo
+
+    e: Any = env
+    while isinstance(e, gym.Wrapper) and not isinstance(e, GoalInfo):
+        e = e.env
+    if isinstance(e, GoalInfo):
+        e.require(keys, who)
+    lacking = [k for k in keys if k not in info]
+    if lacking:
+        raise ValueError(f"{who} needs info[{lacking[0]!r}], which the env does not report")
 
 
 @dataclass
@@ -109,9 +129,14 @@ def run_episode(
     has_switch: bool,
     keep_paths: bool = False,
     on_step: Callable[[int, Mapping[str, Any], Mapping[str, Any]], None] | None = None,
+    needs: tuple[str, ...] = (),
 ) -> EpisodeTrace:
     """Run one episode of at most ``horizon`` steps from ``env.reset(seed=seed)``.
 
+    ``needs`` are the info keys the controller reads besides ``d2`` (its
+    :func:`~esdrl.control.info_needs`): one the env neither reports nor lets esdrl derive is
+    a ``ValueError`` naming it, the env and why, before the first step. The switch signal
+    is recorded as False on an env that has none (then no controller needs it).
     ``on_step(t, obs, info)`` is called after the reset (t = 0) and each step t (the
     rollout's renderer); it must leave the env's state as it found it."""
     d2: list[float] = []
@@ -123,7 +148,7 @@ def run_episode(
 
     def record(t: int, obs: Mapping[str, Any], info: Mapping[str, Any]) -> None:
         d2.append(float(info["d2"]))
-        sig.append(bool(info[signal_key]))
+        sig.append(bool(info.get(signal_key, False)))
         off.append(off_table(obs, info))
         unstable.append(bool(info.get("unstable", False)))
         if keep_paths:
@@ -133,6 +158,7 @@ def run_episode(
             on_step(t, obs, info)
 
     obs, info = env.reset(seed=seed)
+    _require(env, ("d2", *needs), f"controller {controller.name!r}", info)
     controller.reset(obs, info)
     record(0, obs, info)
     for t in range(1, horizon + 1):

@@ -66,7 +66,14 @@ from types import MappingProxyType
 from typing import Any, Literal
 
 from esdrl.control.base import Task
-from esdrl.envs.registry import SCENARIOS, TASKS, env_task, scenario_config, wrapper_class
+from esdrl.envs.registry import (
+    SCENARIOS,
+    TASKS,
+    env_task,
+    is_registered,
+    scenario_config,
+    wrapper_class,
+)
 from esdrl.experiments.episode import EnvSpec
 
 __all__ = [
@@ -84,6 +91,7 @@ __all__ = [
     "families_on_env",
     "family",
     "family_names",
+    "is_wrapper_shift",
     "register_family",
     "select_families",
 ]
@@ -170,11 +178,9 @@ FAMILIES: tuple[str, ...] = ()
 
 def _check_env(fam: str, env: EnvSpec) -> None:
     """An env a family names must exist now, not fail later in a worker."""
-    import gymnasium as gym
-
     if env.name in SCENARIOS or any(s.env_id == env.name for s in SCENARIOS.values()):
         scenario_config(env.name, **dict(env.kwargs))
-    elif env.name not in gym.registry:
+    elif not is_registered(env.name):
         raise ValueError(f"family {fam!r}: env {env.name!r} is neither a registered "
                          f"Gymnasium id nor a scenario ({sorted(SCENARIOS)})")
     for w, _ in env.wrappers:
@@ -401,6 +407,12 @@ def atlas_families(*, quick: bool = False, max_horizon: int | None = None) -> li
     return [f.sized(quick=quick, max_horizon=max_horizon) for f in _FAMILIES.values()]
 
 
+def is_wrapper_shift(fam: Family) -> bool:
+    """Whether every severity of ``fam`` is its task's nominal env under wrappers (so the
+    family can shift any env of the task, :func:`families_on_env`)."""
+    return all(s.env.name == TASKS[fam.task] and not s.env.kwargs for s in fam.severities)
+
+
 def families_on_env(families: Sequence[Family], env_id: str,
                     env_kwargs: Mapping[str, Any] | None = None, *,
                     task: str | None = None) -> list[Family]:
@@ -419,8 +431,7 @@ def families_on_env(families: Sequence[Family], env_id: str,
     kw = dict(env_kwargs or {})
     out = []
     for f in families:
-        if f.task != t or any(s.env.name != TASKS[t] or s.env.kwargs
-                              for s in f.severities):
+        if f.task != t or not is_wrapper_shift(f):
             continue
         sevs = tuple(replace(s, env=replace(s.env, name=env_id, kwargs=kw))
                      for s in f.severities)

@@ -40,6 +40,7 @@ from esdrl.control import (
     REGISTRY,
     ControllerParams,
     controller_spec,
+    info_needs,
     make_controller,
     switch_signal,
 )
@@ -325,7 +326,7 @@ def run_job(job: EpisodeJob) -> dict[str, Any]:
     trace = run_episode(
         _env(job.env), ctrl, seed=job.seed, horizon=job.env.horizon,
         signal_key=switch_signal(job.task), has_switch=spec.has_switch,
-        keep_paths=job.keep_paths,
+        keep_paths=job.keep_paths, needs=info_needs(job.controller, job.task),
     )
     metrics = {k: _clean(v) for k, v in episode_metrics(trace.trajectory).items()}
     # From the horizon, not the length: episodes cut short share the stride of full ones.

@@ -128,7 +128,13 @@ def resolve_target(name: str, *, quick: bool = False,
     keywords. An unknown name lists the known ones."""
     import gymnasium as gym
 
-    from esdrl.envs.registry import SCENARIOS, env_task, esdrl_ids, resolve_scenario
+    from esdrl.envs.registry import (
+        SCENARIOS,
+        env_task,
+        esdrl_ids,
+        is_registered,
+        resolve_scenario,
+    )
     from esdrl.experiments.episode import EnvSpec
     from esdrl.experiments.settings import ES_SETTINGS
 
@@ -138,7 +144,7 @@ def resolve_target(name: str, *, quick: bool = False,
     key = name if name in targets else by_env.get(scen.name if scen else name)
     if key is not None:
         v = targets[key]
-    elif scen is not None or name in gym.registry:
+    elif scen is not None or is_registered(name):
         env_id = resolve_scenario(name).env_id if scen else name
         t = env_task(env_id, task)  # the one place that knows an id's task
         spec = gym.registry[env_id]
@@ -219,7 +225,7 @@ def _render_untouched(env: Any) -> NDArray[np.uint8]:
 
 
 def _episode_panels(name: str, env: Any, ctrl: Controller, *, seed: int, horizon: int,
-                    every: int, signal_key: str, has_switch: bool,
+                    every: int, signal_key: str, has_switch: bool, needs: tuple[str, ...],
                     ) -> tuple[list[NDArray[np.uint8]], dict[str, Any]]:
     """Controller ``name``'s episode (:func:`esdrl.experiments.episode.run_episode`, which
     renders it through its step hook): its panels at step 0, every ``every``-th step and
@@ -246,7 +252,7 @@ def _episode_panels(name: str, env: Any, ctrl: Controller, *, seed: int, horizon
             panels.append(panel(t, float(info["d2"])))
 
     traj = run_episode(env, ctrl, seed=seed, horizon=horizon, signal_key=signal_key,
-                       has_switch=has_switch, on_step=render).trajectory
+                       has_switch=has_switch, on_step=render, needs=needs).trajectory
     steps = len(traj.beta)
     panels += [panel(t, float(traj.d2[-1])) for t in range(steps + 1, horizon + 1)
                if t % every == 0 or t == horizon]
@@ -275,7 +281,13 @@ def rollout_frames(
     ``steps`` cuts the horizon. ``summary``, if given, is filled per controller with the
     final d2, whether the block left the table, the first ES step and the step count.
     """
-    from esdrl.control import controller_names, controller_spec, make_controller, switch_signal
+    from esdrl.control import (
+        controller_names,
+        controller_spec,
+        info_needs,
+        make_controller,
+        switch_signal,
+    )
     from esdrl.experiments.episode import EnvSpec, make_env
     from esdrl.experiments.settings import es_params
     from esdrl.rl.loaders import load_policy_arg
@@ -310,7 +322,8 @@ def rollout_frames(
         with make_env(spec) as env:
             shown, summary[c] = _episode_panels(
                 c, env, ctrl, seed=seed, horizon=horizon, every=every,
-                signal_key=switch_signal(variant.task), has_switch=controller_spec(c).has_switch)
+                signal_key=switch_signal(variant.task), has_switch=controller_spec(c).has_switch,
+                needs=info_needs(c, variant.task))
         panels.append(shown)
     for row in zip(*panels, strict=True):
         yield np.concatenate(row, axis=1)

@@ -53,7 +53,11 @@ def evaluate_policy(
     env_id = env_id or getattr(policy, "env_id", None)
     if env_id is None:
         raise ValueError("evaluate_policy: the policy records no env id; pass env_id")
-    env = gym.make(env_id, **(env_kwargs or {}))
+    from esdrl.envs.goal import GoalInfo
+    from esdrl.envs.registry import check_env_id
+
+    check_env_id(env_id)
+    env: gym.Env[Any, Any] = GoalInfo(gym.make(env_id, **(env_kwargs or {})))  # d2, is_success
     if randomize is not None:
         from esdrl.envs.randomize import DomainRandomization, parse_randomize
 
