@@ -207,7 +207,8 @@ def test_rollout_resolves_a_gymnasium_id_to_its_cell_and_adds_env_kwargs() -> No
                        env_kwargs={"circle_radius": 0.1})
     assert v.experiment == "E2" and v.env.kwargs["circle_radius"] == 0.1
     with pytest.raises(ValueError, match="does not know its task; name it with task= or --task"):
-        resolve_target("FetchPush-v4")
+        resolve_target("FetchSlide-v4")
+    assert resolve_target("FetchPush-v4").task == "push"  # Gymnasium-Robotics' own push
     with pytest.raises(ValueError, match="is a 'push' "):
         resolve_target("esdrl/FetchPushFrictionPatches-v0", task="pick-and-place")
     assert resolve_target("FetchPush-v4", task="push").env.name == "FetchPush-v4"
