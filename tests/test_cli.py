@@ -297,3 +297,11 @@ def test_check_env_of_no_goal_env_exits_1_and_bad_input_2(
     assert code == 2 and "'Nope-v0': not a registered Gymnasium id" in one_line(err)
     code, err = cli("check-env", "FetchPush-v4", "--env-kwargs", "[1]", capsys=capsys)
     assert code == 2 and "--env-kwargs" in one_line(err)
+
+
+def test_atlas_plans_the_wrapper_shifts_on_a_stock_fetch_id(
+        capsys: pytest.CaptureFixture[str], tmp_path: pathlib.Path) -> None:
+    code, out, err = _esdrl(capsys, "atlas", "--plan", "--rungs", "push-top", "--env",
+                            "FetchPush-v4", "--out", str(tmp_path / "a"))
+    assert code == 0, err
+    assert "on env FetchPush-v4" in out and "push-mass" in out and "push-far-friction" not in out

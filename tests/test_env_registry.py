@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from esdrl.envs.registry import SCENARIOS, TASKS, check_env_id, env_task
+from esdrl.envs.registry import SCENARIOS, STOCK_TASKS, TASKS, check_env_id, env_task
 
 
 def test_every_esdrl_id_maps_to_its_task() -> None:
@@ -13,6 +13,17 @@ def test_every_esdrl_id_maps_to_its_task() -> None:
         assert env_task(env_id, task) == task
     for s in SCENARIOS.values():
         assert env_task(s.env_id) == s.task
+
+
+def test_gymnasium_robotics_ids_are_known_with_their_task() -> None:
+    # Registered on first use (gym.register_envs(gymnasium_robotics)), no --task needed.
+    assert dict(STOCK_TASKS) == {"FetchPush-v4": "push",
+                                 "FetchPickAndPlace-v4": "pick-and-place"}
+    for env_id, task in STOCK_TASKS.items():
+        check_env_id(env_id)
+        assert env_task(env_id) == task
+    with pytest.raises(ValueError, match="'FetchSlide-v4': esdrl does not know its task"):
+        env_task("FetchSlide-v4")
 
 
 def test_another_id_needs_a_task_and_a_known_id_refuses_another() -> None:
