@@ -7,6 +7,7 @@ runs them, so that their registrations never leak into the other tests.
 
 from __future__ import annotations
 
+import builtins
 import json
 import os
 import subprocess
@@ -15,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from esdrl import plugins
 from esdrl.cli.app import main
 from esdrl.control import ControllerSpec, RLController, controller_spec, register
 from esdrl.envs.registry import (
@@ -26,7 +28,7 @@ from esdrl.envs.registry import (
 )
 from esdrl.experiments.episode import EnvSpec
 from esdrl.experiments.families import Family, Severity, family, register_family
-from esdrl.plugins import PluginError, load_plugin
+from esdrl.plugins import WITHOUT_PLUGINS, PluginError, load_plugin
 
 ROOT = Path(__file__).resolve().parents[1]
 PLUGIN = ROOT / "tests" / "plugins" / "myplugin.py"
@@ -89,7 +91,40 @@ def test_a_missing_plugin_is_one_line_naming_it() -> None:
     assert r.returncode == 2
     assert r.stderr.strip().splitlines() == [
         "esdrl atlas: error: plugin 'no_such_plugin_module': no module named "
-        "'no_such_plugin_module'"]
+        f"'no_such_plugin_module' ({WITHOUT_PLUGINS})"]
+
+
+@pytest.mark.parametrize(("body", "said"), [
+    ("import sys\nsys.exit(3)\n", "called sys.exit(3) while loading (quitter.py:2)"),
+    ("raise KeyboardInterrupt\n", "raised KeyboardInterrupt while loading (quitter.py:1)"),
+])
+def test_a_plugin_that_exits_or_interrupts_is_reported_as_the_plugins(
+        tmp_path: Path, body: str, said: str) -> None:
+    """sys.exit() in a plugin ended the command with no message; KeyboardInterrupt with a
+    traceback: both are the plugin's one line, saying how to start without plugins."""
+    (tmp_path / "quitter.py").write_text(body)
+    r = _esdrl("--plugin", str(tmp_path / "quitter.py"), "atlas", "--plan")
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        f"esdrl atlas: error: plugin {str(tmp_path / 'quitter.py')!r}: {said} "
+        f"({WITHOUT_PLUGINS})"]
+
+
+def test_two_plugin_files_of_the_same_name_are_both_loaded(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """a/ext.py then b/ext.py: the second was silently skipped (one module name for both)."""
+    monkeypatch.setattr(plugins, "_LOADED", [])
+    monkeypatch.delenv(plugins.ENV_VAR, raising=False)
+    for d in ("a", "b"):
+        (tmp_path / d).mkdir()
+        (tmp_path / d / "ext.py").write_text(f"import builtins\nbuiltins._esdrl_ext_{d} = 1\n")
+    try:
+        load_plugin(str(tmp_path / "a" / "ext.py"))
+        load_plugin(str(tmp_path / "b" / "ext.py"))
+        assert builtins.__dict__.get("_esdrl_ext_a") == builtins.__dict__.get("_esdrl_ext_b") == 1
+    finally:
+        for d in ("a", "b"):
+            builtins.__dict__.pop(f"_esdrl_ext_{d}", None)
 
 
 def test_a_plugin_that_raises_is_one_line_with_its_file_and_line(tmp_path: Path) -> None:

@@ -28,14 +28,16 @@ It is loaded
   loads them in every command. On a Ray cluster, install the plugin on the nodes with its
   entry point.
 
-A plugin that cannot be loaded (not found, or raising while it registers) is one
-:class:`PluginError` line naming the plugin and what is wrong; the CLI prints it and exits
-with status 2. Loading runs the plugin's code: name only plugins you trust, as with any
+A plugin that cannot be loaded (not found, or raising while it registers, ``sys.exit()``
+and ``KeyboardInterrupt`` included) is one :class:`PluginError` line naming the plugin and
+what is wrong; the CLI prints it with how to start without plugins (:data:`WITHOUT_PLUGINS`)
+and exits with status 2. Loading runs the plugin's code: name only plugins you trust, as with any
 import. Nothing here is imported by ``esdrl --help``.
 """
 
 from __future__ import annotations
 
+import hashlib
 import importlib
 import importlib.util
 import os
@@ -49,6 +51,7 @@ __all__ = [
     "AUTOLOAD_OFF",
     "ENTRY_POINT_GROUP",
     "ENV_VAR",
+    "WITHOUT_PLUGINS",
     "PluginError",
     "load_entry_points",
     "load_plugin",
@@ -62,6 +65,10 @@ ENTRY_POINT_GROUP = "esdrl.plugins"
 ENV_VAR = "ESDRL_PLUGINS"
 #: Set to a non-empty value to skip the entry-point plugins.
 AUTOLOAD_OFF = "ESDRL_DISABLE_PLUGIN_AUTOLOAD"
+
+#: How to start a command without any plugin (the CLI's broken-plugin line ends with it).
+WITHOUT_PLUGINS = (f"to start without plugins: drop --plugin, unset {ENV_VAR} and set "
+                   f"{AUTOLOAD_OFF}=1")
 
 _LOADED: list[str] = []
 _ENTRY_POINTS_DONE = False
@@ -93,7 +100,10 @@ def _import(spec: str) -> object:
         path = Path(spec)
         if not path.is_file():
             raise PluginError(f"plugin {spec!r}: no such file")
-        name = f"esdrl_plugin_{path.stem}"
+        # Named by the file's resolved path: two files both named ext.py are two plugins.
+        resolved = str(path.resolve())
+        digest = hashlib.sha256(resolved.encode()).hexdigest()[:12]
+        name = f"esdrl_plugin_{path.stem}_{digest}"
         if name in sys.modules:
             return sys.modules[name]
         found = importlib.util.spec_from_file_location(name, path)
@@ -145,14 +155,28 @@ def load_plugin(spec: str) -> None:
         if err.name and err.name != target.split(".")[0]:
             what += " (imported by the plugin)"
         raise PluginError(f"plugin {spec!r}: {what}") from None
+    except (SystemExit, KeyboardInterrupt) as err:
+        what = (f"called sys.exit({err.code!r})" if isinstance(err, SystemExit)
+                else "raised KeyboardInterrupt")
+        raise PluginError(f"plugin {spec!r}: {what} while loading"
+                          f"{_where(err, _origin(target, path))}") from None
     except Exception as err:
-        if path is None:
-            found = importlib.util.find_spec(target.split(":")[0]) if target else None
-            path = found.origin if found is not None else None
+        path = _origin(target, path)
         raise PluginError(f"plugin {spec!r}: {type(err).__name__}: {err}"
                           f"{_where(err, path)}") from None
     _LOADED.append(spec)
     _publish()
+
+
+def _origin(target: str, path: str | None) -> str | None:
+    """The file of plugin ``target`` (its ``.py`` path, or the module's origin)."""
+    if path is not None or not target:
+        return path
+    try:
+        found = importlib.util.find_spec(target)
+    except (ImportError, ValueError):
+        return None
+    return found.origin if found is not None else None
 
 
 def _is_windows_drive(spec: str) -> bool:

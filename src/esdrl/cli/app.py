@@ -461,12 +461,12 @@ def _sigterm_as_ctrl_c(signum: int, frame: Any) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from esdrl.plugins import PluginError, load_plugins
+    from esdrl.plugins import WITHOUT_PLUGINS, PluginError, load_plugins
 
     try:  # entry points, ESDRL_PLUGINS, then --plugin (before or after the command)
         load_plugins([*args.plugin_top, *args.plugin])
     except PluginError as err:
-        print(f"esdrl {args.command}: error: {err}", file=sys.stderr)
+        print(f"esdrl {args.command}: error: {err} ({WITHOUT_PLUGINS})", file=sys.stderr)
         return 2
     if "torch" in sys.modules:  # imported by a plugin: torch is not needed to get here
         # A plugin's batch-1 networks would only contend across torch's intra-op threads
