@@ -150,6 +150,13 @@ def test_registries_refuse_a_taken_name_and_list_the_known_ones() -> None:
     with pytest.raises(ValueError, match="baseline is already 'rl'"):
         register(ControllerSpec("rl2", lambda pol, p, t, ra: RLController(pol), None, None,
                                 baseline=True))
+    rl_spec = controller_spec("rl")
+    for role in ("baseline", "method"):  # replace=True left no RL-only (runs exited 0)
+        name = rl_spec.name if role == "baseline" else "es-drl"
+        with pytest.raises(ValueError, match=f"leaves no {role}"):
+            register(ControllerSpec(name, lambda pol, p, t, ra: RLController(pol), None, None),
+                     replace=True)
+        assert getattr(controller_spec(name), role)
     with pytest.raises(ValueError, match=r"es-drl.*es-goal"):
         controller_spec("nope")
     with pytest.raises(ValueError, match=r"known: .*MassScale"):
@@ -175,6 +182,12 @@ def test_a_family_is_checked_when_registered_not_in_a_worker() -> None:
     with pytest.raises(ValueError, match="neither a registered Gymnasium id"):
         register_family(Family("f", "push", "", "", "push", "final_d2",
                                (*sev[:3], Severity("3", 3.0, EnvSpec("esdrl/Nope-v0")))))
+    nan = (*sev[:3], Severity("3", float("nan"), EnvSpec("esdrl/FetchPush-v0")))
+    with pytest.raises(ValueError, match=r"severity values .* must be finite"):
+        register_family(Family("f", "push", "", "", "push", "final_d2", nan))
+    zigzag = tuple(Severity(str(v), v, EnvSpec("esdrl/FetchPush-v0")) for v in (1., 3., 2., 5.))
+    with pytest.raises(ValueError, match="strictly increasing or strictly decreasing"):
+        register_family(Family("f", "push", "", "", "push", "final_d2", zigzag))
     with pytest.raises(ValueError, match="split 'x'"):
         Family("f", "push", "", "", "push", "final_d2", tuple(sev), split="x")
     sized = family("push-mass").sized(quick=True, max_horizon=7)

@@ -178,7 +178,8 @@ def register(spec: ControllerSpec, *, replace: bool = False) -> ControllerSpec:
 
     Checked now: the name is new (unless ``replace``), ``build`` is callable, an ES
     controller's ``settings_kind`` is given, and the registry keeps exactly one baseline
-    and one method (a plugin cannot mark a second one).
+    and one method (a plugin cannot mark a second one, nor replace the baseline or the
+    method with a controller that is not one).
     """
     global CONTROLLERS
     if not isinstance(spec, ControllerSpec):
@@ -195,11 +196,16 @@ def register(spec: ControllerSpec, *, replace: bool = False) -> ControllerSpec:
     if spec.params_type is not None and spec.settings_kind is None:
         raise ValueError(f"controller {spec.name!r} takes ES parameters, so it needs a "
                          "settings_kind (whose ES setting it reads, e.g. 'es-drl')")
+    old = _REGISTRY.get(spec.name)
     for role in ("baseline", "method"):
         taken = [n for n, s in _REGISTRY.items() if getattr(s, role) and n != spec.name]
         if getattr(spec, role) and taken:
             raise ValueError(f"controller {spec.name!r}: {role} is already {taken[0]!r} "
                              "(exactly one controller is)")
+        if old is not None and getattr(old, role) and not getattr(spec, role):
+            raise ValueError(f"controller {spec.name!r}: replacing it with a controller that "
+                             f"is not the {role} leaves no {role}, which every comparison "
+                             f"needs (give the replacement {role}=True)")
     _REGISTRY[spec.name] = spec
     CONTROLLERS = tuple(_REGISTRY)
     return spec

@@ -60,8 +60,10 @@ at rest) until the per-band contact settings of issue 8 section 2 land in
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
+from itertools import pairwise
 from types import MappingProxyType
 from typing import Any, Literal
 
@@ -152,6 +154,15 @@ class Family:
         labels = [s.label for s in self.severities]
         if len(set(labels)) != len(labels):
             raise ValueError(f"family {self.name!r} repeats a severity label: {labels}")
+        values = [s.value for s in self.severities if s.value is not None]
+        if any(isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
+               for v in values):
+            raise ValueError(f"family {self.name!r}: severity values {values} must be finite "
+                             "numbers (or None)")
+        steps = [b - a for a, b in pairwise(values)]
+        if not (all(d > 0 for d in steps) or all(d < 0 for d in steps)):
+            raise ValueError(f"family {self.name!r}: severity values {values} must be strictly "
+                             "increasing or strictly decreasing (the figures' axis)")
 
     def sized(self, *, quick: bool = False, max_horizon: int | None = None) -> Family:
         """This family with every severity's horizon set for a full or quick run (cut to
