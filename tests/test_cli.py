@@ -105,6 +105,15 @@ def test_bad_cli_values_are_one_line_naming_parameter_and_value(
     (["train", "push", "--out", "o", "--seed", "-1"], "seed=-1"),
     (["ladder", "r", "--out", "o", "--select-seed", "-1"], "--select-seed -1"),
     (["ladder", "r", "--out", "o", "--targets", "0.5,0.5"], "--targets '0.5,0.5'"),
+    # a keyword the env's constructor does not take: a TypeError (eval), a plan (atlas)
+    (["eval", "push", "--env-kwargs", '{"bogus": 1}'],
+     "--env-kwargs {\"bogus\": 1}: esdrl/FetchPush-v0 takes no keyword 'bogus'"),
+    (["atlas", "--plan", "--env", "esdrl/FetchPush-v0", "--env-kwargs", '{"bogus": 1}'],
+     "env_kwargs {'bogus': 1}: esdrl/FetchPush-v0 takes no keyword 'bogus'"),
+    (["rollout", "push-friction-patches", "--video", "x.gif", "--env-kwargs", '{"bogus": 1}'],
+     "esdrl/FetchPushFrictionPatches-v0 takes no keyword 'bogus'"),
+    (["eval", "push", "--env-kwargs", '{"a":' * 5000 + "1" + "}" * 5000],
+     "nested too deeply to read"),  # a RecursionError
 ])
 def test_bad_options_are_refused_in_one_line_before_any_work(
     args: list[str], expected: str, tmp_path: pathlib.Path,
@@ -129,6 +138,23 @@ def test_cli_refuses_a_first_seed_in_the_sweep_range_in_one_line(
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "overlap the sweep's seeds" in err
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("argv", [
+    ["eval", "push", "--env-kwargs", '{"render_mode": "human"}'],
+    ["rollout", "E1", "--video", "x.gif", "--env-kwargs", '{"render_mode": "human"}'],
+])
+def test_render_mode_human_without_a_display_is_refused_before_mujoco_aborts(
+    argv: list[str], tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """GLFW's assertion ended the process (exit 134) with no line of esdrl's."""
+    monkeypatch.chdir(tmp_path)
+    for var in ("DISPLAY", "WAYLAND_DISPLAY"):
+        monkeypatch.delenv(var, raising=False)
+    code, err = cli(*argv, capsys=capsys)
+    assert code == 2 and "render_mode 'human' needs a display" in one_line(err)
+    assert list(tmp_path.iterdir()) == []
 
 
 # -- the last resort: the operating system refusing, an interrupt ---------------------------

@@ -137,6 +137,7 @@ def _check_env_id(env_id: str) -> None:
 
 def _cmd_eval(args: argparse.Namespace) -> int:
     from esdrl.envs import TASKS
+    from esdrl.envs.registry import check_env_kwargs
     from esdrl.rl import CheckpointError
     from esdrl.rl.evaluate import evaluate_policy
     from esdrl.rl.loaders import load_policy_arg
@@ -152,6 +153,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         if env_id is None:
             raise ValueError(f"{args.policy}: the policy records no task; pass --task "
                              f"{{{','.join(sorted(TASKS))}}} or --env ID")
+        check_env_kwargs(env_id, kwargs, f"--env-kwargs {args.env_kwargs}")
         res = evaluate_policy(policy, episodes=args.episodes, seed=args.seed, env_id=env_id,
                               progress=not args.json, randomize=args.randomize,
                               env_kwargs=kwargs)

@@ -9,7 +9,9 @@ never a traceback or a silent default:
   empty string, no empty item and no duplicate (:func:`names`, :func:`ints`,
   :func:`floats`): ``--families push-mass,push-mass`` would count one cell twice, and
   ``--rungs ''`` is not "all" (leave the option out for that);
-* ``--env-kwargs`` is a JSON object (:func:`env_kwargs`);
+* ``--env-kwargs`` is a JSON object (:func:`env_kwargs`), nested no deeper than Python
+  reads; its keywords are checked against the env's constructor where the env is known
+  (:func:`esdrl.envs.registry.check_env_kwargs`);
 * a rollout's **frame** is finite and within what MuJoCo's offscreen framebuffer allows
   (:func:`frame`, bounds from :mod:`esdrl.experiments.rollout`).
 
@@ -44,12 +46,15 @@ def env_kwargs(raw: str | None) -> dict[str, Any]:
     when the option is left out)."""
     if raw is None:
         return {}
+    shown = raw if len(raw) <= 80 else f"{raw[:60]}...({len(raw)} characters)"
     try:
         kw = json.loads(raw)
     except json.JSONDecodeError as err:
-        raise ValueError(f"--env-kwargs {raw!r}: not JSON ({err.msg})") from None
+        raise ValueError(f"--env-kwargs {shown!r}: not JSON ({err.msg})") from None
+    except RecursionError:
+        raise ValueError(f"--env-kwargs {shown!r}: nested too deeply to read") from None
     if not isinstance(kw, dict):
-        raise ValueError(f"--env-kwargs {raw!r}: must be a JSON object of gym.make keywords")
+        raise ValueError(f"--env-kwargs {shown!r}: must be a JSON object of gym.make keywords")
     return kw
 
 

@@ -10,6 +10,8 @@ the way Gymnasium's own ``entry_point`` does.
 * :func:`register_wrapper` -- a wrapper an :class:`~esdrl.experiments.episode.EnvSpec` may
   name (``("MassScale", {"scale": 3.0})``); :func:`wrapper_class` resolves the name.
 * :func:`env_task` -- the task of a Gymnasium id, the one map from ids to tasks.
+* :func:`check_env_kwargs` -- ``gym.make`` keywords an id's constructor takes, checked
+  before any work (an unknown keyword, ``render_mode="human"`` without a display).
 
 The package's own entries go through the same two functions as a plugin's
 (:mod:`esdrl.plugins`). An unknown name is an error that lists the known ones.
@@ -21,6 +23,9 @@ This module is not the place for the environments themselves (:mod:`esdrl.envs.f
 from __future__ import annotations
 
 import importlib
+import inspect
+import os
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, is_dataclass
 from types import MappingProxyType
@@ -38,6 +43,7 @@ __all__ = [
     "WRAPPERS",
     "Scenario",
     "check_env_id",
+    "check_env_kwargs",
     "env_task",
     "esdrl_ids",
     "load_attr",
@@ -265,6 +271,61 @@ def check_env_id(env_id: str, what: str = "env", hint: str = "a plugin may regis
     if env_id not in gym.registry:
         raise ValueError(f"{what} {env_id!r}: not a registered Gymnasium id; esdrl's: "
                          f"{', '.join(esdrl_ids())} ({hint})")
+
+
+#: ``gym.make``'s own keywords: they never reach the env's constructor.
+_MAKE_KEYWORDS = frozenset(inspect.signature(gym.make).parameters) - {"id", "kwargs"}
+
+
+def _constructor_keywords(creator: Any) -> set[str] | None:
+    """The keywords ``creator`` (an env class or function) takes, following ``**kwargs`` up
+    a class's MRO to the ``__init__`` that names its own, plus a scenario's parameters (the
+    fields of its ``config_class``); None when one takes anything."""
+    def named(fn: Any) -> tuple[set[str], bool]:
+        params = inspect.signature(fn).parameters.values()
+        return ({p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
+                - {"self"}, any(p.kind is p.VAR_KEYWORD for p in params))
+
+    if not isinstance(creator, type):
+        names, anything = named(creator)
+        return None if anything else names
+    config = getattr(creator, "config_class", None)  # a scenario's parameters (ScenarioMixin)
+    out: set[str] = {f.name for f in fields(config)} if is_dataclass(config) else set()
+    for klass in creator.__mro__:
+        init = klass.__dict__.get("__init__")
+        if klass is object or init is None:
+            continue
+        names, anything = named(init)
+        out |= names
+        if not anything:
+            return out
+    return out  # every __init__ passes **kwargs on, to object's, which takes none
+
+
+def check_env_kwargs(env_id: str, kwargs: Mapping[str, Any],
+                     what: str = "env_kwargs") -> None:
+    """A ``ValueError`` naming ``what`` unless ``gym.make(env_id, **kwargs)`` can take
+    ``kwargs``: each keyword is ``gym.make``'s own or one the env's constructor takes (a
+    ``TypeError`` in every worker otherwise), and ``render_mode="human"`` is refused without
+    a display (GLFW aborts the process). Imports the env's module, not its simulation."""
+    from gymnasium.envs.registration import load_env_creator
+
+    check_env_id(env_id, what)
+    spec = gym.spec(env_id)
+    merged = {**spec.kwargs, **kwargs}
+    if (merged.get("render_mode") == "human" and sys.platform.startswith("linux")
+            and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))):
+        raise ValueError(f"{what}: render_mode 'human' needs a display and DISPLAY is unset; "
+                         "use 'rgb_array' (esdrl rollout writes a video)")
+    creator = (load_env_creator(spec.entry_point) if isinstance(spec.entry_point, str)
+               else spec.entry_point)
+    takes = _constructor_keywords(creator) if creator is not None else None
+    if takes is None:
+        return
+    unknown = sorted(set(kwargs) - takes - _MAKE_KEYWORDS)
+    if unknown:
+        raise ValueError(f"{what}: {env_id} takes no keyword {', '.join(map(repr, unknown))}; "
+                         f"it takes {sorted(takes | _MAKE_KEYWORDS)}")
 
 
 def env_task(env_id: str, task: str | None = None) -> Task:

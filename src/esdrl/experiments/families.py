@@ -68,7 +68,14 @@ from types import MappingProxyType
 from typing import Any, Literal
 
 from esdrl.control.base import Task
-from esdrl.envs.registry import SCENARIOS, TASKS, env_task, scenario_config, wrapper_class
+from esdrl.envs.registry import (
+    SCENARIOS,
+    TASKS,
+    check_env_kwargs,
+    env_task,
+    scenario_config,
+    wrapper_class,
+)
 from esdrl.experiments.episode import EnvSpec
 
 __all__ = [
@@ -188,6 +195,8 @@ def _check_env(fam: str, env: EnvSpec) -> None:
     elif env.name not in gym.registry:
         raise ValueError(f"family {fam!r}: env {env.name!r} is neither a registered "
                          f"Gymnasium id nor a scenario ({sorted(SCENARIOS)})")
+    else:
+        check_env_kwargs(env.name, env.kwargs, f"family {fam!r}: env {env.name!r} kwargs")
     for w, _ in env.wrappers:
         wrapper_class(w)
 

@@ -128,7 +128,13 @@ def resolve_target(name: str, *, quick: bool = False,
     keywords. An unknown name lists the known ones."""
     import gymnasium as gym
 
-    from esdrl.envs.registry import SCENARIOS, env_task, esdrl_ids, resolve_scenario
+    from esdrl.envs.registry import (
+        SCENARIOS,
+        check_env_kwargs,
+        env_task,
+        esdrl_ids,
+        resolve_scenario,
+    )
     from esdrl.experiments.episode import EnvSpec
     from esdrl.experiments.settings import ES_SETTINGS
 
@@ -152,6 +158,9 @@ def resolve_target(name: str, *, quick: bool = False,
     if task is not None and task != v.task:
         raise ValueError(f"--task {task!r}: {name!r} is a {v.task!r} cell")
     if env_kwargs:
+        check_env_kwargs(resolve_scenario(v.env.name).env_id
+                         if v.env.name not in gym.registry else v.env.name,
+                         {**v.env.kwargs, **env_kwargs}, f"env_kwargs {dict(env_kwargs)}")
         v = Variant(v.experiment, v.variant, v.task,
                     EnvSpec(v.env.name, {**v.env.kwargs, **env_kwargs}, v.env.wrappers,
                             v.env.horizon), v.settings_key, v.description)

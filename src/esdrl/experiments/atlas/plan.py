@@ -111,9 +111,10 @@ class AtlasConfig(RecipeConfig):
             raise ValueError(f"env_kwargs {dict(self.env_kwargs)!r} / env_task "
                              f"{self.env_task!r} given without env: name the Gymnasium id")
         if self.env is not None:
-            from esdrl.envs.registry import env_task
+            from esdrl.envs.registry import check_env_kwargs, env_task
 
             env_task(self.env, self.env_task)  # a known id and a task, before any work
+            check_env_kwargs(self.env, self.env_kwargs, f"env_kwargs {dict(self.env_kwargs)}")
         super().__post_init__()  # the size, before any work
 
     def default_seeds(self) -> int:
