@@ -68,6 +68,21 @@ def test_an_out_that_is_a_file_or_empty_is_refused_before_any_work(
         "file.txt"]
 
 
+def test_an_out_that_is_a_symlink_loop_is_one_line(
+    tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``--out loop`` with loop -> other -> loop ended in RuntimeError: Symlink loop."""
+    (tmp_path / "loop").symlink_to("other")
+    (tmp_path / "other").symlink_to("loop")
+    monkeypatch.chdir(tmp_path)
+    for cmd in (["train", "push", "--epochs", "1"], ["reproduce", "--quick"], ["scenarios"],
+                ["atlas", "--quick"]):
+        code, err = cli(*cmd, "--out", "loop", capsys=capsys)
+        line = one_line(err)
+        assert code == 2 and "--out 'loop': cannot be resolved to a folder" in line, line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["loop", "other"]
+
+
 def test_reproduce_refuses_a_folder_with_the_users_report(
     tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -376,6 +376,11 @@ def claim_output_dir(
     if not raw.strip():
         raise OutputDirError(f"{option} {raw!r}: empty path; name a folder")
     d = Path(raw)
+    try:
+        d.resolve()
+    except (RuntimeError, OSError) as err:  # a symlink loop (RuntimeError before Python 3.13)
+        raise OutputDirError(f"{option} {raw!r}: cannot be resolved to a folder ({err}); "
+                             "name a folder, not a loop of symbolic links") from None
     if d.exists() and not d.is_dir():
         raise OutputDirError(f"{option} {raw!r}: exists and is not a folder")
     if is_package_path(d):
