@@ -157,6 +157,27 @@ def test_render_mode_human_without_a_display_is_refused_before_mujoco_aborts(
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize(("gl", "argv", "expected"), [
+    # blamed on the first plugin that imported MuJoCo, or a traceback
+    ("bogus", ["atlas", "--plan", "--plugin", str(ROOT / "tests" / "plugins" / "myplugin.py")],
+     "MUJOCO_GL='bogus': not a value MuJoCo takes here"),
+    ("bogus", ["eval", "push"], "MUJOCO_GL='bogus': not a value MuJoCo takes here"),
+    # an AttributeError in MuJoCo's offscreen viewer
+    ("glx", ["rollout", "E1", "--video", "x.gif"], "MUJOCO_GL='glx' needs a display"),
+])
+def test_a_mujoco_gl_that_cannot_work_is_one_line_naming_it(
+    gl: str, argv: list[str], expected: str, tmp_path: pathlib.Path,
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MUJOCO_GL", gl)
+    for var in ("DISPLAY", "WAYLAND_DISPLAY"):
+        monkeypatch.delenv(var, raising=False)
+    code, err = cli(*argv, capsys=capsys)
+    assert code == 2 and expected in one_line(err)
+    assert list(tmp_path.iterdir()) == []
+
+
 # -- the last resort: the operating system refusing, an interrupt ---------------------------
 def test_a_full_disk_in_any_command_is_one_line_not_a_traceback(
     tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch

@@ -463,8 +463,14 @@ def _sigterm_as_ctrl_c(signum: int, frame: Any) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from esdrl import check_mujoco_gl
     from esdrl.plugins import WITHOUT_PLUGINS, PluginError, load_plugins
 
+    try:  # before the plugins, which may import MuJoCo: a bad value is not theirs
+        check_mujoco_gl()
+    except ValueError as err:
+        print(f"esdrl {args.command}: error: {err}", file=sys.stderr)
+        return 2
     try:  # entry points, ESDRL_PLUGINS, then --plugin (before or after the command)
         load_plugins([*args.plugin_top, *args.plugin])
     except PluginError as err:

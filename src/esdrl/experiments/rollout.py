@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from esdrl import check_mujoco_gl
 from esdrl.experiments.specs import Variant, experiment_variants
 from esdrl.rl.seeding import check_seed
 from esdrl.storage import atomic
@@ -392,6 +393,7 @@ def rollout(
     check_frame(width, height, fps)
     check_seed("seed", seed)
     _check_int("every", every, 1, 1 << 20)
+    check_mujoco_gl(render=True)  # glx without a display: an AttributeError in MuJoCo's viewer
     variant = resolve_target(name, quick=quick, env_kwargs=env_kwargs, task=task)
     rate = fps if fps is not None else 1.0 / (ENV_DT * every)
     summary: dict[str, dict[str, Any]] = {}
