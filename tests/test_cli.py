@@ -105,6 +105,11 @@ def test_bad_cli_values_are_one_line_naming_parameter_and_value(
     (["train", "push", "--out", "o", "--seed", "-1"], "seed=-1"),
     (["ladder", "r", "--out", "o", "--select-seed", "-1"], "--select-seed -1"),
     (["ladder", "r", "--out", "o", "--targets", "0.5,0.5"], "--targets '0.5,0.5'"),
+    # accepted by the atlas (--seed refuses it elsewhere)
+    (["atlas", "--plan", "--quick", "--first-seed", str(2**32 - 1)],
+     f"--first-seed {2**32 - 1} with 3 seeds gives seeds {2**32 - 1}..{2**32 + 1}, past"),
+    (["reproduce", "--first-seed", str(2**32 - 1), "--seeds", "2", "--out", "o"],
+     f"past the largest reset seed {2**32 - 1}; choose --first-seed <= {2**32 - 2}"),
     # a keyword the env's constructor does not take: a TypeError (eval), a plan (atlas)
     (["eval", "push", "--env-kwargs", '{"bogus": 1}'],
      "--env-kwargs {\"bogus\": 1}: esdrl/FetchPush-v0 takes no keyword 'bogus'"),

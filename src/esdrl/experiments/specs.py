@@ -37,6 +37,7 @@ from dataclasses import dataclass
 from esdrl.control.base import Task
 from esdrl.envs.registry import env_task
 from esdrl.experiments.episode import EnvSpec
+from esdrl.rl.seeding import SEED_MAX
 
 __all__ = [
     "E3_INSET_X_SHIFT",
@@ -87,8 +88,9 @@ def _int(name: str, value: object) -> int:
 def eval_seeds(n: int, first_seed: int = EVAL_SEED0) -> list[int]:
     """The n evaluation reset seeds, ``first_seed`` .. ``first_seed + n - 1``.
 
-    Refused (one line naming the values): n < 1, a negative first seed, and a range that
-    overlaps the sweep's seeds (the settings were chosen on those).
+    Refused (one line naming the values): n < 1, a negative first seed, a range past
+    :data:`~esdrl.rl.seeding.SEED_MAX` (what ``--seed`` takes), and a range that overlaps
+    the sweep's seeds (the settings were chosen on those).
 
     >>> eval_seeds(3, first_seed=5_000_000)
     [5000000, 5000001, 5000002]
@@ -99,6 +101,10 @@ def eval_seeds(n: int, first_seed: int = EVAL_SEED0) -> list[int]:
     if first < 0:
         raise ValueError(f"first_seed must be >= 0 (a reset seed), got {first!r}")
     last = first + n - 1
+    if last > SEED_MAX:
+        raise ValueError(f"first_seed {first} with {n} seeds gives seeds {first}..{last}, past "
+                         f"the largest reset seed {SEED_MAX}; choose first_seed <= "
+                         f"{SEED_MAX - n + 1}")
     if first < SWEEP_SEED_END and last >= SWEEP_SEED0:
         raise ValueError(
             f"first_seed {first} with {n} seeds gives seeds {first}..{last}, which overlap the "
