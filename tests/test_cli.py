@@ -162,6 +162,30 @@ def test_render_mode_human_without_a_display_is_refused_before_mujoco_aborts(
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize(("argv", "expected"), [
+    # read by the report after every episode had run, then a bare "Expecting value: ..."
+    (["reproduce", "--sweep-file", "sweep.txt", "--out", "o"],
+     "--sweep-file 'sweep.txt': not JSON (Expecting value, line 1)"),
+    (["reproduce", "--sweep-file", "latin1.csv", "--out", "o"],
+     "--sweep-file 'latin1.csv': not UTF-8 text (byte 0)"),
+    # "'utf-8' codec can't decode byte 0xff", no file named
+    (["atlas", "--plan", "--quick", "--reuse", "latin1.csv"], "latin1.csv: not UTF-8 text"),
+    # "policies folder sweep.txt does not exist": it does, as a file
+    (["atlas", "--plan", "--quick", "--ladder", "sweep.txt"],
+     "policies folder 'sweep.txt': is a file, not a folder"),
+])
+def test_a_bad_file_is_one_line_naming_it_before_any_work(
+    argv: list[str], expected: str, tmp_path: pathlib.Path,
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "sweep.txt").write_text("not json\n")
+    (tmp_path / "latin1.csv").write_bytes(b"\xff\xfe config_hash,seed\n")
+    code, err = cli(*argv, capsys=capsys)
+    assert code == 2 and expected in one_line(err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["latin1.csv", "sweep.txt"]
+
+
 @pytest.mark.parametrize(("gl", "argv", "expected"), [
     # blamed on the first plugin that imported MuJoCo, or a traceback
     ("bogus", ["atlas", "--plan", "--plugin", str(ROOT / "tests" / "plugins" / "myplugin.py")],

@@ -37,7 +37,8 @@ __all__ = ["add_subcommands"]
 
 #: Fields an error names, and the options that set them (each checked once, by the config).
 _FLAGS = {"jobs": "--jobs", "address": "--address", "number of seeds": "--seeds",
-          "first_seed": "--first-seed", "max_horizon": "--max-horizon"}
+          "first_seed": "--first-seed", "max_horizon": "--max-horizon",
+          "sweep_file": "--sweep-file"}
 
 
 def _flagged(err: ValueError) -> ValueError:
@@ -107,9 +108,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             table, version = load_settings_file(args.settings)
             settings = {"es_settings": table, "settings_version": version}
         if args.sweep_file:
-            if not Path(args.sweep_file).is_file():
-                raise ValueError(f"--sweep-file {args.sweep_file!r}: file not found")
-            settings["sweep_file"] = args.sweep_file
+            settings["sweep_file"] = args.sweep_file  # read and checked by ReproduceConfig
         run = _run_options(args)
         with _in_flags():
             cfg = ReproduceConfig(

@@ -70,36 +70,47 @@ def _value(kind: str, text: str, where: str) -> Any:
 def read_atlas_csv(path: Path) -> dict[Key, dict[str, Any]]:
     """The episodes of an ``atlas.csv``: (config_hash, controller, seed) -> atlas columns."""
     try:
-        f = path.open(newline="")
+        f = path.open(newline="", encoding="utf-8")
     except OSError as err:
         raise FileNotFoundError(f"{path}: cannot be read ({err.strerror or err})") from None
+    try:
+        with f:
+            return _read_rows(path, f)
+    except UnicodeDecodeError as err:
+        raise ValueError(f"{path}: not UTF-8 text (byte {err.start}); give an atlas.csv "
+                         "esdrl atlas wrote") from None
+    except csv.Error as err:
+        raise ValueError(f"{path}: not a CSV file esdrl reads ({err})") from None
+
+
+def _read_rows(path: Path, f: Any) -> dict[Key, dict[str, Any]]:
+    """:func:`read_atlas_csv`'s rows of the open file ``f``."""
     out: dict[Key, dict[str, Any]] = {}
     first_line: dict[Key, int] = {}
-    with f:
-        reader = csv.DictReader(f)
-        missing = [c for c in (*_ID_COLUMNS, *REUSED_COLUMNS) if c not in (reader.fieldnames or [])]
-        if missing:
-            raise ValueError(f"{path}: not an atlas.csv (no column {', '.join(missing)})")
-        for row in reader:
-            line = reader.line_num
-            if None in row or any(v is None for v in row.values()):
-                raise ValueError(f"{path}, line {line}: wrong number of fields")
-            seed = _value("int", row["seed"], f"{path}, line {line}, seed")
-            h = row["config_hash"]
-            if len(h) != 16 or any(c not in "0123456789abcdef" for c in h):
-                raise ValueError(f"{path}, line {line}, config_hash: {h!r} is not 16 hex digits")
-            key = (h, row["controller"], seed)
-            vals = {c: _value(kind, row[c], f"{path}, line {line}, {c}")
-                    for c, kind in REUSED_COLUMNS.items()}
-            if key in out:
-                # one episode in several cells (the shared nominal severity): the same values
-                if {k: v for k, v in out[key].items() if k != "wall_s"} != {
-                        k: v for k, v in vals.items() if k != "wall_s"}:
-                    raise ValueError(f"{path}, line {line}: the episode of line "
-                                     f"{first_line[key]} (same config_hash, controller and "
-                                     "seed) with other values")
-                continue
-            out[key], first_line[key] = vals, line
+    reader = csv.DictReader(f)
+    missing = [c for c in (*_ID_COLUMNS, *REUSED_COLUMNS) if c not in (reader.fieldnames or [])]
+    if missing:
+        raise ValueError(f"{path}: not an atlas.csv (no column {', '.join(missing)})")
+    for row in reader:
+        line = reader.line_num
+        if None in row or any(v is None for v in row.values()):
+            raise ValueError(f"{path}, line {line}: wrong number of fields")
+        seed = _value("int", row["seed"], f"{path}, line {line}, seed")
+        h = row["config_hash"]
+        if len(h) != 16 or any(c not in "0123456789abcdef" for c in h):
+            raise ValueError(f"{path}, line {line}, config_hash: {h!r} is not 16 hex digits")
+        key = (h, row["controller"], seed)
+        vals = {c: _value(kind, row[c], f"{path}, line {line}, {c}")
+                for c, kind in REUSED_COLUMNS.items()}
+        if key in out:
+            # one episode in several cells (the shared nominal severity): the same values
+            if {k: v for k, v in out[key].items() if k != "wall_s"} != {
+                    k: v for k, v in vals.items() if k != "wall_s"}:
+                raise ValueError(f"{path}, line {line}: the episode of line "
+                                 f"{first_line[key]} (same config_hash, controller and "
+                                 "seed) with other values")
+            continue
+        out[key], first_line[key] = vals, line
     return out
 
 

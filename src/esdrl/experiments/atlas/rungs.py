@@ -38,6 +38,9 @@ def policy_rungs(task: str, root: str | Path = POLICIES_DIR) -> list[Rung]:
     if task not in PRETRAINED:
         raise ValueError(f"task must be one of {sorted(PRETRAINED)}, got {task!r}")
     root = Path(root)
+    if root.exists() and not root.is_dir():
+        raise FileNotFoundError(f"policies folder {str(root)!r}: is a file, not a folder of "
+                                f"policies ({RUNG_FILE} files)")
     if not root.is_dir():
         raise FileNotFoundError(f"policies folder {root} does not exist")
     rungs = [r for r in (read_rung(p) for p in sorted(root.rglob(RUNG_FILE))) if r.task == task]

@@ -6,8 +6,10 @@ Read by the run (:mod:`esdrl.experiments.reproduce.run`) and the report
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from esdrl.control import DEFAULT_REACQUIRE_AFTER, REGISTRY, controller_names
@@ -15,7 +17,7 @@ from esdrl.experiments.recipe import RecipeConfig, refuse_duplicates
 from esdrl.experiments.settings import ES_SETTINGS, ES_SETTINGS_VERSION
 from esdrl.experiments.specs import EXPERIMENTS
 
-__all__ = ["FULL_SEEDS", "QUICK_SEEDS", "ReproduceConfig"]
+__all__ = ["FULL_SEEDS", "QUICK_SEEDS", "ReproduceConfig", "read_sweep_file"]
 
 FULL_SEEDS, QUICK_SEEDS = 30, 8
 
@@ -59,6 +61,8 @@ class ReproduceConfig(RecipeConfig):
                 f"experiments={tuple(self.experiments)!r}, controllers="
                 f"{tuple(self.controllers)!r}: name at least one of each"
             )
+        if self.sweep_file is not None:
+            read_sweep_file(self.sweep_file)  # read by the report, at the end: checked now
         super().__post_init__()  # the size, before any work
 
     def default_seeds(self) -> int:
@@ -75,3 +79,24 @@ def _plain(m: Any) -> Any:
     if isinstance(m, Mapping):
         return {k: _plain(v) for k, v in m.items()}
     return m
+
+
+def read_sweep_file(path: str | Path) -> dict[str, Any]:
+    """A sweep results file (the ``.json`` ``esdrl sweep`` writes): a JSON object, else a
+    ``ValueError`` naming the file and what is wrong with it."""
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except OSError as err:
+        raise ValueError(f"sweep_file {str(path)!r}: cannot be read "
+                         f"({err.strerror or err})") from None
+    except UnicodeDecodeError as err:
+        raise ValueError(f"sweep_file {str(path)!r}: not UTF-8 text (byte {err.start})") from None
+    except json.JSONDecodeError as err:
+        raise ValueError(f"sweep_file {str(path)!r}: not JSON ({err.msg}, line {err.lineno}); "
+                         "give the .json esdrl sweep wrote") from None
+    except RecursionError:
+        raise ValueError(f"sweep_file {str(path)!r}: nested too deeply to read") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"sweep_file {str(path)!r}: not a JSON object; give the .json esdrl "
+                         "sweep wrote")
+    return data

@@ -16,7 +16,6 @@ carry 95% Wilson intervals.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -38,7 +37,7 @@ from esdrl.experiments.reproduce.claims import (
     cell_name,
     primary,
 )
-from esdrl.experiments.reproduce.config import ReproduceConfig
+from esdrl.experiments.reproduce.config import ReproduceConfig, read_sweep_file
 from esdrl.experiments.settings import ES_SETTINGS, ES_SETTINGS_VERSION
 from esdrl.experiments.specs import Variant
 from esdrl.storage import atomic
@@ -177,7 +176,7 @@ def _sweep_blocks(sweep_files: Sequence[Path]) -> list[Block]:
         return [Block("p", "No sweep results file found; the settings above are as committed.")]
     blocks: list[Block] = []
     for sweep_file in files:
-        data = json.loads(sweep_file.read_text())
+        data = read_sweep_file(sweep_file)
         pols = "; ".join(f"{t}: epochs {p.get('epochs')}, sha256 {str(p.get('sha256'))[:12]}"
                          for t, p in data.get("policies", {}).items())
         seeds = data.get("seeds") or []
