@@ -54,6 +54,28 @@ def test_cli_errors_are_one_line_not_tracebacks(tmp_path: pathlib.Path,
     assert not (tmp_path / "x").exists()  # refused before anything is written
 
 
+def test_a_refused_train_answers_before_torch_loads(tmp_path: pathlib.Path) -> None:
+    """A bad seed or budget took 7-9 s: torch was imported before the options were checked."""
+    code = ("import sys; from esdrl.cli import main; "
+            f"rcs = [main(['train', 'push', '--out', {str(tmp_path / 'o')!r}, *a]) for a in "
+            "(['--seed', '-3'], ['--max-minutes', 'nan'], ['--set', 'gamma=2'])]; "
+            "print(rcs, 'torch' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT / "src")})
+    assert r.stdout.split() == ["[2,", "2,", "2]", "False"], r.stdout + r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_budget_that_ends_before_the_first_epoch_says_so(
+        tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--max-minutes shorter than an epoch ended in "0 epochs ... success nan"."""
+    code, out, err = _esdrl(capsys, "train", "push", "--out", str(tmp_path / "run"),
+                            "--max-minutes", "0.0001", "--no-progress", "--set",
+                            "episodes_per_epoch=50", "--set", "eval_episodes=1")
+    assert code == 0, err
+    assert "before the first epoch ended" in out and "nan" not in out, out
+
+
 # -- every bad value: one line naming the option and the value ------------------------------
 @pytest.mark.parametrize(("args", "expected"), [
     (["train", "push", "--set", "seed=5"], "--set 'seed=5': seed is not set with --set; use "

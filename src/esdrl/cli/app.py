@@ -97,7 +97,8 @@ def _field_flags(args: argparse.Namespace, from_set: set[str]) -> dict[str, Any]
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from esdrl.rl import CheckpointError, preset, train
+    from esdrl.rl.checkpoint import CheckpointError
+    from esdrl.rl.config import check_max_minutes, preset
 
     try:  # each value checked once, where it goes: TrainConfig checks its fields, train() the rest
         overrides = _parse_overrides(args.set)
@@ -105,6 +106,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
         if args.randomize is not None:
             overrides["randomize"] = args.randomize
         cfg = preset(args.preset, args.task, **overrides)
+        check_max_minutes(args.max_minutes)
+        from esdrl.rl.train import train  # torch: only once the options are good (7 s less)
+
         result = train(cfg, args.out, resume=args.resume, max_minutes=args.max_minutes,
                        progress=not args.no_progress, snapshot_every=args.snapshot_every,
                        tensorboard=args.tensorboard, init=args.init)
@@ -116,7 +120,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
               f"({result.env_steps} env steps) in {args.out}; continue with --resume",
               file=sys.stderr)
         return 130
-    last = result.metrics[-1] if result.metrics else {}
+    if not result.metrics:  # the budget ended before the first epoch did
+        print(f"stopped by --max-minutes {args.max_minutes:g} before the first "
+              f"epoch ended ({result.env_steps} env steps in {result.wall_s / 60:.1f} min); "
+              f"no policy yet: continue with --resume, or give --max-minutes more "
+              f"(an epoch is {cfg.episodes_per_epoch} episodes)")
+        return 0
+    last = result.metrics[-1]
     state = "finished" if result.finished else "stopped (resume with --resume)"
     print(
         f"{state}: {result.epochs} epochs, {result.env_steps} env steps, {result.updates} "

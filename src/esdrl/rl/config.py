@@ -251,3 +251,15 @@ def preset(name: str, task: str = "push", **overrides: Any) -> TrainConfig:
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; known: {sorted(PRESETS)}")
     return TrainConfig(task=task, preset=name, **{**PRESETS[name], **overrides})
+
+
+def check_max_minutes(value: object) -> float | None:
+    """A training budget in minutes: None (no budget) or a finite number > 0; else a
+    ``ValueError`` naming ``max_minutes`` and the value. Torch-free, so that ``esdrl train``
+    refuses a bad budget before torch loads."""
+    if value is not None and not (
+        not isinstance(value, bool) and isinstance(value, int | float)
+        and math.isfinite(value) and value > 0
+    ):
+        raise ValueError(f"max_minutes={value!r}: must be a finite number > 0")
+    return None if value is None else float(value)

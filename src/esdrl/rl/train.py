@@ -55,7 +55,7 @@ from esdrl.rl.collector import (
     space_dims,
     training_envs,
 )
-from esdrl.rl.config import TrainConfig
+from esdrl.rl.config import TrainConfig, check_max_minutes
 from esdrl.rl.ddpg import Batch, DDPGAgent, ddpg_cycle
 from esdrl.rl.networks import NumpyActor
 from esdrl.rl.normalizer import IdentityNormalizer, RunningNormalizer
@@ -485,11 +485,7 @@ def train(
     if init is not None and resume:
         raise ValueError(f"init={str(init)!r}: only a new run starts from another run's "
                          "networks; a resumed run continues from its own checkpoint")
-    if max_minutes is not None and not (
-        not isinstance(max_minutes, bool) and isinstance(max_minutes, int | float)
-        and math.isfinite(max_minutes) and max_minutes > 0
-    ):
-        raise ValueError(f"max_minutes={max_minutes!r}: must be a finite number > 0")
+    check_max_minutes(max_minutes)
     # A bad source is refused before the output folder is made; it is read once.
     start = None if init is None else init_source(Path(init), cfg)
     trainer = Trainer(cfg, run_dir, snapshot_every=snapshot_every, new_run=not resume)
