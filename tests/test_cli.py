@@ -54,6 +54,28 @@ def test_cli_errors_are_one_line_not_tracebacks(tmp_path: pathlib.Path,
     assert not (tmp_path / "x").exists()  # refused before anything is written
 
 
+def test_a_refused_train_answers_before_torch_loads(tmp_path: pathlib.Path) -> None:
+    """A bad seed or budget took 7-9 s: torch was imported before the options were checked."""
+    code = ("import sys; from esdrl.cli import main; "
+            f"rcs = [main(['train', 'push', '--out', {str(tmp_path / 'o')!r}, *a]) for a in "
+            "(['--seed', '-3'], ['--max-minutes', 'nan'], ['--set', 'gamma=2'])]; "
+            "print(rcs, 'torch' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT / "src")})
+    assert r.stdout.split() == ["[2,", "2,", "2]", "False"], r.stdout + r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_budget_that_ends_before_the_first_epoch_says_so(
+        tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--max-minutes shorter than an epoch ended in "0 epochs ... success nan"."""
+    code, out, err = _esdrl(capsys, "train", "push", "--out", str(tmp_path / "run"),
+                            "--max-minutes", "0.0001", "--no-progress", "--set",
+                            "episodes_per_epoch=50", "--set", "eval_episodes=1")
+    assert code == 0, err
+    assert "before the first epoch ended" in out and "nan" not in out, out
+
+
 # -- every bad value: one line naming the option and the value ------------------------------
 @pytest.mark.parametrize(("args", "expected"), [
     (["train", "push", "--set", "seed=5"], "--set 'seed=5': seed is not set with --set; use "
@@ -105,6 +127,20 @@ def test_bad_cli_values_are_one_line_naming_parameter_and_value(
     (["train", "push", "--out", "o", "--seed", "-1"], "seed=-1"),
     (["ladder", "r", "--out", "o", "--select-seed", "-1"], "--select-seed -1"),
     (["ladder", "r", "--out", "o", "--targets", "0.5,0.5"], "--targets '0.5,0.5'"),
+    # accepted by the atlas (--seed refuses it elsewhere)
+    (["atlas", "--plan", "--quick", "--first-seed", str(2**32 - 1)],
+     f"--first-seed {2**32 - 1} with 3 seeds gives seeds {2**32 - 1}..{2**32 + 1}, past"),
+    (["reproduce", "--first-seed", str(2**32 - 1), "--seeds", "2", "--out", "o"],
+     f"past the largest reset seed {2**32 - 1}; choose --first-seed <= {2**32 - 2}"),
+    # a keyword the env's constructor does not take: a TypeError (eval), a plan (atlas)
+    (["eval", "push", "--env-kwargs", '{"bogus": 1}'],
+     "--env-kwargs {\"bogus\": 1}: esdrl/FetchPush-v0 takes no keyword 'bogus'"),
+    (["atlas", "--plan", "--env", "esdrl/FetchPush-v0", "--env-kwargs", '{"bogus": 1}'],
+     "env_kwargs {'bogus': 1}: esdrl/FetchPush-v0 takes no keyword 'bogus'"),
+    (["rollout", "push-friction-patches", "--video", "x.gif", "--env-kwargs", '{"bogus": 1}'],
+     "esdrl/FetchPushFrictionPatches-v0 takes no keyword 'bogus'"),
+    (["eval", "push", "--env-kwargs", '{"a":' * 5000 + "1" + "}" * 5000],
+     "nested too deeply to read"),  # a RecursionError
 ])
 def test_bad_options_are_refused_in_one_line_before_any_work(
     args: list[str], expected: str, tmp_path: pathlib.Path,
@@ -129,6 +165,68 @@ def test_cli_refuses_a_first_seed_in_the_sweep_range_in_one_line(
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "overlap the sweep's seeds" in err
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("argv", [
+    ["eval", "push", "--env-kwargs", '{"render_mode": "human"}'],
+    ["rollout", "E1", "--video", "x.gif", "--env-kwargs", '{"render_mode": "human"}'],
+])
+def test_render_mode_human_without_a_display_is_refused_before_mujoco_aborts(
+    argv: list[str], tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """GLFW's assertion ended the process (exit 134) with no line of esdrl's."""
+    monkeypatch.chdir(tmp_path)
+    for var in ("DISPLAY", "WAYLAND_DISPLAY"):
+        monkeypatch.delenv(var, raising=False)
+    code, err = cli(*argv, capsys=capsys)
+    assert code == 2 and "render_mode 'human' needs a display" in one_line(err)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(("argv", "expected"), [
+    # read by the report after every episode had run, then a bare "Expecting value: ..."
+    (["reproduce", "--sweep-file", "sweep.txt", "--out", "o"],
+     "--sweep-file 'sweep.txt': not JSON (Expecting value, line 1)"),
+    (["reproduce", "--sweep-file", "latin1.csv", "--out", "o"],
+     "--sweep-file 'latin1.csv': not UTF-8 text (byte 0)"),
+    # "'utf-8' codec can't decode byte 0xff", no file named
+    (["atlas", "--plan", "--quick", "--reuse", "latin1.csv"], "latin1.csv: not UTF-8 text"),
+    # "policies folder sweep.txt does not exist": it does, as a file
+    (["atlas", "--plan", "--quick", "--ladder", "sweep.txt"],
+     "policies folder 'sweep.txt': is a file, not a folder"),
+])
+def test_a_bad_file_is_one_line_naming_it_before_any_work(
+    argv: list[str], expected: str, tmp_path: pathlib.Path,
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "sweep.txt").write_text("not json\n")
+    (tmp_path / "latin1.csv").write_bytes(b"\xff\xfe config_hash,seed\n")
+    code, err = cli(*argv, capsys=capsys)
+    assert code == 2 and expected in one_line(err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["latin1.csv", "sweep.txt"]
+
+
+@pytest.mark.parametrize(("gl", "argv", "expected"), [
+    # blamed on the first plugin that imported MuJoCo, or a traceback
+    ("bogus", ["atlas", "--plan", "--plugin", str(ROOT / "tests" / "plugins" / "myplugin.py")],
+     "MUJOCO_GL='bogus': not a value MuJoCo takes here"),
+    ("bogus", ["eval", "push"], "MUJOCO_GL='bogus': not a value MuJoCo takes here"),
+    # an AttributeError in MuJoCo's offscreen viewer
+    ("glx", ["rollout", "E1", "--video", "x.gif"], "MUJOCO_GL='glx' needs a display"),
+])
+def test_a_mujoco_gl_that_cannot_work_is_one_line_naming_it(
+    gl: str, argv: list[str], expected: str, tmp_path: pathlib.Path,
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MUJOCO_GL", gl)
+    for var in ("DISPLAY", "WAYLAND_DISPLAY"):
+        monkeypatch.delenv(var, raising=False)
+    code, err = cli(*argv, capsys=capsys)
+    assert code == 2 and expected in one_line(err)
+    assert list(tmp_path.iterdir()) == []
 
 
 # -- the last resort: the operating system refusing, an interrupt ---------------------------

@@ -7,6 +7,7 @@ runs them, so that their registrations never leak into the other tests.
 
 from __future__ import annotations
 
+import builtins
 import json
 import os
 import re
@@ -17,6 +18,7 @@ from pathlib import Path
 import pytest
 from _helpers import cli, one_line
 
+from esdrl import plugins
 from esdrl.cli.app import main
 from esdrl.control import ControllerSpec, RLController, controller_spec, register
 from esdrl.envs.registry import (
@@ -28,7 +30,7 @@ from esdrl.envs.registry import (
 )
 from esdrl.experiments.episode import EnvSpec
 from esdrl.experiments.families import Family, Severity, family, register_family
-from esdrl.plugins import PluginError, load_plugin
+from esdrl.plugins import WITHOUT_PLUGINS, PluginError, load_plugin
 
 ROOT = Path(__file__).resolve().parents[1]
 PLUGIN = ROOT / "tests" / "plugins" / "myplugin.py"
@@ -91,7 +93,40 @@ def test_a_missing_plugin_is_one_line_naming_it() -> None:
     assert r.returncode == 2
     assert r.stderr.strip().splitlines() == [
         "esdrl atlas: error: plugin 'no_such_plugin_module': no module named "
-        "'no_such_plugin_module'"]
+        f"'no_such_plugin_module' ({WITHOUT_PLUGINS})"]
+
+
+@pytest.mark.parametrize(("body", "said"), [
+    ("import sys\nsys.exit(3)\n", "called sys.exit(3) while loading (quitter.py:2)"),
+    ("raise KeyboardInterrupt\n", "raised KeyboardInterrupt while loading (quitter.py:1)"),
+])
+def test_a_plugin_that_exits_or_interrupts_is_reported_as_the_plugins(
+        tmp_path: Path, body: str, said: str) -> None:
+    """sys.exit() in a plugin ended the command with no message; KeyboardInterrupt with a
+    traceback: both are the plugin's one line, saying how to start without plugins."""
+    (tmp_path / "quitter.py").write_text(body)
+    r = _esdrl("--plugin", str(tmp_path / "quitter.py"), "atlas", "--plan")
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        f"esdrl atlas: error: plugin {str(tmp_path / 'quitter.py')!r}: {said} "
+        f"({WITHOUT_PLUGINS})"]
+
+
+def test_two_plugin_files_of_the_same_name_are_both_loaded(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """a/ext.py then b/ext.py: the second was silently skipped (one module name for both)."""
+    monkeypatch.setattr(plugins, "_LOADED", [])
+    monkeypatch.delenv(plugins.ENV_VAR, raising=False)
+    for d in ("a", "b"):
+        (tmp_path / d).mkdir()
+        (tmp_path / d / "ext.py").write_text(f"import builtins\nbuiltins._esdrl_ext_{d} = 1\n")
+    try:
+        load_plugin(str(tmp_path / "a" / "ext.py"))
+        load_plugin(str(tmp_path / "b" / "ext.py"))
+        assert builtins.__dict__.get("_esdrl_ext_a") == builtins.__dict__.get("_esdrl_ext_b") == 1
+    finally:
+        for d in ("a", "b"):
+            builtins.__dict__.pop(f"_esdrl_ext_{d}", None)
 
 
 def test_a_plugin_that_raises_is_one_line_with_its_file_and_line(tmp_path: Path) -> None:
@@ -117,6 +152,13 @@ def test_registries_refuse_a_taken_name_and_list_the_known_ones() -> None:
     with pytest.raises(ValueError, match="baseline is already 'rl'"):
         register(ControllerSpec("rl2", lambda pol, p, t, ra: RLController(pol), None, None,
                                 baseline=True))
+    rl_spec = controller_spec("rl")
+    for role in ("baseline", "method"):  # replace=True left no RL-only (runs exited 0)
+        name = rl_spec.name if role == "baseline" else "es-drl"
+        with pytest.raises(ValueError, match=f"leaves no {role}"):
+            register(ControllerSpec(name, lambda pol, p, t, ra: RLController(pol), None, None),
+                     replace=True)
+        assert getattr(controller_spec(name), role)
     with pytest.raises(ValueError, match=r"es-drl.*es-goal"):
         controller_spec("nope")
     with pytest.raises(ValueError, match=r"known: .*MassScale"):
@@ -142,6 +184,12 @@ def test_a_family_is_checked_when_registered_not_in_a_worker() -> None:
     with pytest.raises(ValueError, match="neither a registered Gymnasium id"):
         register_family(Family("f", "push", "", "", "push", "final_d2",
                                (*sev[:3], Severity("3", 3.0, EnvSpec("esdrl/Nope-v0")))))
+    nan = (*sev[:3], Severity("3", float("nan"), EnvSpec("esdrl/FetchPush-v0")))
+    with pytest.raises(ValueError, match=r"severity values .* must be finite"):
+        register_family(Family("f", "push", "", "", "push", "final_d2", nan))
+    zigzag = tuple(Severity(str(v), v, EnvSpec("esdrl/FetchPush-v0")) for v in (1., 3., 2., 5.))
+    with pytest.raises(ValueError, match="strictly increasing or strictly decreasing"):
+        register_family(Family("f", "push", "", "", "push", "final_d2", zigzag))
     with pytest.raises(ValueError, match="split 'x'"):
         Family("f", "push", "", "", "push", "final_d2", tuple(sev), split="x")
     sized = family("push-mass").sized(quick=True, max_horizon=7)

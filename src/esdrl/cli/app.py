@@ -100,7 +100,8 @@ def _field_flags(args: argparse.Namespace, from_set: set[str]) -> dict[str, Any]
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from esdrl.rl import CheckpointError, preset, train
+    from esdrl.rl.checkpoint import CheckpointError
+    from esdrl.rl.config import check_max_minutes, preset
 
     try:  # each value checked once, where it goes: TrainConfig checks its fields, train() the rest
         overrides = _parse_overrides(args.set)
@@ -108,6 +109,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
         if args.randomize is not None:
             overrides["randomize"] = args.randomize
         cfg = preset(args.preset, args.task, **overrides)
+        check_max_minutes(args.max_minutes)
+        from esdrl.rl.train import train  # torch: only once the options are good (7 s less)
+
         result = train(cfg, args.out, resume=args.resume, max_minutes=args.max_minutes,
                        progress=not args.no_progress, snapshot_every=args.snapshot_every,
                        tensorboard=args.tensorboard, init=args.init)
@@ -119,7 +123,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
               f"({result.env_steps} env steps) in {args.out}; continue with --resume",
               file=sys.stderr)
         return 130
-    last = result.metrics[-1] if result.metrics else {}
+    if not result.metrics:  # the budget ended before the first epoch did
+        print(f"stopped by --max-minutes {args.max_minutes:g} before the first "
+              f"epoch ended ({result.env_steps} env steps in {result.wall_s / 60:.1f} min); "
+              f"no policy yet: continue with --resume, or give --max-minutes more "
+              f"(an epoch is {cfg.episodes_per_epoch} episodes)")
+        return 0
+    last = result.metrics[-1]
     state = "finished" if result.finished else "stopped (resume with --resume)"
     print(
         f"{state}: {result.epochs} epochs, {result.env_steps} env steps, {result.updates} "
@@ -140,6 +150,7 @@ def _check_env_id(env_id: str) -> None:
 
 def _cmd_eval(args: argparse.Namespace) -> int:
     from esdrl.envs import TASKS
+    from esdrl.envs.registry import check_env_kwargs
     from esdrl.rl import CheckpointError
     from esdrl.rl.evaluate import evaluate_policy
     from esdrl.rl.loaders import load_policy_arg
@@ -155,6 +166,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         if env_id is None:
             raise ValueError(f"{args.policy}: the policy records no task; pass --task "
                              f"{{{','.join(sorted(TASKS))}}} or --env ID")
+        check_env_kwargs(env_id, kwargs, f"--env-kwargs {args.env_kwargs}")
         res = evaluate_policy(policy, episodes=args.episodes, seed=args.seed, env_id=env_id,
                               progress=not args.json, randomize=args.randomize,
                               env_kwargs=kwargs)
@@ -493,12 +505,18 @@ def _sigterm_as_ctrl_c(signum: int, frame: Any) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from esdrl.plugins import PluginError, load_plugins
+    from esdrl import check_mujoco_gl
+    from esdrl.plugins import WITHOUT_PLUGINS, PluginError, load_plugins
 
+    try:  # before the plugins, which may import MuJoCo: a bad value is not theirs
+        check_mujoco_gl()
+    except ValueError as err:
+        print(f"esdrl {args.command}: error: {err}", file=sys.stderr)
+        return 2
     try:  # entry points, ESDRL_PLUGINS, then --plugin (before or after the command)
         load_plugins([*args.plugin_top, *args.plugin])
     except PluginError as err:
-        print(f"esdrl {args.command}: error: {err}", file=sys.stderr)
+        print(f"esdrl {args.command}: error: {err} ({WITHOUT_PLUGINS})", file=sys.stderr)
         return 2
     if "torch" in sys.modules:  # imported by a plugin: torch is not needed to get here
         # A plugin's batch-1 networks would only contend across torch's intra-op threads

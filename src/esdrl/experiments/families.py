@@ -60,8 +60,10 @@ at rest) until the per-band contact settings of issue 8 section 2 land in
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
+from itertools import pairwise
 from types import MappingProxyType
 from typing import Any, Literal
 
@@ -69,6 +71,7 @@ from esdrl.control.base import Task
 from esdrl.envs.registry import (
     SCENARIOS,
     TASKS,
+    check_env_kwargs,
     env_task,
     is_registered,
     scenario_config,
@@ -160,6 +163,15 @@ class Family:
         labels = [s.label for s in self.severities]
         if len(set(labels)) != len(labels):
             raise ValueError(f"family {self.name!r} repeats a severity label: {labels}")
+        values = [s.value for s in self.severities if s.value is not None]
+        if any(isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
+               for v in values):
+            raise ValueError(f"family {self.name!r}: severity values {values} must be finite "
+                             "numbers (or None)")
+        steps = [b - a for a, b in pairwise(values)]
+        if not (all(d > 0 for d in steps) or all(d < 0 for d in steps)):
+            raise ValueError(f"family {self.name!r}: severity values {values} must be strictly "
+                             "increasing or strictly decreasing (the figures' axis)")
 
     def sized(self, *, quick: bool = False, max_horizon: int | None = None) -> Family:
         """This family with every severity's horizon set for a full or quick run (cut to
@@ -183,6 +195,8 @@ def _check_env(fam: str, env: EnvSpec) -> None:
     elif not is_registered(env.name):
         raise ValueError(f"family {fam!r}: env {env.name!r} is neither a registered "
                          f"Gymnasium id nor a scenario ({sorted(SCENARIOS)})")
+    else:
+        check_env_kwargs(env.name, env.kwargs, f"family {fam!r}: env {env.name!r} kwargs")
     for w, _ in env.wrappers:
         wrapper_class(w)
 

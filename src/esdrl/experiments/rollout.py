@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from esdrl import check_mujoco_gl
 from esdrl.experiments.specs import Variant, experiment_variants
 from esdrl.rl.seeding import check_seed
 from esdrl.storage import atomic
@@ -130,6 +131,7 @@ def resolve_target(name: str, *, quick: bool = False,
 
     from esdrl.envs.registry import (
         SCENARIOS,
+        check_env_kwargs,
         env_task,
         esdrl_ids,
         is_registered,
@@ -158,6 +160,9 @@ def resolve_target(name: str, *, quick: bool = False,
     if task is not None and task != v.task:
         raise ValueError(f"--task {task!r}: {name!r} is a {v.task!r} cell")
     if env_kwargs:
+        check_env_kwargs(resolve_scenario(v.env.name).env_id
+                         if v.env.name not in gym.registry else v.env.name,
+                         {**v.env.kwargs, **env_kwargs}, f"env_kwargs {dict(env_kwargs)}")
         v = Variant(v.experiment, v.variant, v.task,
                     EnvSpec(v.env.name, {**v.env.kwargs, **env_kwargs}, v.env.wrappers,
                             v.env.horizon), v.settings_key, v.description)
@@ -396,6 +401,7 @@ def rollout(
     check_frame(width, height, fps)
     check_seed("seed", seed)
     _check_int("every", every, 1, 1 << 20)
+    check_mujoco_gl(render=True)  # glx without a display: an AttributeError in MuJoCo's viewer
     variant = resolve_target(name, quick=quick, env_kwargs=env_kwargs, task=task)
     rate = fps if fps is not None else 1.0 / (ENV_DT * every)
     summary: dict[str, dict[str, Any]] = {}
