@@ -62,7 +62,7 @@ def test_an_episode_key_hashes_its_setting_not_the_settings_version(
     spec = control.controller_spec("es-drl")
     before = job().key()
     monkeypatch.setitem(control._REGISTRY, "es-drl",
-                        dataclasses.replace(spec, revision=spec.revision + 1))
+                        dataclasses.replace(spec, revision=(spec.revision or 1) + 1))
     assert job().key() != before
 
 
@@ -100,3 +100,79 @@ def test_reproduce_workers_ignore_ctrl_c_so_the_driver_alone_stops() -> None:
     with mp.get_context("spawn").Pool(1, initializer=init_worker) as pool:
         assert pool.apply(signal.getsignal, (signal.SIGINT,)) == signal.SIG_IGN
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # driver unchanged
+
+
+_SCALE_PLUGIN = '''
+import gymnasium as gym
+import numpy as np
+from esdrl.envs import register_wrapper
+
+SCALE = {scale}
+
+
+class Scale(gym.ActionWrapper):
+    def action(self, action):
+        return np.clip(SCALE * np.asarray(action), -1.0, 1.0)
+
+
+register_wrapper("TestScale", Scale)
+'''
+
+_RUN_ONCE = '''
+import json, sys
+from pathlib import Path
+from esdrl.control import ESParams
+from esdrl.experiments.episode import EnvSpec
+from esdrl.experiments.jobs import EpisodeJob
+from esdrl.experiments.runner import RunOptions, execute
+from esdrl.plugins import load_plugin
+
+load_plugin(sys.argv[1])
+env = EnvSpec("esdrl/FetchPush-v0", wrappers=(("TestScale", {}),), horizon=4)
+job = EpisodeJob("t", "scaled", "push", env, "es", 0, ESParams(), None, None, "v")
+recs, new = execute([job], Path(sys.argv[2]), RunOptions(progress=False))
+print(json.dumps({"new": new, "code": recs[0]["config"].get("code")}))
+'''
+
+
+def test_editing_a_plugins_wrapper_recomputes_its_episodes(tmp_path: Any) -> None:
+    """The stale-plugin case: a plugin's wrapper changed (its scale from 1.0 to -1.0) and
+    the same command rerun into the same folder computes the episode again, instead of
+    keeping the old one ("0 episodes computed now"); unchanged, it is reused."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    plugin, out = tmp_path / "scaleplug.py", tmp_path / "out"
+
+    def run(scale: float) -> dict[str, Any]:
+        plugin.write_text(_SCALE_PLUGIN.format(scale=scale))
+        env = {**os.environ, "ESDRL_DISABLE_PLUGIN_AUTOLOAD": "1", "ESDRL_PLUGINS": ""}
+        done = subprocess.run([sys.executable, "-c", _RUN_ONCE, str(plugin), str(out)],
+                              capture_output=True, text=True, env=env, timeout=300)
+        assert done.returncode == 0, done.stderr
+        out_: dict[str, Any] = json.loads(done.stdout.splitlines()[-1])
+        return out_
+
+    first = run(1.0)
+    assert first["new"] == 1
+    assert run(1.0)["new"] == 0  # the same code: the episode is reused
+    flipped = run(-1.0)
+    assert flipped["new"] == 1  # today's code: 0, the old d2 kept
+    assert set(flipped["code"]) == {"wrapper TestScale"} != flipped["code"] != first["code"]
+
+
+def test_the_package_s_own_components_add_nothing_to_the_key_a_plugin_s_do() -> None:
+    """Built-in wrappers and controllers keep the keys of the package's episodes as they
+    were; a registered revision replaces the digest of a plugin's source."""
+    from esdrl.plugins import code_revision
+
+    assert code_revision("esdrl.envs.wrappers:MassScale") is None
+    assert code_revision(ESParams) is None
+    assert code_revision(_SCALE_PLUGIN.format, 3) == "rev:3"
+    digest = code_revision(test_config_hash_changes_with_what_changes_an_episode)
+    assert digest is not None and digest.startswith("src:")
+    env = EnvSpec("esdrl/FetchPush-v0", wrappers=(("MassScale", {"scale": 2.0}),))
+    job = EpisodeJob("t", "v", "push", env, "es", 0, ESParams(), None, None, "v")
+    assert "code" not in job.config()

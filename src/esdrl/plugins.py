@@ -28,6 +28,15 @@ It is loaded
   loads them in every command. On a Ray cluster, install the plugin on the nodes with its
   entry point.
 
+Every component a plugin registers is part of the key of each episode it takes part in
+(:meth:`esdrl.experiments.jobs.EpisodeJob.config`), by :func:`code_revision`: the revision
+it was registered with (``register_wrapper(..., revision=2)``, ``ControllerSpec(...,
+revision=2)``, ``Scenario(..., revision=2)``), or else a digest of the source file that
+defines it. So editing a plugin's wrapper and rerunning into the same folder recomputes
+the episodes it is in; a revision, once given, is yours to bump (edits that change no
+episode then recompute nothing). The digest covers the defining file, not what it imports:
+code a component calls from another module needs a revision.
+
 A plugin that cannot be loaded (not found, or raising while it registers) is one
 :class:`PluginError` line naming the plugin and what is wrong; the CLI prints it and exits
 with status 2. Loading runs the plugin's code: name only plugins you trust, as with any
@@ -36,8 +45,11 @@ import. Nothing here is imported by ``esdrl --help``.
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import importlib
 import importlib.util
+import inspect
 import os
 import sys
 import traceback
@@ -50,6 +62,7 @@ __all__ = [
     "ENTRY_POINT_GROUP",
     "ENV_VAR",
     "PluginError",
+    "code_revision",
     "load_entry_points",
     "load_plugin",
     "load_plugins",
@@ -203,3 +216,58 @@ def load_plugins(specs: Iterable[str] = (), *, entry_points: bool = True) -> tup
     for spec in specs:
         load_plugin(spec)
     return loaded_plugins()
+
+
+_DIGESTS: dict[tuple[str, str], str] = {}
+
+
+def _is_package(module: str) -> bool:
+    return module == "esdrl" or module.startswith("esdrl.")
+
+
+def code_revision(obj: object, revision: int | str | None = None, *,
+                  what: str = "component") -> str | None:
+    """What a registered component (a class, a function, or ``"module:attribute"``) adds
+    to the key of the episodes it takes part in.
+
+    ``rev:R`` where it was registered with revision ``R``; else None for the package's own
+    code (its episodes' keys change by the package's own revisions: ``ControllerSpec``'s,
+    the metrics version, the policy forward pass), so the keys of the package's episodes
+    are what they were before plugins had any; else ``src:`` and a digest (16 hex) of the
+    source file of the module that defines it (its ``inspect.getsource`` where that module
+    has no file, as in a notebook). ``what`` names the component in the error raised when
+    neither exists.
+    """
+    if revision is not None:
+        return f"rev:{revision}"
+    extra = b""
+    if isinstance(obj, functools.partial):  # the function, and what the partial binds
+        extra = repr((obj.args, sorted(obj.keywords.items()))).encode()
+        obj = obj.func
+    if isinstance(obj, str):
+        module_name, _, qualname = obj.partition(":")
+        if _is_package(module_name):
+            return None
+        module: object = importlib.import_module(module_name)
+    else:
+        obj = inspect.unwrap(obj) if callable(obj) else obj
+        module_name = getattr(obj, "__module__", None) or type(obj).__module__
+        qualname = getattr(obj, "__qualname__", None) or type(obj).__qualname__
+        if _is_package(module_name):
+            return None
+        module = sys.modules.get(module_name)
+    cache = (module_name, qualname + extra.decode())
+    if cache not in _DIGESTS:
+        file = getattr(module, "__file__", None)
+        try:
+            source = (Path(file).read_bytes() if file
+                      else inspect.getsource(obj).encode())  # type: ignore[arg-type]
+        except (OSError, TypeError):
+            raise ValueError(f"{what}: its code ({module_name}:{qualname}) has no source to "
+                             "digest for the episode key; register it with a revision "
+                             "(revision=1, bumped when its episodes change)") from None
+        # The qualified name, not the module's (a plugin loaded by path or by module
+        # name is the same code), and the file's bytes.
+        blob = qualname.encode() + b"\0" + extra + b"\0" + source
+        _DIGESTS[cache] = "src:" + hashlib.sha256(blob).hexdigest()[:16]
+    return _DIGESTS[cache]

@@ -138,10 +138,12 @@ class ControllerSpec:
     """Display name in reports and figures (None: the name)."""
     color: str | None = None
     """Matplotlib colour in figures (None: a spare one of its own)."""
-    revision: int = 1
+    revision: int | None = None
     """The version of what the controller's code does with its parameters: part of every
     episode's config, so bumping it after a change that alters its episodes recomputes
-    those episodes, and no other controller's."""
+    those episodes, and no other controller's. None: 1 for the package's controllers; a
+    plugin's is then a digest of the file that defines its ``build``
+    (:func:`esdrl.plugins.code_revision`), so editing it recomputes its episodes."""
 
     @property
     def uses_es(self) -> bool:

@@ -21,7 +21,7 @@ This module is not the place for the environments themselves (:mod:`esdrl.envs.f
 from __future__ import annotations
 
 import importlib
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, fields, is_dataclass
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
@@ -38,6 +38,7 @@ __all__ = [
     "WRAPPERS",
     "Scenario",
     "check_env_id",
+    "code_revisions",
     "env_task",
     "esdrl_ids",
     "load_attr",
@@ -104,6 +105,9 @@ class Scenario:
     gripper_start_xy: tuple[float, float]
     kwargs: Mapping[str, Any] = field(default_factory=dict)
     task: str | None = None
+    revision: int | str | None = None
+    """A plugin's scenario: the version of its code, in the key of its episodes (None: a
+    digest of the file that defines its entry point and config; :mod:`esdrl.plugins`)."""
 
     def __post_init__(self) -> None:
         if self.task is not None and self.task not in TASKS:
@@ -201,13 +205,17 @@ def scenario_config(name: str, **overrides: Any) -> Any:
 
 # -- wrappers -------------------------------------------------------------------------------
 _WRAPPERS: dict[str, str | Any] = {}
+_WRAPPER_REVISIONS: dict[str, int | str | None] = {}
 #: wrapper name -> class or ``"module:Class"``, read-only (:func:`register_wrapper`).
 WRAPPERS: Mapping[str, str | Any] = MappingProxyType(_WRAPPERS)
 
 
-def register_wrapper(name: str, wrapper: str | Any, *, replace: bool = False) -> None:
+def register_wrapper(name: str, wrapper: str | Any, *, replace: bool = False,
+                     revision: int | str | None = None) -> None:
     """Let env specs name ``wrapper`` (a ``gym.Wrapper`` class, or ``"module:Class"``) as
-    ``name``; it is built as ``wrapper(env, **kwargs)``."""
+    ``name``; it is built as ``wrapper(env, **kwargs)``. A plugin's ``revision`` is the
+    version of its code, in the key of its episodes (None: a digest of the file that
+    defines it; :func:`esdrl.plugins.code_revision`)."""
     if not isinstance(name, str) or not name:
         raise ValueError(f"wrapper name must be a non-empty string, got {name!r}")
     if isinstance(wrapper, str):
@@ -219,6 +227,37 @@ def register_wrapper(name: str, wrapper: str | Any, *, replace: bool = False) ->
         raise ValueError(f"wrapper {name!r} is already registered (pass replace=True to "
                          "replace it)")
     _WRAPPERS[name] = wrapper
+    _WRAPPER_REVISIONS[name] = revision
+
+
+def code_revisions(env: str, wrappers: Iterable[str] = ()) -> dict[str, str]:
+    """The code revisions (:func:`esdrl.plugins.code_revision`) of an env and wrappers by
+    name, each by ``"env NAME"``, ``"env NAME config"`` or ``"wrapper NAME"``: what an
+    episode's key adds for the code that is not the package's (nothing for the package's
+    own, so their episodes keep their keys). ``env`` is a Gymnasium id or a scenario name;
+    an unknown one gives nothing here (building it fails with the error that lists ids)."""
+    from esdrl.plugins import code_revision
+
+    out: dict[str, str] = {}
+
+    def add(label: str, obj: Any, revision: int | str | None = None) -> None:
+        if (r := code_revision(obj, revision, what=label)) is not None:
+            out[label] = r
+
+    scenario = next((s for s in _SCENARIOS.values() if env in (s.name, s.env_id)), None)
+    env_id = scenario.env_id if scenario is not None else env
+    if scenario is not None:
+        add(f"env {env_id}", scenario.entry_point, scenario.revision)
+        if scenario.revision is None:
+            add(f"env {env_id} config", scenario.config)
+    elif env_id in gym.registry:
+        entry = gym.registry[env_id].entry_point
+        if entry is not None:
+            add(f"env {env_id}", entry)
+    for name in wrappers:
+        if name in _WRAPPERS:
+            add(f"wrapper {name}", _WRAPPERS[name], _WRAPPER_REVISIONS[name])
+    return out
 
 
 def wrapper_class(name: str) -> Any:

@@ -4,7 +4,8 @@ An :class:`EpisodeJob` is plain, picklable data: experiment, variant, task, env 
 controller, seed, ES parameters, re-acquisition debounce, policy and settings version. Its
 :meth:`~EpisodeJob.config` is everything that can change the episode's outcome or its
 metrics (env spec and horizon, controller and its revision, ES parameters, debounce, the
-metrics' version, the policy's weights and forward pass), and its key (experiment,
+metrics' version, the policy's weights and forward pass, and the revision or source digest
+of every plugin's code it runs: env, wrappers, controller), and its key (experiment,
 variant, controller, seed, hash of that config) is what the store resumes by. The settings
 version is not in it: an episode is its own setting, so a new settings version recomputes
 exactly the episodes whose setting changed (the version labels the run, in ``run.json``).
@@ -39,6 +40,7 @@ import numpy as np
 from esdrl.control import (
     REGISTRY,
     ControllerParams,
+    ControllerSpec,
     controller_spec,
     make_controller,
     switch_signal,
@@ -190,14 +192,30 @@ class EpisodeJob:
             # The setting itself, not the settings table's version: a new version recomputes
             # the episodes whose setting changed, and no others.
             "es": self.params.to_dict() if uses_es and self.params is not None else None,
-            "controller_revision": spec.revision,
+            "controller_revision": spec.revision if spec.revision is not None else 1,
             "reacquire_after": self.reacquire_after if spec.reacquires else None,
             "switch_signal": switch_signal(self.task),
             "metrics_version": METRICS_VERSION,
             "policy": self.policy.to_dict() if runs_policy and self.policy else None,
             "policy_forward": POLICY_FORWARD if runs_policy else None,
+            **self._code_revisions(spec),
             **dict(self.extra),
         }
+
+    def _code_revisions(self, spec: ControllerSpec) -> dict[str, Any]:
+        """``{"code": {component: revision}}`` for the code of the episode that is not the
+        package's (a plugin's env, wrappers, controller: :func:`esdrl.plugins.code_revision`);
+        empty, so absent from the config, for the package's own episodes, whose keys stay
+        what they were."""
+        from esdrl.envs.registry import code_revisions
+        from esdrl.plugins import code_revision
+
+        code = code_revisions(self.env.name, [w for w, _ in self.env.wrappers])
+        if spec.revision is None:
+            r = code_revision(spec.build, what=f"controller {spec.name!r}")
+            if r is not None:
+                code[f"controller {spec.name}"] = r
+        return {"code": code} if code else {}
 
     def config_hash(self) -> str:
         return hash_config(self.config())
