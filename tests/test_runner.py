@@ -60,3 +60,71 @@ def test_ctrl_c_during_reproduce_keeps_the_finished_episodes(
                     "--no-figures", "--no-progress", "--out", str(out), capsys=capsys)
     assert code == 130 and "interrupted" in one_line(err) and "kept" in err
     assert len(list(read_jsonl(out / EPISODES_FILE))) == 2
+
+
+_KILLED_RUN = '''
+import json, sys
+from pathlib import Path
+from esdrl.control import ESParams
+from esdrl.experiments.episode import EnvSpec
+from esdrl.experiments.jobs import EpisodeJob
+from esdrl.experiments.runner import RunOptions, execute
+from esdrl.experiments.store import read_store
+from esdrl.plugins import load_plugin
+
+plugin, out, backend, times = sys.argv[1], Path(sys.argv[2]), sys.argv[3], int(sys.argv[4])
+load_plugin(plugin)
+def job(seed, env):
+    return EpisodeJob("t", env.wrappers[0][0] if env.wrappers else "plain", "push", env,
+                      "es", seed, ESParams(), None, None, "v")
+plain = EnvSpec("esdrl/FetchPush-v0", horizon=5)
+killer = EnvSpec("esdrl/FetchPush-v0", wrappers=(("KillWorker", {
+    "marker": str(out.parent / "marker"), "times": times}),), horizon=4)  # runs last
+jobs = [job(s, plain) for s in range(3)] + [job(0, killer)]
+try:
+    _, new = execute(jobs, out, RunOptions(jobs=2, backend=backend, progress=False))
+    print(json.dumps({"new": new, "error": None, "stored": sorted(read_store(out))}))
+except ChildProcessError as err:  # esdrl.experiments.runner.WorkerDied
+    print(json.dumps({"new": None, "error": str(err), "stored": sorted(read_store(out))}))
+'''
+
+
+@pytest.mark.parametrize("backend", ["local", "ray"])
+@pytest.mark.parametrize("times", [1, 2])
+def test_a_killed_worker_is_noticed_its_episode_rerun_once_and_the_run_ends(
+    backend: str, times: int, tmp_path: pathlib.Path,
+) -> None:
+    """A worker SIGKILLed mid-episode (as by the out-of-memory killer): the episode runs
+    again on a fresh worker and the run completes; killed twice, the run stops with one
+    line naming the episode, the finished records kept. Never a wait without end: with
+    multiprocessing.Pool the driver waited forever for the lost episode (a timeout here)."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    if backend == "ray":
+        pytest.importorskip("ray")
+    plugin = pathlib.Path(__file__).parent / "plugins" / "killer.py"
+    out = tmp_path / "out"
+    env = {**os.environ, "ESDRL_DISABLE_PLUGIN_AUTOLOAD": "1", "ESDRL_PLUGINS": ""}
+    try:
+        done = subprocess.run(
+            [sys.executable, "-c", _KILLED_RUN, str(plugin), str(out), backend, str(times)],
+            capture_output=True, text=True, env=env, timeout=240)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"the run did not end within 240 s after its worker was killed "
+                    f"({backend})")
+    assert done.returncode == 0, done.stderr
+    res = json.loads(done.stdout.splitlines()[-1])
+    assert len(list((tmp_path / "marker").iterdir())) == times  # killed that often
+    plain = [k for k in res["stored"] if k.startswith("t|plain|")]
+    if times == 1:  # run again, on a fresh worker: every episode done
+        assert res["new"] == 4 and res["error"] is None
+        assert len(res["stored"]) == 4 and len(plain) == 3
+    else:  # the run stops naming the episode, with what finished kept
+        msg = res["error"]
+        assert "\n" not in msg and msg.startswith("episode t|KillWorker|es|0|")
+        assert "died running it twice" in msg and str(out / "episodes.jsonl") in msg
+        assert not [k for k in res["stored"] if "KillWorker" in k]
+        assert len(plain) >= 2  # the killer runs last: at most one other was in flight

@@ -26,7 +26,8 @@ removed by the reaper, and before the next start.
 
 Ray is imported only here, and only when the backend is asked for: ``pip install
 'esdrl[ray]'`` (Ray pinned in ``pyproject.toml``). This module is not a scheduler of its
-own: placement, retries of tasks whose worker died and the cluster itself are Ray's.
+own: placement, the retry of a task whose worker died (one, then
+:class:`~esdrl.experiments.runner.WorkerDied`) and the cluster itself are Ray's.
 """
 
 from __future__ import annotations
@@ -55,12 +56,14 @@ from esdrl.experiments.jobs import (
     run_job,
 )
 from esdrl.experiments.ray_reaper import TAG_VAR, remove_dead_sessions
+from esdrl.experiments.runner import died
 
 __all__ = ["INSTALL_HINT", "BackendError", "ray_session", "ray_temp_dir", "require_ray",
            "run_on_ray"]
 
 INSTALL_HINT = "pip install 'esdrl[ray]'"
 _WAIT_S = 1.0  # ray.wait wakes this often, so Ctrl-C is seen within a second
+_RETRIES = 1  # runs of a task after its worker died
 
 
 class BackendError(ValueError):
@@ -251,23 +254,36 @@ def run_on_ray(
     *,
     n_jobs: int,
     address: str | None = None,
+    out_dir: Path = Path("."),
 ) -> None:
     """Run ``todo`` as Ray tasks, ``n_jobs`` at a time, calling ``keep`` with each record as
-    it finishes. Any exception (Ctrl-C included) cancels the outstanding tasks first.
+    it finishes. Any exception (Ctrl-C included) cancels the outstanding tasks first. A
+    task whose worker dies is run once more; a second death is
+    :class:`~esdrl.experiments.runner.WorkerDied` naming the episode and ``out_dir`` (the
+    store that keeps the finished records).
 
     Uses the Ray the caller initialised, if any (and leaves it running); else joins
     ``address`` or starts a local instance with ``n_jobs`` CPUs, and shuts it down after
     (after the enclosing :func:`ray_session`, if any).
     """
     with _ray_up(n_jobs, address) as ray:
-        _stream(ray, todo, keep, n_jobs)
+        _stream(ray, todo, keep, n_jobs, out_dir)
+
+
+def _worker_lost(ray: Any) -> tuple[type[BaseException], ...]:
+    """Ray's errors for a task whose process or node died (not the episode's own error)."""
+    names = ("WorkerCrashedError", "NodeDiedError", "OutOfMemoryError", "LocalRayletDiedError")
+    return tuple(c for n in names if (c := getattr(ray.exceptions, n, None)) is not None)
 
 
 def _stream(ray: Any, todo: Sequence[EpisodeJob], keep: Callable[[dict[str, Any]], None],
-            n_jobs: int) -> None:
+            n_jobs: int, out_dir: Path) -> None:
     pending: dict[Any, str] = {}  # task's result handle -> the episode key it must return
     try:
-        task = ray.remote(num_cpus=1)(_episode)
+        # A task whose worker dies (SIGKILL, out of memory, its node lost) runs once more;
+        # a second death is WorkerDied (Ray's default is 3 retries, not 1 as on local).
+        task = ray.remote(num_cpus=1, max_retries=_RETRIES)(_episode)
+        jobs: dict[Any, EpisodeJob] = {}
         shipped: dict[str, Any] = {}  # policy sha256 -> handle of its bytes
         queue = iter(todo)
         more = True
@@ -283,14 +299,18 @@ def _stream(ray: Any, todo: Sequence[EpisodeJob], keep: Callable[[dict[str, Any]
                     if sha not in shipped:
                         shipped[sha] = ray.put(policy_files(job.policy))
                     payload = [shipped[sha]]
-                pending[task.remote(job, payload)] = job.key()
+                handle = task.remote(job, payload)
+                pending[handle], jobs[handle] = job.key(), job
             if not pending:
                 break
             ready, _ = ray.wait(list(pending), num_returns=1, timeout=_WAIT_S)
             for handle in ready:
-                want = pending.pop(handle)
+                want, job = pending.pop(handle), jobs.pop(handle)
                 try:
                     rec: dict[str, Any] = ray.get(handle)
+                except _worker_lost(ray) as err:
+                    how = f"Ray: {type(err).__name__}"
+                    raise died(job, how, out_dir) from None
                 except ray.exceptions.RayTaskError as err:
                     if "failed to import on the worker" in str(err.cause):
                         raise BackendError(

@@ -17,7 +17,10 @@ are the same on every backend, and so is each episode's record (same seeds, same
   once, start without torch (policies load and act in numpy; one torch thread if a
   plugin imports it) and ignore SIGINT: Ctrl-C reaches the driver
   alone, which stops with every finished episode kept. A worker ends with its driver, a
-  SIGKILL of the driver included (:func:`esdrl.storage.lifetime.die_with_parent`).
+  SIGKILL of the driver included (:func:`esdrl.storage.lifetime.die_with_parent`). A
+  worker that dies (SIGKILL, the out-of-memory killer) is noticed at once: its episode
+  runs again on a fresh worker, and if that one dies too the run stops with
+  :class:`WorkerDied`, one line naming the episode, every finished record kept.
 * ``ray`` (``pip install 'esdrl[ray]'``; :mod:`esdrl.experiments.ray_backend`): each
   episode is a Ray task (``num_cpus=1``), at most ``jobs`` in flight, each record
   written to the store as its task finishes (``ray.wait``). Without ``address`` a private
@@ -27,7 +30,9 @@ are the same on every backend, and so is each episode's record (same seeds, same
   snapshot travels to the workers by value (its bytes, ``ray.put`` once per policy,
   checked against its sha256 on both ends), never as a driver path, so worker nodes need
   esdrl installed but none of the driver's files. Ctrl-C cancels the outstanding tasks
-  (``ray.cancel``) and keeps every finished episode, as on ``local``. A recipe that calls
+  (``ray.cancel``) and keeps every finished episode, as on ``local``. A task whose worker
+  dies is retried once by Ray; a second death is :class:`WorkerDied`, as on ``local``.
+  A recipe that calls
   ``execute`` several times wraps the calls in :func:`backend_session`, so Ray starts once.
 
 What a job is and what its record holds: :mod:`esdrl.experiments.jobs`.
@@ -37,9 +42,13 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
-from collections.abc import Callable, Iterable, Iterator, Sequence
+import pickle
+import signal
+from collections import deque
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
+from multiprocessing.connection import Connection, wait
 from pathlib import Path
 from typing import Any
 
@@ -49,11 +58,13 @@ from esdrl.experiments.store import appender, read_store
 __all__ = [
     "BACKENDS",
     "RunOptions",
+    "WorkerDied",
     "backend_session",
     "execute",
 ]
 
 BACKENDS = ("local", "ray")
+_JOIN_S = 2.0  # how long an idle worker gets to exit before it is terminated
 
 
 @dataclass(frozen=True)
@@ -165,21 +176,139 @@ def execute(
                 if todo:
                     from esdrl.experiments.ray_backend import run_on_ray
 
-                    run_on_ray(todo, keep, n_jobs=n_jobs, address=options.address)
+                    run_on_ray(todo, keep, n_jobs=n_jobs, address=options.address,
+                               out_dir=out_dir)
             elif n_jobs == 1 or len(todo) <= 1:
                 for job in todo:
                     keep(run_job(job))
             else:
-                ctx = mp.get_context("spawn")
-                with ctx.Pool(min(n_jobs, len(todo)), initializer=init_worker,
-                              initargs=(os.getpid(),)) as pool:
-                    for rec in _unordered(pool, todo):
-                        keep(rec)
+                _run_pool(todo, keep, min(n_jobs, len(todo)), out_dir)
         finally:
             bar.close()
     return [done[k] for k in keys], len(todo)
 
 
-def _unordered(pool: Any, jobs: Iterable[EpisodeJob]) -> Iterator[dict[str, Any]]:
-    it: Iterator[dict[str, Any]] = pool.imap_unordered(run_job, list(jobs), chunksize=1)
-    yield from it
+class WorkerDied(ChildProcessError):
+    """A process running an episode died (SIGKILL, the kernel's out-of-memory killer, a
+    crash) on the episode's second try, or a Ray task's worker did. The message names the
+    episode and how its worker ended; the records finished before are in the store."""
+
+
+def died(job: EpisodeJob, how: str, out_dir: Path) -> WorkerDied:
+    """The one-line error for ``job``, whose worker died again (``how``)."""
+    return WorkerDied(f"episode {job.key()}: its worker process died running it twice "
+                      f"({how}); the finished episodes are kept in "
+                      f"{out_dir / 'episodes.jsonl'}: rerun the same command to resume")
+
+
+def _how(exitcode: int | None) -> str:
+    if exitcode is not None and exitcode < 0:
+        try:
+            name = signal.Signals(-exitcode).name
+        except ValueError:
+            name = f"signal {-exitcode}"
+        return f"killed by {name}" + (", out of memory?" if name == "SIGKILL" else "")
+    return f"exit code {exitcode}"
+
+
+def _worker_main(conn: Connection, driver: int) -> None:
+    """A pool worker: run each job the driver sends, send back its record or its error;
+    end when the driver closes the pipe (or dies: :func:`init_worker`)."""
+    init_worker(driver)
+    while True:
+        try:
+            job = conn.recv()
+        except (EOFError, OSError):
+            return
+        try:
+            msg: tuple[str, Any] = ("ok", run_job(job))
+        except Exception as err:  # the driver raises it, as for an episode run in-process
+            msg = ("error", err)
+        try:
+            conn.send(msg)
+        except (pickle.PicklingError, TypeError, AttributeError):  # an unpicklable error
+            conn.send(("error", RuntimeError(f"{type(msg[1]).__name__}: {msg[1]}")))
+
+
+@dataclass
+class _Worker:
+    proc: Any
+    conn: Connection
+    job: EpisodeJob | None = None
+
+
+def _run_pool(todo: Sequence[EpisodeJob], keep: Callable[[dict[str, Any]], None],
+              n_workers: int, out_dir: Path) -> None:
+    """Run ``todo`` on ``n_workers`` spawned processes, one episode at a time each, in
+    order, calling ``keep`` with each record as it arrives.
+
+    A worker that dies (its pipe closes) is noticed at once: its episode goes back to the
+    front of the queue, for a fresh worker; an episode whose worker dies a second time
+    stops the run with :class:`WorkerDied` (the finished records are kept by ``keep``).
+    Any exit (an episode's error, Ctrl-C) ends every worker.
+    """
+    ctx = mp.get_context("spawn")
+    queue = deque(todo)
+    tries: dict[str, int] = {}
+    workers: list[_Worker] = []
+
+    def start() -> _Worker:
+        mine, theirs = ctx.Pipe(duplex=True)
+        # SIGINT blocked while the child starts, so a Ctrl-C cannot kill it before it
+        # ignores SIGINT (init_worker); the mask survives spawn's fork and exec.
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            proc = ctx.Process(target=_worker_main, args=(theirs, os.getpid()),
+                               name="esdrl-episodes", daemon=True)
+            proc.start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        theirs.close()
+        return _Worker(proc, mine)
+
+    def give(w: _Worker) -> None:
+        w.job = queue.popleft() if queue else None
+        if w.job is not None:
+            try:
+                w.conn.send(w.job)
+            except OSError:  # died idle; seen as dead by the wait below
+                pass
+
+    try:
+        for _ in range(n_workers):
+            workers.append(start())
+            give(workers[-1])
+        while any(w.job is not None for w in workers):
+            busy = [w for w in workers if w.job is not None]
+            ready = wait([w.conn for w in busy])
+            for w in busy:
+                if w.conn not in ready:
+                    continue
+                assert w.job is not None
+                try:
+                    kind, payload = w.conn.recv()
+                except (EOFError, OSError):  # the worker died mid-episode
+                    w.proc.join()
+                    job, key = w.job, w.job.key()
+                    tries[key] = tries.get(key, 0) + 1
+                    if tries[key] >= 2:
+                        raise died(job, _how(w.proc.exitcode), out_dir) from None
+                    w.conn.close()
+                    workers.remove(w)
+                    queue.appendleft(job)
+                    fresh = start()
+                    workers.append(fresh)
+                    give(fresh)
+                    continue
+                if kind == "error":
+                    raise payload
+                keep(payload)
+                give(w)
+    finally:
+        for w in workers:
+            w.conn.close()  # an idle worker's recv ends: it returns
+        for w in workers:
+            w.proc.join(timeout=_JOIN_S)
+            if w.proc.is_alive():  # mid-episode: no need to wait for it
+                w.proc.terminate()
+                w.proc.join()
