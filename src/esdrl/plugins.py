@@ -250,11 +250,13 @@ def code_revision(obj: object, revision: int | str | None = None, *,
             return None
         module: object = importlib.import_module(module_name)
     else:
-        obj = inspect.unwrap(obj) if callable(obj) else obj
         module_name = getattr(obj, "__module__", None) or type(obj).__module__
-        qualname = getattr(obj, "__qualname__", None) or type(obj).__qualname__
-        if _is_package(module_name):
+        if _is_package(module_name):  # first: the package's episodes ask this most
             return None
+        if hasattr(obj, "__wrapped__"):  # a decorated function: the one it wraps
+            obj = inspect.unwrap(obj)  # type: ignore[arg-type]
+            module_name = getattr(obj, "__module__", None) or type(obj).__module__
+        qualname = getattr(obj, "__qualname__", None) or type(obj).__qualname__
         module = sys.modules.get(module_name)
     cache = (module_name, qualname + extra.decode())
     if cache not in _DIGESTS:
