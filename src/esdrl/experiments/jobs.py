@@ -55,6 +55,7 @@ __all__ = [
     "SB3_ZIP",
     "EpisodeJob",
     "PolicyRef",
+    "WorkerDied",
     "episode_key",
     "forget_env",
     "hash_config",
@@ -256,6 +257,19 @@ def rekeyed(record: Mapping[str, Any]) -> dict[str, Any] | None:
     return {**record, "config": new_cfg, "config_hash": h,
             "key": episode_key(str(record["experiment"]), str(record["variant"]),
                                str(record["controller"]), int(record["seed"]), h)}
+
+
+class WorkerDied(ChildProcessError):
+    """A process running an episode died (SIGKILL, the kernel's out-of-memory killer, a
+    crash) on the episode's second try, or a Ray task's worker did. The message names the
+    episode and how its worker ended; the records finished before are in the store."""
+
+
+def died(job: EpisodeJob, how: str, out_dir: Path) -> WorkerDied:
+    """The one-line error for ``job``, whose worker died again (``how``)."""
+    return WorkerDied(f"episode {job.key()}: its worker process died running it twice "
+                      f"({how}); the finished episodes are kept in "
+                      f"{out_dir / 'episodes.jsonl'}: rerun the same command to resume")
 
 
 # -- running one job (in whichever process runs it) -----------------------------------------

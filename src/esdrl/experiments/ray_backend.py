@@ -27,7 +27,7 @@ removed by the reaper, and before the next start.
 Ray is imported only here, and only when the backend is asked for: ``pip install
 'esdrl[ray]'`` (Ray pinned in ``pyproject.toml``). This module is not a scheduler of its
 own: placement, the retry of a task whose worker died (one, then
-:class:`~esdrl.experiments.runner.WorkerDied`) and the cluster itself are Ray's.
+:class:`~esdrl.experiments.jobs.WorkerDied`) and the cluster itself are Ray's.
 """
 
 from __future__ import annotations
@@ -50,13 +50,13 @@ from esdrl.control import controller_spec
 from esdrl.experiments.jobs import (
     EpisodeJob,
     PolicyRef,
+    died,
     forget_env,
     policy_digest,
     policy_files,
     run_job,
 )
 from esdrl.experiments.ray_reaper import TAG_VAR, remove_dead_sessions
-from esdrl.experiments.runner import died
 
 __all__ = ["INSTALL_HINT", "BackendError", "ray_session", "ray_temp_dir", "require_ray",
            "run_on_ray"]
@@ -259,7 +259,7 @@ def run_on_ray(
     """Run ``todo`` as Ray tasks, ``n_jobs`` at a time, calling ``keep`` with each record as
     it finishes. Any exception (Ctrl-C included) cancels the outstanding tasks first. A
     task whose worker dies is run once more; a second death is
-    :class:`~esdrl.experiments.runner.WorkerDied` naming the episode and ``out_dir`` (the
+    :class:`~esdrl.experiments.jobs.WorkerDied` naming the episode and ``out_dir`` (the
     store that keeps the finished records).
 
     Uses the Ray the caller initialised, if any (and leaves it running); else joins

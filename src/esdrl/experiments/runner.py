@@ -52,7 +52,7 @@ from multiprocessing.connection import Connection, wait
 from pathlib import Path
 from typing import Any
 
-from esdrl.experiments.jobs import EpisodeJob, init_worker, run_job
+from esdrl.experiments.jobs import EpisodeJob, WorkerDied, died, init_worker, run_job
 from esdrl.experiments.store import appender, read_store
 
 __all__ = [
@@ -186,19 +186,6 @@ def execute(
         finally:
             bar.close()
     return [done[k] for k in keys], len(todo)
-
-
-class WorkerDied(ChildProcessError):
-    """A process running an episode died (SIGKILL, the kernel's out-of-memory killer, a
-    crash) on the episode's second try, or a Ray task's worker did. The message names the
-    episode and how its worker ended; the records finished before are in the store."""
-
-
-def died(job: EpisodeJob, how: str, out_dir: Path) -> WorkerDied:
-    """The one-line error for ``job``, whose worker died again (``how``)."""
-    return WorkerDied(f"episode {job.key()}: its worker process died running it twice "
-                      f"({how}); the finished episodes are kept in "
-                      f"{out_dir / 'episodes.jsonl'}: rerun the same command to resume")
 
 
 def _how(exitcode: int | None) -> str:
