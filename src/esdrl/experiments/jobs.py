@@ -4,7 +4,8 @@ An :class:`EpisodeJob` is plain, picklable data: experiment, variant, task, env 
 controller, seed, ES parameters, re-acquisition debounce, policy and settings version. Its
 :meth:`~EpisodeJob.config` is everything that can change the episode's outcome or its
 metrics (env spec and horizon, controller and its revision, ES parameters, debounce, the
-metrics' version, the policy's weights and forward pass), and its key (experiment,
+metrics' version, the policy's weights and forward pass, and the revision or source digest
+of every plugin's code it runs: env, wrappers, controller), and its key (experiment,
 variant, controller, seed, hash of that config) is what the store resumes by. The settings
 version is not in it: an episode is its own setting, so a new settings version recomputes
 exactly the episodes whose setting changed (the version labels the run, in ``run.json``).
@@ -39,6 +40,7 @@ import numpy as np
 from esdrl.control import (
     REGISTRY,
     ControllerParams,
+    ControllerSpec,
     controller_spec,
     info_needs,
     make_controller,
@@ -55,6 +57,7 @@ __all__ = [
     "SB3_ZIP",
     "EpisodeJob",
     "PolicyRef",
+    "WorkerDied",
     "episode_key",
     "forget_env",
     "hash_config",
@@ -199,14 +202,30 @@ class EpisodeJob:
             # The setting itself, not the settings table's version: a new version recomputes
             # the episodes whose setting changed, and no others.
             "es": self.params.to_dict() if uses_es and self.params is not None else None,
-            "controller_revision": spec.revision,
+            "controller_revision": spec.revision if spec.revision is not None else 1,
             "reacquire_after": self.reacquire_after if spec.reacquires else None,
             "switch_signal": switch_signal(self.task),
             "metrics_version": METRICS_VERSION,
             "policy": self.policy.to_dict() if runs_policy and self.policy else None,
             "policy_forward": POLICY_FORWARD if runs_policy else None,
+            **self._code_revisions(spec),
             **dict(self.extra),
         }
+
+    def _code_revisions(self, spec: ControllerSpec) -> dict[str, Any]:
+        """``{"code": {component: revision}}`` for the code of the episode that is not the
+        package's (a plugin's env, wrappers, controller: :func:`esdrl.plugins.code_revision`);
+        empty, so absent from the config, for the package's own episodes, whose keys stay
+        what they were."""
+        from esdrl.envs.registry import code_revisions
+        from esdrl.plugins import code_revision
+
+        code = code_revisions(self.env.name, [w for w, _ in self.env.wrappers])
+        if spec.revision is None:
+            r = code_revision(spec.build, what=f"controller {spec.name!r}")
+            if r is not None:
+                code[f"controller {spec.name}"] = r
+        return {"code": code} if code else {}
 
     def config_hash(self) -> str:
         return hash_config(self.config())
@@ -247,6 +266,19 @@ def rekeyed(record: Mapping[str, Any]) -> dict[str, Any] | None:
     return {**record, "config": new_cfg, "config_hash": h,
             "key": episode_key(str(record["experiment"]), str(record["variant"]),
                                str(record["controller"]), int(record["seed"]), h)}
+
+
+class WorkerDied(ChildProcessError):
+    """A process running an episode died (SIGKILL, the kernel's out-of-memory killer, a
+    crash) on the episode's second try, or a Ray task's worker did. The message names the
+    episode and how its worker ended; the records finished before are in the store."""
+
+
+def died(job: EpisodeJob, how: str, out_dir: Path) -> WorkerDied:
+    """The one-line error for ``job``, whose worker died again (``how``)."""
+    return WorkerDied(f"episode {job.key()}: its worker process died running it twice "
+                      f"({how}); the finished episodes are kept in "
+                      f"{out_dir / 'episodes.jsonl'}: rerun the same command to resume")
 
 
 # -- running one job (in whichever process runs it) -----------------------------------------
