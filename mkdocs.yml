@@ -17,14 +17,18 @@ markdown_extensions:
   - pymdownx.superfences
 plugins:
   - search
+  # Link titles only on links out of the site: an API entry's title is its signature or
+  # its value, which as a tooltip over every cross-reference says nothing the link does not.
+  - autorefs:
+      link_titles: external
   - mkdocstrings:
       handlers:
         python:
           paths: [src]
           options:
             extensions:
-              - docs/griffe_doctest.py:DoctestFences
-            docstring_style: sphinx
+              - docs/griffe_docstrings.py:ReSTDocstrings
+            docstring_style: google
             show_source: false
             members_order: source
             show_root_heading: true
@@ -47,6 +51,7 @@ nav:
   - Guarantees: guarantees.md
   - API:
       - esdrl: api/esdrl.md
+      - esdrl.storage: api/storage.md
       - esdrl.envs: api/envs.md
       - esdrl.control: api/control.md
       - esdrl.rl: api/rl.md
@@ -54,3 +59,4 @@ nav:
       - esdrl.experiments.reproduce: api/reproduce.md
       - esdrl.experiments.atlas: api/atlas.md
       - esdrl.experiments.sweep: api/sweep.md
+      - esdrl.cli: api/cli.md
