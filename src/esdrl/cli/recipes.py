@@ -319,7 +319,7 @@ def add_subcommands(sub: Any, *, parents: list[argparse.ArgumentParser] | None =
     a = sub.add_parser("atlas", help="every controller x policy rung x shift x severity; "
                        "where ES-DRL beats RL", parents=parents)
     a.add_argument("--quick", action="store_true",
-                   help="3 seeds, 3 rungs per task, shorter horizons (16 min on 2 cores)")
+                   help="3 seeds, 3 rungs per task, shorter horizons (--plan estimates its time)")
     a.add_argument("--out", default="atlas", help="output folder (resumable)")
     a.add_argument("--jobs", type=int, default=cores, help=jobs_help)
     a.add_argument("--seeds", type=int, default=None, help="seeds per cell (20 full, 3 quick)")

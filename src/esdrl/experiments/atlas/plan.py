@@ -61,7 +61,10 @@ FULL_SEEDS, QUICK_SEEDS = 20, 3
 QUICK_RUNGS = 3
 #: CPU cost of one env step with a controller on one core of the project machine (seconds),
 #: for the plan's estimate: 0.69 (ES-only) to 0.86 ms (RL-only) measured by
-#: ``benchmarks/atlas_cost.py``; a machine shared with other work takes longer.
+#: ``benchmarks/atlas_cost.py`` on idle cores. Steps times this cost is what a whole run
+#: costs: ``atlas --quick`` took 19.1 CPU-min where the benchmark, run beside it on a slower
+#: machine shared with other work (1.95-2.49 ms per step), predicted 19.3 core-min; such a
+#: machine takes longer.
 STEP_COST_S = 0.9e-3
 
 
