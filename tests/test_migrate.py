@@ -17,7 +17,13 @@ from esdrl.cli.migrate import migrate
 from esdrl.rl import Trainer, load_policy, train
 from esdrl.rl.checkpoint import checkpoint_candidates
 from esdrl.storage import atomic
-from esdrl.storage.outdir import MARKER, OutputDirError, output_kind
+from esdrl.storage.outdir import (
+    MARKER,
+    OutputDirError,
+    claim_output_dir,
+    output_kind,
+    release_output_dir,
+)
 
 
 def test_a_run_from_before_the_marker_and_generations_still_resumes(
@@ -110,6 +116,22 @@ def test_a_policy_without_its_checksum_is_refused_and_migrate_adds_it(
     weights.write_bytes(good)
     assert migrate(d) == ["policy.json: weights_sha256 added"]
     assert load_policy(d).meta["weights_sha256"] == atomic.sha256_file(weights)
+
+
+def test_migrate_with_nothing_to_do_writes_nothing(
+    tmp_path: pathlib.Path, policy_copy: pathlib.Path,
+) -> None:
+    """Not even its lock file: a folder it finds current is as it was (read-only media:
+    tests/test_outdir.py)."""
+    d = claim_output_dir(tmp_path / "atlas", "atlas")
+    atomic.write_file(d / "atlas.md", "# atlas\n")
+    release_output_dir(d)
+    for folder, said in ((d, "nothing to do (its marker lists its files"),
+                         (policy_copy, "the policy has its checksum; nothing to do")):
+        before = sorted(p.name for p in folder.iterdir())
+        (line,) = migrate(folder)
+        assert said in line
+        assert sorted(p.name for p in folder.iterdir()) == before
 
 
 def test_migrate_refuses_folders_esdrl_did_not_write_and_the_package(

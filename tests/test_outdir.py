@@ -11,7 +11,9 @@ from __future__ import annotations
 import os
 import pathlib
 import shutil
+import subprocess
 import sys
+import time
 
 import pytest
 from _helpers import ROOT, SHIPPED, cli, one_line
@@ -19,6 +21,7 @@ from _helpers import ROOT, SHIPPED, cli, one_line
 from esdrl.experiments.store import EPISODES_FILE
 from esdrl.storage import atomic
 from esdrl.storage.outdir import (
+    LOCK,
     MARKER,
     OutputDirError,
     claim_output_dir,
@@ -163,6 +166,83 @@ def test_a_second_run_on_a_folder_is_refused_in_one_line_naming_the_holder(
         os.waitpid(pid, 0)
     assert claim_output_dir(d, "atlas") == d  # free once that run ended
     release_output_dir(d)
+
+
+def test_a_refused_command_leaves_nothing_behind(
+    tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Refused after the claim of its --out (nothing to resume; an atlas family that does
+    not exist): no marker, no lock, no folder the claim made (``new/run`` and ``new``), and
+    an empty folder of the user's stays empty."""
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    for out in (tmp_path / "new" / "run", empty):
+        code, err = cli("train", "push", "--resume", "--out", str(out), capsys=capsys)
+        assert code == 2 and "no complete checkpoint" in one_line(err)
+        code, err = cli("atlas", "--quick", "--families", "no-such-family", "--out", str(out),
+                        capsys=capsys)
+        assert code == 2 and "no-such-family" in one_line(err)
+    assert [p.name for p in tmp_path.rglob("*")] == ["empty"]
+
+
+def test_the_lock_file_lives_while_a_run_holds_the_folder(tmp_path: pathlib.Path) -> None:
+    """Released, the folder holds its outputs and marker only. A run that waited for the
+    folder holds it after its holder removed the lock file: a third run is refused."""
+    d = claim_output_dir(tmp_path / "run", "atlas")
+    assert (d / LOCK).read_text() == f"{os.getpid()}\n"
+    atomic.write_file(d / "atlas.md", "# atlas\n")
+    waiter = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from esdrl.storage.outdir import "
+         "claim_output_dir as c; print('waiting', flush=True); c(sys.argv[1], 'atlas', "
+         "wait=True); print('held', flush=True); sys.stdin.read()", str(d)],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert waiter.stdout is not None and waiter.stdout.readline() == "waiting\n"
+        time.sleep(1.0)  # the waiter is in flock(), on the file this process holds
+        release_output_dir(d)
+        assert waiter.stdout.readline() == "held\n"
+        with pytest.raises(OutputDirError,
+                           match=rf"another esdrl run \(pid {waiter.pid}\) is writing"):
+            claim_output_dir(d, "atlas")
+    finally:
+        waiter.communicate("", timeout=60)
+    assert sorted(p.name for p in d.iterdir()) == [MARKER, "atlas.md"]
+
+
+def _read_only(folder: pathlib.Path, *args: str) -> subprocess.CompletedProcess[str]:
+    """``esdrl ARGS`` with ``folder`` mounted read-only (a bind mount in a mount namespace
+    of its own, ``unshare -rm``: nothing changes outside the command)."""
+    return subprocess.run(
+        ["unshare", "-rm", "sh", "-c", 'mount --bind -o ro "$0" "$0" && exec "$@"', str(folder),
+         sys.executable, "-m", "esdrl.cli", *args],
+        capture_output=True, text=True, timeout=600)
+
+
+def _can_mount() -> bool:
+    return shutil.which("unshare") is not None and subprocess.run(
+        ["unshare", "-rm", "true"], capture_output=True).returncode == 0
+
+
+@pytest.mark.skipif(not _can_mount(), reason="needs unshare -rm (user namespaces)")
+def test_a_finished_folder_on_read_only_media_is_read_and_a_rerun_refused_in_one_line(
+    tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    atlas = ["atlas", "--quick", "--families", "push-mass", "--controllers", "rl", "--rungs",
+             "push-top", "--seeds", "1", "--max-horizon", "5", "--jobs", "1", "--no-progress"]
+    d = tmp_path / "finished"
+    code, _ = cli(*atlas, "--out", str(d), capsys=capsys)
+    assert code == 0
+    before = {p: p.read_bytes() for p in d.rglob("*") if p.is_file()}
+    plan = _read_only(d, *atlas, "--plan", "--out", str(d))
+    assert plan.returncode == 0 and "(4 already done)" in plan.stdout, plan.stderr
+    migrate = _read_only(d, "migrate", str(d))
+    assert migrate.returncode == 0 and "nothing to do" in migrate.stdout, migrate.stderr
+    rerun = _read_only(d, *atlas, "--out", str(d))
+    line = one_line(rerun.stderr)
+    assert rerun.returncode == 2 and line == (
+        f"esdrl atlas: error: --out {str(d)!r}: esdrl cannot write into this folder "
+        "(Read-only file system); name a folder you can write"), rerun.stderr
+    assert {p: p.read_bytes() for p in d.rglob("*") if p.is_file()} == before
 
 
 # -- the committed output folders -----------------------------------------------------------

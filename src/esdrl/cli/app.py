@@ -172,17 +172,20 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 def _cmd_scenarios(args: argparse.Namespace) -> int:
     from esdrl.envs.maps import plot_scenario_map
     from esdrl.envs.scenarios import SCENARIOS, describe_scenario
-    from esdrl.storage.outdir import claim_output_dir
+    from esdrl.storage.outdir import claim_output_dir, release_output_dir
 
     try:
         out = claim_output_dir(args.out, "scenarios")
     except ValueError as err:
         print(f"esdrl scenarios: error: {err}", file=sys.stderr)
         return 2
-    for name in SCENARIOS:
-        path = plot_scenario_map(name, out / f"{name}.png")
-        print(describe_scenario(name))
-        print(f"map: {path}\n")
+    try:
+        for name in SCENARIOS:
+            path = plot_scenario_map(name, out / f"{name}.png")
+            print(describe_scenario(name))
+            print(f"map: {path}\n")
+    finally:
+        release_output_dir(out)
     return 0
 
 

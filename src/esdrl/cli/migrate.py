@@ -26,12 +26,8 @@ inside the esdrl package), are refused with one line; nothing is changed then.
 
 from __future__ import annotations
 
-import fcntl
 import fnmatch
 import json
-import os
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +42,7 @@ from esdrl.storage.outdir import (
     MARKER,
     OUTPUTS,
     is_package_path,
+    locked,
     output_kind,
     read_marker,
     write_marker,
@@ -123,7 +120,7 @@ def _listing(d: Path, kind: str) -> tuple[dict[str, Any], list[str]]:
     whole = _WHOLE.get(kind, ())
     for p in sorted(d.rglob("*")):
         rel = p.relative_to(d).as_posix()
-        if p.name in (MARKER, ".esdrl-lock") or not p.is_file():
+        if p.name in (MARKER, LOCK) or not p.is_file():
             continue
         top = next((w for w in whole if fnmatch.fnmatch(rel.rsplit("/", 1)[0], w)
                     or any(fnmatch.fnmatch("/".join(rel.split("/")[:i]), w)
@@ -139,22 +136,6 @@ def _listing(d: Path, kind: str) -> tuple[dict[str, Any], list[str]]:
         else:
             left.append(rel)
     return files, left
-
-
-@contextmanager
-def _lock(d: Path) -> Iterator[None]:
-    """The folder's lock while migrating (a run holding it is not interrupted)."""
-    fd = os.open(d / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        os.close(fd)
-        raise ValueError(f"{d}: an esdrl run is writing this folder; migrate it when that "
-                         "run is done") from None
-    try:
-        yield
-    finally:
-        os.close(fd)
 
 
 def _check_current(d: Path) -> list[str]:
@@ -174,9 +155,12 @@ def _check_current(d: Path) -> list[str]:
             raise ValueError(f"{meta}: no weights_sha256 in a folder an esdrl with checksums "
                              "wrote; it was edited since")
     lines: list[str] = []
-    with _lock(d):
-        for store in sorted(d.rglob(EPISODES_FILE)):
-            lines += _rekey_lines(store, d, *upgrade_store(store, rekeyed))
+    stores = [p for p in sorted(d.rglob(EPISODES_FILE))
+              if any(upgrade_store(p, rekeyed, write=False)[1:])]
+    if stores:  # else nothing is written, not even the lock: it works on read-only media
+        with locked(d):
+            for store in stores:
+                lines += _rekey_lines(store, d, *upgrade_store(store, rekeyed))
     return lines or [f"{d}: nothing to do (its marker lists its files; every checksum is in "
                      "place)"]
 
@@ -206,11 +190,13 @@ def migrate(folder: str | Path) -> list[str]:
             raise ValueError(f"{str(folder)!r}: not a folder esdrl wrote (no {MARKER}, no "
                              "checkpoint, episode store, sweep journal, ladder or policy); "
                              "nothing changed")
-        with _lock(d):
+        if "weights_sha256" in read_json(d / "policy.json"):
+            return [f"{d}: the policy has its checksum; nothing to do"]
+        with locked(d):
             line = _add_weights_sha(d, d)
         return [line or f"{d}: the policy has its checksum; nothing to do"]
     lines: list[str] = []
-    with _lock(d):
+    with locked(d):
         try:
             for store in sorted(d.rglob(EPISODES_FILE)):
                 lines += _rekey_lines(store, d, *upgrade_store(store, rekeyed))

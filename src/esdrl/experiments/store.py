@@ -175,14 +175,16 @@ def appender(folder: Path, *, repair: bool = True) -> Iterator[Callable[[dict[st
 
 
 def upgrade_store(
-    path: Path, rekey: Callable[[dict[str, Any]], dict[str, Any] | None] | None = None,
+    path: Path, rekey: Callable[[dict[str, Any]], dict[str, Any] | None] | None = None, *,
+    write: bool = True,
 ) -> tuple[int, int, int, int]:
     """Give every record of the store ``path`` that has none its checksum, and, with
     ``rekey``, every record ``rekey`` returns a new form for that form (``esdrl migrate``:
     :func:`esdrl.experiments.jobs.rekeyed`), rewriting the store whole; a record whose new
     key another record has already is dropped (the same episode, twice). Returns (records
-    read, checksums added, records re-keyed, duplicates dropped). Records whose checksum
-    does not match are an error, as on reading, and nothing is written then."""
+    read, checksums added, records re-keyed, duplicates dropped); ``write=False`` only
+    counts. Records whose checksum does not match are an error, as on reading, and nothing
+    is written then."""
     pairs = list(_records(path, unchecked=True))
     added = sum(not had for _, had in pairs)
     out: list[dict[str, Any]] = []
@@ -197,7 +199,7 @@ def upgrade_store(
             continue
         seen.add(rec["key"])
         out.append(rec)
-    if added or changed or dropped:
+    if write and (added or changed or dropped):
         atomic.write_file(path, "".join(_line(r) for r in out), guarded=False,
                           check=lambda p: _check_all(p, len(out)))
     return len(pairs), added, changed, dropped

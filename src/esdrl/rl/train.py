@@ -137,9 +137,9 @@ class Trainer(RunState):
         # Before any work: refuse a file, "" or a folder esdrl did not write; then hold the
         # folder (one run at a time) until this trainer is gone.
         self.run_dir = claim_output_dir(run_dir, "train")
-        release = weakref.finalize(self, release_output_dir, self.run_dir)
+        self._release_dir = weakref.finalize(self, release_output_dir, self.run_dir)
         if new_run and checkpoint_candidates(self.run_dir):
-            release()
+            self._release_dir()
             raise CheckpointError(f"{self.run_dir} already holds a run; pass resume=True "
                                   "(--resume) or a new directory")
         self.stop_requested = False
@@ -493,11 +493,15 @@ def train(
     # A bad source is refused before the output folder is made; it is read once.
     start = None if init is None else init_source(Path(init), cfg)
     trainer = Trainer(cfg, run_dir, snapshot_every=snapshot_every, new_run=not resume)
-    if resume:
-        trainer.load()
-        trainer.export()  # heals a policy/metrics pair a kill left half-written
-    elif init is not None:
-        trainer.init_from(init, start)
+    try:
+        if resume:
+            trainer.load()
+            trainer.export()  # heals a policy/metrics pair a kill left half-written
+        elif init is not None:
+            trainer.init_from(init, start)
+    except BaseException:  # refused (nothing to resume): a folder the claim made goes
+        trainer._release_dir()
+        raise
     if tensorboard is not None:
         from esdrl.rl.tblog import TensorBoardLogger
 

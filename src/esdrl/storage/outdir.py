@@ -28,8 +28,15 @@ after the work.
 
 **One run per folder**: a claim holds an exclusive ``flock`` on ``.esdrl-lock`` (:data:`LOCK`)
 until :func:`release_output_dir` (or :func:`output_dir`'s block) ends or the process
-exits, so a second run on the same folder is refused in one line naming the pid that holds
-it, or waits (``wait=True``).
+exits (its claims are released at exit), so a second run on the same folder is refused in
+one line naming the pid that holds it, or waits (``wait=True``). The lock file exists only
+while a run holds it.
+
+**A run that writes nothing leaves nothing**: a command refused after its claim (nothing
+to resume, a bad option checked late) leaves no marker, no lock and no folder it created.
+Reading a finished folder (``esdrl atlas --plan``, ``esdrl migrate`` with nothing to do, a
+policy from it) writes nothing there, so it works on read-only media; a run that must write
+there is refused in one line naming the folder.
 
 :func:`portable_path` is how outputs name a file: package data by its place in the
 package, anything else relative to the output folder, never by a machine's absolute path.
@@ -37,6 +44,7 @@ package, anything else relative to the output folder, never by a machine's absol
 
 from __future__ import annotations
 
+import atexit
 import errno
 import fcntl
 import json
@@ -60,6 +68,7 @@ __all__ = [
     "claim_output_dir",
     "find_output_root",
     "is_package_path",
+    "locked",
     "note_append",
     "note_dir",
     "output_dir",
@@ -179,6 +188,9 @@ class _Held:
     fd: int
     kind: str
     count: int = 1
+    pid: int = 0  # the process that claimed (a forked child inherits the table, not the claim)
+    fresh: bool = False  # the claim wrote the marker: the folder held nothing before
+    made: Path | None = None  # the outermost folder the claim created
 
 
 _HELD: dict[Path, _Held] = {}  # resolved folder -> this process's lock on it
@@ -193,24 +205,52 @@ def _holder(folder: Path) -> str:
 
 
 def _lock(folder: Path, *, wait: bool, option: str, raw: str) -> int:
-    fd = os.open(folder / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
-    except OSError as err:
+    """Take ``folder``'s lock: an exclusive ``flock`` on :data:`LOCK`, which holds this
+    process's pid while held and is removed by :func:`_unlock`. A lock taken on a file its
+    holder removed meanwhile is let go and taken again on the new one, so that a run waiting
+    for the folder excludes the next one as its predecessor did."""
+    path = folder / LOCK
+    while True:
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as err:  # read-only media, a folder of another user's
+            raise OutputDirError(f"{option} {raw!r}: esdrl cannot write into this folder "
+                                 f"({err.strerror}); name a folder you can write") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+        except OSError as err:
+            os.close(fd)
+            if err.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                raise OutputDirError(
+                    f"{option} {raw!r}: another esdrl run ({_holder(folder)}) is writing this "
+                    "folder; wait for it to finish, or use another folder") from None
+            raise
+        try:
+            same = os.path.samestat(os.fstat(fd), os.stat(path))
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
         os.close(fd)
-        if err.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
-            raise OutputDirError(
-                f"{option} {raw!r}: another esdrl run ({_holder(folder)}) is writing this "
-                "folder; wait for it to finish, or use another folder") from None
-        raise
     os.ftruncate(fd, 0)
     os.write(fd, f"{os.getpid()}\n".encode())
     return fd
 
 
+def _unlock(folder: Path, fd: int) -> None:
+    """Let go of a lock :func:`_lock` took: the lock file goes first, while still held."""
+    try:
+        os.unlink(folder / LOCK)
+    except FileNotFoundError:
+        pass
+    os.close(fd)
+
+
 @contextmanager
-def _locked(root: Path) -> Iterator[None]:
-    """The folder's lock for one marker update: this process's claim, or taken briefly."""
+def locked(folder: str | os.PathLike[str]) -> Iterator[None]:
+    """``folder``'s lock for one change (a marker update, ``esdrl migrate``): this process's
+    claim, or taken for the block; another run holding it is an :class:`OutputDirError`."""
+    root = Path(folder)
     if root.resolve() in _HELD:
         yield
         return
@@ -218,7 +258,7 @@ def _locked(root: Path) -> Iterator[None]:
     try:
         yield
     finally:
-        os.close(fd)
+        _unlock(root, fd)
 
 
 # -- the guard of esdrl.storage.atomic: which files a write may replace -------------------------
@@ -261,7 +301,7 @@ class _MarkerGuard:
 def _update(root: Path, new: Mapping[str, str]) -> None:
     """List ``new`` (rel -> digest, :data:`APPEND` or :data:`DIR`) in ``root``'s marker,
     keeping the digest each file has now; drop entries of files that are gone."""
-    with _locked(root):
+    with locked(root):
         data = read_marker(root)
         if data is None:
             raise OutputDirError(f"{root}: its marker is missing or from an older esdrl; "
@@ -389,7 +429,9 @@ def claim_output_dir(
                                  f"{kind} output; use another folder")
         held.count += 1
         return d
+    made = None
     if not d.exists():
+        made = next(p for p in reversed([d, *d.parents]) if not p.exists())
         try:
             d.mkdir(parents=True)
         except OSError as err:
@@ -413,7 +455,12 @@ def claim_output_dir(
     elif data["kind"] != kind:
         raise OutputDirError(f"{option} {raw!r}: holds esdrl {data['kind']} output, not "
                              f"{kind} output; use another folder")
-    fd = _lock(d, wait=wait, option=option, raw=raw)
+    try:
+        fd = _lock(d, wait=wait, option=option, raw=raw)
+    except OutputDirError:
+        _remove_made(d, made)
+        raise
+    fresh = False
     try:
         data = read_marker(d)  # again, under the lock
         if data is None:
@@ -421,6 +468,7 @@ def claim_output_dir(
                 raise OutputDirError(f"{option} {raw!r}: another run filled the folder "
                                      "meanwhile; use a new or empty folder")
             write_marker(d, kind, {})
+            fresh = True
         else:
             bad = _foreign(d, data["files"], kind)
             if bad:
@@ -430,23 +478,63 @@ def claim_output_dir(
                     f"listed in its {MARKER}, or changed since; a copied marker does not make "
                     "files esdrl's); move them away or use another folder")
     except BaseException:
-        os.close(fd)
+        _unlock(d, fd)
+        _remove_made(d, made)
         raise
-    _HELD[d.resolve()] = _Held(fd, kind)
+    _HELD[d.resolve()] = _Held(fd, kind, pid=os.getpid(), fresh=fresh, made=made)
     return d
+
+
+def _remove_made(d: Path, made: Path | None) -> None:
+    """Remove the folders a claim of ``d`` created, ``d`` up to ``made``, while empty."""
+    if made is None:
+        return
+    d, made = d.resolve(), made.resolve()
+    if not d.is_relative_to(made):  # pragma: no cover - made is d or one of its parents
+        return
+    for p in [d, *d.parents]:
+        try:
+            p.rmdir()
+        except OSError:
+            return
+        if p == made:
+            return
 
 
 def release_output_dir(path: str | os.PathLike[str]) -> None:
     """End one :func:`claim_output_dir` of ``path`` by this process (the last one frees the
-    lock)."""
+    lock and removes the lock file). A run that wrote nothing leaves nothing: where the claim
+    marked an empty or new folder and nothing else was written there since (a command
+    refused after its claim), the marker goes, and the folders the claim created."""
     key = Path(path).resolve()
     held = _HELD.get(key)
     if held is None:
         return
     held.count -= 1
-    if held.count <= 0:
-        del _HELD[key]
-        os.close(held.fd)  # closing frees the flock (never LOCK_UN: a forked child shares it)
+    if held.count > 0:
+        return
+    del _HELD[key]
+    if held.pid != os.getpid():  # a forked child's copy: the claim and its file are the parent's
+        os.close(held.fd)  # (never LOCK_UN: that would free the parent's lock)
+        return
+    data = read_marker(key) if held.fresh else None
+    if data is not None and not data["files"] and {p.name for p in key.iterdir()} <= set(
+            _BOOKKEEPING):
+        (key / MARKER).unlink()
+        _unlock(key, held.fd)
+        _remove_made(key, held.made)
+        return
+    _unlock(key, held.fd)
+
+
+@atexit.register
+def _release_all() -> None:
+    """At exit, end the claims this process still holds (a command that returned with its
+    folder claimed), so that their lock files go too."""
+    for key, held in list(_HELD.items()):
+        if held.pid == os.getpid():
+            held.count = 1
+            release_output_dir(key)
 
 
 @contextmanager
