@@ -36,15 +36,21 @@ CONTROLLERS = ("rl", "es-drl", "es")  # the policy alone, policy then ES, ES alo
 
 @pytest.fixture(scope="module")
 def ray_2cpu() -> Iterator[None]:
+    """The caller's own Ray (the backend leaves it running), in the folder of esdrl's
+    private ones rather than Ray's default ``$TMPDIR/ray``, and its session folder removed
+    after (Ray leaves it; a path under ``tmp_path`` is too long for Ray's sockets)."""
     if ray.is_initialized():  # pragma: no cover - another test left one up
         ray.shutdown()
     ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level="WARNING",
-             _system_config={"worker_niceness": 0})
+             _temp_dir=str(ray_backend.ray_temp_dir()), _system_config={"worker_niceness": 0})
+    ctx = ray.get_runtime_context()
+    session = Path(ctx.get_temp_dir()) / ctx.get_session_name()
     try:
         yield
     finally:
         ray.shutdown()
-    assert not ray.is_initialized()
+        ray_backend.remove_session(session)
+    assert not ray.is_initialized() and not session.exists()
 
 
 @pytest.fixture(scope="module")

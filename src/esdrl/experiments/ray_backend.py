@@ -11,18 +11,19 @@ A job names its policy by a snapshot folder on the driver's disk, which a worker
 cannot read. So the driver reads each snapshot once, checks it against the job's sha256,
 and puts its bytes in the object store (``ray.put``); the job goes to the task with its
 content-addressed identity unchanged and the bytes' handle beside it, and each worker
-process fetches those bytes once, checks the sha256 again, writes them to a private
-temporary folder and loads the policy from there. A worker that computes another episode
-key than the driver's (an esdrl of another version on that node) stops the run with an
-error naming both keys rather than filling the store with records of other settings.
+process fetches those bytes once, checks the sha256 again, writes them to a folder of its
+own in the Ray session's folder (removed with the session) and loads the policy from
+there. A worker that computes another episode key than the driver's (an esdrl of another
+version on that node) stops the run with an error naming both keys rather than filling
+the store with records of other settings.
 
 A private local Ray (no ``address``) ends with the driver however the driver ends: Ray's
 GCS and raylet already die with it, and a reaper (:mod:`esdrl.experiments.ray_reaper`, a
 stdlib script bound to the driver by a pipe) SIGKILLs the rest, the agents and workers Ray
 would leave running for a minute after a SIGKILL, by a tag in their environment. Its
 session folder lives under :func:`ray_temp_dir` (not ``/tmp/ray``, which a ``ray start``
-of the user's may use) and is removed at shutdown; folders that killed drivers left are
-removed by the reaper, and before the next start.
+of the user's may use) and is removed at shutdown, with that folder once empty; folders that
+killed drivers left are removed by the reaper, and before the next start.
 
 Ray is imported only here, and only when the backend is asked for: ``pip install
 'esdrl[ray]'`` (Ray pinned in ``pyproject.toml``). This module is not a scheduler of its
@@ -56,8 +57,8 @@ from esdrl.experiments.jobs import (
 )
 from esdrl.experiments.ray_reaper import TAG_VAR, remove_dead_sessions
 
-__all__ = ["INSTALL_HINT", "BackendError", "ray_session", "ray_temp_dir", "require_ray",
-           "run_on_ray"]
+__all__ = ["INSTALL_HINT", "BackendError", "ray_session", "ray_temp_dir", "remove_session",
+           "require_ray", "run_on_ray"]
 
 INSTALL_HINT = "pip install 'esdrl[ray]'"
 _WAIT_S = 1.0  # ray.wait wakes this often, so Ctrl-C is seen within a second
@@ -80,12 +81,23 @@ def require_ray() -> Any:
 
 # -- worker side ----------------------------------------------------------------------------
 _COPIES: dict[str, str] = {}  # policy sha256 -> this process's copy of the snapshot
-_TMP: tempfile.TemporaryDirectory[str] | None = None
+_COPY_DIR: Path | None = None
+
+
+def _copy_dir(ray: Any) -> Path:
+    """This worker's folder for policy copies, in the Ray session's folder on its node: it
+    goes with the session (a private local Ray's is removed at shutdown), where a folder
+    of its own would outlive the worker, which Ray ends with SIGKILL."""
+    global _COPY_DIR
+    if _COPY_DIR is None:
+        ctx = ray.get_runtime_context()
+        session = Path(ctx.get_temp_dir()) / ctx.get_session_name()
+        _COPY_DIR = Path(tempfile.mkdtemp(prefix=f"esdrl-policies-{os.getpid()}-", dir=session))
+    return _COPY_DIR
 
 
 def _local_copy(ref: PolicyRef, files_ref: Any) -> PolicyRef:
     """``ref`` pointing at this worker's own copy of the snapshot (fetched once)."""
-    global _TMP
     if ref.sha256 not in _COPIES:
         import ray
 
@@ -93,9 +105,7 @@ def _local_copy(ref: PolicyRef, files_ref: Any) -> PolicyRef:
         if policy_digest(files) != ref.sha256:
             raise ValueError(f"policy {ref.task}-{ref.sha256[:12]}: the bytes received do not "
                              "match its sha256")
-        if _TMP is None:
-            _TMP = tempfile.TemporaryDirectory(prefix="esdrl-policies-")
-        folder = Path(_TMP.name) / f"{ref.task}-{ref.sha256[:12]}"
+        folder = _copy_dir(ray) / f"{ref.task}-{ref.sha256[:12]}"
         folder.mkdir(parents=True, exist_ok=True)
         for name, blob in files.items():
             (folder / name).write_bytes(blob)
@@ -186,8 +196,18 @@ def _shutdown(ray: Any) -> None:
     ray.shutdown()
     _stop_reaper()
     if session is not None and session.parent == ray_temp_dir():
-        shutil.rmtree(session, ignore_errors=True)
-        remove_dead_sessions(session.parent)
+        remove_session(session)
+
+
+def remove_session(session: Path) -> None:
+    """Remove a Ray session folder that ended, those of drivers that are gone beside it, and
+    their folder if that leaves it empty (another run's Ray may still use it)."""
+    shutil.rmtree(session, ignore_errors=True)
+    remove_dead_sessions(session.parent)
+    try:
+        session.parent.rmdir()
+    except OSError:  # not empty: another driver's session, or Ray's own files
+        pass
 
 
 def _connect(ray: Any, n_jobs: int, address: str | None) -> None:

@@ -8,7 +8,7 @@ because the driver shut Ray down or because it was killed (SIGKILL included, whi
 cleanup in the driver), it SIGKILLs every process of this user whose environment carries
 the tag (Ray's GCS and raylet die with the driver already; its dashboard and runtime-env
 agents and idle workers would linger for a minute), then removes the session folders under
-``TEMP_DIR`` whose driver is gone, and exits.
+``TEMP_DIR`` whose driver is gone (and ``TEMP_DIR`` if that empties it), and exits.
 """
 
 from __future__ import annotations
@@ -77,6 +77,10 @@ def reap(driver: int, tag: str, temp_dir: Path) -> None:
         time.sleep(0.1)
     if not alive(driver):
         remove_dead_sessions(temp_dir)
+        try:
+            temp_dir.rmdir()  # the last one gone: the folder too
+        except OSError:  # another driver's session is still in it
+            pass
 
 
 def _main(argv: list[str]) -> int:
