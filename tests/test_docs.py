@@ -98,9 +98,12 @@ for line in sys.stdin:
 
 
 @pytest.fixture(scope="module")
-def zygote() -> Iterator[subprocess.Popen[str]]:
-    """The interpreter the pages' processes are forked from (see the module docstring)."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "ESDRL_DISABLE_PLUGIN_AUTOLOAD": "1"}
+def zygote(tmp_path_factory: pytest.TempPathFactory) -> Iterator[subprocess.Popen[str]]:
+    """The interpreter the pages' processes are forked from (see the module docstring).
+    Their temporary files (``tempfile.mkdtemp()``, SB3's logger folders) go to this
+    module's temporary folder."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "ESDRL_DISABLE_PLUGIN_AUTOLOAD": "1",
+           "TMPDIR": str(tmp_path_factory.mktemp("pages-tmp"))}
     proc = subprocess.Popen([sys.executable, "-c", _ZYGOTE], cwd=ROOT, env=env,
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"

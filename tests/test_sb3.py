@@ -11,6 +11,7 @@ import json
 import pathlib
 import pickle
 import zipfile
+from collections.abc import Iterator
 from typing import Any
 
 import gymnasium as gym
@@ -28,6 +29,15 @@ from esdrl.rl.pretrained import load_policy_source, pretrained_dir, resolve_poli
 sb3 = pytest.importorskip("stable_baselines3")
 
 ENV_ID = "esdrl/FetchPush-v0"
+
+
+@pytest.fixture(scope="module", autouse=True)
+def sb3_logs(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """SB3's logger into this module's temporary folder: without ``SB3_LOGDIR`` each
+    ``learn`` makes a ``SB3-<date>`` folder in the system's temporary folder."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("SB3_LOGDIR", str(tmp_path_factory.mktemp("sb3-logs")))
+        yield
 
 
 def _her_kwargs(copy_info_dict: bool = True) -> dict[str, Any]:
