@@ -8,16 +8,20 @@
 #   make media       the README's rollout GIFs (docs/results/media/e{1,2,3}.gif, seed 0, full
 #                    horizons); CONTROLLERS=rl,es-drl,NAME puts NAME beside them (with
 #                    three panels pass MEDIA_W=224 MEDIA_H=168: E2 then measured 1.6 MB)
+#
+# The venv gets the exact versions of constraints.txt (pyproject.toml holds the ranges esdrl
+# works with), so these commands reproduce bit for bit; a change of either file reinstalls.
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
+CONSTRAINTS := constraints.txt
+STAMP := $(VENV)/.installed-$(shell cat pyproject.toml $(CONSTRAINTS) | cksum | cut -d' ' -f1)
 export MUJOCO_GL ?= egl
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(CONSTRAINTS)
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e '.[dev]'
+	$(BIN)/pip install -q -c $(CONSTRAINTS) -e '.[dev]'
 	touch $(STAMP)
 
 .PHONY: install reproduce test test-all lint bench media docs
@@ -35,11 +39,11 @@ test-all: $(STAMP)
 	$(BIN)/pytest -q -n auto --dist loadscope --no-loadscope-reorder -m ''
 
 bench: $(STAMP)
-	$(BIN)/pip install -q -e '.[dev,bench]'
+	$(BIN)/pip install -q -c $(CONSTRAINTS) -e '.[dev,bench]'
 	$(BIN)/python benchmarks/env_step.py
 
 docs: $(STAMP)
-	$(BIN)/pip install -q -e '.[dev,docs]'
+	$(BIN)/pip install -q -c $(CONSTRAINTS) -e '.[dev,docs]'
 	$(BIN)/pytest -q tests/test_docs.py
 	$(BIN)/mkdocs build --strict
 

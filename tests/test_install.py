@@ -1,5 +1,7 @@
 """The built wheel, installed into a fresh venv, works from an unrelated folder: shipped
 policies by name, scenario maps, a one-seed reproduce whose report has the sweep section.
+Its metadata asks for ranges, inside each of which ``constraints.txt`` pins the version
+``make`` installs.
 
 Speed-up (documented, deliberate): the venv is made with ``--without-pip`` and sees this
 interpreter's site-packages through a ``.pth`` file (torch, mujoco, ... are not reinstalled),
@@ -123,3 +125,35 @@ def test_the_report_names_no_absolute_path(report: str, installed: dict[str, Any
     leaked = sorted(r for r in roots if r in report)
     assert not leaked, f"report.md names {leaked}"
     assert not re.search(r"(?<![\w.])/(?:tmp|work|home|root|usr)/", report)
+
+
+def test_the_metadata_asks_for_ranges_and_constraints_pin_one_version_in_each() -> None:
+    """``pyproject.toml`` asks for ranges (esdrl installs beside other versions of torch,
+    MuJoCo, Gymnasium), and ``constraints.txt``, the exact set ``make`` installs, pins a
+    version inside every range, extras included, so that the README's commands reproduce
+    what the ranges allow. The tested bounds: README, "Install"."""
+    import tomllib
+
+    from packaging.requirements import Requirement
+    from packaging.specifiers import SpecifierSet
+    from packaging.utils import canonicalize_name
+    from packaging.version import Version
+
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    pins: dict[str, Version] = {}
+    for line in (REPO / "constraints.txt").read_text().splitlines():
+        if line.strip() and not line.startswith("#"):
+            name, _, version = line.partition("==")
+            assert version, f"constraints.txt: {line!r} is not an exact pin"
+            pins[canonicalize_name(name)] = Version(version)
+    for extra, reqs in [("", project["dependencies"]),
+                        *project["optional-dependencies"].items()]:
+        for req in map(Requirement, reqs):
+            name = canonicalize_name(req.name)
+            if not extra:
+                assert all(s.operator != "==" for s in req.specifier), f"{req}: an exact pin"
+            assert name in pins, f"{req} ({extra or 'core'}): not in constraints.txt"
+            assert req.specifier.contains(pins[name]), (
+                f"constraints.txt {name}=={pins[name]} is outside {req} ({extra or 'core'})")
+    python = SpecifierSet(project["requires-python"])
+    assert all(v in python for v in ("3.11", "3.12", "3.13")), python

@@ -26,7 +26,7 @@ of the user's may use) and is removed at shutdown, with that folder once empty; 
 killed drivers left are removed by the reaper, and before the next start.
 
 Ray is imported only here, and only when the backend is asked for: ``pip install
-'esdrl[ray]'`` (Ray pinned in ``pyproject.toml``). This module is not a scheduler of its
+'esdrl[ray]'`` (the tested Ray in ``constraints.txt``). This module is not a scheduler of its
 own: placement, retries of tasks whose worker died and the cluster itself are Ray's.
 """
 
