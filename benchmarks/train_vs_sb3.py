@@ -101,7 +101,8 @@ def run_esdrl(spec: str, overrides: dict[str, Any], minutes: float, eval_every: 
 
     name = spec.split(",")[0]
     cfg = preset(name, "push", **{"seed": seed, "n_epochs": 10_000, **overrides})
-    with Trainer(cfg, tempfile.mkdtemp(prefix="bench-esdrl-")) as trainer:
+    run_dir = tempfile.TemporaryDirectory(prefix="bench-esdrl-")  # its checkpoints: not kept
+    with run_dir, Trainer(cfg, run_dir.name) as trainer:
         clock, next_eval = Clock(), eval_every
         curve: list[tuple[float, int, float, int]] = []
         first_cycle_s = math.nan
@@ -134,6 +135,7 @@ def run_sb3(minutes: float, eval_every: float, eval_episodes: int, seed: int,
             stop_at: float) -> dict[str, Any]:
     from stable_baselines3 import DDPG, HerReplayBuffer
     from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.noise import NormalActionNoise
 
     torch.set_num_threads(1)
@@ -150,6 +152,7 @@ def run_sb3(minutes: float, eval_every: float, eval_episodes: int, seed: int,
                                   copy_info_dict=True),
         policy_kwargs=dict(net_arch=[256, 256]), seed=seed, verbose=0,
     )
+    model.set_logger(Logger(None, []))  # SB3's default makes an empty /tmp/SB3-<date> folder
     clock = Clock()
     curve: list[tuple[float, int, float, int]] = []
 
