@@ -2,7 +2,7 @@
 #   make reproduce   the main job
 #   make test        the default test suite, on every core (pytest-xdist, a module per
 #                    worker, handed out heaviest first: tests/conftest.py's HEAVY_FIRST;
-#                    2.5-6 min on 2 cores; measured in issue 22)
+#                    9.9 min from a fresh clone on 2 cores, venv included, 2026-12-25)
 #   make docs        the documentation site (mkdocs) into build/site/, after running its
 #                    examples (tests/test_docs.py)
 #   make media       the README's rollout GIFs (docs/results/media/e{1,2,3}.gif, seed 0, full
