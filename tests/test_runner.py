@@ -46,20 +46,21 @@ def test_ctrl_c_during_reproduce_keeps_the_finished_episodes(
     from esdrl.experiments.jobs import EpisodeJob
     from esdrl.experiments.store import EPISODES_FILE, read_jsonl
 
-    run_job, done = runner.run_job, []
+    run_unit, done = runner.run_unit, []
 
-    def two_then_ctrl_c(job: EpisodeJob) -> dict[str, object]:
-        if len(done) == 2:
+    def two_then_ctrl_c(unit: tuple[EpisodeJob, ...]) -> list[dict[str, object]]:
+        if len(done) >= 2:
             raise KeyboardInterrupt  # what SIGINT raises in the driver
-        done.append(job)
-        return run_job(job)
+        recs = run_unit(unit)
+        done.extend(recs)
+        return recs
 
-    monkeypatch.setattr(runner, "run_job", two_then_ctrl_c)
+    monkeypatch.setattr(runner, "run_unit", two_then_ctrl_c)
     out = tmp_path / "r"
     code, err = cli("reproduce", "--quick", "--experiments", "E0", "--seeds", "1", "--jobs", "1",
                     "--no-figures", "--no-progress", "--out", str(out), capsys=capsys)
     assert code == 130 and "interrupted" in one_line(err) and "kept" in err
-    assert len(list(read_jsonl(out / EPISODES_FILE))) == 2
+    assert len(list(read_jsonl(out / EPISODES_FILE))) == len(done) >= 2
 
 
 _KILLED_RUN = '''

@@ -60,13 +60,15 @@ def _in_flags(say: Callable[[ValueError], ValueError] = _flagged) -> Iterator[No
 
 
 def _run_options(args: argparse.Namespace) -> RunOptions:
-    """``--jobs``, ``--backend``, ``--address`` and ``--no-progress`` as one
+    """``--jobs``, ``--backend``, ``--address``, ``--no-share-prefix`` and ``--no-progress``
+    as one
     :class:`~esdrl.experiments.runner.RunOptions`; with ``--backend ray``, Ray installed."""
     from esdrl.experiments.runner import RunOptions
 
     with _in_flags():
         run = RunOptions(jobs=args.jobs, backend=args.backend, address=args.address,
-                         progress=not args.no_progress)
+                         progress=not args.no_progress,
+                         share_prefix=not args.no_share_prefix)
     if run.backend == "ray":
         from esdrl.experiments.ray_backend import require_ray
 
@@ -93,6 +95,10 @@ def _add_backend(p: argparse.ArgumentParser) -> None:
     p.add_argument("--address", default=None, metavar="HOST:PORT",
                    help="with --backend ray: the Ray cluster's head (default: start a local "
                    "Ray with --jobs CPUs)")
+    p.add_argument("--no-share-prefix", action="store_true",
+                   help="run every episode from reset (default: the controllers of one env, "
+                   "seed and policy run together, each forking from the policy's episode "
+                   "where it departs from it; the records are the same)")
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
@@ -219,7 +225,8 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
 
             with tempfile.TemporaryDirectory() as tmp:
                 plan = plan_atlas(cfg, Path(tmp))
-                print(describe_plan(plan, cfg.run.jobs, count_done(plan, Path(args.out))))
+                print(describe_plan(plan, cfg.run.jobs, count_done(plan, Path(args.out)),
+                                    shared=cfg.run.share_prefix))
                 if args.reuse is not None:
                     from esdrl.experiments.atlas.reuse import count_reusable
 
@@ -317,10 +324,15 @@ def add_subcommands(sub: Any, *, parents: list[argparse.ArgumentParser] | None =
     _add_backend(s)
     s.set_defaults(func=_cmd_sweep)
 
+    from esdrl.experiments.atlas.cost import plan_minutes
+
     a = sub.add_parser("atlas", help="every controller x policy rung x shift x severity; "
                        "where ES-DRL beats RL", parents=parents)
     a.add_argument("--quick", action="store_true",
-                   help="3 seeds, 3 rungs per task, shorter horizons (--plan estimates its time)")
+                   help="3 seeds, 3 rungs per task, shorter horizons: "
+                   f"{plan_minutes('quick', 2)} (the full atlas: {plan_minutes('full', 2)}; "
+                   "by the measured cost model, benchmarks/atlas_cost.py; --plan: the "
+                   "estimate of your options)")
     a.add_argument("--out", default="atlas", help="output folder (resumable)")
     a.add_argument("--jobs", type=int, default=cores, help=jobs_help)
     a.add_argument("--seeds", type=int, default=None, help="seeds per cell (20 full, 3 quick)")

@@ -32,7 +32,7 @@ entries that comparisons are measured against.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from types import MappingProxyType
 from typing import Any, Literal
 
@@ -143,6 +143,12 @@ class ControllerSpec:
     """The ``info`` keys it reads besides ``d2`` (``"switch"``: the task's switch signal,
     contact or grasp; ``"d1"``: the gripper-to-block distance). An env without one is
     refused in one line (:func:`info_needs`, ``esdrl check-env``)."""
+    forks: bool = False
+    """Its episode may fork from the policy's (:mod:`esdrl.experiments.prefix`): it is a
+    deterministic function of the observations and infos it has seen (no clock, no
+    unseeded random stream, no state outside the controller). Then every episode it acts
+    exactly as the policy alone up to some step is computed from that step on, not from
+    reset, and its record is the same bit for bit. True for the package's controllers."""
     revision: int | None = None
     """The version of what the controller's code does with its parameters: part of every
     episode's config, so bumping it after a change that alters its episodes recomputes
@@ -253,7 +259,8 @@ for _spec in (
         needs=("switch", "d1"), label="ES-rescue",
         color="#17becf"),
 ):
-    register(_spec)
+    # Every package controller is a deterministic function of what it has seen: it forks.
+    register(replace(_spec, forks=True))
 
 
 def _the_one(role: str) -> str:

@@ -23,7 +23,16 @@ from numpy.typing import NDArray
 from esdrl.control.base import Controller
 from esdrl.experiments.metrics import Trajectory
 
-__all__ = ["TABLE_TOP_Z", "EnvSpec", "EpisodeTrace", "make_env", "off_table", "run_episode"]
+__all__ = [
+    "TABLE_TOP_Z",
+    "EnvSpec",
+    "EpisodeTrace",
+    "Recorder",
+    "make_env",
+    "off_table",
+    "require_info",
+    "run_episode",
+]
 
 #: Table top height (m); a block centre below TABLE_TOP_Z - 0.05 has fallen off the table.
 TABLE_TOP_Z = 0.40
@@ -81,7 +90,7 @@ def make_env(spec: EnvSpec) -> gym.Env[Any, Any]:
     return env
 
 
-def _require(env: gym.Env[Any, Any], keys: tuple[str, ...], who: str,
+def require_info(env: gym.Env[Any, Any], keys: tuple[str, ...], who: str,
              info: Mapping[str, Any]) -> None:
     from esdrl.envs.goal import GoalInfo
 
@@ -119,6 +128,53 @@ def off_table(obs: Mapping[str, Any], info: Mapping[str, Any]) -> bool:
     return bool(float(np.asarray(obs["achieved_goal"])[2]) < TABLE_TOP_Z - 0.05)
 
 
+class Recorder:
+    """What an episode loop keeps of each step: d2, the switch signal, off-table and
+    unstable flags, beta, and (``keep_paths``) block, goal and gripper positions.
+
+    One class for :func:`run_episode` and for episodes that fork from another's prefix
+    (:mod:`esdrl.experiments.prefix`), so both keep exactly the same trace."""
+
+    def __init__(self, signal_key: str, keep_paths: bool) -> None:
+        self.signal_key, self.keep_paths = signal_key, keep_paths
+        self.d2: list[float] = []
+        self.sig: list[bool] = []
+        self.off: list[bool] = []
+        self.unstable: list[bool] = []
+        self.paths: list[NDArray[np.float64]] = []
+        self.beta: list[int] = []
+
+    def record(self, obs: Mapping[str, Any], info: Mapping[str, Any]) -> None:
+        """Keep what the reset (the first call) or a step returned."""
+        self.d2.append(float(info["d2"]))
+        self.sig.append(bool(info.get(self.signal_key, False)))
+        self.off.append(off_table(obs, info))
+        self.unstable.append(bool(info.get("unstable", False)))
+        if self.keep_paths:
+            self.paths.append(np.concatenate([obs["achieved_goal"], obs["desired_goal"],
+                                              obs["observation"][:3]]))
+
+    def prefix(self, n: int, beta: list[int]) -> Recorder:
+        """A recorder holding this one's first ``n`` observations (the reset and steps
+        1..n-1) and ``beta`` (another controller's, one per action so far)."""
+        out = Recorder(self.signal_key, self.keep_paths)
+        out.d2, out.sig, out.off = self.d2[:n], self.sig[:n], self.off[:n]
+        out.unstable, out.paths, out.beta = self.unstable[:n], self.paths[:n], list(beta)
+        return out
+
+    def trace(self, horizon: int, has_switch: bool) -> EpisodeTrace:
+        traj = Trajectory(
+            d2=np.asarray(self.d2), signal=np.asarray(self.sig),
+            beta=np.asarray(self.beta, dtype=np.int8), off_table=any(self.off),
+            horizon=horizon, has_switch=has_switch,
+        )
+        if not self.keep_paths:
+            return EpisodeTrace(traj, unstable=any(self.unstable))
+        p = np.asarray(self.paths)
+        return EpisodeTrace(traj, block=p[:, 0:3], goal=p[:, 3:6], gripper=p[:, 6:9],
+                            beta=traj.beta, unstable=any(self.unstable))
+
+
 def run_episode(
     env: gym.Env[Any, Any],
     controller: Controller,
@@ -139,41 +195,20 @@ def run_episode(
     is recorded as False on an env that has none (then no controller needs it).
     ``on_step(t, obs, info)`` is called after the reset (t = 0) and each step t (the
     rollout's renderer); it must leave the env's state as it found it."""
-    d2: list[float] = []
-    sig: list[bool] = []
-    beta: list[int] = []
-    off: list[bool] = []
-    unstable: list[bool] = []
-    paths: list[NDArray[np.float64]] = []
-
-    def record(t: int, obs: Mapping[str, Any], info: Mapping[str, Any]) -> None:
-        d2.append(float(info["d2"]))
-        sig.append(bool(info.get(signal_key, False)))
-        off.append(off_table(obs, info))
-        unstable.append(bool(info.get("unstable", False)))
-        if keep_paths:
-            paths.append(np.concatenate([obs["achieved_goal"], obs["desired_goal"],
-                                         obs["observation"][:3]]))
-        if on_step is not None:
-            on_step(t, obs, info)
-
+    rec = Recorder(signal_key, keep_paths)
     obs, info = env.reset(seed=seed)
-    _require(env, ("d2", *needs), f"controller {controller.name!r}", info)
+    require_info(env, ("d2", *needs), f"controller {controller.name!r}", info)
     controller.reset(obs, info)
-    record(0, obs, info)
+    rec.record(obs, info)
+    if on_step is not None:
+        on_step(0, obs, info)
     for t in range(1, horizon + 1):
         action = controller.act(obs, info)
-        beta.append(controller.beta)
+        rec.beta.append(controller.beta)
         obs, _, terminated, truncated, info = env.step(action)
-        record(t, obs, info)
+        rec.record(obs, info)
+        if on_step is not None:
+            on_step(t, obs, info)
         if terminated or truncated:
             break
-    traj = Trajectory(
-        d2=np.asarray(d2), signal=np.asarray(sig), beta=np.asarray(beta, dtype=np.int8),
-        off_table=any(off), horizon=horizon, has_switch=has_switch,
-    )
-    if not keep_paths:
-        return EpisodeTrace(traj, unstable=any(unstable))
-    p = np.asarray(paths)
-    return EpisodeTrace(traj, block=p[:, 0:3], goal=p[:, 3:6], gripper=p[:, 6:9],
-                        beta=traj.beta, unstable=any(unstable))
+    return rec.trace(horizon, has_switch)

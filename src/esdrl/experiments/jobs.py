@@ -30,7 +30,7 @@ import multiprocessing as mp
 import signal
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -47,7 +47,7 @@ from esdrl.control import (
     switch_signal,
 )
 from esdrl.control.base import PolicyFn
-from esdrl.experiments.episode import EnvSpec, make_env, run_episode
+from esdrl.experiments.episode import EnvSpec, EpisodeTrace, make_env, run_episode
 from esdrl.experiments.metrics import METRICS_VERSION, episode_metrics
 from esdrl.storage import atomic
 from esdrl.storage.lifetime import die_with_parent
@@ -60,13 +60,16 @@ __all__ = [
     "WorkerDied",
     "episode_key",
     "forget_env",
+    "fork_key",
     "hash_config",
     "init_worker",
     "policy_digest",
     "policy_files",
     "read_policy_folder",
     "rekeyed",
+    "run_group",
     "run_job",
+    "run_unit",
     "snapshot_policy",
 ]
 
@@ -373,20 +376,99 @@ def _series(x: np.ndarray[Any, Any], stride: int, digits: int = 4) -> list[Any]:
 
 
 def run_job(job: EpisodeJob) -> dict[str, Any]:
-    """Run one episode and return its record (metrics, config, d2 series, paths)."""
+    """Run one episode from reset and return its record (metrics, config, d2 series, paths)."""
     init_worker()
     t0 = time.perf_counter()
     spec = controller_spec(job.controller)
     policy = _policy(job.policy) if spec.needs_policy and job.policy else None
-    ctrl = make_controller(
-        job.controller, task=job.task, policy=policy, params=job.params,
-        reacquire_after=job.reacquire_after if job.reacquire_after is not None else 0,
-    )
+    ctrl = _controller(job, policy)
     trace = run_episode(
         _env(job.env), ctrl, seed=job.seed, horizon=job.env.horizon,
         signal_key=switch_signal(job.task), has_switch=spec.has_switch,
         keep_paths=job.keep_paths, needs=info_needs(job.controller, job.task),
     )
+    return _record(job, trace, time.perf_counter() - t0)
+
+
+def _controller(job: EpisodeJob, policy: PolicyFn | None) -> Any:
+    return make_controller(
+        job.controller, task=job.task, policy=policy, params=job.params,
+        reacquire_after=job.reacquire_after if job.reacquire_after is not None else 0,
+    )
+
+
+def fork_key(job: EpisodeJob) -> str | None:
+    """What the jobs that can share a prefix have in common (env, seed, task, policy,
+    paths kept), or None for a job that runs from reset alone: a controller without a
+    policy, or one whose spec does not say it ``forks``
+    (:mod:`esdrl.experiments.prefix`)."""
+    spec = controller_spec(job.controller)
+    if not (spec.needs_policy and spec.forks and job.policy is not None):
+        return None
+    return json.dumps([job.env.to_dict(), job.seed, job.task, job.policy.sha256,
+                       job.keep_paths], sort_keys=True)
+
+
+def run_unit(unit: Sequence[EpisodeJob]) -> list[dict[str, Any]]:
+    """The records of a runner's unit, in its order: one job from reset, or a group of one
+    fork key (:func:`run_group`)."""
+    return run_group(unit) if len(unit) > 1 else [run_job(unit[0])]
+
+
+def run_group(group: Sequence[EpisodeJob]) -> list[dict[str, Any]]:
+    """Run jobs of one :func:`fork_key` together, each branch forking from the policy's
+    episode (:func:`esdrl.experiments.prefix.run_shared`), and return their records in
+    ``group``'s order: each the record :func:`run_job` gives, but for ``wall_s``. The
+    policy's own episode (the baseline, RL-only) runs as the trunk whether or not it is
+    in ``group``; a group of one job is :func:`run_job`."""
+    from esdrl.control import BASELINE
+    from esdrl.control.rl import RLController
+    from esdrl.experiments.prefix import Branch, SharedForward, run_shared
+
+    if len(group) == 1:
+        return [run_job(group[0])]
+    init_worker()
+    keys = {fork_key(j) for j in group}
+    if len(keys) != 1 or None in keys:
+        raise ValueError("run_group: the jobs must share one fork key (env, seed, task, "
+                         "policy) and fork")
+    first = group[0]
+    assert first.policy is not None
+    policy = _policy(first.policy)
+    shared = SharedForward(policy) if _pure(policy) else policy
+    trunk_job = next((j for j in group if j.controller == BASELINE), None)
+    branches = {id(j): Branch(_controller(j, shared), controller_spec(j.controller).has_switch,
+                              info_needs(j.controller, j.task))
+                for j in group if j is not trunk_job}
+    trace, trunk_s = run_shared(
+        _env(first.env), RLController(shared), [branches[id(j)] for j in group
+                                                 if j is not trunk_job],
+        seed=first.seed, horizon=first.env.horizon, signal_key=switch_signal(first.task),
+        keep_paths=first.keep_paths, trunk_needed=trunk_job is not None,
+    )
+    out: list[dict[str, Any]] = []
+    for j in group:
+        if j is trunk_job:
+            assert trace is not None
+            out.append(_record(j, trace, trunk_s))
+        else:
+            b = branches[id(j)]
+            assert b.trace is not None
+            out.append(_record(j, b.trace, b.wall_s))
+    return out
+
+
+def _pure(policy: PolicyFn) -> bool:
+    """The policy is a pure function of the observation (esdrl's, or a Stable-Baselines3
+    actor read by esdrl), so one forward pass serves every caller of a step."""
+    from esdrl.rl.policy import Policy
+    from esdrl.rl.sb3 import SB3Policy
+
+    return isinstance(policy, Policy | SB3Policy)
+
+
+def _record(job: EpisodeJob, trace: EpisodeTrace, wall_s: float) -> dict[str, Any]:
+    """The record of ``job``'s episode, whose trace is ``trace``."""
     metrics = {k: _clean(v) for k, v in episode_metrics(trace.trajectory).items()}
     # From the horizon, not the length: episodes cut short share the stride of full ones.
     stride = max(1, math.ceil((job.env.horizon + 1) / _MAX_SERIES))
@@ -400,7 +482,7 @@ def run_job(job: EpisodeJob) -> dict[str, Any]:
         "config_hash": job.config_hash(),
         **metrics,
         "unstable": trace.unstable,
-        "wall_s": round(time.perf_counter() - t0, 4),
+        "wall_s": round(wall_s, 4),
         "config": job.config(),
         "series_stride": stride,
         "d2_series": _series(trace.trajectory.d2, stride),
@@ -413,4 +495,3 @@ def run_job(job: EpisodeJob) -> dict[str, Any]:
             "beta": trace.trajectory.beta[::stride].tolist(),
         }
     return rec
-

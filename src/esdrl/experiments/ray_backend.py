@@ -1,9 +1,10 @@
 """The ``ray`` backend of :func:`esdrl.experiments.runner.execute`: episodes as Ray tasks.
 
-Each episode is one task (``num_cpus=1``) running :func:`~esdrl.experiments.jobs.run_job`
-in a Ray worker process, which keeps its envs and policies between tasks as a pool worker
-does. The driver keeps at most ``n_jobs`` tasks in flight, longest first (the order
-``execute`` gives), and hands each record to the store as soon as ``ray.wait`` reports its
+Each unit of the runner (an episode, or the episodes that share a prefix) is one task
+(``num_cpus=1``) running :func:`~esdrl.experiments.jobs.run_unit` in a Ray worker
+process, which keeps its envs and policies between tasks as a pool worker does. The driver
+keeps at most ``n_jobs`` tasks in flight, longest first (the order ``execute`` gives),
+and hands each record to the store as soon as ``ray.wait`` reports its
 task finished. The records are those of the ``local`` backend: the same function runs the
 same seeded episode, only in another process.
 
@@ -55,7 +56,7 @@ from esdrl.experiments.jobs import (
     forget_env,
     policy_digest,
     policy_files,
-    run_job,
+    run_unit,
 )
 from esdrl.experiments.ray_reaper import TAG_VAR, remove_dead_sessions
 
@@ -116,15 +117,18 @@ def _local_copy(ref: PolicyRef, files_ref: Any) -> PolicyRef:
     return replace(ref, path=_COPIES[ref.sha256])
 
 
-def _episode(job: EpisodeJob, policy_bytes: list[Any]) -> dict[str, Any]:
-    """The task: one episode. ``policy_bytes`` is ``[handle]`` or ``[]``; the list keeps Ray
-    from fetching the bytes for every task (a worker that has the policy skips the fetch)."""
-    if job.policy is not None and policy_bytes:
-        job = replace(job, policy=_local_copy(job.policy, policy_bytes[0]))
+def _episode(unit: Sequence[EpisodeJob], policy_bytes: list[Any]) -> list[dict[str, Any]]:
+    """The task: one runner unit (an episode, or the episodes of one fork key:
+    :func:`~esdrl.experiments.jobs.run_unit`). ``policy_bytes`` is ``[handle]`` or ``[]``;
+    the list keeps Ray from fetching the bytes for every task (a worker that has the policy
+    skips the fetch). Every job of a unit runs the same policy."""
+    if policy_bytes:
+        unit = [replace(j, policy=_local_copy(j.policy, policy_bytes[0]))
+                if j.policy is not None else j for j in unit]
     try:
-        return run_job(job)
+        return run_unit(unit)
     except BaseException:  # ray.cancel lands here as KeyboardInterrupt, mid-episode
-        forget_env(job.env)  # this worker lives on: its next episode gets a fresh env
+        forget_env(unit[0].env)  # this worker lives on: its next episode gets a fresh env
         raise
 
 
@@ -269,18 +273,18 @@ def ray_session() -> Iterator[None]:
 
 
 def run_on_ray(
-    todo: Sequence[EpisodeJob],
+    todo: Sequence[Sequence[EpisodeJob]],
     keep: Callable[[dict[str, Any]], None],
     *,
     n_jobs: int,
     address: str | None = None,
     out_dir: Path = Path("."),
 ) -> None:
-    """Run ``todo`` as Ray tasks, ``n_jobs`` at a time, calling ``keep`` with each record as
-    it finishes. Any exception (Ctrl-C included) cancels the outstanding tasks first. A
-    task whose worker dies is run once more; a second death is
-    :class:`~esdrl.experiments.jobs.WorkerDied` naming the episode and ``out_dir`` (the
-    store that keeps the finished records).
+    """Run ``todo`` (the runner's units) as Ray tasks, ``n_jobs`` at a time, calling
+    ``keep`` with each record as its unit finishes. Any exception (Ctrl-C included)
+    cancels the outstanding tasks first. A task whose worker dies is run once more; a
+    second death is :class:`~esdrl.experiments.jobs.WorkerDied` naming the unit's first
+    episode and ``out_dir`` (the store that keeps the finished records).
 
     Uses the Ray the caller initialised, if any (and leaves it running); else joins
     ``address`` or starts a local instance with ``n_jobs`` CPUs, and shuts it down after
@@ -296,9 +300,9 @@ def _worker_lost(ray: Any) -> tuple[type[BaseException], ...]:
     return tuple(c for n in names if (c := getattr(ray.exceptions, n, None)) is not None)
 
 
-def _stream(ray: Any, todo: Sequence[EpisodeJob], keep: Callable[[dict[str, Any]], None],
-            n_jobs: int, out_dir: Path) -> None:
-    pending: dict[Any, str] = {}  # task's result handle -> the episode key it must return
+def _stream(ray: Any, todo: Sequence[Sequence[EpisodeJob]],
+            keep: Callable[[dict[str, Any]], None], n_jobs: int, out_dir: Path) -> None:
+    pending: dict[Any, list[str]] = {}  # task's result handle -> the keys it must return
     try:
         # A task whose worker dies (SIGKILL, out of memory, its node lost) runs once more;
         # a second death is WorkerDied (Ray's default is 3 retries, not 1 as on local).
@@ -309,25 +313,27 @@ def _stream(ray: Any, todo: Sequence[EpisodeJob], keep: Callable[[dict[str, Any]
         more = True
         while True:
             while more and len(pending) < n_jobs:
-                job = next(queue, None)
-                if job is None:
+                unit = next(queue, None)
+                if unit is None:
                     more = False
                     break
+                job = unit[0]
                 payload = []
-                if job.policy is not None and controller_spec(job.controller).needs_policy:
+                if job.policy is not None and any(
+                        controller_spec(j.controller).needs_policy for j in unit):
                     sha = job.policy.sha256
                     if sha not in shipped:
                         shipped[sha] = ray.put(policy_files(job.policy))
                     payload = [shipped[sha]]
-                handle = task.remote(job, payload)
-                pending[handle], jobs[handle] = job.key(), job
+                handle = task.remote(list(unit), payload)
+                pending[handle], jobs[handle] = [j.key() for j in unit], job
             if not pending:
                 break
             ready, _ = ray.wait(list(pending), num_returns=1, timeout=_WAIT_S)
             for handle in ready:
                 want, job = pending.pop(handle), jobs.pop(handle)
                 try:
-                    rec: dict[str, Any] = ray.get(handle)
+                    recs: list[dict[str, Any]] = ray.get(handle)
                 except _worker_lost(ray) as err:
                     how = f"Ray: {type(err).__name__}"
                     raise died(job, how, out_dir) from None
@@ -341,11 +347,13 @@ def _stream(ray: Any, todo: Sequence[EpisodeJob], keep: Callable[[dict[str, Any]
                     if isinstance(err.cause, Exception):
                         raise err.cause from err
                     raise
-                if rec.get("key") != want:
+                got = [r.get("key") for r in recs] if isinstance(recs, list) else [recs]
+                if got != want:
                     raise BackendError(
-                        f"a Ray worker returned episode {rec.get('key')!r} for {want!r}: that "
-                        "node runs another esdrl (install the same version on every node)")
-                keep(rec)
+                        f"a Ray worker returned episodes {got!r} for {want!r}: that node "
+                        "runs another esdrl (install the same version on every node)")
+                for rec in recs:
+                    keep(rec)
     except BaseException:
         for handle in pending:
             ray.cancel(handle)

@@ -52,7 +52,14 @@ from multiprocessing.connection import Connection, wait
 from pathlib import Path
 from typing import Any
 
-from esdrl.experiments.jobs import EpisodeJob, WorkerDied, died, init_worker, run_job
+from esdrl.experiments.jobs import (
+    EpisodeJob,
+    WorkerDied,
+    died,
+    fork_key,
+    init_worker,
+    run_unit,
+)
 from esdrl.experiments.store import appender, read_store
 
 __all__ = [
@@ -61,6 +68,7 @@ __all__ = [
     "WorkerDied",
     "backend_session",
     "execute",
+    "units",
 ]
 
 BACKENDS = ("local", "ray")
@@ -85,10 +93,17 @@ class RunOptions:
     """Ray cluster to join (``HOST:PORT``; backend ``ray`` only)."""
     progress: bool = True
     """Show a progress bar."""
+    share_prefix: bool = True
+    """Run the controllers of one (env, seed, policy) together, each forking from the
+    policy's episode where it departs from it (:mod:`esdrl.experiments.prefix`; same
+    records, fewer steps); False: every episode from reset (the CLI's
+    ``--no-share-prefix``)."""
 
     def __post_init__(self) -> None:
         if isinstance(self.jobs, bool) or not isinstance(self.jobs, int) or self.jobs < 1:
             raise ValueError(f"jobs must be >= 1, got {self.jobs!r}")
+        if not isinstance(self.share_prefix, bool):
+            raise ValueError(f"share_prefix must be true or false, got {self.share_prefix!r}")
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         if (address := self.address) is None:
@@ -128,6 +143,27 @@ def _progress(total: int, enabled: bool, desc: str) -> Any:
     return tqdm(total=total, unit="ep", desc=desc, disable=not enabled, smoothing=0.05)
 
 
+Unit = tuple[EpisodeJob, ...]
+
+
+def units(todo: Sequence[EpisodeJob], share_prefix: bool = True) -> list[Unit]:
+    """What a worker runs at once: the jobs of one :func:`~esdrl.experiments.jobs.fork_key`
+    together (``share_prefix``), every other job alone; longest episodes first, jobs in
+    ``todo``'s order within a unit."""
+    groups: dict[str, list[EpisodeJob]] = {}
+    out: list[list[EpisodeJob]] = []
+    for j in todo:
+        k = fork_key(j) if share_prefix else None
+        if k is None:
+            out.append([j])
+        elif k in groups:
+            groups[k].append(j)
+        else:
+            groups[k] = [j]
+            out.append(groups[k])
+    return sorted((tuple(u) for u in out), key=lambda u: -u[0].env.horizon)
+
+
 def execute(
     jobs: Sequence[EpisodeJob],
     out_dir: Path,
@@ -157,8 +193,8 @@ def execute(
     keys = [j.key() for j in jobs]
     if len(set(keys)) != len(keys):
         raise ValueError("duplicate episode jobs (same experiment/variant/controller/seed)")
-    todo = sorted((j for j, k in zip(jobs, keys, strict=True) if k not in done),
-                  key=lambda j: -j.env.horizon)
+    todo = [j for j, k in zip(jobs, keys, strict=True) if k not in done]
+    work = units(todo, options.share_prefix)
     if on_start is not None:
         on_start(len(jobs) - len(todo))
     bar = _progress(len(todo), options.progress, desc)
@@ -173,16 +209,17 @@ def execute(
 
         try:
             if backend == "ray":
-                if todo:
+                if work:
                     from esdrl.experiments.ray_backend import run_on_ray
 
-                    run_on_ray(todo, keep, n_jobs=n_jobs, address=options.address,
+                    run_on_ray(work, keep, n_jobs=n_jobs, address=options.address,
                                out_dir=out_dir)
-            elif n_jobs == 1 or len(todo) <= 1:
-                for job in todo:
-                    keep(run_job(job))
+            elif n_jobs == 1 or len(work) <= 1:
+                for unit in work:
+                    for rec in run_unit(unit):
+                        keep(rec)
             else:
-                _run_pool(todo, keep, min(n_jobs, len(todo)), out_dir)
+                _run_pool(work, keep, min(n_jobs, len(work)), out_dir)
         finally:
             bar.close()
     return [done[k] for k in keys], len(todo)
@@ -199,16 +236,16 @@ def _how(exitcode: int | None) -> str:
 
 
 def _worker_main(conn: Connection, driver: int) -> None:
-    """A pool worker: run each job the driver sends, send back its record or its error;
+    """A pool worker: run each unit the driver sends, send back its records or its error;
     end when the driver closes the pipe (or dies: :func:`init_worker`)."""
     init_worker(driver)
     while True:
         try:
-            job = conn.recv()
+            unit = conn.recv()
         except (EOFError, OSError):
             return
         try:
-            msg: tuple[str, Any] = ("ok", run_job(job))
+            msg: tuple[str, Any] = ("ok", run_unit(unit))
         except Exception as err:  # the driver raises it, as for an episode run in-process
             msg = ("error", err)
         try:
@@ -221,17 +258,18 @@ def _worker_main(conn: Connection, driver: int) -> None:
 class _Worker:
     proc: Any
     conn: Connection
-    job: EpisodeJob | None = None
+    job: Unit | None = None
 
 
-def _run_pool(todo: Sequence[EpisodeJob], keep: Callable[[dict[str, Any]], None],
+def _run_pool(todo: Sequence[Unit], keep: Callable[[dict[str, Any]], None],
               n_workers: int, out_dir: Path) -> None:
-    """Run ``todo`` on ``n_workers`` spawned processes, one episode at a time each, in
-    order, calling ``keep`` with each record as it arrives.
+    """Run ``todo`` on ``n_workers`` spawned processes, one unit at a time each, in
+    order, calling ``keep`` with each record as its unit returns.
 
-    A worker that dies (its pipe closes) is noticed at once: its episode goes back to the
-    front of the queue, for a fresh worker; an episode whose worker dies a second time
-    stops the run with :class:`WorkerDied` (the finished records are kept by ``keep``).
+    A worker that dies (its pipe closes) is noticed at once: its unit goes back to the
+    front of the queue, for a fresh worker; a unit whose worker dies a second time
+    stops the run with :class:`WorkerDied` naming its first episode (the finished records
+    are kept by ``keep``).
     Any exit (an episode's error, Ctrl-C) ends every worker.
     """
     ctx = mp.get_context("spawn")
@@ -276,20 +314,21 @@ def _run_pool(todo: Sequence[EpisodeJob], keep: Callable[[dict[str, Any]], None]
                     kind, payload = w.conn.recv()
                 except (EOFError, OSError):  # the worker died mid-episode
                     w.proc.join()
-                    job, key = w.job, w.job.key()
+                    unit, key = w.job, w.job[0].key()
                     tries[key] = tries.get(key, 0) + 1
                     if tries[key] >= 2:
-                        raise died(job, _how(w.proc.exitcode), out_dir) from None
+                        raise died(unit[0], _how(w.proc.exitcode), out_dir) from None
                     w.conn.close()
                     workers.remove(w)
-                    queue.appendleft(job)
+                    queue.appendleft(unit)
                     fresh = start()
                     workers.append(fresh)
                     give(fresh)
                     continue
                 if kind == "error":
                     raise payload
-                keep(payload)
+                for rec in payload:
+                    keep(rec)
                 give(w)
     finally:
         for w in workers:

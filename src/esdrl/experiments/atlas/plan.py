@@ -46,7 +46,6 @@ __all__ = [
     "FULL_SEEDS",
     "QUICK_RUNGS",
     "QUICK_SEEDS",
-    "STEP_COST_S",
     "AtlasConfig",
     "AtlasPlan",
     "count_done",
@@ -58,13 +57,6 @@ __all__ = [
 FULL_SEEDS, QUICK_SEEDS = 20, 3
 #: Rungs per task in ``--quick``: the weakest, the middle one and the strongest.
 QUICK_RUNGS = 3
-#: CPU cost of one env step with a controller on one core of the project machine (seconds),
-#: for the plan's estimate: 0.69 (ES-only) to 0.86 ms (RL-only) measured by
-#: ``benchmarks/atlas_cost.py`` on idle cores. Steps times this cost is what a whole run
-#: costs: ``atlas --quick`` took 19.1 CPU-min where the benchmark, run beside it on a slower
-#: machine shared with other work (1.95-2.49 ms per step), predicted 19.3 core-min; such a
-#: machine takes longer.
-STEP_COST_S = 0.9e-3
 
 
 @dataclass(frozen=True)
@@ -236,12 +228,21 @@ def count_done(plan: AtlasPlan, folder: Path) -> int:
     return sum(1 for j in plan.jobs if j.key() in have)
 
 
-def describe_plan(plan: AtlasPlan, workers: int, done: int = 0) -> str:
-    """The plan's size and its estimated cost on ``workers`` processes, printed before the run."""
+def describe_plan(plan: AtlasPlan, workers: int, done: int = 0, *,
+                  shared: bool = True) -> str:
+    """The plan's size and its estimated cost on ``workers`` processes, printed before the
+    run: the measured cost model's (:mod:`esdrl.experiments.atlas.cost`) core-time of the
+    plan's episodes, times the share still to run, with prefix sharing on (``shared``) or
+    every episode from reset."""
+    from esdrl.experiments.atlas.cost import cost_model, estimate_s
+
     n_rows, n_jobs, steps = len(plan.rows), len(plan.jobs), plan.env_steps
-    core_min = steps * STEP_COST_S / 60.0
+    model = cost_model()
+    left = (n_jobs - done) / n_jobs if n_jobs else 0.0
+    core_min = estimate_s(plan.jobs, model, shared=shared) * left / 60.0
     rungs = "; ".join(f"{t}: {', '.join(r.name for r in rs)}" for t, rs in plan.rungs.items())
     on_env = f"  on env {plan.env} (in place of the task's nominal env)\n" if plan.env else ""
+    how = "prefix sharing" if shared else "every episode from reset"
     return (
         f"atlas plan: {len(plan.families)} families, "
         f"{sum(len(f.severities) for f in plan.families)} severities, "
@@ -250,9 +251,7 @@ def describe_plan(plan: AtlasPlan, workers: int, done: int = 0) -> str:
         f"{on_env}"
         f"  controllers: {', '.join(plan.controllers)}\n"
         f"  {n_rows} records from {n_jobs} distinct episodes ({done} already done), "
-        f"at most {steps:,} env steps: about {core_min:.0f} core-min at "
-        f"{STEP_COST_S * 1e3:.1f} ms/step, {core_min / workers:.0f} min with "
-        f"{workers} worker(s) on idle cores (less if blocks leave the table early)"
+        f"at most {steps:,} env steps: about {core_min:.0f} core-min by the cost model "
+        f"({how}; {model.measured}), {core_min / workers:.0f} min with {workers} "
+        f"worker(s) on idle cores"
     )
-
-

@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from esdrl.experiments.atlas.claims import ScoreRow, atlas_findings
+from esdrl.experiments.atlas.cost import estimate_s, measured_costs
 from esdrl.experiments.atlas.figures import plot_family, plot_heatmap
 from esdrl.experiments.atlas.plan import (
     AtlasConfig,
@@ -173,11 +174,13 @@ def _run_atlas(out: Path, plan: AtlasPlan, run: RunOptions, config: dict[str, An
     n_reused = reuse_csv(reuse[0], plan.jobs, out, rows=reuse[1]) if reuse is not None else 0
 
     def say(done: int) -> None:
-        print(describe_plan(plan, run.jobs, done), flush=True)
+        print(describe_plan(plan, run.jobs, done, shared=run.share_prefix), flush=True)
 
+    fresh: set[str] = set()  # the keys this run computes
     episodes, n_new = execute(plan.jobs, out, run,
                               desc="atlas " + ("quick" if plan.quick else "full"),
-                              on_start=say if announce else None)
+                              on_start=say if announce else None,
+                              on_record=lambda rec: fresh.add(rec["key"]))
     run_s = time.perf_counter() - t0
     by_key = {e["key"]: e for e in episodes}
     check_one_evidence_base((f"{row['task']}/{row['policy']}", by_key[row["key"]]["config"])
@@ -233,6 +236,15 @@ def _run_atlas(out: Path, plan: AtlasPlan, run: RunOptions, config: dict[str, An
         "env_steps_run": int(sum(e["steps"] for e in episodes)),
         "episodes_wall_s": round(run_s, 2),
         "wall_s": round(wall, 2),
+        # What this run's own episodes cost, per task and controller (the cost model's unit:
+        # seconds per planned step; esdrl.experiments.atlas.cost), beside the model's estimate.
+        "cost": {"measured": measured_costs(
+                     [e for e in episodes if e["key"] in fresh],
+                     {j.key(): j.env.horizon for j in plan.jobs}),
+                 "estimate_core_s": round(estimate_s(
+                     [j for j in plan.jobs if j.key() in fresh], shared=run.share_prefix), 1),
+                 "episodes_core_s": round(sum(float(e["wall_s"]) for e in episodes
+                                              if e["key"] in fresh), 1)},
         "runs": runs,
     }
     write_run_json(out, info, policies={name: ref for (_, name), ref in plan.refs.items()},

@@ -1,0 +1,200 @@
+"""Prefix sharing: the controllers of one (env, seed, policy) fork from the policy's episode.
+
+Most controllers act exactly as the policy alone (RL-only) until some step: es-rescue until
+its trigger fires (in many episodes it never does), ES-DRL and re-acquire until the first
+contact or grasp, es-goal and es-residual until they start. Run from reset, each of them
+recomputes that prefix: the env steps and the policy's forward pass. Here the episode of the
+policy alone (the *trunk*, :class:`~esdrl.control.rl.RLController`) runs once, and every
+other controller of the same env, seed and policy (a *branch*) follows it:
+
+* At each step t the trunk computes its action a^RL_t and every branch still attached
+  computes its own a^c_t from the same observation and info, which it has seen, like every
+  one before, exactly as it would have from reset.
+* While a^c_t equals a^RL_t bit for bit, the env's next state is the trunk's: the branch
+  stays attached and shares it.
+* At the first step where they differ, the branch *departs*: the env's state before step
+  t, as the trunk has left it, is taken (:class:`esdrl.envs.snapshot.EnvState`: MuJoCo's
+  data by ``mj_copyData``, with qpos, qvel, act, warm start, time and the contact sensors'
+  history; the model arrays a shift may change; every wrapper's, the goal's and the task's
+  Python state, every random stream), and once the trunk has ended the state is put back
+  and the branch runs from a^c_t on, alone, to the end of its episode.
+* A branch that never departs ends with the trunk, with the trunk's trace and its own beta.
+
+Nothing is assumed about when a controller departs: the runner detects it by comparing
+actions, so a branch's record is the one its episode from reset gives, field for field and
+bit for bit (``tests/test_prefix.py`` checks that on every controller and every atlas
+family), as long as the controller is a deterministic function of what it has seen (every
+controller of the package is; a plugin's says so with ``ControllerSpec.forks``) and the
+env a deterministic function of its state and the action. The policy's forward pass is
+computed once per step for the trunk and every attached branch (:class:`SharedForward`):
+the same observation gives the same action, bit for bit, for a policy that is a pure
+function of it (esdrl's and Stable-Baselines3's; a loader's policy is called each time).
+
+What a step costs is charged to who needs it: the trunk's env steps and forward passes to
+the trunk, a branch's own ``act`` calls, its copy of the env and its steps after departing
+to the branch (each record's ``wall_s``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+
+from esdrl.control.base import Controller, Obs, PolicyFn
+from esdrl.envs.snapshot import EnvState
+from esdrl.experiments.episode import EpisodeTrace, Recorder, require_info
+
+__all__ = ["Branch", "SharedForward", "run_shared"]
+
+
+class SharedForward:
+    """A pure policy whose output for the last observation is kept: the trunk and every
+    attached branch ask it for the same observation in one step, and it computes once.
+
+    The observation is compared by content (every entry's dtype, shape and bytes), so a
+    controller that asks for another observation (es-goal's shifted goal) gets its own
+    forward pass. Each caller gets its own copy of the output."""
+
+    def __init__(self, policy: PolicyFn) -> None:
+        self.policy = policy
+        self.meta = getattr(policy, "meta", None)
+        self._obs: dict[str, NDArray[Any]] | None = None
+        self._out: NDArray[Any] | None = None
+
+    def _same(self, obs: Obs) -> bool:
+        seen = self._obs
+        if seen is None or seen.keys() != obs.keys():
+            return False
+        for k, v in obs.items():
+            a, b = np.asarray(v), seen[k]
+            if a.dtype != b.dtype or a.shape != b.shape or a.tobytes() != b.tobytes():
+                return False
+        return True
+
+    def __call__(self, obs: Obs) -> NDArray[Any]:
+        if not self._same(obs):
+            out = np.asarray(self.policy(obs))
+            self._obs = {k: np.array(v, copy=True) for k, v in obs.items()}
+            self._out = out.copy()
+            return out
+        assert self._out is not None
+        return self._out.copy()
+
+
+@dataclass
+class Branch:
+    """A controller that follows the trunk until it departs; after :func:`run_shared`,
+    its ``trace``, the step it departed at (``departed``, None: never) and its ``wall_s``."""
+
+    controller: Controller
+    has_switch: bool
+    needs: tuple[str, ...] = ()
+    trace: EpisodeTrace | None = None
+    departed: int | None = None
+    wall_s: float = 0.0
+    _beta: list[int] = field(default_factory=list)
+
+
+@dataclass
+class _Fork:
+    branch: Branch
+    t: int
+    action: NDArray[np.float64]
+    state: EnvState
+    rec: Recorder
+
+
+def _same_action(a: NDArray[Any], b: NDArray[Any]) -> bool:
+    return bool(a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes())
+
+
+def run_shared(
+    env: gym.Env[Any, Any],
+    trunk: Controller,
+    branches: Sequence[Branch],
+    *,
+    seed: int,
+    horizon: int,
+    signal_key: str,
+    keep_paths: bool = False,
+    trunk_needed: bool = True,
+    trunk_has_switch: bool = False,
+) -> tuple[EpisodeTrace | None, float]:
+    """Run the trunk's episode from ``env.reset(seed=seed)`` and every branch beside it
+    (module docstring); return the trunk's trace (None when not ``trunk_needed``: the
+    trunk then stops as soon as every branch has departed) and its ``wall_s``.
+
+    Each branch's ``trace``, ``departed`` and ``wall_s`` are filled in. An info key a
+    controller needs and the env lacks is the error :func:`~esdrl.experiments.episode.
+    run_episode` gives, before the first step."""
+    t0 = time.perf_counter()
+    obs, info = env.reset(seed=seed)
+    require_info(env, ("d2",), f"controller {trunk.name!r}", info)
+    for b in branches:
+        require_info(env, ("d2", *b.needs), f"controller {b.controller.name!r}", info)
+    trunk.reset(obs, info)
+    rec = Recorder(signal_key, keep_paths)
+    rec.record(obs, info)
+    attached = list(branches)
+    forks: list[_Fork] = []
+    trunk_s = time.perf_counter() - t0
+    for b in branches:
+        t1 = time.perf_counter()
+        b.controller.reset(obs, info)
+        b.wall_s += time.perf_counter() - t1
+    for t in range(1, horizon + 1):
+        if not attached and not trunk_needed:
+            break
+        t1 = time.perf_counter()
+        a_ref = trunk.act(obs, info)
+        rec.beta.append(trunk.beta)
+        trunk_s += time.perf_counter() - t1
+        still: list[Branch] = []
+        for b in attached:
+            t1 = time.perf_counter()
+            a = b.controller.act(obs, info)
+            b._beta.append(b.controller.beta)
+            if _same_action(a, a_ref):
+                still.append(b)
+            else:  # departs: the env as the trunk left it before step t, copied
+                b.departed = t
+                forks.append(_Fork(b, t, a, EnvState(env),
+                                   rec.prefix(len(rec.d2), b._beta)))
+            b.wall_s += time.perf_counter() - t1
+        attached = still
+        t1 = time.perf_counter()
+        obs, _, terminated, truncated, info = env.step(a_ref)
+        rec.record(obs, info)
+        trunk_s += time.perf_counter() - t1
+        if terminated or truncated:
+            break
+    for b in attached:  # never departed: the trunk's episode, with its own beta
+        b.trace = rec.prefix(len(rec.d2), b._beta).trace(horizon, b.has_switch)
+    for f in forks:
+        t1 = time.perf_counter()
+        f.branch.trace = _finish(env, f, horizon)
+        f.branch.wall_s += time.perf_counter() - t1
+    return (rec.trace(horizon, trunk_has_switch) if trunk_needed else None), trunk_s
+
+
+def _finish(env: gym.Env[Any, Any], f: _Fork, horizon: int) -> EpisodeTrace:
+    """Run a departed branch from its first own action, on the env put back in the state
+    it departed from."""
+    ctrl, rec = f.branch.controller, f.rec
+    f.state.restore(env)
+    obs, _, terminated, truncated, info = env.step(f.action)
+    rec.record(obs, info)
+    t = f.t
+    while not (terminated or truncated) and t < horizon:
+        t += 1
+        action = ctrl.act(obs, info)
+        rec.beta.append(ctrl.beta)
+        obs, _, terminated, truncated, info = env.step(action)
+        rec.record(obs, info)
+    return rec.trace(horizon, f.branch.has_switch)
