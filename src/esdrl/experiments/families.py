@@ -408,6 +408,12 @@ SPLIT: Mapping[str, Split] = MappingProxyType({
     "pnp-track-speed": "tuning",
     "pnp-rotation": "tuning", "pnp-goal-bias": "tuning",
     "pnp-block-bias": "held-out", "pnp-gain-drift": "held-out",
+    # issue 36 item 6: written here before any controller had run on them (every one
+    # held out; none is in the quick atlas)
+    **{f"{tag}-{name}": "held-out" for tag in ("push", "pnp")
+       for name in ("latency", "deadzone", "rotation-late", "gain-x", "gain-y",
+                    "action-bias", "gripper-noise")},
+    "pnp-friction-low": "held-out", "pnp-friction-high": "held-out",
 })
 
 
