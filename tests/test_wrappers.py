@@ -20,11 +20,15 @@ from esdrl.envs import MassScale, make_scenario, wrappers
 from esdrl.envs.wrappers import (
     ACTION_SCALE,
     WORKSPACE,
+    ActionBias,
+    ActionDeadzone,
+    ActionLatency,
     ActionRotation,
     ActuationGain,
     BlockBias,
     GainDrift,
     GoalBias,
+    GripperNoise,
     WorkspaceGuard,
 )
 
@@ -261,3 +265,200 @@ def test_callable_gains_are_evaluated_at_each_step_and_validated() -> None:
         ActuationGain(gym.make("esdrl/FetchPush-v0"), (1.0, 2.0))
     with pytest.raises(ValueError, match="switch_step must be an integer >= 0 or None, got -1"):
         ActuationGain(gym.make("esdrl/FetchPush-v0"), (1.0, 1.0, 1.0), switch_step=-1)
+
+
+# -- issue 36's held-out shifts: latency, deadzone, late rotation, bias, noise, friction ----
+def _obs_seq(env: gym.Env[Any, Any], seed: int, actions: list[np.ndarray]) -> list[np.ndarray]:
+    obs, _ = env.reset(seed=seed)
+    out = [np.array(obs["observation"])]
+    for a in actions:
+        obs, *_ = env.step(a)
+        out.append(np.array(obs["observation"]))
+    return out
+
+
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_latency_applies_each_command_exactly_k_steps_late_and_zero_before(k: int) -> None:
+    env = ActionLatency(gym.make("esdrl/FetchPickAndPlace-v0"), k)
+    rng = np.random.default_rng(k)
+    acts = [rng.uniform(-1, 1, 4) for _ in range(12)]
+    for _ in range(2):  # reset empties the FIFO
+        env.reset(seed=0)
+        got = [env.action(a) for a in acts]
+        assert all(np.array_equal(g, np.zeros(4)) for g in got[:k])
+        assert all(np.array_equal(g, a) for g, a in zip(got[k:], acts[:-k], strict=True))
+    # in the simulation: the same as the plain env given k zero actions first, bit for bit
+    delayed = _obs_seq(ActionLatency(gym.make("esdrl/FetchPickAndPlace-v0"), k), 5, acts)
+    plain = _obs_seq(gym.make("esdrl/FetchPickAndPlace-v0"), 5,
+                     [np.zeros(4)] * k + acts[:-k])
+    assert all(np.array_equal(d, p) for d, p in zip(delayed, plain, strict=True))
+    a = np.array([0.5, 0.5, 0.5, 0.5])
+    env.reset(seed=0)
+    outs = [env.action(a)]
+    a[:] = 0.0  # the caller changes its array: the queued command does not
+    outs += [env.action(np.zeros(4)) for _ in range(k)]
+    assert outs[k].tolist() == [0.5] * 4 and not outs[k - 1].any()
+    assert np.array_equal(ActionLatency(gym.make("esdrl/FetchPush-v0"), 0).action(
+        np.array([2.0, 0.1, -3.0, 0.0])), [1.0, 0.1, -1.0, 0.0])  # k = 0: clipped identity
+
+
+def test_the_deadzone_zeroes_small_commands_and_keeps_or_shifts_the_rest() -> None:
+    keep = ActionDeadzone(gym.make("esdrl/FetchPush-v0"), 0.2)
+    shift = ActionDeadzone(gym.make("esdrl/FetchPush-v0"), 0.2, shift=True)
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        a = rng.uniform(-1, 1, 4)
+        k, s = keep.action(a), shift.action(a)
+        small = np.abs(a[:3]) < 0.2
+        assert np.array_equal(k[:3], np.where(small, 0.0, a[:3]))
+        assert np.allclose(s[:3], np.where(small, 0.0, a[:3] - 0.2 * np.sign(a[:3])),
+                           rtol=0, atol=1e-15)
+        assert k[3] == a[3] and s[3] == a[3]  # the fingers pass
+    assert keep.action(np.array([0.2, -0.2, 0.19, 0.0])).tolist() == [0.2, -0.2, 0.0, 0.0]
+    # a command inside the deadzone is the zero command: the gripper holds, bit for bit
+    small = [np.array([0.15, -0.1, 0.05, 0.3])] * 6
+    held = _obs_seq(ActionDeadzone(gym.make("esdrl/FetchPush-v0"), 0.2), 2, small)
+    still = _obs_seq(gym.make("esdrl/FetchPush-v0"), 2, [np.array([0.0, 0.0, 0.0, 0.3])] * 6)
+    assert all(np.array_equal(h, s) for h, s in zip(held, still, strict=True))
+
+
+def test_a_late_rotation_starts_at_step_k_and_rearms_at_every_reset() -> None:
+    env = ActionRotation(gym.make("esdrl/FetchPickAndPlace-v0"), 90.0, switch_step=6)
+    forward = np.array([0.5, 0.0, 0.0, 0.0])
+    for _ in range(2):
+        env.reset(seed=0)
+        _gripper_dx(env, np.array([0.0, 0.0, 1.0, 0.0]), 3)  # t = 0-2: clear of the table
+        site = env.unwrapped._grip_site  # type: ignore[attr-defined]
+        moves = []
+        for _ in range(12):  # t = 3-14
+            p0 = env.unwrapped.data.site_xpos[site].copy()  # type: ignore[attr-defined]
+            env.step(forward)
+            moves.append(env.unwrapped.data.site_xpos[site] - p0)  # type: ignore[attr-defined]
+        # +x before step 6 (t = 3-5), +y (90 degrees) once the lag of the mocap has passed
+        assert all(m[0] > 0.005 for m in moves[1:3])
+        assert all(m[1] > 0.005 and abs(m[0]) < 0.3 * m[1] for m in moves[6:])
+    env.reset(seed=0)
+    got = [env.action(forward) for _ in range(8)]
+    assert all(np.array_equal(g, forward) for g in got[:6])
+    assert all(np.allclose(g, [0.0, 0.5, 0.0, 0.0], atol=1e-15) for g in got[6:])
+    always = ActionRotation(gym.make("esdrl/FetchPush-v0"), 90.0)
+    always.reset(seed=0)
+    assert np.allclose(always.action(forward), [0.0, 0.5, 0.0, 0.0], atol=1e-15)
+
+
+def test_an_action_bias_is_added_to_the_cartesian_command_then_clipped() -> None:
+    b = (0.3, -0.2, 0.0)
+    env = ActionBias(gym.make("esdrl/FetchPickAndPlace-v0"), b)
+    rng = np.random.default_rng(3)
+    for _ in range(100):
+        a = rng.uniform(-1, 1, 4)
+        assert np.array_equal(env.action(a), np.r_[np.clip(a[:3] + b, -1, 1), a[3]])
+    env.reset(seed=0)
+    _gripper_dx(env, np.array([-0.3, 0.2, 1.0, 0.0]), 3)  # up, the planar bias cancelled
+    site = env.unwrapped._grip_site  # type: ignore[attr-defined]
+    p0 = env.unwrapped.data.site_xpos[site].copy()  # type: ignore[attr-defined]
+    for _ in range(10):
+        env.step(np.zeros(4))  # commanding no motion drifts along the bias
+    d = env.unwrapped.data.site_xpos[site] - p0  # type: ignore[attr-defined]
+    assert d[0] > 0.05 and d[1] < -0.03 and d[0] / -d[1] == pytest.approx(1.5, rel=0.2)
+
+
+def test_gripper_noise_repeats_with_the_seed_differs_across_seeds_and_leaves_the_env_true(
+) -> None:
+    acts = [np.random.default_rng(9).uniform(-1, 1, 4) for _ in range(10)]
+
+    def run(seed: int, sigma: float) -> tuple[list[Any], list[Any], list[Any], Any]:
+        """What the policy saw, the true observations, (reward, d2) per step and the env's
+        generator state at the end."""
+        env = GripperNoise(gym.make("esdrl/FetchPush-v0"), sigma)
+        obs, _ = env.reset(seed=seed)
+        seen, true, infos = [obs], [env.unwrapped._get_obs()], []  # type: ignore[attr-defined]
+        for a in acts:
+            obs, r, _, _, info = env.step(a)
+            seen.append(obs)
+            true.append(env.unwrapped._get_obs())  # type: ignore[attr-defined]
+            infos.append((r, info["d2"]))
+        state = env.unwrapped.np_random.bit_generator.state
+        return seen, true, infos, state
+
+    def noise_of(seen: list[Any], true: list[Any]) -> np.ndarray:
+        return np.array([s["observation"][:3] - t["observation"][:3]
+                         for s, t in zip(seen, true, strict=True)])
+
+    seen, true, infos, state = run(4, 0.01)
+    again, _, _, _ = run(4, 0.01)
+    other, other_true, _, _ = run(5, 0.01)
+    plain_seen, plain_true, plain_infos, plain_state = run(4, 0.0)
+    assert all(np.array_equal(s["observation"], a["observation"])
+               for s, a in zip(seen, again, strict=True))  # same seed: the same noise
+    noise = noise_of(seen, true)
+    assert np.abs(noise - noise_of(other, other_true)).min() > 0  # another seed: another
+    assert 0.003 < float(noise.std()) < 0.03 and np.all(noise != 0)
+    for s, t in zip(seen, true, strict=True):
+        assert np.allclose(s["observation"][6:9], t["observation"][6:9] - (
+            s["observation"][:3] - t["observation"][:3]), atol=1e-6)  # rel. vector consistent
+        assert np.array_equal(s["observation"][3:6], t["observation"][3:6])
+        assert np.array_equal(s["observation"][9:], t["observation"][9:])
+        assert np.array_equal(s["achieved_goal"], t["achieved_goal"])
+        assert np.array_equal(s["desired_goal"], t["desired_goal"])
+    # the true state, the reward, d2 and the env's generator: those of the plain env
+    assert all(np.array_equal(t["observation"], p["observation"])
+               for t, p in zip(true, plain_true, strict=True))
+    assert infos == plain_infos and state == plain_state
+    assert all(np.array_equal(s["observation"], t["observation"])
+               for s, t in zip(plain_seen, plain_true, strict=True))  # sigma 0: the identity
+
+
+def test_the_pnp_friction_families_set_the_block_table_friction() -> None:
+    from esdrl.envs.wrappers import BlockFriction
+    from esdrl.experiments.episode import make_env
+    from esdrl.experiments.families import family
+
+    for name in ("pnp-friction-low", "pnp-friction-high"):
+        for sev in family(name).severities[1:]:
+            env: Any = make_env(sev.env)
+            w = env
+            while not isinstance(w, BlockFriction):
+                w = w.env
+            assert w.mu == sev.value
+            model = env.unwrapped.model
+            assert model.geom_friction[w.patch_geom, 0] == sev.value
+            env.reset(seed=0)
+            env.step(np.zeros(4))
+            env.close()
+
+
+@pytest.mark.parametrize(("make", "message"), [
+    (lambda e: ActionLatency(e, -1), "steps must be an integer >= 0, got -1"),
+    (lambda e: ActionLatency(e, 1.5), "steps must be an integer >= 0, got 1.5"),
+    (lambda e: ActionLatency(e, True), "steps must be an integer >= 0, got True"),
+    (lambda e: ActionDeadzone(e, 1.0), r"width must lie in \[0, 1\) \(action units\), got 1.0"),
+    (lambda e: ActionDeadzone(e, -0.1), r"width must lie in \[0, 1\).*got -0.1"),
+    (lambda e: ActionDeadzone(e, float("nan")), "width must be a finite number, got nan"),
+    (lambda e: ActionDeadzone(e, 0.1, shift=1), "shift must be True or False, got 1"),
+    (lambda e: ActionBias(e, (0.1, 0.2)), r"bias must be three finite numbers, got \(0.1, 0.2\)"),
+    (lambda e: ActionBias(e, (0.1, 1.5, 0.0)), r"every \|b_i\| <= 1.*got \(0.1, 1.5, 0.0\)"),
+    (lambda e: GripperNoise(e, -0.01), r"sigma must be >= 0 \(m\), got -0.01"),
+    (lambda e: GripperNoise(e, "0.01"), "sigma must be a finite number, got '0.01'"),
+    (lambda e: ActionRotation(e, 90.0, switch_step=-2),
+     "switch_step must be an integer >= 0 or None, got -2"),
+])
+def test_the_new_wrappers_name_the_bad_parameter_and_its_value(make: Any, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        make(gym.make("esdrl/FetchPush-v0"))
+
+
+def test_the_new_wrappers_are_registered_and_record_their_arguments() -> None:
+    from esdrl.envs.registry import wrapper_class
+    from esdrl.experiments.episode import EnvSpec, make_env
+
+    for name, kw in (("ActionLatency", {"steps": 2}), ("ActionDeadzone", {"width": 0.1}),
+                     ("ActionBias", {"bias": [0.1, 0.1, 0.0]}), ("GripperNoise", {"sigma": 0.01}),
+                     ("ActionRotation", {"degrees": 90.0, "switch_step": 5})):
+        cls = wrapper_class(name)
+        env = make_env(EnvSpec("esdrl/FetchPush-v0", wrappers=((name, kw),), horizon=3))
+        assert isinstance(env, cls) and isinstance(env, gym.utils.RecordConstructorArgs)
+        assert {k: env._saved_kwargs[k] for k in kw} == kw  # type: ignore[attr-defined]
+        env.reset(seed=0)
+        env.step(np.zeros(4))
+        env.close()

@@ -295,7 +295,8 @@ for _scenario in (
 ):
     register_scenario(_scenario)
 for _name in ("MassScale", "ActuationGain", "BlockFriction", "GainDrift", "ActionRotation",
-              "GoalBias", "BlockBias", "WorkspaceGuard"):
+              "GoalBias", "BlockBias", "WorkspaceGuard", "ActionLatency", "ActionDeadzone",
+              "ActionBias", "GripperNoise"):
     register_wrapper(_name, f"{_M}.wrappers:{_name}")
 register_wrapper("DomainRandomization", f"{_M}.randomize:DomainRandomization")
 

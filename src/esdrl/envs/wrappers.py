@@ -15,6 +15,11 @@ Gymnasium-Robotics Fetch tasks):
   error of the goal's sensor); the task, its reward and ``info["d2"]`` keep the true goal.
 * :class:`BlockBias`: the block position the policy sees is off by a fixed distance (a
   camera calibration error); the physics, ``achieved_goal`` and ``info`` stay true.
+* :class:`ActionLatency`: the command is applied k steps late (a FIFO of k actions).
+* :class:`ActionDeadzone`: Cartesian commands smaller than a width are dropped.
+* :class:`ActionBias`: a constant vector is added to the Cartesian command.
+* :class:`GripperNoise`: the gripper position the policy sees carries white Gaussian noise,
+  its stream seeded from the episode's reset seed; the physics and ``info`` stay true.
 
 * :class:`WorkspaceGuard`: the commanded gripper position is kept inside the arm's
   workspace box (:data:`WORKSPACE`), as a real arm's workspace and joint limits would keep
@@ -22,6 +27,8 @@ Gymnasium-Robotics Fetch tasks):
 
 The two bias wrappers draw the bias's direction in the table plane once per episode, from
 the episode's generator (``self.np_random`` after ``reset(seed=...)``), so a seed repeats it.
+:class:`GripperNoise` draws every step, so it keeps a generator of its own (seeded from the
+reset seed, :data:`NOISE_STREAM`) and leaves the env's untouched.
 
 Each can change its value between episodes (``set_scale``, ``set_mu``; the gains may be a
 function of time), which is what :class:`esdrl.envs.randomize.DomainRandomization` uses.
@@ -33,6 +40,7 @@ those are environments in :mod:`esdrl.envs.scenarios`.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -44,13 +52,18 @@ from numpy.typing import NDArray
 from esdrl.envs.scenario_base import ReachBox
 
 __all__ = [
+    "NOISE_STREAM",
     "WORKSPACE",
+    "ActionBias",
+    "ActionDeadzone",
+    "ActionLatency",
     "ActionRotation",
     "ActuationGain",
     "BlockBias",
     "BlockFriction",
     "GainDrift",
     "GoalBias",
+    "GripperNoise",
     "MassScale",
     "WorkspaceGuard",
 ]
@@ -148,11 +161,7 @@ class ActuationGain(
         else:
             self._gain_fn = None
             self._gains = _check_gains("gains", gains)
-        if switch_step is not None and (
-            isinstance(switch_step, bool) or not isinstance(switch_step, int | np.integer)
-            or switch_step < 0
-        ):
-            raise ValueError(f"switch_step must be an integer >= 0 or None, got {switch_step!r}")
+        _check_switch_step(switch_step)
         space = env.action_space
         if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1 or space.shape[0] < 3:
             raise ValueError(f"env's action space must be a Box vector of >= 3, got {space}")
@@ -284,6 +293,23 @@ def _check_scale(scale: Any) -> None:
         raise ValueError(f"scale must be finite and > 0, got {scale!r}")
 
 
+def _check_switch_step(switch_step: Any) -> None:
+    if switch_step is not None and (
+        isinstance(switch_step, bool) or not isinstance(switch_step, int | np.integer)
+        or switch_step < 0
+    ):
+        raise ValueError(f"switch_step must be an integer >= 0 or None, got {switch_step!r}")
+
+
+def _box_action_space(env: gym.Env[Any, Any], n: int) -> tuple[NDArray[np.float64],
+                                                                NDArray[np.float64]]:
+    """The bounds of ``env``'s action space, which must be a Box vector of >= ``n``."""
+    space = env.action_space
+    if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1 or space.shape[0] < n:
+        raise ValueError(f"env's action space must be a Box vector of >= {n}, got {space}")
+    return np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
+
+
 def _check_gains(name: str, gains: Any) -> NDArray[np.float64]:
     try:
         g = np.array([float(v) for v in gains], dtype=np.float64)
@@ -330,30 +356,47 @@ class ActionRotation(
     then clipped to the action space; z and the fingers are left alone. 90 degrees sends
     a command for +x to +y; 180 degrees is the xy reversal of :class:`ActuationGain`.
 
+    With ``switch_step`` = k the rotation starts mid-episode: ``a'_t = a_t`` (clipped) for
+    t < k and ``R(phi) a_t`` from the action at step k on (t = steps already taken in the
+    episode, 0 for the first action; re-armed at every reset), a step change of the plant.
+    Without it the rotation holds from the first step.
+
     >>> import esdrl, gymnasium as gym
     >>> env = ActionRotation(gym.make("esdrl/FetchPush-v0"), 90.0)
     >>> np.round(env.action(np.array([0.5, 0.0, 0.2, 1.0])), 6).tolist()
     [0.0, 0.5, 0.2, 1.0]
     """
 
-    def __init__(self, env: gym.Env[Any, Any], degrees: float) -> None:
+    def __init__(self, env: gym.Env[Any, Any], degrees: float, *,
+                 switch_step: int | None = None) -> None:
         if isinstance(degrees, bool) or not isinstance(degrees, int | float | np.floating) \
                 or not math.isfinite(degrees):
             raise ValueError(f"degrees must be a finite number, got {degrees!r}")
+        _check_switch_step(switch_step)
         space = env.action_space
         if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1 or space.shape[0] < 2:
             raise ValueError(f"env's action space must be a Box vector of >= 2, got {space}")
-        gym.utils.RecordConstructorArgs.__init__(self, degrees=degrees)
+        gym.utils.RecordConstructorArgs.__init__(self, degrees=degrees, switch_step=switch_step)
         super().__init__(env)
         self.degrees = float(degrees)
+        self.switch_step = None if switch_step is None else int(switch_step)
         phi = math.radians(self.degrees)
         self._rot = np.array([[math.cos(phi), -math.sin(phi)], [math.sin(phi), math.cos(phi)]])
         self._low = np.asarray(space.low, dtype=np.float64)
         self._high = np.asarray(space.high, dtype=np.float64)
+        self._t = 0
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        self._t = 0
+        return super().reset(seed=seed, options=options)
 
     def action(self, action: NDArray[Any]) -> NDArray[np.float64]:
         a = np.array(action, dtype=np.float64)
-        a[:2] = self._rot @ a[:2]
+        if self.switch_step is None or self._t >= self.switch_step:
+            a[:2] = self._rot @ a[:2]
+        self._t += 1  # action() runs once per step
         return np.clip(a, self._low, self._high)
 
 
@@ -422,6 +465,187 @@ class BlockBias(_PlanarBias):
         o = np.array(observation["observation"], dtype=np.float64)
         o[3:6] += self.bias
         o[6:9] += self.bias
+        out["observation"] = o.astype(np.asarray(observation["observation"]).dtype)
+        return out
+
+
+# -- issue 36's held-out shifts: latency, deadzone, action bias, gripper-position noise -----
+def _finite_number(name: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float | np.floating) \
+            or not math.isfinite(v):
+        raise ValueError(f"{name} must be a finite number, got {v!r}")
+    return float(v)
+
+
+class ActionLatency(
+    gym.ActionWrapper[Any, NDArray[np.float64], NDArray[Any]], gym.utils.RecordConstructorArgs
+):
+    """The whole command is applied ``steps`` = k steps late: a FIFO of k actions.
+
+    ``a'_t = a_{t-k}`` for t >= k and ``a'_t = 0`` for t < k (t = steps already taken in the
+    episode): the first k steps hold the zero action (no Cartesian motion, finger command
+    0), what a pipeline that has not delivered a command yet applies; every channel is
+    delayed, the fingers' included. The result is clipped to the action space, as the env
+    would. ``reset`` empties the FIFO; k = 0 is the identity (clipped).
+
+    >>> import esdrl, gymnasium as gym
+    >>> env = ActionLatency(gym.make("esdrl/FetchPush-v0"), 2)
+    >>> _ = env.reset(seed=0)
+    >>> [env.action(np.full(4, 0.1 * i)).round(6).tolist()[0] for i in (1, 2, 3, 4)]
+    [0.0, 0.0, 0.1, 0.2]
+    """
+
+    def __init__(self, env: gym.Env[Any, Any], steps: int) -> None:
+        if isinstance(steps, bool) or not isinstance(steps, int | np.integer) or steps < 0:
+            raise ValueError(f"steps must be an integer >= 0, got {steps!r}")
+        self._low, self._high = _box_action_space(env, 1)
+        gym.utils.RecordConstructorArgs.__init__(self, steps=steps)
+        super().__init__(env)
+        self.steps = int(steps)
+        self._fifo: deque[NDArray[np.float64]] = deque()
+        self._fill()
+
+    def _fill(self) -> None:
+        self._fifo = deque(np.zeros(self._low.shape) for _ in range(self.steps))
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        self._fill()
+        return super().reset(seed=seed, options=options)
+
+    def action(self, action: NDArray[Any]) -> NDArray[np.float64]:
+        self._fifo.append(np.array(action, dtype=np.float64))  # a copy: the caller's may change
+        return np.clip(self._fifo.popleft(), self._low, self._high)  # a_{t-k}
+
+
+class ActionDeadzone(
+    gym.ActionWrapper[Any, NDArray[np.float64], NDArray[Any]], gym.utils.RecordConstructorArgs
+):
+    """Cartesian commands smaller than ``width`` (action units; 1 commands 0.05 m) are dropped.
+
+    Per axis i = 0, 1, 2 (x, y, z), with w = ``width``:
+
+        a'_i = 0 if |a_i| < w, else a_i                      (default: the rest kept)
+        a'_i = 0 if |a_i| < w, else sign(a_i) (|a_i| - w)    (``shift=True``: continuous)
+
+    The default keeps commands at or above the width unchanged (a motor that does not move
+    below a threshold); ``shift=True`` subtracts the width (a continuous deadzone, which also
+    weakens large commands). The finger command passes; the result is clipped.
+
+    >>> import esdrl, gymnasium as gym
+    >>> env = ActionDeadzone(gym.make("esdrl/FetchPush-v0"), 0.2)
+    >>> env.action(np.array([0.1, -0.5, 0.2, 0.05])).round(6).tolist()
+    [0.0, -0.5, 0.2, 0.05]
+    """
+
+    def __init__(self, env: gym.Env[Any, Any], width: float, *, shift: bool = False) -> None:
+        w = _finite_number("width", width)
+        if not 0.0 <= w < 1.0:
+            raise ValueError(f"width must lie in [0, 1) (action units), got {width!r}")
+        if not isinstance(shift, bool):
+            raise ValueError(f"shift must be True or False, got {shift!r}")
+        self._low, self._high = _box_action_space(env, 3)
+        gym.utils.RecordConstructorArgs.__init__(self, width=width, shift=shift)
+        super().__init__(env)
+        self.width, self.shift = w, shift
+
+    def action(self, action: NDArray[Any]) -> NDArray[np.float64]:
+        a = np.array(action, dtype=np.float64)
+        u = a[:3]
+        small = np.abs(u) < self.width
+        if self.shift:
+            u = np.sign(u) * (np.abs(u) - self.width)
+        a[:3] = np.where(small, 0.0, u)
+        return np.clip(a, self._low, self._high)
+
+
+class ActionBias(
+    gym.ActionWrapper[Any, NDArray[np.float64], NDArray[Any]], gym.utils.RecordConstructorArgs
+):
+    """A constant ``bias`` b (three numbers, action units) added to the Cartesian command.
+
+    ``a'_{0:3} = clip(a_{0:3} + b, -1, 1)`` (clipped to the action space), the finger
+    command a[3] unchanged: a miscalibrated zero of the velocity command, so a policy
+    commanding no motion drifts by 0.05 b m per step. Each |b_i| must be <= 1.
+
+    >>> import esdrl, gymnasium as gym
+    >>> env = ActionBias(gym.make("esdrl/FetchPush-v0"), (0.2, -0.1, 0.0))
+    >>> env.action(np.array([0.9, 0.0, 0.0, 1.0])).round(6).tolist()
+    [1.0, -0.1, 0.0, 1.0]
+    """
+
+    def __init__(self, env: gym.Env[Any, Any], bias: Gains) -> None:
+        b = _check_gains("bias", bias)
+        if np.any(np.abs(b) > 1.0):
+            raise ValueError(f"bias must have every |b_i| <= 1 (action units), got {bias!r}")
+        self._low, self._high = _box_action_space(env, 3)
+        gym.utils.RecordConstructorArgs.__init__(self, bias=bias)
+        super().__init__(env)
+        self.bias = b
+
+    def action(self, action: NDArray[Any]) -> NDArray[np.float64]:
+        a = np.array(action, dtype=np.float64)
+        a[:3] += self.bias
+        return np.clip(a, self._low, self._high)
+
+
+#: The second word of the seed of :class:`GripperNoise`'s stream (``SeedSequence([seed,
+#: NOISE_STREAM])``): a constant of its own, so the stream is not the env's generator nor
+#: any other stream esdrl derives from the same seed.
+NOISE_STREAM = 0x6E6F6973  # "nois"
+
+
+class GripperNoise(gym.ObservationWrapper[Any, Any, Any], gym.utils.RecordConstructorArgs):
+    """The gripper position the policy sees carries white Gaussian noise of ``sigma`` (m).
+
+    At every observation (the reset's included), with n_t ~ N(0, sigma^2 I_3) drawn afresh:
+
+        observation[0:3] = p_t + n_t,    observation[6:9] = (o_t - p_t) - n_t
+
+    so the block-minus-gripper vector stays consistent with the noisy reading (the block's
+    own position, ``achieved_goal``, the goal, the physics and ``info`` stay true: the metrics
+    are the true task's). The stream is a generator of its own, ``default_rng(SeedSequence(
+    [seed, NOISE_STREAM]))``, made at every ``reset(seed=seed)``: a seed repeats the
+    episode's noise exactly and the env's own generator (``np_random``) is not drawn from.
+    A reset without a seed continues the current stream (a fresh, unseeded one if none).
+
+    >>> import esdrl, gymnasium as gym
+    >>> env = GripperNoise(gym.make("esdrl/FetchPush-v0"), 0.01)
+    >>> obs, _ = env.reset(seed=0)
+    >>> true = env.unwrapped._get_obs()["observation"]
+    >>> bool(0 < np.linalg.norm(obs["observation"][:3] - true[:3]) < 0.1)
+    True
+    """
+
+    def __init__(self, env: gym.Env[Any, Any], sigma: float) -> None:
+        s = _finite_number("sigma", sigma)
+        if s < 0:
+            raise ValueError(f"sigma must be >= 0 (m), got {sigma!r}")
+        gym.utils.RecordConstructorArgs.__init__(self, sigma=sigma)
+        super().__init__(env)
+        self.sigma = s
+        self._rng: np.random.Generator | None = None
+        self.noise = np.zeros(3)
+        """The noise n_t of the last observation (m)."""
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        if seed is not None:
+            self._rng = np.random.default_rng(np.random.SeedSequence([int(seed), NOISE_STREAM]))
+        elif self._rng is None:
+            self._rng = np.random.default_rng()
+        return super().reset(seed=seed, options=options)
+
+    def observation(self, observation: Any) -> Any:
+        if self._rng is None:
+            raise RuntimeError("GripperNoise: call reset() before step()")
+        self.noise = self._rng.normal(0.0, self.sigma, 3) if self.sigma > 0 else np.zeros(3)
+        out = dict(observation)
+        o = np.array(observation["observation"], dtype=np.float64)
+        o[0:3] += self.noise
+        o[6:9] -= self.noise
         out["observation"] = o.astype(np.asarray(observation["observation"]).dtype)
         return out
 

@@ -107,7 +107,7 @@ def check_goal_env(env_id: str, env_kwargs: Mapping[str, Any] | None = None, *,
         report.controllers[name] = (None if not lacking else
                                     f"needs info[{lacking[0]!r}]: "
                                     f"{goal.missing.get(lacking[0], 'not reported')}")
-    for fam in atlas_families(quick=True):
+    for fam in atlas_families(quick=True, every=True):
         if fam.task != t:
             continue
         if not is_wrapper_shift(fam):

@@ -29,6 +29,18 @@ family                      shift (severities, nominal first)                   
 ``push|pnp-block-bias``     the block the policy sees is 0, 1, 2, 4 cm off        100 / 60
 ``push|pnp-gain-drift``     gain drifting over 50 steps from 1 to 1, 0.5, 0.2,    100 / 60
                             0.05
+``push|pnp-latency``        the whole action applied k = 0, 1, 2, 3 steps late    100 / 60
+``push|pnp-deadzone``       Cartesian commands |a_i| below w dropped (the rest    100 / 60
+                            kept): w = 0, 0.1, 0.2, 0.4 action units
+``push|pnp-rotation-late``  planar command rotated 90 degrees from step k:        100 / 60
+                            never, 40, 20, 10
+``push|pnp-gain-x|y``       gain on x (y) alone 1, 0.5, 0.3, 0.1, the other 1     100 / 60
+``push|pnp-action-bias``    (b, b, 0) added to the Cartesian command, b = 0,      100 / 60
+                            0.1, 0.2, 0.4 action units
+``push|pnp-gripper-noise``  white noise on the gripper position seen, sigma 0,    100 / 60
+                            0.005, 0.01, 0.02 m
+``pnp-friction-low|high``   block-table mu 1 (stock), 0.5, 0.2, 0.1 / 1, 2, 5,    100 / 60
+                            10 (the pick-and-place DR policy's 0.1-10)
 ==========================  ====================================================  =========
 
 **The split** (:data:`SPLIT`, the one place it is written down). Every ES setting and every
@@ -41,6 +53,14 @@ of tuned ones (reversal of y or of both axes where x is tuned; the off-goal fric
 where the far-friction one is tuned; the circle's radius where its speed is tuned). Every
 settings key keeps at least one tuning family. The bias wrappers draw the bias's direction
 per episode from the episode's generator (:mod:`esdrl.envs.wrappers`).
+
+Issue 36's new families (latency through friction in the table) are held out, every one:
+they were written into :data:`SPLIT` before any controller had run on them, chosen to break
+the assumptions of an adaptation layer that estimates a fixed linear map from the command to
+the gripper's motion (a delay, a deadzone, a map that changes mid-episode, unequal axes, an
+offset, a noisy position reading) and, for friction, the shift the pick-and-place DR policy
+was trained on. They are not in the quick atlas (:attr:`Family.quick`): ``atlas --quick``
+runs what it ran before; the full atlas runs every registered family, these included.
 
 Horizons (full / quick) are sized to the task: a trained push takes about 50 steps on the
 nominal task, so the nominal-task families get twice that; the friction families carry a
@@ -138,6 +158,8 @@ class Family:
     """Episode length in steps of the full run and of ``--quick``."""
     split: Split = "tuning"
     """``"tuning"`` (settings are chosen on its sweep seeds) or ``"held-out"`` (never)."""
+    quick: bool = True
+    """Whether ``atlas --quick`` runs it (:func:`atlas_families`); the full atlas runs all."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name or "," in self.name:
@@ -152,6 +174,9 @@ class Family:
         if self.split not in SPLITS:
             raise ValueError(f"family {self.name!r}: split {self.split!r} must be one of "
                              f"{SPLITS}")
+        if not isinstance(self.quick, bool):
+            raise ValueError(f"family {self.name!r}: quick {self.quick!r} must be True or "
+                             "False")
         h = self.horizons
         if (len(h) != 2 or any(isinstance(x, bool) or not isinstance(x, int) or x < 1
                                for x in h)):
@@ -251,6 +276,8 @@ RADIUS_CENTER = (1.30, 0.75)
 
 #: Steps over which the gain-drift family's gain goes from 1 to its final value.
 GAIN_DRIFT_STEPS = 50
+#: The late-rotation families' angle (degrees) about z.
+LATE_ROTATION_DEGREES = 90.0
 
 _TAG = {"push": "push", "pick-and-place": "pnp"}
 #: Horizons (full, quick) by kind of family (module docstring).
@@ -339,6 +366,83 @@ def _nominal_task_families(task: Task) -> list[Family]:
     return [replace(f, split=SPLIT[f.name]) for f in out]
 
 
+def _issue36_families(task: Task) -> list[Family]:
+    """Issue 36's held-out families of ``task`` (module docstring), none in the quick atlas."""
+    env_id, tag = TASKS[task], _TAG[task]
+    nominal = EnvSpec(env_id)
+
+    def wrapped(wrapper: str, kw: Mapping[str, Any]) -> EnvSpec:
+        return EnvSpec(env_id, wrappers=((wrapper, dict(kw)),))
+
+    out = [
+        Family(
+            f"{tag}-latency", task,
+            f"{task}, the whole action applied k steps late (zero action for the first k)",
+            "action latency k (steps)", task, "final_d2",
+            (Severity("0", 0.0, nominal),
+             *(Severity(str(k), float(k), wrapped("ActionLatency", {"steps": k}))
+               for k in (1, 2, 3))),
+        ),
+        Family(
+            f"{tag}-deadzone", task,
+            f"{task}, Cartesian commands below a width dropped per axis (the rest kept)",
+            "deadzone width (action units)", task, "final_d2",
+            (Severity("0", 0.0, nominal),
+             *(Severity(_g(w), w, wrapped("ActionDeadzone", {"width": w}))
+               for w in (0.1, 0.2, 0.4))),
+        ),
+        Family(
+            f"{tag}-rotation-late", task,
+            f"{task}, planar command rotated {_g(LATE_ROTATION_DEGREES)} degrees about z from "
+            "step k on", "rotation start k (steps)", task, "final_d2",
+            (Severity("never", None, nominal),
+             *(Severity(f"k={k}", float(k), wrapped(
+                 "ActionRotation", {"degrees": LATE_ROTATION_DEGREES, "switch_step": k}))
+               for k in (40, 20, 10))),
+        ),
+    ]
+    for axis, i in (("x", 0), ("y", 1)):
+        def gains(g: float, i: int = i) -> list[float]:
+            return [g if j == i else 1.0 for j in range(3)]
+
+        out.append(Family(
+            f"{tag}-gain-{axis}", task,
+            f"{task}, Cartesian gain on {axis} alone (the other axes' 1)",
+            f"actuation gain on {axis}", task, "final_d2",
+            (Severity("1", 1.0, nominal),
+             *(Severity(_g(g), g, wrapped("ActuationGain", {"gains": gains(g)}))
+               for g in (0.5, 0.3, 0.1))),
+        ))
+    out += [
+        Family(
+            f"{tag}-action-bias", task,
+            f"{task}, a constant (b, b, 0) added to the Cartesian command, then clipped",
+            "action bias b on x and y (action units)", task, "final_d2",
+            (Severity("0", 0.0, nominal),
+             *(Severity(_g(b), b, wrapped("ActionBias", {"bias": [b, b, 0.0]}))
+               for b in (0.1, 0.2, 0.4))),
+        ),
+        Family(
+            f"{tag}-gripper-noise", task,
+            f"{task}, white Gaussian noise on the gripper position the policy sees",
+            "gripper position noise sigma (m)", task, "final_d2",
+            (Severity("0", 0.0, nominal),
+             *(Severity(_g(s), s, wrapped("GripperNoise", {"sigma": s}))
+               for s in (0.005, 0.01, 0.02))),
+        ),
+    ]
+    if task == "pick-and-place":
+        for side, mus in (("low", (0.5, 0.2, 0.1)), ("high", (2.0, 5.0, 10.0))):
+            out.append(Family(
+                f"{tag}-friction-{side}", task,
+                f"{task}, block-table friction mu on the whole table (stock 1)",
+                "block-table mu", task, "final_d2",
+                (Severity("1", 1.0, nominal),
+                 *(Severity(_g(m), m, wrapped("BlockFriction", {"mu": m})) for m in mus)),
+            ))
+    return [replace(f, split=SPLIT[f.name], quick=False) for f in out]
+
+
 def _package_families() -> list[Family]:
     fp, fpc = "push-friction-patches", "push-friction-patches-circle"
     push: list[Family] = [
@@ -378,6 +482,7 @@ def _package_families() -> list[Family]:
                 for r in (0.05, 0.10, 0.15, 0.20)),
             horizons=_H_CIRCLE,
         ),
+        *_issue36_families("push"),
     ]
     pnp: list[Family] = [
         *_nominal_task_families("pick-and-place"),
@@ -389,6 +494,7 @@ def _package_families() -> list[Family]:
                   for t in (500.0, 250.0, 125.0, 62.5)),
             horizons=_H_TRACK,
         ),
+        *_issue36_families("pick-and-place"),
     ]
     return [replace(f, split=SPLIT[f.name]) for f in push + pnp]
 
@@ -421,10 +527,13 @@ for _fam in _package_families():
     register_family(_fam)
 
 
-def atlas_families(*, quick: bool = False, max_horizon: int | None = None) -> list[Family]:
-    """Every registered family, with the full or quick horizons (cut to ``max_horizon`` if
-    given)."""
-    return [f.sized(quick=quick, max_horizon=max_horizon) for f in _FAMILIES.values()]
+def atlas_families(*, quick: bool = False, max_horizon: int | None = None,
+                   every: bool = False) -> list[Family]:
+    """The registered families, with the full or quick horizons (cut to ``max_horizon`` if
+    given): every one for a full run, those with :attr:`Family.quick` for a quick one (all of
+    them, quick-sized, with ``every``: families a quick run names explicitly)."""
+    return [f.sized(quick=quick, max_horizon=max_horizon) for f in _FAMILIES.values()
+            if f.quick or not quick or every]
 
 
 def is_wrapper_shift(fam: Family) -> bool:
@@ -438,7 +547,9 @@ def families_on_env(families: Sequence[Family], env_id: str,
                     task: str | None = None) -> list[Family]:
     """The families as shifts of your env: each family of ``env_id``'s task whose every
     severity builds the task's nominal env (the wrapper shifts: mass, gain, reversal,
-    rotation, the biases, the drift) gets ``env_id`` with ``env_kwargs`` in its place,
+    rotation, the biases, the drift, and issue 36's latency, deadzone, late rotation,
+    per-axis gain, action bias, gripper noise and block friction) gets ``env_id`` with
+    ``env_kwargs`` in its place,
     the wrappers kept. Families on a scenario's own env (friction bands, moving goals) and
     the other task's are left out. ``task`` is needed for an id esdrl does not know.
 

@@ -178,8 +178,10 @@ def _all(cfg: AtlasConfig) -> AtlasConfig:
 
 def plan_atlas(cfg: AtlasConfig, out: Path) -> AtlasPlan:
     """Families, rungs (snapshotted into ``out/policies``), jobs and record layout."""
+    # --quick runs the quick families; a family it names is run whether quick or not.
     fams = select_families(cfg.families, atlas_families(quick=cfg.quick,
-                                                        max_horizon=cfg.max_horizon))
+                                                        max_horizon=cfg.max_horizon,
+                                                        every=cfg.families is not None))
     if cfg.env is not None:
         fams = families_on_env(fams, cfg.env, cfg.env_kwargs, task=cfg.env_task)
     tasks: list[str] = sorted({f.task for f in fams})
