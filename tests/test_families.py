@@ -126,8 +126,10 @@ def test_the_new_families_are_held_out_in_the_split_and_out_of_the_quick_atlas()
         assert not fam.severities[0].env.wrappers  # the nominal task, mildest first
         for sev in fam.severities[1:]:
             assert [w for w, _ in sev.env.wrappers] == [wrapper], (name, sev.label)
-    assert set(family_names()) == set(OLD_FAMILIES) | set(NEW_FAMILIES)
-    assert [f.name for f in atlas_families(quick=True)] == OLD_FAMILIES  # quick: unchanged
+    ours = set(OLD_FAMILIES) | set(NEW_FAMILIES)  # (a plugin's family may be there too)
+    assert ours <= set(family_names())
+    quick = [f.name for f in atlas_families(quick=True)]
+    assert [n for n in quick if n in ours] == OLD_FAMILIES  # the quick atlas: unchanged
     assert [f.name for f in atlas_families()] == list(family_names())  # full: all of them
     assert {f.name for f in atlas_families(quick=True, every=True)} == set(family_names())
     sweepable = [f for f, side in SPLIT.items() if side == "tuning"]
