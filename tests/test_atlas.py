@@ -52,7 +52,11 @@ def test_atlas_p_values_are_scipys_paired_t_test() -> None:
         rows = _rows("f", "s", "x", list(b)) + _rows("f", "s", "rl", list(a))
         (c,) = compare_cells(rows, ["x"], {"f": "final_d2"})
         assert c.p == pytest.approx(stats.ttest_rel(b, a).pvalue, rel=1e-9)
-        assert c.p_holm == pytest.approx(c.p, rel=1e-12)  # one test: Holm changes nothing
+        # one cell, two endpoints: Holm over 2 tests (the smaller p doubled, the larger
+        # not below it)
+        lo, hi = sorted((c.p, c.p_success))
+        want = min(1.0, 2 * c.p) if c.p == lo else max(min(1.0, 2 * lo), hi)
+        assert c.p_holm == pytest.approx(want, rel=1e-12)
 
 
 def _rows(family: str, severity: str, controller: str, values: list[float],
@@ -84,9 +88,10 @@ def test_sentence_names_the_cells_won_and_lost() -> None:
     comps = [c("pnp-reverse-xy", "k=0", "a", -0.9, 1e-6), c("pnp-reverse-xy", "k=0", "b", -0.8,
              1e-6), c("pnp-mass", "x30", "a", 0.1, 1e-4), c("pnp-mass", "x3", "a", 0.01, 0.5)]
     s = outcome_sentence("es-drl", comps, {"pick-and-place": ["a", "b"]}, fams)
-    assert "beats RL-only significantly in 2 of 4 cells: pnp-reverse-xy at k=0 (every rung), " \
-        "final_d2 -0.900 to -0.800 m." in s
-    assert "loses significantly in 1 cell: pnp-mass at x30 (a), final_d2 +0.100 m." in s
+    assert "beats RL-only significantly in 2 of 4 cells (final_d2 in 2, success in 0): " \
+        "pnp-reverse-xy at k=0 (every rung), final_d2 -0.900 to -0.800 m." in s
+    assert "loses significantly in 1 cell (final_d2 in 1, success in 0): pnp-mass at x30 " \
+        "(a), final_d2 +0.100 m." in s
     assert "In the other 1 cell the difference" in s
 
 
@@ -208,13 +213,27 @@ def test_tiny_atlas_writes_records_answer_and_figures_and_a_rerun_computes_nothi
     assert run["records"] == len(recs) and run["episodes"] == len(res.plan.jobs)
     assert [r["name"] for r in run["rungs"]["push"]] == ["push-weak", "push-top"]
     assert not Path(run["rungs"]["push"][0]["path"]).is_absolute()
-    for name in ("run.json", "atlas.md", "atlas.json", "atlas.csv", "comparisons.json"):
+    for name in ("run.json", "atlas.md", "atlas.json", "atlas.csv", "comparisons.json",
+                 "envelope.json"):
         text = (out / name).read_text()  # outputs name files relative to out, or by package
         assert str(out) not in text and str(tmp_path) not in text, name
         assert not re.search(r"(?<![\w.])/(?:tmp|work|home|root|usr)/", text), name
     comps = json.loads((out / "comparisons.json").read_text())
     assert len(comps) == 4 * 2 * len([c for c in CONTROLLERS if c != BASELINE])
     assert {c["outcome"] for c in comps} <= {"win", "loss", "none"}
+    assert all({"p_success", "p_holm_success", "success_outcome", "metric_outcome"} <= set(c)
+               for c in comps)  # both endpoints
+    board = json.loads((out / "scoreboard.json").read_text())
+    assert all(set(b["losses_by_endpoint"]) == {"metric", "success"}
+               and isinstance(b["own_holm"]["never_worse"], bool)
+               and isinstance(b["envelope_cells"], int) for b in board)
+    env = json.loads((out / "envelope.json").read_text())
+    assert set(env["controllers"]) == set(CONTROLLERS)
+    n_ctrl = len(CONTROLLERS)
+    assert env["pairs"] == 4 * 2 * n_ctrl * (n_ctrl - 1) // 2 and env["tests"] <= 2 * env["pairs"]
+    assert "never worse, Holm over its own cells and both endpoints" in head
+    assert "## Envelope: where each controller is worse than another" in head
+    assert "significantly worse than another controller in" in head
     assert (out / "figures" / "push-mass.png").is_file()
     assert (out / "figures" / "heatmap-push.png").is_file()
     again = run_atlas(out, replace(cfg, figures=False), announce=False)  # drawn above
@@ -483,3 +502,133 @@ def test_significance_marks_contrast_with_the_cell_they_are_on() -> None:
         mark = (0.0, 0.0, 0.0) if _mark_color(cell) == "k" else (1.0, 1.0, 1.0)
         hi, lo = sorted((lum(cell), lum(mark)), reverse=True)
         assert (hi + 0.05) / (lo + 0.05) >= 3.0, (x, _mark_color(cell))
+
+
+# -- success as a co-primary endpoint, the envelope, the own-family rule ------------------
+def _success_rows(family: str, severity: str, controller: str, ok: list[bool],
+                  policy: str = "p") -> list[dict[str, Any]]:
+    """Records whose d2 is the same for every controller (the t-test sees no difference)
+    except through success: a success at 0.049 m, a failure at 0.051 m."""
+    return [{"family": family, "severity": severity, "policy": policy, "controller": controller,
+             "seed": i, "final_d2": 0.049 if s else 0.051, "success": s}
+            for i, s in enumerate(ok)]
+
+
+def test_compare_cells_holms_over_both_endpoints_and_a_bimodal_cell_is_a_loss() -> None:
+    from esdrl.stats import holm, mcnemar_exact
+
+    rng = np.random.default_rng(4)
+    base = list(rng.uniform(0.01, 0.045, 20))
+    bimodal = base[:9] + [0.052, 0.055, 0.06, 0.058, 0.051, 0.07, 0.053, 0.056, 0.9, 0.054,
+                          0.057]
+    rows = (_rows("f", "bimodal", "rl", base) + _rows("f", "bimodal", "v", bimodal)
+            + _rows("f", "same", "rl", base) + _rows("f", "same", "v", base))
+    out = compare_cells(rows, ["v"], {"f": "final_d2"})
+    want = holm([c.p for c in out] + [c.p_success for c in out])  # 4 tests
+    assert [c.p_holm for c in out] == pytest.approx(want[:2], rel=1e-12)
+    assert [c.p_holm_success for c in out] == pytest.approx(want[2:], rel=1e-12)
+    b = {c.where["severity"]: c for c in out}["bimodal"]
+    assert b.successes == (9, 20) and b.p_holm > ALPHA_
+    assert b.p_success == pytest.approx(mcnemar_exact([x <= 0.05 for x in bimodal],
+                                                      [x <= 0.05 for x in base]).p)
+    assert b.p_holm_success < ALPHA_ and b.outcome == "loss" and b.metric_outcome == "none"
+
+
+ALPHA_ = 0.05
+
+
+def test_envelope_lists_the_cells_where_a_controller_is_worse_than_another() -> None:
+    from esdrl.experiments.atlas.claims import compare_pairs, envelope
+
+    ok, bad = [True] * 20, [True] * 4 + [False] * 16
+    rows = (_success_rows("f", "s1", "rl", ok) + _success_rows("f", "s1", "x", ok)
+            + _success_rows("f", "s1", "y", bad)      # y worse than rl and x in s1
+            + _success_rows("f", "s2", "rl", bad) + _success_rows("f", "s2", "x", ok)
+            + _success_rows("f", "s2", "y", ok)       # rl worse than x and y in s2
+            + _success_rows("f", "s3", "rl", ok) + _success_rows("f", "s3", "x", ok)
+            + _success_rows("f", "s3", "y", ok)
+            + _success_rows("f", "s1", "es", bad, policy="none"))  # no policy: every rung
+    ctrls = ["rl", "x", "y", "es"]
+    pairs = compare_pairs(rows, ctrls, {"f": "final_d2"})
+    assert len(pairs) == 6 + 3 + 3  # es has records in s1 only
+    assert {(p.a, p.b) for p in pairs} == {(a, b) for i, a in enumerate(ctrls)
+                                           for b in ctrls[i + 1:]}
+    env = envelope(pairs, ctrls)
+    assert env["x"] == []
+    (y,) = env["y"]
+    assert (y.family, y.severity, y.policy) == ("f", "s1", "p")
+    assert sorted(c for c, _, _ in y.worse_than) == ["rl", "x"]
+    # d2 differs by 2 mm on the discordant seeds only: the t-test says it too, not only
+    # McNemar
+    assert all("success" in ends for _, ends, _ in y.worse_than)
+    assert [(e.severity, sorted(c for c, _, _ in e.worse_than)) for e in env["rl"]] == [
+        ("s2", ["x", "y"])]
+    assert [(e.severity, sorted(c for c, _, _ in e.worse_than)) for e in env["es"]] == [
+        ("s1", ["rl", "x"])]
+    assert all(p < ALPHA_ for e in env["y"] for _, _, p in e.worse_than)
+    d = y.to_dict()
+    assert d["severity"] == "s1" and {w["controller"] for w in d["worse_than"]} == {"rl", "x"}
+
+
+def test_the_own_family_rule_can_fail_where_holm_over_every_controller_passes() -> None:
+    from esdrl.experiments.atlas.claims import envelope, own_family, scoreboard
+    from esdrl.experiments.families import family
+    from esdrl.experiments.metrics import summarize
+
+    fam = family("push-mass")
+    sev = [s.label for s in fam.severities]
+    base = np.linspace(0.02, 0.035, 20)
+    pattern = np.array([1.0, -1.0] * 10)  # a fixed zero-mean spread: p known in advance
+    rows: list[dict[str, Any]] = []
+    for s in sev:
+        rows += _rows(fam.name, s, "rl", list(base))
+        # "many" differs from RL-only by a zero-mean spread in every cell (p = 1): it
+        # only makes the family of tests larger
+        rows += _rows(fam.name, s, "many", list(base + 0.01 * pattern))
+        # "one" is 4.5 mm worse in the first cell (p = 0.004), the same elsewhere
+        rows += _rows(fam.name, s, "one", list(base + (0.0045 + 0.006 * pattern
+                                                       if s == sev[0] else 0.0)))
+    ctrls = ["many", "one"]
+    comps = compare_cells(rows, ctrls, {fam.name: "final_d2"})
+    mine = [c for c in comps if c.a == "one"]
+    cell0 = next(c for c in mine if c.where["severity"] == sev[0])
+    assert cell0.p == pytest.approx(0.004036, rel=1e-3)
+    assert cell0.outcome == "none"  # Holm over 2 x 2 x 4 tests: 16 p > 0.05
+    own = {c.where["severity"]: c for c in own_family(comps, "one")}
+    assert own[sev[0]].outcome == "loss"  # Holm over its own 2 x 4 tests: 8 p < 0.05
+    assert own[sev[0]].p_holm < cell0.p_holm
+    cells = {}
+    for r in rows:
+        cells.setdefault((r["family"], r["severity"], r["controller"], r["policy"]), []).append(r)
+    summaries = {k: summarize(v) for k, v in cells.items()}
+    board = {r.controller: r for r in scoreboard(comps, [fam], summaries, ctrls,
+                                                 envelope([], ["rl", *ctrls]))}
+    assert board["one"].never_worse and board["one"].never_worse_own is False
+    assert sum((board["one"].own_losses or {}).values()) == 1
+    assert board["one"].endpoint_losses == {"metric": 0, "success": 0}
+    assert board["one"].envelope == 0
+
+
+def test_scoreboard_and_envelope_text_show_both_endpoints_and_the_cells() -> None:
+    from esdrl.experiments.atlas.claims import EnvelopeCell, ScoreRow
+    from esdrl.experiments.atlas.writeup import envelope_sentence, scoreboard_blocks
+
+    fams = [f for f in atlas_families() if f.name in ("pnp-mass", "pnp-reverse-y")]
+    row = ScoreRow("es-rescue", {"tuning": 10, "held-out": 4}, {"tuning": 3, "held-out": 1},
+                   {"tuning": 0, "held-out": 0}, 5, 2, 0.5, 0.1,
+                   endpoint_wins={"metric": 3, "success": 2},
+                   endpoint_losses={"metric": 0, "success": 0},
+                   own_wins={"tuning": 4, "held-out": 1}, own_losses={"tuning": 1, "held-out": 0},
+                   envelope=1)
+    head, (cells,) = scoreboard_blocks([row])[0].content
+    assert cells[1:7] == ["3 / 0 of 10", "1 / 0 of 4", "3 / 2; 0 / 0", "**yes**",
+                          "no (1 losses); 5 wins", "1"]
+    assert "never worse, Holm over its own cells and both endpoints" in head
+    e = EnvelopeCell("es-rescue", "pnp-reverse-y", "k=30", "pick-and-place-top",
+                     (("es-drl", ("success",), 0.001),))
+    s = envelope_sentence("es-rescue", [e], 14, fams)
+    assert s == ("**ES-rescue** is significantly worse than another controller in 1 of 14 "
+                 "cells: pnp-reverse-y k=30 pick-and-place-top (than ES-DRL on success).")
+    many = [replace(e, severity=f"k={k}") for k in range(25)]
+    assert envelope_sentence("es-rescue", many, 30, fams).endswith("cells: pnp-reverse-y 25.")
+    assert "in none of its 14 cells" in envelope_sentence("es-rescue", [], 14, fams)

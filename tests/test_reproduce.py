@@ -245,7 +245,13 @@ def test_comparisons_cover_every_controller_and_apply_holm_over_the_table() -> N
         for c in ("es", "es-goal", "es-residual"):
             assert (cell, c, "es-drl") in pairs
     assert len(comps) == 2 * (4 + 3)
-    assert [x.p_holm for x in comps] == pytest.approx(holm([x.test.p for x in comps]))
+    # success is a co-primary endpoint where the goal is fixed (E0), not where it moves (E2);
+    # Holm over every test of both endpoints
+    assert all((x.success_test is None) == (x.where["experiment"] == "E2") for x in comps)
+    fixed = [i for i, x in enumerate(comps) if x.success_test is not None]
+    both = holm([x.test.p for x in comps] + [comps[i].p_success for i in fixed])
+    assert [x.p_holm for x in comps] == pytest.approx(both[:len(comps)])
+    assert [comps[i].p_holm_success for i in fixed] == pytest.approx(both[len(comps):])
     out = {(cell_name(x), x.a, x.b): x.outcome for x in comps}
     assert out[("E0 push", "es-goal", "rl")] == "win"
     assert out[("E0 push", "es-drl", "rl")] == "loss"
@@ -345,3 +351,17 @@ def test_the_report_says_what_share_of_each_e3_track_is_beyond_the_table() -> No
     # the inset is a sensitivity check, never a cell the sweep judges a setting on
     assert not any("inset" in c.name for c in sweep_cells(("pick-and-place-track3d",))[
         "pick-and-place-track3d"])
+
+
+def test_the_comparison_table_shows_both_endpoints_where_the_goal_is_fixed() -> None:
+    from esdrl.experiments.reproduce.claims import comparisons
+    from esdrl.experiments.reproduce.report import _comparison_blocks
+
+    ctrls = ("rl", "es-drl")
+    recs = _cells_with({"es-drl": -0.07}, ctrls)  # E0: es-drl ends near 0.03 m: successes
+    comps = comparisons(recs, _variants(), ctrls)  # type: ignore[arg-type]
+    table, legend = _comparison_blocks(comps, ctrls)
+    (e0, e2) = table.content[1]
+    assert e0[0] == "E0 push" and "; 12 vs 0 ok (p " in e0[2] and e0[2].endswith(" win")
+    assert e2[0] == "E2 friction-circle" and " ok (p" not in e2[2]  # the goal moves
+    assert "all 3 tests of this table, both endpoints together" in legend.content

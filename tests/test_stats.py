@@ -168,3 +168,38 @@ def test_mean_band_is_mean_ci_column_by_column() -> None:
         mj, hj, _ = mean_ci(x[:, j])
         assert (m[j], h[j]) == (pytest.approx(mj), pytest.approx(hj))
     assert np.isnan(mean_band(x[:1])[1]).all()
+
+
+def test_mcnemar_exact_equals_the_binomial_sum_written_out() -> None:
+    from math import comb
+
+    from esdrl.stats import mcnemar_exact
+
+    # 9/20 against 20/20 on the same seeds: 11 discordant pairs, all one way:
+    # p = 2 * C(11, 0) / 2^11 = 2 / 2048
+    t = mcnemar_exact([True] * 9 + [False] * 11, [True] * 20)
+    assert (t.n10, t.n01, t.n) == (0, 11, 20)
+    assert t.p == pytest.approx(2 / 2048, rel=1e-12)
+    assert t.difference == pytest.approx(-11 / 20)
+    # 2 against 9 discordant pairs, 5 concordant: p = 2 (C(11,0) + C(11,1) + C(11,2)) / 2^11
+    a = [True] * 2 + [False] * 9 + [True] * 3 + [False] * 2
+    b = [False] * 2 + [True] * 9 + [True] * 3 + [False] * 2
+    t = mcnemar_exact(a, b)
+    assert (t.n10, t.n01) == (2, 9)
+    want = 2 * sum(comb(11, i) for i in range(3)) / 2 ** 11
+    assert want == pytest.approx(134 / 2048)
+    assert t.p == pytest.approx(want, rel=1e-12)
+    assert mcnemar_exact(b, a).p == pytest.approx(want, rel=1e-12)  # symmetric
+    # the concordant pairs carry no information
+    assert mcnemar_exact(a[:11], b[:11]).p == pytest.approx(want, rel=1e-12)
+
+
+def test_mcnemar_exact_degenerate_inputs() -> None:
+    from esdrl.stats import mcnemar_exact
+
+    assert mcnemar_exact([True, False], [True, False]).p == 1.0  # no discordant pair
+    assert mcnemar_exact([True, True, True], [False, False, False]).p == pytest.approx(0.25)
+    t = mcnemar_exact([], [])
+    assert t.n == 0 and math.isnan(t.p) and math.isnan(t.difference)
+    with pytest.raises(ValueError, match="lengths 2 and 1"):
+        mcnemar_exact([True, False], [True])

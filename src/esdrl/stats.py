@@ -9,6 +9,12 @@ can import it without a cycle.
 - :func:`paired_test`: the same interval for the paired differences ``a_i - b_i`` (the same
   seed gives every controller the same initial state) and the paired t-test's two-sided
   p-value (``scipy.stats.ttest_rel``).
+- :func:`mcnemar_exact`: McNemar's exact test of paired binary outcomes (success of the same
+  seed under two controllers). Of the n pairs, ``n10`` have a succeed and b fail, ``n01`` the
+  reverse; under H0 (no difference) each discordant pair is either kind with probability
+  1/2, so with ``m = n10 + n01`` and ``k = min(n10, n01)`` the two-sided p-value is
+  ``p = min(1, 2 sum_{i=0}^{k} C(m, i) 2^{-m})`` (``scipy.stats.binomtest(n10, m, 0.5)``;
+  1 when m = 0). The concordant pairs carry no information on the difference.
 - :func:`wilson_interval`: Wilson's score interval of a binomial proportion
   (``scipy.stats.binomtest(...).proportion_ci(method="wilson")``), sensible at 0 and n.
 - :func:`holm`: Holm's step-down adjustment of a family of p-values (family-wise error
@@ -34,9 +40,11 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "McNemarTest",
     "PairedTest",
     "clip_interval",
     "holm",
+    "mcnemar_exact",
     "mean_band",
     "mean_ci",
     "paired_test",
@@ -173,6 +181,51 @@ def paired_test(a: Sequence[float], b: Sequence[float], level: float = 0.95) -> 
     else:
         p = float(_scipy_stats().ttest_rel(xa, xb).pvalue)
     return PairedTest(mean=mean, half=half, n=n, p=p)
+
+
+@dataclass(frozen=True)
+class McNemarTest:
+    """Paired successes of a and b: ``n10`` pairs where only a succeeds, ``n01`` where only b
+    does, ``n`` pairs in all, and McNemar's exact two-sided p-value (NaN without pairs).
+
+    ``difference`` is the difference of the success rates, ``(n10 - n01) / n`` (positive: a
+    succeeds more often).
+    """
+
+    n10: int
+    n01: int
+    n: int
+    p: float
+
+    @property
+    def difference(self) -> float:
+        return (self.n10 - self.n01) / self.n if self.n else math.nan
+
+
+def mcnemar_exact(a: Sequence[bool], b: Sequence[bool]) -> McNemarTest:
+    """McNemar's exact test of paired successes ``a_i``, ``b_i`` (the same seed under two
+    controllers): the binomial test of ``n10`` of the ``n10 + n01`` discordant pairs against
+    1/2 (eq. in the module docstring).
+
+    >>> t = mcnemar_exact([True] * 9 + [False] * 11, [True] * 20)
+    >>> t.n10, t.n01, t.n, round(t.p, 6)
+    (0, 11, 20, 0.000977)
+    """
+    if len(a) != len(b):
+        raise ValueError(f"a and b must pair up, got lengths {len(a)} and {len(b)}")
+    xa = [bool(v) for v in a]
+    xb = [bool(v) for v in b]
+    n10 = sum(1 for u, v in zip(xa, xb, strict=True) if u and not v)
+    n01 = sum(1 for u, v in zip(xa, xb, strict=True) if v and not u)
+    m = n10 + n01
+    if not xa:
+        p = math.nan
+    elif m == 0:
+        p = 1.0  # no discordant pair: no evidence of a difference
+    else:
+        p = min(1.0, float(_scipy_stats().binomtest(n10, m, 0.5,
+                                                    alternative="two-sided").pvalue))
+    return McNemarTest(n10=n10, n01=n01, n=len(xa), p=p)
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:

@@ -8,18 +8,28 @@ to ``comparisons.json`` and ``dr_comparisons.json``.
 
 **The heatmap** (:func:`compare_cells`). A cell is (family, severity, policy rung). In each,
 every controller but RL-only (:data:`esdrl.control.BASELINE`) is compared with RL-only on
-the same seeds by the paired difference of the family's metric
-(:mod:`esdrl.experiments.compare`); a controller that runs no policy (ES-only) runs once per
-(family, severity) and is paired with RL-only of each rung. The p-values of every cell of
-every controller are adjusted together by Holm's method. The heatmap figures show the
-*ES-DRL variants* (controllers using both the policy and ES,
-:attr:`esdrl.control.ControllerSpec.es_with_policy`).
+the same seeds on both co-primary endpoints (:mod:`esdrl.experiments.compare`): the paired
+difference of the family's metric (t-test) and the paired successes (McNemar's exact test);
+a controller that runs no policy (ES-only) runs once per (family, severity) and is paired
+with RL-only of each rung. The p-values of both endpoints of every cell of every controller
+are adjusted together by Holm's method; a controller is worse in a cell when either
+endpoint says so. The heatmap figures show the *ES-DRL variants* (controllers using both
+the policy and ES, :attr:`esdrl.control.ControllerSpec.es_with_policy`).
 
 **The scoreboard** (:func:`scoreboard`): per controller, its significant wins and losses
 against RL-only, apart for the tuning and the held-out families
-(:data:`esdrl.experiments.families.SPLIT`), whether it meets "never significantly worse than
-RL-only in any cell", and, in the cells where RL-only fails (success in fewer than half of
-the seeds), how many it wins and how often it succeeds there.
+(:data:`esdrl.experiments.families.SPLIT`), and by endpoint; whether it meets "never
+significantly worse than RL-only in any cell" twice: with the heatmap's Holm over every
+controller, and with Holm over *that controller's own* cells and both endpoints
+(:func:`own_family`: m = 2 x its cells; the rule a single new controller is held to);
+the number of cells of its envelope (below); and, in the cells where RL-only fails (success
+in fewer than half of the seeds), how many it wins and how often it succeeds there.
+
+**The envelope** (:func:`compare_pairs`, :func:`envelope`). In every cell, every pair of
+controllers (RL-only included) is compared on both endpoints, Holm over every test of
+every pair of every cell (2 x cells x pairs). A controller's envelope is the list of cells
+where it is significantly worse than *another* controller (not only RL-only), each with the
+controllers that beat it there: how far it is from the best of the cell.
 
 **Domain randomisation against ES-DRL** (:func:`dr_comparisons`). Where the atlas has a
 domain-randomised rung (``"kind": "dr"`` in its ``rung.json``) for a task, every family of
@@ -48,13 +58,14 @@ when arm a is significantly better, ``loss`` when arm b is.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from esdrl.control import BASELINE, METHOD, controller_spec
 from esdrl.experiments.atlas.rungs import top_nominal
-from esdrl.experiments.compare import Comparison, holm_adjust, paired
+from esdrl.experiments.compare import ENDPOINTS, Comparison, Endpoint, holm_adjust, paired
 from esdrl.experiments.families import SPLITS, Family
 from esdrl.experiments.metrics import Summary, summarize
 from esdrl.rl.ladder import Rung
@@ -64,13 +75,17 @@ __all__ = [
     "QUESTIONS",
     "AtlasFindings",
     "Breaks",
+    "EnvelopeCell",
     "ScoreRow",
     "arm_controller",
     "atlas_findings",
     "compare_cells",
+    "compare_pairs",
     "dr_comparisons",
     "dr_pairs",
+    "envelope",
     "es_drl_variants",
+    "own_family",
     "policy_of",
     "rl_breaks",
     "rl_fails",
@@ -114,37 +129,125 @@ def _arm(records: Sequence[Mapping[str, Any]], fam: str, sev: str, controller: s
             and r["controller"] == controller and r["policy"] == policy]
 
 
-def compare_cells(
-    rows: Sequence[Mapping[str, Any]], controllers: Sequence[str],
-    metric_of: Mapping[str, str],
-) -> list[Comparison]:
-    """Every (controller, family, severity, policy) cell against the baseline, Holm-adjusted
-    together. ``where`` is ``{"family", "severity", "policy"}``; a controller that runs no
-    policy is paired with the baseline of every rung of its (family, severity).
+Cell = tuple[str, str, str]
+"""(family, severity, policy rung)."""
 
-    ``rows`` are atlas records (keys family, severity, policy, controller, seed, success
-    and the metric); ``metric_of`` maps family -> metric.
-    """
-    cells: dict[tuple[str, str, str], list[Mapping[str, Any]]] = {}
+
+def _cell_arms(rows: Sequence[Mapping[str, Any]]
+               ) -> tuple[dict[Cell, list[Mapping[str, Any]]],
+                          dict[tuple[str, str, str], list[Mapping[str, Any]]], set[str]]:
+    """The records by cell (policy rung), the records without a policy by (family,
+    severity, controller), and the controllers whose records say they ran without one."""
+    cells: dict[Cell, list[Mapping[str, Any]]] = {}
     nopol: dict[tuple[str, str, str], list[Mapping[str, Any]]] = {}
     for r in rows:
         if r["policy"] == "none":
             nopol.setdefault((r["family"], r["severity"], r["controller"]), []).append(r)
         else:
             cells.setdefault((r["family"], r["severity"], r["policy"]), []).append(r)
-    no_policy = {c for (_, _, c) in nopol}  # its records say it ran without a policy
+    return cells, nopol, {c for (_, _, c) in nopol}
+
+
+def _arm_in_cell(c: str, cell: Cell, rs: Sequence[Mapping[str, Any]],
+                 nopol: Mapping[tuple[str, str, str], list[Mapping[str, Any]]],
+                 no_policy: set[str]) -> list[Mapping[str, Any]]:
+    """Controller ``c``'s records in ``cell`` (those of its family and severity when it
+    runs no policy)."""
+    if c in no_policy:
+        return nopol.get((cell[0], cell[1], c), [])
+    return [r for r in rs if r["controller"] == c]
+
+
+def compare_cells(
+    rows: Sequence[Mapping[str, Any]], controllers: Sequence[str],
+    metric_of: Mapping[str, str],
+) -> list[Comparison]:
+    """Every (controller, family, severity, policy) cell against the baseline on both
+    endpoints, Holm-adjusted together. ``where`` is ``{"family", "severity", "policy"}``; a
+    controller that runs no policy is paired with the baseline of every rung of its
+    (family, severity).
+
+    ``rows`` are atlas records (keys family, severity, policy, controller, seed, success
+    and the metric); ``metric_of`` maps family -> metric.
+    """
+    cells, nopol, no_policy = _cell_arms(rows)
     raw: list[Comparison] = []
     for c in controllers:
-        uses_policy = c not in no_policy
         for (fam, sev, pol), rs in cells.items():
-            mine = ([r for r in rs if r["controller"] == c] if uses_policy
-                    else nopol.get((fam, sev, c), []))
+            mine = _arm_in_cell(c, (fam, sev, pol), rs, nopol, no_policy)
             base = [r for r in rs if r["controller"] == BASELINE]
             if not mine or not base:
                 continue
             raw.append(paired({"family": fam, "severity": sev, "policy": pol}, c, BASELINE,
                               metric_of[fam], mine, base))
     return holm_adjust(raw)
+
+
+def compare_pairs(
+    rows: Sequence[Mapping[str, Any]], controllers: Sequence[str],
+    metric_of: Mapping[str, str],
+) -> list[Comparison]:
+    """Every pair of ``controllers`` (``a`` before ``b`` in their order) in every cell, on
+    both endpoints, Holm over all of them (the envelope's family). ``where`` as in
+    :func:`compare_cells`."""
+    cells, nopol, no_policy = _cell_arms(rows)
+    raw: list[Comparison] = []
+    for (fam, sev, pol), rs in cells.items():
+        arms = {c: _arm_in_cell(c, (fam, sev, pol), rs, nopol, no_policy)
+                for c in controllers}
+        for a, b in itertools.combinations(controllers, 2):
+            if arms[a] and arms[b]:
+                raw.append(paired({"family": fam, "severity": sev, "policy": pol}, a, b,
+                                  metric_of[fam], arms[a], arms[b]))
+    return holm_adjust(raw)
+
+
+@dataclass(frozen=True)
+class EnvelopeCell:
+    """A cell where ``controller`` is significantly worse than each of ``worse_than``:
+    (other controller, the endpoints that say so, the smallest Holm-adjusted p of those)."""
+
+    controller: str
+    family: str
+    severity: str
+    policy: str
+    worse_than: tuple[tuple[str, tuple[Endpoint, ...], float], ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"family": self.family, "severity": self.severity, "policy": self.policy,
+                "worse_than": [{"controller": c, "endpoints": list(e), "p_holm": p}
+                               for c, e, p in self.worse_than]}
+
+
+def _loser_endpoints(x: Comparison, loser: str) -> tuple[tuple[Endpoint, ...], float]:
+    """The endpoints on which ``loser`` (x.a or x.b) is significantly worse, and the
+    smallest adjusted p among them."""
+    bad = "loss" if loser == x.a else "win"
+    ends = tuple(e for e in ENDPOINTS if x.endpoint_outcome(e) == bad)
+    ps = [x.p_holm if e == "metric" else x.p_holm_success for e in ends]
+    return ends, min(ps, default=float("nan"))
+
+
+def envelope(pairs: Sequence[Comparison], controllers: Sequence[str]
+             ) -> dict[str, list[EnvelopeCell]]:
+    """Per controller, the cells where it is significantly worse than another controller
+    (``pairs`` from :func:`compare_pairs`, adjusted together), in the cells' order."""
+    worse: dict[str, dict[Cell, list[tuple[str, tuple[Endpoint, ...], float]]]] = {
+        c: {} for c in controllers}
+    for x in pairs:
+        cell = (x.where["family"], x.where["severity"], x.where["policy"])
+        for loser, winner in ((x.a, x.b), (x.b, x.a)):
+            ends, p = _loser_endpoints(x, loser)
+            if ends and loser in worse:
+                worse[loser].setdefault(cell, []).append((winner, ends, p))
+    return {c: [EnvelopeCell(c, *cell, tuple(w)) for cell, w in cs.items()]
+            for c, cs in worse.items()}
+
+
+def own_family(comparisons: Sequence[Comparison], controller: str) -> list[Comparison]:
+    """``controller``'s comparisons with RL-only, Holm-adjusted over its own cells and both
+    endpoints only (the rule one controller is held to, apart from every other's tests)."""
+    return holm_adjust([x for x in comparisons if x.a == controller])
 
 
 @dataclass(frozen=True)
@@ -165,11 +268,26 @@ class ScoreRow:
     """Its success rate over the episodes of those cells (NaN without any)."""
     rl_fail_success: float
     """RL-only's success rate over the same episodes."""
+    endpoint_wins: Mapping[str, int] | None = None
+    """endpoint (``"metric"``, ``"success"``) -> cells that endpoint wins (Holm over every
+    controller)."""
+    endpoint_losses: Mapping[str, int] | None = None
+    own_wins: Mapping[str, int] | None = None
+    """split -> wins with Holm over this controller's own cells and both endpoints."""
+    own_losses: Mapping[str, int] | None = None
+    envelope: int | None = None
+    """Cells where it is significantly worse than another controller (None: not computed)."""
 
     @property
     def never_worse(self) -> bool:
-        """No significant loss against RL-only in any cell."""
+        """No significant loss against RL-only in any cell (Holm over every controller)."""
         return sum(self.losses.values()) == 0
+
+    @property
+    def never_worse_own(self) -> bool | None:
+        """No significant loss against RL-only in any cell on either endpoint, Holm over
+        this controller's own cells and both endpoints (None: not computed)."""
+        return None if self.own_losses is None else sum(self.own_losses.values()) == 0
 
 
 def rl_fails(findings_cells: Mapping[tuple[str, str, str, str], Summary]
@@ -185,9 +303,12 @@ def rl_fails(findings_cells: Mapping[tuple[str, str, str, str], Summary]
 
 def scoreboard(comparisons: Sequence[Comparison], families: Sequence[Family],
                cells: Mapping[tuple[str, str, str, str], Summary],
-               controllers: Sequence[str]) -> list[ScoreRow]:
-    """Per compared controller: wins and losses against RL-only by split, and what it
-    recovers where RL-only fails."""
+               controllers: Sequence[str],
+               envelopes: Mapping[str, Sequence[EnvelopeCell]] | None = None
+               ) -> list[ScoreRow]:
+    """Per compared controller: wins and losses against RL-only by split and by endpoint,
+    the same under Holm over its own cells (:func:`own_family`), its envelope's size
+    (``envelopes``: from :func:`envelope`), and what it recovers where RL-only fails."""
     split = {f.name: f.split for f in families}
     fails = set(rl_fails(cells))
     out = []
@@ -198,6 +319,13 @@ def scoreboard(comparisons: Sequence[Comparison], families: Sequence[Family],
         n: dict[str, int] = dict.fromkeys(SPLITS, 0)
         w: dict[str, int] = dict.fromkeys(SPLITS, 0)
         lo: dict[str, int] = dict.fromkeys(SPLITS, 0)
+        ow: dict[str, int] = dict.fromkeys(SPLITS, 0)
+        ol: dict[str, int] = dict.fromkeys(SPLITS, 0)
+        ew: dict[str, int] = dict.fromkeys(ENDPOINTS, 0)
+        el: dict[str, int] = dict.fromkeys(ENDPOINTS, 0)
+        for x in own_family(mine, c):
+            ow[split[x.where["family"]]] += x.outcome == "win"
+            ol[split[x.where["family"]]] += x.outcome == "loss"
         fw = fc = 0
         k_c = k_rl = n_ep = 0
         for x in mine:
@@ -206,6 +334,9 @@ def scoreboard(comparisons: Sequence[Comparison], families: Sequence[Family],
             n[sp] += 1
             w[sp] += x.outcome == "win"
             lo[sp] += x.outcome == "loss"
+            for e in ENDPOINTS:
+                ew[e] += x.endpoint_outcome(e) == "win"
+                el[e] += x.endpoint_outcome(e) == "loss"
             if where in fails:
                 fc += 1
                 fw += x.outcome == "win"
@@ -216,7 +347,10 @@ def scoreboard(comparisons: Sequence[Comparison], families: Sequence[Family],
                     k_rl += rl_s.rates["success"][3]
                     n_ep += rl_s.n
         out.append(ScoreRow(c, n, w, lo, fc, fw, k_c / n_ep if n_ep else float("nan"),
-                            k_rl / n_ep if n_ep else float("nan")))
+                            k_rl / n_ep if n_ep else float("nan"),
+                            endpoint_wins=ew, endpoint_losses=el, own_wins=ow, own_losses=ol,
+                            envelope=None if envelopes is None
+                            else len(envelopes.get(c, ()))))
     return out
 
 
@@ -299,6 +433,10 @@ class AtlasFindings:
     """Per compared controller: wins and losses by split, what it recovers where RL fails."""
     dr: list[Comparison]
     """The DR questions, Holm over them (empty without a DR rung)."""
+    pairs: list[Comparison]
+    """Every pair of controllers in every cell, both endpoints, Holm over all."""
+    envelope: dict[str, list[EnvelopeCell]]
+    """controller -> the cells where it is significantly worse than another controller."""
     cells: Mapping[tuple[str, str, str, str], Summary]
     """(family, severity, controller, policy) -> summary over seeds."""
     breaks: list[Breaks]
@@ -316,12 +454,17 @@ def atlas_findings(records: Sequence[Mapping[str, Any]], families: Sequence[Fami
     for r in records:
         by.setdefault((r["family"], r["severity"], r["controller"], r["policy"]), []).append(r)
     cells = {k: summarize(rs) for k, rs in by.items()}
-    comparisons = compare_cells(records, compared, {f.name: f.metric for f in families})
+    metric_of = {f.name: f.metric for f in families}
+    comparisons = compare_cells(records, compared, metric_of)
+    pairs = compare_pairs(records, list(controllers), metric_of)
+    env = envelope(pairs, list(controllers))
     return AtlasFindings(
         variants=variants,
         comparisons=comparisons,
-        scoreboard=scoreboard(comparisons, families, cells, compared),
+        scoreboard=scoreboard(comparisons, families, cells, compared, env),
         dr=dr_comparisons(records, families, rungs),
+        pairs=pairs,
+        envelope=env,
         cells=cells,
         breaks=[rl_breaks(records, families, top_nominal(rs) or rs[-1])
                 for rs in rungs.values() if rs],

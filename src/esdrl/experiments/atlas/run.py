@@ -15,6 +15,8 @@ episodes it holds), ``atlas.json`` and ``atlas.csv`` (one record per episode and
 ``comparisons.json`` (every paired controller-minus-RL cell, Holm-adjusted), ``scoreboard.json``
 (per controller: wins and losses by split, what it recovers where RL-only fails),
 ``dr_comparisons.json`` (where a task has a domain-randomised rung: the DR questions),
+``envelope.json`` (per controller, every cell where it is significantly worse than another
+controller: all pairs, both endpoints, Holm over all),
 ``atlas.md``, ``figures/`` (see :mod:`esdrl.experiments.atlas.figures`), ``policies/``
 (snapshots of the rungs used) and ``run.json`` (config, rungs, plan, seeds and wall-clock,
 and its provenance: :mod:`esdrl.experiments.provenance`).
@@ -34,7 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from esdrl.experiments.atlas.claims import ScoreRow, atlas_findings
+from esdrl.experiments.atlas.claims import AtlasFindings, ScoreRow, atlas_findings
 from esdrl.experiments.atlas.figures import plot_family, plot_heatmap
 from esdrl.experiments.atlas.plan import (
     AtlasConfig,
@@ -138,8 +140,22 @@ def _score_json(r: ScoreRow) -> dict[str, Any]:
 
     return {"controller": r.controller, "cells": dict(r.cells), "wins": dict(r.wins),
             "losses": dict(r.losses), "never_worse": r.never_worse,
+            "wins_by_endpoint": dict(r.endpoint_wins or {}),
+            "losses_by_endpoint": dict(r.endpoint_losses or {}),
+            "own_holm": {"wins": dict(r.own_wins or {}), "losses": dict(r.own_losses or {}),
+                         "never_worse": r.never_worse_own},
+            "envelope_cells": r.envelope,
             "rl_fail_cells": r.fail_cells, "rl_fail_wins": r.fail_wins,
             "rl_fail_success": num(r.fail_success), "rl_fail_rl_success": num(r.rl_fail_success)}
+
+
+def _envelope_json(findings: AtlasFindings) -> dict[str, Any]:
+    """``envelope.json``: the family's size and, per controller, its envelope's cells."""
+    return {"tests": sum(1 for c in findings.pairs if math.isfinite(c.p))
+            + sum(1 for c in findings.pairs if math.isfinite(c.p_success)),
+            "pairs": len(findings.pairs),
+            "controllers": {c: [e.to_dict() for e in cells]
+                            for c, cells in findings.envelope.items()}}
 
 
 def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
@@ -190,6 +206,7 @@ def _run_atlas(out: Path, plan: AtlasPlan, run: RunOptions, config: dict[str, An
     if findings.dr:
         atomic.write_json(out / "dr_comparisons.json", [_dr_json(c) for c in findings.dr])
     atomic.write_json(out / "scoreboard.json", [_score_json(r) for r in findings.scoreboard])
+    atomic.write_json(out / "envelope.json", _envelope_json(findings))
     pngs: list[Path] = []
     if figures:
         for fam in plan.families:

@@ -1,10 +1,14 @@
 """``atlas.md``: where each controller beats RL and where it loses: scoreboard and sentences.
 
 The first screen is the answer: the scoreboard (per controller, its significant wins and
-losses against RL-only apart for the tuning and the held-out families, whether it meets
-"never worse", and what it recovers where RL-only fails), then one sentence per controller
-listing the cells (family, severity, rung) where its paired difference from RL-only is
-significant after Holm's correction over every cell, won and lost, grouped by family.
+losses against RL-only apart for the tuning and the held-out families and by endpoint,
+whether it meets "never worse" with Holm over every controller and with Holm over its own
+cells and both endpoints, its envelope's size, and what it recovers where RL-only fails),
+then one sentence per controller listing the cells (family, severity, rung) where it
+differs significantly from RL-only on either endpoint (the metric's paired t-test, the
+successes' McNemar exact test) after Holm's correction over every cell and both endpoints,
+won and lost, grouped by family; then the envelope: per controller, the cells where it is
+significantly worse than another controller (all pairs, both endpoints, Holm over all).
 Where the atlas has a domain-randomised rung for a task, the first
 screen then compares four arms (ES-DRL and RL-only, each on the top nominal rung and on
 the DR rung): where DR beats ES-DRL and where the reverse holds. Then the method, the
@@ -28,6 +32,7 @@ from esdrl.experiments.atlas.claims import (
     QUESTIONS,
     AtlasFindings,
     Breaks,
+    EnvelopeCell,
     ScoreRow,
     arm_controller,
     dr_pairs,
@@ -42,7 +47,7 @@ from esdrl.experiments.palette import format_pm, label
 from esdrl.rl.ladder import Rung
 from esdrl.storage import atomic
 
-__all__ = ["atlas_blocks", "dr_blocks", "dr_sentence", "outcome_sentence",
+__all__ = ["atlas_blocks", "dr_blocks", "dr_sentence", "envelope_sentence", "outcome_sentence",
            "rl_breaks_sentence", "scoreboard_blocks", "write_atlas_md"]
 
 
@@ -97,13 +102,41 @@ def outcome_sentence(
     n = len(mine)
     if n == 0:
         return f"{name} was not compared with RL-only (no cells)."
+
+    def by_endpoint(cells: Sequence[Comparison], outcome: str) -> str:
+        k_m = sum(1 for c in cells if c.metric_outcome == outcome)
+        k_s = sum(1 for c in cells if c.success_outcome == outcome)
+        return f" ({cells[0].metric} in {k_m}, success in {k_s})" if cells else ""
+
     s = (f"**{name}** beats RL-only significantly in {len(wins)} of {_cells(n)}"
-         + (f": {text(wins)}." if wins else "."))
-    s += (f" It loses significantly in {_cells(len(losses))}"
+         + by_endpoint(wins, "win") + (f": {text(wins)}." if wins else "."))
+    s += (f" It loses significantly in {_cells(len(losses))}" + by_endpoint(losses, "loss")
           + (f": {text(losses)}." if losses else "."))
     rest = n - len(wins) - len(losses)
     s += f" In the other {_cells(rest)} the difference is not significant."
     return s
+
+
+def envelope_sentence(controller: str, cells: Sequence[EnvelopeCell], n_cells: int,
+                      families: Sequence[Family], *, listed: int = 20) -> str:
+    """Where ``controller`` is significantly worse than another controller: every cell with
+    the controllers that beat it (up to ``listed`` cells), else the count per family."""
+    name = label(controller)
+    if not cells:
+        return (f"**{name}** is significantly worse than another controller in none of its "
+                f"{_cells(n_cells)}.")
+    order = [f.name for f in families]
+    cs = sorted(cells, key=lambda e: order.index(e.family) if e.family in order else len(order))
+    out = (f"**{name}** is significantly worse than another controller in {len(cs)} of "
+           f"{_cells(n_cells)}")
+    if len(cs) <= listed:
+        parts = [f"{e.family} {e.severity} {e.policy} (than "
+                 + ", ".join(f"{label(c)} on {' and '.join(ends)}" for c, ends, _ in e.worse_than)
+                 + ")" for e in cs]
+    else:
+        per = {f: sum(1 for e in cs if e.family == f) for f in dict.fromkeys(e.family for e in cs)}
+        parts = [f"{f} {k}" for f, k in per.items()]
+    return out + ": " + "; ".join(parts) + "."
 
 
 def rl_breaks_sentence(breaks: Breaks) -> str:
@@ -125,23 +158,51 @@ def _pct(x: float) -> str:
     return "n/a" if not math.isfinite(x) else f"{x:.0%}"
 
 
+def _never_worse(ok: bool | None, losses: int) -> str:
+    return "n/a" if ok is None else "**yes**" if ok else f"no ({losses} losses)"
+
+
+def _by_endpoint(counts: Mapping[str, int] | None) -> str:
+    return "n/a" if counts is None else f"{counts.get('metric', 0)} / {counts.get('success', 0)}"
+
+
 def scoreboard_blocks(rows: Sequence[ScoreRow]) -> list[Block]:
     """The scoreboard table and its legend."""
     table = []
     for r in rows:
         cells = [f"{r.wins[sp]} / {r.losses[sp]} of {r.cells[sp]}"
                  for sp in ("tuning", "held-out")]
+        own = r.own_losses
+        own_w = sum((r.own_wins or {}).values())
         table.append([label(r.controller), *cells,
-                      "**yes**" if r.never_worse else f"no ({sum(r.losses.values())} losses)",
+                      f"{_by_endpoint(r.endpoint_wins)}; {_by_endpoint(r.endpoint_losses)}",
+                      _never_worse(r.never_worse, sum(r.losses.values())),
+                      _never_worse(r.never_worse_own, sum((own or {}).values()))
+                      + ("" if own is None else f"; {own_w} wins"),
+                      "n/a" if r.envelope is None else str(r.envelope),
                       f"{r.fail_wins} of {r.fail_cells}",
                       f"{_pct(r.fail_success)} (RL-only {_pct(r.rl_fail_success)})"])
     return [
         Block("table", (["controller", "tuning families: wins / losses", "held-out families "
-                         "(never tuned here): wins / losses", "never worse than RL-only",
+                         "(never tuned here): wins / losses",
+                         "by endpoint: wins (metric / success); losses (metric / success)",
+                         "never worse than RL-only",
+                         "never worse, Holm over its own cells and both endpoints",
+                         "envelope: cells worse than another controller",
                          "cells where RL-only fails: wins", "success there"], table)),
-        Block("p", "Wins and losses: cells (family, severity, rung) where the paired "
-                   "difference from RL-only is significant after Holm's correction over every "
-                   "cell of every controller. Tuning families are the ones the ES settings "
+        Block("p", "Wins and losses: cells (family, severity, rung) where the controller "
+                   "differs significantly from RL-only on either of the two co-primary "
+                   "endpoints, the family's metric (paired t-test) and success (McNemar's "
+                   "exact test on the seeds where only one of the two succeeds), after Holm's "
+                   "correction over both endpoints of every cell of every controller; a cell "
+                   "is a loss when either endpoint says the controller is worse. 'By "
+                   "endpoint' counts each endpoint's verdicts apart (a cell can count on "
+                   "both). 'Holm over its own cells' adjusts only that controller's tests "
+                   "(both endpoints of its cells), the rule one new controller is held to. "
+                   "The envelope: cells where it is significantly worse than some other "
+                   "controller, every pair of controllers compared in every cell on both "
+                   "endpoints with Holm over all of them (listed below). "
+                   "Tuning families are the ones the ES settings "
                    "and the supervisor's parameters were chosen on (on sweep seeds, never on "
                    "these evaluation seeds); held-out families were never used to choose "
                    "anything. RL-only fails in a cell when it succeeds in fewer than half of "
@@ -174,7 +235,7 @@ def _family_table(fam: Family, findings: AtlasFindings, rungs: Sequence[Rung],
                   controllers: Sequence[str]) -> list[Block]:
     variants = [r.controller for r in findings.scoreboard]
     head = ["severity", "rung"] + [label(c) for c in controllers] + [
-        f"{label(v)} - RL (p Holm)" for v in variants]
+        f"{label(v)} - RL (p Holm); success vs RL (p Holm)" for v in variants]
     cmp = {(c.where["severity"], c.where["policy"], c.a): c for c in findings.comparisons
            if c.where["family"] == fam.name}
     rows = []
@@ -195,14 +256,17 @@ def _family_table(fam: Family, findings: AtlasFindings, rungs: Sequence[Rung],
                 mark = {"win": " **win**", "loss": " **loss**"}.get(x.outcome, "")
                 half = f" ± {x.half:.3f}" if math.isfinite(x.half) else ""
                 p = f"{x.p_holm:.2g}" if math.isfinite(x.p_holm) else "n/a"
-                row.append(f"{x.mean:+.3f}{half} ({p}){mark}")
+                ps = (f"; success {x.successes[0]} vs {x.successes[1]} "
+                      f"({x.p_holm_success:.2g})" if math.isfinite(x.p_holm_success) else "")
+                row.append(f"{x.mean:+.3f}{half} ({p}){ps}{mark}")
             rows.append(row)
     return [
         Block("h3", f"{fam.name} ({fam.split})"),
         Block("p", f"{fam.description}. Severity: {fam.axis}; horizon "
                    f"{fam.severities[0].env.horizon} steps; ES setting of `{fam.settings_key}`; "
                    f"cells show success (Wilson 95%) and mean {fam.metric} (m, 95% t); "
-                   "differences are paired."),
+                   "differences are paired: the metric's (t-test) and the successes on the "
+                   "same seeds (McNemar's exact test), each with its Holm-adjusted p."),
         Block("table", (head, rows)),
     ]
 
@@ -311,10 +375,18 @@ def atlas_blocks(
     the worker processes of this run)."""
     families, rungs, seeds = plan.families, plan.rungs, plan.seeds
     names = {t: [r.name for r in rs] for t, rs in rungs.items()}
-    n_tests = sum(1 for c in findings.comparisons if math.isfinite(c.p))
+    n_tests = (sum(1 for c in findings.comparisons if math.isfinite(c.p))
+               + sum(1 for c in findings.comparisons if math.isfinite(c.p_success)))
     answer = [outcome_sentence(r.controller, findings.comparisons, names, families)
               for r in findings.scoreboard] or [
         "No controller but RL-only was run."]
+    n_cells = {c: len({(x.where["family"], x.where["severity"], x.where["policy"])
+                       for x in findings.pairs if c in (x.a, x.b)})
+               for c in findings.envelope}
+    n_pair_tests = (sum(1 for c in findings.pairs if math.isfinite(c.p))
+                    + sum(1 for c in findings.pairs if math.isfinite(c.p_success)))
+    env = [envelope_sentence(c, cells, n_cells[c], families)
+           for c, cells in findings.envelope.items() if n_cells[c]]
     answer += [rl_breaks_sentence(b) for b in findings.breaks]
     dr = dr_blocks(findings, families, rungs) if findings.dr else []
     note = ([f"With {len(seeds)} seeds per cell hardly any difference can survive Holm's "
@@ -330,7 +402,8 @@ def atlas_blocks(
               f"{n_records} records from {len(plan.jobs)} distinct episodes ({new_episodes} "
               f"computed in this run, {episodes_wall_s / 60:.1f} min with {jobs} "
               f"worker(s){_history(runs)}). A cell is (family, severity, rung); significant "
-              f"= Holm-adjusted paired p < {ALPHA:g} over all {n_tests} cells of the heatmap."
+              f"= Holm-adjusted paired p < {ALPHA:g} over all {n_tests} tests of the heatmap "
+              "(both endpoints, the metric and success, of every cell)."
               + (f" The shifts ran on {plan.env}." if plan.env is not None else "")),
         Block("h2", "Scoreboard"),
         *scoreboard_blocks(findings.scoreboard),
@@ -343,6 +416,15 @@ def atlas_blocks(
             blocks.append(Block("ul", note))
     else:
         blocks.append(Block("ul", answer + note))
+    if env:
+        blocks += [
+            Block("h2", "Envelope: where each controller is worse than another"),
+            Block("p", f"Every pair of controllers compared in every cell on both endpoints, "
+                       f"Holm over all {n_pair_tests} tests ({len(findings.pairs)} pairs of "
+                       "arms); a controller is worse than another in a cell when either "
+                       "endpoint says so. Cells: family severity rung."),
+            Block("ul", env),
+        ]
     blocks += [
         Block("h2", "Method"),
         Block("p",
@@ -354,13 +436,17 @@ def atlas_blocks(
               "Every episode runs under the workspace guard. Success "
               "= final d2 <= 0.05 m with the block on the table. Each controller but RL-only "
               "is compared with RL-only in every "
-              "cell by the paired difference of the family's metric (final d2 for a fixed "
-              "goal, mean d2 for a moving one; lower is better), with a 95% Student-t "
-              "interval over seeds; its two-sided p-value is the paired t-test's. The "
-              "p-values of all cells of all controllers are adjusted together by Holm's "
-              "step-down method (family-wise error 5%): a win is a negative difference with "
-              "adjusted p < 0.05, a loss a positive one. Unstable episodes (simulation "
-              f"warnings): {findings.n_unstable}; blocks off the table: "
+              "cell on two co-primary endpoints: the paired difference of the family's "
+              "metric (final d2 for a fixed goal, mean d2 for a moving one; lower is "
+              "better), with a 95% Student-t interval over seeds and the paired t-test's "
+              "two-sided p-value, and success, by McNemar's exact test on the seeds where "
+              "exactly one of the two succeeds (two-sided binomial test of those against "
+              "1/2). The p-values of both endpoints of all cells of all controllers are "
+              "adjusted together by Holm's step-down method (family-wise error 5%): a cell "
+              "is a loss when either endpoint has adjusted p < 0.05 in RL-only's favour "
+              "(a positive metric difference, or more seeds where only RL-only succeeds), "
+              "else a win when either has it in the controller's favour. Unstable "
+              f"episodes (simulation warnings): {findings.n_unstable}; blocks off the table: "
               f"{findings.n_off_table} of {n_records} records."),
         Block("h2", "Policy rungs"),
     ]

@@ -146,7 +146,9 @@ def comparisons(
 ) -> list[Comparison]:
     """Every controller but the baseline against the baseline (RL-only), and every one but
     those two against the paper's method (one-way ES-DRL), per cell, on the cell's primary
-    metric; Holm over all of them. ``where`` is ``{"experiment", "variant"}``."""
+    metric and, where the goal is fixed (not :data:`TRACKING`), on success (McNemar's exact
+    test: :mod:`esdrl.experiments.compare`); Holm over every test of both endpoints.
+    ``where`` is ``{"experiment", "variant"}``."""
     by_exp_var: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in records:
         by_exp_var.setdefault((r["experiment"], r["variant"]), []).append(r)
@@ -163,7 +165,8 @@ def comparisons(
                     continue
                 raw.append(paired({"experiment": v.experiment, "variant": v.variant}, c, base,
                                   metric, [r for r in rs if r["controller"] == c],
-                                  [r for r in rs if r["controller"] == base]))
+                                  [r for r in rs if r["controller"] == base],
+                                  success=v.experiment not in TRACKING))
     return holm_adjust(raw)
 
 

@@ -138,6 +138,20 @@ def _headline(findings: Findings, variants: Sequence[Variant],
             Block("p", legend)]
 
 
+def _p_holm(p: float) -> str:
+    return f"{p:.2g}" if math.isfinite(p) else "n/a"
+
+
+def _comparison_entry(x: Comparison) -> str:
+    """``+0.012 ± 0.010 (p 0.3); 9 vs 20 ok (p 0.01) loss``: both endpoints, the verdict."""
+    if not math.isfinite(x.half):
+        return f"{x.mean:+.3f} n/a"
+    out = f"{x.mean:+.3f} ± {x.half:.3f} (p {_p_holm(x.p_holm)})"
+    if x.success_test is not None:
+        out += f"; {x.successes[0]} vs {x.successes[1]} ok (p {_p_holm(x.p_holm_success)})"
+    return f"{out} {x.outcome}"
+
+
 def _comparison_blocks(comps: Sequence[Comparison], controllers: Sequence[str]) -> list[Block]:
     cols = [(c, b) for b in (BASELINE, METHOD) for c in controllers
             if c not in (BASELINE, b) and any(x.a == c and x.b == b for x in comps)]
@@ -148,22 +162,25 @@ def _comparison_blocks(comps: Sequence[Comparison], controllers: Sequence[str]) 
         row = [cell, METRIC_NAME[next(x.metric for x in comps if cell_name(x) == cell)]]
         for c, b in cols:
             x = by.get((cell, c, b))
-            row.append("-" if x is None else
-                       f"{x.mean:+.3f} ± {x.half:.3f} {x.outcome}"
-                       if math.isfinite(x.half) else f"{x.mean:+.3f} n/a")
+            row.append("-" if x is None else _comparison_entry(x))
         rows.append(row)
     n_sig = sum(x.significant for x in comps)
+    n_tests = sum(1 + (x.success_test is not None) for x in comps)
     return [
         Block("table", (["cell", "metric"] + [f"{label(c)} − {label(b)}" for c, b in cols],
                         rows)),
         Block("p", (
             "Each entry: the paired difference of the cell's primary metric (m; negative: "
-            "the first controller ends closer to the goal), its 95% t-interval, and the "
-            f"verdict after Holm's correction over all {len(comps)} tests of this table "
-            f"(family-wise error {ALPHA:.0%}): 'win' (the first controller is better) or "
-            f"'loss' (worse) when the paired t-test's Holm-adjusted p-value is below {ALPHA}, "
-            f"'none' otherwise; {n_sig} of {len(comps)} are significant. The interval shown "
-            "is not adjusted, so an interval that excludes 0 can still be 'none'."
+            "the first controller ends closer to the goal), its 95% t-interval and the paired "
+            "t-test's Holm-adjusted p; where the goal is fixed, then the successes of the "
+            "two controllers on the same seeds and McNemar's exact test's Holm-adjusted p "
+            "(success is a co-primary endpoint); then the verdict after Holm's correction "
+            f"over all {n_tests} tests of this table, both endpoints together (family-wise "
+            f"error {ALPHA:.0%}): 'loss' (the first controller is worse) when either "
+            f"endpoint's adjusted p is below {ALPHA} in the second controller's favour, "
+            "else 'win' (better) when either is in the first's favour, 'none' otherwise; "
+            f"{n_sig} of {len(comps)} are significant. The interval shown is not adjusted, "
+            "so an interval that excludes 0 can still be 'none'."
         )),
     ]
 
