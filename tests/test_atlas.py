@@ -606,7 +606,7 @@ def test_the_own_family_rule_can_fail_where_holm_over_every_controller_passes() 
     assert board["one"].never_worse and board["one"].never_worse_own is False
     assert sum((board["one"].own_losses or {}).values()) == 1
     assert board["one"].endpoint_losses == {"metric": 0, "success": 0}
-    assert board["one"].envelope == 0
+    assert board["one"].envelope == 0 and board["one"].own_win_families == ()
 
 
 def test_scoreboard_and_envelope_text_show_both_endpoints_and_the_cells() -> None:
@@ -619,10 +619,10 @@ def test_scoreboard_and_envelope_text_show_both_endpoints_and_the_cells() -> Non
                    endpoint_wins={"metric": 3, "success": 2},
                    endpoint_losses={"metric": 0, "success": 0},
                    own_wins={"tuning": 4, "held-out": 1}, own_losses={"tuning": 1, "held-out": 0},
-                   envelope=1)
+                   own_win_families=("pnp-reverse-y", "pnp-mass"), envelope=1)
     head, (cells,) = scoreboard_blocks([row])[0].content
     assert cells[1:7] == ["3 / 0 of 10", "1 / 0 of 4", "3 / 2; 0 / 0", "**yes**",
-                          "no (1 losses); 5 wins", "1"]
+                          "no (1 losses); 5 wins in 2 families", "1"]
     assert "never worse, Holm over its own cells and both endpoints" in head
     e = EnvelopeCell("es-rescue", "pnp-reverse-y", "k=30", "pick-and-place-top",
                      (("es-drl", ("success",), 0.001),))

@@ -269,8 +269,8 @@ def test_the_answer_is_generated_from_the_numbers() -> None:
     a = report_findings(worse, v, ctrls).answer  # type: ignore[arg-type]
     b = report_findings(better, v, ctrls).answer  # type: ignore[arg-type]
     assert a != b
-    assert "ES-DRL ends closer to the goal than RL-only in 0 of 2 cells (none), farther in 2" in a
-    assert "in 2 of 2 cells (E0 push, E2 friction-circle), farther in 0" in b
+    assert "ES-DRL does better than RL-only in 0 of 2 cells (none), worse in 2" in a
+    assert "in 2 of 2 cells (E0 push, E2 friction-circle), worse in 0" in b
     assert a.startswith("Mostly no") and b.startswith("Yes")
     assert "ES-goal is better than RL-only in 2" in a
     # E2: RL drops the block off the table in every episode; the answer says so.

@@ -275,6 +275,8 @@ class ScoreRow:
     own_wins: Mapping[str, int] | None = None
     """split -> wins with Holm over this controller's own cells and both endpoints."""
     own_losses: Mapping[str, int] | None = None
+    own_win_families: tuple[str, ...] | None = None
+    """The families of the own-Holm wins, in the families' order."""
     envelope: int | None = None
     """Cells where it is significantly worse than another controller (None: not computed)."""
 
@@ -323,9 +325,12 @@ def scoreboard(comparisons: Sequence[Comparison], families: Sequence[Family],
         ol: dict[str, int] = dict.fromkeys(SPLITS, 0)
         ew: dict[str, int] = dict.fromkeys(ENDPOINTS, 0)
         el: dict[str, int] = dict.fromkeys(ENDPOINTS, 0)
+        won: set[str] = set()
         for x in own_family(mine, c):
             ow[split[x.where["family"]]] += x.outcome == "win"
             ol[split[x.where["family"]]] += x.outcome == "loss"
+            if x.outcome == "win":
+                won.add(x.where["family"])
         fw = fc = 0
         k_c = k_rl = n_ep = 0
         for x in mine:
@@ -349,6 +354,7 @@ def scoreboard(comparisons: Sequence[Comparison], families: Sequence[Family],
         out.append(ScoreRow(c, n, w, lo, fc, fw, k_c / n_ep if n_ep else float("nan"),
                             k_rl / n_ep if n_ep else float("nan"),
                             endpoint_wins=ew, endpoint_losses=el, own_wins=ow, own_losses=ol,
+                            own_win_families=tuple(f.name for f in families if f.name in won),
                             envelope=None if envelopes is None
                             else len(envelopes.get(c, ()))))
     return out

@@ -95,8 +95,9 @@ def plot_heatmap(
     """Paired difference (variant - RL) of each cell's metric for one task's families:
     rows family x severity, columns the task's rungs (weakest left), one panel per ES-DRL
     variant, one colour bar for all. Blue: the variant's d2 is lower (better). ``*``:
-    significant after Holm's correction over ``n_tests`` cells (every cell of every heatmap
-    of the atlas), drawn black on light cells and white on dark ones. Labels are
+    significant on either endpoint (the metric's paired t-test, success's McNemar test)
+    after Holm's correction over ``n_tests`` tests (both endpoints of every cell of every
+    heatmap of the atlas), drawn black on light cells and white on dark ones. Labels are
     :data:`_HEAT_PT` points at the saved size."""
     row_keys = [(f.name, s.label) for f in families for s in f.severities]
     cols = [r.name for r in rungs]
@@ -138,6 +139,7 @@ def plot_heatmap(
             fontsize=_HEAT_PT)
         im.colorbar.ax.tick_params(labelsize=_HEAT_PT)  # type: ignore[union-attr]
     n = f" {n_tests}" if n_tests is not None else ""
-    fig.suptitle(f"{families[0].task if families else ''}: * significant, paired t, "
-                 f"Holm-corrected over all{n} cells of the atlas (5%)", fontsize=_HEAT_PT)
+    fig.suptitle(f"{families[0].task if families else ''}: * significant on d2 (paired t) "
+                 f"or success (McNemar), Holm-corrected over all{n} tests of the atlas (5%)",
+                 fontsize=_HEAT_PT)
     return save_figure(fig, path, dpi=_DPI)

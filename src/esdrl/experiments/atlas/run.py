@@ -143,7 +143,8 @@ def _score_json(r: ScoreRow) -> dict[str, Any]:
             "wins_by_endpoint": dict(r.endpoint_wins or {}),
             "losses_by_endpoint": dict(r.endpoint_losses or {}),
             "own_holm": {"wins": dict(r.own_wins or {}), "losses": dict(r.own_losses or {}),
-                         "never_worse": r.never_worse_own},
+                         "never_worse": r.never_worse_own,
+                         "win_families": list(r.own_win_families or ())},
             "envelope_cells": r.envelope,
             "rl_fail_cells": r.fail_cells, "rl_fail_wins": r.fail_wins,
             "rl_fail_success": num(r.fail_success), "rl_fail_rl_success": num(r.rl_fail_success)}
@@ -212,7 +213,8 @@ def _run_atlas(out: Path, plan: AtlasPlan, run: RunOptions, config: dict[str, An
         for fam in plan.families:
             pngs.append(plot_family(findings.cells, fam, plan.rungs[fam.task],
                                     plan.controllers, out / "figures" / f"{fam.name}.png"))
-        n_tests = sum(1 for c in findings.comparisons if math.isfinite(c.p))
+        n_tests = (sum(1 for c in findings.comparisons if math.isfinite(c.p))
+                   + sum(1 for c in findings.comparisons if math.isfinite(c.p_success)))
         for task, rungs in plan.rungs.items():
             fams = [f for f in plan.families if f.task == task]
             if findings.variants and fams:

@@ -178,7 +178,9 @@ def scoreboard_blocks(rows: Sequence[ScoreRow]) -> list[Block]:
                       f"{_by_endpoint(r.endpoint_wins)}; {_by_endpoint(r.endpoint_losses)}",
                       _never_worse(r.never_worse, sum(r.losses.values())),
                       _never_worse(r.never_worse_own, sum((own or {}).values()))
-                      + ("" if own is None else f"; {own_w} wins"),
+                      + ("" if own is None else f"; {own_w} wins"
+                         + (f" in {len(r.own_win_families)} families"
+                            if r.own_win_families is not None and own_w else "")),
                       "n/a" if r.envelope is None else str(r.envelope),
                       f"{r.fail_wins} of {r.fail_cells}",
                       f"{_pct(r.fail_success)} (RL-only {_pct(r.rl_fail_success)})"])

@@ -191,6 +191,7 @@ def _answer(comps: Sequence[Comparison], cells: Mapping[tuple[str, str, str], Ce
 
     out = []
     n_seeds = max((x.n for x in vs_rl), default=0)
+    n_tests = sum(1 + (x.success_test is not None) for x in comps)
     if any(x.a == METHOD for x in vs_rl):
         better, worse = tally(METHOD)
         n_cells = len({cell_name(x) for x in vs_rl if x.a == METHOD})
@@ -198,10 +199,11 @@ def _answer(comps: Sequence[Comparison], cells: Mapping[tuple[str, str, str], Ce
         lead = ("Yes" if len(better) * 2 > n_cells else "Not shown" if not better and not worse
                 else "Mostly no" if len(worse) > len(better) else "Mixed")
         out.append(
-            f"{lead}: the paper's one-way ES-DRL ends closer to the goal than RL-only in "
-            f"{len(better)} of {n_cells} cells ({names(better)}), farther in {len(worse)} and "
-            f"not significantly different in {rest} (the cell's primary metric, paired over "
-            f"{n_seeds} seeds, Holm-corrected over {len(comps)} tests)."
+            f"{lead}: the paper's one-way ES-DRL does better than RL-only in "
+            f"{len(better)} of {n_cells} cells ({names(better)}), worse in {len(worse)} and "
+            f"not significantly different in {rest} (the cell's primary metric and, where "
+            f"the goal is fixed, success, paired over {n_seeds} seeds, Holm-corrected over "
+            f"{n_tests} tests; worse when either endpoint says so)."
         )
     others = [c for c in controllers if c not in (BASELINE, METHOD)
               and any(x.a == c for x in vs_rl)]
