@@ -146,7 +146,9 @@ def comparisons(
 ) -> list[Comparison]:
     """Every controller but the baseline against the baseline (RL-only), and every one but
     those two against the paper's method (one-way ES-DRL), per cell, on the cell's primary
-    metric; Holm over all of them. ``where`` is ``{"experiment", "variant"}``."""
+    metric and, where the goal is fixed (not :data:`TRACKING`), on success (McNemar's exact
+    test: :mod:`esdrl.experiments.compare`); Holm over every test of both endpoints.
+    ``where`` is ``{"experiment", "variant"}``."""
     by_exp_var: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in records:
         by_exp_var.setdefault((r["experiment"], r["variant"]), []).append(r)
@@ -163,7 +165,8 @@ def comparisons(
                     continue
                 raw.append(paired({"experiment": v.experiment, "variant": v.variant}, c, base,
                                   metric, [r for r in rs if r["controller"] == c],
-                                  [r for r in rs if r["controller"] == base]))
+                                  [r for r in rs if r["controller"] == base],
+                                  success=v.experiment not in TRACKING))
     return holm_adjust(raw)
 
 
@@ -188,6 +191,7 @@ def _answer(comps: Sequence[Comparison], cells: Mapping[tuple[str, str, str], Ce
 
     out = []
     n_seeds = max((x.n for x in vs_rl), default=0)
+    n_tests = sum(1 + (x.success_test is not None) for x in comps)
     if any(x.a == METHOD for x in vs_rl):
         better, worse = tally(METHOD)
         n_cells = len({cell_name(x) for x in vs_rl if x.a == METHOD})
@@ -195,10 +199,11 @@ def _answer(comps: Sequence[Comparison], cells: Mapping[tuple[str, str, str], Ce
         lead = ("Yes" if len(better) * 2 > n_cells else "Not shown" if not better and not worse
                 else "Mostly no" if len(worse) > len(better) else "Mixed")
         out.append(
-            f"{lead}: the paper's one-way ES-DRL ends closer to the goal than RL-only in "
-            f"{len(better)} of {n_cells} cells ({names(better)}), farther in {len(worse)} and "
-            f"not significantly different in {rest} (the cell's primary metric, paired over "
-            f"{n_seeds} seeds, Holm-corrected over {len(comps)} tests)."
+            f"{lead}: the paper's one-way ES-DRL does better than RL-only in "
+            f"{len(better)} of {n_cells} cells ({names(better)}), worse in {len(worse)} and "
+            f"not significantly different in {rest} (the cell's primary metric and, where "
+            f"the goal is fixed, success, paired over {n_seeds} seeds, Holm-corrected over "
+            f"{n_tests} tests; worse when either endpoint says so)."
         )
     others = [c for c in controllers if c not in (BASELINE, METHOD)
               and any(x.a == c for x in vs_rl)]
