@@ -70,14 +70,14 @@ s_i in [-1, 1]. Whatever J is, |theta_{i,n+1} - theta_{i,n}| <= dt sqrt(alpha om
 bounded-ES guarantee on the rate at which the frame can change.
 
 Samples. A step counts (for the guard and for ES) only with enough excitation and inside the
-free workspace, the same rule as the identification law: |u_t| >= ``u_min``; p_t and p_{t+1}
-inside the reach box (:data:`esdrl.envs.scenario_base.REACH` unless another box is given);
-not pressing into the table. A step that presses (p_t,z < TABLE_TOP_Z + ``table_clearance``
-with u_t,z < 0: the table blocks the z motion) is measured in the plane only: the z
-components of d, u and u~ are left out of e_t and J_t (the weights w = (1, 1, 0) below,
-w = (1, 1, 1) otherwise) and the excitation is |u_t,xy| >= ``u_min``; the push policy keeps
-the gripper on the table, so dropping those steps would leave the law blind on push. Other
-steps leave theta, the ES time and the guard as they are.
+free workspace (the rule issue 36 sets for the identification law too): |u_t| >= ``u_min``;
+p_t and p_{t+1} inside the reach box (:data:`esdrl.envs.scenario_base.REACH` unless another
+box is given); not pressing into the table. A step that presses (p_t,z < TABLE_TOP_Z +
+``table_clearance`` with u_t,z < 0: the table blocks the z motion) is measured in the plane
+only: the z components of d, u and u~ are left out of e_t and J_t (the weights
+w = (1, 1, 0) below, w = (1, 1, 1) otherwise) and the excitation is |u_t,xy| >= ``u_min``;
+the push policy keeps the gripper on the table, so dropping those steps would leave the law
+blind on push. Other steps leave theta, the ES time and the guard as they are.
 
 Guard. Whether the plant is off is read from the nominal model's error on the command sent,
 
@@ -93,6 +93,18 @@ is released, :meth:`FrameES.correction` returns None: the wrapped controller's a
 the env bit for bit, and ES does not run. The defaults 0.16 / 0.0625 are the prototype's
 0.4 / 0.25 on ||M_hat M0^-1 - I|| squared; nominal push episodes stay below 0.015 inside the
 reach box.
+
+Measured (2026-12-25, 12 episodes of 50 steps, seeds 3000000-3000011, the shipped top
+policies, ActionRotation around the stock env, correction applied by a hand-written wrapper;
+successes RL-only / FrameES): push rotation 90: 1 / 10 (alpha 0.05, k 5: 1; alpha 0.3, k 2:
+7; cost="progress": 2; signs=True: 1; box=WORKSPACE of esdrl.envs.wrappers: 12);
+pick-and-place rotation 90: 1 / 9 (alpha 0.05, k 5: 5); rotation 180 (the xy reversal from
+step 0): push 1 / 1, pick-and-place 1 / 1. Nominal: 12 of 12 episodes bit-identical in every
+one of those runs. Limits: a reversal starts ES at the maximum of J in phi (the averaged
+gradient is zero there) and the reversed policy drives the gripper out of the reach box
+within about 5 steps, so ES gets too few samples in time; with signs on, the two more
+dithered coordinates cost more than they give on rotations. None of these defaults has been
+through the sweep protocol.
 
 It depends on numpy, :mod:`esdrl.es` and the scene's geometry (:mod:`esdrl.envs.scenario_base`).
 """
@@ -406,7 +418,7 @@ class FrameES:
     def correction(self) -> FloatArray | None:
         """C_t = C(theta_t) (eq. C_theta) while the guard is engaged, else None."""
         self._c_sent = self._c.copy() if self.engaged else None
-        return self._c_sent
+        return None if self._c_sent is None else self._c_sent.copy()
 
     def observe(self, u: FloatArray, obs: Obs, info: Mapping[str, Any]) -> None:
         """Measure the step just taken (u: the command sent) and update guard and theta."""
@@ -482,3 +494,8 @@ def _d1(info: Mapping[str, Any], cost: str) -> float | None:
     if "d1" not in info:
         raise KeyError("FrameES with cost='progress' needs info['d1'] (gripper-block distance)")
     return float(info["d1"])
+
+
+def _as_law(law: FrameES) -> _LawProtocol:
+    """Type check only: a FrameES is an adaptation law (mypy checks this assignment)."""
+    return law
