@@ -19,6 +19,7 @@ from esdrl.control.adapt_es import (
     DEFAULT_M0,
     FrameES,
     FrameESParams,
+    _uncorrect,
     frame_correction,
 )
 from esdrl.envs.scenario_base import REACH, TABLE_TOP_Z, ReachBox
@@ -126,6 +127,14 @@ def test_the_correction_inverts_the_modelled_plant() -> None:
         assert np.allclose(c @ p_model, np.eye(3), atol=1e-12)
         assert np.allclose(frame_correction([phi, lxy, lz]),
                            np.diag(np.exp([-lxy, -lxy, -lz])) @ rot_z(-math.degrees(phi)))
+    for _ in range(20):  # the law's float inverse of C (u~ = C^{-1} u) agrees with C
+        theta = (*rng.uniform(-3.0, 3.0, 3), *rng.uniform(-1.0, 1.0, 2))
+        v = rng.uniform(-1.0, 1.0, 3)
+        for th in (theta[:3], theta):
+            back = _uncorrect(tuple(float(x) for x in th), *v)
+            assert back is not None
+            assert np.allclose(frame_correction(th) @ np.array(back), v, atol=1e-12)
+    assert _uncorrect((0.0, 0.0, 0.0, 0.0, 1.0), 1.0, 0.0, 0.0) is None  # C singular
     assert np.array_equal(frame_correction(np.zeros(3)), np.eye(3))
     with pytest.raises(ValueError, match="3 or 5"):
         frame_correction(np.zeros(4))

@@ -135,8 +135,6 @@ DEFAULT_M0: tuple[tuple[float, float, float], ...] = (
 STEP_SECONDS = 0.05
 #: A correction this badly conditioned is not inverted for u~ (the sample is not counted).
 _MAX_COND = 1e8
-_SPACE = np.ones(3)
-_PLANE = np.array([1.0, 1.0, 0.0])
 
 
 class _LawProtocol(Protocol):
@@ -200,7 +198,7 @@ class FrameESParams:
     cost: Cost = "prediction"
     """The measured cost J: ``"prediction"`` (eq. J_pred) or ``"progress"`` (eq. J_prog)."""
     signs: bool = False
-    """Adapt per-axis sign factors s_x, s_y, s_z as well (module docstring, "Signs")."""
+    """Adapt per-axis sign factors s_x, s_y as well (module docstring, "Signs")."""
     phi_max: float = math.pi
     """Bound on |phi| (rad), in (0, pi]."""
     log_gain_max: float = math.log(4.0)
@@ -374,22 +372,17 @@ class FrameES:
             raise ValueError(f"m0 must be invertible, got {m0!r}")
         if not isinstance(box, ReachBox):
             raise TypeError(f"box must be a ReachBox, got {type(box).__name__}")
-        self.m0: FloatArray = m
+        self.m0: FloatArray = m.copy()
         self.box = box
+        # The per-step algebra runs on plain floats: NumPy's per-call overhead on 3-vectors
+        # would be most of the law's cost per step.
+        self._m = tuple(float(v) for v in m.reshape(-1))
+        self._lo = tuple(float(v) for v in box.lo)
+        self._hi = tuple(float(v) for v in box.hi)
         self._z_press = TABLE_TOP_Z + self.params.table_clearance
         self._es = self.params.make_es()
-        self._es.reset(self.params.theta0)
-        self._theta = self.params.theta0
-        self._c = frame_correction(self._theta)
-        self._c_sent: FloatArray | None = None
-        self._p: FloatArray = np.zeros(3)
-        self._d1: float | None = None
-        self.engaged = False
-        self.ebar = 0.0
-        self.last_cost: float | None = None
-        self.samples = 0
-        self.updates = 0
-        self._above = self._below = 0
+        self._p = (0.0, 0.0, 0.0)
+        self.reset({"observation": np.zeros(3)}, {"d1": 0.0})
 
     @property
     def theta(self) -> FloatArray:
@@ -403,76 +396,86 @@ class FrameES:
 
     def reset(self, obs: Obs, info: Mapping[str, Any]) -> None:
         """Start an episode: theta_0 (C = I), guard released, statistics cleared."""
-        self._es.reset(self.params.theta0)
-        self._theta = self.params.theta0
-        self._c = frame_correction(self._theta)
-        self._c_sent = None
-        self._p = np.array(obs["observation"][:3], dtype=np.float64)
+        self._set_theta(self._es.reset(self.params.theta0))
+        self._theta_sent: tuple[float, ...] | None = None
+        o = obs["observation"]
+        self._p = (float(o[0]), float(o[1]), float(o[2]))
         self._d1 = _d1(info, self.params.cost)
         self.engaged = False
         self.ebar = 0.0
-        self.last_cost = None
+        self.last_cost: float | None = None
         self.samples = self.updates = 0
         self._above = self._below = 0
 
     def correction(self) -> FloatArray | None:
         """C_t = C(theta_t) (eq. C_theta) while the guard is engaged, else None."""
-        self._c_sent = self._c.copy() if self.engaged else None
-        return None if self._c_sent is None else self._c_sent.copy()
+        if not self.engaged:
+            self._theta_sent = None
+            return None
+        self._theta_sent = self._theta_f
+        return self._c.copy()
 
     def observe(self, u: FloatArray, obs: Obs, info: Mapping[str, Any]) -> None:
         """Measure the step just taken (u: the command sent) and update guard and theta."""
-        u_ = np.asarray(u, dtype=np.float64).reshape(-1)[:3]
-        p_next = np.array(obs["observation"][:3], dtype=np.float64)
-        p, self._p = self._p, p_next
+        ux, uy, uz = float(u[0]), float(u[1]), float(u[2])
+        o = obs["observation"]
+        q = (float(o[0]), float(o[1]), float(o[2]))
+        p, self._p = self._p, q
         d1_prev, self._d1 = self._d1, _d1(info, self.params.cost)
-        c_sent, self._c_sent = self._c_sent, None
-        w = self._weights(u_, p, p_next)
-        if w is None:
+        th, self._theta_sent = self._theta_sent, None
+        # Module docstring, "Samples": finite, inside the box, excited; pressing: the plane.
+        if not all(math.isfinite(v) for v in (ux, uy, uz, *q)):
             return
-        d = w * (p_next - p) / STEP_SECONDS
-        m0u = w * (self.m0 @ u_)
+        lo, hi = self._lo, self._hi
+        if not all(lo[i] <= p[i] <= hi[i] and lo[i] <= q[i] <= hi[i] for i in range(3)):
+            return
+        wz = 0.0 if (p[2] < self._z_press and uz < 0.0) else 1.0
+        if math.sqrt(ux * ux + uy * uy + wz * uz * uz) < self.params.u_min:
+            return
+        dx, dy, dz = ((q[0] - p[0]) / STEP_SECONDS, (q[1] - p[1]) / STEP_SECONDS,
+                      wz * (q[2] - p[2]) / STEP_SECONDS)
+        mx, my, mz = self._m0_times(ux, uy, uz, wz)
         # Eq. (guard): the nominal model's error on the sent command, its running mean.
-        e = float(np.sum((d - m0u) ** 2) / max(float(m0u @ m0u), 1e-12))
+        e = ((dx - mx) ** 2 + (dy - my) ** 2 + (dz - mz) ** 2) / max(mx * mx + my * my
+                                                                     + mz * mz, 1e-12)
         lam = self.params.ema
         self.ebar = lam * self.ebar + (1.0 - lam) * e
         self.samples += 1
         was_engaged = self.engaged
         self._guard()
-        if not (was_engaged and c_sent is not None):
+        if not (was_engaged and th is not None):
             return  # ES runs only on steps the correction drove
-        if np.linalg.cond(c_sent) > _MAX_COND:
+        u_int = _uncorrect(th, ux, uy, uz)  # u~_t = C_t^{-1} u_t
+        if u_int is None:
             return
-        u_int = np.linalg.solve(c_sent, u_)  # u~_t = C_t^{-1} u_t
-        m0ui = w * (self.m0 @ u_int)
-        n2 = float(m0ui @ m0ui)
+        ix, iy, iz = self._m0_times(*u_int, wz)
+        n2 = ix * ix + iy * iy + iz * iz
         if n2 <= 1e-12:
             return
+        n = math.sqrt(n2)
         if self.params.cost == "prediction":
             # Eq. (J_pred): normalised by |d| |M0 u~|, |d| floored at a tenth of |M0 u~|.
-            nd = max(float(np.linalg.norm(d)), 0.1 * math.sqrt(n2))
-            cost = float(np.sum((d - m0ui) ** 2)) / (nd * math.sqrt(n2))
+            nd = max(math.sqrt(dx * dx + dy * dy + dz * dz), 0.1 * n)
+            cost = ((dx - ix) ** 2 + (dy - iy) ** 2 + (dz - iz) ** 2) / (nd * n)
         else:
             if d1_prev is None or self._d1 is None:
                 return
-            cost = (self._d1 - d1_prev) / (STEP_SECONDS * math.sqrt(n2))  # eq. (J_prog)
+            cost = (self._d1 - d1_prev) / (STEP_SECONDS * n)  # eq. (J_prog)
         self.last_cost = cost
         # Eq. (es_theta): one bounded-ES step on the measured cost.
-        self._theta = self._es.step(cost)
-        self._c = frame_correction(self._theta)
+        self._set_theta(self._es.step(cost))
         self.updates += 1
 
-    def _weights(self, u: FloatArray, p: FloatArray, p_next: FloatArray) -> FloatArray | None:
-        """The sample's weights w (module docstring, "Samples"), None when it does not count:
-        (1, 1, 0) pressing into the table, (1, 1, 1) otherwise."""
-        if not (np.all(np.isfinite(u)) and np.all(np.isfinite(p_next))):
-            return None
-        if not (self.box.contains(p) and self.box.contains(p_next)):
-            return None
-        w = _PLANE if (p[2] < self._z_press and u[2] < 0.0) else _SPACE
-        if float(np.linalg.norm(w * u)) < self.params.u_min:
-            return None
-        return w
+    def _set_theta(self, theta: FloatArray) -> None:
+        self._theta = theta
+        self._theta_f = tuple(float(v) for v in theta)
+        self._c = frame_correction(theta)
+
+    def _m0_times(self, x: float, y: float, z: float, wz: float) -> tuple[float, float, float]:
+        """w (M0 v): the nominal motion of the command v, z output weighted by wz."""
+        m = self._m
+        return (m[0] * x + m[1] * y + m[2] * z, m[3] * x + m[4] * y + m[5] * z,
+                wz * (m[6] * x + m[7] * y + m[8] * z))
 
     def _guard(self) -> None:
         """Engage/release with hysteresis on ebar (eq. guard)."""
@@ -485,6 +488,21 @@ class FrameES:
             self._below = self._below + 1 if self.ebar < pr.release_error else 0
             if self._below >= pr.release_steps:
                 self.engaged, self._above, self._below = False, 0, 0
+
+
+def _uncorrect(th: tuple[float, ...], x: float, y: float, z: float
+               ) -> tuple[float, float, float] | None:
+    """C(theta)^{-1} v = diag(s)^{-1} R_z(phi) G v (eq. C_theta inverted); None where a sign
+    factor is (numerically) 0 and C is singular."""
+    phi, l_xy, l_z = th[0], th[1], th[2]
+    g, gz = math.exp(l_xy), math.exp(l_z)
+    c, s = math.cos(phi), math.sin(phi)
+    rx, ry = g * (c * x - s * y), g * (s * x + c * y)  # R_z(phi) G v
+    if len(th) == 5:
+        if abs(th[3]) < 1e-9 or abs(th[4]) < 1e-9:
+            return None
+        rx, ry = rx / th[3], ry / th[4]  # diag(s)^{-1}
+    return (rx, ry, gz * z)
 
 
 def _d1(info: Mapping[str, Any], cost: str) -> float | None:
