@@ -98,13 +98,15 @@ Measured (2026-12-25, 12 episodes of 50 steps, seeds 3000000-3000011, the shippe
 policies, ActionRotation around the stock env, correction applied by a hand-written wrapper;
 successes RL-only / FrameES): push rotation 90: 1 / 10 (alpha 0.05, k 5: 1; alpha 0.3, k 2:
 7; cost="progress": 2; signs=True: 1; box=WORKSPACE of esdrl.envs.wrappers: 12);
-pick-and-place rotation 90: 1 / 9 (alpha 0.05, k 5: 5); rotation 180 (the xy reversal from
-step 0): push 1 / 1, pick-and-place 1 / 1. Nominal: 12 of 12 episodes bit-identical in every
-one of those runs. Limits: a reversal starts ES at the maximum of J in phi (the averaged
-gradient is zero there) and the reversed policy drives the gripper out of the reach box
-within about 5 steps, so ES gets too few samples in time; with signs on, the two more
-dithered coordinates cost more than they give on rotations. None of these defaults has been
-through the sweep protocol.
+pick-and-place rotation 90: 1 / 9 (alpha 0.05, k 5: 5); rotation 135: push 1 / 1,
+pick-and-place 1 / 1 (push with alpha 0.2, k 6 or alpha 0.4, k 3: 1); rotation 180 (the xy
+reversal from step 0): push 1 / 1 (1 with the WORKSPACE box too), pick-and-place 1 / 1.
+Nominal: 12 of 12 episodes bit-identical in every one of those runs. Limits: at 135 and
+180 degrees ES starts near or at the maximum of J in phi (at the maximum the averaged
+gradient is zero) and the faulty policy drives the gripper out of the reach box within
+about 5 steps, so ES gets too few samples in 50 steps (it needs some 20-40); with signs on,
+the two more dithered coordinates cost more than they give on rotations. None of these
+defaults has been through the sweep protocol.
 
 It depends on numpy, :mod:`esdrl.es` and the scene's geometry (:mod:`esdrl.envs.scenario_base`).
 """
