@@ -21,7 +21,7 @@ import pytest
 from _helpers import cli, one_line
 from scipy import stats
 
-from esdrl.control import BASELINE, CONTROLLERS
+from esdrl.control import BASELINE, default_controllers
 from esdrl.experiments.atlas import (
     FAMILIES,
     AtlasConfig,
@@ -40,6 +40,10 @@ from esdrl.experiments.runner import RunOptions
 from esdrl.rl.ladder import read_rung
 from esdrl.rl.pretrained import pretrained_dir
 from esdrl.stats import PairedTest
+
+#: What the recipe runs when no controllers are named (the composed ones, rl+id etc.,
+#: are left out: ControllerSpec.in_atlas).
+CONTROLLERS = default_controllers()
 
 # -- statistics -----------------------------------------------------------------------------
 

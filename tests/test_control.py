@@ -253,12 +253,13 @@ class GoalPolicy(CountingPolicy):
         return a + np.append(10.0 * np.asarray(obs["desired_goal"]), 0.0)
 
 
-@pytest.mark.parametrize("name", CONTROLLERS)
+@pytest.mark.parametrize("name", [n for n in CONTROLLERS if REGISTRY[n].inner is None])
 def test_every_registry_property_is_what_the_controller_does(name: str) -> None:
     """What code asks the registry instead of a name, checked against behaviour: the
     baseline acts as the policy alone; a controller that needs no policy builds without
     one and never calls it; ES shows in the actions; one with a switch hands over (beta
-    1 -> 0) at the first contact; one that re-acquires hands back after its debounce."""
+    1 -> 0) at the first contact; one that re-acquires hands back after its debounce.
+    (A composed controller, ``rl+id``, is its inner one's: tests/test_adapt.py.)"""
     from esdrl.control import BASELINE, METHOD, controller_spec
 
     spec = controller_spec(name)

@@ -15,10 +15,14 @@ import numpy as np
 import pytest
 import torch
 
-from esdrl.control import CONTROLLERS
+from esdrl.control import default_controllers
 from esdrl.experiments import ReproduceConfig, RunOptions, reproduce
 from esdrl.experiments.specs import experiment_variants
 from esdrl.experiments.store import EPISODES_FILE, read_jsonl
+
+#: What the recipe runs when no controllers are named (the composed ones, rl+id etc.,
+#: are left out: ControllerSpec.in_atlas).
+CONTROLLERS = default_controllers()
 
 REQUIRED = ("experiment", "controller", "seed", "final_d2", "min_d2", "time_to_goal",
             "tracking_error", "fraction_within_goal", "off_table", "contact_losses")

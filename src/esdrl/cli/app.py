@@ -184,6 +184,24 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_calibrate_m0(args: argparse.Namespace) -> int:
+    from esdrl.experiments.calibrate import calibrate_m0, write_m0
+
+    try:
+        rec = calibrate_m0(args.task, policy=args.policy, episodes=args.episodes,
+                           first_seed=args.first_seed)
+        path = write_m0(rec, args.out)
+    except ValueError as err:
+        print(f"esdrl calibrate-m0: error: {err}", file=sys.stderr)
+        return 2
+    m0 = rec["m0"]
+    prov = rec["provenance"]
+    print(f"M0 of {args.task} from {prov['episodes']} episodes ({prov['samples']} samples, "
+          f"rms residual {prov['rms_residual']:.3f}): "
+          + "; ".join(" ".join(f"{v:+.3f}" for v in row) for row in m0) + f" -> {path}")
+    return 0
+
+
 def _cmd_check_env(args: argparse.Namespace) -> int:
     from esdrl.experiments.envcheck import check_goal_env
 
@@ -455,6 +473,20 @@ def build_parser() -> argparse.ArgumentParser:
     ce.add_argument("--env-kwargs", default=None, metavar="JSON",
                     help="gym.make keywords as a JSON object")
     ce.set_defaults(func=_cmd_check_env)
+
+    cm = sub.add_parser(
+        "calibrate-m0", help="the nominal actuation map M0 of a task, from nominal episodes",
+        parents=[plug],
+        description="Run the policy RL-only on the nominal task from the calibration seeds "
+        "(7,000,000+ by default, disjoint from evaluation, confirmation and sweep seeds), fit "
+        "d = M0 u on the samples the identification law counts, and write M0 with its "
+        "provenance to esdrl/control/m0/TASK.json (esdrl.experiments.calibrate).")
+    cm.add_argument("--task", required=True, choices=sorted(TASKS))
+    cm.add_argument("--policy", default=None, help="policy argument (default: the shipped one)")
+    cm.add_argument("--episodes", type=int, default=20)
+    cm.add_argument("--first-seed", type=int, default=7_000_000)
+    cm.add_argument("--out", default=None, help="where to write (default: the package's file)")
+    cm.set_defaults(func=_cmd_calibrate_m0)
 
     s = sub.add_parser("scenarios", help="write a top-down map (PNG) of each distribution-shift "
                        "scenario and print its key numbers", parents=[plug])

@@ -14,6 +14,8 @@ module                 what it holds
 ``es_residual``        :class:`ESResidualController`: the policy's action + delta_t
 ``es_rescue``          :class:`ESRescueController`: the policy until its progress fails,
                        then bounded ES inside a trust region
+``adapt``              :class:`AdaptedController`: any controller with an actuation-
+                       adaptation law (:class:`ActuationID`) correcting its command
 =====================  ==============================================================
 
 Controllers are built by name with :func:`make_controller`; :data:`REGISTRY` is the one
@@ -27,6 +29,11 @@ reproduce, the sweep and the atlas iterate over the registry and ask its
 :class:`ControllerSpec`, never its name.
 :data:`BASELINE` (RL-only) and :data:`METHOD` (the paper's one-way ES-DRL) are the two
 entries that comparisons are measured against.
+
+:func:`compose` makes ``<inner>+<law>`` of any registered controller and any adaptation law
+of :data:`esdrl.control.adapt.LAWS` (``rl+id``, ``es-rescue+id`` are registered here); a
+composed entry is left out of the atlas's and reproduce's default controllers
+(``in_atlas=False``, :func:`default_controllers`) until it is asked for by name.
 """
 
 from __future__ import annotations
@@ -36,6 +43,15 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any, Literal
 
+from esdrl.control.adapt import (
+    LAWS,
+    ActuationID,
+    AdaptationLaw,
+    AdaptedController,
+    AdaptedParams,
+    IDParams,
+    law_spec,
+)
 from esdrl.control.base import (
     ACTION_DIM,
     GRIPPER_CLOSED,
@@ -61,11 +77,16 @@ __all__ = [
     "CONTROLLERS",
     "DEFAULT_REACQUIRE_AFTER",
     "GRIPPER_CLOSED",
+    "LAWS",
     "METHOD",
     "READINGS",
     "REGISTRY",
     "SWITCH_SIGNAL",
     "ActionES",
+    "ActuationID",
+    "AdaptationLaw",
+    "AdaptedController",
+    "AdaptedParams",
     "Controller",
     "ControllerParams",
     "ControllerSpec",
@@ -75,6 +96,7 @@ __all__ = [
     "ESParams",
     "ESRescueController",
     "ESResidualController",
+    "IDParams",
     "OffsetES",
     "OffsetESParams",
     "PolicyFn",
@@ -83,8 +105,10 @@ __all__ = [
     "RescueSupervisor",
     "Supervisor",
     "beta_switch",
+    "compose",
     "controller_names",
     "controller_spec",
+    "default_controllers",
     "info_needs",
     "make_controller",
     "reacquire_switch",
@@ -98,7 +122,7 @@ __all__ = [
 #: steps and 87% of them last <= 10 steps (p95 14, max 30), so 10 rides out the flicker.
 DEFAULT_REACQUIRE_AFTER = 10
 
-ControllerParams = ESParams | OffsetESParams | RescueParams
+ControllerParams = ESParams | OffsetESParams | RescueParams | AdaptedParams
 Builder = Callable[[PolicyFn | None, Any, str, int], Controller]
 
 
@@ -116,7 +140,8 @@ class ControllerSpec:
     build: Builder
     """(policy, params, task, reacquire_after) -> controller."""
     settings_kind: str | None
-    params_type: type[ESParams] | type[OffsetESParams] | type[RescueParams] | None
+    params_type: (type[ESParams] | type[OffsetESParams] | type[RescueParams]
+                  | type[AdaptedParams] | None)
     needs_policy: bool = True
     """It runs the policy (every controller but ES-only); one without runs once per cell
     of the atlas, not once per policy rung."""
@@ -149,11 +174,37 @@ class ControllerSpec:
     those episodes, and no other controller's. None: 1 for the package's controllers; a
     plugin's is then a digest of the file that defines its ``build``
     (:func:`esdrl.plugins.code_revision`), so editing it recomputes its episodes."""
+    in_atlas: bool = True
+    """Run by ``esdrl atlas`` and ``esdrl reproduce`` when no controllers are named
+    (:func:`default_controllers`); False keeps a new entry out of the committed plans until
+    it is asked for by name."""
+    inner: str | None = None
+    """A composed controller (:func:`compose`): the registered controller it wraps ..."""
+    law: str | None = None
+    """... and the kind of its adaptation law (:data:`esdrl.control.adapt.LAWS`); its
+    parameters are then :class:`~esdrl.control.adapt.AdaptedParams` (the inner's and the
+    law's), and the law's calibration enters its episodes' keys (:meth:`key_data`)."""
+
+    @property
+    def takes_params(self) -> bool:
+        """It takes parameters (ES parameters, or a composed controller's)."""
+        return self.params_type is not None
 
     @property
     def uses_es(self) -> bool:
-        """It runs bounded ES (it takes ES parameters)."""
+        """It runs bounded ES (it takes ES parameters; a composed controller: its inner
+        one does, or its law is ES)."""
+        if self.inner is not None:
+            return controller_spec(self.inner).uses_es or law_spec(str(self.law)).uses_es
         return self.params_type is not None
+
+    def key_data(self, task: str) -> dict[str, Any] | None:
+        """What the controller reads besides its parameters that enters its episodes' key
+        (a composed controller's law calibration, e.g. M0); None for the others."""
+        if self.law is None:
+            return None
+        kd = law_spec(self.law).key_data
+        return None if kd is None else {self.law: dict(kd(task))}
 
     @property
     def es_with_policy(self) -> bool:
@@ -200,7 +251,7 @@ def register(spec: ControllerSpec, *, replace: bool = False) -> ControllerSpec:
     if not callable(spec.build):
         raise TypeError(f"controller {spec.name!r}: build must be callable (policy, params, "
                         f"task, reacquire_after) -> controller, got {spec.build!r}")
-    if spec.params_type is not None and spec.settings_kind is None:
+    if spec.params_type is not None and spec.settings_kind is None and spec.law is None:
         raise ValueError(f"controller {spec.name!r} takes ES parameters, so it needs a "
                          "settings_kind (whose ES setting it reads, e.g. 'es-drl')")
     old = _REGISTRY.get(spec.name)
@@ -221,6 +272,12 @@ def register(spec: ControllerSpec, *, replace: bool = False) -> ControllerSpec:
 def controller_names() -> tuple[str, ...]:
     """Every registered controller's name, in report order (plugins' included)."""
     return tuple(_REGISTRY)
+
+
+def default_controllers() -> tuple[str, ...]:
+    """The controllers ``esdrl atlas`` and ``esdrl reproduce`` run when none are named:
+    every registered one with ``in_atlas`` (the composed ones are not, yet)."""
+    return tuple(n for n, s in _REGISTRY.items() if s.in_atlas)
 
 
 for _spec in (
@@ -304,10 +361,50 @@ def make_controller(
     switch_signal(task)  # validates task
     if spec.params_type is not None:
         if params is None:
-            params = spec.params_type()
+            params = (spec.params_type() if spec.law is None
+                      else AdaptedParams(law=spec.law))
         elif not isinstance(params, spec.params_type):
             raise TypeError(f"controller {name!r} needs {spec.params_type.__name__}, got "
                             f"{type(params).__name__}")
     if spec.needs_policy and policy is not None:
         check_policy_task(policy, task)  # policies carry their task in meta
     return spec.build(policy, params, task, reacquire_after)
+
+
+def compose(inner: str, law: str, *, in_atlas: bool = False, replace: bool = False
+            ) -> ControllerSpec:
+    """Register ``<inner>+<law>``: the registered controller ``inner`` with the adaptation
+    law of kind ``law`` on its command (:class:`~esdrl.control.adapt.AdaptedController`).
+
+    What it is (policy, switch, hand-over, re-acquisition, info needs) is the inner
+    controller's; its parameters are an :class:`~esdrl.control.adapt.AdaptedParams` holding
+    the inner controller's (checked against its type) and the law's.
+    """
+    ispec = controller_spec(inner)
+    if ispec.inner is not None:
+        raise ValueError(f"controller {inner!r} is composed already; compose a plain one")
+    lspec = law_spec(law)
+    name = f"{inner}+{law}"
+
+    def build(pol: PolicyFn | None, p: Any, task: str, ra: int) -> Controller:
+        if p is None:
+            p = AdaptedParams(law=law)
+        if not isinstance(p, AdaptedParams) or p.law != law:
+            raise TypeError(f"controller {name!r} needs AdaptedParams of law {law!r}, got {p!r}")
+        if ispec.params_type is None and p.inner is not None:
+            raise TypeError(f"controller {name!r}: {inner!r} takes no parameters, got "
+                            f"{p.inner!r}")
+        ctrl = make_controller(inner, task=task, policy=pol, params=p.inner,
+                               reacquire_after=ra)
+        return AdaptedController(ctrl, lspec.build(p.law_params, task))
+
+    return register(ControllerSpec(
+        name, build, None, AdaptedParams, needs_policy=ispec.needs_policy,
+        has_switch=ispec.has_switch, hands_over_on=ispec.hands_over_on,
+        reacquires=ispec.reacquires, label=f"{ispec.label or inner} + {lspec.label}",
+        needs=ispec.needs, revision=ispec.revision,
+        in_atlas=in_atlas, inner=inner, law=law), replace=replace)
+
+
+compose("rl", "id")
+compose("es-rescue", "id")

@@ -188,7 +188,7 @@ class EpisodeJob:
     def config(self) -> dict[str, Any]:
         """The full config of the episode (what the hash covers), JSON-serialisable."""
         spec = controller_spec(self.controller)
-        uses_es = spec.uses_es
+        takes_params = spec.takes_params
         runs_policy = spec.needs_policy and self.policy is not None
         if runs_policy:
             # The forward pass is part of what an episode computes: a new one is new episodes.
@@ -201,7 +201,7 @@ class EpisodeJob:
             "controller": self.controller,
             # The setting itself, not the settings table's version: a new version recomputes
             # the episodes whose setting changed, and no others.
-            "es": self.params.to_dict() if uses_es and self.params is not None else None,
+            "es": self.params.to_dict() if takes_params and self.params is not None else None,
             "controller_revision": spec.revision if spec.revision is not None else 1,
             "reacquire_after": self.reacquire_after if spec.reacquires else None,
             "switch_signal": switch_signal(self.task),
@@ -209,8 +209,17 @@ class EpisodeJob:
             "policy": self.policy.to_dict() if runs_policy and self.policy else None,
             "policy_forward": POLICY_FORWARD if runs_policy else None,
             **self._code_revisions(spec),
+            **self._controller_data(spec),
             **dict(self.extra),
         }
+
+    def _controller_data(self, spec: ControllerSpec) -> dict[str, Any]:
+        """``{"controller_data": ...}``: what a composed controller's law reads besides its
+        parameters (its calibration, e.g. M0: :meth:`ControllerSpec.key_data`), so a new
+        calibration recomputes its episodes; empty, so absent, for every other controller,
+        whose keys stay what they were."""
+        data = spec.key_data(self.task)
+        return {} if data is None else {"controller_data": data}
 
     def _code_revisions(self, spec: ControllerSpec) -> dict[str, Any]:
         """``{"code": {component: revision}}`` for the code of the episode that is not the
@@ -221,10 +230,13 @@ class EpisodeJob:
         from esdrl.plugins import code_revision
 
         code = code_revisions(self.env.name, [w for w, _ in self.env.wrappers])
-        if spec.revision is None:
-            r = code_revision(spec.build, what=f"controller {spec.name!r}")
-            if r is not None:
-                code[f"controller {spec.name}"] = r
+        # a composed controller runs its inner one's code too (a plugin's: its digest)
+        specs = [spec] if spec.inner is None else [spec, controller_spec(spec.inner)]
+        for s in specs:
+            if s.revision is None:
+                r = code_revision(s.build, what=f"controller {s.name!r}")
+                if r is not None:
+                    code[f"controller {s.name}"] = r
         return {"code": code} if code else {}
 
     def config_hash(self) -> str:

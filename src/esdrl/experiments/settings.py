@@ -29,10 +29,12 @@ from collections.abc import Mapping
 from types import MappingProxyType
 from typing import Any
 
-from esdrl.control import ControllerParams, controller_spec
+from esdrl.control import AdaptedParams, ControllerParams, controller_spec
+from esdrl.control.adapt import law_spec
 from esdrl.control.es_action import REF_DT, REF_OMEGAS
 
 __all__ = [
+    "ADAPT_SETTINGS",
     "ALT_READING_SETTINGS",
     "ES_SETTINGS",
     "ES_SETTINGS_VERSION",
@@ -170,12 +172,29 @@ ALT_READING_SETTINGS: Mapping[str, Mapping[str, Any]] = MappingProxyType({
 })
 
 
+#: An adaptation law's setting per settings key and law kind (esdrl.control.adapt.LAWS):
+#: none chosen yet, so every composed controller (``rl+id``, ``es-rescue+id``) runs its
+#: law's defaults until a sweep on the tuning families and sweep seeds fills this in.
+ADAPT_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({})
+
+
 def es_params(
     settings_key: str, controller: str,
     settings: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None,
+    adapt: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None,
 ) -> ControllerParams | None:
-    """The ES parameters of ``controller`` in scenario ``settings_key`` (None for RL-only)."""
+    """The ES parameters of ``controller`` in scenario ``settings_key`` (None for RL-only);
+    for a composed controller, its inner controller's and its law's (``adapt``, default
+    :data:`ADAPT_SETTINGS`; a key or law without one: the law's defaults)."""
     spec = controller_spec(controller)
+    if spec.inner is not None and spec.law is not None:
+        inner = es_params(settings_key, spec.inner, settings)
+        lspec = law_spec(spec.law)
+        table = ADAPT_SETTINGS if adapt is None else adapt
+        chosen = table.get(settings_key, {}).get(spec.law)
+        return AdaptedParams(
+            inner=inner if not isinstance(inner, AdaptedParams) else None, law=spec.law,
+            law_params=None if chosen is None else lspec.params_type.from_dict(chosen))
     if spec.settings_kind is None:
         return None
     table = ES_SETTINGS if settings is None else settings

@@ -26,6 +26,7 @@ from esdrl.control import (
     REGISTRY,
     controller_names,
     controller_spec,
+    default_controllers,
 )
 from esdrl.experiments.atlas.rungs import policy_rungs, shipped_rung
 from esdrl.experiments.episode import EnvSpec
@@ -76,8 +77,9 @@ class AtlasConfig(RecipeConfig):
     """Fewer seeds, rungs (:data:`QUICK_RUNGS`) and shorter horizons."""
     families: tuple[str, ...] | None = None
     """Families to run (default all, :func:`~esdrl.experiments.families.family_names`)."""
-    controllers: tuple[str, ...] = field(default_factory=controller_names)
-    """Default: every registered controller (a plugin's included)."""
+    controllers: tuple[str, ...] = field(default_factory=default_controllers)
+    """Default: every registered controller with ``in_atlas`` (a plugin's included; the
+    composed ones, ``rl+id`` etc., only when named)."""
     ladder: str | None = None
     """Folder searched for ``rung.json`` (default the package's policies folder)."""
     rungs: tuple[str, ...] | None = None
@@ -200,7 +202,7 @@ def plan_atlas(cfg: AtlasConfig, out: Path) -> AtlasPlan:
         for rank, sev in enumerate(fam.severities):
             for c in cfg.controllers:
                 spec = controller_spec(c)
-                params = es_params(fam.settings_key, c) if spec.uses_es else None
+                params = es_params(fam.settings_key, c) if spec.takes_params else None
                 for rung in rungs[fam.task] if spec.needs_policy else [None]:
                     ref = refs[(fam.task, rung.name)] if rung is not None else None
                     for s in seeds:

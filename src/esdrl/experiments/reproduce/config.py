@@ -12,7 +12,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from esdrl.control import DEFAULT_REACQUIRE_AFTER, REGISTRY, controller_names
+from esdrl.control import (
+    DEFAULT_REACQUIRE_AFTER,
+    REGISTRY,
+    controller_names,
+    default_controllers,
+)
 from esdrl.experiments.recipe import RecipeConfig, refuse_duplicates
 from esdrl.experiments.settings import ES_SETTINGS, ES_SETTINGS_VERSION
 from esdrl.experiments.specs import EXPERIMENTS
@@ -30,8 +35,9 @@ class ReproduceConfig(RecipeConfig):
     quick: bool = False
     """Fewer seeds and shorter horizons (specs' quick column)."""
     experiments: tuple[str, ...] = EXPERIMENTS
-    controllers: tuple[str, ...] = field(default_factory=controller_names)
-    """Default: every registered controller (a plugin's included)."""
+    controllers: tuple[str, ...] = field(default_factory=default_controllers)
+    """Default: every registered controller with ``in_atlas`` (a plugin's included; the
+    composed ones, ``rl+id`` etc., only when named)."""
     policy_push: str | None = None
     """Policy for push, any policy argument (:mod:`esdrl.rl.loaders`); default the shipped
     one."""

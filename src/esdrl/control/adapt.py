@@ -1,0 +1,617 @@
+"""Actuation adaptation: estimate the map from command to gripper motion, correct the command.
+
+Any controller's Cartesian command u_t = a_t[:3] moves the gripper by
+
+    d_t = (p_{t+1} - p_t) / DT,   DT = 0.05 (the env's 5 cm per action unit),   d_t ~ M u_t
+
+(eq. plant), p = obs["observation"][:3] the gripper position. On the nominal plant M = M0,
+calibrated per task from nominal episodes (:func:`load_m0`, ``esdrl calibrate-m0``,
+M0 ~ diag(0.63, 0.63, 0.5-0.6)). A rotated, reversed, reflected or weakened action frame is
+another M. An :class:`AdaptationLaw` watches (u_t, d_t) and proposes a correction C_t; the
+:class:`AdaptedController` sends the wrapped controller's action a_t as
+
+    a_cmd[:3] = C_t a_t[:3] / max(1, |C_t a_t[:3]|_inf),   a_cmd[3] = a_t[3]       (eq. cmd)
+
+scaled as a whole (clipping axis by axis would turn the direction), the gripper channel
+passing through. While the law proposes nothing (C_t = None) a_cmd = a_t, bit for bit.
+
+The identification law (:class:`ActuationID`, parameters :class:`IDParams`) runs two
+recursive least-squares estimates of M with forgetting lambda and a prior of weight p0 at M0:
+
+* similarity model, relative to M0: M_sim = S(w, h) M0 with S(w, h) = [[Re w, -Im w, 0],
+  [Im w, Re w, 0], [0, 0, h]]: w = g e^{i phi} (a rotation about z and a gain in the table
+  plane, as a complex number), h a gain in z. With v = M0 u (the nominal motion), in complex
+  numbers v_xy = v_x + i v_y,
+
+      N <- lambda N + d_xy conj(v_xy),  S <- lambda S + |v_xy|^2,
+      w = (N + p0 gamma) / (S + p0 gamma),  gamma = ||M0||_F^2 / 3,
+      N_z <- lambda N_z + d_z v_z,  S_z <- lambda S_z + v_z^2,
+      h = (N_z + p0 gamma) / (S_z + p0 gamma)                                  (eq. sim)
+
+  (gamma puts the prior's weight p0 in units of |u|^2, as in the full model below);
+* full model: M_full = (B + p0 M0)(A + p0 I)^{-1},  A <- lambda A + u u^T,
+  B <- lambda B + d u^T, row by row: the z row has its own A_z (eq. full).
+
+A sample (u_t, d_t) counts only with excitation, |u_t| >= u_min, and inside the free
+workspace: p_t and p_{t+1} inside the verified reach box (:data:`esdrl.envs.scenario_base.REACH`)
+shrunk by ``reach_margin`` (at its limits the arm falls short of the command). A sample
+pressing into the table (p_z <= TABLE_TOP_Z + ``table_clearance`` while u_z < 0, with
+:data:`~esdrl.envs.scenario_base.TABLE_TOP_Z` the table top) updates the xy part only
+(h, and the z row of the full model, skip it).
+
+Choice, per step: each model's one-step prediction error on the sample, before it updates,
+is averaged e <- lambda_e e + (1 - lambda_e) |d - M_hat u|; the full model is used while
+e_full < ``full_ratio`` e_sim (it can represent a reflection, the similarity model cannot;
+on a command in one direction it is rank-deficient and keeps M0's columns elsewhere).
+
+Step change: once the estimate has learnt (``arm_after`` counted samples since it started),
+``reset_after`` samples in a row that both models mispredict,
+|d - M_hat u| > rel |M_hat u| + abs (``resid_rel``, ``resid_abs``) for M_hat = M_sim and
+M_full, mean the plant changed: the statistics restart from those samples alone
+(eq. reset). (One model alone mispredicting may just be the wrong model: the similarity
+model cannot represent a reflection.)
+
+Correction and guard: with E_t the forgetting sum of |u|^2 over counted samples and
+Q = M_hat M0^{-1},
+
+    C_t = M_hat^{-1} M0 = Q^{-1}                                                  (eq. corr)
+
+engaged when E_t >= s_min, sigma_min(Q) >= sigma_min and ||Q - I||_2 > engage; once engaged
+it stays engaged until ||Q - I||_2 < release (< engage), sigma_min(Q) < sigma_min or a
+reset (hysteresis). Near M0 the law is silent: the wrapped controller's actions pass as
+they are.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import deque
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from types import MappingProxyType
+from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
+
+import numpy as np
+
+from esdrl.control.base import Controller, FloatArray, Obs, as_action
+from esdrl.control.es_action import ESParams
+from esdrl.control.es_offset import OffsetESParams
+from esdrl.control.es_rescue import RescueParams
+
+if TYPE_CHECKING:
+    from esdrl.envs.scenario_base import ReachBox
+
+__all__ = [
+    "DT",
+    "LAWS",
+    "M0_DIR",
+    "M0_FORMAT",
+    "MODELS",
+    "ActuationID",
+    "AdaptationLaw",
+    "AdaptedController",
+    "AdaptedParams",
+    "IDParams",
+    "LawSpec",
+    "command",
+    "law_spec",
+    "load_m0",
+    "m0_record",
+    "read_m0",
+    "register_law",
+]
+
+#: Seconds per step in d_t = (p_{t+1} - p_t) / DT (eq. plant): 0.05, the env's 5 cm of
+#: mocap motion per action unit, so that M0 is of order 1.
+DT = 0.05
+#: Where the calibrated nominal maps live, one ``<task>.json`` per task (package data).
+M0_DIR = Path(__file__).resolve().parent / "m0"
+#: The version of the M0 file's layout; a file of another format is refused.
+M0_FORMAT = 1
+#: What ``esdrl calibrate-m0`` writes into every M0 file: a file without it is not esdrl's.
+M0_WRITER = "esdrl calibrate-m0"
+MODELS = ("hybrid", "similarity", "full")
+Model = Literal["hybrid", "similarity", "full"]
+
+
+@runtime_checkable
+class AdaptationLaw(Protocol):
+    """An online law that watches the command and the realised motion and corrects the
+    command (module docstring)."""
+
+    name: str
+
+    def reset(self, obs: Obs, info: Mapping[str, Any]) -> None:
+        """Start an episode from its first observation and info."""
+
+    def observe(self, u: FloatArray, obs: Obs, info: Mapping[str, Any]) -> None:
+        """u: the Cartesian command (3,) actually sent at the last step (after any
+        correction); obs/info: what the env returned after that step. The gripper
+        position is obs["observation"][:3]; d_t = (p_{t+1} - p_t) / 0.05."""
+
+    def correction(self) -> FloatArray | None:
+        """C_t, a 3x3 matrix: the wrapped controller's Cartesian action a[:3] is sent as
+        C_t a[:3], then the whole 3-vector scaled by 1/max(1, |.|_inf) (never clipped per
+        axis). None: not engaged: the wrapped controller's action passes bit for bit."""
+
+
+def command(a: FloatArray, c: FloatArray | None) -> FloatArray:
+    """Eq. (cmd): the action sent for the wrapped controller's ``a`` under correction ``c``
+    (``a`` itself, the same object, when ``c`` is None).
+
+    >>> command(np.array([0.5, 0.0, 0.2, 1.0]), np.array([[0, 4.0, 0], [-4.0, 0, 0], [0, 0, 1]]))
+    array([ 0. , -1. ,  0.1,  1. ])
+    """
+    if c is None:
+        return a
+    out = np.array(a, dtype=np.float64)
+    v = c @ out[:3]
+    out[:3] = v / max(1.0, float(np.max(np.abs(v))))
+    return out
+
+
+class AdaptedController:
+    """Any controller with an adaptation law on its Cartesian command (eq. cmd).
+
+    Its ``beta`` is the wrapped controller's; the gripper channel a[3] passes through; when
+    the law proposes no correction the wrapped controller's action is returned as it is.
+    """
+
+    def __init__(self, inner: Controller, law: AdaptationLaw) -> None:
+        self.inner = inner
+        self.law = law
+        self.name = f"{inner.name}+{law.name}"
+        self._sent: FloatArray | None = None
+        #: Steps of this episode whose action the law corrected.
+        self.engaged_steps = 0
+
+    @property
+    def beta(self) -> int:
+        return self.inner.beta
+
+    def reset(self, obs: Obs, info: Mapping[str, Any]) -> None:
+        self.inner.reset(obs, info)
+        self.law.reset(obs, info)
+        self._sent = None
+        self.engaged_steps = 0
+
+    def act(self, obs: Obs, info: Mapping[str, Any]) -> FloatArray:
+        if self._sent is not None:
+            self.law.observe(self._sent[:3], obs, info)
+        a = self.inner.act(obs, info)
+        c = self.law.correction()
+        if c is not None:
+            self.engaged_steps += 1
+            a = as_action(command(a, c))
+        self._sent = a
+        return a
+
+
+# -- parameters ------------------------------------------------------------------------------
+def _num(name: str, v: Any, *, low: float | None = None, high: float | None = None,
+         strict_low: bool = False, strict_high: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise ValueError(f"IDParams.{name} must be a finite number, got {v!r}")
+    if low is not None and (v < low or (strict_low and v == low)):
+        raise ValueError(f"IDParams.{name} must be {'>' if strict_low else '>='} {low:g}, "
+                         f"got {v!r}")
+    if high is not None and (v > high or (strict_high and v == high)):
+        raise ValueError(f"IDParams.{name} must be {'<' if strict_high else '<='} {high:g}, "
+                         f"got {v!r}")
+    return float(v)
+
+
+@dataclass(frozen=True)
+class IDParams:
+    """The identification law's parameters (module docstring; validated at construction).
+
+    Defaults: the prototype's (``../shared/FACTS.md``, "Adapting to the plant"), a starting
+    point until a sweep chooses them.
+
+    >>> IDParams(release=0.5, engage=0.4)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    ValueError: IDParams.release must be < engage (0.4), got 0.5
+    """
+
+    model: Model = "hybrid"
+    """Which estimate corrects: both, chosen per step by prediction error, or one alone."""
+    lam: float = 0.85
+    """Forgetting factor lambda of both estimates (0 < lambda <= 1)."""
+    p0: float = 0.5
+    """Weight of the prior at M0 (in units of |u|^2)."""
+    u_min: float = 0.25
+    """Excitation: a sample counts only with |u| >= u_min (action units)."""
+    reach_margin: float = 0.02
+    """A sample counts only with the gripper this far (m) inside the reach box."""
+    table_clearance: float = 0.03
+    """Gripper z (m) above the table top under which a downward command presses into it."""
+    s_min: float = 1.0
+    """Excitation E (forgetting sum of |u|^2) needed to engage, and to arm the reset."""
+    sigma_min: float = 0.05
+    """Smallest singular value of Q = M_hat M0^-1 to engage (a well-conditioned estimate)."""
+    engage: float = 0.4
+    """Engage when ||Q - I||_2 exceeds this ..."""
+    release: float = 0.25
+    """... and release when it falls below this (hysteresis, < engage)."""
+    full_ratio: float = 0.5
+    """Use the full model while its prediction error is below this times the similarity's."""
+    err_lam: float = 0.85
+    """Forgetting of the averaged prediction errors."""
+    resid_rel: float = 0.6
+    resid_abs: float = 0.1
+    """A sample is surprising when |d - M_hat u| > resid_rel |M_hat u| + resid_abs."""
+    reset_after: int = 2
+    """Surprising samples in a row that restart the estimates (a step change) ..."""
+    arm_after: int = 5
+    """... counted once this many samples have been learnt since the (re)start."""
+
+    def __post_init__(self) -> None:
+        if self.model not in MODELS:
+            raise ValueError(f"IDParams.model must be one of {MODELS}, got {self.model!r}")
+        _num("lam", self.lam, low=0.0, high=1.0, strict_low=True)
+        _num("p0", self.p0, low=0.0, strict_low=True)
+        _num("u_min", self.u_min, low=0.0)
+        _num("reach_margin", self.reach_margin, low=0.0, high=0.1)
+        _num("table_clearance", self.table_clearance, low=0.0, high=0.2)
+        _num("s_min", self.s_min, low=0.0)
+        _num("sigma_min", self.sigma_min, low=0.0, high=1.0, strict_low=True)
+        _num("engage", self.engage, low=0.0, strict_low=True)
+        _num("release", self.release, low=0.0)
+        if self.release >= self.engage:
+            raise ValueError(f"IDParams.release must be < engage ({self.engage:g}), got "
+                             f"{self.release!r}")
+        _num("full_ratio", self.full_ratio, low=0.0)
+        _num("err_lam", self.err_lam, low=0.0, high=1.0, strict_high=True)
+        _num("resid_rel", self.resid_rel, low=0.0)
+        _num("resid_abs", self.resid_abs, low=0.0)
+        for name in ("reset_after", "arm_after"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"IDParams.{name} must be an integer >= 1, got {v!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> IDParams:
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"IDParams: unknown keys {sorted(unknown)}; known {sorted(known)}")
+        return cls(**dict(d))
+
+
+# -- the nominal map M0 ----------------------------------------------------------------------
+def _check_matrix(what: str, m: Any) -> FloatArray:
+    try:
+        a = np.asarray(m, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be a 3x3 matrix of numbers, got {m!r}") from None
+    if a.shape != (3, 3) or not np.all(np.isfinite(a)):
+        raise ValueError(f"{what} must be a finite 3x3 matrix, got {m!r}")
+    if np.linalg.svd(a, compute_uv=False)[-1] < 1e-3:
+        raise ValueError(f"{what} is singular (smallest singular value < 1e-3): {a.tolist()}")
+    return a
+
+
+def m0_record(task: str, m0: FloatArray, provenance: Mapping[str, Any]) -> dict[str, Any]:
+    """The JSON content of an M0 file (what ``esdrl calibrate-m0`` writes)."""
+    return {"format": M0_FORMAT, "writer": M0_WRITER, "task": task,
+            "m0": _check_matrix("m0", m0).tolist(), "provenance": dict(provenance)}
+
+
+def read_m0(path: Path, task: str | None = None) -> FloatArray:
+    """M0 from an M0 file, validated: parsed as JSON data (never executed), of this format,
+    written by esdrl, of ``task`` (when given), a finite, non-singular 3x3 matrix."""
+    try:
+        d = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise ValueError(f"M0 file {path}: not readable JSON ({err})") from None
+    if not isinstance(d, dict) or d.get("writer") != M0_WRITER:
+        raise ValueError(f"M0 file {path}: not written by {M0_WRITER!r}")
+    if d.get("format") != M0_FORMAT:
+        raise ValueError(f"M0 file {path}: format {d.get('format')!r}, this esdrl reads "
+                         f"{M0_FORMAT}")
+    if task is not None and d.get("task") != task:
+        raise ValueError(f"M0 file {path}: task {d.get('task')!r}, wanted {task!r}")
+    if not isinstance(d.get("provenance"), dict):
+        raise ValueError(f"M0 file {path}: no provenance")
+    return _check_matrix(f"M0 file {path}: m0", d.get("m0"))
+
+
+_M0_CACHE: dict[str, FloatArray] = {}
+
+
+def load_m0(task: str) -> FloatArray:
+    """The committed nominal map of ``task`` (``M0_DIR/<task>.json``), read once."""
+    if task not in _M0_CACHE:
+        path = M0_DIR / f"{task}.json"
+        if not path.is_file():
+            raise ValueError(f"no calibrated M0 for task {task!r} ({path}): run "
+                             f"`esdrl calibrate-m0 --task {task}`")
+        _M0_CACHE[task] = read_m0(path, task)
+    return _M0_CACHE[task].copy()
+
+
+# -- the identification law ------------------------------------------------------------------
+def _sim_matrix(w: complex, h: float) -> FloatArray:
+    return np.array([[w.real, -w.imag, 0.0], [w.imag, w.real, 0.0], [0.0, 0.0, h]])
+
+
+class ActuationID:
+    """Identification of M by recursive least squares (module docstring, eqs. sim, full,
+    reset, corr), with its guard."""
+
+    name = "id"
+
+    def __init__(self, params: IDParams, m0: FloatArray, reach: ReachBox | None = None,
+                 table_z: float | None = None) -> None:
+        # The scene's geometry (imported here: esdrl.control does not load MuJoCo).
+        from esdrl.envs.scenario_base import REACH, TABLE_TOP_Z
+
+        reach = REACH if reach is None else reach
+        table_z = TABLE_TOP_Z if table_z is None else table_z
+        self.params = params
+        self.m0 = _check_matrix("m0", m0)
+        self._m0_inv = np.linalg.inv(self.m0)
+        self._gamma = float(np.sum(self.m0 ** 2)) / 3.0  # eq. sim
+        m = params.reach_margin
+        self._lo = np.array(reach.lo) + m
+        self._hi = np.array(reach.hi) - m
+        self._floor = table_z + params.table_clearance
+        self._recent: deque[tuple[FloatArray, FloatArray, bool]] = deque(
+            maxlen=params.reset_after)
+        self.resets = 0
+        self._clear()
+        self._p: FloatArray | None = None
+
+    def _clear(self) -> None:
+        self._n, self._s = 0j, 0.0          # eq. sim, xy: N, S
+        self._nz, self._sz = 0.0, 0.0       # eq. sim, z
+        self._a = np.zeros((3, 3))          # eq. full, xy rows: A
+        self._az = np.zeros((3, 3))         # eq. full, z row: A_z
+        self._b = np.zeros((3, 3))          # eq. full: B
+        self._e = 0.0                       # excitation E
+        self._learnt = 0                    # samples learnt since the (re)start
+        self._err_sim = self._err_full = 0.0
+        self._surprised = 0
+        self._engaged = False
+        self._m_sim = self.m0.copy()
+        self._m_full = self.m0.copy()
+        self._c: FloatArray | None = None
+
+    def reset(self, obs: Obs, info: Mapping[str, Any]) -> None:
+        self._clear()
+        self._recent.clear()
+        self.resets = 0
+        self._p = self._gripper(obs)
+
+    @staticmethod
+    def _gripper(obs: Obs) -> FloatArray:
+        if "observation" not in obs:
+            raise ValueError(f"obs has no 'observation' entry (it has {sorted(obs)}): the "
+                             "adaptation law reads the gripper at obs['observation'][:3]")
+        return np.array(obs["observation"][:3], dtype=np.float64)
+
+    @property
+    def m_hat(self) -> FloatArray:
+        """The estimate in use (the chosen model's)."""
+        return self._m_full if self._uses_full() else self._m_sim
+
+    @property
+    def engaged(self) -> bool:
+        return self._engaged
+
+    def _uses_full(self) -> bool:
+        p = self.params
+        if p.model != "hybrid":
+            return p.model == "full"
+        return self._e > 0 and self._err_full < p.full_ratio * self._err_sim
+
+    def observe(self, u: FloatArray, obs: Obs, info: Mapping[str, Any]) -> None:
+        q = self._gripper(obs)
+        p, self._p = self._p, q
+        if p is None:
+            raise RuntimeError("ActuationID.observe before reset")
+        u = np.asarray(u, dtype=np.float64)[:3]
+        prm = self.params
+        counts, pressing = self.accepts(u, p, q)
+        if not counts:
+            return
+        d = (q - p) / DT  # eq. plant
+        # step change (eq. reset): both estimates, before they learn the sample, mispredict
+        # it (one alone may just be the wrong model: a reflection is no similarity)
+        surprising = all(self._surprising(m, u, d, pressing)
+                         for m in (self._m_sim, self._m_full))
+        self._recent.append((u, d, pressing))
+        if surprising and self._learnt >= prm.arm_after:
+            self._surprised += 1
+        else:
+            self._surprised = 0
+        if self._surprised >= prm.reset_after:
+            recent = list(self._recent)
+            self._clear()
+            self.resets += 1
+            for uu, dd, pr in recent:
+                self._learn(uu, dd, pr)
+        else:
+            self._learn(u, d, pressing)
+        self._guard()
+
+    def _surprising(self, m: FloatArray, u: FloatArray, d: FloatArray, pressing: bool) -> bool:
+        pred = m @ u
+        resid = d - pred
+        if pressing:
+            resid[2] = 0.0
+        prm = self.params
+        return float(np.linalg.norm(resid)) > (prm.resid_rel * float(np.linalg.norm(pred))
+                                               + prm.resid_abs)
+
+    def accepts(self, u: FloatArray, p: FloatArray, q: FloatArray) -> tuple[bool, bool]:
+        """(counts, pressing) of the sample of command ``u`` from gripper position ``p`` to
+        ``q``: it counts with excitation (|u| >= u_min) inside the shrunk reach box in x and
+        y and under its top in z (the table top is its floor: there a sample counts, its z
+        part only when not pressing, u_z < 0 at z <= table top + table_clearance)."""
+        lo, hi = self._lo, self._hi
+        inside = bool(np.all(p[:2] >= lo[:2]) and np.all(p[:2] <= hi[:2]) and p[2] <= hi[2]
+                      and np.all(q[:2] >= lo[:2]) and np.all(q[:2] <= hi[:2]) and q[2] <= hi[2])
+        counts = inside and float(np.linalg.norm(u)) >= self.params.u_min
+        return counts, bool(u[2] < 0 and min(p[2], q[2]) <= self._floor)
+
+    def _learn(self, u: FloatArray, d: FloatArray, pressing: bool) -> None:
+        prm = self.params
+        lam, p0 = prm.lam, prm.p0
+        # one-step prediction errors before the update (the choice of model)
+        rows = slice(0, 2) if pressing else slice(0, 3)
+        e_sim = float(np.linalg.norm((d - self._m_sim @ u)[rows]))
+        e_full = float(np.linalg.norm((d - self._m_full @ u)[rows]))
+        el = prm.err_lam
+        self._err_sim = el * self._err_sim + (1 - el) * e_sim
+        self._err_full = el * self._err_full + (1 - el) * e_full
+        # eq. sim
+        v = self.m0 @ u
+        vxy = complex(v[0], v[1])
+        self._n = lam * self._n + complex(d[0], d[1]) * vxy.conjugate()
+        self._s = lam * self._s + abs(vxy) ** 2
+        pg = p0 * self._gamma
+        w = (self._n + pg) / (self._s + pg)
+        if not pressing:
+            self._nz = lam * self._nz + float(d[2] * v[2])
+            self._sz = lam * self._sz + float(v[2] ** 2)
+        h = (self._nz + pg) / (self._sz + pg)
+        self._m_sim = _sim_matrix(w, h) @ self.m0
+        # eq. full, row by row
+        uu = np.outer(u, u)
+        self._a = lam * self._a + uu
+        self._b[:2] = lam * self._b[:2] + np.outer(d[:2], u)
+        if not pressing:
+            self._az = lam * self._az + uu
+            self._b[2] = lam * self._b[2] + d[2] * u
+        eye = np.eye(3)
+        m = np.empty((3, 3))
+        # M rows = (B + p0 M0) rows (A + p0 I)^-1; A symmetric, so solve the transpose
+        m[:2] = np.linalg.solve(self._a + p0 * eye, (self._b[:2] + p0 * self.m0[:2]).T).T
+        m[2] = np.linalg.solve(self._az + p0 * eye, self._b[2] + p0 * self.m0[2])
+        self._m_full = m
+        self._e = lam * self._e + float(u @ u)
+        self._learnt += 1
+
+    def _guard(self) -> None:
+        """Engage/release with hysteresis (module docstring) and compute C = Q^-1."""
+        prm = self.params
+        q = self.m_hat @ self._m0_inv
+        sv = np.linalg.svd(q, compute_uv=False)
+        dist = float(np.linalg.norm(q - np.eye(3), 2))
+        ok = self._e >= prm.s_min and float(sv[-1]) >= prm.sigma_min
+        if self._engaged:
+            self._engaged = ok and dist >= prm.release
+        else:
+            self._engaged = ok and dist > prm.engage
+        self._c = np.linalg.inv(q) if self._engaged else None  # eq. corr
+
+    def correction(self) -> FloatArray | None:
+        return self._c
+
+
+# -- laws by kind, and the parameters of a composed controller -------------------------------
+@dataclass(frozen=True)
+class LawSpec:
+    """One adaptation law a controller can be composed with (``esdrl.control.compose``)."""
+
+    kind: str
+    """Short name: the composed controller is ``<inner>+<kind>``."""
+    params_type: type[Any]
+    """Its parameters: a frozen dataclass with ``to_dict``/``from_dict``."""
+    build: Callable[[Any, str], AdaptationLaw]
+    """(params, task) -> a fresh law."""
+    label: str
+    """Shown after the inner controller's label in reports (``RL-only + ID``)."""
+    key_data: Callable[[str], Mapping[str, Any]] | None = None
+    """task -> data the law reads besides its parameters (a calibration), which then enters
+    every episode's key."""
+    uses_es: bool = False
+    """The law is bounded ES (a composed controller with it then counts as using ES)."""
+
+
+_LAWS: dict[str, LawSpec] = {}
+#: kind -> law, read-only (:func:`register_law` adds to it).
+LAWS: Mapping[str, LawSpec] = MappingProxyType(_LAWS)
+
+
+def register_law(spec: LawSpec, *, replace: bool = False) -> LawSpec:
+    if not isinstance(spec.kind, str) or not spec.kind or "+" in spec.kind or "," in spec.kind:
+        raise ValueError(f"law kind must be a non-empty string without '+' or ',', got "
+                         f"{spec.kind!r}")
+    if spec.kind in _LAWS and not replace:
+        raise ValueError(f"adaptation law {spec.kind!r} is already registered")
+    _LAWS[spec.kind] = spec
+    return spec
+
+
+def law_spec(kind: str) -> LawSpec:
+    if kind not in _LAWS:
+        raise ValueError(f"adaptation law must be one of {sorted(_LAWS)}, got {kind!r}")
+    return _LAWS[kind]
+
+
+#: The inner controllers' parameter types, by name (how :class:`AdaptedParams` reads them).
+_INNER_TYPES: Mapping[str, type[ESParams] | type[OffsetESParams] | type[RescueParams]] = {
+    t.__name__: t for t in (ESParams, OffsetESParams, RescueParams)}
+
+
+@dataclass(frozen=True)
+class AdaptedParams:
+    """A composed controller's parameters: the inner controller's (None for one without,
+    e.g. RL-only) and its adaptation law's, of kind ``law``."""
+
+    inner: ESParams | OffsetESParams | RescueParams | None = None
+    law: str = "id"
+    law_params: Any = None
+    """The law's parameters (None: its type's defaults)."""
+
+    def __post_init__(self) -> None:
+        spec = law_spec(self.law)
+        if self.law_params is None:
+            object.__setattr__(self, "law_params", spec.params_type())
+        elif not isinstance(self.law_params, spec.params_type):
+            raise ValueError(f"AdaptedParams.law_params must be {spec.params_type.__name__} "
+                             f"for law {self.law!r}, got {self.law_params!r}")
+        if self.inner is not None and not isinstance(self.inner, tuple(_INNER_TYPES.values())):
+            raise ValueError(f"AdaptedParams.inner must be one of {sorted(_INNER_TYPES)} or "
+                             f"None, got {self.inner!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"inner": None if self.inner is None else self.inner.to_dict(),
+                "inner_type": None if self.inner is None else type(self.inner).__name__,
+                "law": self.law, "law_params": self.law_params.to_dict()}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> AdaptedParams:
+        known = {"inner", "inner_type", "law", "law_params"}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"AdaptedParams: unknown keys {sorted(unknown)}; known "
+                             f"{sorted(known)}")
+        law = str(d.get("law", "id"))
+        spec = law_spec(law)
+        inner = None
+        if d.get("inner") is not None:
+            t = d.get("inner_type")
+            if t not in _INNER_TYPES:
+                raise ValueError(f"AdaptedParams.inner_type must be one of "
+                                 f"{sorted(_INNER_TYPES)}, got {t!r}")
+            inner = _INNER_TYPES[str(t)].from_dict(d["inner"])
+        lp = d.get("law_params")
+        return cls(inner=inner, law=law,
+                   law_params=None if lp is None else spec.params_type.from_dict(lp))
+
+
+def _m0_key(task: str) -> Mapping[str, Any]:
+    return {"m0": load_m0(task).tolist()}
+
+
+register_law(LawSpec(
+    "id", IDParams, lambda p, task: ActuationID(p, load_m0(task)), "ID", key_data=_m0_key))
