@@ -9,7 +9,9 @@ so their act() is RL's plus the ES step; ES-DRL calls the policy only until t_c.
     python benchmarks/controller_overhead.py [--steps 3000] [--policy DIR]
 
 All controllers act on the same push episodes (seeded resets every 50 steps); the env step
-is timed in the same loop. The policy defaults to the shipped push policy.
+is timed in the same loop. The policy defaults to the shipped push policy. A composed
+controller (``rl+id``: RL-only with the actuation-identification law) is printed beside its
+inner one with the ratio of their act() costs, and of act() plus the env step.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import numpy as np
 import torch
 
 import esdrl  # noqa: F401  (registers the envs)
-from esdrl.control import CONTROLLERS, make_controller
+from esdrl.control import CONTROLLERS, REGISTRY, make_controller
 from esdrl.experiments.settings import es_params
 from esdrl.rl import load_policy, pretrained_policy
 
@@ -88,10 +90,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--policy", default=None, help="push policy folder (default: shipped)")
+    ap.add_argument("--controllers", default=None,
+                    help="comma-separated names (default: every registered controller)")
     args = ap.parse_args()
     torch.set_num_threads(1)
     policy = load_policy(args.policy) if args.policy else pretrained_policy("push")
-    rows = {name: measure(name, policy, args.steps) for name in CONTROLLERS}
+    names = args.controllers.split(",") if args.controllers else list(CONTROLLERS)
+    rows = {name: measure(name, policy, args.steps) for name in names}
     env_us = float(np.mean([r["env"] for r in rows.values()]))
     print(f"env step (esdrl/FetchPush-v0, mean over all runs): {env_us:8.1f} us")
     print(f"{'controller':18s} {'act()':>9s} {'policy':>9s} {'ES step':>9s} {'superv.':>9s} "
@@ -102,6 +107,15 @@ def main() -> None:
               f"{r['supervisor']:7.1f}us {own:7.1f}us {r['act'] / env_us:7.1%} "
               f"{own / env_us:7.1%} {r['policy_calls']:18.2f}")
     print("own = act() minus the policy forward (ES, supervisor and glue); target own/env <= 10%")
+    # A composed controller (an adaptation law on an inner one, esdrl.control.compose) beside
+    # its inner one, on the same nominal episodes: the issue's target is <= 1.25x.
+    for name, r in rows.items():
+        inner = REGISTRY[name].inner
+        if inner is not None and inner in rows:
+            base = rows[inner]
+            print(f"{name} vs {inner}: act() {r['act']:.1f} us vs {base['act']:.1f} us "
+                  f"(x{r['act'] / base['act']:.3f}); act()+env step "
+                  f"x{(r['act'] + r['env']) / (base['act'] + base['env']):.3f}")
 
 
 if __name__ == "__main__":

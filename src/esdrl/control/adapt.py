@@ -337,8 +337,75 @@ def load_m0(task: str) -> FloatArray:
 
 
 # -- the identification law ------------------------------------------------------------------
-def _sim_matrix(w: complex, h: float) -> FloatArray:
-    return np.array([[w.real, -w.imag, 0.0], [w.imag, w.real, 0.0], [0.0, 0.0, h]])
+# 3-vectors as tuples and 3x3 matrices as row-major 9-tuples of floats: the law runs every
+# step, and for 3x3 algebra plain floats cost a fraction of NumPy's per-call overhead.
+Vec = tuple[float, float, float]
+Mat = tuple[float, ...]
+_EYE: Mat = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+
+
+def _mv(m: Mat, v: Vec) -> Vec:
+    return (m[0] * v[0] + m[1] * v[1] + m[2] * v[2],
+            m[3] * v[0] + m[4] * v[1] + m[5] * v[2],
+            m[6] * v[0] + m[7] * v[1] + m[8] * v[2])
+
+
+def _vm(v: Vec, m: Mat) -> Vec:
+    """The row vector v times m."""
+    return (v[0] * m[0] + v[1] * m[3] + v[2] * m[6],
+            v[0] * m[1] + v[1] * m[4] + v[2] * m[7],
+            v[0] * m[2] + v[1] * m[5] + v[2] * m[8])
+
+
+def _mm(a: Mat, b: Mat) -> Mat:
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
+    return (a0 * b0 + a1 * b3 + a2 * b6, a0 * b1 + a1 * b4 + a2 * b7, a0 * b2 + a1 * b5 + a2 * b8,
+            a3 * b0 + a4 * b3 + a5 * b6, a3 * b1 + a4 * b4 + a5 * b7, a3 * b2 + a4 * b5 + a5 * b8,
+            a6 * b0 + a7 * b3 + a8 * b6, a6 * b1 + a7 * b4 + a8 * b7, a6 * b2 + a7 * b5 + a8 * b8)
+
+
+def _gram_eig_range(m: Mat) -> tuple[float, float]:
+    """(smallest, largest) eigenvalue of m^T m (the squared extreme singular values of m),
+    by the closed form for a symmetric 3x3 matrix (trigonometric solution of its cubic)."""
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = m
+    s00 = a0 * a0 + a3 * a3 + a6 * a6
+    s11 = a1 * a1 + a4 * a4 + a7 * a7
+    s22 = a2 * a2 + a5 * a5 + a8 * a8
+    s01 = a0 * a1 + a3 * a4 + a6 * a7
+    s02 = a0 * a2 + a3 * a5 + a6 * a8
+    s12 = a1 * a2 + a4 * a5 + a7 * a8
+    off = s01 * s01 + s02 * s02 + s12 * s12
+    if off == 0.0:
+        return min(s00, s11, s22), max(s00, s11, s22)
+    q = (s00 + s11 + s22) / 3.0
+    d0, d1, d2 = s00 - q, s11 - q, s22 - q
+    p = math.sqrt((d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * off) / 6.0)
+    # det((S - qI) / p) / 2, clamped against rounding
+    r = (d0 * (d1 * d2 - s12 * s12) - s01 * (s01 * d2 - s12 * s02)
+         + s02 * (s01 * s12 - d1 * s02)) / (2.0 * p ** 3)
+    phi = math.acos(max(-1.0, min(1.0, r))) / 3.0
+    hi = q + 2.0 * p * math.cos(phi)
+    lo = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+    return max(lo, 0.0), hi
+
+
+def _inv(m: Mat) -> Mat:
+    a, b, c, d, e, f, g, h, i = m
+    A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
+    det = a * A + b * B + c * C
+    r = 1.0 / det
+    return (A * r, (c * h - b * i) * r, (b * f - c * e) * r,
+            B * r, (a * i - c * g) * r, (c * d - a * f) * r,
+            C * r, (b * g - a * h) * r, (a * e - b * d) * r)
+
+
+def _norm(v: Vec) -> float:
+    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+
+
+def _sim_matrix(w: complex, h: float) -> Mat:
+    return (w.real, -w.imag, 0.0, w.imag, w.real, 0.0, 0.0, 0.0, h)
 
 
 class ActuationID:
@@ -356,31 +423,31 @@ class ActuationID:
         table_z = TABLE_TOP_Z if table_z is None else table_z
         self.params = params
         self.m0 = _check_matrix("m0", m0)
-        self._m0_inv = np.linalg.inv(self.m0)
+        self._m0: Mat = tuple(float(x) for x in self.m0.reshape(-1))
+        self._m0_inv: Mat = _inv(self._m0)
         self._gamma = float(np.sum(self.m0 ** 2)) / 3.0  # eq. sim
         m = params.reach_margin
-        self._lo = np.array(reach.lo) + m
-        self._hi = np.array(reach.hi) - m
-        self._floor = table_z + params.table_clearance
-        self._recent: deque[tuple[FloatArray, FloatArray, bool]] = deque(
-            maxlen=params.reset_after)
+        self._lo = tuple(float(v) + m for v in reach.lo)
+        self._hi = tuple(float(v) - m for v in reach.hi)
+        self._floor = float(table_z) + params.table_clearance
+        self._recent: deque[tuple[Vec, Vec, bool]] = deque(maxlen=params.reset_after)
         self.resets = 0
         self._clear()
-        self._p: FloatArray | None = None
+        self._p: Vec | None = None
 
     def _clear(self) -> None:
-        self._n, self._s = 0j, 0.0          # eq. sim, xy: N, S
-        self._nz, self._sz = 0.0, 0.0       # eq. sim, z
-        self._a = np.zeros((3, 3))          # eq. full, xy rows: A
-        self._az = np.zeros((3, 3))         # eq. full, z row: A_z
-        self._b = np.zeros((3, 3))          # eq. full: B
-        self._e = 0.0                       # excitation E
-        self._learnt = 0                    # samples learnt since the (re)start
+        self._n, self._s = 0j, 0.0            # eq. sim, xy: N, S
+        self._nz, self._sz = 0.0, 0.0         # eq. sim, z
+        self._a = [0.0] * 9                   # eq. full, xy rows: A
+        self._az = [0.0] * 9                  # eq. full, z row: A_z
+        self._b = [0.0] * 9                   # eq. full: B
+        self._e = 0.0                         # excitation E
+        self._learnt = 0                      # samples learnt since the (re)start
         self._err_sim = self._err_full = 0.0
         self._surprised = 0
         self._engaged = False
-        self._m_sim = self.m0.copy()
-        self._m_full = self.m0.copy()
+        self._m_sim: Mat = self._m0
+        self._m_full: Mat = self._m0
         self._c: FloatArray | None = None
 
     def reset(self, obs: Obs, info: Mapping[str, Any]) -> None:
@@ -390,15 +457,19 @@ class ActuationID:
         self._p = self._gripper(obs)
 
     @staticmethod
-    def _gripper(obs: Obs) -> FloatArray:
+    def _gripper(obs: Obs) -> Vec:
         if "observation" not in obs:
             raise ValueError(f"obs has no 'observation' entry (it has {sorted(obs)}): the "
                              "adaptation law reads the gripper at obs['observation'][:3]")
-        return np.array(obs["observation"][:3], dtype=np.float64)
+        x = obs["observation"]
+        return (float(x[0]), float(x[1]), float(x[2]))
 
     @property
     def m_hat(self) -> FloatArray:
         """The estimate in use (the chosen model's)."""
+        return np.array(self._m_hat()).reshape(3, 3)
+
+    def _m_hat(self) -> Mat:
         return self._m_full if self._uses_full() else self._m_sim
 
     @property
@@ -416,17 +487,17 @@ class ActuationID:
         p, self._p = self._p, q
         if p is None:
             raise RuntimeError("ActuationID.observe before reset")
-        u = np.asarray(u, dtype=np.float64)[:3]
-        prm = self.params
-        counts, pressing = self.accepts(u, p, q)
+        uu: Vec = (float(u[0]), float(u[1]), float(u[2]))
+        counts, pressing = self._accepts(uu, p, q)
         if not counts:
             return
-        d = (q - p) / DT  # eq. plant
+        d: Vec = ((q[0] - p[0]) / DT, (q[1] - p[1]) / DT, (q[2] - p[2]) / DT)  # eq. plant
+        prm = self.params
         # step change (eq. reset): both estimates, before they learn the sample, mispredict
         # it (one alone may just be the wrong model: a reflection is no similarity)
-        surprising = all(self._surprising(m, u, d, pressing)
-                         for m in (self._m_sim, self._m_full))
-        self._recent.append((u, d, pressing))
+        surprising = (self._surprising(self._m_sim, uu, d, pressing)
+                      and self._surprising(self._m_full, uu, d, pressing))
+        self._recent.append((uu, d, pressing))
         if surprising and self._learnt >= prm.arm_after:
             self._surprised += 1
         else:
@@ -435,82 +506,97 @@ class ActuationID:
             recent = list(self._recent)
             self._clear()
             self.resets += 1
-            for uu, dd, pr in recent:
-                self._learn(uu, dd, pr)
+            for ru, rd, rp in recent:
+                self._learn(ru, rd, rp)
         else:
-            self._learn(u, d, pressing)
+            self._learn(uu, d, pressing)
         self._guard()
 
-    def _surprising(self, m: FloatArray, u: FloatArray, d: FloatArray, pressing: bool) -> bool:
-        pred = m @ u
-        resid = d - pred
-        if pressing:
-            resid[2] = 0.0
+    def _surprising(self, m: Mat, u: Vec, d: Vec, pressing: bool) -> bool:
+        pred = _mv(m, u)
+        rz = 0.0 if pressing else d[2] - pred[2]
+        resid = math.sqrt((d[0] - pred[0]) ** 2 + (d[1] - pred[1]) ** 2 + rz * rz)
         prm = self.params
-        return float(np.linalg.norm(resid)) > (prm.resid_rel * float(np.linalg.norm(pred))
-                                               + prm.resid_abs)
+        return resid > prm.resid_rel * _norm(pred) + prm.resid_abs
 
     def accepts(self, u: FloatArray, p: FloatArray, q: FloatArray) -> tuple[bool, bool]:
         """(counts, pressing) of the sample of command ``u`` from gripper position ``p`` to
         ``q``: it counts with excitation (|u| >= u_min) inside the shrunk reach box in x and
         y and under its top in z (the table top is its floor: there a sample counts, its z
         part only when not pressing, u_z < 0 at z <= table top + table_clearance)."""
-        lo, hi = self._lo, self._hi
-        inside = bool(np.all(p[:2] >= lo[:2]) and np.all(p[:2] <= hi[:2]) and p[2] <= hi[2]
-                      and np.all(q[:2] >= lo[:2]) and np.all(q[:2] <= hi[:2]) and q[2] <= hi[2])
-        counts = inside and float(np.linalg.norm(u)) >= self.params.u_min
-        return counts, bool(u[2] < 0 and min(p[2], q[2]) <= self._floor)
+        return self._accepts(*((float(x[0]), float(x[1]), float(x[2])) for x in (u, p, q)))
 
-    def _learn(self, u: FloatArray, d: FloatArray, pressing: bool) -> None:
+    def _accepts(self, u: Vec, p: Vec, q: Vec) -> tuple[bool, bool]:
+        lo, hi = self._lo, self._hi
+        inside = (lo[0] <= p[0] <= hi[0] and lo[1] <= p[1] <= hi[1] and p[2] <= hi[2]
+                  and lo[0] <= q[0] <= hi[0] and lo[1] <= q[1] <= hi[1] and q[2] <= hi[2])
+        counts = inside and _norm(u) >= self.params.u_min
+        return counts, u[2] < 0 and min(p[2], q[2]) <= self._floor
+
+    def _learn(self, u: Vec, d: Vec, pressing: bool) -> None:
         prm = self.params
         lam, p0 = prm.lam, prm.p0
         # one-step prediction errors before the update (the choice of model)
-        rows = slice(0, 2) if pressing else slice(0, 3)
-        e_sim = float(np.linalg.norm((d - self._m_sim @ u)[rows]))
-        e_full = float(np.linalg.norm((d - self._m_full @ u)[rows]))
         el = prm.err_lam
-        self._err_sim = el * self._err_sim + (1 - el) * e_sim
-        self._err_full = el * self._err_full + (1 - el) * e_full
+        for name, m in (("_err_sim", self._m_sim), ("_err_full", self._m_full)):
+            pr = _mv(m, u)
+            rz = 0.0 if pressing else d[2] - pr[2]
+            e = math.sqrt((d[0] - pr[0]) ** 2 + (d[1] - pr[1]) ** 2 + rz * rz)
+            setattr(self, name, el * getattr(self, name) + (1 - el) * e)
         # eq. sim
-        v = self.m0 @ u
+        v = _mv(self._m0, u)
         vxy = complex(v[0], v[1])
         self._n = lam * self._n + complex(d[0], d[1]) * vxy.conjugate()
-        self._s = lam * self._s + abs(vxy) ** 2
+        self._s = lam * self._s + v[0] * v[0] + v[1] * v[1]
         pg = p0 * self._gamma
         w = (self._n + pg) / (self._s + pg)
         if not pressing:
-            self._nz = lam * self._nz + float(d[2] * v[2])
-            self._sz = lam * self._sz + float(v[2] ** 2)
+            self._nz = lam * self._nz + d[2] * v[2]
+            self._sz = lam * self._sz + v[2] * v[2]
         h = (self._nz + pg) / (self._sz + pg)
-        self._m_sim = _sim_matrix(w, h) @ self.m0
-        # eq. full, row by row
-        uu = np.outer(u, u)
-        self._a = lam * self._a + uu
-        self._b[:2] = lam * self._b[:2] + np.outer(d[:2], u)
+        self._m_sim = _mm(_sim_matrix(w, h), self._m0)
+        # eq. full, row by row: M rows = (B + p0 M0) rows (A + p0 I)^-1
+        a, az, b, m0 = self._a, self._az, self._b, self._m0
+        for i in range(3):
+            for j in range(3):
+                k = 3 * i + j
+                a[k] = lam * a[k] + u[i] * u[j]
+                if i < 2:
+                    b[k] = lam * b[k] + d[i] * u[j]
         if not pressing:
-            self._az = lam * self._az + uu
-            self._b[2] = lam * self._b[2] + d[2] * u
-        eye = np.eye(3)
-        m = np.empty((3, 3))
-        # M rows = (B + p0 M0) rows (A + p0 I)^-1; A symmetric, so solve the transpose
-        m[:2] = np.linalg.solve(self._a + p0 * eye, (self._b[:2] + p0 * self.m0[:2]).T).T
-        m[2] = np.linalg.solve(self._az + p0 * eye, self._b[2] + p0 * self.m0[2])
-        self._m_full = m
-        self._e = lam * self._e + float(u @ u)
+            for k in range(9):
+                az[k] = lam * az[k] + u[k // 3] * u[k % 3]
+            for j in range(3):
+                b[6 + j] = lam * b[6 + j] + d[2] * u[j]
+        ai = _inv(tuple(a[k] + p0 * _EYE[k] for k in range(9)))
+        azi = _inv(tuple(az[k] + p0 * _EYE[k] for k in range(9)))
+        r0 = _vm((b[0] + p0 * m0[0], b[1] + p0 * m0[1], b[2] + p0 * m0[2]), ai)
+        r1 = _vm((b[3] + p0 * m0[3], b[4] + p0 * m0[4], b[5] + p0 * m0[5]), ai)
+        r2 = _vm((b[6] + p0 * m0[6], b[7] + p0 * m0[7], b[8] + p0 * m0[8]), azi)
+        self._m_full = (*r0, *r1, *r2)
+        self._e = lam * self._e + u[0] * u[0] + u[1] * u[1] + u[2] * u[2]
         self._learnt += 1
 
     def _guard(self) -> None:
         """Engage/release with hysteresis (module docstring) and compute C = Q^-1."""
         prm = self.params
-        q = self.m_hat @ self._m0_inv
-        sv = np.linalg.svd(q, compute_uv=False)
-        dist = float(np.linalg.norm(q - np.eye(3), 2))
-        ok = self._e >= prm.s_min and float(sv[-1]) >= prm.sigma_min
+        if self._uses_full():
+            q = _mm(self._m_full, self._m0_inv)
+            smin = math.sqrt(_gram_eig_range(q)[0])
+            dist = math.sqrt(_gram_eig_range(tuple(x - e for x, e in zip(q, _EYE, strict=True)))[1])
+        else:  # Q = S(w, h): singular values |w|, |h|; ||Q - I||_2 = max(|w - 1|, |h - 1|)
+            w = (self._n + prm.p0 * self._gamma) / (self._s + prm.p0 * self._gamma)
+            h = (self._nz + prm.p0 * self._gamma) / (self._sz + prm.p0 * self._gamma)
+            smin = min(abs(w), abs(h))
+            dist = max(abs(w - 1), abs(h - 1))
+        ok = self._e >= prm.s_min and smin >= prm.sigma_min
         if self._engaged:
             self._engaged = ok and dist >= prm.release
         else:
             self._engaged = ok and dist > prm.engage
-        self._c = np.linalg.inv(q) if self._engaged else None  # eq. corr
+        # eq. corr: C = M_hat^-1 M0
+        self._c = (np.array(_mm(_inv(self._m_hat()), self._m0)).reshape(3, 3)
+                   if self._engaged else None)
 
     def correction(self) -> FloatArray | None:
         return self._c
