@@ -59,6 +59,10 @@ def measure(name: str, policy: Any, steps: int) -> dict[str, float]:
     sup_update = Timed(sup.update) if sup is not None else None
     if sup is not None and sup_update is not None:
         sup.update = sup_update  # type: ignore[method-assign]
+    inner = getattr(ctrl, "inner", None)  # a composed controller's inner one, timed inside it
+    inner_act = Timed(inner.act) if inner is not None else None
+    if inner is not None and inner_act is not None:
+        inner.act = inner_act
     act_t = env_t = 0.0
     obs, info = env.reset(seed=0)
     ctrl.reset(obs, info)
@@ -83,6 +87,7 @@ def measure(name: str, policy: Any, steps: int) -> dict[str, float]:
         "es": (es_step.total * us) if es_step else 0.0,
         "supervisor": (sup_update.total * us) if sup_update else 0.0,
         "policy_calls": pol.calls / steps,
+        "inner_act": (inner_act.total * us) if inner_act else 0.0,
     }
 
 
@@ -109,12 +114,20 @@ def main() -> None:
     print("own = act() minus the policy forward (ES, supervisor and glue); target own/env <= 10%")
     # A composed controller (an adaptation law on an inner one, esdrl.control.compose) beside
     # its inner one, on the same nominal episodes: the target is <= 1.25x.
+    # Two readings: against the inner controller's own run (another stretch of time, so a
+    # busy machine moves it), and against the inner act() timed inside the composed one on
+    # the very same steps (what the law adds, immune to drift between runs).
     for name, r in rows.items():
         inner = REGISTRY[name].inner
-        if inner is not None and inner in rows:
+        if inner is None:
+            continue
+        law_us = r["act"] - r["inner_act"]
+        print(f"{name}: act() {r['act']:.1f} us, its {inner} act() inside {r['inner_act']:.1f} "
+              f"us, the law {law_us:.1f} us: x{r['act'] / r['inner_act']:.3f} on the same steps")
+        if inner in rows:
             base = rows[inner]
-            print(f"{name} vs {inner}: act() {r['act']:.1f} us vs {base['act']:.1f} us "
-                  f"(x{r['act'] / base['act']:.3f}); act()+env step "
+            print(f"{name} vs {inner} run apart: act() {r['act']:.1f} us vs {base['act']:.1f} "
+                  f"us (x{r['act'] / base['act']:.3f}); act()+env step "
                   f"x{(r['act'] + r['env']) / (base['act'] + base['env']):.3f}")
 
 
