@@ -300,3 +300,18 @@ def test_rl_id_rescues_rotation_reflection_and_a_step_change(
     assert all(c.engaged_steps > 0 for c in ctrls)
     if "switch_step" in wrapper[1]:  # nominal for 10 steps, then reversed: a step change
         assert all(c.engaged_steps < 45 for c in ctrls)
+        assert all(isinstance(c.law, ActuationID) and c.law.resets >= 1 for c in ctrls)
+
+
+def test_calibration_fits_the_committed_m0_from_a_few_episodes(tmp_path: Path) -> None:
+    from esdrl.experiments.calibrate import calibrate_m0, write_m0
+
+    rec = calibrate_m0("push", episodes=2)
+    prov = rec["provenance"]
+    assert prov["seeds"] == [7_000_000, 7_000_001] and prov["episodes"] == 2
+    assert prov["samples"] > 20 and prov["samples_z"] <= prov["samples"]
+    assert np.allclose(rec["m0"], load_m0("push"), atol=0.05)
+    with pytest.raises(ValueError, match="episodes must be an integer >= 1"):
+        calibrate_m0("push", episodes=0)
+    path = write_m0(rec, tmp_path / "m0" / "push.json")
+    assert np.allclose(read_m0(path, "push"), rec["m0"])

@@ -4,7 +4,7 @@ Any controller's Cartesian command u_t = a_t[:3] moves the gripper by
 
     d_t = (p_{t+1} - p_t) / DT,   DT = 0.05 (the env's 5 cm per action unit),   d_t ~ M u_t
 
-(eq. plant), p = obs["observation"][:3] the gripper position. On the nominal plant M = M0,
+(eq. plant), p = ``obs["observation"][:3]`` the gripper position. On the nominal plant M = M0,
 calibrated per task from nominal episodes (:func:`load_m0`, ``esdrl calibrate-m0``,
 M0 ~ diag(0.63, 0.63, 0.5-0.6)). A rotated, reversed, reflected or weakened action frame is
 another M. An :class:`AdaptationLaw` watches (u_t, d_t) and proposes a correction C_t; the
@@ -129,7 +129,7 @@ class AdaptationLaw(Protocol):
     def observe(self, u: FloatArray, obs: Obs, info: Mapping[str, Any]) -> None:
         """u: the Cartesian command (3,) actually sent at the last step (after any
         correction); obs/info: what the env returned after that step. The gripper
-        position is obs["observation"][:3]; d_t = (p_{t+1} - p_t) / 0.05."""
+        position is ``obs["observation"][:3]``; d_t = (p_{t+1} - p_t) / 0.05."""
 
     def correction(self) -> FloatArray | None:
         """C_t, a 3x3 matrix: the wrapped controller's Cartesian action a[:3] is sent as
