@@ -16,6 +16,8 @@ module                 what it holds
                        then bounded ES inside a trust region
 ``adapt``              :class:`AdaptedController`: any controller with an actuation-
                        adaptation law (:class:`ActuationID`) correcting its command
+``adapt_es``           :class:`FrameES`: bounded ES adapting the action frame, the
+                       paper's method as the rival adaptation law
 =====================  ==============================================================
 
 Controllers are built by name with :func:`make_controller`; :data:`REGISTRY` is the one
@@ -31,9 +33,10 @@ reproduce, the sweep and the atlas iterate over the registry and ask its
 entries that comparisons are measured against.
 
 :func:`compose` makes ``<inner>+<law>`` of any registered controller and any adaptation law
-of :data:`esdrl.control.adapt.LAWS` (``rl+id``, ``es-rescue+id`` are registered here); a
-composed entry is left out of the atlas's and reproduce's default controllers
-(``in_atlas=False``, :func:`default_controllers`) until it is asked for by name.
+of :data:`esdrl.control.adapt.LAWS` (``rl+id``, ``es-rescue+id``, ``rl+es-frame`` and
+``es-rescue+es-frame`` are registered here); a composed entry is left out of the atlas's
+and reproduce's default controllers (``in_atlas=False``, :func:`default_controllers`) until
+it is asked for by name.
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ from esdrl.control.adapt import (
     IDParams,
     law_spec,
 )
+from esdrl.control.adapt_es import FrameES, FrameESParams
 from esdrl.control.base import (
     ACTION_DIM,
     GRIPPER_CLOSED,
@@ -96,6 +100,8 @@ __all__ = [
     "ESParams",
     "ESRescueController",
     "ESResidualController",
+    "FrameES",
+    "FrameESParams",
     "IDParams",
     "OffsetES",
     "OffsetESParams",
@@ -209,8 +215,11 @@ class ControllerSpec:
         (a composed controller's law calibration, e.g. M0); None for the others."""
         if self.law is None:
             return None
-        kd = law_spec(self.law).key_data
-        return None if kd is None else {self.law: dict(kd(task))}
+        ls = law_spec(self.law)
+        data = {} if ls.key_data is None else dict(ls.key_data(task))
+        if ls.revision != 1:  # revision 1 is implied (the keys from before it existed)
+            data["revision"] = ls.revision
+        return {self.law: data} if data else None
 
     @property
     def es_with_policy(self) -> bool:
@@ -409,9 +418,11 @@ def compose(inner: str, law: str, *, in_atlas: bool = False, replace: bool = Fal
         name, build, None, AdaptedParams, needs_policy=ispec.needs_policy,
         has_switch=ispec.has_switch, hands_over_on=ispec.hands_over_on,
         reacquires=ispec.reacquires, label=f"{ispec.label or inner} + {lspec.label}",
-        needs=ispec.needs, revision=ispec.revision,
+        needs=ispec.needs, revision=ispec.revision, forks=ispec.forks and lspec.forks,
         in_atlas=in_atlas, inner=inner, law=law), replace=replace)
 
 
 compose("rl", "id")
 compose("es-rescue", "id")
+compose("rl", "es-frame")
+compose("es-rescue", "es-frame")

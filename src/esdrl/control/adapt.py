@@ -620,6 +620,12 @@ class LawSpec:
     every episode's key."""
     uses_es: bool = False
     """The law is bounded ES (a composed controller with it then counts as using ES)."""
+    revision: int = 1
+    """The version of what the law's code does with its parameters: bumped after a change
+    that alters its episodes, it enters the key of every composed controller's episodes."""
+    forks: bool = True
+    """It is a deterministic function of what it has observed, so a composed controller
+    whose inner one forks forks too (:attr:`esdrl.control.ControllerSpec.forks`)."""
 
 
 _LAWS: dict[str, LawSpec] = {}

@@ -116,11 +116,12 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
-from typing import Any, Literal, Protocol
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from esdrl.control.adapt import AdaptationLaw, LawSpec, load_m0, register_law
 from esdrl.control.base import FloatArray, Obs
 from esdrl.control.es_action import REF_DT, params_from_dict
 from esdrl.envs.scenario_base import REACH, TABLE_TOP_Z, ReachBox
@@ -137,18 +138,6 @@ DEFAULT_M0: tuple[tuple[float, float, float], ...] = (
 STEP_SECONDS = 0.05
 #: A correction this badly conditioned is not inverted for u~ (the sample is not counted).
 _MAX_COND = 1e8
-
-
-class _LawProtocol(Protocol):
-    """The adaptation-law interface the wrapper drives (a local copy for typing)."""
-
-    name: str
-
-    def reset(self, obs: Obs, info: Mapping[str, Any]) -> None: ...
-
-    def observe(self, u: FloatArray, obs: Obs, info: Mapping[str, Any]) -> None: ...
-
-    def correction(self) -> FloatArray | None: ...
 
 
 def _finite(owner: str, name: str, v: Any) -> float:
@@ -516,6 +505,16 @@ def _d1(info: Mapping[str, Any], cost: str) -> float | None:
     return float(info["d1"])
 
 
-def _as_law(law: FrameES) -> _LawProtocol:
+def _as_law(law: FrameES) -> AdaptationLaw:
     """Type check only: a FrameES is an adaptation law (mypy checks this assignment)."""
     return law
+
+
+def _m0_key(task: str) -> Mapping[str, Any]:
+    return {"m0": load_m0(task).tolist()}
+
+
+# The paper's method in the adaptation role: composed controllers "<inner>+es-frame".
+register_law(LawSpec(
+    "es-frame", FrameESParams, lambda p, task: FrameES(p, m0=load_m0(task)), "ES frame",
+    key_data=_m0_key, uses_es=True))
