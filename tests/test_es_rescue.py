@@ -347,3 +347,256 @@ def test_on_pick_and_place_with_a_rotated_frame_the_approach_arm_reaches_a_grasp
     n_reach = sum(grasped(reach, seed) for seed in seeds)
     assert n_rl == 0 and n_reach >= 4
     env.close()
+
+
+# -- the plant watch: flip detector, probation, slow-plant guard ------------------------------
+_OLD_KEYS = {"alpha", "k", "dt", "window", "eps", "growth", "recency", "release", "trust",
+             "still", "half", "bound", "omegas", "dither"}
+_U = np.array([0.03, 0.0, 0.0])  # a 3 cm command along x
+
+
+def test_the_plant_watch_is_off_by_default_and_keeps_the_old_keys() -> None:
+    off = RescueParams()
+    assert not off.flips and not off.watches and off.probation == 0
+    assert set(off.to_dict()) == _OLD_KEYS  # the episode keys of before the watch
+    assert set(RescueParams(reach_alpha=0.5).to_dict()) == _OLD_KEYS | {"reach_alpha",
+                                                                         "reach_k"}
+    on = RescueParams(flip_steps=3, probation=10, slow_gain=0.2)
+    assert {"flip_steps", "flip_c", "flip_min", "probation", "probation_rise",
+            "slow_gain"} <= set(on.to_dict())
+    assert RescueParams.from_dict(on.to_dict()) == on
+    # A part that is off but given a non-default value is kept (the round trip is exact).
+    odd = RescueParams(flip_c=0.5)
+    assert RescueParams.from_dict(odd.to_dict()) == odd and "flip_steps" in odd.to_dict()
+
+
+@pytest.mark.parametrize(("kw", "name"), [
+    ({"flip_steps": -1}, "flip_steps"), ({"flip_steps": 2.5}, "flip_steps"),
+    ({"flip_c": -0.1}, "flip_c"), ({"flip_min": 0.0}, "flip_min"),
+    ({"probation": -3}, "probation"), ({"probation_rise": 0.0}, "probation_rise"),
+    ({"slow_gain": -0.1}, "slow_gain"), ({"slow_gain": 1.0}, "slow_gain"),
+    ({"slow_gain": math.nan}, "slow_gain"),
+])
+def test_the_plant_watchs_parameters_are_validated_by_name(kw: dict, name: str) -> None:  # type: ignore[type-arg]
+    with pytest.raises(ValueError, match=rf"RescueParams\.{name}"):
+        RescueParams(**kw)
+
+
+def test_the_flip_detector_and_probation_need_the_action_half() -> None:
+    with pytest.raises(ValueError, match="flip_steps and probation need half='action'"):
+        RescueParams(half="goal", flip_steps=3)
+    with pytest.raises(ValueError, match="half='action'"):
+        RescueParams(half="goal", probation=5)
+    assert RescueParams(half="goal", slow_gain=0.2).slow_gain == 0.2
+
+
+def _watch_run(sup: RescueSupervisor, d2: list[float], signal: list[bool],
+               motion: list[tuple[np.ndarray, np.ndarray] | None]) -> list[int]:
+    return [sup.update(t, d, s, None, None, m)
+            for t, (d, s, m) in enumerate(zip(d2, signal, motion, strict=True))]
+
+
+def test_a_plant_moving_against_the_command_hands_over_at_once_for_good() -> None:
+    p = RescueParams(window=20, trust=1.0, release=2, flip_steps=3, flip_c=0.3)
+    sup = RescueSupervisor(p)
+    n = 60
+    fwd, back = (0.6 * _U, _U), (-0.6 * _U, _U)
+    # Armed at t = 0, the plant follows until t = 5, then moves against the command.
+    motion = [None] + [fwd] * 5 + [back] * (n - 6)
+    betas = _watch_run(sup, [0.3] * n, [True] * 8 + [False] * (n - 8), motion)
+    # Flip steps at t = 6, 7, 8: the run is complete at t = 8; no W = 20 steps of wait.
+    assert sup.flips == [8] and sup.handoffs == [8] and sup.reasons == ["flip"]
+    assert betas[:8] == [1] * 8 and set(betas[8:]) == {0}
+    # Contact lost from t = 8 (release 2) and no progress for > 2W: ES keeps the arm.
+    assert sup.for_good and sup.mode == "es"
+    # The trust region still gives the arm back, for good.
+    assert sup.update(n, 0.3 + 1.01, True, None, None, back) == 1
+    assert sup.reasons[-1] == "trust"
+    assert sup.update(n + 1, 1.31, True, None, None, back) == 1 and sup.handoffs == [8]
+
+
+def test_small_commands_neither_count_nor_break_a_run_and_a_good_step_does() -> None:
+    p = RescueParams(window=20, flip_steps=3, flip_min=0.01)
+    tiny = (-np.array([0.004, 0.0, 0.0]), np.array([0.005, 0.0, 0.0]))  # |u| = 5 mm
+    back, fwd = (-0.5 * _U, _U), (0.5 * _U, _U)
+    sup = RescueSupervisor(p)
+    _watch_run(sup, [0.3] * 6, [True] * 6, [None, back, tiny, back, tiny, back])
+    assert sup.flips == [5] and sup.reasons == ["flip"]
+    sup = RescueSupervisor(p)
+    _watch_run(sup, [0.3] * 7, [True] * 7, [None, back, back, fwd, back, back, tiny])
+    assert sup.flips == [] and sup.handoffs == []
+    # A weak plant (d . u > 0) is no flip, however weak: the detector is silent.
+    sup = RescueSupervisor(p)
+    _watch_run(sup, [0.3] * 10, [True] * 10, [None] + [(0.05 * _U, _U)] * 9)
+    assert sup.flips == [] and sup.handoffs == []
+
+
+def test_the_flip_waits_for_the_arming_and_is_off_after_the_trust_region() -> None:
+    p = RescueParams(window=3, eps=0.005, trust=0.05, release=100, flip_steps=2)
+    back = (-0.5 * _U, _U)
+    sup = RescueSupervisor(p)
+    # No switch signal yet: the run completes at t = 2 but nothing is armed.
+    _watch_run(sup, [0.3] * 4, [False] * 4, [None, back, back, back])
+    assert sup.flips == [2] and sup.handoffs == []
+    # The first signal at t = 4: the run is still complete, ES takes over at once.
+    assert sup.update(4, 0.3, True, None, None, back) == 0 and sup.reasons == ["flip"]
+    # Within the success distance no flip handoff: a plant that is done needs no rescue.
+    near = RescueSupervisor(p)
+    _watch_run(near, [0.04] * 5, [True] * 5, [None] + [back] * 4)
+    assert near.handoffs == []
+    # After the trust region, no flip hands over either.
+    sup = RescueSupervisor(p)
+    _watch_run(sup, [0.3] * 4 + [0.36] + [0.36] * 5, [True] * 10, [None] * 5 + [back] * 5)
+    assert sup.reasons == ["stall", "trust"] and sup.flips == [6] and sup.handoffs == [3]
+
+
+def test_a_flip_while_es_holds_the_arm_drops_the_es_stall_release() -> None:
+    p = RescueParams(window=3, eps=0.005, trust=1.0, release=100, flip_steps=2)
+    back = (-0.5 * _U, _U)
+    sup = RescueSupervisor(p)
+    # Stall handoff at t = 3 (no watch yet), then ES's own commands go the wrong way.
+    betas = _watch_run(sup, [0.3] * 30, [True] * 30, [None] * 4 + [back] * 26)
+    assert sup.handoffs == [3] and sup.flips == [5] and sup.for_good
+    assert sup.reasons == ["stall"] and set(betas[3:]) == {0}  # no es-stall at t = 9
+    # Without the detector the same run hands back at 9 (the old behaviour).
+    old = RescueSupervisor(RescueParams(window=3, eps=0.005, trust=1.0, release=100))
+    _watch_run(old, [0.3] * 30, [True] * 30, [None] * 4 + [back] * 26)
+    assert old.reasons[:2] == ["stall", "es-stall"] and old.handoffs[:2] == [3, 12]
+
+
+def test_a_rise_of_d2_in_the_probation_sends_the_arm_back_to_es_for_good() -> None:
+    p = RescueParams(window=5, eps=0.005, trust=1.0, release=100, probation=5,
+                     probation_rise=0.03)
+    sup = RescueSupervisor(p)
+    # Stall handoff at 5, es-stall release at 15 (2W) with d2 = 0.3; then the policy makes
+    # d2 rise: 0.335 > 0.3 + r at t = 17, within the probation (15-20).
+    d2 = [0.3] * 16 + [0.31, 0.335, 0.34] + [0.34] * 30
+    betas = _run(sup, d2, [True] * len(d2))
+    assert sup.reasons == ["stall", "es-stall", "probation"] and sup.handoffs == [5, 17]
+    assert betas[15:17] == [1, 1] and set(betas[17:]) == {0} and sup.for_good
+    # Off (P = 0), the rise waits for the trigger's W RL steps, as before, and ES is
+    # released again by its own stall.
+    off = RescueSupervisor(RescueParams(window=5, eps=0.005, trust=1.0, release=100))
+    _run(off, d2, [True] * len(d2))
+    assert off.handoffs[:2] == [5, 20] and off.reasons[2:4] == ["stall", "es-stall"]
+    # The same rise after the probation window is no probation failure.
+    late = RescueSupervisor(p)
+    d2 = [0.3] * 22 + [0.34] * 3
+    _run(late, d2, [True] * len(d2))
+    assert "probation" not in late.reasons and not late.for_good
+
+
+def test_the_slow_plant_guard_vetoes_stall_handoffs_after_a_slow_approach() -> None:
+    w = 5
+    p = RescueParams(window=w, eps=0.005, growth=0.03, release=100, slow_gain=0.2)
+    # Approach (no signal) for 8 steps at a realised gain 0.06 along the command, then a
+    # stall after the grasp: the trigger would fire at t = 13; the guard vetoes it.
+    motion = [None] + [(0.06 * _U, _U)] * 7 + [(0.0 * _U, _U)] * 12
+    sig = [False] * 8 + [True] * 12
+    sup = RescueSupervisor(p)
+    assert set(_watch_run(sup, [0.3] * 20, sig, motion)) == {1}
+    assert sup.slow and sup.vetoes and sup.vetoes[0] == 13 and sup.handoffs == []
+    # Growth is not vetoed.
+    grow = RescueSupervisor(p)
+    _watch_run(grow, [0.3] * 14 + [0.31, 0.32, 0.33, 0.34, 0.35, 0.36], sig, motion)
+    assert grow.reasons and grow.reasons[0] == "growth"
+    # A full-gain approach (0.63), one rotated by 60 degrees (g_hat 0.3 <= g_s but outside
+    # the 45-degree cone) and too short a one (W - 1 counted steps) are not slow.
+    c, s60 = math.cos(math.pi / 3), math.sin(math.pi / 3)
+    rotated = 0.6 * np.array([c * _U[0], s60 * _U[0], 0.0])
+    p = RescueParams(window=w, eps=0.005, growth=0.03, release=100, slow_gain=0.35)
+    for approach, n in (((0.63 * _U, _U), 7), ((rotated, _U), 7), ((0.06 * _U, _U), w - 2)):
+        m = [None] + [approach] * n + [(0.0 * _U, _U)] * (19 - n)
+        s = [False] * (n + 1) + [True] * (19 - n)
+        other = RescueSupervisor(p)
+        _watch_run(other, [0.3] * 20, s, m)
+        assert not other.slow and other.handoffs and other.reasons[0] == "stall"
+
+
+@pytest.fixture(scope="module")
+def pnp_policy():  # type: ignore[no-untyped-def]
+    return load_policy(pretrained_dir("pick-and-place"), env_id="esdrl/FetchPickAndPlace-v0")
+
+
+def _pnp_setting(**watch: object) -> RescueParams:
+    """The committed pick-and-place setting (approach arm on), with the watch's parts."""
+    from dataclasses import replace
+
+    from esdrl.experiments.settings import es_params
+
+    base = es_params("pick-and-place", "es-rescue")
+    assert isinstance(base, RescueParams) and not base.watches and base.probation == 0
+    return replace(base, **watch)  # type: ignore[arg-type]
+
+
+_WATCH_ON = {"flip_steps": 3, "flip_c": 0.3, "probation": 10, "probation_rise": 0.03,
+             "slow_gain": 0.2}
+
+
+def test_on_the_nominal_plant_the_watch_is_silent_and_the_episodes_are_unchanged(
+        pnp_policy, push_policy) -> None:  # type: ignore[no-untyped-def]
+    for task, env_id, pol, off in (
+            ("pick-and-place", "esdrl/FetchPickAndPlace-v0", pnp_policy, _pnp_setting()),
+            ("push", "esdrl/FetchPush-v0", push_policy, RescueParams(alpha=0.3, k=30.0))):
+        on = replace_watch(off, task)
+        env = gym.make(env_id, max_episode_steps=100)
+        a_ctrl = make_controller("es-rescue", task=task, policy=pol, params=off)
+        b_ctrl = make_controller("es-rescue", task=task, policy=pol, params=on)
+        for seed in range(1_000_000, 1_000_005):
+            a_off, beta_off, _ = _episode(env, a_ctrl, seed, 100)
+            a_on, beta_on, _ = _episode(env, b_ctrl, seed, 100)
+            sup = b_ctrl.supervisor  # type: ignore[attr-defined]
+            assert sup.flips == [] and sup.vetoes == [] and not sup.slow, (task, seed)
+            assert "flip" not in sup.reasons and "probation" not in sup.reasons
+            assert a_on.tobytes() == a_off.tobytes() and beta_on == beta_off, (task, seed)
+        env.close()
+
+
+def replace_watch(p: RescueParams, task: str) -> RescueParams:
+    from dataclasses import replace
+
+    # The goal half (push's) takes only the slow-plant guard.
+    kw = _WATCH_ON if p.half == "action" else {"slow_gain": _WATCH_ON["slow_gain"]}
+    return replace(p, **kw)  # type: ignore[arg-type]
+
+
+def test_on_a_plant_reversed_after_the_grasp_the_flip_hands_over_and_es_keeps_the_arm(
+        pnp_policy) -> None:  # type: ignore[no-untyped-def]
+    env = ActuationGain(gym.make("esdrl/FetchPickAndPlace-v0", max_episode_steps=100),
+                        (1.0, -1.0, 1.0), switch_step=30)  # pnp-reverse-y, k = 30
+    ctrl = make_controller("es-rescue", task="pick-and-place", policy=pnp_policy,
+                           params=_pnp_setting(flip_steps=3))
+    flipped = 0
+    for seed in range(1_000_000, 1_000_004):
+        _, betas, _ = _episode(env, ctrl, seed, 100)
+        sup = ctrl.supervisor  # type: ignore[attr-defined]
+        if "flip" in sup.reasons:
+            flipped += 1
+            assert all(f >= 30 for f in sup.flips)  # never before the reversal
+            i = sup.reasons.index("flip")
+            # After the flip only the trust region may give the arm back.
+            assert not {"es-stall", "lost"} & set(sup.reasons[i + 1:])
+            if "trust" not in sup.reasons[i:]:  # ES has held the arm since the flip
+                assert sup.reasons[-1] == "flip" and set(betas[sup.handoffs[-1]:]) == {0}
+    assert flipped >= 3
+    env.close()
+
+
+def test_at_gain_0_1_the_flip_is_silent_and_the_guard_vetoes_the_stall_handoffs(
+        pnp_policy) -> None:  # type: ignore[no-untyped-def]
+    env = ActuationGain(gym.make("esdrl/FetchPickAndPlace-v0", max_episode_steps=100),
+                        (0.1, 0.1, 0.1))  # pnp-gain 0.1
+    rl = make_controller("rl", task="pick-and-place", policy=pnp_policy)
+    ctrl = make_controller("es-rescue", task="pick-and-place", policy=pnp_policy,
+                           params=_pnp_setting(**_WATCH_ON))
+    vetoed = 0
+    for seed in range(1_000_000, 1_000_004):
+        a_rl, _, _ = _episode(env, rl, seed, 100)
+        a, _, _ = _episode(env, ctrl, seed, 100)
+        sup = ctrl.supervisor  # type: ignore[attr-defined]
+        assert sup.slow and sup.flips == [] and "stall" not in sup.reasons, seed
+        vetoed += bool(sup.vetoes)
+        if not sup.handoffs:  # no handoff: the episode is RL-only's, bit for bit
+            assert a.tobytes() == a_rl.tobytes()
+    assert vetoed >= 1
+    env.close()

@@ -394,3 +394,38 @@ def test_a_sweep_killed_four_times_runs_the_trials_of_an_uninterrupted_one(
     summary = run_optuna_sweep(out, _sweep_cfg())
     assert params(summary) == straight
     assert sum(t["cuts"] for t in summary["trials"]) >= 1  # some trial really was cut
+
+
+def test_the_rescue_action_kinds_search_the_plant_watch_and_old_settings_stay_off() -> None:
+    """flip_steps, probation and slow_gain are dimensions of both action-half kinds, each
+    with its off value; a committed setting (chosen before the watch) is a point of the
+    space with the watch off, and its parameters' dict (the episode key) is unchanged."""
+    import optuna
+
+    from esdrl.control import RescueParams
+    from esdrl.experiments.settings import ES_SETTINGS
+
+    watch = ("flip_steps", "flip_c", "flip_min", "probation", "probation_rise", "slow_gain")
+    for kind in ("rescue-action", "rescue-reach"):
+        for name in watch:
+            assert name in SPACES[kind], (kind, name)
+        for name in ("flip_steps", "probation", "slow_gain"):
+            assert 0 in SPACES[kind][name][1]
+    for name in watch:
+        assert name not in SPACES["rescue-goal"]
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=1))
+    seen = set()
+    for _ in range(40):
+        p = spaces.suggest(study.ask(), "rescue-action")
+        seen.add((p.flips, p.probation > 0, p.slow_gain > 0))
+    assert (True, True, True) in seen and any(not f for f, _, _ in seen)
+    for key, per in ES_SETTINGS.items():
+        d = per["es-rescue"]
+        kind = next(k for k in ("rescue-action", "rescue-goal", "rescue-reach")
+                    if committed_params(key, k) is not None)
+        got = spaces.params_of(kind, committed_params(key, kind) or {})
+        assert isinstance(got, RescueParams) and not got.watches and got.probation == 0
+        assert got.to_dict() == RescueParams.from_dict(d).to_dict()
+        # A results row of the old sweep (no watch columns, or None in them) reads as off.
+        row = {p: d[p] for p in SPACES[kind] if p in d}
+        assert spaces.params_of(kind, {**row, "slow_gain": None}) == got

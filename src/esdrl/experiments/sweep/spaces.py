@@ -28,9 +28,10 @@ alternative the report runs beside it.
 * **Search spaces** (:data:`SPACES`) cover and extend the old grids: alpha, k and the bound
   on log scales, dt one of five values (2.5 to 40 samples per period of the fastest
   dither), the start t0 or t_c, and for es-rescue its trigger's window, progress, growth,
-  trust region, recency and release. Legal limits are kept: the direct reading needs
-  dt*sqrt(alpha*max(omega)) <= 1 and es-rescue's action half <= 0.5 (alpha's upper end
-  shrinks with dt), Delta <= 1, dt*max(omega) < pi.
+  trust region, recency and release, and for its action half the plant watch (flip
+  detector, probation, slow-plant guard; each can be off). Legal limits are kept: the
+  direct reading needs dt*sqrt(alpha*max(omega)) <= 1 and es-rescue's action half <= 0.5
+  (alpha's upper end shrinks with dt), Delta <= 1, dt*max(omega) < pi.
 * **Old grids** (:data:`OLD_GRIDS`, ``--sampler grid``): the fixed grids that chose settings
   versions 3-4, kept as data (their evidence: ``sweeps/history/es_sweep.json`` and
   ``sweeps/history/variants_sweep.json``).
@@ -141,6 +142,23 @@ COMPETING: Mapping[str, tuple[str, ...]] = {
     "es-drl": READING_KINDS, "es-rescue": ("rescue-action", "rescue-goal", "rescue-reach"),
 }
 
+#: es-rescue's plant watch (:mod:`esdrl.control.es_rescue`), searched by both action-half
+#: kinds: each part's first choice is off (flip_steps 0, probation 0, slow_gain 0), so the
+#: committed settings, chosen before the watch existed, are points of the space
+#: (:func:`committed_params` fills them in). Around the prototype's flip detector (3 steps,
+#: c 0.3, 1 cm) and probation (10 steps, 3 cm); g_s on the scale of the realised one-step
+#: gain, about 0.63 at full gain and 0.06 at gain 0.1.
+_RESCUE_WATCH: Mapping[str, tuple[Any, ...]] = {
+    "flip_steps": ("choice", (0, 2, 3, 5)), "flip_c": ("choice", (0.1, 0.3, 0.5)),
+    "flip_min": ("choice", (0.005, 0.01, 0.02)),
+    "probation": ("choice", (0, 5, 10, 20)),
+    "probation_rise": ("choice", (0.02, 0.03, 0.05)),
+    "slow_gain": ("choice", (0.0, 0.1, 0.2, 0.3)),
+}
+#: A setting without a field of the watch has it at its default (off).
+_WATCH_DEFAULTS: Mapping[str, Any] = {
+    name: getattr(RescueParams(), name) for name in _RESCUE_WATCH}
+
 #: kind -> param -> ("log", lo, hi) | ("choice", values). Each range contains the old grid
 #: (:data:`OLD_GRIDS`) and extends it, most where the old choice sat on an edge.
 SPACES: Mapping[str, Mapping[str, tuple[Any, ...]]] = {
@@ -168,7 +186,8 @@ SPACES: Mapping[str, Mapping[str, tuple[Any, ...]]] = {
                       "eps": ("choice", (0.002, 0.005, 0.01)),
                       "growth": ("choice", (0.02, 0.03, 0.05)),
                       "trust": ("choice", (0.03, 0.05, 0.1, 0.2)),
-                      "recency": ("choice", (5, 10, 20)), "release": ("choice", (5, 10, 20))},
+                      "recency": ("choice", (5, 10, 20)), "release": ("choice", (5, 10, 20)),
+                      **_RESCUE_WATCH},
     # es-rescue, action half with the approach arm: ES on d1 before the first switch signal,
     # its own alpha (capped as the action half's) and k.
     "rescue-reach": {"alpha": ("log", 0.03, 3.0), "k": ("log", 1.0, 1000.0),
@@ -177,7 +196,8 @@ SPACES: Mapping[str, Mapping[str, tuple[Any, ...]]] = {
                      "growth": ("choice", (0.02, 0.03, 0.05)),
                      "trust": ("choice", (0.03, 0.05, 0.1, 0.2)),
                      "recency": ("choice", (5, 10, 20)), "release": ("choice", (5, 10, 20)),
-                     "reach_alpha": ("log", 0.03, 3.0), "reach_k": ("log", 1.0, 1000.0)},
+                     "reach_alpha": ("log", 0.03, 3.0), "reach_k": ("log", 1.0, 1000.0),
+                     **_RESCUE_WATCH},
     # es-rescue, goal half: es-goal's offset (dither sqrt(alpha/omega) m), rho in m.
     "rescue-goal": {"alpha": ("log", 1e-5, 3e-3), "k": ("log", 1.0, 1000.0),
                     "dt": ("choice", DTS), "bound": ("log", 0.02, 0.15),
@@ -325,7 +345,10 @@ def params_of(kind: str, vals: Mapping[str, Any]) -> Params:
                                    "reading": reading})
     if KINDS[kind].controller == "es-rescue":
         half = "goal" if kind == "rescue-goal" else "action"
-        return RescueParams.from_dict({"half": half, **{p: vals[p] for p in SPACES[kind]}})
+        # A row or trial from before the plant watch has its fields absent or None: off.
+        return RescueParams.from_dict({"half": half, **{
+            p: _WATCH_DEFAULTS[p] if p in _WATCH_DEFAULTS and vals.get(p) is None else vals[p]
+            for p in SPACES[kind]}})
     return OffsetESParams(alpha=vals["alpha"], k=vals["k"], dt=vals["dt"],
                           bound=vals["bound"], start=vals["start"])
 
@@ -353,6 +376,8 @@ def committed_params(key: str, kind: str) -> dict[str, Any] | None:
             d.get("half") != ("goal" if kind == "rescue-goal" else "action")
             or (float(d.get("reach_alpha", 0.0)) > 0.0) != (kind == "rescue-reach")):
         return None
+    if k.controller == "es-rescue":  # a setting from before the plant watch: it is off
+        d = {**{p: v for p, v in _WATCH_DEFAULTS.items() if p in SPACES[kind]}, **d}
     if any(p not in d for p in SPACES[kind]):
         return None
     return {p: d[p] for p in SPACES[kind]}
