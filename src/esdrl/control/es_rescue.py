@@ -414,6 +414,7 @@ def slow_plant(sdu: float, suu: float, sdd: float, g_s: float) -> bool:
     >>> slow_plant(0.3 * u @ u, u @ u, 0.3 * u @ u, 0.4)  # g_hat 0.3, e 0.45: rotated
     False
     """
+    sdu, suu, sdd = float(sdu), float(suu), float(sdd)
     if suu <= 0.0:
         return False
     g = sdu / suu

@@ -376,8 +376,8 @@ def committed_params(key: str, kind: str) -> dict[str, Any] | None:
             d.get("half") != ("goal" if kind == "rescue-goal" else "action")
             or (float(d.get("reach_alpha", 0.0)) > 0.0) != (kind == "rescue-reach")):
         return None
-    if k.controller == "es-rescue":  # a setting from before the plant watch: it is off
-        d = {**{p: v for p, v in _WATCH_DEFAULTS.items() if p in SPACES[kind]}, **d}
+    # A setting from before es-rescue's plant watch has it off.
+    d = {**{p: v for p, v in _WATCH_DEFAULTS.items() if p in SPACES[kind]}, **d}
     if any(p not in d for p in SPACES[kind]):
         return None
     return {p: d[p] for p in SPACES[kind]}
