@@ -49,6 +49,8 @@ def main() -> None:
     p.add_argument("--probation", type=int, default=10)
     p.add_argument("--probation-rise", type=float, default=0.03)
     p.add_argument("--slow-gain", type=float, default=0.2)
+    p.add_argument("--policy", default=None,
+                   help="a policy folder (a rung of the ladder); default the shipped top rung")
     p.add_argument("-v", "--verbose", action="store_true")
     a = p.parse_args()
     if a.first_seed < FIRST_DIAGNOSIS_SEED:
@@ -74,9 +76,10 @@ def main() -> None:
     if base.half == "action":
         variants |= {"+all": flip | prob | slow}
     env = make_env(sev.env)
-    policy = load_policy(pretrained_dir(fam.task))
+    policy = load_policy(a.policy if a.policy else pretrained_dir(fam.task))
     seeds = range(a.first_seed, a.first_seed + a.episodes)
-    print(f"{a.family} {a.severity}, top rung, seeds {seeds.start:,}-{seeds.stop - 1:,}, "
+    rung = a.policy or "top rung"
+    print(f"{a.family} {a.severity}, {rung}, seeds {seeds.start:,}-{seeds.stop - 1:,}, "
           f"horizon {sev.env.horizon}")
     for name, over in variants.items():
         final = []

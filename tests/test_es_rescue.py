@@ -600,3 +600,22 @@ def test_at_gain_0_1_the_flip_is_silent_and_the_guard_vetoes_the_stall_handoffs(
             assert a.tobytes() == a_rl.tobytes()
     assert vetoed >= 1
     env.close()
+
+
+def test_the_slow_plant_guard_also_vetoes_the_approach_arms_stall() -> None:
+    w = 5
+    p = RescueParams(window=w, eps=0.005, reach_alpha=0.5, slow_gain=0.2)
+    slow = [None] + [(0.06 * _U, _U)] * 29
+    sup = RescueSupervisor(p)
+    betas = [sup.update(t, 0.3, False, None, 0.2, m) for t, m in enumerate(slow)]
+    assert set(betas) == {1} and sup.slow and sup.vetoes and sup.handoffs == []
+    # The same d1 stall on a full-gain approach: the approach arm takes over, as before.
+    fast = RescueSupervisor(p)
+    [fast.update(t, 0.3, False, None, 0.2, (0.63 * _U, _U) if t else None) for t in range(30)]
+    assert not fast.slow and fast.reasons[0] == "reach-stall"
+    # A d1 rise on the slow plant is growth, and is not vetoed.
+    grow = RescueSupervisor(p)
+    d1 = [0.2] * 10 + [0.2 + 0.01 * j for j in range(1, 21)]
+    [grow.update(t, 0.3, False, None, d, m) for t, (d, m) in enumerate(zip(d1, slow,
+                                                                          strict=True))]
+    assert grow.slow and grow.reasons[0] == "reach-growth"

@@ -85,7 +85,11 @@ region spent), ES takes over at once (reason ``"flip"``: no W-step wait, no stal
 from then on, and also when the run completes while ES already holds the arm, the es-stall
 and contact-lost releases are dropped for the rest of the episode, so only the trust region
 gives the arm back. The detector watches every step, whoever commands: ES's own commands
-(direct reading: the action is theta, started at a^RL) count as the policy's do.
+(direct reading: the action is theta, started at a^RL) count as the policy's do. Before the
+first switch signal it counts but hands nothing over (ES on d2 has no block to move): a
+plant reversed from step 0 is left to the approach arm, and a run still complete at the
+first signal hands over at once. A flip needs d_t . u_t < 0: a weak or slow plant (d_t
+along u_t) never makes one, nor does a frame rotated by less than 90 degrees.
 
 ``probation`` (P > 0): after an es-stall release at t_b, for P steps, a rise
 d2_t > d2_{t_b} + r (``probation_rise``) hands the arm to ES for good (reason
@@ -108,15 +112,20 @@ free motion, the policy commanding large moves), over the steps with |u_t| >= u_
 
 (least squares of d on u along the command). The plant is slow when at least W such steps
 were seen and 0 < g_hat <= g_s, e <= g_hat (the gripper moved along the command, within 45
-degrees of it on average, at a gain of at most g_s); then no "stall" handoff is made in the
-episode (each one the trigger would have made is recorded in
-:attr:`RescueSupervisor.vetoes`). "Growth" is not vetoed (a weak plant that carries the
-block away is still a failure), nor is the flip detector (a weak plant is not a reversed
-one: d_t . u_t > 0, so eq. flip does not hold). Even at full gain the mocap realises about
-0.63 of the command in one step (g_hat 0.60-0.64 on nominal approaches), 0.06 at gain 0.1
-and 0.16 at 0.25, so g_s is on that scale; a rotated frame at 60 degrees has g_hat about 0.3
-but e about 0.47 (outside the cone), and a short approach (fewer than W counted steps) is
-not a slow one.
+degrees of it on average, at a gain of at most g_s); from then on no "stall" handoff is made
+in the episode, neither the trigger's on d2 nor the approach arm's on d1, whose approach is
+slow for the same reason (each one vetoed is recorded in :attr:`RescueSupervisor.vetoes`).
+"Growth" is not vetoed (a weak plant that carries the block away is still a failure), nor
+is the flip detector (a weak plant is not a reversed one: d_t . u_t > 0, so eq. flip does
+not hold). Even at full gain the mocap realises about 0.63 of the command in one step
+(g_hat 0.60-0.64 on nominal approaches), 0.06 at gain 0.1 and 0.16 at 0.25, so g_s is on
+that scale; a rotated frame at 60 degrees has g_hat about 0.3 but e about 0.47 (outside the
+cone), and a short approach (fewer than W counted steps) is not a slow one. With g_s = 0.2
+the committed setting is RL-only's at pnp-gain 0.1 on 50 diagnosis seeds (17/50, mean final
+d2 0.1370 against 0.1369 m; es-rescue without it 14/50, 0.1550 m) and on the 90 rung
+(16/50, 0.1372 m, both; without it 14/50, 0.1560 m), where the last differences had been
+the approach arm's stall handoffs until they were vetoed too
+(``benchmarks/rescue_watch.py pnp-gain 0.1 --episodes 50``, ``--policy`` for the rung).
 
 Where it helps and where it cannot: it rescues failures that happen after contact or grasp
 (a reversed or weakened actuation, a biased observation the policy acts on) while the block
@@ -273,9 +282,9 @@ class RescueParams:
     """r (m, > 0): a rise of d2 above its value at the release, within the probation, that
     sends the arm back to ES for good."""
     slow_gain: float = 0.0
-    """g_s in [0, 1): the slow-plant guard vetoes every stall handoff of an episode whose
-    approach moved the gripper along the command at a realised gain in (0, g_s]; 0 (the
-    default) turns it off."""
+    """g_s in [0, 1): the slow-plant guard vetoes the stall handoffs (on d2 and the approach
+    arm's on d1) once the approach has moved the gripper along the command at a realised
+    gain in (0, g_s]; 0 (the default) turns it off."""
 
     def __post_init__(self) -> None:
         om = check_es_fields("RescueParams", self)
@@ -549,13 +558,7 @@ class RescueSupervisor:
         g0, g1 = self._goal[-w - 1], self._goal[-1]
         if g0 is not None and g1 is not None and float(np.linalg.norm(g1 - g0)) >= p.still:
             return 1  # a moving goal: d2 does not measure the policy's progress
-        fired = self._fails(self._d2[-w - 1:], d2)  # d2_{t-W} .. d2_t
-        if fired == "stall" and self._slow:  # a slow plant: stall vetoed, growth is not
-            if d2 - min(self._d2[-w - 1:]) > p.growth:
-                fired = "growth"  # (a rise is a stall too; _fails names it so first)
-            else:
-                self.vetoes.append(t)  # the plant carrying out the policy's plan: no handoff
-                return 1
+        fired = self._unless_slow(t, self._fails(self._d2[-w - 1:], d2), self._d2[-w - 1:])
         if fired:
             self._hand_over(t, "es", fired, d2)
         return self.beta
@@ -614,10 +617,20 @@ class RescueSupervisor:
         self._reach_steps += 1
         if d1 <= REACH_NEAR or self._reach_steps <= w or len(self._d1) <= w:
             return 1
-        fired = self._fails(self._d1[-w - 1:], d1)
+        fired = self._unless_slow(t, self._fails(self._d1[-w - 1:], d1), self._d1[-w - 1:])
         if fired:
             self._hand_over(t, "reach", "reach-" + fired, d1)
         return self.beta
+
+    def _unless_slow(self, t: int, fired: str | None, past: list[float]) -> str | None:
+        """The slow-plant guard (module docstring): on a slow plant a "stall" of the window
+        ``past`` (oldest first, ending now) is vetoed, its "growth" is not."""
+        if fired != "stall" or not self._slow:
+            return fired
+        if past[-1] - min(past) > self.params.growth:
+            return "growth"  # (a rise is a stall too, and _fails names it so first)
+        self.vetoes.append(t)  # the plant carrying out the policy's plan: no handoff
+        return None
 
     def _hand_over(self, t: int, mode: Literal["es", "reach"], why: str, at: float, *,
                    for_good: bool = False) -> None:
