@@ -26,13 +26,13 @@ def _model(**plans: Any) -> CostModel:
         measured="test", plans=plans)
 
 
-def test_the_committed_model_loads_and_covers_every_package_controller() -> None:
-    from esdrl.control import controller_names
+def test_the_committed_model_loads_and_covers_every_default_controller() -> None:
+    from esdrl.control import default_controllers
 
     m = cost_model()
     for col in ("shared", "from_reset"):
         for task in ("push", "pick-and-place"):
-            assert set(controller_names()) <= set(m.per_step_s[col][task])
+            assert set(default_controllers()) <= set(m.per_step_s[col][task])
     assert m.measured
 
 
