@@ -105,6 +105,39 @@ def test_a_branch_departing_at_any_step(tmp_path: Path, k: int) -> None:
     np.testing.assert_array_equal(trunk.trajectory.d2, solo.trajectory.d2)
 
 
+def test_branches_that_depart_together_fork_again_from_each_other(tmp_path: Path) -> None:
+    """Two branches depart at step 10 with the same action and go on together; a third
+    departs with them and leaves them at step 12: every trace is the one from reset."""
+    job = next(j for j in _plan(tmp_path, families=("push-mass",)) if j.controller == "rl")
+    assert job.policy is not None
+    policy = _policy(job.policy)
+    env = make_env(job.env)
+
+    def late(pol: Any) -> Any:
+        inner = _departing(pol, 10)
+
+        class Late(type(inner)):  # type: ignore[misc]
+            def act(self, obs: Any, info: Any) -> Any:
+                a = super().act(obs, info)
+                return a if self.t < 12 else np.array([-1.0, 0.0, 0.0, a[3]])
+
+        return Late(pol)
+
+    makers = [lambda p: _departing(p, 10), lambda p: _departing(p, 10), late]
+    refs = [run_episode(env, m(policy), seed=4, horizon=job.env.horizon, signal_key="contact",
+                        has_switch=False, keep_paths=True) for m in makers]
+    branches = [Branch(m(SharedForward(policy)), has_switch=False) for m in makers]
+    run_shared(env, RLController(policy), branches, seed=4, horizon=job.env.horizon,
+               signal_key="contact", trunk_needed=False, keep_paths=True)
+    for b, ref in zip(branches, refs, strict=True):
+        assert b.departed == 10 and b.trace is not None
+        np.testing.assert_array_equal(b.trace.trajectory.d2, ref.trajectory.d2)
+        np.testing.assert_array_equal(b.trace.trajectory.beta, ref.trajectory.beta)
+        np.testing.assert_array_equal(b.trace.gripper, ref.gripper)
+    assert refs[0].gripper is not None and refs[2].gripper is not None
+    assert not np.array_equal(refs[0].gripper, refs[2].gripper)  # the third left at 12
+
+
 @pytest.mark.parametrize("family", ["push-far-friction", "pnp-mass", "push-circle-speed",
                                     "pnp-gain-drift", "push-block-bias", "pnp-track-speed"])
 def test_a_snapshot_puts_the_episode_back(family: str) -> None:

@@ -103,7 +103,11 @@ class Branch:
 
 @dataclass
 class _Fork:
-    branch: Branch
+    """Branches that departed together: at step ``t`` they all chose ``action`` (the same
+    bits), from the env ``state`` the run they followed had reached; ``rec`` holds the
+    records up to there."""
+
+    members: list[Branch]
     t: int
     action: NDArray[np.float64]
     state: EnvState
@@ -112,6 +116,50 @@ class _Fork:
 
 def _same_action(a: NDArray[Any], b: NDArray[Any]) -> bool:
     return bool(a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes())
+
+
+def _follow(env: gym.Env[Any, Any], leader: Controller, followers: list[Branch],
+            rec: Recorder, obs: Any, info: Any, t: int, horizon: int, forks: list[_Fork],
+            *, stop_alone: bool, lead_beta: list[int]) -> tuple[list[Branch], float]:
+    """From the observation of step ``t - 1``: the leader acts and steps the env; every
+    follower computes its action beside it; a follower whose action differs departs
+    (with every follower choosing the same action at the same step, as one fork). Return
+    the followers still attached at the end and the leader's seconds."""
+    lead_s = 0.0
+    while t <= horizon:
+        if stop_alone and not followers:
+            break
+        t1 = time.perf_counter()
+        a_lead = leader.act(obs, info)
+        lead_beta.append(leader.beta)
+        lead_s += time.perf_counter() - t1
+        still: list[Branch] = []
+        departing: dict[bytes, _Fork] = {}
+        for b in followers:
+            t1 = time.perf_counter()
+            a = b.controller.act(obs, info)
+            b._beta.append(b.controller.beta)
+            if _same_action(a, a_lead):
+                still.append(b)
+            else:  # departs: the env as the leader left it before step t
+                b.departed = t if b.departed is None else b.departed
+                key = a.dtype.str.encode() + a.tobytes()
+                if key in departing:
+                    departing[key].members.append(b)
+                else:
+                    departing[key] = _Fork([b], t, a, EnvState(env),
+                                           rec.prefix(len(rec.d2), []))
+            b.wall_s += time.perf_counter() - t1
+        forks.extend(departing.values())
+        followers = still
+        t1 = time.perf_counter()
+        obs, _, terminated, truncated, info = env.step(a_lead)
+        rec.record(obs, info)
+        lead_s += time.perf_counter() - t1
+        t += 1
+        if terminated or truncated:
+            break
+    return followers, lead_s
 
 
 def run_shared(
@@ -130,9 +178,12 @@ def run_shared(
     (module docstring); return the trunk's trace (None when not ``trunk_needed``: the
     trunk then stops as soon as every branch has departed) and its ``wall_s``.
 
-    Each branch's ``trace``, ``departed`` and ``wall_s`` are filled in. An info key a
-    controller needs and the env lacks is the error :func:`~esdrl.experiments.episode.
-    run_episode` gives, before the first step."""
+    Branches that depart at the same step with the same action go on together, the first
+    of them leading the others, which depart from it in turn where their actions differ
+    (ES-DRL and its re-acquiring variant share their ES phase until the variant returns
+    to the policy). Each branch's ``trace``, ``departed`` (from the trunk) and ``wall_s``
+    are filled in. An info key a controller needs and the env lacks is the error
+    :func:`~esdrl.experiments.episode.run_episode` gives, before the first step."""
     t0 = time.perf_counter()
     obs, info = env.reset(seed=seed)
     require_info(env, ("d2",), f"controller {trunk.name!r}", info)
@@ -141,60 +192,38 @@ def run_shared(
     trunk.reset(obs, info)
     rec = Recorder(signal_key, keep_paths)
     rec.record(obs, info)
-    attached = list(branches)
-    forks: list[_Fork] = []
     trunk_s = time.perf_counter() - t0
     for b in branches:
         t1 = time.perf_counter()
         b.controller.reset(obs, info)
         b.wall_s += time.perf_counter() - t1
-    for t in range(1, horizon + 1):
-        if not attached and not trunk_needed:
-            break
-        t1 = time.perf_counter()
-        a_ref = trunk.act(obs, info)
-        rec.beta.append(trunk.beta)
-        trunk_s += time.perf_counter() - t1
-        still: list[Branch] = []
-        for b in attached:
-            t1 = time.perf_counter()
-            a = b.controller.act(obs, info)
-            b._beta.append(b.controller.beta)
-            if _same_action(a, a_ref):
-                still.append(b)
-            else:  # departs: the env as the trunk left it before step t, copied
-                b.departed = t
-                forks.append(_Fork(b, t, a, EnvState(env),
-                                   rec.prefix(len(rec.d2), b._beta)))
-            b.wall_s += time.perf_counter() - t1
-        attached = still
-        t1 = time.perf_counter()
-        obs, _, terminated, truncated, info = env.step(a_ref)
-        rec.record(obs, info)
-        trunk_s += time.perf_counter() - t1
-        if terminated or truncated:
-            break
+    forks: list[_Fork] = []
+    attached, lead_s = _follow(env, trunk, list(branches), rec, obs, info, 1, horizon, forks,
+                               stop_alone=not trunk_needed, lead_beta=rec.beta)
+    trunk_s += lead_s
     for b in attached:  # never departed: the trunk's episode, with its own beta
         b.trace = rec.prefix(len(rec.d2), b._beta).trace(horizon, b.has_switch)
-    for f in forks:
-        t1 = time.perf_counter()
-        f.branch.trace = _finish(env, f, horizon)
-        f.branch.wall_s += time.perf_counter() - t1
+    while forks:
+        _finish(env, forks.pop(), horizon, forks)
     return (rec.trace(horizon, trunk_has_switch) if trunk_needed else None), trunk_s
 
 
-def _finish(env: gym.Env[Any, Any], f: _Fork, horizon: int) -> EpisodeTrace:
-    """Run a departed branch from its first own action, on the env put back in the state
-    it departed from."""
-    ctrl, rec = f.branch.controller, f.rec
+def _finish(env: gym.Env[Any, Any], f: _Fork, horizon: int, forks: list[_Fork]) -> None:
+    """Run a fork from its members' first own action, on the env put back in the state
+    they departed from: the first member leads, the others follow it (and may fork
+    again, onto ``forks``)."""
+    t1 = time.perf_counter()
+    leader, *others = f.members
+    rec = f.rec
     f.state.restore(env)
     obs, _, terminated, truncated, info = env.step(f.action)
     rec.record(obs, info)
-    t = f.t
-    while not (terminated or truncated) and t < horizon:
-        t += 1
-        action = ctrl.act(obs, info)
-        rec.beta.append(ctrl.beta)
-        obs, _, terminated, truncated, info = env.step(action)
-        rec.record(obs, info)
-    return rec.trace(horizon, f.branch.has_switch)
+    leader.wall_s += time.perf_counter() - t1
+    attached = others
+    if not (terminated or truncated):
+        attached, lead_s = _follow(env, leader.controller, others, rec, obs, info, f.t + 1,
+                                   horizon, forks, stop_alone=False,
+                                   lead_beta=leader._beta)
+        leader.wall_s += lead_s
+    for b in [leader, *attached]:
+        b.trace = rec.prefix(len(rec.d2), b._beta).trace(horizon, b.has_switch)
