@@ -241,7 +241,8 @@ def test_es_goal_drives_a_biased_p_controller_below_the_averaging_bound(
 def test_every_registered_controller_has_a_setting_in_every_scenario() -> None:
     assert CONTROLLERS[:4] == ("rl", "es", "es-drl", "es-drl-reacquire")
     assert CONTROLLERS[4:6] == VARIANTS
-    assert CONTROLLERS[6:] == ("es-rescue", "rl+id", "es-rescue+id")
+    assert CONTROLLERS[6:] == ("es-rescue", "rl+id", "es-rescue+id", "rl+es-frame",
+                               "es-rescue+es-frame")
     for key in SETTINGS_KEYS:
         for name in CONTROLLERS:
             p = es_params(key, name)

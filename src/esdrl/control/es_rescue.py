@@ -69,7 +69,8 @@ episode), or when min d1 has not improved by eps for 2W steps.
 The plant watch (optional, three parts; every one off by default, and off the
 controller's actions and records are what they were before it existed). The controller
 knows what it commanded and the observation gives the gripper position p_t =
-obs["observation"][:3] at every step, so with the commanded displacement u_t = 0.05 a_t[:3]
+``obs["observation"][:3]`` at every step, so with the commanded displacement
+u_t = 0.05 ``a_t[:3]``
 (metres; a_t the action sent, whoever chose it) and the realised one d_t = p_{t+1} - p_t,
 
     flip step:   |u_t| >= u_min   and   d_t . u_t < -c |u_t|^2                   (eq. flip)
@@ -197,7 +198,7 @@ _FLIP_FIELDS = ("flip_steps", "flip_c")
 _PROBATION_FIELDS = ("probation", "probation_rise")
 _SLOW_FIELDS = ("slow_gain",)
 _WATCH_MIN_FIELDS = ("flip_min",)
-#: u_t = MOTION_SCALE a_t[:3]: one action unit commands 5 cm of gripper motion a step.
+#: u_t = MOTION_SCALE ``a_t[:3]``: one action unit commands 5 cm of gripper motion a step.
 MOTION_SCALE = 0.05
 Half = Literal["action", "goal"]
 HALVES: tuple[Half, ...] = ("action", "goal")
@@ -493,7 +494,7 @@ class RescueSupervisor:
         that does not move. :attr:`mode` says which ES holds the arm while beta is 0:
         ``"es"`` (on d2) or ``"reach"`` (the approach arm, on d1). ``motion`` is
         (d_{t-1}, u_{t-1}): the gripper's realised displacement p_t - p_{t-1} and the
-        commanded one 0.05 a_{t-1}[:3] (metres), read by the plant watch only (None: no
+        commanded one 0.05 ``a_{t-1}[:3]`` (metres), read by the plant watch only (None: no
         step before, or not watched)."""
         p = self.params
         self._d2.append(d2)
@@ -702,7 +703,7 @@ class ESRescueController:
         return a
 
     def _motion(self, obs: Obs) -> tuple[FloatArray, FloatArray] | None:
-        """(d_{t-1}, u_{t-1}) for the plant watch: p_t - p_{t-1} and 0.05 a_{t-1}[:3]."""
+        """(d_{t-1}, u_{t-1}) for the plant watch: p_t - p_{t-1} and 0.05 ``a_{t-1}[:3]``."""
         if not self.params.watches:
             return None
         p = np.asarray(obs["observation"], dtype=np.float64)[:3].copy()

@@ -120,6 +120,8 @@ class RunOptions:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         del d["address"]  # a machine's, like an absolute path
+        del d["share_prefix"]  # how, not what: the records are the same (the atlas's run.json
+        # says it beside its costs)
         return d
 
 

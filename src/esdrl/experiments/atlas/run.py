@@ -257,7 +257,8 @@ def _run_atlas(out: Path, plan: AtlasPlan, run: RunOptions, config: dict[str, An
         "wall_s": round(wall, 2),
         # What this run's own episodes cost, per task and controller (the cost model's unit:
         # seconds per planned step; esdrl.experiments.atlas.cost), beside the model's estimate.
-        "cost": {"measured": measured_costs(
+        "cost": {"share_prefix": run.share_prefix,
+                 "measured": measured_costs(
                      [e for e in episodes if e["key"] in fresh],
                      {j.key(): j.env.horizon for j in plan.jobs}),
                  "estimate_core_s": round(estimate_s(
