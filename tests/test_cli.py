@@ -114,6 +114,7 @@ def test_bad_cli_values_are_one_line_naming_parameter_and_value(
     (["sweep", "--rungs", ""], "--rungs ''"),
     (["sweep", "--rungs", "2,2"], "--rungs '2,2'"),
     (["sweep", "--kinds", "es,es"], "--kinds 'es,es'"),
+    (["sweep", "--max-horizon", "0"], "--max-horizon 0"),
     (["sweep", "--seed", str(2**32)], f"--seed {2**32}"),
     (["sweep", "--seed", str(2**64)], f"--seed {2**64}"),
     (["reproduce", "--experiments", "E1,E1"], "--experiments 'E1,E1'"),

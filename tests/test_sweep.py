@@ -429,3 +429,143 @@ def test_the_rescue_action_kinds_search_the_plant_watch_and_old_settings_stay_of
         # A results row of the old sweep (no watch columns, or None in them) reads as off.
         row = {p: d[p] for p in SPACES[kind] if p in d}
         assert spaces.params_of(kind, {**row, "slow_gain": None}) == got
+
+
+# -- the adaptation laws' kinds: one setting per task, ADAPT_SETTINGS' entries ---------------
+def test_the_adaptation_kinds_tune_each_law_under_rl_only_once_per_task() -> None:
+    from esdrl.control import controller_spec
+
+    assert spaces.ADAPT_KINDS == ("adapt-id", "adapt-es-frame")
+    # run when named: a default sweep runs the ES kinds it ran before
+    assert OptunaSweepConfig().kinds == tuple(k for k in KINDS if k not in spaces.ADAPT_KINDS)
+    for kind, law in (("adapt-id", "id"), ("adapt-es-frame", "es-frame")):
+        k = KINDS[kind]
+        spec = controller_spec(k.controller)
+        assert (k.law, spec.law, spec.inner) == (law, law, "rl")
+    # An ES kind per settings key; an adaptation kind once per task of the keys, whatever
+    # settings key of the task named it.
+    got = spaces.studies(("push", "push-friction-patches", "pick-and-place-track3d"),
+                         ("es", "adapt-id"))
+    assert got == [("push", "es"), ("push-friction-patches", "es"),
+                   ("pick-and-place-track3d", "es"), ("task-push", "adapt-id"),
+                   ("task-pick-and-place", "adapt-id")]
+    assert spaces.studies(("push",), ("adapt-es-frame",)) == [("task-push", "adapt-es-frame")]
+    # The settings keys the one choice is written under: every key of the task.
+    from esdrl.experiments.families import atlas_families
+
+    for tk, task in spaces.TASK_KEYS.items():
+        assert set(spaces.task_settings_keys(task)) == {
+            f.settings_key for f in atlas_families(every=True) if f.task == task}
+        assert spaces.DEFAULT_TRIALS[tk] >= 1
+    assert spaces.parse_trials("task-push=5")["task-push"] == 5
+
+
+def test_the_adaptation_spaces_build_only_valid_params_and_hold_the_defaults() -> None:
+    """Random trials build (validation passes); every combination of the coupled choices
+    is legal (release < engage, release_error < engage_error, dt max(omega) < pi with 3 or 5
+    frequencies); the law's defaults, the first trial, are a point of the space."""
+    import optuna
+
+    from esdrl.control import AdaptedParams
+    from esdrl.control.adapt import law_spec
+
+    for kind in spaces.ADAPT_KINDS:
+        law = KINDS[kind].law
+        assert law is not None
+        ptype = law_spec(law).params_type
+        study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=1))
+        seen: set[Any] = set()
+        for _ in range(60):
+            t = study.ask()
+            p = spaces.suggest(t, kind)
+            assert isinstance(p, AdaptedParams) and p.inner is None and p.law == law
+            assert isinstance(p.law_params, ptype)
+            assert {n: getattr(p.law_params, n) for n in SPACES[kind]} == t.params
+            # the settings entry round-trips through the law's own from_dict
+            assert ptype.from_dict(p.law_params.to_dict()) == p.law_params
+            seen.add(tuple(sorted(t.params.items())))
+        assert len(seen) == 60
+        space = SPACES[kind]
+        choices = {n: s[1] for n, s in space.items() if s[0] == "choice"}
+        lows = {n: s[1:] for n, s in space.items() if s[0] == "log"}
+        coupled = [n for n in choices if n in ("engage", "release", "engage_error",
+                                               "release_error", "dt", "signs")]
+        for combo in itertools.product(*(choices[n] for n in coupled)):
+            for ends in itertools.product(*lows.values()):
+                vals = {**{n: choices[n][0] for n in choices},
+                        **dict(zip(coupled, combo, strict=True)),
+                        **dict(zip(lows, ends, strict=True))}
+                spaces.params_of(kind, vals)  # raises if invalid
+        committed = committed_params("task-push", kind)
+        assert committed is not None
+        for n, v in committed.items():
+            spec = space[n]
+            assert v in spec[1] if spec[0] == "choice" else spec[1] <= v <= spec[2], (n, v)
+        built = spaces.params_of(kind, committed)
+        assert isinstance(built, AdaptedParams) and built.law_params == ptype()
+        assert committed_params("push", kind) is None  # only under a task key
+
+
+def test_the_adaptation_cells_are_the_tasks_tuning_families_only() -> None:
+    from esdrl.experiments.families import SPLIT, atlas_families
+
+    cells = spaces.sweep_cells(tuple(spaces.TASK_KEYS))
+    for tk, task in spaces.TASK_KEYS.items():
+        fams = {c.name.split("/")[0] for c in cells[tk]}
+        assert all(SPLIT[f] == "tuning" for f in fams)
+        assert all(c.task == task for c in cells[tk])
+        # every tuning family of the task, whatever its settings key (friction, tracking)
+        assert fams == {f.name for f in atlas_families() if f.task == task
+                        and f.split == "tuning"}
+        # each cell on its own metric: a moving goal's mean d2 beside fixed goals' final d2
+        assert {c.metric for c in cells[tk]} == {"final_d2", "mean_d2"}
+    with pytest.raises(ValueError, match="held out"):
+        _cfg(kinds=("adapt-id",), families=("push-mass", "push-latency"))
+
+
+def test_a_tiny_adaptation_sweep_is_paired_with_rl_only_and_exports_adapt_settings(
+    tmp_path: pathlib.Path, request: pytest.FixtureRequest
+) -> None:
+    """Two trials of each law on push-mass (4 cells), 1 sweep seed, 6 steps: each pair is
+    the composed controller's metric minus RL-only's on the same cell and seed, the value
+    the objective of their means, and the choice is written under every settings key of
+    push, as ADAPT_SETTINGS is keyed."""
+    from esdrl.control.adapt import law_spec
+    from esdrl.experiments.settings import ADAPT_SETTINGS, es_params
+    from esdrl.experiments.store import read_store
+
+    out = tmp_path / "run"
+    cfg = _cfg(kinds=("adapt-id", "adapt-es-frame"), trials={"task-push": 2}, rungs=(1,))
+    s = run_optuna_sweep(out, cfg)
+    assert set(s["studies"]) == {"task-push/adapt-id", "task-push/adapt-es-frame"}
+    rl = read_store(out / "baseline")
+    rl_metric = {(r["variant"], r["seed"]): r["final_d2"] for r in rl.values()}
+    for kind in spaces.ADAPT_KINDS:
+        rows = _trials(s, kind)
+        assert len(rows) == 2 and all(r["state"] == "COMPLETE" for r in rows)
+        assert rows[0]["committed"] == "defaults"  # the law's defaults are trial 0
+        for r in rows:
+            assert len(r["pairs"]) == N_CELLS and r["seeds"] == [10**6]
+            p = spaces.params_of(kind, r)
+            recs = read_store(out / "episodes" / f"task-push__{kind}" / spaces.params_hash(p))
+            mine = {(x["variant"], x["seed"]): x for x in recs.values()}
+            assert all(x["controller"] == KINDS[kind].controller for x in mine.values())
+            for c, seed, d in r["pairs"]:
+                assert d == pytest.approx(mine[(c, seed)]["final_d2"] - rl_metric[(c, seed)])
+            assert r["value"] == pytest.approx(spaces.objective_value(
+                list(r["deltas"].values())))
+        best = s["best"]["task-push"][KINDS[kind].label]
+        law = KINDS[kind].law
+        assert law is not None
+        for sk in spaces.task_settings_keys("push"):
+            entry = s["adapt_settings"][sk][law]
+            assert entry == best["params"]
+            # what ADAPT_SETTINGS would hold: es_params reads it back as the law's params
+            got = es_params(sk, KINDS[kind].controller, adapt={sk: {law: entry}})
+            assert got.law_params == law_spec(law).params_type.from_dict(entry)  # type: ignore[union-attr]
+    assert ADAPT_SETTINGS == {}  # the sweep writes results, never the table
+    assert "task-push" not in s["settings"] and not s["settings"]
+    data = read_results(out / "optuna_sweep.json")
+    assert data["adapt_settings"] == json.loads(json.dumps(s["adapt_settings"]))
+    assert {c["family"] for c in data["cells"]["task-push"]} == set(FAMS)
+    assert (out / "optuna_sweep_task-push.png").stat().st_size > 0

@@ -6,8 +6,8 @@
                     [--no-figures] [--backend {local,ray}] [--address HOST:PORT]
     esdrl sweep [--out DIR] [--results PREFIX] [--scenarios KEY,...] [--kinds K,...]
                 [--sampler tpe|grid] [--seed S] [--trials N|KEY=N,...] [--rungs 3,10]
-                [--jobs N] [--max-minutes M] [--backend local|ray] [--address A]
-                [--export-only] [--policy-push P] [--policy-pnp P]
+                [--jobs N] [--max-minutes M] [--max-horizon N] [--backend local|ray]
+                [--address A] [--export-only] [--policy-push P] [--policy-pnp P]
     esdrl atlas [--quick] [--out DIR] [--jobs N] [--seeds N] [--first-seed S]
                 [--families F,...] [--controllers C,...] [--ladder DIR] [--rungs R,...]
                 [--env ID [--env-kwargs JSON] [--task T]] [--reuse CSV] [--plan]
@@ -138,7 +138,8 @@ def _f(x: float | None, digits: int = 4) -> str:
 #: OptunaSweepConfig's fields and the ``esdrl sweep`` options that set them.
 _SWEEP_FLAGS = {"scenarios": "--scenarios", "kinds": "--kinds", "seed": "--seed",
                 "trials": "--trials", "reduction_factor": "--reduction-factor",
-                "rungs": "--rungs", "max_minutes": "--max-minutes", "families": "--families"}
+                "rungs": "--rungs", "max_minutes": "--max-minutes", "families": "--families",
+                "max_horizon": "--max-horizon"}
 
 
 def _sweep_flagged(err: ValueError, args: argparse.Namespace) -> ValueError:
@@ -173,6 +174,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             cfg = OptunaSweepConfig(
                 sampler=args.sampler, seed=args.seed, rungs=rungs,
                 reduction_factor=args.reduction_factor, max_minutes=args.max_minutes, run=run,
+                max_horizon=args.max_horizon,
                 policy_push=args.policy_push, policy_pnp=args.policy_pnp, **picked)
         summary = run_optuna_sweep(args.out, cfg, args.results, export_only=args.export_only)
     except (ValueError, FileNotFoundError, CheckpointError) as err:
@@ -295,7 +297,9 @@ def add_subcommands(sub: Any, *, parents: list[argparse.ArgumentParser] | None =
     s.add_argument("--scenarios", default=None, help="comma-separated settings keys")
     s.add_argument("--kinds", default=None,
                    help="comma-separated from direct,increment,es,es-goal,es-residual,"
-                   "rescue-action,rescue-goal,rescue-reach")
+                   "rescue-action,rescue-goal,rescue-reach, and the adaptation laws adapt-id,"
+                   "adapt-es-frame (one study per task of the scenarios: task-push, "
+                   "task-pick-and-place, judged on every tuning family of the task)")
     s.add_argument("--families", default=None,
                    help="comma-separated tuning families to judge settings on (default: "
                    "every tuning family; held-out ones are refused)")
@@ -304,11 +308,15 @@ def add_subcommands(sub: Any, *, parents: list[argparse.ArgumentParser] | None =
     s.add_argument("--seed", type=int, default=0, help="sampler seed")
     s.add_argument("--trials", default=None, metavar="N|KEY=N,...",
                    help="trial budget per study (default: 30 for push and pick-and-place, "
-                   "16 for the friction, circle and track scenarios)")
+                   "16 for the friction, circle and track scenarios, 30 for each task key "
+                   "of the adaptation kinds: task-push=N, task-pick-and-place=N)")
     s.add_argument("--rungs", default="3,10",
                    help="cumulative sweep seeds per rung, each on every tuning cell of the "
                    "key; a trial not in the best 1/reduction-factor after a rung is pruned")
     s.add_argument("--reduction-factor", type=int, default=3)
+    s.add_argument("--max-horizon", type=int, default=None, metavar="N",
+                   help="cut every episode to at most N steps (smoke runs only: a setting "
+                   "chosen on cut episodes is not chosen on the tasks)")
     s.add_argument("--jobs", type=int, default=cores,
                    help=f"worker processes sharing the studies; default: every available core "
                    f"({cores} here)")

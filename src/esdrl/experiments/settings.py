@@ -174,7 +174,9 @@ ALT_READING_SETTINGS: Mapping[str, Mapping[str, Any]] = MappingProxyType({
 
 #: An adaptation law's setting per settings key and law kind (esdrl.control.adapt.LAWS):
 #: none chosen yet, so every composed controller (``rl+id``, ``es-rescue+id``) runs its
-#: law's defaults until a sweep on the tuning families and sweep seeds fills this in.
+#: law's defaults until a sweep on the tuning families and sweep seeds fills this in
+#: (``esdrl sweep --kinds adapt-id,adapt-es-frame``: one choice per task, its results'
+#: ``adapt_settings`` keyed as this table is).
 ADAPT_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({})
 
 

@@ -1,4 +1,5 @@
-"""``esdrl sweep``: the ES settings of every controller, chosen by Optuna on sweep seeds.
+"""``esdrl sweep``: the ES settings of every controller, and the adaptation laws' settings
+(one per task, for ``ADAPT_SETTINGS``), chosen by Optuna on sweep seeds.
 
 =============  ===============================================================
 module         what it holds
@@ -21,12 +22,14 @@ from __future__ import annotations
 from esdrl.experiments.sweep.export import FORMAT, choose, export, read_results
 from esdrl.experiments.sweep.run import run_optuna_sweep
 from esdrl.experiments.sweep.spaces import (
+    ADAPT_KINDS,
     DEFAULT_TRIALS,
     DTS,
     KINDS,
     OBJECTIVE,
     OLD_GRIDS,
     SPACES,
+    TASK_KEYS,
     committed_params,
     grid_size,
     parse_trials,
@@ -35,6 +38,7 @@ from esdrl.experiments.sweep.spaces import (
 from esdrl.experiments.sweep.study import JOURNAL_FILE, OptunaSweepConfig
 
 __all__ = [
+    "ADAPT_KINDS",
     "DEFAULT_TRIALS",
     "DTS",
     "FORMAT",
@@ -43,6 +47,7 @@ __all__ = [
     "OBJECTIVE",
     "OLD_GRIDS",
     "SPACES",
+    "TASK_KEYS",
     "OptunaSweepConfig",
     "choose",
     "committed_params",

@@ -24,6 +24,7 @@ from typing import Any
 
 from matplotlib.figure import Figure
 
+from esdrl.control import AdaptedParams
 from esdrl.experiments.families import SPLIT
 from esdrl.experiments.jobs import PolicyRef
 from esdrl.experiments.palette import save_figure
@@ -47,10 +48,12 @@ from esdrl.experiments.sweep.spaces import (
     OLD_GRIDS,
     READING_KINDS,
     SPACES,
+    TASK_KEYS,
     TuningCell,
     grid_size,
     params_of,
     study_name,
+    task_settings_keys,
 )
 from esdrl.experiments.sweep.study import (
     OBJECTIVE_NAME,
@@ -125,8 +128,12 @@ def _finite(x: Any) -> bool:
 
 
 def _params_of(kind: str, row: Mapping[str, Any]) -> dict[str, Any]:
-    """A study's choice as its settings entry (validated by the parameter type)."""
-    return params_of(kind, row).to_dict()
+    """A study's choice as its settings entry (validated by the parameter type): for an
+    adaptation kind its law's parameters, the entry ``ADAPT_SETTINGS[key][law]``."""
+    p = params_of(kind, row)
+    if isinstance(p, AdaptedParams):
+        return dict(p.law_params.to_dict())
+    return p.to_dict()
 
 
 def choose(rows: Sequence[Mapping[str, Any]], keys: Sequence[str],
@@ -134,7 +141,9 @@ def choose(rows: Sequence[Mapping[str, Any]], keys: Sequence[str],
     """The choice per study (the best value among the complete trials with the most seeds);
     per settings key, the better of the kinds that compete for one setting
     (:data:`~esdrl.experiments.sweep.spaces.COMPETING`: the ES-DRL reading, es-rescue's
-    half); the settings table and the other reading's choices."""
+    half); the settings table and the other reading's choices; for the adaptation kinds,
+    one choice per task key written under every settings key of the task, as
+    :data:`esdrl.experiments.settings.ADAPT_SETTINGS` is keyed (``adapt_settings``)."""
     chosen: dict[str, dict[str, Mapping[str, Any]]] = {}
     for key in keys:
         for kind in kinds:
@@ -146,6 +155,7 @@ def choose(rows: Sequence[Mapping[str, Any]], keys: Sequence[str],
             chosen.setdefault(key, {})[kind] = min(
                 (r for r in cand if r["n"] == top), key=lambda r: (r["mean"], r["number"]))
     settings: dict[str, dict[str, Any]] = {}
+    adapt: dict[str, dict[str, Any]] = {}
     alt: dict[str, Any] = {}
     best: dict[str, dict[str, Any]] = {}
     winners: dict[str, dict[str, str]] = {}
@@ -160,7 +170,10 @@ def choose(rows: Sequence[Mapping[str, Any]], keys: Sequence[str],
         for kind, row in per.items():
             k = KINDS[kind]
             is_chosen = win.get(k.settings_kind, kind) == kind
-            if is_chosen:
+            if k.law is not None:  # one law setting per task, under each of its keys
+                for sk in task_settings_keys(TASK_KEYS[key]):
+                    adapt.setdefault(sk, {})[k.law] = _params_of(kind, row)
+            elif is_chosen:
                 settings.setdefault(key, {})[k.settings_kind] = _params_of(kind, row)
             elif kind in READING_KINDS:
                 alt[key] = _params_of(kind, row)
@@ -171,7 +184,8 @@ def choose(rows: Sequence[Mapping[str, Any]], keys: Sequence[str],
                 "params": _params_of(kind, row), "is_chosen": is_chosen,
             }
         best[key]["chosen"] = dict(win)
-    return {"chosen": winners, "settings": settings, "alt_reading": alt, "best": best}
+    return {"chosen": winners, "settings": settings, "alt_reading": alt,
+            "adapt_settings": adapt, "best": best}
 
 
 def export(
@@ -186,23 +200,23 @@ def export(
     journal = open_journal(out)
     rows: list[dict[str, Any]] = []
     studies: dict[str, Any] = {}
-    for key in cfg.keys:
-        for kind in cfg.kinds:
-            name = study_name(key, kind)
-            study = optuna.load_study(study_name=name, storage=journal)
-            trials = study.get_trials(deepcopy=False)
-            rs = [_trial_row(key, kind, t, n, cuts) for n, t, cuts in numbered_trials(trials)]
-            rows += rs
-            states = [r["state"] for r in rs]
-            budget = cfg.budget(key, kind)
-            studies[name] = {
-                "scenario": key, "kind": kind, "budget": budget,
-                "rungs": list(cfg.rungs),
-                **{s.lower(): states.count(s) for s in ("COMPLETE", "PRUNED", "FAIL",
-                                                        "RUNNING", "WAITING")},
-                "finished": finished_trials(trials) >= budget,
-            }
-    summary = choose(rows, cfg.keys, cfg.kinds)
+    for key, kind in cfg.studies():
+        name = study_name(key, kind)
+        study = optuna.load_study(study_name=name, storage=journal)
+        trials = study.get_trials(deepcopy=False)
+        rs = [_trial_row(key, kind, t, n, cuts) for n, t, cuts in numbered_trials(trials)]
+        rows += rs
+        states = [r["state"] for r in rs]
+        budget = cfg.budget(key, kind)
+        studies[name] = {
+            "scenario": key, "kind": kind, "budget": budget,
+            "rungs": list(cfg.rungs),
+            **{s.lower(): states.count(s) for s in ("COMPLETE", "PRUNED", "FAIL",
+                                                    "RUNNING", "WAITING")},
+            "finished": finished_trials(trials) >= budget,
+        }
+    keys = cfg.study_keys()
+    summary = choose(rows, keys, cfg.kinds)
     for st in studies.values():
         c = summary["best"].get(st["scenario"], {}).get(KINDS[st["kind"]].label)
         st["choice"] = c["number"] if c else None
@@ -215,7 +229,7 @@ def export(
         "format": FORMAT,
         **summary,
         "sampler": cfg.sampler, "seed": cfg.seed,
-        "trials_budget": {k: cfg.budget(k, "direct") for k in cfg.keys}
+        "trials_budget": {k: cfg.budget(k, "direct") for k in keys}
         if cfg.sampler == "tpe" else {kind: grid_size(kind) for kind in cfg.kinds},
         "reduction_factor": cfg.reduction_factor, "n_startup_trials": cfg.n_startup_trials,
         "spaces": {k: {p: list(s) if s[0] == "log" else ["choice", list(s[1])]
@@ -242,7 +256,7 @@ def export(
     w.writerows(sorted(rows, key=lambda r: (r["scenario"], r["kind"], r["number"])))
     atomic.write_files({results.with_suffix(".json"): json.dumps(summary, indent=1),
                         results.with_suffix(".csv"): buf.getvalue()})
-    for key in cfg.keys:
+    for key in keys:
         plot_optuna_sweep([r for r in rows if r["scenario"] == key], summary["best"].get(key, {}),
                           key, results.parent / f"{results.name}_{key}.png")
     _write_run_json(results, cfg, summary, policies)
@@ -321,26 +335,32 @@ def plot_optuna_sweep(
     ``rows`` are the sweep's trial rows (:func:`export`):
     trials that reached the most seeds are filled, pruned ones (fewer seeds) hollow, the
     choice a red star; alpha, k and the bound on log axes, the objective too when positive.
+    An adaptation law's row shows each parameter of its space.
     """
-    params = ("alpha", "k", "dt", "bound", "start", "window", "trust")
     kinds = list(dict.fromkeys(r["kind"] for r in rows))
-    fig = Figure(figsize=(3.0 * len(params), 2.4 * max(1, len(kinds))))
+    # An adaptation law's row: its own parameters (it has no bound, start, window).
+    es_params: tuple[str, ...] = ("alpha", "k", "dt", "bound", "start", "window", "trust")
+    cols = {k: tuple(SPACES[k]) if KINDS[k].law is not None else es_params for k in kinds}
+    ncols = max((len(c) for c in cols.values()), default=len(es_params))
+    fig = Figure(figsize=(3.0 * ncols, 2.4 * max(1, len(kinds))))
     for i, kind in enumerate(kinds):
         rs = [r for r in rows if r["kind"] == kind and r["mean"] is not None
               and math.isfinite(r["mean"])]
         top = max((r["n"] for r in rs), default=0)
         chosen = next((b for b in best.values()
                        if isinstance(b, dict) and b.get("kind") == kind), None)
-        for j, p in enumerate(params):
-            ax = fig.add_subplot(len(kinds), len(params), i * len(params) + j + 1)
+        for j, p in enumerate(cols[kind]):
+            ax = fig.add_subplot(len(kinds), ncols, i * ncols + j + 1)
             xs = [r[p] for r in rs if r[p] is not None]
             if not xs:
                 ax.axis("off")
                 continue
-            starts = sorted({str(x) for x in xs}) if p == "start" else []
+            # A parameter of names (start, an ID model, an ES-frame cost): one tick each.
+            cat = p == "start" or any(isinstance(x, str) for x in xs)
+            starts = sorted({str(x) for x in xs}) if cat else []
 
-            def pos(x: Any, p: str = p, starts: list[str] = starts) -> float:
-                return float(starts.index(str(x))) if p == "start" else float(x)
+            def pos(x: Any, cat: bool = cat, starts: list[str] = starts) -> float:
+                return float(starts.index(str(x))) if cat else float(x)
 
             for full in (False, True):
                 sel = [r for r in rs if r[p] is not None and (r["n"] == top) == full]
@@ -351,9 +371,9 @@ def plot_optuna_sweep(
             if chosen is not None and chosen["params"].get(p) is not None:
                 ax.scatter([pos(chosen["params"][p])], [chosen["mean"]], marker="*", s=120,
                            color="red", zorder=5, label="choice")
-            if p in ("alpha", "k", "bound"):
+            if p in ("alpha", "k", "bound", "p0"):
                 ax.set_xscale("log")
-            if p == "start":
+            if cat:
                 ax.set_xticks(range(len(starts)), starts)
                 ax.set_xlim(-0.5, len(starts) - 0.5)
             ax.axhline(0.0, color="0.6", lw=0.6)  # RL-only

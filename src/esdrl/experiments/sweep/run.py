@@ -1,8 +1,9 @@
 """Running ``esdrl sweep``: worker processes that run Optuna trials against the shared journal.
 
 * **Value of a trial**: :func:`esdrl.experiments.sweep.spaces.objective_value` of its
-  cells' mean paired differences to RL-only, over every cell of the settings key's tuning
-  families (:func:`~esdrl.experiments.sweep.spaces.sweep_cells`) on its sweep seeds; RL-only
+  cells' mean paired differences to RL-only, over every cell of the study key's tuning
+  families (:func:`~esdrl.experiments.sweep.spaces.sweep_cells`: a settings key's, or for
+  an adaptation law a task key's, every tuning family of the task) on its sweep seeds; RL-only
   runs once per cell and seed (``OUT/baseline``) before any trial. Seeds come in rungs
   (default 3 then 10): after each rung but the last the value is reported and Optuna's
   SuccessiveHalvingPruner (reduction factor 3) stops the trial unless it is in the best
@@ -415,7 +416,7 @@ def run_optuna_sweep(
 
 def _run(out: Path, cfg: OptunaSweepConfig, results: Path, t0: float, *,
          export_only: bool) -> dict[str, Any]:
-    cells = sweep_cells(cfg.keys, cfg.max_horizon, cfg.families)
+    cells = sweep_cells(cfg.study_keys(), cfg.max_horizon, cfg.families)
     policies = resolve_policies(sorted({c.task for cs in cells.values() for c in cs}), out,
                                 policy_push=cfg.policy_push, policy_pnp=cfg.policy_pnp)
     storage = open_journal(out)
@@ -445,7 +446,9 @@ def _run(out: Path, cfg: OptunaSweepConfig, results: Path, t0: float, *,
 
 def _baseline_jobs(ctx: _Context) -> list[EpisodeJob]:
     seeds = sweep_seeds(ctx.cfg.rungs[-1])
-    return [j for key in ctx.cells for j in _cell_jobs(ctx, key, BASELINE, None, seeds)]
+    # A task key's cells are its settings keys' too: each episode once.
+    jobs = {j.key(): j for key in ctx.cells for j in _cell_jobs(ctx, key, BASELINE, None, seeds)}
+    return list(jobs.values())
 
 
 def _baseline(ctx: _Context, compute: bool = True) -> dict[str, Any]:

@@ -5,7 +5,8 @@ One Optuna study per (settings key, kind), where the settings keys are
 under each reading of eq. es_update (``direct`` and ``increment``), ES-only (``es``, direct
 reading), the policy-in-the-loop variants ``es-goal`` and ``es-residual``, and es-rescue
 with each of its ES halves (``rescue-action``, ``rescue-goal``) and the action half with the
-approach arm (``rescue-reach``). Kinds that compete for one
+approach arm (``rescue-reach``); and the adaptation laws (:data:`ADAPT_KINDS`, below).
+Kinds that compete for one
 setting (:data:`COMPETING`: the two readings; the two halves) are decided per settings key,
 on the same objective: the better one is the setting, the other reading is kept as the
 alternative the report runs beside it.
@@ -36,6 +37,26 @@ alternative the report runs beside it.
   versions 3-4, kept as data (their evidence: ``sweeps/history/es_sweep.json`` and
   ``sweeps/history/variants_sweep.json``).
 * **Seeds** come in rungs (:data:`DEFAULT_RUNGS`), each rung every cell of the key.
+* **Adaptation laws** (:data:`ADAPT_KINDS`: ``adapt-id`` tunes :class:`esdrl.control.adapt.IDParams`
+  in ``rl+id``, ``adapt-es-frame`` :class:`esdrl.control.adapt_es.FrameESParams` in
+  ``rl+es-frame``, each law under RL-only so the trial shows what the law alone adds). A law
+  is set per task (its M0 is the task's), so its study is one per task, under a task key
+  of :data:`TASK_KEYS` (``task-push``, ``task-pick-and-place``; :func:`studies` maps the
+  named settings keys to their tasks), judged on every severity of every *tuning* family of
+  the task, whatever their settings key (:func:`sweep_cells`), with the same objective:
+  Delta_c = metric(rl+law) - metric(RL-only) paired per seed, losses weighted
+  :data:`LOSS_WEIGHT`. The choice is written under every settings key of the task
+  (:func:`task_settings_keys`), as :data:`esdrl.experiments.settings.ADAPT_SETTINGS` is
+  keyed (settings key -> law -> the law's parameters): ``adapt_settings`` in the results.
+  The spaces: for ID the model (hybrid, similarity, full), the forgetting lambda 0.8-0.98,
+  the prior weight p0 0.05-5 (log), u_min, s_min, the guard's engage 0.3-0.8 and release
+  0.1-0.25, full_ratio and reset_after; for ES-frame alpha 0.01-2 and k 0.3-30 (log), dt
+  one of DTS, the cost (prediction or progress), the sign factors, u_min, the guard's ema,
+  engage_error 0.1-0.4, release_error 0.03-0.09 and the counts in a row. Each validation
+  holds by construction (every release choice is below every engage choice; dt max(omega)
+  < pi for 3 and 5 frequencies in [1, 1.75]), and each law's defaults are a point of its
+  space: a study's first trial runs them (what the composed controllers run until
+  ADAPT_SETTINGS has an entry). The adaptation kinds run only when named (``--kinds``).
 
 Not for running the studies (:mod:`esdrl.experiments.sweep.run`) or writing their results
 (:mod:`esdrl.experiments.sweep.export`).
@@ -50,7 +71,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from esdrl.control import OffsetESParams, RescueParams
+from esdrl.control import AdaptedParams, OffsetESParams, RescueParams
+from esdrl.control.adapt import law_spec
 from esdrl.control.base import Task
 from esdrl.control.es_action import REF_DT, REF_OMEGAS, ESParams
 from esdrl.control.es_rescue import MAX_STEP_BOUND
@@ -61,6 +83,7 @@ if TYPE_CHECKING:
     import optuna
 
 __all__ = [
+    "ADAPT_KINDS",
     "COMPETING",
     "DEFAULT_RUNGS",
     "DEFAULT_TRIALS",
@@ -71,6 +94,7 @@ __all__ = [
     "OLD_GRIDS",
     "READING_KINDS",
     "SPACES",
+    "TASK_KEYS",
     "Kind",
     "TuningCell",
     "committed_params",
@@ -78,9 +102,12 @@ __all__ = [
     "objective_value",
     "params_hash",
     "parse_trials",
+    "studies",
+    "study_keys",
     "study_name",
     "suggest",
     "sweep_cells",
+    "task_settings_keys",
 ]
 
 _OMEGA_MAX = max(REF_OMEGAS)
@@ -94,6 +121,9 @@ OBJECTIVE: Mapping[str, str] = {
     "push": "final_d2", "pick-and-place": "final_d2", "push-friction-patches": "final_d2",
     "push-friction-patches-circle": "mean_d2", "pick-and-place-track3d": "mean_d2",
 }
+#: The study keys of the adaptation kinds: one per task (an adaptation law is set per task:
+#: its M0 is the task's), judged on the tuning families of every settings key of the task.
+TASK_KEYS: Mapping[str, Task] = {"task-push": "push", "task-pick-and-place": "pick-and-place"}
 #: How many times more a cell where the kind is worse than RL-only counts (module docstring).
 LOSS_WEIGHT = 4.0
 
@@ -114,12 +144,15 @@ def objective_value(deltas: Sequence[float]) -> float:
 @dataclass(frozen=True)
 class Kind:
     """A study's controller: the registry name, the reading (ESParams kinds), the key of
-    its entry in a scenario's ES settings, and its name in the results' ``best``."""
+    its entry in a scenario's ES settings, and its name in the results' ``best``. An
+    adaptation kind (``law`` set) tunes that law (:data:`esdrl.control.adapt.LAWS`) of a
+    composed controller: its setting is ``ADAPT_SETTINGS[key][law]``, one per task."""
 
     controller: str
     reading: str | None
     settings_kind: str
     label: str
+    law: str | None = None
 
 
 #: kind -> controller. ``direct`` and ``increment`` are ES-DRL under the two readings of
@@ -133,7 +166,13 @@ KINDS: Mapping[str, Kind] = {
     "rescue-action": Kind("es-rescue", None, "es-rescue", "es-rescue action"),
     "rescue-goal": Kind("es-rescue", None, "es-rescue", "es-rescue goal"),
     "rescue-reach": Kind("es-rescue", None, "es-rescue", "es-rescue action + approach"),
+    # The adaptation laws, each tuned under RL-only (their composition with RL-only).
+    "adapt-id": Kind("rl+id", None, "id", "RL-only + ID", law="id"),
+    "adapt-es-frame": Kind("rl+es-frame", None, "es-frame", "RL-only + ES frame",
+                           law="es-frame"),
 }
+#: The adaptation kinds (:attr:`Kind.law` set): one study per task (:func:`task_key`).
+ADAPT_KINDS: tuple[str, ...] = tuple(k for k, v in KINDS.items() if v.law is not None)
 #: The two readings of eq. es_update: per settings key the better one is ES-DRL's setting,
 #: the other the alternative the report runs beside it.
 READING_KINDS = ("direct", "increment")
@@ -159,6 +198,41 @@ _RESCUE_WATCH: Mapping[str, tuple[Any, ...]] = {
 _WATCH_DEFAULTS: Mapping[str, Any] = {
     name: getattr(RescueParams(), name) for name in _RESCUE_WATCH}
 
+#: The adaptation laws' spaces. Every default of IDParams / FrameESParams is a point of its
+#: space (the study's first trial runs the defaults, what the composed
+#: controllers run until ADAPT_SETTINGS has an entry). Validity by construction: every
+#: release choice is below every engage choice (release < engage, release_error <
+#: engage_error), dt is one of :data:`DTS` (dt max(omega) < pi for 3 and 5 frequencies in
+#: [1, 1.75]), the rest inside each field's legal range.
+_ADAPT_SPACES: Mapping[str, Mapping[str, tuple[Any, ...]]] = {
+    # ActuationID (esdrl.control.adapt): which model corrects, the forgetting lambda (memory
+    # 1/(1 - lambda): 5-50 counted samples), the prior's weight p0 at M0, the excitation
+    # bound u_min, the guard's engage/release on ||Q - I||_2 and its excitation s_min, the
+    # full-model switch full_ratio, and the step-change reset (reset_after samples).
+    "adapt-id": {"model": ("choice", ("hybrid", "similarity", "full")),
+                 "lam": ("choice", (0.8, 0.85, 0.9, 0.95, 0.98)),
+                 "p0": ("log", 0.05, 5.0),
+                 "u_min": ("choice", (0.1, 0.25, 0.4)),
+                 "s_min": ("choice", (0.5, 1.0, 2.0, 4.0)),
+                 "engage": ("choice", (0.3, 0.4, 0.6, 0.8)),
+                 "release": ("choice", (0.1, 0.15, 0.25)),
+                 "full_ratio": ("choice", (0.25, 0.5, 0.75, 1.0)),
+                 "reset_after": ("choice", (1, 2, 3, 5))},
+    # FrameES (esdrl.control.adapt_es): bounded ES on theta, alpha (frame step dt sqrt(alpha
+    # omega) per counted sample) and k on log scales, dt one of DTS, the cost, the sign
+    # factors, the excitation bound, and the guard on ebar (engage/release error, its
+    # running mean and the counts in a row).
+    "adapt-es-frame": {"alpha": ("log", 0.01, 2.0), "k": ("log", 0.3, 30.0),
+                       "dt": ("choice", DTS),
+                       "cost": ("choice", ("prediction", "progress")),
+                       "signs": ("choice", (False, True)),
+                       "u_min": ("choice", (0.1, 0.25, 0.4)),
+                       "ema": ("choice", (0.5, 0.7, 0.85)),
+                       "engage_error": ("choice", (0.1, 0.16, 0.25, 0.4)),
+                       "release_error": ("choice", (0.03, 0.0625, 0.09)),
+                       "engage_steps": ("choice", (2, 3, 5)),
+                       "release_steps": ("choice", (3, 5, 10))},
+}
 #: kind -> param -> ("log", lo, hi) | ("choice", values). Each range contains the old grid
 #: (:data:`OLD_GRIDS`) and extends it, most where the old choice sat on an edge.
 SPACES: Mapping[str, Mapping[str, tuple[Any, ...]]] = {
@@ -206,6 +280,7 @@ SPACES: Mapping[str, Mapping[str, tuple[Any, ...]]] = {
                     "growth": ("choice", (0.02, 0.03, 0.05)),
                     "trust": ("choice", (0.03, 0.05, 0.1, 0.2)),
                     "recency": ("choice", (5, 10, 20, 50))},
+    **_ADAPT_SPACES,
 }
 
 _KS = (3.0, 10.0, 30.0, 100.0, 300.0)
@@ -234,6 +309,7 @@ OLD_GRIDS: Mapping[str, Mapping[str, tuple[Any, ...]]] = {
 DEFAULT_TRIALS: Mapping[str, int] = {
     "push": 30, "pick-and-place": 30, "push-friction-patches": 16,
     "push-friction-patches-circle": 16, "pick-and-place-track3d": 16,
+    "task-push": 30, "task-pick-and-place": 30,
 }
 DEFAULT_RUNGS = (3, 10)
 
@@ -263,9 +339,9 @@ def parse_trials(spec: str) -> dict[str, int]:
             raise ValueError(f"--trials {spec!r}: {n} must be >= 1")
         if not sep:
             out = dict.fromkeys(out, n)
-        elif key not in OBJECTIVE:
+        elif key not in DEFAULT_TRIALS:
             raise ValueError(f"--trials {spec!r}: unknown scenario {key!r}; known: "
-                             f"{','.join(OBJECTIVE)}")
+                             f"{','.join(DEFAULT_TRIALS)}")
         else:
             out[key] = n
     return out
@@ -282,16 +358,42 @@ class TuningCell:
     metric: str
 
 
+def task_settings_keys(task: str) -> tuple[str, ...]:
+    """The settings keys whose families are of ``task`` (every one, tuning or held out): an
+    adaptation kind's one choice for the task is written under each of them."""
+    return tuple(dict.fromkeys(f.settings_key for f in atlas_families(every=True)
+                               if f.task == task))
+
+
+def studies(keys: Sequence[str], kinds: Sequence[str]) -> list[tuple[str, str]]:
+    """The sweep's studies as (study key, kind): an ES kind per settings key of ``keys``;
+    an adaptation kind (:data:`ADAPT_KINDS`) once per task of ``keys``' families, under its
+    :data:`TASK_KEYS` key (one setting per task)."""
+    tasks = [t for key in keys for t in dict.fromkeys(
+        f.task for f in atlas_families(every=True) if f.settings_key == key)]
+    tkeys = [tk for tk, t in TASK_KEYS.items() if t in tasks]
+    tkeys.sort(key=lambda tk: tasks.index(TASK_KEYS[tk]))
+    return [(key, kind) for kind in kinds
+            for key in (tkeys if KINDS[kind].law is not None else keys)]
+
+
+def study_keys(keys: Sequence[str], kinds: Sequence[str]) -> list[str]:
+    """The study keys of :func:`studies`, each once, in order."""
+    return list(dict.fromkeys(key for key, _ in studies(keys, kinds)))
+
+
 def sweep_cells(keys: Sequence[str], max_horizon: int | None = None,
                 families: Sequence[str] | None = None) -> dict[str, list[TuningCell]]:
-    """The cells each settings key is judged on: the distinct envs, every severity, of its
-    tuning families (only those of ``families``, if given)."""
+    """The cells each study key is judged on: the distinct envs, every severity, of its
+    tuning families (only those of ``families``, if given): a settings key's own, a task
+    key's (:data:`TASK_KEYS`) every tuning family of its task."""
     tuning = [f for f in atlas_families(max_horizon=max_horizon)
               if f.split == "tuning" and (families is None or f.name in families)]
     out = {}
     for key in keys:
         cells: dict[str, TuningCell] = {}
-        for f in (f for f in tuning if f.settings_key == key):
+        for f in (f for f in tuning if (f.task == TASK_KEYS[key] if key in TASK_KEYS
+                                        else f.settings_key == key)):
             for sev in f.severities:
                 ident = repr(sorted(sev.env.to_dict().items()))
                 cells.setdefault(ident, TuningCell(f"{f.name}/{sev.label}", f.task, sev.env,
@@ -315,7 +417,7 @@ def _alpha_max_rescue(dt: float) -> float:
     return 0.999 * (MAX_STEP_BOUND / dt) ** 2 / _OMEGA_MAX
 
 
-Params = ESParams | OffsetESParams | RescueParams
+Params = ESParams | OffsetESParams | RescueParams | AdaptedParams
 
 
 def suggest(trial: optuna.Trial, kind: str) -> Params:
@@ -323,7 +425,7 @@ def suggest(trial: optuna.Trial, kind: str) -> Params:
     space = SPACES[kind]
     vals: dict[str, Any] = {}
     # dt before alpha (alpha's range depends on it), the rest in the space's order.
-    for name in ["dt", *(n for n in space if n != "dt")]:
+    for name in [*(["dt"] if "dt" in space else []), *(n for n in space if n != "dt")]:
         spec = space[name]
         if spec[0] == "choice":
             vals[name] = trial.suggest_categorical(name, spec[1])
@@ -340,6 +442,10 @@ def suggest(trial: optuna.Trial, kind: str) -> Params:
 def params_of(kind: str, vals: Mapping[str, Any]) -> Params:
     """The parameters of ``kind`` from a trial's (or a results row's) values."""
     reading = KINDS[kind].reading
+    law = KINDS[kind].law
+    if law is not None:  # the law's own fields; the rest at their defaults (RL-only inside)
+        return AdaptedParams(inner=None, law=law, law_params=law_spec(law).params_type.from_dict(
+            {p: vals[p] for p in SPACES[kind]}))
     if reading is not None:
         return ESParams.from_dict({"alpha": vals["alpha"], "k": vals["k"], "dt": vals["dt"],
                                    "reading": reading})
@@ -362,9 +468,20 @@ def params_hash(p: Params) -> str:
 def committed_params(key: str, kind: str) -> dict[str, Any] | None:
     """The committed setting of ``kind`` in scenario ``key``, as the study's params; None
     when the committed table has none of this kind (a new kind, or the other half)."""
-    from esdrl.experiments.settings import ALT_READING_SETTINGS, ES_SETTINGS
+    from esdrl.experiments.settings import ADAPT_SETTINGS, ALT_READING_SETTINGS, ES_SETTINGS
 
     k = KINDS[kind]
+    if k.law is not None:
+        if key not in TASK_KEYS:
+            return None
+        # The task's committed entry (every settings key of the task has the same one), else
+        # the law's defaults: what the composed controllers run until ADAPT_SETTINGS has one.
+        have = [ADAPT_SETTINGS[sk][k.law] for sk in task_settings_keys(TASK_KEYS[key])
+                if k.law in ADAPT_SETTINGS.get(sk, {})]
+        a = dict(have[0]) if have else law_spec(k.law).params_type().to_dict()
+        if any(p not in a for p in SPACES[kind]):
+            return None
+        return {p: a[p] for p in SPACES[kind]}
     d = ES_SETTINGS.get(key, {}).get(k.settings_kind)
     if d is None:
         return None

@@ -9,7 +9,9 @@ workers (processes, or machines sharing ``OUT``) run trials of the same studies.
   ``grid``: Optuna's GridSampler over the documented old grids
   (:data:`esdrl.experiments.sweep.spaces.OLD_GRIDS`).
 * **Start**: with TPE, each new study's first trial is the committed setting, so the new
-  choice and the old one are compared on the same seeds.
+  choice and the old one are compared on the same seeds; for an adaptation law without a
+  committed entry in ``ADAPT_SETTINGS``, its defaults (what the composed controllers run
+  until then; ``committed`` = ``"defaults"`` in the results).
 """
 
 from __future__ import annotations
@@ -25,13 +27,17 @@ from typing import Any
 from esdrl.experiments.recipe import RecipeConfig, refuse_duplicates
 from esdrl.experiments.specs import EVAL_SEED0, SWEEP_SEED0
 from esdrl.experiments.sweep.spaces import (
+    ADAPT_KINDS,
     DEFAULT_RUNGS,
     DEFAULT_TRIALS,
     KINDS,
     OBJECTIVE,
     OLD_GRIDS,
+    TASK_KEYS,
     committed_params,
     grid_size,
+    studies,
+    study_keys,
     study_name,
 )
 from esdrl.rl.seeding import check_seed
@@ -52,13 +58,17 @@ class OptunaSweepConfig(RecipeConfig):
     and ``first_seed`` the default."""
 
     keys: tuple[str, ...] = tuple(OBJECTIVE)
-    kinds: tuple[str, ...] = tuple(KINDS)
+    kinds: tuple[str, ...] = tuple(k for k in KINDS if k not in ADAPT_KINDS)
+    """Default: every ES kind; the adaptation kinds (``adapt-id``, ``adapt-es-frame``) run
+    when named, as the composed controllers are planned by the atlas only when named."""
     sampler: str = "tpe"
     """``"tpe"`` or ``"grid"`` (the documented old grid, every point)."""
     seed: int = 0
     """Seed of the samplers (not of the episodes: those use the sweep seeds)."""
     trials: Mapping[str, int] = field(default_factory=lambda: dict(DEFAULT_TRIALS))
-    """Trial budget per study, by scenario (TPE; the grid sampler runs its grid)."""
+    """Trial budget per study, by scenario, or by task key for the adaptation kinds
+    (:data:`~esdrl.experiments.sweep.spaces.TASK_KEYS`; TPE; the grid sampler runs its
+    grid)."""
     families: tuple[str, ...] | None = None
     """Tuning families to judge settings on (default: every tuning family of each key); a
     held-out family is refused: nothing is ever chosen on one."""
@@ -103,7 +113,7 @@ class OptunaSweepConfig(RecipeConfig):
             raise ValueError(f"sampler 'grid' runs the old grids; kinds {nogrid} never had one")
         check_seed("seed", self.seed)
         for key, n in self.trials.items():
-            if key not in OBJECTIVE or not isinstance(n, int) or n < 1:
+            if key not in DEFAULT_TRIALS or not isinstance(n, int) or n < 1:
                 raise ValueError(f"trials[{key!r}] = {n!r}: need a known scenario and N >= 1")
         if self.reduction_factor < 2:
             raise ValueError(f"reduction_factor must be >= 2, got {self.reduction_factor!r}")
@@ -127,6 +137,15 @@ class OptunaSweepConfig(RecipeConfig):
             raise ValueError(f"a sweep runs the sweep seeds from {SWEEP_SEED0}; first_seed "
                              f"is for evaluation seeds, got {self.first_seed!r}")
         super().__post_init__()
+
+    def studies(self) -> list[tuple[str, str]]:
+        """(study key, kind) of every study (:func:`esdrl.experiments.sweep.spaces.studies`:
+        an adaptation kind once per task, under its task key)."""
+        return studies(self.keys, self.kinds)
+
+    def study_keys(self) -> list[str]:
+        """The keys of :meth:`studies`, each once: settings keys and task keys."""
+        return study_keys(self.keys, self.kinds)
 
     def budget(self, key: str, kind: str) -> int:
         if self.sampler == "grid":
@@ -166,29 +185,31 @@ def create_studies(journal: Any, cfg: OptunaSweepConfig) -> list[tuple[str, str,
     """Create (or load) every (scenario, kind) study; returns (name, scenario, kind)s."""
     import optuna
 
-    from esdrl.experiments.settings import ES_SETTINGS_VERSION
+    from esdrl.experiments.settings import ADAPT_SETTINGS, ES_SETTINGS_VERSION
 
     out = []
-    for key in cfg.keys:
-        for kind in cfg.kinds:
-            name = study_name(key, kind)
-            study = optuna.create_study(study_name=name, storage=journal, direction="minimize",
-                                        load_if_exists=True)
-            attrs = {"scenario": key, "kind": kind, "sampler": cfg.sampler,
-                     "objective": OBJECTIVE_NAME}
-            have = study.user_attrs
-            for a, val in attrs.items():
-                if a in have and have[a] != val:
-                    raise ValueError(
-                        f"study {name!r} in the journal was made with {a}={have[a]!r}, not "
-                        f"{val!r}; use another --out")
-                study.set_user_attr(a, val)
-            committed = committed_params(key, kind)
-            if (cfg.sampler == "tpe" and cfg.start_from_committed and committed is not None
-                    and not study.get_trials(deepcopy=False)):
-                study.enqueue_trial(committed, user_attrs={
-                    "committed": True, "settings_version": ES_SETTINGS_VERSION})
-            out.append((name, key, kind))
+    for key, kind in cfg.studies():
+        name = study_name(key, kind)
+        study = optuna.create_study(study_name=name, storage=journal, direction="minimize",
+                                    load_if_exists=True)
+        attrs = {"scenario": key, "kind": kind, "sampler": cfg.sampler,
+                 "objective": OBJECTIVE_NAME}
+        have = study.user_attrs
+        for a, val in attrs.items():
+            if a in have and have[a] != val:
+                raise ValueError(
+                    f"study {name!r} in the journal was made with {a}={have[a]!r}, not "
+                    f"{val!r}; use another --out")
+            study.set_user_attr(a, val)
+        committed = committed_params(key, kind)
+        if (cfg.sampler == "tpe" and cfg.start_from_committed and committed is not None
+                and not study.get_trials(deepcopy=False)):
+            # An adaptation law's reference: the committed entry, or its defaults.
+            version = ES_SETTINGS_VERSION if key not in TASK_KEYS or any(
+                KINDS[kind].law in per for per in ADAPT_SETTINGS.values()) else "defaults"
+            study.enqueue_trial(committed, user_attrs={
+                "committed": True, "settings_version": version})
+        out.append((name, key, kind))
     return out
 
 
