@@ -32,6 +32,7 @@ worker imports) took 2.65-2.69 s with it and 0.72-0.76 s without, on the project
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -223,9 +224,15 @@ def mcnemar_exact(a: Sequence[bool], b: Sequence[bool]) -> McNemarTest:
     elif m == 0:
         p = 1.0  # no discordant pair: no evidence of a difference
     else:
-        p = min(1.0, float(_scipy_stats().binomtest(n10, m, 0.5,
-                                                    alternative="two-sided").pvalue))
+        p = _binom_p(n10, m)
     return McNemarTest(n10=n10, n01=n01, n=len(xa), p=p)
+
+
+@functools.lru_cache(maxsize=4096)
+def _binom_p(k: int, m: int) -> float:
+    """Two-sided exact binomial p of k of m against 1/2 (SciPy's), kept per (k, m): an
+    atlas asks for the same few hundred pairs thousands of times."""
+    return min(1.0, float(_scipy_stats().binomtest(k, m, 0.5, alternative="two-sided").pvalue))
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -240,8 +247,14 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
         return (math.nan, math.nan)
     if not z > 0:
         raise ValueError(f"z must be > 0, got {z!r}")
+    return _wilson(int(successes), int(n), float(z))
+
+
+@functools.lru_cache(maxsize=4096)
+def _wilson(successes: int, n: int, z: float) -> tuple[float, float]:
+    """SciPy's Wilson interval, kept per (successes, n, z): a report asks for the same few."""
     level = 2.0 * float(_scipy_stats().norm.cdf(z)) - 1.0
-    ci = _scipy_stats().binomtest(int(successes), int(n)).proportion_ci(
+    ci = _scipy_stats().binomtest(successes, n).proportion_ci(
         confidence_level=level, method="wilson")
     return (max(0.0, float(ci.low)), min(1.0, float(ci.high)))
 
