@@ -42,6 +42,7 @@ nav:
       - Your own policy: howto/policy.md
       - A new shift family: howto/shift-family.md
       - A new controller: howto/controller.md
+      - Adapting to the plant: howto/adapt.md
       - Plugins and Gymnasium ids: howto/plugins.md
       - The atlas on a Ray cluster: howto/ray.md
       - Reading the report: howto/report.md
