@@ -47,8 +47,8 @@ def test_the_help_quotes_the_plans_of_today(tmp_path: Path) -> None:
         assert (stored["episodes"], stored["planned_steps"]) == (len(plan.jobs),
                                                                  plan.env_steps), name
         assert stored["core_s"] == pytest.approx(estimate_s(plan.jobs, m), abs=0.1)
-    assert plan_minutes("quick", 2, m) == f"about {m.plans['quick']['core_s'] / 120:.0f} " \
-        "min on 2 idle cores"
+    minutes = m.plans["quick"]["core_s"] / 120
+    assert plan_minutes("quick", 2, m) == f"episodes about {minutes:.0f} min on 2 idle cores"
 
 
 def test_estimate_is_planned_steps_times_the_step_cost(tmp_path: Path) -> None:

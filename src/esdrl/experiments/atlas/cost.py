@@ -111,13 +111,14 @@ class CostModel:
 
 
 def plan_minutes(name: str, workers: int, model: CostModel | None = None) -> str:
-    """``"about N min on W idle cores"`` for a default plan (``quick``, ``full``) as the
-    model saw it; ``"(not measured)"`` when it has none."""
+    """``"episodes about N min on W idle cores"`` for a default plan (``quick``, ``full``)
+    as the model saw it (the write-up and figures come after them); ``"(not measured)"``
+    when it has none."""
     m = model or cost_model()
     p = m.plans.get(name)
     if p is None:
         return "(not measured)"
-    return f"about {p['core_s'] / 60 / workers:.0f} min on {workers} idle cores"
+    return f"episodes about {p['core_s'] / 60 / workers:.0f} min on {workers} idle cores"
 
 
 def cost_model(path: Path = COST_MODEL_FILE) -> CostModel:

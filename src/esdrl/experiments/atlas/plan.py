@@ -257,5 +257,5 @@ def describe_plan(plan: AtlasPlan, workers: int, done: int = 0, *,
         f"  {n_rows} records from {n_jobs} distinct episodes ({done} already done), "
         f"at most {steps:,} env steps: about {core_min:.0f} core-min by the cost model "
         f"({how}; {model.measured}), {core_min / workers:.0f} min with {workers} "
-        f"worker(s) on idle cores"
+        f"worker(s) on idle cores, then the write-up and figures"
     )
