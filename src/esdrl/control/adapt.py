@@ -75,7 +75,7 @@ from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
-from esdrl.control.base import Controller, FloatArray, Obs, as_action
+from esdrl.control.base import Controller, FloatArray, Obs, as_action, check_int, check_number
 from esdrl.control.es_action import ESParams
 from esdrl.control.es_offset import OffsetESParams
 from esdrl.control.es_rescue import RescueParams
@@ -190,19 +190,6 @@ class AdaptedController:
 
 
 # -- parameters ------------------------------------------------------------------------------
-def _num(name: str, v: Any, *, low: float | None = None, high: float | None = None,
-         strict_low: bool = False, strict_high: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise ValueError(f"IDParams.{name} must be a finite number, got {v!r}")
-    if low is not None and (v < low or (strict_low and v == low)):
-        raise ValueError(f"IDParams.{name} must be {'>' if strict_low else '>='} {low:g}, "
-                         f"got {v!r}")
-    if high is not None and (v > high or (strict_high and v == high)):
-        raise ValueError(f"IDParams.{name} must be {'<' if strict_high else '<='} {high:g}, "
-                         f"got {v!r}")
-    return float(v)
-
-
 @dataclass(frozen=True)
 class IDParams:
     """The identification law's parameters (module docstring; validated at construction).
@@ -249,28 +236,28 @@ class IDParams:
     """... counted once this many samples have been learnt since the (re)start."""
 
     def __post_init__(self) -> None:
+        o = "IDParams"
         if self.model not in MODELS:
             raise ValueError(f"IDParams.model must be one of {MODELS}, got {self.model!r}")
-        _num("lam", self.lam, low=0.0, high=1.0, strict_low=True)
-        _num("p0", self.p0, low=0.0, strict_low=True)
-        _num("u_min", self.u_min, low=0.0)
-        _num("reach_margin", self.reach_margin, low=0.0, high=0.1)
-        _num("table_clearance", self.table_clearance, low=0.0, high=0.2)
-        _num("s_min", self.s_min, low=0.0)
-        _num("sigma_min", self.sigma_min, low=0.0, high=1.0, strict_low=True)
-        _num("engage", self.engage, low=0.0, strict_low=True)
-        _num("release", self.release, low=0.0)
+        check_number(o, "lam", self.lam, low=0.0, high=1.0, strict_low=True)
+        check_number(o, "p0", self.p0, low=0.0, strict_low=True)
+        check_number(o, "u_min", self.u_min, low=0.0)
+        check_number(o, "reach_margin", self.reach_margin, low=0.0, high=0.1)
+        check_number(o, "table_clearance", self.table_clearance, low=0.0, high=0.2)
+        check_number(o, "s_min", self.s_min, low=0.0)
+        check_number(o, "sigma_min", self.sigma_min, low=0.0, high=1.0, strict_low=True)
+        check_number(o, "engage", self.engage, low=0.0, strict_low=True)
+        check_number(o, "release", self.release, low=0.0)
         if self.release >= self.engage:
             raise ValueError(f"IDParams.release must be < engage ({self.engage:g}), got "
                              f"{self.release!r}")
-        _num("full_ratio", self.full_ratio, low=0.0)
-        _num("err_lam", self.err_lam, low=0.0, high=1.0, strict_high=True)
-        _num("resid_rel", self.resid_rel, low=0.0)
-        _num("resid_abs", self.resid_abs, low=0.0)
+        check_number(o, "full_ratio", self.full_ratio, low=0.0)
+        check_number(o, "err_lam", self.err_lam, low=0.0, high=1.0, strict_high=True)
+        check_number(o, "resid_rel", self.resid_rel, low=0.0)
+        check_number(o, "resid_abs", self.resid_abs, low=0.0)
         for name in ("reset_after", "arm_after"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"IDParams.{name} must be an integer >= 1, got {v!r}")
+            check_int(o, name, v, low=1)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -122,7 +122,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from esdrl.control.adapt import AdaptationLaw, LawSpec, load_m0, register_law
-from esdrl.control.base import FloatArray, Obs
+from esdrl.control.base import FloatArray, Obs, check_int, check_number
 from esdrl.control.es_action import REF_DT, params_from_dict
 from esdrl.envs.scenario_base import REACH, TABLE_TOP_Z, ReachBox
 from esdrl.es import DITHERS, BoundedES
@@ -138,18 +138,6 @@ DEFAULT_M0: tuple[tuple[float, float, float], ...] = (
 STEP_SECONDS = 0.05
 #: A correction this badly conditioned is not inverted for u~ (the sample is not counted).
 _MAX_COND = 1e8
-
-
-def _finite(owner: str, name: str, v: Any) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise ValueError(f"{owner}.{name} must be a finite number, got {v!r}")
-    return float(v)
-
-
-def _count(owner: str, name: str, v: Any) -> int:
-    if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-        raise ValueError(f"{owner}.{name} must be an integer >= 1, got {v!r}")
-    return v
 
 
 def _default_omegas(n: int) -> tuple[float, ...]:
@@ -215,7 +203,7 @@ class FrameESParams:
         o = "FrameESParams"
         for name in ("alpha", "k", "dt", "phi_max", "log_gain_max", "u_min", "table_clearance",
                      "ema", "engage_error", "release_error"):
-            _finite(o, name, getattr(self, name))
+            check_number(o, name, getattr(self, name))
         for name in ("alpha", "u_min", "table_clearance", "release_error"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{o}.{name} must be >= 0, got {getattr(self, name)!r}")
@@ -230,8 +218,8 @@ class FrameESParams:
         if self.release_error >= self.engage_error:
             raise ValueError(f"{o}.release_error must be < engage_error (hysteresis), got "
                              f"{self.release_error!r} >= {self.engage_error!r}")
-        _count(o, "engage_steps", self.engage_steps)
-        _count(o, "release_steps", self.release_steps)
+        check_int(o, "engage_steps", self.engage_steps, low=1)
+        check_int(o, "release_steps", self.release_steps, low=1)
         if self.cost not in COSTS:
             raise ValueError(f"{o}.cost must be one of {COSTS}, got {self.cost!r}")
         if not isinstance(self.signs, bool):

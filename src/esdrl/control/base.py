@@ -18,6 +18,7 @@ action), :mod:`esdrl.control.supervisor` (the beta switch) and the controllers.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from typing import Any, Literal, Protocol, runtime_checkable
 
@@ -32,6 +33,8 @@ __all__ = [
     "Obs",
     "PolicyFn",
     "Task",
+    "check_int",
+    "check_number",
     "check_obs",
     "check_policy_task",
     "info_float",
@@ -91,6 +94,31 @@ def as_action(a: NDArray[Any]) -> FloatArray:
     if not np.all(np.isfinite(out)):
         raise ValueError(f"action must be finite, got {out.tolist()!r}")
     return np.clip(out, -1.0, 1.0)
+
+
+def check_number(owner: str, name: str, v: Any, *, low: float | None = None,
+                 high: float | None = None, strict_low: bool = False,
+                 strict_high: bool = False) -> float:
+    """``v`` as a float, or a ValueError naming ``owner.name`` and the value: a finite number
+    (not a bool) within [low, high] (open at a ``strict_`` end). The parameter dataclasses'
+    one number check."""
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise ValueError(f"{owner}.{name} must be a finite number, got {v!r}")
+    if low is not None and (v < low or (strict_low and v == low)):
+        raise ValueError(f"{owner}.{name} must be {'>' if strict_low else '>='} {low:g}, "
+                         f"got {v!r}")
+    if high is not None and (v > high or (strict_high and v == high)):
+        raise ValueError(f"{owner}.{name} must be {'<' if strict_high else '<='} {high:g}, "
+                         f"got {v!r}")
+    return float(v)
+
+
+def check_int(owner: str, name: str, v: Any, *, low: int) -> int:
+    """``v``, or a ValueError naming ``owner.name`` and the value: an integer (not a bool)
+    >= ``low``."""
+    if isinstance(v, bool) or not isinstance(v, int) or v < low:
+        raise ValueError(f"{owner}.{name} must be an integer >= {low}, got {v!r}")
+    return int(v)
 
 
 def check_obs(obs: Obs, required: tuple[str, ...] = ()) -> None:

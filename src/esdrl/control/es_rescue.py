@@ -152,6 +152,8 @@ from esdrl.control.base import (
     Obs,
     PolicyFn,
     as_action,
+    check_int,
+    check_number,
     check_obs,
     check_policy_task,
     info_float,
@@ -202,21 +204,6 @@ _WATCH_MIN_FIELDS = ("flip_min",)
 MOTION_SCALE = 0.05
 Half = Literal["action", "goal"]
 HALVES: tuple[Half, ...] = ("action", "goal")
-
-
-def _check_num(name: str, v: Any, *, low: float, strict: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise ValueError(f"RescueParams.{name} must be a finite number, got {v!r}")
-    if v < low or (strict and v == low):
-        raise ValueError(f"RescueParams.{name} must be {'>' if strict else '>='} {low:g}, "
-                         f"got {v!r}")
-    return float(v)
-
-
-def _check_int(name: str, v: Any, *, low: int) -> int:
-    if isinstance(v, bool) or not isinstance(v, int) or v < low:
-        raise ValueError(f"RescueParams.{name} must be an integer >= {low}, got {v!r}")
-    return int(v)
 
 
 @dataclass(frozen=True)
@@ -288,15 +275,16 @@ class RescueParams:
     gain in (0, g_s]; 0 (the default) turns it off."""
 
     def __post_init__(self) -> None:
-        om = check_es_fields("RescueParams", self)
-        _check_int("window", self.window, low=1)
-        _check_num("eps", self.eps, low=0.0)
-        _check_num("growth", self.growth, low=0.0, strict=True)
-        _check_int("recency", self.recency, low=0)
-        _check_int("release", self.release, low=0)
-        _check_num("trust", self.trust, low=0.0, strict=True)
-        _check_num("still", self.still, low=0.0)
-        _check_num("bound", self.bound, low=0.0, strict=True)
+        o = "RescueParams"
+        om = check_es_fields(o, self)
+        check_int(o, "window", self.window, low=1)
+        check_number(o, "eps", self.eps, low=0.0)
+        check_number(o, "growth", self.growth, low=0.0, strict_low=True)
+        check_int(o, "recency", self.recency, low=0)
+        check_int(o, "release", self.release, low=0)
+        check_number(o, "trust", self.trust, low=0.0, strict_low=True)
+        check_number(o, "still", self.still, low=0.0)
+        check_number(o, "bound", self.bound, low=0.0, strict_low=True)
         if self.half not in HALVES:
             raise ValueError(f"RescueParams.half must be one of {HALVES}, got {self.half!r}")
         object.__setattr__(self, "omegas", om)
@@ -305,14 +293,14 @@ class RescueParams:
             raise ValueError(
                 f"RescueParams: the ES step bound dt*sqrt(alpha*max(omegas)) = "
                 f"{self.step_bound:.4f} must be <= {MAX_STEP_BOUND:g} action units")
-        _check_num("reach_alpha", self.reach_alpha, low=0.0)
-        _check_num("reach_k", self.reach_k, low=0.0, strict=True)
-        _check_int("flip_steps", self.flip_steps, low=0)
-        _check_num("flip_c", self.flip_c, low=0.0)
-        _check_num("flip_min", self.flip_min, low=0.0, strict=True)
-        _check_int("probation", self.probation, low=0)
-        _check_num("probation_rise", self.probation_rise, low=0.0, strict=True)
-        _check_num("slow_gain", self.slow_gain, low=0.0)
+        check_number(o, "reach_alpha", self.reach_alpha, low=0.0)
+        check_number(o, "reach_k", self.reach_k, low=0.0, strict_low=True)
+        check_int(o, "flip_steps", self.flip_steps, low=0)
+        check_number(o, "flip_c", self.flip_c, low=0.0)
+        check_number(o, "flip_min", self.flip_min, low=0.0, strict_low=True)
+        check_int(o, "probation", self.probation, low=0)
+        check_number(o, "probation_rise", self.probation_rise, low=0.0, strict_low=True)
+        check_number(o, "slow_gain", self.slow_gain, low=0.0)
         if self.slow_gain >= 1.0:
             raise ValueError(f"RescueParams.slow_gain must be < 1 (a plant at full gain is "
                              f"not slow), got {self.slow_gain!r}")
