@@ -292,19 +292,21 @@ def _scenario(name: str, kwargs: Mapping[str, Any]) -> EnvSpec:
     return EnvSpec(name, kwargs=dict(kwargs))
 
 
+def _wrapped(env_id: str, wrapper: str, kw: Mapping[str, Any]) -> EnvSpec:
+    """The task ``env_id`` under one registered wrapper with keywords ``kw``."""
+    return EnvSpec(env_id, wrappers=((wrapper, dict(kw)),))
+
+
 def _nominal_task_families(task: Task) -> list[Family]:
     env_id, tag = TASKS[task], _TAG[task]
     nominal = EnvSpec(env_id)
-
-    def wrapped(wrapper: str, kw: Mapping[str, Any]) -> EnvSpec:
-        return EnvSpec(env_id, wrappers=((wrapper, dict(kw)),))
 
     out = [
         Family(
             f"{tag}-mass", task, f"{task}, block mass scaled (stock 2 kg)", "block mass scale",
             task, "final_d2",
             (Severity("x1", 1.0, nominal),
-             *(Severity(f"x{_g(s)}", s, wrapped("MassScale", {"scale": s}))
+             *(Severity(f"x{_g(s)}", s, _wrapped(env_id, "MassScale", {"scale": s}))
                for s in (3.0, 10.0, 30.0))),
             horizons=_H_NOMINAL,
         ),
@@ -312,7 +314,7 @@ def _nominal_task_families(task: Task) -> list[Family]:
             f"{tag}-gain", task, f"{task}, Cartesian actuation gain on x, y and z",
             "actuation gain on x, y, z", task, "final_d2",
             (Severity("1", 1.0, nominal),
-             *(Severity(_g(g), g, wrapped("ActuationGain", {"gains": [g, g, g]}))
+             *(Severity(_g(g), g, _wrapped(env_id, "ActuationGain", {"gains": [g, g, g]}))
                for g in (0.5, 0.25, 0.1))),
             horizons=_H_NOMINAL,
         ),
@@ -325,7 +327,7 @@ def _nominal_task_families(task: Task) -> list[Family]:
             "reversal step k (steps)", task, "final_d2",
             (Severity("never", None, nominal),
              *(Severity(f"k={k}", float(k),
-                        wrapped("ActuationGain", {"gains": gains, "switch_step": k}))
+                        _wrapped(env_id, "ActuationGain", {"gains": gains, "switch_step": k}))
                for k in (30, 10, 0))),
             horizons=_H_NOMINAL,
         ))
@@ -334,7 +336,7 @@ def _nominal_task_families(task: Task) -> list[Family]:
             f"{tag}-rotation", task, f"{task}, planar (x, y) command rotated about z",
             "rotation of the planar command (degrees)", task, "final_d2",
             (Severity("0", 0.0, nominal),
-             *(Severity(_g(d), d, wrapped("ActionRotation", {"degrees": d}))
+             *(Severity(_g(d), d, _wrapped(env_id, "ActionRotation", {"degrees": d}))
                for d in (30.0, 60.0, 90.0, 135.0))),
         ),
         Family(
@@ -342,7 +344,7 @@ def _nominal_task_families(task: Task) -> list[Family]:
             f"{task}, the goal the policy sees off by a fixed distance (direction per episode)",
             "goal bias (m)", task, "final_d2",
             (Severity("0", 0.0, nominal),
-             *(Severity(_g(b), b, wrapped("GoalBias", {"distance": b}))
+             *(Severity(_g(b), b, _wrapped(env_id, "GoalBias", {"distance": b}))
                for b in (0.02, 0.04, 0.08))),
         ),
         Family(
@@ -350,7 +352,7 @@ def _nominal_task_families(task: Task) -> list[Family]:
             f"{task}, the block the policy sees off by a fixed distance (direction per episode)",
             "block bias (m)", task, "final_d2",
             (Severity("0", 0.0, nominal),
-             *(Severity(_g(b), b, wrapped("BlockBias", {"distance": b}))
+             *(Severity(_g(b), b, _wrapped(env_id, "BlockBias", {"distance": b}))
                for b in (0.01, 0.02, 0.04))),
         ),
         Family(
@@ -358,7 +360,7 @@ def _nominal_task_families(task: Task) -> list[Family]:
             f"{task}, Cartesian gain drifting from 1 to a final value over {GAIN_DRIFT_STEPS} "
             "steps", "final gain of the drift", task, "final_d2",
             (Severity("1", 1.0, nominal),
-             *(Severity(_g(g), g, wrapped("GainDrift", {"final_gain": g,
+             *(Severity(_g(g), g, _wrapped(env_id, "GainDrift", {"final_gain": g,
                                                         "steps": GAIN_DRIFT_STEPS}))
                for g in (0.5, 0.2, 0.05))),
         ),
@@ -366,13 +368,11 @@ def _nominal_task_families(task: Task) -> list[Family]:
     return [replace(f, split=SPLIT[f.name]) for f in out]
 
 
-def _issue36_families(task: Task) -> list[Family]:
-    """Issue 36's held-out families of ``task`` (module docstring), none in the quick atlas."""
+def _plant_families(task: Task) -> list[Family]:
+    """The held-out families of ``task`` written to break the adaptation layer's
+    assumptions (module docstring); none is in the quick atlas."""
     env_id, tag = TASKS[task], _TAG[task]
     nominal = EnvSpec(env_id)
-
-    def wrapped(wrapper: str, kw: Mapping[str, Any]) -> EnvSpec:
-        return EnvSpec(env_id, wrappers=((wrapper, dict(kw)),))
 
     out = [
         Family(
@@ -380,7 +380,7 @@ def _issue36_families(task: Task) -> list[Family]:
             f"{task}, the whole action applied k steps late (zero action for the first k)",
             "action latency k (steps)", task, "final_d2",
             (Severity("0", 0.0, nominal),
-             *(Severity(str(k), float(k), wrapped("ActionLatency", {"steps": k}))
+             *(Severity(str(k), float(k), _wrapped(env_id, "ActionLatency", {"steps": k}))
                for k in (1, 2, 3))),
         ),
         Family(
@@ -388,7 +388,7 @@ def _issue36_families(task: Task) -> list[Family]:
             f"{task}, Cartesian commands below a width dropped per axis (the rest kept)",
             "deadzone width (action units)", task, "final_d2",
             (Severity("0", 0.0, nominal),
-             *(Severity(_g(w), w, wrapped("ActionDeadzone", {"width": w}))
+             *(Severity(_g(w), w, _wrapped(env_id, "ActionDeadzone", {"width": w}))
                for w in (0.1, 0.2, 0.4))),
         ),
         Family(
@@ -396,8 +396,8 @@ def _issue36_families(task: Task) -> list[Family]:
             f"{task}, planar command rotated {_g(LATE_ROTATION_DEGREES)} degrees about z from "
             "step k on", "rotation start k (steps)", task, "final_d2",
             (Severity("never", None, nominal),
-             *(Severity(f"k={k}", float(k), wrapped(
-                 "ActionRotation", {"degrees": LATE_ROTATION_DEGREES, "switch_step": k}))
+             *(Severity(f"k={k}", float(k), _wrapped(
+                 env_id, "ActionRotation", {"degrees": LATE_ROTATION_DEGREES, "switch_step": k}))
                for k in (40, 20, 10))),
         ),
     ]
@@ -410,7 +410,7 @@ def _issue36_families(task: Task) -> list[Family]:
             f"{task}, Cartesian gain on {axis} alone (the other axes' 1)",
             f"actuation gain on {axis}", task, "final_d2",
             (Severity("1", 1.0, nominal),
-             *(Severity(_g(g), g, wrapped("ActuationGain", {"gains": gains(g)}))
+             *(Severity(_g(g), g, _wrapped(env_id, "ActuationGain", {"gains": gains(g)}))
                for g in (0.5, 0.3, 0.1))),
         ))
     out += [
@@ -419,7 +419,7 @@ def _issue36_families(task: Task) -> list[Family]:
             f"{task}, a constant (b, b, 0) added to the Cartesian command, then clipped",
             "action bias b on x and y (action units)", task, "final_d2",
             (Severity("0", 0.0, nominal),
-             *(Severity(_g(b), b, wrapped("ActionBias", {"bias": [b, b, 0.0]}))
+             *(Severity(_g(b), b, _wrapped(env_id, "ActionBias", {"bias": [b, b, 0.0]}))
                for b in (0.1, 0.2, 0.4))),
         ),
         Family(
@@ -427,7 +427,7 @@ def _issue36_families(task: Task) -> list[Family]:
             f"{task}, white Gaussian noise on the gripper position the policy sees",
             "gripper position noise sigma (m)", task, "final_d2",
             (Severity("0", 0.0, nominal),
-             *(Severity(_g(s), s, wrapped("GripperNoise", {"sigma": s}))
+             *(Severity(_g(s), s, _wrapped(env_id, "GripperNoise", {"sigma": s}))
                for s in (0.005, 0.01, 0.02))),
         ),
     ]
@@ -438,7 +438,7 @@ def _issue36_families(task: Task) -> list[Family]:
                 f"{task}, block-table friction mu on the whole table (stock 1)",
                 "block-table mu", task, "final_d2",
                 (Severity("1", 1.0, nominal),
-                 *(Severity(_g(m), m, wrapped("BlockFriction", {"mu": m})) for m in mus)),
+                 *(Severity(_g(m), m, _wrapped(env_id, "BlockFriction", {"mu": m})) for m in mus)),
             ))
     return [replace(f, split=SPLIT[f.name], quick=False) for f in out]
 
@@ -482,7 +482,7 @@ def _package_families() -> list[Family]:
                 for r in (0.05, 0.10, 0.15, 0.20)),
             horizons=_H_CIRCLE,
         ),
-        *_issue36_families("push"),
+        *_plant_families("push"),
     ]
     pnp: list[Family] = [
         *_nominal_task_families("pick-and-place"),
@@ -494,7 +494,7 @@ def _package_families() -> list[Family]:
                   for t in (500.0, 250.0, 125.0, 62.5)),
             horizons=_H_TRACK,
         ),
-        *_issue36_families("pick-and-place"),
+        *_plant_families("pick-and-place"),
     ]
     return [replace(f, split=SPLIT[f.name]) for f in push + pnp]
 
