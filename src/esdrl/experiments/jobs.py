@@ -484,18 +484,20 @@ def _record(job: EpisodeJob, trace: EpisodeTrace, wall_s: float) -> dict[str, An
     metrics = {k: _clean(v) for k, v in episode_metrics(trace.trajectory).items()}
     # From the horizon, not the length: episodes cut short share the stride of full ones.
     stride = max(1, math.ceil((job.env.horizon + 1) / _MAX_SERIES))
+    config = job.config()  # once: the key and its hash are made from it
+    h = hash_config(config)
     rec: dict[str, Any] = {
-        "key": job.key(),
+        "key": episode_key(job.experiment, job.variant, job.controller, job.seed, h),
         "experiment": job.experiment,
         "variant": job.variant,
         "task": job.task,
         "controller": job.controller,
         "seed": job.seed,
-        "config_hash": job.config_hash(),
+        "config_hash": h,
         **metrics,
         "unstable": trace.unstable,
         "wall_s": round(wall_s, 4),
-        "config": job.config(),
+        "config": config,
         "series_stride": stride,
         "d2_series": _series(trace.trajectory.d2, stride),
     }

@@ -236,6 +236,8 @@ def _run_atlas(out: Path, plan: AtlasPlan, run: RunOptions, config: dict[str, An
                    figures=[p.relative_to(out) for p in pngs], n_records=len(records),
                    episodes_wall_s=run_s, new_episodes=n_new, runs=runs)
     wall = time.perf_counter() - t0
+    # (job, record) of the episodes this run computed: execute returns the jobs' order.
+    computed = [(j, e) for j, e in zip(plan.jobs, episodes, strict=True) if e["key"] in fresh]
     info = {
         "config": config,
         "rungs": {t: [{**r.to_dict(), "source": portable_path(r.path, out),
@@ -258,13 +260,11 @@ def _run_atlas(out: Path, plan: AtlasPlan, run: RunOptions, config: dict[str, An
         # What this run's own episodes cost, per task and controller (the cost model's unit:
         # seconds per planned step; esdrl.experiments.atlas.cost), beside the model's estimate.
         "cost": {"share_prefix": run.share_prefix,
-                 "measured": measured_costs(
-                     [e for e in episodes if e["key"] in fresh],
-                     {j.key(): j.env.horizon for j in plan.jobs}),
-                 "estimate_core_s": round(estimate_s(
-                     [j for j in plan.jobs if j.key() in fresh], shared=run.share_prefix), 1),
-                 "episodes_core_s": round(sum(float(e["wall_s"]) for e in episodes
-                                              if e["key"] in fresh), 1)},
+                 "measured": measured_costs([e for _, e in computed],
+                                            {e["key"]: j.env.horizon for j, e in computed}),
+                 "estimate_core_s": round(estimate_s([j for j, _ in computed],
+                                                     shared=run.share_prefix), 1),
+                 "episodes_core_s": round(sum(float(e["wall_s"]) for _, e in computed), 1)},
         "runs": runs,
     }
     write_run_json(out, info, policies={name: ref for (_, name), ref in plan.refs.items()},
