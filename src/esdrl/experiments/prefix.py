@@ -53,6 +53,11 @@ from esdrl.experiments.episode import EpisodeTrace, Recorder, require_info
 __all__ = ["Branch", "SharedForward", "run_shared"]
 
 
+def _same_bits(a: NDArray[Any], b: NDArray[Any]) -> bool:
+    """Equal bit for bit: dtype, shape and bytes (-0.0 is not 0.0, NaN equals its bits)."""
+    return bool(a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes())
+
+
 class SharedForward:
     """A pure policy whose output for the last observation is kept: the trunk and every
     attached branch ask it for the same observation in one step, and it computes once.
@@ -71,11 +76,7 @@ class SharedForward:
         seen = self._obs
         if seen is None or seen.keys() != obs.keys():
             return False
-        for k, v in obs.items():
-            a, b = np.asarray(v), seen[k]
-            if a.dtype != b.dtype or a.shape != b.shape or a.tobytes() != b.tobytes():
-                return False
-        return True
+        return all(_same_bits(np.asarray(v), seen[k]) for k, v in obs.items())
 
     def __call__(self, obs: Obs) -> NDArray[Any]:
         if not self._same(obs):
@@ -114,10 +115,6 @@ class _Fork:
     rec: Recorder
 
 
-def _same_action(a: NDArray[Any], b: NDArray[Any]) -> bool:
-    return bool(a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes())
-
-
 def _follow(env: gym.Env[Any, Any], leader: Controller, followers: list[Branch],
             rec: Recorder, obs: Any, info: Any, t: int, horizon: int, forks: list[_Fork],
             *, stop_alone: bool, lead_beta: list[int]) -> tuple[list[Branch], float]:
@@ -139,7 +136,7 @@ def _follow(env: gym.Env[Any, Any], leader: Controller, followers: list[Branch],
             t1 = time.perf_counter()
             a = b.controller.act(obs, info)
             b._beta.append(b.controller.beta)
-            if _same_action(a, a_lead):
+            if _same_bits(a, a_lead):
                 still.append(b)
             else:  # departs: the env as the leader left it before step t
                 b.departed = t if b.departed is None else b.departed
