@@ -1,5 +1,6 @@
 """Cost of one policy forward pass: the fixed-order float64 forward every loaded policy now
-runs, against torch's float32 actor and the float32 numpy/BLAS forward esdrl used before.
+runs (compiled by Numba, and its numpy version: the same bits), against torch's float32
+actor and the float32 numpy/BLAS forward esdrl used before.
 
     python benchmarks/policy_forward.py [--calls 2000] [--rounds 7] [--batch 32]
 
@@ -26,6 +27,7 @@ from numpy.typing import NDArray
 import esdrl  # noqa: F401  (registers the envs)
 from esdrl.envs import TASKS
 from esdrl.rl import Policy, pretrained_policy
+from esdrl.rl.policy import FixedOrderMLP
 
 
 def float32_blas_forward(pi: Policy) -> Callable[[NDArray[np.float32]], NDArray[np.float32]]:
@@ -93,14 +95,18 @@ def main() -> None:
         s = [pi.state(o) for o in obs]
         batch = np.stack(s[: args.batch])
         actions = [np.zeros(4)] * 8
+        numpy_mlp = FixedOrderMLP(pi.mlp.layers, ln_eps=pi.mlp.ln_eps, compiled=False)
+        same = numpy_mlp(np.stack(s)).tobytes() == pi.mlp(np.stack(s)).tobytes()
         variants: dict[str, tuple[Callable[[Any], Any], list[Any]]] = {
             "env step (for scale)": (env.step, actions),
             "torch float32 actor": (torch_forward(pi), s),
             "float32 numpy/BLAS (before)": (float32_blas_forward(pi), s),
-            "FixedOrderMLP (now)": (pi.mlp, s),
+            "FixedOrderMLP, numpy": (numpy_mlp, s),
+            "FixedOrderMLP, compiled (now)": (pi.mlp, s),
             "Policy.__call__ (now, with state())": (pi, obs),
             f"torch float32, batch {args.batch}": (torch_forward(pi), [batch]),
-            f"FixedOrderMLP, batch {args.batch}": (pi.mlp, [batch]),
+            f"FixedOrderMLP numpy, batch {args.batch}": (numpy_mlp, [batch]),
+            f"FixedOrderMLP compiled, batch {args.batch}": (pi.mlp, [batch]),
         }
         times: dict[str, list[float]] = {k: [] for k in variants}
         for fn, xs in variants.values():  # warm-up
@@ -113,7 +119,8 @@ def main() -> None:
                 times[name].append(per_call_us(fn, xs, calls))
         med = {k: statistics.median(v) for k, v in times.items()}
         print(f"\n{task} ({sum(w.size for _, w, _ in pi.mlp.layers)} weights; "
-              f"median of {args.rounds} interleaved rounds)")
+              f"median of {args.rounds} interleaved rounds; compiled and numpy actions on "
+              f"{len(s)} states {'the same bits' if same else 'DIFFER'})")
         print(f"  {'variant':38s} {'us/call':>9s}  {'/ float32 BLAS':>14s}  {'/ torch':>8s}"
               f"  {'/ env step':>10s}")
         ref_np, ref_t = med["float32 numpy/BLAS (before)"], med["torch float32 actor"]

@@ -305,6 +305,71 @@ def test_loading_a_policy_and_running_an_episode_job_leaves_torch_out() -> None:
     assert torch_modules_after(code) == []
 
 
+def _random_mlp(hidden: tuple[int, ...], n_in: int, n_out: int, seed: int,
+                layernorm: bool = True) -> list[Any]:
+    rng = np.random.default_rng(seed)
+    layers: list[Any] = []
+    for width in hidden:
+        layers.append(("linear", rng.normal(0, n_in**-0.5, (n_in, width)),
+                       rng.normal(0, 0.1, width)))
+        if layernorm:
+            layers.append(("layernorm", rng.normal(1, 0.2, width), rng.normal(0, 0.1, width)))
+        layers.append(("relu", np.zeros(0), np.zeros(0)))
+        n_in = width
+    layers.append(("linear", rng.normal(0, n_in**-0.5, (n_in, n_out)), rng.normal(0, 0.1, n_out)))
+    return layers
+
+
+@pytest.mark.parametrize(("hidden", "n_in", "layernorm"), [
+    ((256, 256), 28, True), ((7,), 1, True), ((5, 9, 3), 13, True), ((33, 64), 31, False),
+    ((1,), 2, False), ((300,), 65, True),
+])
+def test_compiled_forward_is_the_numpy_forward_bit_for_bit(
+    hidden: tuple[int, ...], n_in: int, layernorm: bool,
+) -> None:
+    """esdrl.rl.fixed_kernel against FixedOrderMLP's numpy path, the oracle: odd and even
+    widths (every shape of the summation tree), widths that are no multiple of its column
+    block, inputs from tiny to overflowing, zeros of both signs, and NaN."""
+    pytest.importorskip("numba")
+    from esdrl.rl.policy import FixedOrderMLP
+
+    layers = _random_mlp(hidden, n_in, 4, seed=sum(hidden) + n_in)
+    fast, oracle = FixedOrderMLP(layers), FixedOrderMLP(layers, compiled=False)
+    rng = np.random.default_rng(1)
+    s = np.concatenate([rng.normal(0, 3, (400, n_in)), rng.normal(0, 1e-30, (20, n_in)),
+                        rng.normal(0, 1e30, (20, n_in)), np.zeros((1, n_in)),
+                        -np.zeros((1, n_in)), np.full((1, n_in), np.nan),
+                        np.full((1, n_in), 1e300)])
+    s[-5:, 0] = [1.0, -0.0, np.inf, np.nan, -1e308]
+    with np.errstate(all="ignore"):  # the overflowing rows
+        got, want = fast(s), oracle(s)
+    assert got.tobytes() == want.tobytes()
+    assert np.stack([fast(x) for x in s[:50]]).tobytes() == want[:50].tobytes()
+    assert fast(s[:, None, :]).shape == (len(s), 1, 4)
+
+
+def test_shipped_policies_act_the_same_compiled_or_not() -> None:
+    pytest.importorskip("numba")
+    from esdrl.rl import pretrained_policy
+    from esdrl.rl.policy import FixedOrderMLP
+
+    for task in ("push", "pick-and-place"):
+        pi = pretrained_policy(task)
+        s = pi.state(_rollout_obs(pi, 60, seed=5))
+        oracle = FixedOrderMLP(pi.mlp.layers, ln_eps=pi.mlp.ln_eps, compiled=False)
+        assert pi.mlp(s).tobytes() == oracle(s).tobytes()
+
+
+def test_without_numba_the_numpy_forward_runs(monkeypatch: pytest.MonkeyPatch) -> None:
+    from esdrl.rl import policy
+
+    layers = _random_mlp((9,), 5, 2, seed=0)
+    s = np.random.default_rng(0).normal(0, 1, (6, 5))
+    want = policy.FixedOrderMLP(layers)(s)
+    monkeypatch.setattr(policy, "_KERNEL", [None])  # what a failed `import numba` leaves
+    assert policy.FixedOrderMLP(layers)(s).tobytes() == want.tobytes()
+
+
 def test_fixed_tanh_is_within_4_ulps_of_libm_and_exact_at_the_ends() -> None:
     import math
 
@@ -326,9 +391,11 @@ def test_fixed_tanh_is_within_4_ulps_of_libm_and_exact_at_the_ends() -> None:
 #: CPU can run: the AVX2 one only where the CPU has AVX2 and FMA).
 EMULATED_CPUS = {
     "avx2": {"OPENBLAS_CORETYPE": "Haswell", "NPY_DISABLE_CPU_FEATURES": "X86_V4",
+             "NUMBA_CPU_NAME": "haswell", "NUMBA_CPU_FEATURES": "+avx,+avx2,+fma,-avx512f",
              "ATEN_CPU_CAPABILITY": "avx2", "MKL_ENABLE_INSTRUCTIONS": "AVX2",
              "DNNL_MAX_CPU_ISA": "AVX2"},
     "sse": {"OPENBLAS_CORETYPE": "Nehalem", "NPY_DISABLE_CPU_FEATURES": "X86_V3,X86_V4",
+            "NUMBA_CPU_NAME": "nehalem", "NUMBA_CPU_FEATURES": "+sse4.2,-avx,-avx2,-fma,-avx512f",
             "ATEN_CPU_CAPABILITY": "default", "MKL_ENABLE_INSTRUCTIONS": "SSE4_2",
             "DNNL_MAX_CPU_ISA": "SSE41", "MKL_CBWR": "COMPATIBLE",
             "GLIBC_TUNABLES": "glibc.cpu.hwcaps=-AVX2,-FMA,-AVX512F"},
@@ -341,6 +408,10 @@ import numpy as np
 from esdrl.rl.pretrained import pretrained_policy
 from esdrl.rl.sb3 import SB3Policy
 
+def _add(a, b):
+    for i in range(len(a)):
+        a[i] = a[i] + b[i]
+
 def digests(path):
     d = np.load(path)
     obs = {k: d[k] for k in ("observation", "desired_goal", "achieved_goal")}
@@ -351,8 +422,17 @@ def digests(path):
     w1 = pi.actor.net[0].weight.detach().numpy().T.copy()
     blas32 = np.stack([pi.state(o) @ w1 for o in each])  # the old float32 forward's sgemv
     h = lambda a: hashlib.sha256(a.tobytes()).hexdigest()
-    return {"policy": h(one(pi)), "batched": h(pi(obs)), "sb3": h(one(sb3)),
-            "sb3_batched": h(sb3(obs)), "float32_blas": h(blas32)}
+    out = {"policy": h(one(pi)), "batched": h(pi(obs)), "sb3": h(one(sb3)),
+           "sb3_batched": h(sb3(obs)), "float32_blas": h(blas32), "numba_regs": None}
+    try:  # the control for the compiled forward: the vector registers Numba's code uses
+        import numba  # (a loop compiled here: the forward's code may come from its cache)
+        add = numba.njit(_add)
+        add(np.zeros(64), np.ones(64))
+        asm = "".join(add.inspect_asm().values())
+        out["numba_regs"] = ",".join(r for r in ("xmm", "ymm", "zmm") if "%" + r in asm)
+    except ImportError:
+        pass
+    return out
 
 if __name__ == "__main__":
     print(json.dumps(digests(sys.argv[1])))
@@ -402,3 +482,5 @@ def test_actions_are_the_same_bits_under_every_emulated_cpu(tmp_path: pathlib.Pa
     assert got["native"]["policy"] == got["native"]["batched"]
     if numpy_blas()["openblas_core"] is not None:  # the control: OpenBLAS kernels moved
         assert len({g["float32_blas"] for g in got.values()}) > 1, got
+    if got["native"]["numba_regs"] is not None and flags["avx2"]:  # and Numba's code moved
+        assert len({g["numba_regs"] for g in got.values()}) > 1, got

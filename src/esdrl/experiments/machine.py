@@ -38,7 +38,8 @@ __all__ = ["DISPATCH_ENV", "cpu_info", "numpy_blas", "provenance", "torch_config
 DISPATCH_ENV = (
     "ATEN_CPU_CAPABILITY", "DNNL_MAX_CPU_ISA", "GLIBC_TUNABLES", "MKL_CBWR",
     "MKL_ENABLE_INSTRUCTIONS", "MKL_NUM_THREADS", "NPY_DISABLE_CPU_FEATURES",
-    "NPY_ENABLE_CPU_FEATURES", "OMP_NUM_THREADS", "OPENBLAS_CORETYPE", "OPENBLAS_NUM_THREADS",
+    "NPY_ENABLE_CPU_FEATURES", "NUMBA_CPU_FEATURES", "NUMBA_CPU_NAME", "OMP_NUM_THREADS",
+    "OPENBLAS_CORETYPE", "OPENBLAS_NUM_THREADS",
 )
 #: Versions recorded: distribution name -> import name.
 _PACKAGES = {"esdrl": "esdrl", "torch": "torch", "numpy": "numpy", "mujoco": "mujoco",

@@ -44,6 +44,7 @@ from esdrl.rl.checkpoint import (
     read_json,
     verify_sha256,
 )
+from esdrl.rl.fixed_math import fixed_tanh, sum_rows
 from esdrl.rl.normalizer import IdentityNormalizer, RunningNormalizer
 from esdrl.storage import atomic
 
@@ -68,50 +69,20 @@ MAX_LAYERS = 64
 #: ``("layernorm", gain, bias)`` or ``("relu", _, _)``.
 Layer = tuple[str, NDArray[Any], NDArray[Any]]
 
-# expm1 by range reduction y = k ln2 + r, |r| <= ln2/2, with fdlibm's split of ln 2 (k *
-# _LN2_HI is exact for |k| < 2^20) and the Taylor series of expm1(r) up to r^14/14!, whose
-# remainder there is below 1e-19 |r|.
-_LN2_HI = 6.93147180369123816490e-01
-_LN2_LO = 1.90821492927058770002e-10
-_INV_LN2 = 1.44269504088896338700e00
-_EXPM1_TAYLOR = tuple(1.0 / math.factorial(k) for k in range(14, 1, -1))  # 1/14!, ..., 1/2!
+_KERNEL: list[Any] = []
 
 
-def fixed_tanh(x: float) -> float:
-    """tanh(x) from IEEE-754 basic operations and exact scalings only.
-
-    libm's ``tanh`` is not one function across CPUs (glibc picks an FMA or a non-FMA
-    variant at load time) and numpy's is vectorised per ISA; these bits depend on ``x``
-    alone. tanh(x) = -m / (2 + m) with m = expm1(-2|x|), signed as x; within 4 float64 ulps
-    of libm's (tested).
-
-    >>> fixed_tanh(0.5), fixed_tanh(-30.0)
-    (0.46211715726000974, -1.0)
-    """
-    if x != x:  # NaN passes through, for the controller's finiteness check to catch
-        return x
-    y = -2.0 * min(abs(x), 20.0)  # tanh(20) rounds to 1 in float64
-    k = round(y * _INV_LN2)
-    r = (y - k * _LN2_HI) - k * _LN2_LO
-    q = 0.0
-    for c in _EXPM1_TAYLOR:
-        q = q * r + c
-    m = r + r * r * q  # expm1(r)
-    if k:
-        m = math.ldexp(m + 1.0, k) - 1.0  # expm1(y) = 2^k (expm1(r) + 1) - 1
-    return math.copysign(-m / (2.0 + m), x)
-
-
-def _sum_rows(p: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Sum over axis 0 by a pairwise tree that depends on the row count alone: with n rows
-    left, row i += row i + n - n//2 (in place), until one row is left."""
-    n = p.shape[0]
-    while n > 1:
-        k = n // 2
-        np.add(p[:k], p[n - k:n], out=p[:k])
-        n -= k
-    out: NDArray[np.float64] = p[0]
-    return out
+def _compiled_forward() -> Any:
+    """:func:`esdrl.rl.fixed_kernel.forward_rows`, or None where Numba does not import;
+    imported on first use (Numba's import costs about 0.4 s)."""
+    if not _KERNEL:
+        try:
+            from esdrl.rl import fixed_kernel
+        except ImportError:
+            _KERNEL.append(None)
+        else:
+            _KERNEL.append(fixed_kernel.forward_rows)
+    return _KERNEL[0]
 
 
 class FixedOrderMLP:
@@ -122,22 +93,29 @@ class FixedOrderMLP:
     element by element (x * y, x + y, x - y, x / y, sqrt): each is correctly rounded, so
     the SIMD width a CPU uses (SSE, AVX2, AVX-512) cannot change a bit. What a BLAS or torch
     leaves to the CPU's kernel is fixed here: each dot product sum_i h_i W_ij, and
-    LayerNorm's mean and variance, are summed by :func:`_sum_rows`'s tree, and tanh is
+    LayerNorm's mean and variance, are summed by :func:`sum_rows`'s tree, and tanh is
     :func:`fixed_tanh`. The result is rounded to float32 once, at the end: the float64
     network's output to within one float32 ulp. Batch rows are computed independently, so
     a batched call returns the bits of single calls.
+
+    The same operations run compiled by Numba where it is installed
+    (:mod:`esdrl.rl.fixed_kernel`: the same bits at about a fifth of the cost); otherwise,
+    or with ``compiled=False``, in numpy (:meth:`_pre_tanh`), which is also the tests'
+    oracle for the compiled code.
 
     Args:
         layers: ``("linear", W, b)`` with W of shape (n_in, n_out) (torch's weight,
             transposed), ``("layernorm", gain, bias)``, ``("relu", _, _)``; the last
             is linear.
         ln_eps: LayerNorm's epsilon (torch's default 1e-5).
+        compiled: run the Numba kernel where Numba imports (False: numpy always).
     """
 
     #: Batch rows computed together: bounds the (n_in, rows, n_out) array of products.
     CHUNK = 16
 
-    def __init__(self, layers: Sequence[Layer], *, ln_eps: float = 1e-5) -> None:
+    def __init__(self, layers: Sequence[Layer], *, ln_eps: float = 1e-5,
+                 compiled: bool = True) -> None:
         kinds = [k for k, _, _ in layers]
         if not kinds or kinds[-1] != "linear" or set(kinds) - {"linear", "layernorm", "relu"}:
             raise ValueError(f"layers must be linear/layernorm/relu and end in linear, got "
@@ -147,8 +125,37 @@ class FixedOrderMLP:
             for k, w, b in layers
         ]
         self.ln_eps = float(ln_eps)
+        self.compiled = compiled
         self.in_dim = int(self.layers[0][1].shape[0])
         self.out_dim = int(self.layers[-1][1].shape[1])
+        self._pack()
+
+    def _pack(self) -> None:
+        """The layers as :func:`esdrl.rl.fixed_kernel.forward_rows` reads them: one float64
+        array of every weight and bias, with each layer's kind, sizes and offset."""
+        code = {"linear": 0, "layernorm": 1, "relu": 2}  # fixed_kernel.LINEAR, ...
+        kinds: list[int] = []
+        dims: list[tuple[int, int]] = []
+        offs: list[int] = []
+        parts: list[NDArray[np.float64]] = []
+        n, at = self.in_dim, 0
+        for kind, w, b in self.layers:
+            kinds.append(code[kind])
+            offs.append(at)
+            n_out = int(w.shape[1]) if kind == "linear" else n
+            if kind == "linear" and w.shape[0] != n:
+                raise ValueError(f"a linear layer takes {w.shape[0]} inputs after a layer "
+                                 f"of {n}")
+            dims.append((n, n_out))
+            if kind != "relu":  # W (n_in, n_out) row major or gamma, then b or beta
+                parts += [w.ravel(), b.ravel()]
+                at += w.size + b.size
+            n = n_out
+        self._kinds = np.array(kinds, dtype=np.int64)
+        self._dims = np.array(dims, dtype=np.int64).reshape(-1, 2)
+        self._offs = np.array(offs, dtype=np.int64)
+        self._params = np.ascontiguousarray(np.concatenate(parts), dtype=np.float64)
+        self._width = int(max(self._dims.max(), self.in_dim))
 
     @classmethod
     def from_actor(cls, actor: Actor) -> FixedOrderMLP:
@@ -190,11 +197,11 @@ class FixedOrderMLP:
         h = np.ascontiguousarray(s.T)
         for kind, w, b in self.layers:
             if kind == "linear":  # h'_j = sum_i h_i W_ij + b_j
-                h = _sum_rows(h[:, :, None] * w[:, None, :]).T + b[:, None]
+                h = sum_rows(h[:, :, None] * w[:, None, :]).T + b[:, None]
             elif kind == "layernorm":  # (h - mean) / sqrt(var + eps) * gain + bias
                 n = h.shape[0]
-                d = h - _sum_rows(h.copy()) / n
-                var = _sum_rows(d * d) / n
+                d = h - sum_rows(h.copy()) / n
+                var = sum_rows(d * d) / n
                 h = d / np.sqrt(var + self.ln_eps) * w[:, None] + b[:, None]
             else:
                 h = np.maximum(h, 0.0)
@@ -206,6 +213,12 @@ class FixedOrderMLP:
         if x.shape[-1:] != (self.in_dim,):
             raise ValueError(f"state must have {self.in_dim} entries, got shape {x.shape}")
         rows = x.reshape(-1, self.in_dim)
+        kernel = _compiled_forward() if self.compiled else None
+        if kernel is not None:
+            out64 = kernel(np.ascontiguousarray(rows), self._kinds, self._dims, self._offs,
+                           self._params, self.ln_eps, self._width)
+            out: NDArray[np.float32] = out64.astype(np.float32)
+            return out.reshape(*x.shape[:-1], self.out_dim)
         pre = [self._pre_tanh(rows[i:i + self.CHUNK]).T.ravel().tolist()
                for i in range(0, len(rows), self.CHUNK)]
         out = np.array([fixed_tanh(v) for chunk in pre for v in chunk], dtype=np.float64)
