@@ -239,15 +239,16 @@ def _job(controller: str, params: Any) -> Any:
 
 
 def test_the_law_and_its_calibration_enter_the_episode_key_and_no_one_elses() -> None:
-    from esdrl.experiments.settings import es_params
+    from esdrl.experiments.settings import ADAPT_SETTINGS, es_params
 
     p = es_params("push", "rl+id")
-    assert isinstance(p, AdaptedParams) and p.inner is None and p.law_params == IDParams()
+    assert isinstance(p, AdaptedParams) and p.inner is None
+    assert p.law_params == IDParams.from_dict(dict(ADAPT_SETTINGS["push"]["id"]))
     q = es_params("pick-and-place", "es-rescue+id")
     assert isinstance(q, AdaptedParams) and q.inner == es_params("pick-and-place", "es-rescue")
     a, b = _job("rl+id", p), _job("rl+id", AdaptedParams(law_params=IDParams(engage=0.5)))
     assert a.key() != b.key()
-    assert a.config()["es"]["law_params"]["engage"] == 0.4
+    assert a.config()["es"]["law_params"]["engage"] == ADAPT_SETTINGS["push"]["id"]["engage"]
     assert a.config()["controller_data"] == {"id": {"m0": load_m0("push").tolist()}}
     rl = _job("rl", None).config()
     assert "controller_data" not in rl and rl["es"] is None

@@ -38,6 +38,24 @@ def test_committed_settings_are_the_sweeps_choice() -> None:
             "reading"]
 
 
+def test_adaptation_settings_are_the_adaptation_sweeps_choice() -> None:
+    """ADAPT_SETTINGS is the committed adaptation sweep's ``adapt_settings``, law by law and
+    key by key, each a valid setting of its law (the dataclass round trip)."""
+    from esdrl.control.adapt import law_spec
+    from esdrl.experiments.settings import ADAPT_SETTINGS, ADAPT_SWEEP_FILE, SETTINGS_KEYS
+    from esdrl.experiments.sweep import read_results
+
+    sweeps = pathlib.Path(__file__).resolve().parents[1] / "sweeps"
+    chosen = read_results(sweeps / ADAPT_SWEEP_FILE)["adapt_settings"]
+    assert set(ADAPT_SETTINGS) == set(chosen) == set(SETTINGS_KEYS)
+    for key, per in ADAPT_SETTINGS.items():
+        assert set(per) == set(chosen[key]) == {"id", "es-frame"}, key
+        for law, params in per.items():
+            cls = law_spec(law).params_type
+            assert cls.from_dict(dict(params)) == cls.from_dict(chosen[key][law]), (key, law)
+            assert cls.from_dict(dict(params)) != cls(), (key, law)  # a choice, not defaults
+
+
 def test_committed_variant_settings_are_the_sweeps_choice() -> None:
     from esdrl.experiments.settings import SWEEP_FILES
 

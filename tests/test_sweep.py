@@ -460,14 +460,15 @@ def test_the_adaptation_kinds_tune_each_law_under_rl_only_once_per_task() -> Non
     assert spaces.parse_trials("task-push=5")["task-push"] == 5
 
 
-def test_the_adaptation_spaces_build_only_valid_params_and_hold_the_defaults() -> None:
+def test_the_adaptation_spaces_build_only_valid_params_and_hold_the_committed_setting() -> None:
     """Random trials build (validation passes); every combination of the coupled choices
     is legal (release < engage, release_error < engage_error, dt max(omega) < pi with 3 or 5
-    frequencies); the law's defaults, the first trial, are a point of the space."""
+    frequencies); the committed setting, the first trial, is a point of the space."""
     import optuna
 
     from esdrl.control import AdaptedParams
     from esdrl.control.adapt import law_spec
+    from esdrl.experiments.settings import ADAPT_SETTINGS
 
     for kind in spaces.ADAPT_KINDS:
         law = KINDS[kind].law
@@ -502,7 +503,9 @@ def test_the_adaptation_spaces_build_only_valid_params_and_hold_the_defaults() -
             spec = space[n]
             assert v in spec[1] if spec[0] == "choice" else spec[1] <= v <= spec[2], (n, v)
         built = spaces.params_of(kind, committed)
-        assert isinstance(built, AdaptedParams) and built.law_params == ptype()
+        assert isinstance(built, AdaptedParams)
+        # the committed setting (ADAPT_SETTINGS, the sweep's choice) is a point of the space
+        assert built.law_params == ptype.from_dict(dict(ADAPT_SETTINGS["push"][law]))
         assert committed_params("push", kind) is None  # only under a task key
 
 
@@ -535,6 +538,7 @@ def test_a_tiny_adaptation_sweep_is_paired_with_rl_only_and_exports_adapt_settin
     from esdrl.experiments.store import read_store
 
     out = tmp_path / "run"
+    before = json.dumps(ADAPT_SETTINGS, default=dict, sort_keys=True)
     cfg = _cfg(kinds=("adapt-id", "adapt-es-frame"), trials={"task-push": 2}, rungs=(1,))
     s = run_optuna_sweep(out, cfg)
     assert set(s["studies"]) == {"task-push/adapt-id", "task-push/adapt-es-frame"}
@@ -543,7 +547,7 @@ def test_a_tiny_adaptation_sweep_is_paired_with_rl_only_and_exports_adapt_settin
     for kind in spaces.ADAPT_KINDS:
         rows = _trials(s, kind)
         assert len(rows) == 2 and all(r["state"] == "COMPLETE" for r in rows)
-        assert rows[0]["committed"] == "defaults"  # the law's defaults are trial 0
+        assert rows[0]["committed"] == ES_SETTINGS_VERSION  # ADAPT_SETTINGS' is trial 0
         for r in rows:
             assert len(r["pairs"]) == N_CELLS and r["seeds"] == [10**6]
             p = spaces.params_of(kind, r)
@@ -563,7 +567,8 @@ def test_a_tiny_adaptation_sweep_is_paired_with_rl_only_and_exports_adapt_settin
             # what ADAPT_SETTINGS would hold: es_params reads it back as the law's params
             got = es_params(sk, KINDS[kind].controller, adapt={sk: {law: entry}})
             assert got.law_params == law_spec(law).params_type.from_dict(entry)  # type: ignore[union-attr]
-    assert ADAPT_SETTINGS == {}  # the sweep writes results, never the table
+    # the sweep writes results, never the table
+    assert json.dumps(ADAPT_SETTINGS, default=dict, sort_keys=True) == before
     assert "task-push" not in s["settings"] and not s["settings"]
     data = read_results(out / "optuna_sweep.json")
     assert data["adapt_settings"] == json.loads(json.dumps(s["adapt_settings"]))

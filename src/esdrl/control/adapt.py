@@ -194,8 +194,9 @@ class AdaptedController:
 class IDParams:
     """The identification law's parameters (module docstring; validated at construction).
 
-    Defaults: the prototype's (``../shared/FACTS.md``, "Adapting to the plant"), a starting
-    point until a sweep chooses them.
+    Defaults: the prototype's (``../shared/FACTS.md``, "Adapting to the plant"), the
+    sweep's starting point; the atlas runs the sweep's choice
+    (:data:`esdrl.experiments.settings.ADAPT_SETTINGS`).
 
     >>> IDParams(release=0.5, engage=0.4)  # doctest: +ELLIPSIS
     Traceback (most recent call last):

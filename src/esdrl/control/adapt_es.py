@@ -105,8 +105,9 @@ Nominal: 12 of 12 episodes bit-identical in every one of those runs. Limits: at 
 180 degrees ES starts near or at the maximum of J in phi (at the maximum the averaged
 gradient is zero) and the faulty policy drives the gripper out of the reach box within
 about 5 steps, so ES gets too few samples in 50 steps (it needs some 20-40); with signs on,
-the two more dithered coordinates cost more than they give on rotations. None of these
-defaults has been through the sweep protocol.
+the two more dithered coordinates cost more than they give on rotations. These defaults
+are the sweep's starting point; the atlas runs the sweep's choice per task
+(:data:`esdrl.experiments.settings.ADAPT_SETTINGS`, evidence in ``sweeps/adapt/``).
 
 It depends on numpy, :mod:`esdrl.es` and the scene's geometry (:mod:`esdrl.envs.scenario_base`).
 """

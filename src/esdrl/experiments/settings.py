@@ -35,6 +35,7 @@ from esdrl.control.es_action import REF_DT, REF_OMEGAS
 
 __all__ = [
     "ADAPT_SETTINGS",
+    "ADAPT_SWEEP_FILE",
     "ALT_READING_SETTINGS",
     "ES_SETTINGS",
     "ES_SETTINGS_VERSION",
@@ -172,12 +173,56 @@ ALT_READING_SETTINGS: Mapping[str, Mapping[str, Any]] = MappingProxyType({
 })
 
 
-#: An adaptation law's setting per settings key and law kind (esdrl.control.adapt.LAWS):
-#: none chosen yet, so every composed controller (``rl+id``, ``es-rescue+id``) runs its
-#: law's defaults until a sweep on the tuning families and sweep seeds fills this in
-#: (``esdrl sweep --kinds adapt-id,adapt-es-frame``: one choice per task, its results'
-#: ``adapt_settings`` keyed as this table is).
-ADAPT_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({})
+def _law(**kw: Any) -> Mapping[str, Any]:
+    return MappingProxyType(kw)
+
+
+# The adaptation laws' settings, the choice of the committed sweep (ADAPT_SWEEP_FILE):
+# one per task, judged on every tuning family of the task on sweep seeds.
+_ID_PUSH = _law(
+    model="full", lam=0.9, p0=0.9304321429596657, u_min=0.4, reach_margin=0.02,
+    table_clearance=0.03, s_min=2.0, sigma_min=0.05, engage=0.6, release=0.1, full_ratio=0.25,
+    err_lam=0.85, resid_rel=0.6, resid_abs=0.1, reset_after=1, arm_after=5,
+)
+_FRAME_PUSH = _law(
+    alpha=0.011952127659438878, k=0.5081577812929117, dt=0.35903916041026207,
+    omegas=[1.0, 1.1875, 1.375, 1.5625, 1.75], dither="cos", cost="prediction", signs=True,
+    phi_max=3.141592653589793, log_gain_max=1.3862943611198906, u_min=0.25,
+    table_clearance=0.03, ema=0.85, engage_error=0.1, release_error=0.03, engage_steps=2,
+    release_steps=10,
+)
+_ID_PICK_AND_PLACE = _law(
+    model="hybrid", lam=0.8, p0=0.07404450713611323, u_min=0.4, reach_margin=0.02,
+    table_clearance=0.03, s_min=2.0, sigma_min=0.05, engage=0.3, release=0.1, full_ratio=0.75,
+    err_lam=0.85, resid_rel=0.6, resid_abs=0.1, reset_after=2, arm_after=5,
+)
+_FRAME_PICK_AND_PLACE = _law(
+    alpha=0.01013179944799242, k=2.5979281912869734, dt=0.35903916041026207,
+    omegas=[1.0, 1.375, 1.75], dither="cos", cost="prediction", signs=False,
+    phi_max=3.141592653589793, log_gain_max=1.3862943611198906, u_min=0.4,
+    table_clearance=0.03, ema=0.7, engage_error=0.1, release_error=0.0625, engage_steps=3,
+    release_steps=3,
+)
+
+#: The committed sweep results file (in ``sweeps/``) whose choice :data:`ADAPT_SETTINGS` is:
+#: ``esdrl sweep --kinds adapt-id,adapt-es-frame`` (``sweeps/README.md``), its
+#: ``adapt_settings`` keyed as this table is; ``tests/test_settings.py`` checks the two agree.
+ADAPT_SWEEP_FILE = "adapt/optuna_sweep.json"
+
+#: An adaptation law's setting per settings key and law kind (esdrl.control.adapt.LAWS): what
+#: every composed controller (``rl+id``, ``es-rescue+es-frame``, ...) runs. One setting per
+#: task: the push one serves push and its friction scenarios, the pick-and-place one
+#: pick-and-place and its 3-D track.
+ADAPT_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
+    key: MappingProxyType({"id": ident, "es-frame": frame})
+    for keys, ident, frame in (
+        (("push", "push-friction-patches", "push-friction-patches-circle"), _ID_PUSH,
+         _FRAME_PUSH),
+        (("pick-and-place", "pick-and-place-track3d"), _ID_PICK_AND_PLACE,
+         _FRAME_PICK_AND_PLACE),
+    )
+    for key in keys
+})
 
 
 def es_params(

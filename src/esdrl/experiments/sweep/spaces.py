@@ -54,9 +54,9 @@ alternative the report runs beside it.
   one of DTS, the cost (prediction or progress), the sign factors, u_min, the guard's ema,
   engage_error 0.1-0.4, release_error 0.03-0.09 and the counts in a row. Each validation
   holds by construction (every release choice is below every engage choice; dt max(omega)
-  < pi for 3 and 5 frequencies in [1, 1.75]), and each law's defaults are a point of its
-  space: a study's first trial runs them (what the composed controllers run until
-  ADAPT_SETTINGS has an entry). The adaptation kinds run only when named (``--kinds``).
+  < pi for 3 and 5 frequencies in [1, 1.75]), and each law's defaults and its committed
+  setting (ADAPT_SETTINGS) are points of its space: a study's first trial runs the
+  committed one. The adaptation kinds run only when named (``--kinds``).
 
 Not for running the studies (:mod:`esdrl.experiments.sweep.run`) or writing their results
 (:mod:`esdrl.experiments.sweep.export`).
