@@ -636,3 +636,23 @@ def test_scoreboard_and_envelope_text_show_both_endpoints_and_the_cells() -> Non
     many = [replace(e, severity=f"k={k}") for k in range(25)]
     assert envelope_sentence("es-rescue", many, 30, fams).endswith("cells: pnp-reverse-y 25.")
     assert "in none of its 14 cells" in envelope_sentence("es-rescue", [], 14, fams)
+
+
+def test_figures_drawn_on_workers_are_the_bytes_drawn_in_process(tmp_path: Path) -> None:
+    """--jobs 2 draws the figures on two spawned workers and writes their bytes here: the
+    same PNGs, byte for byte, as --jobs 1 draws in-process, listed in the folder's marker
+    (a third write-up, in-process, may replace them)."""
+    cfg = AtlasConfig(families=("push-mass",), ladder=str(_ladder(tmp_path)),
+                      seeds=2, max_horizon=3, run=RunOptions(jobs=1, progress=False))
+    out = tmp_path / "atlas"
+    run_atlas(out, cfg, announce=False)
+    names = ("push-mass.png", "heatmap-push.png")
+    here = {n: (out / "figures" / n).read_bytes() for n in names}
+    for n in names:
+        (out / "figures" / n).unlink()  # drawn again, not left over
+    again = run_atlas(out, replace(cfg, run=RunOptions(jobs=2, progress=False)),
+                      announce=False)
+    assert again.new_episodes == 0
+    assert {n: (out / "figures" / n).read_bytes() for n in names} == here
+    run_atlas(out, cfg, announce=False)  # the workers' files are this folder's own
+    assert {n: (out / "figures" / n).read_bytes() for n in names} == here

@@ -13,6 +13,7 @@ from esdrl.stats import (
     holm,
     mean_ci,
     paired_test,
+    paired_tests,
     student_t_975,
     t_quantile,
     wilson_interval,
@@ -203,3 +204,49 @@ def test_mcnemar_exact_degenerate_inputs() -> None:
     assert t.n == 0 and math.isnan(t.p) and math.isnan(t.difference)
     with pytest.raises(ValueError, match="lengths 2 and 1"):
         mcnemar_exact([True, False], [True])
+
+
+def _same(x: float, y: float) -> bool:
+    """Bit for bit: == for numbers, and NaN only where both are NaN."""
+    return x == y or (math.isnan(x) and math.isnan(y))
+
+
+# b = a - 0.25 leaves differences equal up to rounding: SciPy warns of its precision there
+@pytest.mark.filterwarnings("ignore:Precision loss occurred in moment calculation")
+def test_paired_tests_equal_paired_test_bit_for_bit() -> None:
+    """The batched tests are each pair's :func:`paired_test`, every field ==, on random pairs
+    of many lengths (so several ttest_rel batches, and batches of one), with NaN and inf on
+    either side (dropped, changing a pair's length), zero-variance pairs (equal and
+    constant differences), fewer than two pairs, and empty pairs."""
+    rng = np.random.default_rng(7)
+    pairs: list[tuple[list[float], list[float]]] = []
+    for _ in range(400):
+        n = int(rng.integers(0, 40))
+        a = rng.normal(size=n) * float(rng.choice([1e-3, 1.0, 1e3]))
+        b = a + rng.normal(loc=float(rng.normal()), size=n)
+        kind = rng.integers(0, 6)
+        if kind == 1 and n:  # missing values on either side
+            a[rng.random(n) < 0.2] = math.nan
+            b[rng.random(n) < 0.2] = rng.choice([math.nan, math.inf, -math.inf])
+        elif kind == 2:
+            b = a.copy()  # every difference 0
+        elif kind == 3:
+            b = a - 0.25  # constant non-zero difference
+        pairs.append((a.tolist(), b.tolist()))
+    pairs.append(([1.0], [2.0]))
+    pairs.append(([], []))
+    got = paired_tests(pairs)
+    assert len(got) == len(pairs)
+    for (a, b), t in zip(pairs, got, strict=True):
+        ref = paired_test(a, b)
+        assert t.n == ref.n
+        for f in ("mean", "half", "p"):
+            assert _same(getattr(t, f), getattr(ref, f)), (f, a, b, t, ref)
+    assert {t.n for t in got} >= {0, 1, 2, 3}  # the edge lengths were exercised
+    assert any(t.p == 1.0 for t in got) and any(t.p == 0.0 for t in got)
+    assert sum(1 for t in got if 0.0 < t.p < 1.0) > 200  # most went through ttest_rel
+
+
+def test_paired_tests_rejects_pairs_that_do_not_pair_up() -> None:
+    with pytest.raises(ValueError, match="lengths 2 and 1"):
+        paired_tests([([1.0, 2.0], [1.0])])

@@ -9,6 +9,12 @@ can import it without a cycle.
 - :func:`paired_test`: the same interval for the paired differences ``a_i - b_i`` (the same
   seed gives every controller the same initial state) and the paired t-test's two-sided
   p-value (``scipy.stats.ttest_rel``).
+- :func:`paired_tests`: :func:`paired_test` of many pairs at once, bit for bit the same
+  numbers: the pairs of equal length (after the non-finite ones are dropped) go to one
+  ``ttest_rel(A, B, axis=1)`` call on their stacked rows (the same per-row arithmetic as the
+  1-D call: reductions along the contiguous last axis), and ``t_{(1+level)/2, n-1}`` is
+  computed once per n (:func:`t_quantile` keeps them). An atlas's write-up asks for ~10^4
+  paired tests; each 1-D ``ttest_rel`` costs ~1 ms of wrapper overhead.
 - :func:`mcnemar_exact`: McNemar's exact test of paired binary outcomes (success of the same
   seed under two controllers). Of the n pairs, ``n10`` have a succeed and b fail, ``n01`` the
   reverse; under H0 (no difference) each discordant pair is either kind with probability
@@ -49,6 +55,7 @@ __all__ = [
     "mean_band",
     "mean_ci",
     "paired_test",
+    "paired_tests",
     "student_t_975",
     "t_quantile",
     "wilson_interval",
@@ -62,8 +69,10 @@ def _scipy_stats() -> Any:
     return stats
 
 
+@functools.lru_cache(maxsize=4096)
 def t_quantile(p: float, df: float) -> float:
-    """The p-quantile of Student's t with ``df`` degrees of freedom.
+    """The p-quantile of Student's t with ``df`` degrees of freedom (kept per (p, df): a
+    report asks for the same few thousands of times).
 
     >>> round(t_quantile(0.975, 29), 4)
     2.0452
@@ -167,12 +176,7 @@ def paired_test(a: Sequence[float], b: Sequence[float], level: float = 0.95) -> 
     >>> round(t.mean, 3), round(t.half, 3), t.n, round(t.p, 3)
     (0.833, 0.717, 3, 0.038)
     """
-    if len(a) != len(b):
-        raise ValueError(f"a and b must pair up, got lengths {len(a)} and {len(b)}")
-    xa = np.asarray(a, dtype=np.float64)
-    xb = np.asarray(b, dtype=np.float64)
-    keep = np.isfinite(xa) & np.isfinite(xb)
-    xa, xb = xa[keep], xb[keep]
+    xa, xb = _finite_pair(a, b)
     mean, half, n = mean_ci(xa - xb, level)
     if n < 2:
         p = math.nan
@@ -182,6 +186,51 @@ def paired_test(a: Sequence[float], b: Sequence[float], level: float = 0.95) -> 
     else:
         p = float(_scipy_stats().ttest_rel(xa, xb).pvalue)
     return PairedTest(mean=mean, half=half, n=n, p=p)
+
+
+def _finite_pair(a: Sequence[float], b: Sequence[float]
+                 ) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[type-arg]
+    """The pairs where both values are finite (both sides dropped, so pairing holds)."""
+    if len(a) != len(b):
+        raise ValueError(f"a and b must pair up, got lengths {len(a)} and {len(b)}")
+    xa = np.asarray(a, dtype=np.float64)
+    xb = np.asarray(b, dtype=np.float64)
+    keep = np.isfinite(xa) & np.isfinite(xb)
+    return xa[keep], xb[keep]
+
+
+def paired_tests(pairs: Iterable[tuple[Sequence[float], Sequence[float]]],
+                 level: float = 0.95) -> list[PairedTest]:
+    """:func:`paired_test` of every ``(a, b)`` in ``pairs``, in their order, with one SciPy
+    ``ttest_rel`` call per length of the finite pairs (the module docstring): the same
+    numbers bit for bit (tests/test_stats.py checks it on random data).
+
+    >>> paired_tests([([1.0, 2.0, 3.0], [0.5, 1.0, 2.0])]) == [
+    ...     paired_test([1.0, 2.0, 3.0], [0.5, 1.0, 2.0])]
+    True
+    """
+    finite = [_finite_pair(a, b) for a, b in pairs]
+    out: list[PairedTest | None] = [None] * len(finite)
+    by_n: dict[int, list[int]] = {}  # length -> the pairs whose p needs ttest_rel
+    for i, (xa, xb) in enumerate(finite):
+        d = xa - xb
+        mean, half, n = mean_ci(d, level)
+        if n < 2:
+            out[i] = PairedTest(mean=mean, half=half, n=n, p=math.nan)
+        elif np.all(d == d[0]):
+            out[i] = PairedTest(mean=mean, half=half, n=n, p=1.0 if d[0] == 0 else 0.0)
+        else:
+            out[i] = PairedTest(mean=mean, half=half, n=n, p=math.nan)
+            by_n.setdefault(n, []).append(i)
+    for idx in by_n.values():
+        a2 = np.stack([finite[i][0] for i in idx])
+        b2 = np.stack([finite[i][1] for i in idx])
+        p = _scipy_stats().ttest_rel(a2, b2, axis=1).pvalue
+        for i, pi in zip(idx, np.asarray(p, dtype=np.float64).tolist(), strict=True):
+            t = out[i]
+            assert t is not None
+            out[i] = PairedTest(mean=t.mean, half=t.half, n=t.n, p=float(pi))
+    return [t for t in out if t is not None]
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,10 @@ says loss (a is worse when either says so), else ``"win"`` when either says win,
 e.g. where the goal moves and success is not the cell's question) has the metric alone,
 and only its one p-value enters the family.
 
+:func:`paired_all` makes many comparisons at once, the same as :func:`paired` one by one,
+with their paired t-tests in a few SciPy calls (:func:`esdrl.stats.paired_tests`); an
+atlas's write-up makes ~10^4.
+
 The report, the atlas's heatmap, its envelope and its domain-randomisation questions all
 use these. Not for formatting (:mod:`esdrl.experiments.palette`) or for deciding what to
 compare (the recipes' ``claims`` modules).
@@ -43,10 +47,10 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
-from esdrl.stats import McNemarTest, PairedTest, holm, mcnemar_exact, paired_test
+from esdrl.stats import McNemarTest, PairedTest, holm, mcnemar_exact, paired_test, paired_tests
 
-__all__ = ["ALPHA", "ENDPOINTS", "OUTCOMES", "Comparison", "Endpoint", "Outcome", "holm_adjust",
-           "paired", "paired_records"]
+__all__ = ["ALPHA", "ENDPOINTS", "OUTCOMES", "Comparison", "Endpoint", "Outcome", "PairSpec",
+           "holm_adjust", "paired", "paired_all", "paired_records"]
 
 #: Family-wise error rate of every list of tests (Holm's correction within the list).
 ALPHA = 0.05
@@ -63,16 +67,24 @@ def _value(r: Mapping[str, Any], metric: str) -> float:
     return math.nan if v is None else float(v)
 
 
-def _pair(a: Sequence[Mapping[str, Any]], b: Sequence[Mapping[str, Any]], metric: str
-          ) -> tuple[PairedTest, tuple[int, int], McNemarTest]:
+def _pair_values(a: Sequence[Mapping[str, Any]], b: Sequence[Mapping[str, Any]], metric: str
+                 ) -> tuple[list[float], list[float], tuple[int, int], McNemarTest]:
+    """The metric's values of a and b over their common seeds (sorted), the successes of
+    each there, and McNemar's test of them."""
     va = {r["seed"]: _value(r, metric) for r in a}
     vb = {r["seed"]: _value(r, metric) for r in b}
     sa = {r["seed"]: bool(r.get("success")) for r in a}
     sb = {r["seed"]: bool(r.get("success")) for r in b}
     common = sorted(set(va) & set(vb))
     wins = (sum(sa[s] for s in common), sum(sb[s] for s in common))
-    return (paired_test([va[s] for s in common], [vb[s] for s in common]), wins,
+    return ([va[s] for s in common], [vb[s] for s in common], wins,
             mcnemar_exact([sa[s] for s in common], [sb[s] for s in common]))
+
+
+def _pair(a: Sequence[Mapping[str, Any]], b: Sequence[Mapping[str, Any]], metric: str
+          ) -> tuple[PairedTest, tuple[int, int], McNemarTest]:
+    xa, xb, wins, mcnemar = _pair_values(a, b, metric)
+    return paired_test(xa, xb), wins, mcnemar
 
 
 def paired_records(
@@ -187,6 +199,23 @@ def paired(where: Mapping[str, Any], a: str, b: str, metric: str,
     test, wins, mcnemar = _pair(a_records, b_records, metric)
     return Comparison(where=where, a=a, b=b, metric=metric, test=test, successes=wins,
                       success_test=mcnemar if success else None)
+
+
+PairSpec = tuple[Mapping[str, Any], str, str, str, Sequence[Mapping[str, Any]],
+                 Sequence[Mapping[str, Any]]]
+"""The arguments of :func:`paired`: (where, a, b, metric, a_records, b_records)."""
+
+
+def paired_all(specs: Sequence[PairSpec], *, success: bool = True) -> list[Comparison]:
+    """:func:`paired` of every spec, in their order, the same comparisons, with the paired
+    t-tests computed together (:func:`esdrl.stats.paired_tests`: a few SciPy calls instead
+    of one per pair)."""
+    values = [_pair_values(ra, rb, metric) for (_, _, _, metric, ra, rb) in specs]
+    tests = paired_tests([(xa, xb) for (xa, xb, _, _) in values])
+    return [Comparison(where=where, a=a, b=b, metric=metric, test=test, successes=wins,
+                       success_test=mcnemar if success else None)
+            for (where, a, b, metric, _, _), test, (_, _, wins, mcnemar)
+            in zip(specs, tests, values, strict=True)]
 
 
 def holm_adjust(family: Sequence[Comparison]) -> list[Comparison]:

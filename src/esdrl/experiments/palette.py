@@ -11,6 +11,7 @@ figure is written (matplotlib's Agg canvas, no pyplot, no global backend switch)
 
 from __future__ import annotations
 
+import io
 import math
 from pathlib import Path
 
@@ -21,7 +22,8 @@ from esdrl.control import REGISTRY
 from esdrl.stats import clip_interval
 from esdrl.storage import atomic
 
-__all__ = ["METRIC_RANGE", "color", "format_metric", "format_pm", "label", "save_figure"]
+__all__ = ["METRIC_RANGE", "color", "format_metric", "format_pm", "label", "png_bytes",
+           "save_figure"]
 
 # For controllers without a colour: matplotlib's tab10 minus the seven the package's use.
 _SPARE = ("#8c564b", "#e377c2", "#bcbd22")
@@ -91,3 +93,12 @@ def save_figure(fig: Figure, path: Path, *, dpi: int = 110) -> Path:
     FigureCanvasAgg(fig)
     atomic.write_file(path, lambda p: fig.savefig(p, dpi=dpi))
     return path
+
+
+def png_bytes(fig: Figure, *, dpi: int = 110) -> bytes:
+    """The PNG :func:`save_figure` writes, as bytes (the same canvas and call, to memory):
+    what a worker process draws and hands back for its parent to write."""
+    FigureCanvasAgg(fig)
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=dpi, format="png")
+    return buf.getvalue()

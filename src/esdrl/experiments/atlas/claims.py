@@ -65,7 +65,14 @@ from typing import Any
 
 from esdrl.control import BASELINE, METHOD, controller_spec
 from esdrl.experiments.atlas.rungs import top_nominal
-from esdrl.experiments.compare import ENDPOINTS, Comparison, Endpoint, holm_adjust, paired
+from esdrl.experiments.compare import (
+    ENDPOINTS,
+    Comparison,
+    Endpoint,
+    PairSpec,
+    holm_adjust,
+    paired_all,
+)
 from esdrl.experiments.families import SPLITS, Family
 from esdrl.experiments.metrics import Summary, summarize
 from esdrl.rl.ladder import Rung
@@ -171,16 +178,16 @@ def compare_cells(
     and the metric); ``metric_of`` maps family -> metric.
     """
     cells, nopol, no_policy = _cell_arms(rows)
-    raw: list[Comparison] = []
+    specs: list[PairSpec] = []
     for c in controllers:
         for (fam, sev, pol), rs in cells.items():
             mine = _arm_in_cell(c, (fam, sev, pol), rs, nopol, no_policy)
             base = [r for r in rs if r["controller"] == BASELINE]
             if not mine or not base:
                 continue
-            raw.append(paired({"family": fam, "severity": sev, "policy": pol}, c, BASELINE,
-                              metric_of[fam], mine, base))
-    return holm_adjust(raw)
+            specs.append(({"family": fam, "severity": sev, "policy": pol}, c, BASELINE,
+                          metric_of[fam], mine, base))
+    return holm_adjust(paired_all(specs))
 
 
 def compare_pairs(
@@ -191,15 +198,15 @@ def compare_pairs(
     both endpoints, Holm over all of them (the envelope's family). ``where`` as in
     :func:`compare_cells`."""
     cells, nopol, no_policy = _cell_arms(rows)
-    raw: list[Comparison] = []
+    specs: list[PairSpec] = []
     for (fam, sev, pol), rs in cells.items():
         arms = {c: _arm_in_cell(c, (fam, sev, pol), rs, nopol, no_policy)
                 for c in controllers}
         for a, b in itertools.combinations(controllers, 2):
             if arms[a] and arms[b]:
-                raw.append(paired({"family": fam, "severity": sev, "policy": pol}, a, b,
-                                  metric_of[fam], arms[a], arms[b]))
-    return holm_adjust(raw)
+                specs.append(({"family": fam, "severity": sev, "policy": pol}, a, b,
+                              metric_of[fam], arms[a], arms[b]))
+    return holm_adjust(paired_all(specs))
 
 
 @dataclass(frozen=True)
@@ -378,7 +385,7 @@ def dr_comparisons(
 
     ``variant`` is the ES-DRL controller of the method's arms. ``where`` is ``{"question",
     "task", "family", "severity", "nominal", "dr"}``; ``a`` and ``b`` name the arms."""
-    raw: list[Comparison] = []
+    specs: list[PairSpec] = []
     for task, top, dr in dr_pairs(rungs):
         name = {"nominal": top.name, "dr": dr.name}
         for fam in (f for f in families if f.task == task):
@@ -389,11 +396,11 @@ def dr_comparisons(
                     rb = _arm(records, fam.name, sev.label, cb, name[b[1]])
                     if not ra or not rb:
                         continue
-                    raw.append(paired(
+                    specs.append((
                         {"question": q, "task": task, "family": fam.name,
                          "severity": sev.label, "nominal": top.name, "dr": dr.name},
                         f"{ca} on {name[a[1]]}", f"{cb} on {name[b[1]]}", fam.metric, ra, rb))
-    return holm_adjust(raw)
+    return holm_adjust(paired_all(specs))
 
 
 @dataclass(frozen=True)

@@ -20,10 +20,11 @@ from esdrl.experiments.atlas.claims import policy_of
 from esdrl.experiments.compare import Comparison
 from esdrl.experiments.families import Family
 from esdrl.experiments.metrics import Summary
-from esdrl.experiments.palette import color, label, save_figure
+from esdrl.experiments.palette import color, label, png_bytes, save_figure
 from esdrl.rl.ladder import Rung
 
-__all__ = ["plot_family", "plot_heatmap"]
+__all__ = ["family_figure", "family_png", "heatmap_figure", "heatmap_png", "plot_family",
+           "plot_heatmap"]
 
 _DPI = 100  # many panels: a little smaller than the report's figures
 
@@ -33,7 +34,24 @@ def plot_family(
     controllers: Sequence[str], path: Path,
 ) -> Path:
     """Success rate (Wilson 95%) and the family's d2 metric (95% t) against severity: one
-    column per rung, one line per controller (ES-only, without a policy, in every column)."""
+    column per rung, one line per controller (ES-only, without a policy, in every column).
+    Written to ``path`` (:func:`family_figure`, saved)."""
+    return save_figure(family_figure(cells, fam, rungs, controllers), path, dpi=_DPI)
+
+
+def family_png(
+    cells: Mapping[tuple[str, str, str, str], Summary], fam: Family, rungs: Sequence[Rung],
+    controllers: Sequence[str],
+) -> bytes:
+    """The bytes :func:`plot_family` writes (for a worker process: the parent writes them)."""
+    return png_bytes(family_figure(cells, fam, rungs, controllers), dpi=_DPI)
+
+
+def family_figure(
+    cells: Mapping[tuple[str, str, str, str], Summary], fam: Family, rungs: Sequence[Rung],
+    controllers: Sequence[str],
+) -> Figure:
+    """:func:`plot_family`'s figure, drawn (laid out) but not saved."""
     n = max(1, len(rungs))
     fig = Figure(figsize=(3.2 * n, 5.2))
     x = np.arange(len(fam.severities))
@@ -74,7 +92,7 @@ def plot_family(
             ax_s.legend(fontsize=6, loc="best")
     fig.suptitle(f"{fam.name}: {fam.description}", fontsize=9)
     fig.tight_layout()
-    return save_figure(fig, path, dpi=_DPI)
+    return fig
 
 
 #: Text sizes of the heatmap (points at the saved size): legible when the figure is shown
@@ -92,6 +110,24 @@ def plot_heatmap(
     comparisons: Sequence[Comparison], families: Sequence[Family], rungs: Sequence[Rung],
     variants: Sequence[str], path: Path, *, n_tests: int | None = None,
 ) -> Path:
+    """:func:`heatmap_figure` written to ``path``."""
+    return save_figure(heatmap_figure(comparisons, families, rungs, variants,
+                                      n_tests=n_tests), path, dpi=_DPI)
+
+
+def heatmap_png(
+    comparisons: Sequence[Comparison], families: Sequence[Family], rungs: Sequence[Rung],
+    variants: Sequence[str], *, n_tests: int | None = None,
+) -> bytes:
+    """The bytes :func:`plot_heatmap` writes (for a worker process: the parent writes them)."""
+    return png_bytes(heatmap_figure(comparisons, families, rungs, variants, n_tests=n_tests),
+                     dpi=_DPI)
+
+
+def heatmap_figure(
+    comparisons: Sequence[Comparison], families: Sequence[Family], rungs: Sequence[Rung],
+    variants: Sequence[str], *, n_tests: int | None = None,
+) -> Figure:
     """Paired difference (variant - RL) of each cell's metric for one task's families:
     rows family x severity, columns the task's rungs (weakest left), one panel per ES-DRL
     variant, one colour bar for all. Blue: the variant's d2 is lower (better). ``*``:
@@ -142,4 +178,4 @@ def plot_heatmap(
     fig.suptitle(f"{families[0].task if families else ''}: * significant on d2 (paired t) "
                  f"or success (McNemar), Holm-corrected over all{n} tests of the atlas (5%)",
                  fontsize=_HEAT_PT)
-    return save_figure(fig, path, dpi=_DPI)
+    return fig

@@ -27,18 +27,21 @@ the usual ``if __name__ == "__main__":`` guard.
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import json
 import math
+import multiprocessing as mp
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from esdrl.experiments.atlas.claims import AtlasFindings, ScoreRow, atlas_findings
 from esdrl.experiments.atlas.cost import estimate_s, measured_costs
-from esdrl.experiments.atlas.figures import plot_family, plot_heatmap
+from esdrl.experiments.atlas.figures import family_png, heatmap_png, plot_family, plot_heatmap
 from esdrl.experiments.atlas.plan import (
     AtlasConfig,
     AtlasPlan,
@@ -160,6 +163,76 @@ def _envelope_json(findings: AtlasFindings) -> dict[str, Any]:
                             for c, cells in findings.envelope.items()}}
 
 
+def _warm() -> None:
+    """A figure worker's first task: nothing; unpickling it imports this module (matplotlib
+    and the figures' code) while the parent is still finding what the records say."""
+
+
+class _Figures:
+    """The atlas's figures: one per family, then a heatmap per task, in ``out/figures``.
+
+    With ``jobs`` > 1 they are drawn on that many spawned worker processes, started (and
+    importing matplotlib) at construction, before the findings are computed; each worker
+    is handed only what its figure needs and hands back the PNG's bytes (the bytes
+    :func:`~esdrl.experiments.palette.save_figure` writes:
+    :func:`~esdrl.experiments.palette.png_bytes`), which this process writes atomically
+    (the output folder's lock and marker are this process's), while this process writes
+    the rest of the write-up. With ``jobs`` = 1 they are drawn here, as before.
+    """
+
+    def __init__(self, jobs: int) -> None:
+        self.pool: ProcessPoolExecutor | None = None
+        if jobs > 1:
+            self.pool = ProcessPoolExecutor(max_workers=jobs,
+                                            mp_context=mp.get_context("spawn"))
+            for _ in range(jobs):  # each submit starts a worker (spawn starts them on demand)
+                self.pool.submit(_warm)
+        self.todo: list[tuple[Path, Callable[[], Path] | Future[bytes]]] = []
+
+    def draw(self, out: Path, plan: AtlasPlan, findings: AtlasFindings) -> None:
+        """Queue (or, without workers, leave for :meth:`paths`) every figure."""
+        n_tests = (sum(1 for c in findings.comparisons if math.isfinite(c.p))
+                   + sum(1 for c in findings.comparisons if math.isfinite(c.p_success)))
+        for f in plan.families:
+            path = out / "figures" / f"{f.name}.png"
+            if self.pool is None:
+                self.todo.append((path, functools.partial(
+                    plot_family, findings.cells, f, plan.rungs[f.task], plan.controllers,
+                    path)))
+            else:
+                cells = {k: v for k, v in findings.cells.items() if k[0] == f.name}
+                self.todo.append((path, self.pool.submit(
+                    family_png, cells, f, plan.rungs[f.task], plan.controllers)))
+        for task, rungs in plan.rungs.items():
+            fams = [f for f in plan.families if f.task == task]
+            if not (findings.variants and fams):
+                continue
+            path = out / "figures" / f"heatmap-{task}.png"
+            if self.pool is None:
+                self.todo.append((path, functools.partial(
+                    plot_heatmap, findings.comparisons, fams, rungs, findings.variants, path,
+                    n_tests=n_tests)))
+            else:
+                names = {f.name for f in fams}
+                mine = [c for c in findings.comparisons if c.where["family"] in names]
+                self.todo.append((path, self.pool.submit(
+                    heatmap_png, mine, fams, rungs, findings.variants, n_tests=n_tests)))
+
+    def paths(self) -> list[Path]:
+        """Every figure written, in order (drawn here now, or written as workers finish)."""
+        for path, job in self.todo:
+            if isinstance(job, Future):
+                path.parent.mkdir(parents=True, exist_ok=True)
+                atomic.write_file(path, job.result())
+            else:
+                job()
+        return [p for p, _ in self.todo]
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(cancel_futures=True)
+
+
 def run_atlas(out: str | Path, cfg: AtlasConfig | None = None, *,
               announce: bool = True, reuse: str | Path | None = None) -> AtlasResult:
     """Run (or resume) the atlas and write records, comparisons, atlas.md and figures.
@@ -202,29 +275,33 @@ def _run_atlas(out: Path, plan: AtlasPlan, run: RunOptions, config: dict[str, An
     by_key = {e["key"]: e for e in episodes}
     check_one_evidence_base((f"{row['task']}/{row['policy']}", by_key[row["key"]]["config"])
                             for row in plan.rows)
+    figs = _Figures(run.jobs if figures else 1)  # its workers start while the rest runs
+    try:
+        return _write_up(out, plan, run, config, figs, episodes=episodes,
+                         figures=figures, run_s=run_s, n_new=n_new, fresh=fresh, t0=t0,
+                         reuse=reuse, n_reused=n_reused)
+    finally:
+        figs.close()
+
+
+def _write_up(out: Path, plan: AtlasPlan, run: RunOptions, config: dict[str, Any],
+              figs: _Figures, *, episodes: list[dict[str, Any]],
+              figures: bool, run_s: float, n_new: int, fresh: set[str], t0: float,
+              reuse: tuple[Path, dict[Any, Any]] | None, n_reused: int) -> AtlasResult:
+    """Everything after the episodes: records, findings, JSON files, figures, atlas.md,
+    run.json."""
     records = join_records(plan, episodes)
     _write_records(out, records)
     findings = atlas_findings(records, plan.families, plan.rungs, plan.controllers)
+    if figures:
+        figs.draw(out, plan, findings)
     atomic.write_json(out / "comparisons.json",
                       [_comparison_json(c) for c in findings.comparisons])
     if findings.dr:
         atomic.write_json(out / "dr_comparisons.json", [_dr_json(c) for c in findings.dr])
     atomic.write_json(out / "scoreboard.json", [_score_json(r) for r in findings.scoreboard])
     atomic.write_json(out / "envelope.json", _envelope_json(findings))
-    pngs: list[Path] = []
-    if figures:
-        for fam in plan.families:
-            pngs.append(plot_family(findings.cells, fam, plan.rungs[fam.task],
-                                    plan.controllers, out / "figures" / f"{fam.name}.png"))
-        n_tests = (sum(1 for c in findings.comparisons if math.isfinite(c.p))
-                   + sum(1 for c in findings.comparisons if math.isfinite(c.p_success)))
-        for task, rungs in plan.rungs.items():
-            fams = [f for f in plan.families if f.task == task]
-            if findings.variants and fams:
-                pngs.append(plot_heatmap(findings.comparisons, fams, rungs,
-                                         findings.variants,
-                                         out / "figures" / f"heatmap-{task}.png",
-                                         n_tests=n_tests))
+    pngs = figs.paths() if figures else []
     runs = _run_history(out)
     run_entry: dict[str, Any] = {"new_episodes": n_new, "episodes_wall_s": round(run_s, 2),
                                  "jobs": run.jobs}
