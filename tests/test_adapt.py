@@ -207,16 +207,33 @@ def test_m0_files_are_validated_and_foreign_files_never_overwritten(tmp_path: Pa
         read_m0(bad)
 
 
-def test_registry_composes_controllers_and_keeps_them_out_of_the_default_plans() -> None:
+def test_registry_composes_controllers_into_the_atlas_and_not_into_reproduce(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     for name, inner in (("rl+id", "rl"), ("es-rescue+id", "es-rescue")):
         spec, ispec = controller_spec(name), controller_spec(inner)
-        assert spec.inner == inner and spec.law == "id" and not spec.in_atlas
+        assert spec.inner == inner and spec.law == "id" and spec.in_atlas
+        assert not spec.in_reproduce
         for f in ("needs_policy", "has_switch", "hands_over_on", "reacquires", "needs",
                   "uses_es"):
             assert getattr(spec, f) == getattr(ispec, f), (name, f)
         assert not spec.baseline and not spec.method
-        assert name not in default_controllers()
-    assert set(default_controllers()) == {n for n, s in REGISTRY.items() if s.inner is None}
+        assert name in default_controllers() and name not in default_controllers("reproduce")
+    assert set(default_controllers("reproduce")) == {n for n, s in REGISTRY.items()
+                                                     if s.inner is None}
+    assert set(default_controllers()) == set(REGISTRY)
+    with pytest.raises(ValueError, match="recipe must be"):
+        default_controllers("sweep")
+    from esdrl import control
+
+    before = dict(control._REGISTRY)
+    monkeypatch.setattr(control, "CONTROLLERS", control.CONTROLLERS)  # restored after
+    try:  # a composition made elsewhere is run when named, until it asks for more
+        plugin = compose("es-drl", "id")
+        assert not plugin.in_atlas and plugin.name not in default_controllers()
+    finally:
+        control._REGISTRY.clear()
+        control._REGISTRY.update(before)
     with pytest.raises(ValueError, match="composed already"):
         compose("rl+id", "id")
     with pytest.raises(ValueError, match="adaptation law must be one of"):

@@ -42,7 +42,7 @@ from esdrl.rl.pretrained import pretrained_dir
 from esdrl.stats import PairedTest
 
 #: What the recipe runs when no controllers are named (the composed ones, rl+id etc.,
-#: are left out: ControllerSpec.in_atlas).
+#: included: ControllerSpec.in_atlas).
 CONTROLLERS = default_controllers()
 
 # -- statistics -----------------------------------------------------------------------------

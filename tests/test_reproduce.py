@@ -21,8 +21,8 @@ from esdrl.experiments.specs import experiment_variants
 from esdrl.experiments.store import EPISODES_FILE, read_jsonl
 
 #: What the recipe runs when no controllers are named (the composed ones, rl+id etc.,
-#: are left out: ControllerSpec.in_atlas).
-CONTROLLERS = default_controllers()
+#: are left out: ControllerSpec.in_reproduce).
+CONTROLLERS = default_controllers("reproduce")
 
 REQUIRED = ("experiment", "controller", "seed", "final_d2", "min_d2", "time_to_goal",
             "tracking_error", "fraction_within_goal", "off_table", "contact_losses")

@@ -34,9 +34,9 @@ entries that comparisons are measured against.
 
 :func:`compose` makes ``<inner>+<law>`` of any registered controller and any adaptation law
 of :data:`esdrl.control.adapt.LAWS` (``rl+id``, ``es-rescue+id``, ``rl+es-frame`` and
-``es-rescue+es-frame`` are registered here); a composed entry is left out of the atlas's
-and reproduce's default controllers (``in_atlas=False``, :func:`default_controllers`) until
-it is asked for by name.
+``es-rescue+es-frame`` are registered here, in the atlas's default controllers and not in
+reproduce's, which are the paper's experiments (:func:`default_controllers`); a composed
+entry a plugin makes is in neither until it asks (``in_atlas``, ``in_reproduce``).
 """
 
 from __future__ import annotations
@@ -187,9 +187,11 @@ class ControllerSpec:
     plugin's is then a digest of the file that defines its ``build``
     (:func:`esdrl.plugins.code_revision`), so editing it recomputes its episodes."""
     in_atlas: bool = True
-    """Run by ``esdrl atlas`` and ``esdrl reproduce`` when no controllers are named
-    (:func:`default_controllers`); False keeps a new entry out of the committed plans until
-    it is asked for by name."""
+    """Run by ``esdrl atlas`` when no controllers are named (:func:`default_controllers`);
+    False keeps a new entry out of the committed plans until it is asked for by name."""
+    in_reproduce: bool = True
+    """Run by ``esdrl reproduce`` when no controllers are named (the same for
+    ``default_controllers("reproduce")``)."""
     inner: str | None = None
     """A composed controller (:func:`compose`): the registered controller it wraps ..."""
     law: str | None = None
@@ -289,10 +291,14 @@ def controller_names() -> tuple[str, ...]:
     return tuple(_REGISTRY)
 
 
-def default_controllers() -> tuple[str, ...]:
-    """The controllers ``esdrl atlas`` and ``esdrl reproduce`` run when none are named:
-    every registered one with ``in_atlas`` (the composed ones are not, yet)."""
-    return tuple(n for n, s in _REGISTRY.items() if s.in_atlas)
+def default_controllers(recipe: str = "atlas") -> tuple[str, ...]:
+    """The controllers ``esdrl atlas`` (``recipe="atlas"``) or ``esdrl reproduce``
+    (``"reproduce"``) runs when none are named: every registered one with ``in_atlas``,
+    or with ``in_reproduce`` (the composed ones are in the atlas only)."""
+    if recipe not in ("atlas", "reproduce"):
+        raise ValueError(f"recipe must be 'atlas' or 'reproduce', got {recipe!r}")
+    return tuple(n for n, s in _REGISTRY.items()
+                 if (s.in_atlas if recipe == "atlas" else s.in_reproduce))
 
 
 for _spec in (
@@ -387,8 +393,8 @@ def make_controller(
     return spec.build(policy, params, task, reacquire_after)
 
 
-def compose(inner: str, law: str, *, in_atlas: bool = False, replace: bool = False
-            ) -> ControllerSpec:
+def compose(inner: str, law: str, *, in_atlas: bool = False, in_reproduce: bool = False,
+            replace: bool = False) -> ControllerSpec:
     """Register ``<inner>+<law>``: the registered controller ``inner`` with the adaptation
     law of kind ``law`` on its command (:class:`~esdrl.control.adapt.AdaptedController`).
 
@@ -419,10 +425,11 @@ def compose(inner: str, law: str, *, in_atlas: bool = False, replace: bool = Fal
         has_switch=ispec.has_switch, hands_over_on=ispec.hands_over_on,
         reacquires=ispec.reacquires, label=f"{ispec.label or inner} + {lspec.label}",
         needs=ispec.needs, revision=ispec.revision, forks=ispec.forks and lspec.forks,
-        in_atlas=in_atlas, inner=inner, law=law), replace=replace)
+        in_atlas=in_atlas, in_reproduce=in_reproduce, inner=inner, law=law), replace=replace)
 
 
-compose("rl", "id")
-compose("es-rescue", "id")
-compose("rl", "es-frame")
-compose("es-rescue", "es-frame")
+# Both adaptation laws under RL-only and under es-rescue, side by side in the atlas.
+compose("rl", "id", in_atlas=True)
+compose("es-rescue", "id", in_atlas=True)
+compose("rl", "es-frame", in_atlas=True)
+compose("es-rescue", "es-frame", in_atlas=True)

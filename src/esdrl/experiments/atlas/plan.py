@@ -70,8 +70,9 @@ class AtlasConfig(RecipeConfig):
     families: tuple[str, ...] | None = None
     """Families to run (default all, :func:`~esdrl.experiments.families.family_names`)."""
     controllers: tuple[str, ...] = field(default_factory=default_controllers)
-    """Default: every registered controller with ``in_atlas`` (a plugin's included; the
-    composed ones, ``rl+id`` etc., only when named)."""
+    """Default: every registered controller with ``in_atlas`` (a plugin's included, and
+    the four composed ones: ``rl+id``, ``es-rescue+id``, ``rl+es-frame``,
+    ``es-rescue+es-frame``)."""
     ladder: str | None = None
     """Folder searched for ``rung.json`` (default the package's policies folder)."""
     rungs: tuple[str, ...] | None = None

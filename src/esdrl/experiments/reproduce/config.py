@@ -35,8 +35,9 @@ class ReproduceConfig(RecipeConfig):
     quick: bool = False
     """Fewer seeds and shorter horizons (specs' quick column)."""
     experiments: tuple[str, ...] = EXPERIMENTS
-    controllers: tuple[str, ...] = field(default_factory=default_controllers)
-    """Default: every registered controller with ``in_atlas`` (a plugin's included; the
+    controllers: tuple[str, ...] = field(
+        default_factory=lambda: default_controllers("reproduce"))
+    """Default: every registered controller with ``in_reproduce`` (a plugin's included; the
     composed ones, ``rl+id`` etc., only when named)."""
     policy_push: str | None = None
     """Policy for push, any policy argument (:mod:`esdrl.rl.loaders`); default the shipped
