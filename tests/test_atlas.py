@@ -189,7 +189,9 @@ def test_plan_runs_es_only_once_per_cell_and_the_shared_nominal_task_once(
     assert len(plan.jobs) == distinct_specs * 2 * (n_pol * 2 + 1)
     es_jobs = [j for j in plan.jobs if j.controller == "es"]
     assert len(es_jobs) == distinct_specs * 2 and all(j.policy is None for j in es_jobs)
-    assert es_drl_variants(CONTROLLERS) == [c for c in CONTROLLERS if c not in ("rl", "es")]
+    # rl+id runs the policy and no ES (its law is least squares): not a policy-and-ES one
+    assert es_drl_variants(CONTROLLERS) == [c for c in CONTROLLERS
+                                            if c not in ("rl", "es", "rl+id")]
 
 
 def test_tiny_atlas_writes_records_answer_and_figures_and_a_rerun_computes_nothing(

@@ -518,15 +518,31 @@ def pnp_policy():  # type: ignore[no-untyped-def]
     return load_policy(pretrained_dir("pick-and-place"), env_id="esdrl/FetchPickAndPlace-v0")
 
 
+#: Settings version 8's pick-and-place es-rescue (approach arm on, no plant watch): the
+#: base the watch's mechanism tests below were written on, kept so they test the same thing.
+_PNP_V8 = RescueParams(
+    alpha=0.036089493703971555, k=323.565651706897, dt=0.7180783208205241, window=10,
+    eps=0.005, growth=0.03, recency=10, release=10, trust=0.1, still=0.01, half="action",
+    bound=0.1, omegas=(1.0, 1.375, 1.75), dither="cos",
+    reach_alpha=0.153702188471403, reach_k=27.96005107655641)
+
+
 def _pnp_setting(**watch: object) -> RescueParams:
-    """The committed pick-and-place setting (approach arm on), with the watch's parts."""
+    """Version 8's pick-and-place setting with the watch's parts given here."""
+    from dataclasses import replace
+
+    return replace(_PNP_V8, **watch)  # type: ignore[arg-type]
+
+
+def _shipped_watch_off(task: str) -> RescueParams:
+    """The shipped setting of ``task`` with its plant watch turned off."""
     from dataclasses import replace
 
     from esdrl.experiments.settings import es_params
 
-    base = es_params("pick-and-place", "es-rescue")
-    assert isinstance(base, RescueParams) and not base.watches and base.probation == 0
-    return replace(base, **watch)  # type: ignore[arg-type]
+    p = es_params(task, "es-rescue")
+    assert isinstance(p, RescueParams)
+    return replace(p, flip_steps=0, probation=0, slow_gain=0.0)
 
 
 _WATCH_ON = {"flip_steps": 3, "flip_c": 0.3, "probation": 10, "probation_rise": 0.03,
@@ -535,10 +551,19 @@ _WATCH_ON = {"flip_steps": 3, "flip_c": 0.3, "probation": 10, "probation_rise": 
 
 def test_on_the_nominal_plant_the_watch_is_silent_and_the_episodes_are_unchanged(
         pnp_policy, push_policy) -> None:  # type: ignore[no-untyped-def]
-    for task, env_id, pol, off in (
-            ("pick-and-place", "esdrl/FetchPickAndPlace-v0", pnp_policy, _pnp_setting()),
-            ("push", "esdrl/FetchPush-v0", push_policy, RescueParams(alpha=0.3, k=30.0))):
-        on = replace_watch(off, task)
+    from esdrl.experiments.settings import es_params
+
+    for task, env_id, pol, off, on in (
+            ("pick-and-place", "esdrl/FetchPickAndPlace-v0", pnp_policy, _pnp_setting(),
+             replace_watch(_pnp_setting(), "pick-and-place")),
+            ("push", "esdrl/FetchPush-v0", push_policy, RescueParams(alpha=0.3, k=30.0),
+             replace_watch(RescueParams(alpha=0.3, k=30.0), "push")),
+            # the shipped settings (version 9: the watch on), against themselves without it
+            ("pick-and-place", "esdrl/FetchPickAndPlace-v0", pnp_policy,
+             _shipped_watch_off("pick-and-place"), es_params("pick-and-place", "es-rescue")),
+            ("push", "esdrl/FetchPush-v0", push_policy, _shipped_watch_off("push"),
+             es_params("push", "es-rescue"))):
+        assert isinstance(on, RescueParams) and on.watches and not off.watches
         env = gym.make(env_id, max_episode_steps=100)
         a_ctrl = make_controller("es-rescue", task=task, policy=pol, params=off)
         b_ctrl = make_controller("es-rescue", task=task, policy=pol, params=on)

@@ -30,10 +30,18 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 #: The committed result folders that predate the package as it is now, to be rerun (and
 #: then struck from this list, which the tests below enforce). The one place that says so.
-#: Empty since the full atlas (docs/atlas) was rerun on ES settings version 8: every
-#: committed result folder is current, and a change to the settings, the policies or the
-#: episode definition fails the test below until the folders are rerun or listed here.
-KNOWN_STALE: tuple[str, ...] = ()
+#: ES settings version 9 (es-rescue's plant watch on push and pick-and-place) left the
+#: docs folders on version 8 until they are rerun on the final code (the full atlas, its
+#: confirmation block, reproduce); a change to the settings, the policies or the episode
+#: definition fails the test below until the folders are rerun or listed here.
+KNOWN_STALE: tuple[str, ...] = ("docs/atlas", "docs/atlas-dr", "docs/atlas-quick",
+                                "docs/atlas-rescue", "docs/results")
+
+#: A sweep's evidence records the settings version it was exported under; what makes it the
+#: evidence of a shipped setting is that the setting is its choice (tests/test_settings.py),
+#: so a new version elsewhere in the table does not make it stale. Its episodes' definition
+#: and policies must still be the package's.
+_SWEEP_EXEMPT = ("provenance.es_settings_version:", "provenance.es_settings_sha256:")
 
 
 #: Folders kept as the record of earlier settings versions (the sweeps that chose versions
@@ -56,11 +64,11 @@ def _result_folders() -> list[str]:
 def test_history_folders_hold_only_earlier_versions() -> None:
     """What HISTORY sets aside really is history: no shipped setting's evidence is there,
     and each of its sweeps chose something other than what ships now."""
-    from esdrl.experiments.settings import ES_SETTINGS, SWEEP_FILES
+    from esdrl.experiments.settings import ES_SETTINGS, sweep_files
 
     for h in HISTORY:
         rel = h.removeprefix("sweeps/")
-        assert not [f for f in SWEEP_FILES.values() if f.startswith(rel + "/")], (
+        assert not [f for f in sweep_files() if f.startswith(rel + "/")], (
             f"{h}: the evidence of a shipped setting, not history")
         files = list((ROOT / h).glob("*.json"))
         assert files, f"{h}: no sweep results"
@@ -73,6 +81,8 @@ def test_history_folders_hold_only_earlier_versions() -> None:
 
 def _assert_current(folder: pathlib.Path, name: str) -> None:
     problems = stale_fields(read_run_json(folder))
+    if name.startswith("sweeps/"):
+        problems = [p for p in problems if not p.startswith(_SWEEP_EXEMPT)]
     assert not problems, f"{name}: provenance differs from the package:\n  " + "\n  ".join(
         problems)
 

@@ -403,7 +403,7 @@ def test_the_rescue_action_kinds_search_the_plant_watch_and_old_settings_stay_of
     import optuna
 
     from esdrl.control import RescueParams
-    from esdrl.experiments.settings import ES_SETTINGS
+    from esdrl.experiments.settings import ES_SETTINGS, sweep_file
 
     watch = ("flip_steps", "flip_c", "flip_min", "probation", "probation_rise", "slow_gain")
     for kind in ("rescue-action", "rescue-reach"):
@@ -424,8 +424,13 @@ def test_the_rescue_action_kinds_search_the_plant_watch_and_old_settings_stay_of
         kind = next(k for k in ("rescue-action", "rescue-goal", "rescue-reach")
                     if committed_params(key, k) is not None)
         got = spaces.params_of(kind, committed_params(key, kind) or {})
-        assert isinstance(got, RescueParams) and not got.watches and got.probation == 0
+        assert isinstance(got, RescueParams)
         assert got.to_dict() == RescueParams.from_dict(d).to_dict()
+        if sweep_file("es-rescue", key) != "rescue/rescue_sweep.json":
+            # version 9's, from the plant-watch sweep: every part on
+            assert got.watches and got.probation > 0 and got.slow_gain > 0, key
+            continue
+        assert not got.watches and got.probation == 0 and got.slow_gain == 0, key
         # A results row of the old sweep (no watch columns, or None in them) reads as off.
         row = {p: d[p] for p in SPACES[kind] if p in d}
         assert spaces.params_of(kind, {**row, "slow_gain": None}) == got

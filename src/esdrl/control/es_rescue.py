@@ -49,7 +49,9 @@ half is released by the trust region only: its policy is in the loop and may lea
 to walk around it.
 
 The approach arm (optional, ``RescueParams.reach_alpha > 0``; off by default, on in the
-shipped pick-and-place setting since settings version 8). Before the
+shipped pick-and-place setting since settings version 8).
+Settings version 9 turns the plant watch (below) on for push and pick-and-place, with the
+action half on push. Before the
 first switch signal the trigger above is disarmed, so a policy that never reaches the block
 (a rotated or reversed action frame from the first step) is never rescued. The approach
 arm watches the reaching distance d1_t = |p_ee - p_obj| instead: ES takes the three

@@ -7,9 +7,12 @@ severity of its settings key's *tuning* families against RL-only, never on a hel
 family (:mod:`esdrl.experiments.sweep.spaces`). The evidence is committed in ``sweeps/``:
 ``sweeps/tuning/optuna_sweep.json`` for the five older kinds (version 7),
 ``sweeps/rescue/rescue_sweep.json`` for es-rescue, whose approach arm (kind
-``rescue-reach``) version 8 adds on pick-and-place; :data:`SWEEP_FILES` says which file
-chose which kind, and ``tests/test_settings.py`` checks that the tables below are those
-files' choices. One setting serves every seed of a scenario (never tuned per seed).
+``rescue-reach``) version 8 adds on pick-and-place, and ``sweeps/rescue-watch/`` for
+es-rescue with its plant watch on push and pick-and-place (version 9);
+``sweeps/adapt/optuna_sweep.json`` for the adaptation laws (:data:`ADAPT_SETTINGS`);
+:data:`SWEEP_FILES` says which file chose which kind (and key), and
+``tests/test_settings.py`` checks that the tables below are those files' choices. One
+setting serves every seed of a scenario (never tuned per seed).
 ``"es-drl"`` is used by both ES-DRL controllers, ``"es"`` by ES-only; which kind a
 controller reads is its ``settings_kind`` in :data:`esdrl.control.REGISTRY`. ``"es-goal"``
 and ``"es-residual"`` have bound = rho or Delta and start = t0 or t_c. E4 uses the nominal
@@ -43,6 +46,8 @@ __all__ = [
     "SWEEP_FILES",
     "es_params",
     "settings_sha256",
+    "sweep_file",
+    "sweep_files",
 ]
 
 def _p(alpha: float, k: float, dt: float, reading: str) -> Mapping[str, Any]:
@@ -64,19 +69,25 @@ def _r(**kw: Any) -> Mapping[str, Any]:
     return MappingProxyType(kw)
 
 
-# es-rescue: the choice of sweeps/rescue/rescue_sweep.json (tuning families, vs RL-only);
-# on pick-and-place the approach arm (ES on d1 before contact) won there (version 8).
+# es-rescue on push and pick-and-place: the choice of sweeps/rescue-watch/rescue_sweep.json,
+# the action half with the plant watch (flip detector, probation, slow-plant guard), with
+# the approach arm (ES on d1 before contact) on pick-and-place (version 9); on push it beat
+# the goal half that version 8 shipped (sweeps/rescue/) on the same seeds, cells and
+# objective. The other keys: the choice of sweeps/rescue/rescue_sweep.json (version 8).
 _RESCUE_PUSH = _r(
-    alpha=1.3390688941145993e-05, k=5.457024548259818, dt=0.35903916041026207, window=30,
-    eps=0.005, growth=0.05, recency=5, release=10, trust=0.05, still=0.01, half="goal",
-    bound=0.09986575416875448,
-    omegas=(1.0, 1.375, 1.75), dither="cos",
+    alpha=0.11322371298989871, k=18.11477563446849, dt=0.7180783208205241, window=20,
+    eps=0.002, growth=0.05, recency=10, release=10, trust=0.1, still=0.01, half="action",
+    bound=0.1, omegas=(1.0, 1.375, 1.75), dither="cos",
+    flip_steps=3, flip_c=0.5, flip_min=0.005, probation=10, probation_rise=0.05,
+    slow_gain=0.1,
 )
 _RESCUE_PICK_AND_PLACE = _r(
-    alpha=0.036089493703971555, k=323.565651706897, dt=0.7180783208205241, window=10,
-    eps=0.005, growth=0.03, recency=10, release=10, trust=0.1, still=0.01, half="action",
+    alpha=0.07144144916420499, k=156.2762724107782, dt=0.7180783208205241, window=30,
+    eps=0.005, growth=0.03, recency=20, release=20, trust=0.1, still=0.01, half="action",
     bound=0.1, omegas=(1.0, 1.375, 1.75), dither="cos",
-    reach_alpha=0.153702188471403, reach_k=27.96005107655641,
+    reach_alpha=0.04970244545111909, reach_k=454.4640397041921,
+    flip_steps=2, flip_c=0.1, flip_min=0.02, probation=10, probation_rise=0.05,
+    slow_gain=0.2,
 )
 _RESCUE_PUSH_FRICTION_PATCHES = _r(
     alpha=2.2929376727007286e-05, k=477.3905932713817, dt=0.7180783208205241, window=20,
@@ -96,14 +107,36 @@ _RESCUE_PICK_AND_PLACE_TRACK3D = _r(
 )
 
 
-#: settings kind -> the committed sweep results file (in ``sweeps/``) whose choice it is.
-#: Both sweeps judged every setting on every severity of the key's tuning families against
-#: RL-only (:mod:`esdrl.experiments.sweep.spaces`).
-SWEEP_FILES: Mapping[str, str] = MappingProxyType({
+_RESCUE_V8, _RESCUE_V9 = "rescue/rescue_sweep.json", "rescue-watch/rescue_sweep.json"
+
+#: settings kind -> the committed sweep results file (in ``sweeps/``) whose choice it is, or,
+#: for a kind whose keys two sweeps chose, settings key -> file (:func:`sweep_file`). Every
+#: sweep judged each setting on every severity of the key's tuning families against RL-only
+#: (:mod:`esdrl.experiments.sweep.spaces`), on the same sweep seeds.
+SWEEP_FILES: Mapping[str, str | Mapping[str, str]] = MappingProxyType({
     "es-drl": "tuning/optuna_sweep.json", "es": "tuning/optuna_sweep.json",
     "es-goal": "tuning/optuna_sweep.json", "es-residual": "tuning/optuna_sweep.json",
-    "es-rescue": "rescue/rescue_sweep.json",
+    "es-rescue": MappingProxyType({
+        "push": _RESCUE_V9, "pick-and-place": _RESCUE_V9,
+        "push-friction-patches": _RESCUE_V8, "push-friction-patches-circle": _RESCUE_V8,
+        "pick-and-place-track3d": _RESCUE_V8,
+    }),
 })
+
+
+def sweep_file(kind: str, key: str) -> str:
+    """The committed sweep results file (in ``sweeps/``) that chose ``kind`` in ``key``."""
+    f = SWEEP_FILES[kind]
+    return f if isinstance(f, str) else f[key]
+
+
+def sweep_files() -> tuple[str, ...]:
+    """Every file of :data:`SWEEP_FILES`, once each, in its order (the ES settings'
+    evidence; the adaptation laws' is :data:`ADAPT_SWEEP_FILE`)."""
+    out: dict[str, None] = {}
+    for f in SWEEP_FILES.values():
+        out.update(dict.fromkeys([f] if isinstance(f, str) else f.values()))
+    return tuple(out)
 
 
 SETTINGS_KEYS = (
@@ -111,7 +144,7 @@ SETTINGS_KEYS = (
     "pick-and-place-track3d",
 )
 
-ES_SETTINGS_VERSION = "8"
+ES_SETTINGS_VERSION = "9"
 
 ES_SETTINGS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
     "push": {

@@ -379,11 +379,11 @@ def _default_sweep_files() -> list[Path]:
     """The committed sweep evidence, shipped as package data (``esdrl/sweeps/``; the
     repository's ``sweeps/`` links there), so installed use finds it from any folder: the
     Optuna sweeps that chose the shipped settings
-    (:data:`esdrl.experiments.settings.SWEEP_FILES`)."""
-    from esdrl.experiments.settings import SWEEP_FILES
+    (:func:`esdrl.experiments.settings.sweep_files`)."""
+    from esdrl.experiments.settings import sweep_files
 
     d = Path(__file__).resolve().parents[2] / "sweeps"
-    return [d / f for f in dict.fromkeys(SWEEP_FILES.values())]
+    return [d / f for f in sweep_files()]
 
 
 def _paper_figures(
