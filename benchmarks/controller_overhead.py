@@ -100,6 +100,11 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     policy = load_policy(args.policy) if args.policy else pretrained_policy("push")
+    # Warm-up: the first forward loads the compiled kernel (esdrl.rl.fixed_kernel), once
+    # per process; it is not a step's cost.
+    warm_env = gym.make("esdrl/FetchPush-v0")
+    policy(warm_env.reset(seed=0)[0])
+    warm_env.close()
     names = args.controllers.split(",") if args.controllers else list(CONTROLLERS)
     rows = {name: measure(name, policy, args.steps) for name in names}
     env_us = float(np.mean([r["env"] for r in rows.values()]))
