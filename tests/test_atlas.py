@@ -21,7 +21,7 @@ import pytest
 from _helpers import cli, one_line
 from scipy import stats
 
-from esdrl.control import BASELINE, default_controllers
+from esdrl.control import BASELINE, controller_spec, default_controllers
 from esdrl.experiments.atlas import (
     FAMILIES,
     AtlasConfig,
@@ -175,6 +175,37 @@ def _ladder(tmp_path: Path) -> Path:
     return root
 
 
+def test_law_duels_and_nominal_identity_count_what_they_say() -> None:
+    """Synthetic records of one nominal cell and one shifted cell, 20 seeds: rl+id far better
+    than rl+es-frame where shifted, identical to RL-only where nominal (but for one seed)."""
+    from esdrl.experiments.atlas.claims import compare_pairs, law_duels, nominal_identity
+    from esdrl.experiments.families import family
+
+    fam = family("push-mass")
+    nominal, shifted = fam.severities[0].label, fam.severities[-1].label
+    rows: list[dict[str, Any]] = []
+    for seed in range(20):
+        for c, d2 in (("rl", 0.2), ("rl+id", 0.01), ("rl+es-frame", 0.3)):
+            rows.append({"family": fam.name, "severity": shifted, "policy": "p", "controller": c,
+                         "seed": seed, "final_d2": d2 + 1e-3 * seed, "success": d2 < 0.05,
+                         "mean_d2": d2, "min_d2": d2, "steps": 50})
+        for c in ("rl", "rl+id", "rl+es-frame"):
+            d2 = 0.02 + 1e-3 * seed + (1e-9 if (c, seed) == ("rl+id", 7) else 0.0)
+            rows.append({"family": fam.name, "severity": nominal, "policy": "p", "controller": c,
+                         "seed": seed, "final_d2": d2, "success": True, "mean_d2": 0.03,
+                         "min_d2": 0.01, "steps": 50, "config_hash": f"{c}{seed}"})
+    ctrls = ["rl", "rl+id", "rl+es-frame"]
+    duels = {(d.a, d.b): d for d in law_duels(
+        compare_pairs(rows, ctrls, {fam.name: "final_d2"}), ctrls)}
+    assert set(duels) == {("rl+id", "rl+es-frame"), ("rl+id", "rl"), ("rl+es-frame", "rl")}
+    d = duels[("rl+id", "rl+es-frame")]
+    assert d.n_cells == 2 and d.a_better == ((fam.name, shifted, "p"),) and not d.b_better
+    assert duels[("rl+es-frame", "rl")].b_better == ((fam.name, shifted, "p"),)
+    ident = {(x.controller, x.reference): x for x in nominal_identity(rows, [fam], ctrls)}
+    assert (ident[("rl+id", "rl")].same, ident[("rl+id", "rl")].n) == (19, 20)
+    assert ident[("rl+es-frame", "rl")].share == 1.0
+
+
 def test_plan_runs_es_only_once_per_cell_and_the_shared_nominal_task_once(
     tmp_path: Path,
 ) -> None:
@@ -233,6 +264,22 @@ def test_tiny_atlas_writes_records_answer_and_figures_and_a_rerun_computes_nothi
     assert all(set(b["losses_by_endpoint"]) == {"metric", "success"}
                and isinstance(b["own_holm"]["never_worse"], bool)
                and isinstance(b["envelope_cells"], int) for b in board)
+    adapt = json.loads((out / "adaptation.json").read_text())
+    duels = {(d["a"], d["b"]): d for d in adapt["duels"]}
+    assert {("rl+id", "rl+es-frame"), ("es-rescue+id", "es-rescue+es-frame"),
+            ("rl+id", "rl"), ("es-rescue+id", "es-rescue")} <= set(duels)
+    assert all(d["n_cells"] == 4 * 2 for d in duels.values())
+    ident = {(x["controller"], x["reference"]): x for x in adapt["nominal_identity"]}
+    assert set(ident) == {("rl+id", "rl"), ("rl+es-frame", "rl"), ("es-rescue+id", "es-rescue"),
+                          ("es-rescue+id", "rl"), ("es-rescue+es-frame", "es-rescue"),
+                          ("es-rescue+es-frame", "rl")}
+    # 3 steps: no law engages (the id law arms after 5 samples), so every nominal episode
+    # (2 rungs x 2 seeds, distinct) is its inner controller's
+    for (c, ref), x in ident.items():
+        assert x["episodes"] == 2 * 2, (c, ref)
+        if ref == controller_spec(c).inner:
+            assert x["same"] == x["episodes"], (c, ref)
+    assert "## Adaptation: the laws against each other" in md
     env = json.loads((out / "envelope.json").read_text())
     assert set(env["controllers"]) == set(CONTROLLERS)
     n_ctrl = len(CONTROLLERS)

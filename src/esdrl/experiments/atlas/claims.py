@@ -31,6 +31,16 @@ every pair of every cell (2 x cells x pairs). A controller's envelope is the lis
 where it is significantly worse than *another* controller (not only RL-only), each with the
 controllers that beat it there: how far it is from the best of the cell.
 
+**The adaptation laws** (:func:`law_duels`, :func:`nominal_identity`). Where the atlas runs
+composed controllers (:func:`esdrl.control.compose`: ``<inner>+<law>``), the envelope's
+pairs also say, cell by cell, which of two laws on the same inner controller is
+significantly better (identification against ES, ``rl+id`` against ``rl+es-frame``) and
+where a law helps or hurts the controller it wraps (``es-rescue+id`` against
+``es-rescue``), with the envelope's Holm over every pair. And on each family's nominal
+severity (``severities[0]``: no shift of the actuation) the share of a composed controller's
+episodes that are its inner controller's bit for bit (the same final, mean and minimum d2 and
+the same number of steps, on the same seed and rung), counted once per distinct episode.
+
 **Domain randomisation against ES-DRL** (:func:`dr_comparisons`). Where the atlas has a
 domain-randomised rung (``"kind": "dr"`` in its ``rung.json``) for a task, every family of
 that task is compared across four *arms*, all on the same seeds:
@@ -59,8 +69,9 @@ when arm a is significantly better, ``loss`` when arm b is.
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from esdrl.control import BASELINE, METHOD, controller_spec
@@ -249,6 +260,103 @@ def envelope(pairs: Sequence[Comparison], controllers: Sequence[str]
                 worse[loser].setdefault(cell, []).append((winner, ends, p))
     return {c: [EnvelopeCell(c, *cell, tuple(w)) for cell, w in cs.items()]
             for c, cs in worse.items()}
+
+
+#: A cell: (family, severity, policy rung).
+_CellKey = tuple[str, str, str]
+
+
+@dataclass(frozen=True)
+class LawDuel:
+    """``a`` against ``b`` in every cell both ran, from the envelope's pairs (Holm over
+    every pair): the cells where ``a`` is significantly better (``a_better``) and worse
+    (``b_better``; either endpoint), of ``n_cells``."""
+
+    a: str
+    b: str
+    a_better: tuple[_CellKey, ...]
+    b_better: tuple[_CellKey, ...]
+    n_cells: int
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"a": self.a, "b": self.b, "n_cells": self.n_cells,
+                "a_better": [list(c) for c in self.a_better],
+                "b_better": [list(c) for c in self.b_better]}
+
+
+def law_duels(pairs: Sequence[Comparison], controllers: Sequence[str]) -> list[LawDuel]:
+    """For every inner controller with composed ones in ``controllers``: each pair of its
+    laws against each other (in ``controllers``' order), then each composed controller
+    against its inner one."""
+    asked: list[tuple[str, str]] = []
+    composed = [c for c in controllers if controller_spec(c).inner is not None]
+    for inner in dict.fromkeys(controller_spec(c).inner for c in composed):
+        mine = [c for c in composed if controller_spec(c).inner == inner]
+        asked += list(itertools.combinations(mine, 2))
+        asked += [(c, str(inner)) for c in mine if inner in controllers]
+    out = []
+    for a, b in asked:
+        better: dict[str, list[_CellKey]] = {a: [], b: []}
+        n = 0
+        for x in pairs:
+            if {x.a, x.b} != {a, b}:
+                continue
+            n += 1
+            cell = (x.where["family"], x.where["severity"], x.where["policy"])
+            if x.outcome != "none":  # a loss of x.a is a win of x.b, either endpoint
+                better[x.b if x.outcome == "loss" else x.a].append(cell)
+        out.append(LawDuel(a, b, tuple(better[a]), tuple(better[b]), n))
+    return out
+
+
+@dataclass(frozen=True)
+class NominalIdentity:
+    """Of ``controller``'s distinct episodes on the families' nominal severities, how many
+    (``same``) are ``reference``'s bit for bit (its inner controller's, or RL-only's), of
+    ``n``."""
+
+    controller: str
+    reference: str
+    same: int
+    n: int
+
+    @property
+    def share(self) -> float:
+        return self.same / self.n if self.n else math.nan
+
+
+_IDENTITY_FIELDS = ("final_d2", "mean_d2", "min_d2", "steps")
+
+
+def nominal_identity(records: Sequence[Mapping[str, Any]], families: Sequence[Family],
+                     controllers: Sequence[str]) -> list[NominalIdentity]:
+    """Per composed controller in ``controllers``: its episodes at each family's nominal
+    severity against its inner controller's on the same seed and rung (module docstring),
+    then against RL-only's where the inner one is not RL-only, each distinct episode (its
+    ``config_hash``, rung and seed) counted once."""
+    nominal = {f.name: f.severities[0].label for f in families}
+    by: dict[tuple[str, str, str, str, int], Mapping[str, Any]] = {}
+    for r in records:
+        if nominal.get(r["family"]) == r["severity"]:
+            by[(r["family"], r["severity"], r["policy"], r["controller"], r["seed"])] = r
+    out = []
+    for c in controllers:
+        inner = controller_spec(c).inner
+        if inner is None:
+            continue
+        for ref in dict.fromkeys((inner, BASELINE)):
+            if ref not in controllers:
+                continue
+            seen: dict[Any, bool] = {}
+            for (fam, sev, pol, ctrl, seed), r in by.items():
+                base = by.get((fam, sev, pol, ref, seed))
+                if ctrl != c or base is None:
+                    continue
+                # one episode shared by the families whose nominal env is the task's
+                key = (r.get("config_hash") or fam, pol, seed)
+                seen[key] = all(r.get(k) == base.get(k) for k in _IDENTITY_FIELDS)
+            out.append(NominalIdentity(c, ref, sum(seen.values()), len(seen)))
+    return out
 
 
 def own_family(comparisons: Sequence[Comparison], controller: str) -> list[Comparison]:
@@ -456,6 +564,10 @@ class AtlasFindings:
     """Per task: where RL-only with its strongest nominal rung breaks."""
     n_unstable: int
     n_off_table: int
+    duels: list[LawDuel] = field(default_factory=list)
+    """The adaptation laws against each other and against their inner controllers."""
+    identity: list[NominalIdentity] = field(default_factory=list)
+    """Per composed controller: its nominal episodes that are its inner one's, bit for bit."""
 
 
 def atlas_findings(records: Sequence[Mapping[str, Any]], families: Sequence[Family],
@@ -483,4 +595,6 @@ def atlas_findings(records: Sequence[Mapping[str, Any]], families: Sequence[Fami
                 for rs in rungs.values() if rs],
         n_unstable=sum(1 for r in records if r.get("unstable")),
         n_off_table=sum(1 for r in records if r.get("off_table")),
+        duels=law_duels(pairs, list(controllers)),
+        identity=nominal_identity(records, families, list(controllers)),
     )

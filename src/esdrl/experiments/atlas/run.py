@@ -16,7 +16,9 @@ episodes it holds), ``atlas.json`` and ``atlas.csv`` (one record per episode and
 (per controller: wins and losses by split, what it recovers where RL-only fails),
 ``dr_comparisons.json`` (where a task has a domain-randomised rung: the DR questions),
 ``envelope.json`` (per controller, every cell where it is significantly worse than another
-controller: all pairs, both endpoints, Holm over all),
+controller: all pairs, both endpoints, Holm over all), ``adaptation.json`` (where the atlas
+runs composed controllers: the laws against each other and against what they wrap, and
+their nominal episodes' bit identity),
 ``atlas.md``, ``figures/`` (see :mod:`esdrl.experiments.atlas.figures`), ``policies/``
 (snapshots of the rungs used) and ``run.json`` (config, rungs, plan, seeds and wall-clock,
 and its provenance: :mod:`esdrl.experiments.provenance`).
@@ -163,6 +165,14 @@ def _envelope_json(findings: AtlasFindings) -> dict[str, Any]:
                             for c, cells in findings.envelope.items()}}
 
 
+def _adaptation_json(findings: AtlasFindings) -> dict[str, Any]:
+    """``adaptation.json``: the laws' duels (cells where each side is better) and the
+    composed controllers' nominal bit identity."""
+    return {"duels": [d.to_dict() for d in findings.duels],
+            "nominal_identity": [{"controller": x.controller, "reference": x.reference,
+                                  "same": x.same, "episodes": x.n} for x in findings.identity]}
+
+
 def _warm() -> None:
     """A figure worker's first task: nothing; unpickling it imports this module (matplotlib
     and the figures' code) while the parent is still finding what the records say."""
@@ -301,6 +311,8 @@ def _write_up(out: Path, plan: AtlasPlan, run: RunOptions, config: dict[str, Any
         atomic.write_json(out / "dr_comparisons.json", [_dr_json(c) for c in findings.dr])
     atomic.write_json(out / "scoreboard.json", [_score_json(r) for r in findings.scoreboard])
     atomic.write_json(out / "envelope.json", _envelope_json(findings))
+    if findings.duels or findings.identity:
+        atomic.write_json(out / "adaptation.json", _adaptation_json(findings))
     pngs = figs.paths() if figures else []
     runs = _run_history(out)
     run_entry: dict[str, Any] = {"new_episodes": n_new, "episodes_wall_s": round(run_s, 2),

@@ -33,6 +33,8 @@ from esdrl.experiments.atlas.claims import (
     AtlasFindings,
     Breaks,
     EnvelopeCell,
+    LawDuel,
+    NominalIdentity,
     ScoreRow,
     arm_controller,
     dr_pairs,
@@ -137,6 +139,29 @@ def envelope_sentence(controller: str, cells: Sequence[EnvelopeCell], n_cells: i
         per = {f: sum(1 for e in cs if e.family == f) for f in dict.fromkeys(e.family for e in cs)}
         parts = [f"{f} {k}" for f, k in per.items()]
     return out + ": " + "; ".join(parts) + "."
+
+
+def _family_counts(cells: Sequence[tuple[str, str, str]], families: Sequence[Family]) -> str:
+    """``family k (split), ...`` in the families' order."""
+    split = {f.name: f.split for f in families}
+    per = {f.name: sum(1 for c in cells if c[0] == f.name) for f in families}
+    return ", ".join(f"{f} {k} ({split[f]})" for f, k in per.items() if k)
+
+
+def duel_sentence(d: LawDuel, families: Sequence[Family]) -> str:
+    """``a`` against ``b``: the cells where each is significantly better, per family."""
+    s = (f"**{label(d.a)}** against **{label(d.b)}** ({_cells(d.n_cells)}): better in "
+         f"{len(d.a_better)}")
+    s += f" ({_family_counts(d.a_better, families)})" if d.a_better else ""
+    s += f", worse in {len(d.b_better)}"
+    s += f" ({_family_counts(d.b_better, families)})" if d.b_better else ""
+    return s + "."
+
+
+def identity_sentence(x: NominalIdentity) -> str:
+    share = f"{x.share:.1%}" if x.n else "n/a"
+    return (f"**{label(x.controller)}** on the nominal severities: {x.same} of {x.n} "
+            f"distinct episodes ({share}) are {label(x.reference)}'s bit for bit.")
 
 
 def rl_breaks_sentence(breaks: Breaks) -> str:
@@ -426,6 +451,20 @@ def atlas_blocks(
                        "arms); a controller is worse than another in a cell when either "
                        "endpoint says so. Cells: family severity rung."),
             Block("ul", env),
+        ]
+    if findings.duels or findings.identity:
+        blocks += [
+            Block("h2", "Adaptation: the laws against each other and what they wrap"),
+            Block("p", "From the envelope's pairs (every pair of controllers in every cell, "
+                       "both endpoints, Holm over all): where one law on the same inner "
+                       "controller is significantly better than the other, and where a "
+                       "law helps or hurts the controller it wraps. Then, on each family's "
+                       "nominal severity (no shift of the actuation), how many of a "
+                       "composed controller's episodes are its inner controller's and "
+                       "RL-only's bit for bit (the same final, mean and minimum d2 and "
+                       "steps; each distinct episode once)."),
+            Block("ul", [duel_sentence(d, families) for d in findings.duels]
+                  + [identity_sentence(x) for x in findings.identity]),
         ]
     blocks += [
         Block("h2", "Method"),
