@@ -175,6 +175,8 @@ def _ladder(tmp_path: Path) -> Path:
     return root
 
 
+# The nominal cell's arms differ by 1e-9 on one seed on purpose: SciPy warns of it.
+@pytest.mark.filterwarnings("ignore:Precision loss occurred:RuntimeWarning")
 def test_law_duels_and_nominal_identity_count_what_they_say() -> None:
     """Synthetic records of one nominal cell and one shifted cell, 20 seeds: rl+id far better
     than rl+es-frame where shifted, identical to RL-only where nominal (but for one seed)."""
